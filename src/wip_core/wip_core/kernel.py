@@ -1,0 +1,348 @@
+"""Compiled stick-slip kernel: the WIP equations of motion and the event-locating RK4.
+
+Everything here is dimensionless (time in units of sqrt(l/g), see docs/model.md) and
+written for numba's nopython mode; ``<function>.py_func`` is the same code run by the
+interpreter, which the benchmark uses as the straightforward pure-Python loop.
+
+State vector ``y`` = (A, alpha, alpha', beta, beta'), A = integral of alpha.
+Contact mode: -1 slipping backwards, 0 stuck, +1 slipping forwards.
+"""
+import math
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a hard dependency; this keeps the code importable
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+# Model codes (names in wip_core.params.MODELS).
+PAPER = 0              # section 2 as printed, with the rho*sin(alpha-z)*beta'^2 term
+NO_BETA_DOT_SQ = 1     # the same without that term (what a Lagrangian derivation gives)
+HARD_INCLINED = 2      # reduced equation (EqPendulumOnWheel1WithStab), nu = 0, z = const
+HARD_HORIZONTAL = 3    # reduced equation (EqPendulumOnWheel0WithStab), nu = 0, z = 0
+
+# Surface profile codes z(beta).
+Z_CONSTANT = 0         # zpar = [z0]
+Z_SINUSOID = 1         # zpar = [z0, amplitude, wavenumber (1/rad of wheel turn), phase]
+Z_PIECEWISE = 2        # zpar = [n, b_1..b_{n-1}, z_1..z_n]: z = z_k on [b_{k-1}, b_k)
+
+MAX_EVENTS_PER_STEP = 16
+ROOT_TOL = 1e-14
+
+
+@njit(cache=True)
+def surface_z(beta, zkind, zpar):
+    if zkind == Z_CONSTANT:
+        return zpar[0]
+    if zkind == Z_SINUSOID:
+        return zpar[0] + zpar[1] * math.sin(zpar[2] * beta + zpar[3])
+    n = int(zpar[0])
+    k = 0
+    while k < n - 1 and beta >= zpar[1 + k]:
+        k += 1
+    return zpar[n + k]
+
+
+@njit(cache=True)
+def slip_accel(model, alpha, a, b, u, sigma, zeta, rho, nu, gamma, z):
+    """(alpha'', beta'') while the wheel moves; sigma is the sign of the friction force."""
+    s = math.sin(alpha - z)
+    c = math.cos(alpha - z)
+    if model == HARD_INCLINED or model == HARD_HORIZONTAL:
+        # The reduced equation as printed in the paper (gamma = 1 there), nu = 0.
+        e = z
+        add = ((2.0 + zeta) * gamma * math.sin(alpha)
+               + gamma * math.sin(e) * math.cos(e - alpha)
+               + 0.5 * zeta * a * a * math.sin(2.0 * (e - alpha))
+               - 2.0 * (math.cos(e - alpha) / rho + (1.0 + 2.0 / zeta) * rho) * u
+               ) / (math.sin(e - alpha) ** 2 * zeta + 2.0)
+        bdd = (-gamma * math.sin(z) - (add * c - a * a * s) * zeta + 2.0 * u / rho) / ((zeta + 2.0) * rho)
+        return add, bdd
+    # Linear system  alpha'' + rho c beta'' = r1,  zeta c alpha'' + (zeta+2) rho beta'' = r2.
+    r1 = gamma * math.sin(alpha) - 2.0 * rho * u / zeta
+    if model == PAPER:
+        r1 -= rho * s * b * b
+    r2 = -gamma * math.sin(z) + zeta * a * a * s + 2.0 * u / rho - nu * sigma
+    det = rho * (2.0 + zeta * s * s)
+    add = ((zeta + 2.0) * rho * r1 - rho * c * r2) / det
+    bdd = (r2 - zeta * c * r1) / det
+    return add, bdd
+
+
+@njit(cache=True)
+def stick_accel_and_force(alpha, a, u, zeta, rho, gamma, z):
+    """alpha'' with the wheel held (beta'' = 0) and the force f the contact must supply."""
+    s = math.sin(alpha - z)
+    c = math.cos(alpha - z)
+    add = gamma * math.sin(alpha) - 2.0 * rho * u / zeta
+    f = -gamma * math.sin(z) - (add * c - a * a * s) * zeta + 2.0 * u / rho
+    return add, f
+
+
+@njit(cache=True)
+def deriv(y, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
+    z = surface_z(y[3], zkind, zpar)
+    out[0] = y[1]
+    out[1] = y[2]
+    if mode == 0 and nu > 0.0:
+        add, _f = stick_accel_and_force(y[1], y[2], u, zeta, rho, gamma, z)
+        out[2] = add
+        out[3] = 0.0
+        out[4] = 0.0
+    else:
+        add, bdd = slip_accel(model, y[1], y[2], y[4], u, float(mode), zeta, rho, nu, gamma, z)
+        out[2] = add
+        out[3] = y[4]
+        out[4] = bdd
+
+
+@njit(cache=True)
+def rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work):
+    """One classical RK4 step of size hs with a fixed contact mode; result in out."""
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    tmp = work[4]
+    deriv(y, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k1)
+    for j in range(5):
+        tmp[j] = y[j] + 0.5 * hs * k1[j]
+    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k2)
+    for j in range(5):
+        tmp[j] = y[j] + 0.5 * hs * k2[j]
+    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k3)
+    for j in range(5):
+        tmp[j] = y[j] + hs * k3[j]
+    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k4)
+    for j in range(5):
+        out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    if mode == 0 and nu > 0.0:
+        out[3] = y[3]
+        out[4] = 0.0
+
+
+@njit(cache=True)
+def stuck_force(y, u, zeta, rho, gamma, zkind, zpar):
+    z = surface_z(y[3], zkind, zpar)
+    _add, f = stick_accel_and_force(y[1], y[2], u, zeta, rho, gamma, z)
+    return f
+
+
+@njit(cache=True)
+def mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar):
+    """Contact mode for a wheel at rest: stick while |f| <= nu, else break away along f."""
+    f = stuck_force(y, u, zeta, rho, gamma, zkind, zpar)
+    if abs(f) <= nu:
+        return 0
+    return 1 if f > 0.0 else -1
+
+
+@njit(cache=True)
+def event_fn(y, kind, m, u, zeta, rho, nu, gamma, zkind, zpar):
+    """kind 0: m*beta' (slip ends where it reaches 0); kind 1: |f| - nu (breakaway at 0)."""
+    if kind == 0:
+        return m * y[4]
+    return abs(stuck_force(y, u, zeta, rho, gamma, zkind, zpar)) - nu
+
+
+@njit(cache=True)
+def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work):
+    """Illinois regula falsi for the event time in (lo, hi]; the state there is left in out."""
+    side = 0
+    theta = hi
+    g = ghi
+    before = glo > 0.0
+    for _ in range(100):
+        theta = (lo * ghi - hi * glo) / (ghi - glo)
+        if not (lo < theta < hi):
+            theta = 0.5 * (lo + hi)
+        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+        g = event_fn(out, kind, m, u, zeta, rho, nu, gamma, zkind, zpar)
+        if g == 0.0 or hi - lo < ROOT_TOL * (1.0 + hi):
+            break
+        if (g > 0.0) == (glo > 0.0):
+            lo = theta
+            glo = g
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+        else:
+            hi = theta
+            ghi = g
+            if side == 1:
+                glo *= 0.5
+            side = 1
+    # Take the side past the event so that the new mode starts consistently.
+    if g != 0.0 and (g > 0.0) == before and theta < hi:
+        theta = hi
+        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+    return theta
+
+
+@njit(cache=True)
+def log_event(elog, counts, t, new_mode):
+    k = counts[3]
+    if k < elog.shape[0]:
+        elog[k, 0] = t
+        elog[k, 1] = new_mode
+    counts[3] = k + 1
+
+
+@njit(cache=True)
+def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, counts, elog):
+    """Advance y in place from t0 by hs, switching contact mode at located events.
+
+    counts[0] += wheel stops (slip ends), counts[1] += breakaways, counts[2] += steps
+    finished by the chattering guard; each mode change is logged as (t, new mode) in elog
+    (counts[3] rows). Returns the new mode.
+    """
+    if nu <= 0.0:
+        # Frictionless: no discontinuity, the contact mode is only reported.
+        out = work[5]
+        rk4(y, hs, 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1), u, model, zeta, rho, nu,
+            gamma, zkind, zpar, out, work)
+        for j in range(5):
+            y[j] = out[j]
+        return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
+    out = work[5]
+    y0 = work[6]
+    remaining = hs
+    for _ in range(MAX_EVENTS_PER_STEP):
+        if mode == 0:
+            m = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+            if m != 0:
+                counts[1] += 1
+                log_event(elog, counts, t0 + hs - remaining, m)
+                mode = m
+                continue
+            rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+            g1 = event_fn(out, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
+            if g1 <= 0.0:
+                for j in range(5):
+                    y[j] = out[j]
+                return 0
+            for j in range(5):
+                y0[j] = y[j]
+            g0 = event_fn(y0, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
+            theta = locate(y0, 0.0, g0, remaining, g1, 1, 0, u, model, zeta, rho, nu, gamma,
+                           zkind, zpar, out, work)
+            for j in range(5):
+                y[j] = out[j]
+            remaining -= theta
+            counts[1] += 1
+            mode = 1 if stuck_force(y, u, zeta, rho, gamma, zkind, zpar) > 0.0 else -1
+            log_event(elog, counts, t0 + hs - remaining, mode)
+            if remaining <= 0.0:
+                return mode
+            continue
+        # Slipping with friction sign = mode.
+        rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+        g1 = mode * out[4]
+        if g1 >= 0.0 and not (g1 == 0.0 and y[4] != 0.0):
+            for j in range(5):
+                y[j] = out[j]
+            return mode
+        for j in range(5):
+            y0[j] = y[j]
+        g0 = mode * y0[4]
+        lo = 0.0
+        if g0 <= 0.0:
+            # Just broke away (beta' = 0): find a time at which beta' has the mode's sign.
+            t = remaining
+            found = False
+            for _k in range(40):
+                t *= 0.5
+                rk4(y0, t, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+                if mode * out[4] > 0.0:
+                    found = True
+                    break
+            if not found:
+                # The wheel cannot leave rest in this direction: re-decide at rest.
+                y[4] = 0.0
+                log_event(elog, counts, t0 + hs - remaining, 0)
+                mode = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+                if mode != 0:
+                    # Breakaway keeps being demanded but reverses at once: hold for this step.
+                    rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+                    for j in range(5):
+                        y[j] = out[j]
+                    return 0
+                continue
+            lo = t
+            g0 = mode * out[4]
+        theta = locate(y0, lo, g0, remaining, g1, 0, mode, u, model, zeta, rho, nu, gamma,
+                       zkind, zpar, out, work)
+        for j in range(5):
+            y[j] = out[j]
+        y[4] = 0.0
+        remaining -= theta
+        counts[0] += 1
+        mode = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+        log_event(elog, counts, t0 + hs - remaining, 0)
+        if mode != 0:
+            counts[1] += 1
+            log_event(elog, counts, t0 + hs - remaining, mode)
+        if remaining <= 0.0:
+            return mode
+    # Chattering guard: more events than MAX_EVENTS_PER_STEP in one step; finish the step.
+    counts[2] += 1
+    rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+    for j in range(5):
+        y[j] = out[j]
+    if mode == 0:
+        y[4] = 0.0
+    return mode
+
+
+@njit(cache=True)
+def advance(y, mode, t0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, work, counts, elog):
+    """One control period dt from t0 with torque u held (zero-order hold), nsub RK4 substeps."""
+    hs = dt / nsub
+    for k in range(nsub):
+        mode = step(y, mode, t0 + k * hs, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work,
+                    counts, elog)
+    return mode
+
+
+@njit(cache=True)
+def initial_mode(y, u, zeta, rho, nu, gamma, zkind, zpar):
+    if nu <= 0.0 or y[4] != 0.0:
+        return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
+    return mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+
+
+@njit(cache=True)
+def run_exact_pid(y, n_periods, dt, nsub, k1, k2, k3, umax, model, zeta, rho, nu, gamma,
+                  zkind, zpar, out_states, out_u, out_mode, counts, elog):
+    """Closed loop with the noise-free state: u_i = k1 alpha_i + k2 alpha'_i + k3 A_i.
+
+    A_i is the controller's trapezoidal integral of the sampled alpha (starting at y[0]).
+    Rows of out_states hold the state at t_i (row n_periods: the final state).
+    """
+    work = np.empty((7, 5))
+    a_ctrl = y[0]
+    alpha_prev = y[1]
+    mode = 0
+    for i in range(n_periods):
+        if i > 0:
+            a_ctrl += 0.5 * dt * (alpha_prev + y[1])
+            alpha_prev = y[1]
+        u = k1 * y[1] + k2 * y[2] + k3 * a_ctrl
+        if umax > 0.0:
+            u = min(max(u, -umax), umax)
+        if i == 0:
+            mode = initial_mode(y, u, zeta, rho, nu, gamma, zkind, zpar)
+        for j in range(5):
+            out_states[i, j] = y[j]
+        out_u[i] = u
+        out_mode[i] = mode
+        mode = advance(y, mode, i * dt, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, work,
+                       counts, elog)
+    for j in range(5):
+        out_states[n_periods, j] = y[j]
+    out_mode[n_periods] = mode
+    return mode

@@ -1,0 +1,119 @@
+"""The plant: the WIP state advanced by the compiled stick-slip kernel, one control period at a time."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel
+
+MODEL_CODES = {"paper": kernel.PAPER, "no_beta_dot_sq": kernel.NO_BETA_DOT_SQ,
+               "hard_inclined": kernel.HARD_INCLINED, "hard_horizontal": kernel.HARD_HORIZONTAL}
+CONTACT_NAMES = {-1: "slip_backward", 0: "stuck", 1: "slip_forward"}
+
+
+def surface_arrays(p: dict) -> tuple[int, np.ndarray]:
+    kind = p["surface.kind"]
+    if kind == "constant":
+        return kernel.Z_CONSTANT, np.array([p["surface.z0"]], dtype=float)
+    if kind == "sinusoid":
+        return kernel.Z_SINUSOID, np.array([p["surface.z0"], p["surface.amplitude"],
+                                            p["surface.wavenumber"], p["surface.phase"]], dtype=float)
+    b, z = p["surface.breaks"], p["surface.values"]
+    return kernel.Z_PIECEWISE, np.array([len(z), *b, *z], dtype=float)
+
+
+@dataclass(frozen=True)
+class TrueSample:
+    """The plant's state at t with the torque u that is being held (what sensors see)."""
+    t: float
+    A: float
+    alpha: float
+    alpha_dot: float
+    beta: float
+    beta_dot: float
+    alpha_ddot: float
+    beta_ddot: float
+    u: float
+    contact: int
+    z: float
+
+
+class Plant:
+    """The WIP of ``params`` (a validated dict from wip_core.params)."""
+
+    def __init__(self, p: dict):
+        self.p = p
+        self.model = MODEL_CODES[p["model"]]
+        hard = p["model"] in ("hard_inclined", "hard_horizontal")
+        self.nu = 0.0 if hard else p["nu"]
+        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
+        self.zkind, self.zpar = surface_arrays(p)
+        self.dt = p["dt"]
+        self.nsub = max(1, math.ceil(p["dt"] / p["h"] - 1e-9))
+        self.y = np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
+                           p["initial.beta"], p["initial.beta_dot"]], dtype=float)
+        self.t = 0.0
+        self.periods = 0
+        self.u = 0.0  # no torque before the first command
+        self.work = np.empty((7, 5))
+        # counts: wheel stops, breakaways, chattering-guard steps, events in elog this period
+        self.counts = np.zeros(4, dtype=np.int64)
+        self.elog = np.zeros((64, 2))
+        self.events: list[tuple[float, int]] = []  # (t, new contact mode) at located instants
+        self.mode = int(kernel.initial_mode(self.y, self.u, self.zeta, self.rho, self.nu,
+                                            self.gamma, self.zkind, self.zpar))
+
+    def args(self):
+        return (self.model, self.zeta, self.rho, self.nu, self.gamma, self.zkind, self.zpar)
+
+    def z(self) -> float:
+        return float(kernel.surface_z(self.y[3], self.zkind, self.zpar))
+
+    def accelerations(self) -> tuple[float, float]:
+        """(alpha'', beta'') now, under the held torque and the current contact mode."""
+        a, b = self.y[1], self.y[2]
+        if self.mode == 0 and self.nu > 0.0:
+            add, _ = kernel.stick_accel_and_force(a, b, self.u, self.zeta, self.rho, self.gamma, self.z())
+            return float(add), 0.0
+        add, bdd = kernel.slip_accel(self.model, a, b, self.y[4], self.u, float(self.mode),
+                                     self.zeta, self.rho, self.nu, self.gamma, self.z())
+        return float(add), float(bdd)
+
+    def sample(self) -> TrueSample:
+        add, bdd = self.accelerations()
+        y = self.y
+        return TrueSample(self.t, float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]),
+                          add, bdd, self.u, self.mode, self.z())
+
+    def advance(self, u: float) -> None:
+        """Hold torque u for one control period."""
+        if not math.isfinite(u):
+            raise ValueError(f"torque u = {u!r} is not finite")
+        self.u = float(u)
+        if self.periods == 0 and self.y[4] == 0.0 and self.nu > 0.0:
+            self.mode = int(kernel.mode_at_rest(self.y, self.u, self.zeta, self.rho, self.nu,
+                                                self.gamma, self.zkind, self.zpar))
+        self.counts[3] = 0
+        self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, self.dt, self.nsub,
+                                       *self.args(), self.work, self.counts, self.elog))
+        k = min(int(self.counts[3]), len(self.elog))
+        self.events.extend((float(t), int(m)) for t, m in self.elog[:k])
+        self.periods += 1
+        self.t = self.periods * self.dt
+
+    def fallen(self) -> bool:
+        return abs(self.y[1]) > self.p["fall_limit"] or not np.all(np.isfinite(self.y))
+
+
+def a_plus(p: dict) -> float:
+    """A+ of the alpha = 0 particular solution (model notes, section 2)."""
+    z, r, nu = p["zeta"], p["rho"], p["nu"]
+    return z * nu * r / (2.0 * p["k3"] * (z + (z + 2.0) * r * r))
+
+
+def branch_beta_ddot(p: dict, sign: int) -> float:
+    """beta'' on the alpha = 0 branch: -sgn(beta') nu rho / ((zeta+2) rho^2 + zeta)."""
+    z, r, nu = p["zeta"], p["rho"], p["nu"]
+    return -sign * nu * r / ((z + 2.0) * r * r + z)

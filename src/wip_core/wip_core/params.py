@@ -1,0 +1,204 @@
+"""Every parameter of the suite, declared once: type, default, description and bounds.
+
+The ROS nodes build their ParameterDescriptors from SPECS and the headless tools read the
+same ``config/wip.yaml`` (``ros__parameters`` form), so a name means the same everywhere.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+MODELS = ("paper", "no_beta_dot_sq", "hard_inclined", "hard_horizontal")
+SURFACES = ("constant", "sinusoid", "piecewise")
+
+
+class ParameterError(ValueError):
+    """A parameter value outside what is allowed; the message names both."""
+
+    def __init__(self, name: str, value: Any, allowed: str):
+        super().__init__(f"parameter '{name}' = {value!r} is invalid: allowed {allowed}")
+        self.name = name
+        self.value = value
+        self.allowed = allowed
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    type: type          # float, int, str, bool or list (list of float)
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False   # True: value must be > low (not >=)
+    choices: tuple = field(default=())
+
+    def allowed(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.type is list:
+            return "a list of finite floats"
+        if self.low is None and self.high is None:
+            return f"any finite {self.type.__name__}"
+        lo = "(" if self.low_open else "["
+        return f"a {self.type.__name__} in {lo}{self.low}, {self.high}]"
+
+    def check(self, value: Any) -> Any:
+        """Return value coerced to the declared type, or raise ParameterError."""
+        t = self.type
+        if t is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(self.name, value, "true or false")
+            return value
+        if t is str:
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise ParameterError(self.name, value, self.allowed())
+            return value
+        if t is list:
+            if not isinstance(value, (list, tuple)) or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in value):
+                raise ParameterError(self.name, value, self.allowed())
+            return [float(v) for v in value]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(self.name, value, self.allowed())
+        if t is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise ParameterError(self.name, value, self.allowed())
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ParameterError(self.name, value, self.allowed())
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            raise ParameterError(self.name, value, self.allowed())
+        if self.high is not None and value > self.high:
+            raise ParameterError(self.name, value, self.allowed())
+        return value
+
+
+G = 1e6  # generous bound for gains and such: finite, but not limiting
+SPECS: dict[str, Spec] = {s.name: s for s in [
+    Spec("model", str, "paper", "equations of motion: 'paper' = section 2 as printed "
+         "(with the rho sin(alpha-z) beta'^2 term), 'no_beta_dot_sq' = without it, "
+         "'hard_inclined' / 'hard_horizontal' = the reduced equations (nu = 0)", choices=MODELS),
+    Spec("zeta", float, 10.0, "pendulum mass / rim mass", 0.0, G, low_open=True),
+    Spec("rho", float, 0.2, "wheel radius / pendulum length r/l", 0.0, 100.0, low_open=True),
+    Spec("nu", float, 0.05, "rolling-resistance (friction) torque, dimensionless; "
+         "the hard models ignore it (nu = 0)", 0.0, G),
+    Spec("gamma", float, 1.0, "g/l in the chosen time unit (1 when time is in sqrt(l/g))",
+         0.0, G, low_open=True),
+    Spec("k1", float, 1.7, "PID gain on alpha", -G, G),
+    Spec("k2", float, 0.2, "PID gain on alpha'", -G, G),
+    Spec("k3", float, 0.02, "PID gain on the integral A", -G, G),
+    Spec("dt", float, 0.1, "control period (dimensionless time)", 0.0, 100.0, low_open=True),
+    Spec("h", float, 0.01, "RK4 step, at most dt (the step used is dt/ceil(dt/h))",
+         0.0, 100.0, low_open=True),
+    Spec("torque_limit", float, 0.0, "|u| saturation of the PID output; 0 = no limit", 0.0, G),
+    Spec("fall_limit", float, 1.2, "|alpha| [rad] beyond which the pendulum has fallen",
+         0.0, math.pi, low_open=True),
+    Spec("surface.kind", str, "constant", "surface inclination z(beta): 'constant' z0, "
+         "'sinusoid' z0 + amplitude sin(wavenumber beta + phase), 'piecewise' values[k] "
+         "between breaks[k-1] and breaks[k]", choices=SURFACES),
+    Spec("surface.z0", float, 0.0, "constant inclination [rad]", -1.5, 1.5),
+    Spec("surface.amplitude", float, 0.0, "sinusoid amplitude [rad]", -1.5, 1.5),
+    Spec("surface.wavenumber", float, 1.0, "sinusoid wavenumber [1/rad of wheel turn]", -G, G),
+    Spec("surface.phase", float, 0.0, "sinusoid phase [rad]", -G, G),
+    Spec("surface.breaks", list, [], "piecewise: increasing wheel angles beta [rad]"),
+    Spec("surface.values", list, [], "piecewise: len(breaks)+1 inclinations [rad]"),
+    Spec("initial.A", float, 0.2385, "initial integral A (the paper's figures: ~A+)", -G, G),
+    Spec("initial.alpha", float, 0.02, "initial pendulum angle [rad]", -math.pi, math.pi),
+    Spec("initial.alpha_dot", float, 0.0, "initial alpha'", -G, G),
+    Spec("initial.beta", float, 0.0, "initial wheel angle [rad]", -G, G),
+    Spec("initial.beta_dot", float, 0.5, "initial beta'", -G, G),
+    Spec("seed", int, 0, "random seed of the sensor noise", 0, 2**63 - 1),
+    Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0, low_open=True),
+    Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
+]}
+
+
+def register(*specs: Spec) -> None:
+    """Add parameters owned by another core module (sensors, observer)."""
+    for s in specs:
+        SPECS[s.name] = s
+
+
+def defaults() -> dict[str, Any]:
+    return {n: (list(s.default) if s.type is list else s.default) for n, s in SPECS.items()}
+
+
+def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in tree.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def load_yaml(path: str) -> dict[str, Any]:
+    """Flattened ros__parameters of a parameter file: the '/**' section, then each node's."""
+    with open(path, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh) or {}
+    if not isinstance(doc, dict):
+        raise ParameterError(path, type(doc).__name__, "a ros__parameters mapping")
+    merged: dict[str, Any] = {}
+    sections = sorted(doc.items(), key=lambda kv: kv[0] != "/**")
+    for node, body in sections:
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise ParameterError(f"{path}:{node}", body, "a mapping with 'ros__parameters'")
+        merged.update(flatten(body["ros__parameters"] or {}))
+    return merged
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """'name=value' from the command line, value parsed as YAML (numbers, lists, true)."""
+    if "=" not in text:
+        raise ParameterError(text, text, "name=value")
+    name, raw = text.split("=", 1)
+    return name.strip(), yaml.safe_load(raw)
+
+
+def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
+    """Complete values with defaults, check each and their relations; raise on the first error.
+
+    strict: unknown names are an error (a typo must not be silently ignored).
+    """
+    out = defaults()
+    for name, v in values.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            if strict:
+                raise ParameterError(name, v, "a declared parameter (see config/wip.yaml)")
+            continue
+        out[name] = spec.check(v)
+    if out["h"] > out["dt"]:
+        raise ParameterError("h", out["h"], f"0 < h <= dt = {out['dt']}")
+    if out["surface.kind"] == "piecewise":
+        b, z = out["surface.breaks"], out["surface.values"]
+        if len(z) != len(b) + 1:
+            raise ParameterError("surface.values", z, f"len(surface.breaks)+1 = {len(b) + 1} values")
+        if any(b2 <= b1 for b1, b2 in zip(b, b[1:])):
+            raise ParameterError("surface.breaks", b, "strictly increasing values")
+        if any(abs(v) > 1.5 for v in z):
+            raise ParameterError("surface.values", z, "inclinations in [-1.5, 1.5] rad")
+    if out["model"] in ("hard_inclined", "hard_horizontal") and out["surface.kind"] != "constant":
+        raise ParameterError("surface.kind", out["surface.kind"],
+                             f"'constant' for model '{out['model']}'")
+    if out["model"] == "hard_horizontal" and out["surface.z0"] != 0.0:
+        raise ParameterError("surface.z0", out["surface.z0"], "0 for model 'hard_horizontal'")
+    return out
+
+
+def load(path: str | None = None, overrides: list[str] | tuple = (), strict: bool = True
+         ) -> dict[str, Any]:
+    values = load_yaml(path) if path else {}
+    for text in overrides:
+        name, v = parse_override(text)
+        values[name] = v
+    return validate(values, strict=strict)

@@ -1,0 +1,34 @@
+"""The discrete PID of the paper: u_i = k1 alpha_i + k2 alpha'_i + k3 A_i."""
+from __future__ import annotations
+
+import math
+
+
+class DiscretePID:
+    """A_i is the trapezoidal integral of the alpha the controller is given (the observed one).
+
+    The first update only records alpha; A starts at ``A0``.
+    """
+
+    def __init__(self, k1: float, k2: float, k3: float, dt: float, A0: float = 0.0,
+                 torque_limit: float = 0.0):
+        self.k1, self.k2, self.k3 = k1, k2, k3
+        self.dt = dt
+        self.A = A0
+        self.torque_limit = torque_limit
+        self._alpha_prev: float | None = None
+
+    @classmethod
+    def from_params(cls, p: dict) -> "DiscretePID":
+        return cls(p["k1"], p["k2"], p["k3"], p["dt"], p["initial.A"], p["torque_limit"])
+
+    def update(self, alpha: float, alpha_dot: float) -> float:
+        if not (math.isfinite(alpha) and math.isfinite(alpha_dot)):
+            raise ValueError(f"PID input not finite: alpha={alpha!r}, alpha_dot={alpha_dot!r}")
+        if self._alpha_prev is not None:
+            self.A += 0.5 * self.dt * (self._alpha_prev + alpha)
+        self._alpha_prev = alpha
+        u = self.k1 * alpha + self.k2 * alpha_dot + self.k3 * self.A
+        if self.torque_limit > 0.0:
+            u = min(max(u, -self.torque_limit), self.torque_limit)
+        return u

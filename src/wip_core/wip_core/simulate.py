@@ -1,0 +1,137 @@
+"""Headless closed loop: plant -> (sensors -> observer) -> PID, one row per control period."""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from dataclasses import dataclass
+
+from . import params as P
+from .model import Plant, TrueSample
+from .pid import DiscretePID
+
+COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
+           "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What the controller is given at t_i. u is the torque the observer recovers (held one)."""
+    alpha: float
+    alpha_dot: float
+    u: float
+    A: float | None = None       # the observer's own A = (u - k1 alpha - k2 alpha')/k3, if any
+    valid: bool = True
+
+
+class ExactObserver:
+    """The noise-free seam: the controller sees the true state."""
+
+    def update(self, s: TrueSample) -> Estimate:
+        return Estimate(s.alpha, s.alpha_dot, s.u)
+
+
+def make_observer(p: dict):
+    return ExactObserver()
+
+
+@dataclass
+class Result:
+    rows: list
+    plant: Plant
+    fallen: bool
+
+
+def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
+    """Run for duration (dimensionless time); stops early when the pendulum falls."""
+    plant = Plant(p)
+    pid = DiscretePID.from_params(p)
+    observer = observer or make_observer(p)
+    n = int(round(duration / p["dt"]))
+    rows = []
+    fallen = False
+    for _ in range(n + 1):
+        s = plant.sample()
+        est = observer.update(s)
+        if not est.valid:
+            # Hold the last command: a rejected estimate must not reach the torque.
+            u = plant.u
+        else:
+            u = pid.update(est.alpha, est.alpha_dot)
+        row = (s.t, s.A, s.alpha, s.alpha_dot, s.beta, s.beta_dot, u, s.contact,
+               est.alpha, est.alpha_dot, pid.A, est.u)
+        rows.append(row)
+        if on_row:
+            on_row(row)
+        if plant.fallen():
+            fallen = True
+            break
+        if len(rows) > n:
+            break
+        plant.advance(u)
+    return Result(rows, plant, fallen)
+
+
+def format_row(row) -> str:
+    return ",".join(str(v) if isinstance(v, int) else repr(float(v)) for v in row)
+
+
+def write_csv(path: str, rows) -> None:
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(COLUMNS) + "\n")
+        for r in rows:
+            fh.write(format_row(r) + "\n")
+
+
+def default_config() -> str | None:
+    path = os.path.join(os.getcwd(), "config", "wip.yaml")
+    return path if os.path.exists(path) else None
+
+
+def common_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--config", default=None,
+                    help="parameter file in ros__parameters form (default: ./config/wip.yaml "
+                         "if present, else the built-in defaults, which equal it)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override one parameter, e.g. --set nu=0.1 (repeatable)")
+
+
+def load_params(args) -> dict:
+    overrides = list(args.set)
+    if getattr(args, "seed", None) is not None:
+        overrides.append(f"seed={args.seed}")
+    return P.load(args.config or default_config(), overrides)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__)
+    common_args(ap)
+    ap.add_argument("--duration", type=float, default=100.0, help="dimensionless time to run")
+    ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed (parameter 'seed')")
+    ap.add_argument("--out", default="wip.csv", help="CSV file to write")
+    args = ap.parse_args(argv)
+    try:
+        p = load_params(args)
+        if not (args.duration > 0 and math.isfinite(args.duration)):
+            raise P.ParameterError("--duration", args.duration, "a finite value > 0")
+    except P.ParameterError as e:
+        print(f"wip-simulate: {e}", file=sys.stderr)
+        return 2
+    res = closed_loop(p, args.duration)
+    write_csv(args.out, res.rows)
+    pl = res.plant
+    y = pl.y
+    print(f"wip-simulate: model={p['model']} periods={pl.periods} t={pl.t:g} "
+          f"fallen={'yes' if res.fallen else 'no'} "
+          f"max|alpha|={max(abs(r[2]) for r in res.rows):.4g} rad")
+    print(f"  final: A={y[0]:.6g} alpha={y[1]:.6g} alpha'={y[2]:.6g} beta={y[3]:.6g} "
+          f"beta'={y[4]:.6g} contact={pl.mode}")
+    print(f"  events: wheel stops={pl.counts[0]} breakaways={pl.counts[1]} "
+          f"chattering-guard steps={pl.counts[2]}")
+    print(f"  wrote {args.out} ({len(res.rows)} rows)")
+    return 1 if res.fallen else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
