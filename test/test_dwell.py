@@ -1,0 +1,96 @@
+"""Dwell statistics (wip_core.dwell): recover known visit-length distributions."""
+import math
+
+import numpy as np
+import pytest
+
+from wip_core import dwell as D
+
+
+def test_visit_lengths_exact_and_censoring():
+    m = np.array([1, 1, 0, 1, 1, 1, 0, 0, 1, 0, 1, 1, 0, 1, 1], dtype=bool)
+    assert D.visit_lengths(m, drop_censored=False).tolist() == [2, 3, 1, 2, 2]
+    # The first run touches the start and the last the end: their lengths are unknown.
+    assert D.visit_lengths(m).tolist() == [3, 1, 2]
+    assert D.visit_lengths(np.zeros(5, bool)).tolist() == []
+    assert D.visit_lengths(np.ones(5, bool)).tolist() == []
+    assert D.visit_lengths(np.ones(5, bool), drop_censored=False).tolist() == [5]
+
+
+def test_in_layer_is_strict_and_rejects_bad_input():
+    assert D.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist() == [False, True, True, True, False]
+    with pytest.raises(ValueError, match="width"):
+        D.in_layer([0.0], 0.0)
+    with pytest.raises(ValueError, match="non-finite"):
+        D.in_layer([0.0, float("nan")], 0.1)
+
+
+def _series_with_geometric_visits(rng, p, n_visits, w=0.01):
+    """beta' series: gaps outside the layer, then geometric(p) runs inside it."""
+    parts = [np.full(3, 1.0)]
+    lengths = rng.geometric(p, n_visits)
+    for n in lengths:
+        parts.append(rng.uniform(-0.9 * w, 0.9 * w, n))
+        parts.append(rng.choice([-1, 1]) * rng.uniform(1.5 * w, 1.0, rng.integers(1, 6)))
+    return np.concatenate(parts), lengths
+
+
+def test_geometric_half_gives_two_dt():
+    rng = np.random.default_rng(5)
+    dt = 0.1
+    series, truth = _series_with_geometric_visits(rng, 0.5, 20000)
+    st, lengths = D.analyze_series(series, dt, 0.01)
+    assert lengths.tolist() == truth.tolist()      # every visit found, nothing extra
+    assert st.n_visits == 20000
+    assert st.ci_samples[0] <= 2.0 <= st.ci_samples[1]
+    assert abs(st.mean_samples - 2.0) < 0.05
+    assert st.agrees is True
+    assert math.isclose(st.paper_time, 0.2)
+    assert abs(st.mean_time - 0.2) < 0.005
+    n, pmf = D.length_pmf(lengths, 6)
+    np.testing.assert_allclose(pmf, D.geometric_pmf(n, 0.5), atol=0.015)
+    assert st.verdict().startswith("AGREES")
+
+
+def test_iid_bernoulli_half_samples_give_geometric_half_runs():
+    """The paper's mechanism itself: each sample in the layer with chance 1/2, independently."""
+    rng = np.random.default_rng(11)
+    beta_dot = np.where(rng.random(400000) < 0.5, 0.0, 1.0)
+    st, lengths = D.analyze_series(beta_dot, 0.05, 0.5)
+    assert abs(st.mean_samples - 2.0) < 0.03
+    assert st.agrees is True
+    n, pmf = D.length_pmf(lengths, 5)
+    np.testing.assert_allclose(pmf, [0.5, 0.25, 0.125, 0.0625, 0.03125], atol=0.01)
+
+
+def test_other_exit_chance_is_detected_as_disagreeing():
+    rng = np.random.default_rng(7)
+    series, _ = _series_with_geometric_visits(rng, 1.0 / 3.0, 20000)
+    st, _ = D.analyze_series(series, 0.1, 0.01)
+    assert abs(st.mean_samples - 3.0) < 0.08
+    assert st.agrees is False
+    assert st.verdict().startswith("DISAGREES")
+
+
+def test_cluster_ratio_estimator_and_coverage():
+    rng = np.random.default_rng(3)
+    covered = 0
+    for rep in range(200):
+        counts = rng.poisson(4, 60)
+        sums = np.array([rng.geometric(0.5, c).sum() for c in counts])
+        st = D.summarize_clusters(sums, counts, 0.1)
+        assert st.method == "cluster" and st.n_clusters == 60
+        covered += st.ci_samples[0] <= 2.0 <= st.ci_samples[1]
+    # 95 % intervals: the binomial(200, 0.95) 0.1 % quantile is about 180.
+    assert covered >= 180
+    st = D.summarize_clusters([6, 0, 4], [3, 0, 2], 0.1)
+    assert st.mean_samples == 2.0 and st.n_visits == 5
+
+
+def test_no_visits_cannot_be_tested():
+    st = D.summarize([], 0.1)
+    assert st.agrees is None and "cannot test" in st.verdict()
+    st = D.summarize_clusters([0, 0], [0, 0], 0.1)
+    assert st.agrees is None
+    with pytest.raises(ValueError, match="dt"):
+        D.summarize([1, 2], 0.0)
