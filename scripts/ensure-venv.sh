@@ -11,13 +11,21 @@ if [ -f "$stamp" ]; then
   for f in "${inputs[@]}"; do [ "$f" -nt "$stamp" ] && fresh=0; done
   [ "$fresh" = 1 ] && exit 0
 fi
-echo "ensure-venv: installing into $venv (first run takes about a minute)" >&2
+echo "ensure-venv: installing into $venv (first run takes about a minute; log: $venv/install.log)" >&2
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
-"$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v '^WARNING: Location' >&2 || true
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$root/requirements.txt" 2>&1 | grep -v '^WARNING: Location' >&2 || true
+log="$venv/install.log"
+pipi() {
+  if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check "$@" >>"$log" 2>&1; then
+    grep -v '^WARNING: Location' "$log" | tail -30 >&2
+    echo "ensure-venv: pip install $* failed (full log: $log)" >&2
+    exit 1
+  fi
+}
+: >"$log"
+pipi --upgrade pip
+pipi -r "$root/requirements.txt"
 for pkg in "$root"/src/*/; do
-  "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$pkg" 2>&1 | grep -v '^WARNING: Location' >&2 || true
+  pipi --no-deps -e "$pkg"
 done
-# Fail loudly if anything did not install (the greps above hide only pip's index warnings).
 "$venv/bin/python" -c "import numpy, scipy, sympy, matplotlib, numba, filterpy, yaml, pytest, hypothesis, rosbags, rclpy, sensor_msgs, wip_core"
 touch "$stamp"
