@@ -1,0 +1,1 @@
+"""Recording, replay, dwell analysis and Monte Carlo for the WIP suite."""
