@@ -33,3 +33,22 @@
       alpha_dot: 0.0
       beta: 0.0
       beta_dot: 0.5
+    # --- ROS node suite (docs/ros.md): read by the nodes and wip-bringup, ignored headless ---
+    ros:
+      mode: realtime          # realtime | lockstep
+      duration: 0.0           # model time to run; 0 = until stopped
+      sensor_rate_hz: 1000.0  # realtime sensor rate, rounded to whole samples per period
+      command_timeout: 1.0    # [s] lockstep wait for a period's command, then hold it
+      torque_zero_after: 0.5  # [s] plant zeroes the torque after this long without commands
+      watchdog_timeout: 0.1   # [s] PID commands zero torque when the estimate is older
+      startup_timeout: 30.0   # [s] plant waits this long for observer and PID
+      torque_scale: 1.0       # [N m] per model torque unit on the command topic
+      imu_frame: imu_link
+      wheel_joint: wheel_joint
+      pairing_tolerance: 0.0005  # [s] IMU/encoder stamps paired into one reading
+      future_tolerance: 0.5   # [s] stamps beyond now + this are rejected
+      max_rate: 34.9          # [rad/s] gyro range (2000 deg/s)
+      max_accel: 156.9        # [m/s^2] accelerometer range (16 g)
+      max_wheel_velocity: 1000.0  # [rad/s]
+      diagnostics_period: 1.0 # [s] wall time between /diagnostics messages
+      trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)

@@ -117,6 +117,41 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("seed", int, 0, "random seed of the sensor noise", 0, 2**63 - 1),
     Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0, low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
+    # --- ROS node suite (issue 4): read by the nodes and wip-bringup, ignored headless ---
+    Spec("ros.mode", str, "realtime", "'realtime' = wall-clock timers, a late command is held "
+         "and counted; 'lockstep' = simulated time on /clock, one control period per command",
+         choices=("realtime", "lockstep")),
+    Spec("ros.duration", float, 0.0, "model time to run (units of sqrt(l/g), as wip-simulate "
+         "--duration); 0 = until stopped", 0.0, 1e9),
+    Spec("ros.sensor_rate_hz", float, 1000.0, "realtime sensor rate [Hz]; rounded to a whole "
+         "number of samples per control period (lockstep: one sample per period)",
+         0.0, 100000.0, low_open=True),
+    Spec("ros.command_timeout", float, 1.0, "lockstep: wall seconds to wait for a period's "
+         "command before holding the last one (counted as a timeout)", 0.0, 3600.0, low_open=True),
+    Spec("ros.torque_zero_after", float, 0.5, "plant: seconds (plant clock) without any command "
+         "after which the held torque is set to zero", 0.0, 3600.0, low_open=True),
+    Spec("ros.watchdog_timeout", float, 0.1, "PID: seconds after the newest estimate beyond "
+         "which it commands zero torque", 0.0, 3600.0, low_open=True),
+    Spec("ros.startup_timeout", float, 30.0, "plant: wall seconds to wait for the observer and "
+         "PID to connect before starting", 0.0, 3600.0, low_open=True),
+    Spec("ros.torque_scale", float, 1.0, "command topic [N m] per model torque unit u; exact "
+         "lockstep equality with wip-simulate needs a power of two", 0.0, G, low_open=True),
+    Spec("ros.imu_frame", str, "imu_link", "frame_id the IMU messages must carry"),
+    Spec("ros.wheel_joint", str, "wheel_joint", "joint name of the wheel encoder and command"),
+    Spec("ros.pairing_tolerance", float, 0.0005, "observer: max stamp difference [s] between "
+         "an IMU and an encoder message paired into one reading", 0.0, 10.0),
+    Spec("ros.future_tolerance", float, 0.5, "observer: stamps later than now + this [s] are "
+         "rejected", 0.0, 3600.0),
+    Spec("ros.max_rate", float, 34.9, "observer: |gyro| above this [rad/s] is rejected "
+         "(2000 deg/s full scale)", 0.0, G, low_open=True),
+    Spec("ros.max_accel", float, 156.9, "observer: |specific force| component above this "
+         "[m/s^2] is rejected (16 g)", 0.0, G, low_open=True),
+    Spec("ros.max_wheel_velocity", float, 1000.0, "observer: |encoder velocity| above this "
+         "[rad/s] is rejected", 0.0, G, low_open=True),
+    Spec("ros.diagnostics_period", float, 1.0, "wall seconds between /diagnostics messages",
+         0.0, 3600.0, low_open=True),
+    Spec("ros.trace_csv", str, "", "plant: if set, write one row per control period "
+         "(wip-simulate's t..contact columns) to this file"),
 ]}
 
 
