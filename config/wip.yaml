@@ -52,3 +52,37 @@
       max_wheel_velocity: 1000.0  # [rad/s]
       diagnostics_period: 1.0 # [s] wall time between /diagnostics messages
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
+    # --- sensors and observer (docs/observer.md) ---
+    sensors:
+      model: paper_relative   # ideal | paper_relative | paper_additive | datasheet
+      accel_definition: paper # paper = (y''/l, x''/r) of the paper | body = specific force [g]
+      mount_distance: 0.5     # accelerometer distance from the axle [units of l]
+      error_bound: 0.003      # paper models: uniform errors in (-b, b)
+      gyro:                   # datasheet: MPU-6000-like
+        full_scale_dps: 500.0 # 250 | 500 | 1000 | 2000
+        noise_density: 0.005  # [deg/s/sqrt(Hz)]
+        bandwidth_hz: 42.0    # noise-equivalent bandwidth [Hz]
+        bias_dps: 0.0         # zero-rate offset after calibration [deg/s]
+        bits: 16
+      accel:                  # datasheet: MMA7361L-like, analog, read by an ADC
+        range_g: 1.5          # 1.5 | 6
+        noise_density_ug: 350.0  # [ug/sqrt(Hz)]
+        bandwidth_hz: 400.0   # noise-equivalent bandwidth [Hz]
+        offset_g: 0.0         # zero-g offset after calibration [g]
+        adc_bits: 12
+        adc_vref: 3.3         # [V], 0 g at vref/2
+      encoder:
+        cpr: 4096             # counts per wheel revolution
+        slip_ratio: 0.0       # counted rotation = (1 + slip_ratio) x true while slipping
+        slip_intervals: []    # [t0, t1, t2, t3, ...]: slipping on [t0, t1), [t2, t3), ...
+    observer:
+      method: exact           # exact | inversion | small_angle | ukf (exact keeps the noise-free loop)
+      integral: trapezoid     # trapezoid | formula
+      stick_threshold: 0.0    # |encoder rate| <= this: wheel at rest
+      ukf:
+        measure: raw          # raw | inversion
+        use_command: true     # forecast with the commanded torque when known
+        accel_noise: 0.003    # process noise: std of unmodelled alpha'', beta''
+        torque_noise: 0.05    # process noise: std of the torque change per period
+        initial_std: 0.01     # prior std of alpha, alpha', beta, beta'
+        merwe_alpha: 1.0      # sigma-point spread

@@ -13,6 +13,10 @@ import yaml
 
 MODELS = ("paper", "no_beta_dot_sq", "hard_inclined", "hard_horizontal")
 SURFACES = ("constant", "sinusoid", "piecewise")
+SENSOR_MODELS = ("ideal", "paper_relative", "paper_additive", "datasheet")
+ACCEL_DEFINITIONS = ("paper", "body")
+OBSERVER_METHODS = ("exact", "inversion", "small_angle", "ukf")
+INTEGRALS = ("trapezoid", "formula")
 
 
 class ParameterError(ValueError):
@@ -115,6 +119,77 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("initial.beta", float, 0.0, "initial wheel angle [rad]", -G, G),
     Spec("initial.beta_dot", float, 0.5, "initial beta'", -G, G),
     Spec("seed", int, 0, "random seed of the sensor noise", 0, 2**63 - 1),
+    Spec("sensors.model", str, "paper_relative",
+           "sensor noise model: 'ideal' (exact), 'paper_relative' / 'paper_additive' (uniform "
+           "errors of bound sensors.error_bound, as in the paper), 'datasheet' (MPU-6000 gyro, "
+           "MMA7361L accelerometer with ADC, incremental encoder)", choices=SENSOR_MODELS),
+    Spec("sensors.accel_definition", str, "paper",
+           "what the accelerometer reports: 'paper' = (y''/l, x''/r) of the paper's section 3, "
+           "'body' = specific force in the pendulum frame at sensors.mount_distance [g]",
+           choices=ACCEL_DEFINITIONS),
+    Spec("sensors.mount_distance", float, 0.5,
+           "accelerometer distance from the axle along the pendulum, in units of l (1 = bob)",
+           0.0, 2.0),
+    Spec("sensors.error_bound", float, 0.003,
+           "paper models: errors uniform in (-b, b), relative or additive (paper: 0.003, 0.02, 0.05)",
+           0.0, 1.0),
+    Spec("sensors.gyro.full_scale_dps", float, 500.0,
+           "datasheet gyro full-scale range [deg/s]: 250, 500, 1000 or 2000", 250.0, 2000.0),
+    Spec("sensors.gyro.noise_density", float, 0.005,
+           "datasheet gyro rate-noise density [deg/s/sqrt(Hz)] (MPU-6000: 0.005)", 0.0, 10.0),
+    Spec("sensors.gyro.bandwidth_hz", float, 42.0,
+           "datasheet gyro noise-equivalent bandwidth [Hz] (MPU-6000 DLPF_CFG=3: 42)", 0.0, 1e5,
+           low_open=True),
+    Spec("sensors.gyro.bias_dps", float, 0.0,
+           "datasheet gyro zero-rate offset left after calibration [deg/s] (uncalibrated "
+           "MPU-6000: up to +-20)", -100.0, 100.0),
+    Spec("sensors.gyro.bits", int, 16, "datasheet gyro ADC word length", 4, 32),
+    Spec("sensors.accel.range_g", float, 1.5,
+           "datasheet accelerometer range [g]: 1.5 (800 mV/g) or 6 (206 mV/g)", 1.5, 6.0),
+    Spec("sensors.accel.noise_density_ug", float, 350.0,
+           "datasheet accelerometer noise density [ug/sqrt(Hz)] (MMA7361L: 350)", 0.0, 1e5),
+    Spec("sensors.accel.bandwidth_hz", float, 400.0,
+           "datasheet accelerometer noise-equivalent bandwidth [Hz] (MMA7361L XY: 400)",
+           0.0, 1e5, low_open=True),
+    Spec("sensors.accel.offset_g", float, 0.0,
+           "datasheet accelerometer zero-g offset left after calibration [g]", -1.0, 1.0),
+    Spec("sensors.accel.adc_bits", int, 12, "ADC word length reading the analog outputs", 4, 24),
+    Spec("sensors.accel.adc_vref", float, 3.3,
+           "ADC reference = accelerometer supply [V] (0 g at vref/2)", 2.2, 3.6),
+    Spec("sensors.encoder.cpr", int, 4096,
+           "datasheet encoder counts per wheel revolution (after quadrature)", 1, 2**31 - 1),
+    Spec("sensors.encoder.slip_ratio", float, 0.0,
+           "during slip intervals the counted rotation is (1 + slip_ratio) times the true one",
+           -1.0, 100.0),
+    Spec("sensors.encoder.slip_intervals", list, [],
+           "times [t0, t1, t2, t3, ...]: the encoder slips on [t0, t1), [t2, t3), ..."),
+    Spec("observer.method", str, "exact",
+         "state estimate given to the controller: 'exact' (the true state, noise-free seam), "
+         "'inversion' (the corrected trigonometric inversion of the readings), 'small_angle' "
+         "(its corrected linearization; paper accelerometer only), 'ukf' (unscented Kalman "
+         "filter over the stick-slip model)", choices=OBSERVER_METHODS),
+    Spec("observer.integral", str, "trapezoid",
+         "the observer's A: 'trapezoid' = trapezoidal integral of the estimated alpha (the "
+         "paper's figures), 'formula' = (u - k1 alpha - k2 alpha')/k3 at the previous sample "
+         "plus one trapezoid step", choices=INTEGRALS),
+    Spec("observer.stick_threshold", float, 0.0,
+         "|encoder rate| <= this is read as a wheel at rest (the stick layer)", 0.0, G),
+    Spec("observer.ukf.measure", str, "raw",
+         "what corrects the UKF: 'raw' readings (gyro, accelerometer, encoder) or the "
+         "'inversion' output (alpha, alpha', beta, u)", choices=("raw", "inversion")),
+    Spec("observer.ukf.use_command", bool, True,
+         "the UKF forecasts with the commanded torque when the loop tells it (command()); "
+         "otherwise the torque is a random-walk state"),
+    Spec("observer.ukf.accel_noise", float, 0.003,
+         "UKF process noise: std of unmodelled alpha'' and beta'' [1/T^2]", 0.0, G, low_open=True),
+    Spec("observer.ukf.torque_noise", float, 0.05,
+         "UKF process noise: std of the torque change per control period (command unknown)",
+         0.0, G, low_open=True),
+    Spec("observer.ukf.initial_std", float, 0.01,
+         "UKF prior std of alpha, alpha', beta, beta' around the initial.* values", 0.0, G,
+         low_open=True),
+    Spec("observer.ukf.merwe_alpha", float, 1.0,
+         "spread of the Merwe scaled sigma points (beta = 2, kappa = 0)", 0.0, 1.0, low_open=True),
     Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0, low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
     # --- ROS node suite (issue 4): read by the nodes and wip-bringup, ignored headless ---
