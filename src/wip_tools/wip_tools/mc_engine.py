@@ -228,3 +228,50 @@ def simulate_batch(p: dict, n_periods: int, noise: str, level: float, seeds, wid
               int(lmax), res.sums_true, res.counts_true, res.hist_true, res.sums_obs,
               res.counts_obs, res.hist_obs, res.info, res.final)
     return res
+
+
+class PythonNoisyObserver:
+    """The engine's sensors + observer as a wip_core.simulate observer, for closed_loop.
+
+    Same equations and the same random stream (NumPy's legacy MT19937, seeded like the
+    engine, draws in the same order a1, a2, b1, b2), so closed_loop(p, T, observer=this)
+    is the single-trajectory version of one engine trajectory. Keeps the measured beta'
+    series in ``b1`` for the dwell check.
+    """
+
+    def __init__(self, p: dict, noise: str, level: float, seed: int):
+        from wip_core.model import MODEL_CODES
+        if noise not in NOISE_MODELS:
+            raise ValueError(f"noise model {noise!r}: allowed {sorted(NOISE_MODELS)}")
+        self.kind = NOISE_MODELS[noise]
+        self.level = float(level)
+        self.rng = np.random.RandomState(int(seed))
+        self.model = MODEL_CODES[p["model"]]
+        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
+        self.rejected = 0
+        self.b1: list[float] = []
+
+    def _measure(self, x: float) -> float:
+        if self.level == 0.0:
+            return x
+        if self.kind == NOISE_RELATIVE:
+            return x * (1.0 + self.level * (2.0 * self.rng.random_sample() - 1.0))
+        if self.kind == NOISE_ADDITIVE:
+            return x + self.level * (2.0 * self.rng.random_sample() - 1.0)
+        return x + self.level * self.rng.standard_normal()
+
+    def update(self, s):
+        from wip_core.simulate import Estimate
+        a1 = self._measure(s.alpha_dot)
+        a2 = self._measure(s.alpha_ddot)
+        b1 = self._measure(s.beta_dot)
+        b2 = self._measure(s.beta_ddot)
+        self.b1.append(b1)
+        p = self.gamma - (self.rho * b1 * b1 if self.model == kernel.PAPER else 0.0)
+        q = -self.rho * b2
+        amp = math.hypot(p, q)
+        rhs = a2 + 2.0 * self.rho * s.u / self.zeta
+        if not (amp > 0.0) or abs(rhs) > amp or not math.isfinite(rhs):
+            self.rejected += 1
+            return Estimate(math.nan, a1, s.u, valid=False)
+        return Estimate(math.asin(rhs / amp) - math.atan2(q, p), a1, s.u)

@@ -1,0 +1,358 @@
+"""wip-montecarlo: dwell time near the upright position over a grid of noise model x level x dt x w.
+
+For every setting (noise model, noise level, dt) it runs --trajectories independent noisy
+closed-loop trajectories (wip_tools.mc_engine, compiled, parallel over trajectories) from
+the parameter file's initial state, and for every layer width w measures the visits to
+|beta'| < w of the true beta' and of the measured one. The mean time per visit, with a
+cluster confidence interval over trajectories (wip_core.dwell.summarize_clusters), is set
+against the paper's 2 dt, and each row of the CSV says in plain words whether it agrees.
+
+Backends: 'local' (default; numba threads on this machine) or 'dask' (chunks of
+trajectories as tasks on a dask.distributed cluster, --scheduler ADDRESS, or a local
+cluster when no address is given); the results do not depend on the backend.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from wip_core import dwell as D
+from wip_core import params as P
+
+from .mc_engine import NOISE_MODELS, BatchResult, simulate_batch
+
+CSV_COLUMNS = ("noise", "level", "dt", "width", "source", "trajectories", "periods",
+               "fallen", "rejected", "visits", "mean_samples", "mean_time", "ci_low",
+               "ci_high", "paper_2dt", "ratio_to_2dt", "agrees", "verdict")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One simulated setting; the widths are evaluated on the same trajectories."""
+    index: int
+    noise: str
+    level: float
+    dt: float
+
+
+@dataclass(frozen=True)
+class Chunk:
+    cell: Cell
+    pos: int          # order of this chunk within its cell
+    params: dict
+    n_periods: int
+    seeds: tuple
+    widths: tuple
+    lmax: int
+
+
+def run_chunk(ch: Chunk) -> tuple[int, int, BatchResult]:
+    """A task: top-level and picklable, so any backend can ship it."""
+    return ch.cell.index, ch.pos, simulate_batch(ch.params, ch.n_periods, ch.cell.noise, ch.cell.level,
+                                         np.array(ch.seeds, dtype=np.int64), ch.widths, ch.lmax)
+
+
+def seeds_for(base_seed: int, cell: Cell, n: int) -> np.ndarray:
+    """Independent, reproducible seeds per cell (numba's MT19937 takes 32-bit seeds)."""
+    ss = np.random.SeedSequence(base_seed, spawn_key=(cell.index,))
+    return ss.generate_state(n, dtype=np.uint32).astype(np.int64)
+
+
+class Progress:
+    """A plain progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
+
+    def __init__(self, total: int, label: str, stream=None):
+        self.total, self.label = total, label
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self.t0 = time.perf_counter()
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._last_decile = -1
+
+    def update(self, k: int = 1, rate_unit: float = 0.0) -> None:
+        self.done += k
+        el = time.perf_counter() - self.t0
+        frac = self.done / max(self.total, 1)
+        eta = el / frac - el if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        msg = (f"{self.label} [{bar}] {self.done}/{self.total} "
+               f"{el:6.1f}s elapsed, ETA {eta:5.1f}s")
+        if self.tty:
+            self.stream.write("\r" + msg + ("\n" if self.done >= self.total else ""))
+            self.stream.flush()
+        elif int(10 * frac) != self._last_decile:
+            self._last_decile = int(10 * frac)
+            self.stream.write(msg + "\n")
+            self.stream.flush()
+
+
+def make_chunks(p: dict, cells, duration: float, n_traj: int, widths, chunk: int,
+                base_seed: int, lmax: int) -> list[Chunk]:
+    chunks = []
+    for cell in cells:
+        pc = dict(p)
+        pc["dt"] = cell.dt
+        if pc["h"] > cell.dt:
+            pc["h"] = cell.dt
+        pc = P.validate(pc)
+        n_periods = int(round(duration / cell.dt))
+        seeds = seeds_for(base_seed, cell, n_traj)
+        for k in range(0, n_traj, chunk):
+            chunks.append(Chunk(cell, k // chunk, pc, n_periods, tuple(int(s) for s in seeds[k:k + chunk]),
+                                tuple(widths), lmax))
+    return chunks
+
+
+def run_local(chunks, progress: Progress):
+    for ch in chunks:
+        yield run_chunk(ch)
+        progress.update(1)
+
+
+def run_dask(chunks, progress: Progress, scheduler: str | None):
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as e:
+        raise RuntimeError("the dask backend needs dask.distributed: "
+                           "pip install 'dask[distributed]'") from e
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False)
+        client = Client(cluster)
+    try:
+        futures = client.map(run_chunk, chunks, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+            progress.update(1)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
+             base_seed: int = 0, chunk: int = 64, lmax: int = 200, backend: str = "local",
+             scheduler: str | None = None, stream=None):
+    """Run every cell; returns (cells, {cell index: BatchResult}, seconds, periods)."""
+    for n in noises:
+        if n not in NOISE_MODELS:
+            raise P.ParameterError("--noise", n, f"one of {sorted(NOISE_MODELS)}")
+    if n_traj < 2:
+        raise P.ParameterError("--trajectories", n_traj, "an integer >= 2 (for a CI)")
+    if not (duration > 0 and math.isfinite(duration)):
+        raise P.ParameterError("--duration", duration, "a finite value > 0")
+    if chunk < 1:
+        raise P.ParameterError("--chunk", chunk, "an integer >= 1")
+    cells = [Cell(i, n, float(lv), float(dt)) for i, (n, lv, dt)
+             in enumerate(itertools.product(noises, levels, dts))]
+    chunks = make_chunks(p, cells, duration, n_traj, widths, chunk, base_seed, lmax)
+    progress = Progress(len(chunks), "wip-montecarlo", stream)
+    parts: dict[int, list] = {c.index: [] for c in cells}
+    t0 = time.perf_counter()
+    if backend == "local":
+        it = run_local(chunks, progress)
+    elif backend == "dask":
+        it = run_dask(chunks, progress, scheduler)
+    else:
+        raise P.ParameterError("--backend", backend, "'local' or 'dask'")
+    for idx, pos, res in it:
+        parts[idx].append((pos, res))
+    seconds = time.perf_counter() - t0
+    results = {}
+    for c in cells:
+        # A distributed backend finishes chunks in any order: put trajectories back in order.
+        results[c.index] = BatchResult.concat([r for _, r in sorted(parts[c.index], key=lambda x: x[0])])
+    periods = sum(int(r.info[:, 0].sum()) for r in results.values())
+    return cells, results, seconds, periods
+
+
+def table_rows(cells, results, widths, conf: float = 0.95) -> list[dict]:
+    rows = []
+    for c in cells:
+        r = results[c.index]
+        n_traj = r.info.shape[0]
+        for k, w in enumerate(widths):
+            for source, sums, cnts in (("true", r.sums_true, r.counts_true),
+                                       ("observed", r.sums_obs, r.counts_obs)):
+                st = D.summarize_clusters(sums[:, k], cnts[:, k], c.dt, conf)
+                lo, hi = st.ci_time
+                rows.append({
+                    "noise": c.noise, "level": c.level, "dt": c.dt, "width": w,
+                    "source": source, "trajectories": n_traj,
+                    "periods": int(r.info[:, 0].max()),
+                    "fallen": int(r.info[:, 1].sum()), "rejected": int(r.info[:, 2].sum()),
+                    "visits": st.n_visits, "mean_samples": st.mean_samples,
+                    "mean_time": st.mean_time, "ci_low": lo, "ci_high": hi,
+                    "paper_2dt": st.paper_time,
+                    "ratio_to_2dt": st.mean_samples / D.PAPER_MEAN_SAMPLES,
+                    "agrees": {True: "yes", False: "no", None: "untestable"}[st.agrees],
+                    "verdict": st.verdict()})
+    return rows
+
+
+def write_table(path: str, rows) -> None:
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        wr = csv.DictWriter(fh, CSV_COLUMNS, lineterminator="\n")
+        wr.writeheader()
+        for r in rows:
+            wr.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def markdown_table(rows, source: str = "true") -> str:
+    head = ("| noise | level | dt | w | visits | mean dwell | 95% CI | / 2dt | fallen | 2 dt? |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        if r["source"] != source:
+            continue
+        lines.append(
+            f"| {r['noise']} | {r['level']:g} | {r['dt']:g} | {r['width']:g} | {r['visits']} | "
+            f"{r['mean_time']:.4g} | {r['ci_low']:.4g}..{r['ci_high']:.4g} | "
+            f"{r['ratio_to_2dt']:.3g} | {r['fallen']}/{r['trajectories']} | {r['agrees']} |")
+    return "\n".join(lines)
+
+
+def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    dts = sorted({c.dt for c in cells})
+    for source in ("true", "observed"):
+        fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
+        for ax, dt in zip(axes[0], dts):
+            for key in sorted({(r["noise"], r["level"]) for r in rows}):
+                sel = [r for r in rows if r["source"] == source and r["dt"] == dt
+                       and (r["noise"], r["level"]) == key and r["visits"] > 0]
+                if not sel:
+                    continue
+                x = np.array([r["width"] for r in sel])
+                y = np.array([r["mean_time"] for r in sel]) / (2 * dt)
+                lo = np.array([r["ci_low"] for r in sel]) / (2 * dt)
+                hi = np.array([r["ci_high"] for r in sel]) / (2 * dt)
+                yerr = np.vstack([np.maximum(y - lo, 0), np.maximum(hi - y, 0)])
+                yerr = np.where(np.isfinite(yerr), yerr, 0.0)
+                ax.errorbar(x, y, yerr=yerr, marker="o", ms=3, capsize=2,
+                            label=f"{key[0]} {key[1]:g}")
+            ax.axhline(1.0, color="k", lw=0.8, ls="--", label="paper: 2 dt")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("layer width w  (|beta'| < w)")
+            ax.set_ylabel("mean dwell time / (2 dt)")
+            ax.set_title(f"{source} beta', dt = {dt:g}")
+            ax.grid(alpha=0.3, which="both")
+        axes[0][-1].legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        out = os.path.join(out_dir, f"dwell_ratio_{source}.png")
+        fig.savefig(out, dpi=110)
+        plt.close(fig)
+        written.append(out)
+
+    # Visit-length distributions at the narrowest width, against geometric(1/2).
+    k = 0
+    fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
+    for ax, dt in zip(axes[0], dts):
+        for c in cells:
+            if c.dt != dt:
+                continue
+            h = results[c.index].hist_true[:, k, 1:].sum(0).astype(float)
+            if h.sum() == 0:
+                continue
+            n = np.arange(1, lmax + 1)
+            ax.step(n, h / h.sum(), where="mid", label=f"{c.noise} {c.level:g}")
+        n = np.arange(1, 31)
+        ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2) (paper)")
+        ax.set_yscale("log")
+        ax.set_xscale("log")
+        ax.set_xlabel("samples per visit n")
+        ax.set_ylabel("P(n)")
+        ax.set_title(f"true beta', w = {widths[k]:g}, dt = {dt:g} (n >= {lmax} pooled)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    out = os.path.join(out_dir, "dwell_pmf.png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    written.append(out)
+    return written
+
+
+def _floats(text: str, name: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise P.ParameterError(name, text, "comma-separated numbers") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise P.ParameterError(name, text, "comma-separated finite numbers")
+    return vals
+
+
+def main(argv=None) -> int:
+    from wip_core.simulate import common_args, load_params
+
+    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    common_args(ap)
+    ap.add_argument("--noise", default="relative,additive",
+                    help=f"noise models, comma-separated: {', '.join(NOISE_MODELS)}")
+    ap.add_argument("--levels", default="0.003,0.02,0.05",
+                    help="noise levels e (relative/additive: U(-e,e); gaussian: sigma = e)")
+    ap.add_argument("--dt", default="0.1", help="control periods, comma-separated")
+    ap.add_argument("--widths", default="0.005,0.01,0.02,0.05,0.1",
+                    help="layer widths w for |beta'| < w, comma-separated")
+    ap.add_argument("--trajectories", type=int, default=200, help="trajectories per setting")
+    ap.add_argument("--duration", type=float, default=700.0,
+                    help="dimensionless time per trajectory (the paper's initial state "
+                         "reaches beta' = 0 near t = 520)")
+    ap.add_argument("--seed", type=int, default=0, help="base seed of all noise")
+    ap.add_argument("--chunk", type=int, default=50, help="trajectories per task")
+    ap.add_argument("--lmax", type=int, default=200, help="longest visit kept in the histogram")
+    ap.add_argument("--conf", type=float, default=0.95, help="confidence level of the CIs")
+    ap.add_argument("--backend", default="local", choices=("local", "dask"))
+    ap.add_argument("--scheduler", default=None, help="dask scheduler address (backend dask)")
+    ap.add_argument("--out-dir", default="out/montecarlo", help="folder for the CSV and PNGs")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        p = load_params(args)
+        noises = [n.strip() for n in args.noise.split(",") if n.strip()]
+        levels = _floats(args.levels, "--levels")
+        dts = _floats(args.dt, "--dt")
+        widths = _floats(args.widths, "--widths")
+        if any(w <= 0 for w in widths):
+            raise P.ParameterError("--widths", args.widths, "values > 0")
+        if not 0 < args.conf < 1:
+            raise P.ParameterError("--conf", args.conf, "a value in (0, 1)")
+        os.makedirs(args.out_dir, exist_ok=True)
+        cells, results, seconds, periods = run_grid(
+            p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
+            args.chunk, args.lmax, args.backend, args.scheduler)
+    except (P.ParameterError, ValueError, RuntimeError) as e:
+        print(f"wip-montecarlo: {e}", file=sys.stderr)
+        return 2
+    rows = table_rows(cells, results, widths, args.conf)
+    path = os.path.join(args.out_dir, "montecarlo.csv")
+    write_table(path, rows)
+    print(f"wip-montecarlo: {len(cells)} settings x {args.trajectories} trajectories, "
+          f"{periods} trajectory-periods in {seconds:.1f} s ({periods / seconds:.3g} /s)")
+    print(markdown_table(rows, "true"))
+    print(f"  wrote {path}")
+    if not args.no_plots:
+        for f in plot(cells, results, rows, widths, args.out_dir, args.lmax):
+            print(f"  wrote {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
