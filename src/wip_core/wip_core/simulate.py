@@ -10,30 +10,62 @@ from dataclasses import dataclass
 from . import params as P
 from .model import Plant, TrueSample
 from .pid import DiscretePID
+from .sensors import make_sensors
 
 COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
-           "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs")
+           "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs",
+           # added by the sensors/observer issue (docs/observer.md): the observer's own A, the
+           # wheel it reports, whether the estimate was used, its alpha std (NaN: no
+           # covariance), the torque held since the previous sample (what u_obs recovers)
+           # and the raw readings.
+           "A_est", "beta_obs", "beta_dot_obs", "obs_valid", "alpha_std", "u_held",
+           "gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity")
+COVARIANCE_ORDER = ("alpha", "alpha_dot", "u", "beta", "beta_dot")
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """What the controller is given at t_i. u is the torque the observer recovers (held one)."""
+    """What the controller is given at t_i.
+
+    u is the torque the observer recovers: the one held since t_{i-1} (the accelerometer
+    at t_i reads what that torque produced). A is the observer's integral (observer.integral).
+    covariance, when the method has one, is over COVARIANCE_ORDER = (alpha, alpha_dot, u,
+    beta, beta_dot). contact is the contact hypothesis used (-1/+1 slipping, 0 stuck or
+    frictionless). A rejected reading gives valid=False, the reason, and the last values.
+    """
     alpha: float
     alpha_dot: float
     u: float
-    A: float | None = None       # the observer's own A = (u - k1 alpha - k2 alpha')/k3, if any
+    A: float | None = None
     valid: bool = True
+    beta: float = math.nan
+    beta_dot: float = math.nan
+    reason: str = ""
+    covariance: object = None          # numpy (5, 5) over COVARIANCE_ORDER, or None
+    contact: int = 0
+    alpha_ddot: float = math.nan
+    beta_ddot: float = math.nan
 
 
 class ExactObserver:
-    """The noise-free seam: the controller sees the true state."""
+    """The noise-free seam: the controller sees the true state (needs_truth: given TrueSample)."""
+
+    needs_truth = True
 
     def update(self, s: TrueSample) -> Estimate:
-        return Estimate(s.alpha, s.alpha_dot, s.u)
+        return Estimate(s.alpha, s.alpha_dot, s.u, s.A, beta=s.beta, beta_dot=s.beta_dot,
+                        contact=s.contact, alpha_ddot=s.alpha_ddot, beta_ddot=s.beta_ddot)
+
+    def reset(self) -> None:
+        pass
 
 
 def make_observer(p: dict):
-    return ExactObserver()
+    """The estimator of observer.method: 'exact' (true state) or one of wip_core.observer's."""
+    if p["observer.method"] == "exact":
+        return ExactObserver()
+    from .observer import make_observer as make
+    return make(p)
 
 
 @dataclass
@@ -48,19 +80,30 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
     plant = Plant(p)
     pid = DiscretePID.from_params(p)
     observer = observer or make_observer(p)
+    sensors = make_sensors(p)
+    truth = getattr(observer, "needs_truth", False)
+    command = getattr(observer, "command", None)
     n = int(round(duration / p["dt"]))
     rows = []
     fallen = False
     for _ in range(n + 1):
         s = plant.sample()
-        est = observer.update(s)
+        reading = sensors.read(s)
+        est = observer.update(s if truth else reading)
         if not est.valid:
             # Hold the last command: a rejected estimate must not reach the torque.
             u = plant.u
         else:
             u = pid.update(est.alpha, est.alpha_dot)
+        if command is not None:
+            command(u)      # the torque held from now on (the UKF forecasts with it)
+        cov = est.covariance
         row = (s.t, s.A, s.alpha, s.alpha_dot, s.beta, s.beta_dot, u, s.contact,
-               est.alpha, est.alpha_dot, pid.A, est.u)
+               est.alpha, est.alpha_dot, pid.A, est.u,
+               math.nan if est.A is None else est.A, est.beta, est.beta_dot, int(est.valid),
+               math.nan if cov is None else math.sqrt(max(cov[0][0], 0.0)), s.u,
+               reading.gyro, reading.accel[0], reading.accel[1], reading.encoder_angle,
+               reading.encoder_velocity)
         rows.append(row)
         if on_row:
             on_row(row)
@@ -115,10 +158,12 @@ def main(argv=None) -> int:
         p = load_params(args)
         if not (args.duration > 0 and math.isfinite(args.duration)):
             raise P.ParameterError("--duration", args.duration, "a finite value > 0")
+        observer = make_observer(p)
+        make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
     except P.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
-    res = closed_loop(p, args.duration)
+    res = closed_loop(p, args.duration, observer=observer)
     write_csv(args.out, res.rows)
     pl = res.plant
     y = pl.y
@@ -129,6 +174,12 @@ def main(argv=None) -> int:
           f"beta'={y[4]:.6g} contact={pl.mode}")
     print(f"  events: wheel stops={pl.counts[0]} breakaways={pl.counts[1]} "
           f"chattering-guard steps={pl.counts[2]}")
+    if p["observer.method"] != "exact":
+        err = [r[8] - r[2] for r in res.rows if r[15]]
+        rms = math.sqrt(sum(e * e for e in err) / len(err)) if err else math.nan
+        print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
+              f"{p['sensors.accel_definition']} rejected={len(res.rows) - len(err)} "
+              f"rms(alpha_obs - alpha)={rms:.3g} rad")
     print(f"  wrote {args.out} ({len(res.rows)} rows)")
     return 1 if res.fallen else 0
 

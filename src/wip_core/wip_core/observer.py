@@ -1,0 +1,474 @@
+"""Observers that invert one sample of readings into (alpha, alpha', u, A, beta, beta').
+
+The paper's section 3 (corrected, docs/model-notes.md section 3; docs/observer.md):
+at a sample the gyro gives alpha', the encoder beta and beta', and the accelerometer two
+components that are affine in (alpha'', beta'') for fixed alpha:
+
+    acc = K(alpha) + M(alpha) (alpha'', beta'')                    (sensors.accel_affine)
+
+The equations of motion make (alpha'', beta'') affine in the held torque u for fixed alpha
+and a contact hypothesis (slip with friction sign sigma, or stuck with beta'' = 0):
+
+    (alpha'', beta'') = D(alpha) + E(alpha) u                      (kernel.slip_accel / stick)
+
+so the reading must satisfy p(alpha) + q(alpha) u = 0 with p = K + M D - acc, q = M E.
+Eliminating u gives one trigonometric equation, the cross product
+
+    g(alpha) = p0 q1 - p1 q0 = 0,        u = -(p . q) / (q . q),
+
+solved with a bracketed root finder seeded by the previous estimate advanced by the gyro.
+For the paper's accelerometer on hard horizontal ground g is (up to a factor) the
+corrected corollary equation of the notes; test_observer.py derives both with sympy.
+
+Because the accelerometer at t_i reads the accelerations produced by the torque held since
+t_{i-1}, the u recovered at t_i is that held torque (TrueSample.u), not the one about to be
+commanded.
+
+On soft ground with the wheel at rest (|beta'| <= observer.stick_threshold) the inclusion
+becomes beta'' = 0 plus the inequality |f| <= nu. beta'' = 0 and the accelerometer pin alpha;
+a solution violating |f| <= nu (noise) is moved to the nearest alpha with |f| = nu, i.e. the
+inequality bounds the estimate.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernel
+from . import params as P
+from .model import MODEL_CODES, surface_arrays
+from .sensors import Reading, accel_affine, accel_code, surface_dz
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = kernel.njit
+
+# Layout of the float parameter vector handed to the compiled functions.
+DEFN, MODEL, ZETA, RHO, NU, GAMMA, DMOUNT, A1, ACC0, ACC1, B1, Z, ZB, TARGET = range(14)
+NPAR = 14
+
+OK, NO_ROOT = 0, 1
+H0 = 1e-7          # first bracket half-width [rad]; the bracket doubles from there
+ALPHA_LIMIT = 1.5  # roots are sought in (-1.5, 1.5) rad: the pendulum above the axle
+DSLOPE = 1e-5      # central-difference step for a tangent root
+TANGENT_SPAN = 0.05
+TANGENT_TOL = 1e-13  # |g| at a tangent root, relative to residual_scale: zero to rounding
+
+
+@njit(cache=True)
+def dyn_affine(hyp, alpha, par):
+    """(alpha'', beta'') = (d0 + e0 u, d1 + e1 u) under hypothesis hyp (-1/+1 slip, 0 stuck)."""
+    model = int(par[MODEL])
+    zeta, rho, nu, gamma = par[ZETA], par[RHO], par[NU], par[GAMMA]
+    a, b, z = par[A1], par[B1], par[Z]
+    if hyp == 0 and nu > 0.0:
+        d0, _f = kernel.stick_accel_and_force(alpha, a, 0.0, zeta, rho, gamma, z)
+        d1, _f = kernel.stick_accel_and_force(alpha, a, 1.0, zeta, rho, gamma, z)
+        return d0, 0.0, d1 - d0, 0.0
+    s = float(hyp)
+    a0, b0 = kernel.slip_accel(model, alpha, a, b, 0.0, s, zeta, rho, nu, gamma, z)
+    a1, b1 = kernel.slip_accel(model, alpha, a, b, 1.0, s, zeta, rho, nu, gamma, z)
+    return a0, b0, a1 - a0, b1 - b0
+
+
+@njit(cache=True)
+def pq(hyp, alpha, par):
+    d0, d1, e0, e1 = dyn_affine(hyp, alpha, par)
+    k0, k1, m00, m01, m10, m11 = accel_affine(int(par[DEFN]), alpha, par[A1], par[B1], par[Z],
+                                              par[ZB], par[RHO], par[GAMMA], par[DMOUNT])
+    p0 = k0 + m00 * d0 + m01 * d1 - par[ACC0]
+    p1 = k1 + m10 * d0 + m11 * d1 - par[ACC1]
+    q0 = m00 * e0 + m01 * e1
+    q1 = m10 * e0 + m11 * e1
+    return p0, p1, q0, q1
+
+
+@njit(cache=True)
+def torque_of(hyp, alpha, par):
+    p0, p1, q0, q1 = pq(hyp, alpha, par)
+    qq = q0 * q0 + q1 * q1
+    if qq == 0.0:
+        return math.nan
+    return -(p0 * q0 + p1 * q1) / qq
+
+
+@njit(cache=True)
+def stick_force(alpha, par):
+    """f of the stuck wheel at alpha with the torque that best explains the reading."""
+    u = torque_of(0, alpha, par)
+    add, f = kernel.stick_accel_and_force(alpha, par[A1], u, par[ZETA], par[RHO], par[GAMMA], par[Z])
+    return f
+
+
+@njit(cache=True)
+def residual(kind, hyp, alpha, par):
+    """kind 0: the trigonometric equation g(alpha); kind 1: stick force f(alpha) - target."""
+    if kind == 0:
+        p0, p1, q0, q1 = pq(hyp, alpha, par)
+        return p0 * q1 - p1 * q0
+    return stick_force(alpha, par) - par[TARGET]
+
+
+@njit(cache=True)
+def slope(kind, hyp, alpha, par):
+    """Central difference of residual: locates a tangent (double) root as its minimum."""
+    return (residual(kind, hyp, alpha + DSLOPE, par) - residual(kind, hyp, alpha - DSLOPE, par)) / (
+        2.0 * DSLOPE)
+
+
+@njit(cache=True)
+def _f(deriv, kind, hyp, x, par):
+    return slope(kind, hyp, x, par) if deriv else residual(kind, hyp, x, par)
+
+
+@njit(cache=True)
+def _refine(kind, hyp, lo, glo, hi, ghi, par, deriv=False):
+    """Illinois regula falsi on a sign-changing bracket (of the residual or of its slope)."""
+    side = 0
+    x = lo
+    for _ in range(200):
+        x = (lo * ghi - hi * glo) / (ghi - glo)
+        if not (min(lo, hi) < x < max(lo, hi)):
+            x = 0.5 * (lo + hi)
+        g = _f(deriv, kind, hyp, x, par)
+        if g == 0.0 or abs(hi - lo) < 4e-16 * (1.0 + abs(x)):
+            return x
+        if (g > 0.0) == (glo > 0.0):
+            lo, glo = x, g
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+        else:
+            hi, ghi = x, g
+            if side == 1:
+                glo *= 0.5
+            side = 1
+    return x
+
+
+@njit(cache=True)
+def nearest_root(kind, hyp, seed, par):
+    """(status, root): the root of residual nearest to seed, searched in (-ALPHA_LIMIT, ALPHA_LIMIT).
+
+    The bracket grows geometrically from H0 on both sides; the first side(s) where the sign
+    changes are refined and the nearer root is returned.
+    """
+    g0 = residual(kind, hyp, seed, par)
+    if g0 == 0.0:
+        return OK, seed
+    if not math.isfinite(g0):
+        return NO_ROOT, math.nan
+    xl, gl, xr, gr = seed, g0, seed, g0
+    h = H0
+    for _ in range(80):
+        nl = max(seed - h, -ALPHA_LIMIT)
+        nr = min(seed + h, ALPHA_LIMIT)
+        gnl = residual(kind, hyp, nl, par)
+        gnr = residual(kind, hyp, nr, par)
+        left = math.isfinite(gnl) and (gnl == 0.0 or (gnl > 0.0) != (gl > 0.0))
+        right = math.isfinite(gnr) and (gnr == 0.0 or (gnr > 0.0) != (gr > 0.0))
+        if left or right:
+            best = math.nan
+            if right:
+                best = nr if gnr == 0.0 else _refine(kind, hyp, xr, gr, nr, gnr, par)
+            if left:
+                rl = nl if gnl == 0.0 else _refine(kind, hyp, xl, gl, nl, gnl, par)
+                if not (abs(best - seed) <= abs(rl - seed)):
+                    best = rl
+            return OK, best
+        if nl <= -ALPHA_LIMIT and nr >= ALPHA_LIMIT:
+            break
+        xl, gl, xr, gr = nl, gnl, nr, gnr
+        h *= 2.0
+    return tangent_root(kind, hyp, seed, g0, par)
+
+
+@njit(cache=True)
+def tangent_root(kind, hyp, seed, g0, par):
+    """No sign change: accept the nearest minimum of |residual| if it is zero to rounding.
+
+    Where the readings' Jacobian in (alpha, u) is singular (the body-frame accelerometer
+    crosses such states) the true root is a double root that does not change sign.
+    """
+    sg = 1.0 if g0 > 0.0 else -1.0
+    d0 = sg * slope(kind, hyp, seed, par)
+    direction = 1.0 if d0 < 0.0 else -1.0
+    xp, dp = seed, d0
+    h = H0
+    while h < TANGENT_SPAN:
+        x = seed + direction * h
+        d = sg * slope(kind, hyp, x, par)
+        if (d > 0.0) != (dp > 0.0) or d == 0.0:
+            xm = x if d == 0.0 else _refine(kind, hyp, xp, dp * sg, x, d * sg, par, True)
+            gm = residual(kind, hyp, xm, par)
+            if abs(gm) <= TANGENT_TOL * residual_scale(hyp, xm, par):
+                return OK, xm
+            return NO_ROOT, xm
+        xp, dp = x, d
+        h *= 2.0
+    return NO_ROOT, math.nan
+
+
+@njit(cache=True)
+def residual_scale(hyp, alpha, par):
+    _p0, _p1, q0, q1 = pq(hyp, alpha, par)
+    return math.sqrt(q0 * q0 + q1 * q1) * (abs(par[ACC0]) + abs(par[ACC1]) + par[GAMMA])
+
+
+@njit(cache=True)
+def accelerations(hyp, alpha, u, par):
+    d0, d1, e0, e1 = dyn_affine(hyp, alpha, par)
+    return d0 + e0 * u, d1 + e1 * u
+
+
+# -- what the paper printed (kept to pin its typos in the tests) --------------------------------
+
+def printed_corollary_residual(alpha, a1, a2, b1, b2, zeta, rho, gamma):
+    """The corollary's trigonometric equation for hard horizontal ground, LHS - RHS, as printed.
+
+    It rests on the inverted-kinematics typo (-g sin z for -g cos z) and does not recover
+    alpha (test_observer.py shows it); the corrected form is g(alpha) above.
+    """
+    s, c = math.sin(alpha), math.cos(alpha)
+    lhs = (rho ** 2 * s * (2 * gamma * zeta - 2 * a2 * zeta + 4 * gamma - 4 * a2)
+           + zeta * math.sin(2 * alpha) * (-a1 ** 2 * rho ** 2 + b1 ** 2 * rho + gamma - a2 - 1))
+    rhs = (rho ** 2 * c * (-2 * b2 * zeta * rho - 4 * b2 * rho - 2 * a2 * zeta)
+           - b2 * math.cos(2 * alpha) * zeta * rho - b2 * zeta * rho - 2 * a2 * zeta)
+    return lhs - rhs
+
+
+def printed_small_angle(a2, b2, zeta, rho, gamma):
+    """The paper's printed small-angle (alpha, u) for hard horizontal ground (wrong; see notes)."""
+    den = ((rho ** 2 + 1) * gamma - 1) * zeta + 2 * rho ** 2 * gamma
+    alpha = -((rho ** 2 + 1) * zeta * a2 + ((rho ** 3 + rho) * zeta + 2 * rho ** 3) * b2) / den
+    u = -((rho * zeta ** 2 + 2 * rho * gamma * zeta) * a2
+          + (rho ** 2 * zeta ** 2 + 2 * rho ** 2 * zeta) * b2) / (2 * den)
+    return alpha, u
+
+
+def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
+    """Corrected small-angle (alpha, u) with the wheel moving (sigma = sgn beta', 0 on hard ground).
+
+    alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
+    u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
+    """
+    d = a2 - gamma
+    alpha = ((1 + rho ** 2) * d + rho * (1 + (zeta + 2) * rho ** 2 / zeta) * b2
+             + nu * rho ** 2 * sigma / zeta) / gamma
+    u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
+    return alpha, u
+
+
+def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
+    """The stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
+    d = a2 - gamma
+    mid = (1 + rho ** 2) * d / gamma
+    half = nu * rho ** 2 / (zeta * gamma)
+    return mid - half, mid + half
+
+
+# -- the observers -------------------------------------------------------------------------------
+
+def _estimate_cls():
+    from .simulate import Estimate  # simulate imports this module
+    return Estimate
+
+
+class _Base:
+    """Reading checks, the seed for the next root search and the observer's integral A."""
+
+    def __init__(self, p: dict):
+        self.p = p
+        self.hard = p["model"] in ("hard_inclined", "hard_horizontal")
+        self.nu = 0.0 if self.hard else p["nu"]
+        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
+        self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]
+        self.integral = p["observer.integral"]
+        if self.integral == "formula" and self.k3 == 0.0:
+            raise P.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
+        self.stick_threshold = p["observer.stick_threshold"]
+        self.zkind, self.zpar = surface_arrays(p)
+        self.Estimate = _estimate_cls()
+        self.rejected = 0
+        self.reasons: dict[str, int] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.p
+        self.t = None                          # time of the last accepted reading
+        self.alpha = p["initial.alpha"]        # prior until the first accepted reading
+        self.alpha_dot = p["initial.alpha_dot"]
+        self.A = p["initial.A"]
+        self.u = 0.0
+        self.beta = p["initial.beta"]
+        self.beta_dot = p["initial.beta_dot"]
+
+    def check(self, r: Reading) -> str:
+        vals = (r.t, r.gyro, r.accel[0], r.accel[1], r.encoder_angle)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            return "non-finite reading"
+        if not (isinstance(r.encoder_velocity, (int, float)) and math.isfinite(r.encoder_velocity)):
+            return "no encoder rate"
+        if r.saturated:
+            return "saturated: " + ",".join(r.saturated)
+        if self.t is not None and not r.t > self.t:
+            return "out of order"
+        return ""
+
+    def seed(self, r: Reading) -> float:
+        if self.t is None:
+            return self.alpha
+        return self.alpha + 0.5 * (r.t - self.t) * (self.alpha_dot + r.gyro)
+
+    def reject(self, r: Reading, reason: str):
+        self.rejected += 1
+        key = reason.split(":")[0]
+        self.reasons[key] = self.reasons.get(key, 0) + 1
+        return self.Estimate(self.alpha, self.alpha_dot, self.u, self.A, False, beta=self.beta,
+                             beta_dot=self.beta_dot, reason=reason)
+
+    def accept(self, r: Reading, alpha: float, u: float, contact: int, reason: str = "",
+               alpha_ddot: float = math.nan, beta_ddot: float = math.nan, covariance=None):
+        if self.t is None:
+            A = self.A
+        else:
+            step = 0.5 * (r.t - self.t) * (self.alpha + alpha)
+            if self.integral == "formula":
+                # u was commanded at the previous sample from the previous estimate.
+                A = (u - self.k1 * self.alpha - self.k2 * self.alpha_dot) / self.k3 + step
+            else:
+                A = self.A + step
+        self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, r.gyro, A, u
+        self.beta, self.beta_dot = r.encoder_angle, r.encoder_velocity
+        return self.Estimate(alpha, r.gyro, u, A, True, beta=r.encoder_angle,
+                             beta_dot=r.encoder_velocity, reason=reason, covariance=covariance,
+                             contact=contact, alpha_ddot=alpha_ddot, beta_ddot=beta_ddot)
+
+    def hypothesis(self, r: Reading) -> int:
+        if self.nu <= 0.0:
+            return 1          # frictionless: the friction sign does not enter
+        b1 = r.encoder_velocity
+        if abs(b1) <= self.stick_threshold:
+            return 0
+        return 1 if b1 > 0.0 else -1
+
+
+class InversionObserver(_Base):
+    """The corrected trigonometric inversion, for either accelerometer definition."""
+
+    def __init__(self, p: dict):
+        super().__init__(p)
+        self.par = np.zeros(NPAR)
+        self.par[DEFN] = accel_code(p)
+        self.par[MODEL] = MODEL_CODES[p["model"]]
+        self.par[ZETA], self.par[RHO], self.par[NU], self.par[GAMMA] = (self.zeta, self.rho,
+                                                                        self.nu, self.gamma)
+        self.par[DMOUNT] = p["sensors.mount_distance"]
+
+    def load(self, r: Reading) -> None:
+        par = self.par
+        par[A1], par[ACC0], par[ACC1], par[B1] = r.gyro, r.accel[0], r.accel[1], r.encoder_velocity
+        par[Z] = kernel.surface_z(r.encoder_angle, self.zkind, self.zpar)
+        par[ZB] = surface_dz(r.encoder_angle, self.zkind, self.zpar)
+
+    def solve(self, r: Reading):
+        """(alpha, u, contact hypothesis, note) or a rejection reason string."""
+        self.load(r)
+        par = self.par
+        hyp = self.hypothesis(r)
+        seed = self.seed(r)
+        if hyp != 0:
+            st, alpha = nearest_root(0, hyp, seed, par)
+            if st != OK:
+                return "no root"
+            return alpha, float(torque_of(hyp, alpha, par)), (hyp if self.nu > 0 else 0), ""
+        st, alpha = nearest_root(0, 0, seed, par)
+        if st != OK:
+            return "no root (stuck)"
+        f = stick_force(alpha, par)
+        if abs(f) <= self.nu * (1.0 + 1e-9) + 1e-12:
+            return alpha, float(torque_of(0, alpha, par)), 0, ""
+        # At rest but |f| > nu: the wheel may be breaking away at this instant. A slip
+        # solution is consistent when its own stuck force exceeds nu with the same sign.
+        for sigma in (1, -1):
+            st, a_s = nearest_root(0, sigma, seed, par)
+            if st == OK:
+                u_s = torque_of(sigma, a_s, par)
+                _add, f_s = kernel.stick_accel_and_force(a_s, par[A1], u_s, par[ZETA], par[RHO],
+                                                        par[GAMMA], par[Z])
+                if sigma * f_s > self.nu:
+                    return a_s, float(u_s), sigma, "breakaway"
+        # The reading violates |f| <= nu: the inclusion only bounds alpha; take the bound.
+        par[TARGET] = math.copysign(self.nu, f)
+        st, ab = nearest_root(1, 0, alpha, par)
+        if st != OK:
+            return "stuck: |f| > nu and no bound"
+        return ab, float(torque_of(0, ab, par)), 0, "stuck: clipped to |f| = nu"
+
+    def update(self, r: Reading):
+        why = self.check(r)
+        if why:
+            return self.reject(r, why)
+        out = self.solve(r)
+        if isinstance(out, str):
+            return self.reject(r, out)
+        alpha, u, hyp, note = out
+        if not math.isfinite(u):
+            return self.reject(r, "torque not observable")
+        add, bdd = accelerations(hyp, alpha, u, self.par)
+        return self.accept(r, alpha, u, hyp, note, float(add), float(bdd))
+
+
+class SmallAngleObserver(_Base):
+    """The corrected small-angle formulas (paper accelerometer, horizontal ground)."""
+
+    def __init__(self, p: dict):
+        if p["sensors.accel_definition"] != "paper":
+            raise P.ParameterError("observer.method", "small_angle",
+                                   "'inversion' or 'ukf' with sensors.accel_definition = "
+                                   f"'{p['sensors.accel_definition']}' (the small-angle formulas "
+                                   "are for the paper's accelerometer)")
+        if p["model"] == "hard_inclined" or p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
+            raise P.ParameterError("observer.method", "small_angle",
+                                   "'inversion' or 'ukf' on inclined ground (the small-angle "
+                                   "formulas are for z = 0)")
+        super().__init__(p)
+
+    def update(self, r: Reading):
+        why = self.check(r)
+        if why:
+            return self.reject(r, why)
+        a2, b2 = r.accel
+        hyp = self.hypothesis(r)
+        z, rho, nu, g = self.zeta, self.rho, self.nu, self.gamma
+        if hyp != 0:
+            sigma = hyp if nu > 0 else 0
+            alpha, u = small_angle(a2, b2, sigma, z, rho, nu, g)
+            return self.accept(r, alpha, u, sigma)
+        lo, hi = small_angle_stick_bounds(a2, z, rho, nu, g)
+        d = a2 - g
+        # beta'' = 0 makes b2 = alpha'' sin(alpha)/rho: tan alpha = rho b2 / d, to second
+        # order; the stick inequality bounds it to [lo, hi].
+        alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
+        note = ""
+        if not lo <= alpha <= hi:
+            alpha = min(max(alpha, lo), hi)
+            note = "stuck: clipped to |f| = nu"
+        u = z * (g * alpha - d) / (2 * rho)
+        return self.accept(r, alpha, u, 0, note)
+
+
+def make_observer(p: dict):
+    """The observer named by observer.method (not 'exact': that one is simulate's seam)."""
+    m = p["observer.method"]
+    if m == "inversion":
+        return InversionObserver(p)
+    if m == "small_angle":
+        return SmallAngleObserver(p)
+    if m == "ukf":
+        from .ukf import UKFObserver
+        return UKFObserver(p)
+    raise P.ParameterError("observer.method", m, "'inversion', 'small_angle' or 'ukf' here "
+                           "('exact' reads the true state: wip_core.simulate.make_observer)")

@@ -1,0 +1,292 @@
+"""Sensor models: what the gyro, the accelerometer and the wheel encoder report at a sample.
+
+Units (all dimensionless, like the kernel; see docs/observer.md):
+
+* time t in the model's unit T (T = sqrt(l/g) when gamma = 1);
+* gyro: the pendulum rate alpha' in rad/T (positive about +y, REP 103);
+* accelerometer, two definitions (parameter ``sensors.accel_definition``):
+
+  - ``paper``: (a2, b2) = (y''/l, x''/r) with the paper's (section 3) kinematics
+    x'' = r beta'' cos z + l alpha'' sin alpha,  y'' = r beta'' sin z + l alpha'' cos alpha + g,
+    so a2 = rho beta'' sin z + alpha'' cos alpha + gamma,  b2 = beta'' cos z + alpha'' sin alpha / rho
+    (in units of 1/T^2). This is the paper's definition, kept to reproduce the paper; it is
+    not what a real accelerometer measures.
+  - ``body``: the specific force (acceleration of the mount point minus gravity) in the
+    pendulum's body frame, in units of g: component 0 along the pendulum axis (towards the
+    bob; +1 when upright at rest), component 1 normal to it, towards +x when upright
+    (-sin alpha at rest). The mount point is at distance d = ``sensors.mount_distance`` * l
+    from the axle on the pendulum axis. The wheel centre moves along the surface,
+    dC/dbeta = r (cos z, sin z) (x forward, vertical up), so
+    C'' = r beta'' (cos z, sin z) + r beta'^2 z_beta (-sin z, cos z) and the mount point
+    P = C + d (sin alpha, cos alpha).
+
+* encoder: the counted wheel angle beta in rad (quantized for the datasheet model) and a
+  wheel rate in rad/T: measured directly by the paper's models, differenced from the
+  counted angle by the datasheet model (the first reading then has no rate: NaN).
+
+Sensor models (parameter ``sensors.model``): ``ideal`` (exact values), ``paper_relative``
+(uniform relative errors in (-b, b), b = ``sensors.error_bound``, as in the paper's
+figures), ``paper_additive`` (uniform additive errors in (-b, b)), ``datasheet`` (an
+MPU-6000-like rate gyro, an MMA7361L-like analog accelerometer behind an ADC, and an
+incremental encoder). Every model draws from numpy's PCG64 seeded with ``seed``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel
+from . import params as P
+from .model import TrueSample, surface_arrays
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = kernel.njit
+
+SENSOR_MODELS = P.SENSOR_MODELS
+ACCEL_DEFINITIONS = P.ACCEL_DEFINITIONS
+GYRO_FULL_SCALES_DPS = (250.0, 500.0, 1000.0, 2000.0)   # MPU-6000 FS_SEL 0..3
+ACCEL_RANGES_G = {1.5: 0.800, 6.0: 0.206}               # MMA7361L range -> sensitivity [V/g]
+CHANNELS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity")
+# The sensors.* parameters are declared in params.py (a parameter file must validate
+# without importing this module).
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One sample of all sensors (units in the module docstring)."""
+    t: float
+    gyro: float
+    accel: tuple
+    encoder_angle: float
+    encoder_velocity: float          # NaN when not available (first differenced sample)
+    saturated: tuple = ()            # names of channels that hit their range this sample
+
+
+@njit(cache=True)
+def surface_dz(beta, zkind, zpar):
+    """dz/dbeta of the surface profile (0 on a constant or piecewise-constant surface)."""
+    if zkind == kernel.Z_SINUSOID:
+        return zpar[1] * zpar[2] * math.cos(zpar[2] * beta + zpar[3])
+    return 0.0
+
+
+@njit(cache=True)
+def accel_affine(defn, alpha, a, b, z, zb, rho, gamma, d):
+    """The accelerometer reading is K + M (alpha'', beta''); returns K0, K1, M00, M01, M10, M11.
+
+    defn 0 = 'paper', 1 = 'body' (see the module docstring).
+    """
+    if defn == 0:
+        return (gamma, 0.0, math.cos(alpha), rho * math.sin(z), math.sin(alpha) / rho, math.cos(z))
+    sp = math.sin(alpha + z)
+    cp = math.cos(alpha + z)
+    k0 = (rho * b * b * zb * cp - d * a * a + gamma * math.cos(alpha)) / gamma
+    k1 = (-rho * b * b * zb * sp - gamma * math.sin(alpha)) / gamma
+    return (k0, k1, 0.0, rho * sp / gamma, d / gamma, rho * cp / gamma)
+
+
+@njit(cache=True)
+def accel_reading(defn, alpha, a, b, add, bdd, z, zb, rho, gamma, d):
+    k0, k1, m00, m01, m10, m11 = accel_affine(defn, alpha, a, b, z, zb, rho, gamma, d)
+    return k0 + m00 * add + m01 * bdd, k1 + m10 * add + m11 * bdd
+
+
+def accel_code(p: dict) -> int:
+    return ACCEL_DEFINITIONS.index(p["sensors.accel_definition"])
+
+
+def time_unit_s(p: dict) -> float:
+    """T in seconds: sqrt(l / (gamma g)) with l = wheel_radius / rho (sqrt(l/g) for gamma = 1)."""
+    l = p["wheel_radius"] / p["rho"]
+    return math.sqrt(l / (p["gamma"] * p["g"]))
+
+
+def _slip_intervals(p: dict) -> list[tuple[float, float]]:
+    v = p["sensors.encoder.slip_intervals"]
+    if len(v) % 2 or any(b <= a for a, b in zip(v[::2], v[1::2])):
+        raise P.ParameterError("sensors.encoder.slip_intervals", v,
+                               "an even-length list [t0, t1, ...] with t0 < t1, t2 < t3, ...")
+    return list(zip(v[::2], v[1::2]))
+
+
+def quantize(value: float, lsb: float, lo_code: int, hi_code: int) -> tuple[float, bool]:
+    """Round to the nearest code in [lo_code, hi_code]; the flag says it was clamped."""
+    code = round(value / lsb)
+    if code < lo_code:
+        return lo_code * lsb, True
+    if code > hi_code:
+        return hi_code * lsb, True
+    return code * lsb, False
+
+
+class SensorSuite:
+    """The three sensors of ``p``; ``read`` is called once per sample, in time order."""
+
+    def __init__(self, p: dict):
+        self.p = p
+        self.model = p["sensors.model"]
+        self.defn = accel_code(p)
+        self.rho, self.gamma = p["rho"], p["gamma"]
+        self.d = p["sensors.mount_distance"]
+        self.zkind, self.zpar = surface_arrays(p)
+        self.bound = p["sensors.error_bound"]
+        self.T = time_unit_s(p)
+        self.slips = _slip_intervals(p)
+        self.slip_ratio = p["sensors.encoder.slip_ratio"]
+        if self.model == "datasheet":
+            fs = p["sensors.gyro.full_scale_dps"]
+            if fs not in GYRO_FULL_SCALES_DPS:
+                raise P.ParameterError("sensors.gyro.full_scale_dps", fs,
+                                       "one of " + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
+            rg = p["sensors.accel.range_g"]
+            if rg not in ACCEL_RANGES_G:
+                raise P.ParameterError("sensors.accel.range_g", rg, "1.5 or 6")
+            bits = p["sensors.gyro.bits"]
+            self.g_lsb = 2.0 * fs / 2 ** bits                       # deg/s per code
+            self.g_codes = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
+            self.g_sigma = p["sensors.gyro.noise_density"] * math.sqrt(p["sensors.gyro.bandwidth_hz"])
+            self.g_bias = p["sensors.gyro.bias_dps"]
+            self.a_range = rg
+            self.a_sens = ACCEL_RANGES_G[rg]                         # V/g
+            self.a_sigma = p["sensors.accel.noise_density_ug"] * 1e-6 * math.sqrt(
+                p["sensors.accel.bandwidth_hz"])                     # g
+            self.a_offset = p["sensors.accel.offset_g"]
+            vref = p["sensors.accel.adc_vref"]
+            self.v0 = 0.5 * vref
+            self.v_lsb = vref / 2 ** p["sensors.accel.adc_bits"]
+            self.v_codes = (0, 2 ** p["sensors.accel.adc_bits"] - 1)
+            self.enc_lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
+        self.reset()
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(self.p["seed"])
+        self._counted = None      # counted wheel angle (true rotation with slip added)
+        self._beta_prev = None
+        self._q_prev = None       # previous quantized angle and its time (differencing)
+        self._t_prev = None
+        self._last = None
+
+    # -- the noise-free channel values ------------------------------------------------------
+    def true_accel(self, s: TrueSample) -> tuple[float, float]:
+        zb = surface_dz(s.beta, self.zkind, self.zpar)
+        return accel_reading(self.defn, s.alpha, s.alpha_dot, s.beta_dot, s.alpha_ddot,
+                             s.beta_ddot, s.z, zb, self.rho, self.gamma, self.d)
+
+    def slipping(self, t: float) -> bool:
+        return any(a <= t < b for a, b in self.slips)
+
+    def _count(self, s: TrueSample) -> tuple[float, float]:
+        """(counted angle, counted rate): the encoder follows the wheel, except while slipping."""
+        k = 1.0 + self.slip_ratio if self.slip_ratio and self.slipping(s.t) else 1.0
+        if self._counted is None:
+            self._counted = s.beta
+        else:
+            self._counted += k * (s.beta - self._beta_prev)
+        self._beta_prev = s.beta
+        return self._counted, k * s.beta_dot
+
+    # -- one sample ---------------------------------------------------------------------------
+    def read(self, s: TrueSample) -> Reading:
+        acc = self.true_accel(s)
+        angle, rate = self._count(s)
+        sat: list[str] = []
+        m = self.model
+        if m == "ideal":
+            r = Reading(s.t, s.alpha_dot, (acc[0], acc[1]), angle, rate)
+        elif m in ("paper_relative", "paper_additive"):
+            e = self.rng.uniform(-self.bound, self.bound, size=5)
+            if m == "paper_relative":
+                # The figures perturb alpha'' and alpha': the motion part of a2 is scaled,
+                # gravity (a known constant) is not. The body-frame force is scaled whole
+                # (a scale-factor error).
+                if self.defn == 0:
+                    a0 = self.gamma + (acc[0] - self.gamma) * (1.0 + e[1])
+                else:
+                    a0 = acc[0] * (1.0 + e[1])
+                r = Reading(s.t, s.alpha_dot * (1.0 + e[0]), (a0, acc[1] * (1.0 + e[2])),
+                            angle * (1.0 + e[3]), rate * (1.0 + e[4]))
+            else:
+                r = Reading(s.t, s.alpha_dot + e[0], (acc[0] + e[1], acc[1] + e[2]),
+                            angle + e[3], rate + e[4])
+        else:
+            r = self._datasheet(s, acc, angle, sat)
+        self._last = r
+        return r
+
+    def _axes_g(self, acc) -> tuple[float, float]:
+        """The two sensitive axes in g: paper (y'', x''), body (along, normal)."""
+        if self.defn == 0:
+            return acc[0] / self.gamma, self.rho * acc[1] / self.gamma
+        return acc[0], acc[1]
+
+    def _from_axes_g(self, ax) -> tuple[float, float]:
+        if self.defn == 0:
+            return ax[0] * self.gamma, ax[1] * self.gamma / self.rho
+        return ax[0], ax[1]
+
+    def _datasheet(self, s: TrueSample, acc, angle: float, sat: list) -> Reading:
+        n = self.rng.standard_normal(3)
+        T = self.T
+        # Gyro: rate in deg/s, offset and white noise, then the 16-bit converter clamps.
+        w = math.degrees(s.alpha_dot / T) + self.g_bias + self.g_sigma * n[0]
+        wq, clamped = quantize(w, self.g_lsb, *self.g_codes)
+        if clamped:
+            sat.append("gyro")
+        gyro = math.radians(wq) * T
+        # Accelerometer: analog output v0 + S a (clipped at the range), sampled by the ADC.
+        axes = []
+        for k, a_g in enumerate(self._axes_g(acc)):
+            a = a_g + self.a_offset + self.a_sigma * n[1 + k]
+            if abs(a) > self.a_range:
+                a = math.copysign(self.a_range, a)
+                sat.append(f"accel_{k}")
+            vq, clamped = quantize(self.v0 + self.a_sens * a, self.v_lsb, *self.v_codes)
+            if clamped and f"accel_{k}" not in sat:
+                sat.append(f"accel_{k}")
+            axes.append((vq - self.v0) / self.a_sens)
+        # Encoder: counts of the counted angle; rate by differencing.
+        q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb
+        if self._q_prev is None or s.t <= self._t_prev:
+            vel = math.nan
+        else:
+            vel = (q - self._q_prev) / (s.t - self._t_prev)
+        self._q_prev, self._t_prev = q, s.t
+        return Reading(s.t, gyro, self._from_axes_g(axes), q, vel, tuple(sat))
+
+    # -- what the model implies ---------------------------------------------------------------
+    def variances(self, reading: Reading | None = None, dt: float | None = None) -> dict:
+        """Per-channel error variances in the Reading's units (CHANNELS are the keys).
+
+        Relative errors scale with the value: they are evaluated at ``reading`` (default:
+        the last one read). The differenced encoder rate uses ``dt`` (default p['dt']).
+        """
+        m = self.model
+        if m == "ideal":
+            return {c: 0.0 for c in CHANNELS}
+        b2 = self.bound ** 2 / 3.0                      # variance of U(-b, b)
+        if m == "paper_additive":
+            return {c: b2 for c in CHANNELS}
+        if m == "paper_relative":
+            r = reading or self._last
+            if r is None:
+                raise ValueError("relative errors: variances() needs a reading")
+            a0 = r.accel[0] - self.gamma if self.defn == 0 else r.accel[0]
+            vals = (r.gyro, a0, r.accel[1], r.encoder_angle, r.encoder_velocity)
+            # v = x (1 + e): var = x^2 b^2/3, with x ~ v to first order in b.
+            return {c: (0.0 if not math.isfinite(v) else v * v * b2) for c, v in zip(CHANNELS, vals)}
+        T = self.T
+        g_var = (self.g_sigma ** 2 + self.g_lsb ** 2 / 12.0) * (math.radians(1.0) * T) ** 2
+        a_var_g = self.a_sigma ** 2 + (self.v_lsb / self.a_sens) ** 2 / 12.0
+        scale = (self.gamma, self.gamma / self.rho) if self.defn == 0 else (1.0, 1.0)
+        q_var = self.enc_lsb ** 2 / 12.0
+        dt = dt or self.p["dt"]
+        return {"gyro": g_var, "accel_0": a_var_g * scale[0] ** 2, "accel_1": a_var_g * scale[1] ** 2,
+                "encoder_angle": q_var, "encoder_velocity": 2.0 * q_var / dt ** 2}
+
+
+def make_sensors(p: dict) -> SensorSuite:
+    return SensorSuite(p)
