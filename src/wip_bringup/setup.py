@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "wip_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="WIP maintainers",
+    maintainer_email="wip@example.com",
+    description="Bring-up of the WIP closed loop over DDS: wip-bringup console script and a launch file.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "wip-bringup = wip_bringup.bringup:main"
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""Bring-up of the WIP closed loop over DDS: wip-bringup console script and a launch file."""

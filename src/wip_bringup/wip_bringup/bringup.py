@@ -1,0 +1,234 @@
+"""wip-bringup: the closed loop over DDS: plant, observer and PID as three processes.
+
+Each node gets ``--ros-args --params-file CONFIG`` plus the mode, duration and overrides as
+``-p name:=value``. The run ends when the plant ends it (duration reached, or a fall), or on
+Ctrl-C / SIGTERM; then the observer and PID are stopped with SIGINT (SIGKILL after a grace
+period) and a summary is printed. DDS stays on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set
+to LOCALHOST for every child, and ``--netns`` runs the whole loop in a private network
+namespace (unshare), as the tests do.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from wip_core import params as P
+
+SUMMARY_PREFIX = "WIP_SUMMARY "
+NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.observer_node"),
+         ("pid", "wip_pid_node.pid_node"))
+
+
+def default_config() -> str | None:
+    for base in (os.getcwd(),):
+        path = os.path.join(base, "config", "wip.yaml")
+        if os.path.exists(path):
+            return path
+    return None
+
+
+def ros_value(v) -> str:
+    """A -p value in the ROS command-line (YAML) syntax."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(repr(float(x)) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def node_argv(module: str, role: str, config: str | None, params: dict, remaps: list,
+              mode: str, extra: dict) -> list:
+    argv = [sys.executable, "-m", module, "--ros-args"]
+    if config:
+        argv += ["--params-file", config]
+    for k, v in params.items():
+        argv += ["-p", f"{k}:={ros_value(v)}"]
+    for k, v in extra.items():
+        argv += ["-p", f"{k}:={ros_value(v)}"]
+    if mode == "lockstep" and role != "plant":
+        argv += ["-p", "use_sim_time:=true"]
+    for r in remaps:
+        argv += ["-r", r]
+    return argv
+
+
+def child_env() -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 200 + 1))
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def reexec_in_netns(argv: list) -> None:
+    """Run this command again inside a private network namespace with only loopback up."""
+    if os.environ.get("WIP_IN_NETNS") == "1":
+        return
+    if not shutil.which("unshare"):
+        sys.exit("wip-bringup: --netns needs 'unshare' (util-linux)")
+    os.environ["WIP_IN_NETNS"] = "1"
+    flag = "-n" if os.geteuid() == 0 else "-rn"
+    cmd = ["unshare", flag, "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
+           sys.executable, "-m", "wip_bringup.bringup", *argv]
+    os.execvp("unshare", cmd)
+
+
+class Child:
+    def __init__(self, role: str, argv: list, env: dict, echo: bool):
+        self.role = role
+        self.summary = None
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True,
+                                     start_new_session=True)
+        self.echo = echo
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            if line.startswith(SUMMARY_PREFIX):
+                try:
+                    self.summary = json.loads(line[len(SUMMARY_PREFIX):])
+                except json.JSONDecodeError:
+                    pass
+            elif self.echo:
+                sys.stdout.write(f"[{self.role}] {line}")
+
+    def stop(self, grace: float) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(grace)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        self.reader.join(2)
+
+
+def format_summary(p: dict, s: dict, wall: float) -> str:
+    pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
+    T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
+    lines = []
+    if pl:
+        lines.append(f"wip-bringup: mode={pl['mode']} periods={pl['periods']} "
+                     f"t={pl['t']:g} ({pl['t'] * T:.3f} s simulated) in {pl['wall_s']:.2f} s wall "
+                     f"({pl['periods_per_s']:.1f} periods/s)")
+        lat = (f" latency p50={pl['latency_p50_ms']:.3f} ms p99={pl['latency_p99_ms']:.3f} ms"
+               if "latency_p50_ms" in pl else "")
+        lines.append(f"  plant: deadline misses={pl['deadline_misses']} "
+                     f"command timeouts={pl['timeouts']} torque zeroed={pl['zeroed']} "
+                     f"sensor samples={pl['samples']} ({pl['sensor_rate_hz']:.1f} Hz) "
+                     f"skipped={pl['skipped_samples']} rejected commands={pl['rejected']}{lat}")
+        f = pl["final"]
+        lines.append(f"  final: A={f['A']:.6g} alpha={f['alpha']:.6g} alpha'={f['alpha_dot']:.6g} "
+                     f"beta={f['beta']:.6g} beta'={f['beta_dot']:.6g} contact={f['contact']}")
+        lines.append(f"  fallen: {'YES' if pl['fallen'] else 'no'}")
+    else:
+        lines.append("wip-bringup: the plant gave no summary (it did not start or was killed)")
+    if ob:
+        lines.append(f"  observer: {ob['method']}: updates={ob['updates']} rejected readings="
+                     f"{ob['rejected']} {ob['rejected_by_kind'] or ''} invalid estimates="
+                     f"{ob['invalid_estimates']}")
+    if pid:
+        lines.append(f"  pid: commands={pid['commands']} watchdog trips={pid['watchdog_trips']} "
+                     f"invalid estimates held={pid['invalid_estimates']} "
+                     f"rejected={pid['rejected']}")
+    lines.append(f"  total wall time {wall:.2f} s")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="wip-bringup", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default=None, help="parameter file (default ./config/wip.yaml)")
+    ap.add_argument("--mode", choices=("realtime", "lockstep"), default=None,
+                    help="default: ros.mode of the parameter file")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="model time to run (units of sqrt(l/g), as wip-simulate --duration); "
+                         "0 = until Ctrl-C; default: ros.duration of the parameter file")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a parameter for all nodes (repeatable)")
+    ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed")
+    ap.add_argument("--trace", default=None, metavar="CSV",
+                    help="plant writes one row per control period (t..contact) to CSV")
+    ap.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                    help="ROS remapping passed to every node, e.g. wip/imu:=/real/imu")
+    ap.add_argument("--netns", action="store_true",
+                    help="run inside a private network namespace (loopback only)")
+    ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
+    ap.add_argument("--json", default=None, metavar="FILE",
+                    help="also write the nodes' summaries as JSON to FILE")
+    args = ap.parse_args(argv)
+    if args.netns:
+        reexec_in_netns(argv)
+    config = args.config or default_config()
+    overrides = list(args.set)
+    if args.mode:
+        overrides.append(f"ros.mode={args.mode}")
+    if args.duration is not None:
+        overrides.append(f"ros.duration={args.duration!r}")
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    try:
+        p = P.load(config, overrides)
+        for r in args.remap:
+            if ":=" not in r:
+                raise P.ParameterError("--remap", r, "FROM:=TO")
+    except P.ParameterError as e:
+        print(f"wip-bringup: {e}", file=sys.stderr)
+        return 2
+    # What differs from the file goes on the command line, so the nodes see the same values.
+    given = dict(P.parse_override(o) for o in overrides)
+    cl = {k: p[k] for k in given}
+    mode = p["ros.mode"]
+    env = child_env()
+    children: list[Child] = []
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.monotonic()
+    try:
+        for role, module in NODES:
+            extra = {"ros.trace_csv": os.path.abspath(args.trace)} if (
+                role == "plant" and args.trace) else {}
+            children.append(Child(role, node_argv(module, role, config, cl, args.remap, mode,
+                                                  extra), env, not args.quiet))
+        plant = children[0]
+        while not stop.is_set() and plant.proc.poll() is None:
+            stop.wait(0.1)
+    finally:
+        # The plant first, so its summary is that of the loop it ran.
+        for c in children:
+            c.stop(10.0)
+        for s, h in old.items():
+            signal.signal(s, h)
+    wall = time.monotonic() - t0
+    summaries = {c.role: c.summary for c in children}
+    print(format_summary(p, summaries, wall), flush=True)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(summaries, fh, indent=1, default=float)
+    pl = summaries.get("plant")
+    if not pl:
+        return 3
+    return 1 if pl["fallen"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

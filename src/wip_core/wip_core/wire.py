@@ -1,0 +1,85 @@
+"""Model units <-> SI (REP 103) for what the ROS topics carry; pure, no ROS import.
+
+The model is dimensionless: time in T = sqrt(l / (gamma g)), l = wheel_radius / rho (T = sqrt(l/g)
+for gamma = 1). A rate unit is 1/T rad/s, an acceleration unit l/T^2 m/s^2, a torque unit
+``ros.torque_scale`` N m. Angles are radians in both systems and cross unchanged.
+
+A conversion x -> x*s -> /s is not the identity in floating point (about 10 % of values move by
+one ulp), so the SI sensor topics cannot carry the model's readings bit-exactly. ``over_topics``
+is the reading an observer node reconstructs from the topics; a headless loop that calls it on
+each reading computes exactly what the node suite computes in lockstep.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+
+@dataclass(frozen=True)
+class Units:
+    wheel_radius: float   # r [m]
+    length: float         # l = r / rho [m]
+    g: float              # [m/s^2]
+    gamma: float
+    T: float              # model time unit [s]
+    torque_scale: float   # [N m] per model torque unit
+    body_accel: bool      # accelerometer reads body-frame specific force in g (else the paper's)
+    rho: float
+
+    @classmethod
+    def from_params(cls, p: dict) -> "Units":
+        length = p["wheel_radius"] / p["rho"]
+        T = math.sqrt(length / (p["gamma"] * p["g"]))
+        return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
+                   p.get("ros.torque_scale", 1.0),
+                   p.get("sensors.accel_definition", "body") == "body", p["rho"])
+
+    @property
+    def accel_scales(self) -> tuple[float, float]:
+        """m/s^2 per unit of the two accelerometer channels of a Reading.
+
+        body: both in g. paper: (a2, b2) = (y''/l, x''/r) in 1/T^2, so y'' = a2 l/T^2 and
+        x'' = b2 r/T^2.
+        """
+        if self.body_accel:
+            return self.g, self.g
+        return self.length / self.T ** 2, self.wheel_radius / self.T ** 2
+
+    # rates -----------------------------------------------------------------------------
+    def rate_to_si(self, x: float) -> float:
+        return x / self.T
+
+    def rate_from_si(self, y: float) -> float:
+        return y * self.T
+
+    def time_to_si(self, t: float) -> float:
+        return t * self.T
+
+    def torque_to_si(self, u: float) -> float:
+        return u * self.torque_scale
+
+    def torque_from_si(self, tau: float) -> float:
+        return tau / self.torque_scale
+
+
+def reading_to_si(r, units: Units) -> dict:
+    """The SI values a plant node publishes for Reading r (accel as the Reading's 2 channels)."""
+    sa = units.accel_scales
+    return {"t": units.time_to_si(r.t), "gyro": units.rate_to_si(r.gyro),
+            "accel": (r.accel[0] * sa[0], r.accel[1] * sa[1]),
+            "encoder_angle": r.encoder_angle,
+            "encoder_velocity": units.rate_to_si(r.encoder_velocity)}
+
+
+def reading_fields_from_si(si: dict, units: Units) -> dict:
+    """The Reading fields (gyro, accel, encoder_angle, encoder_velocity) an observer rebuilds."""
+    sa = units.accel_scales
+    return {"gyro": units.rate_from_si(si["gyro"]),
+            "accel": (si["accel"][0] / sa[0], si["accel"][1] / sa[1]),
+            "encoder_angle": si["encoder_angle"],
+            "encoder_velocity": units.rate_from_si(si["encoder_velocity"])}
+
+
+def over_topics(r, units: Units):
+    """Reading r as the observer node sees it after the SI topics (same t, same flags)."""
+    return replace(r, **reading_fields_from_si(reading_to_si(r, units), units))

@@ -1,0 +1,222 @@
+"""wip-observer: pairs IMU and encoder readings by stamp, rejects bad ones, runs the core
+observer once per control period and publishes the estimate (thin wrapper around wip_core).
+
+Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
+beyond the sensor range (ros.max_*), stamps out of order or later than now +
+ros.future_tolerance, a wrong IMU frame_id or wheel joint name, JointState arrays of
+mismatched length. The estimator is wip_core.simulate.make_observer (observer.method);
+'exact' reads /wip/true_state (the noise-free seam). An estimator that forecasts with the
+commanded torque (the UKF) also gets the command topic; in lockstep a period's reading then
+waits for the previous period's command, as in the headless loop.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+from wip_ros import contract as C
+from wip_ros import convert as M
+from wip_ros.node_params import declare_all
+from wip_ros.runtime import Throttled, run
+
+from . import core_bridge as B
+
+
+class ObserverNode(Node):
+    def __init__(self):
+        super().__init__("wip_observer")
+        p = self.p = declare_all(self)
+        self.mode = p["ros.mode"]
+        self.done = False
+        self.bridge = B.make_bridge(p)
+        self.T = self.bridge.units.T
+        self.period_ns = int(round(p["dt"] * self.T * 1e9))
+        self.tol_ns = int(round(p["ros.pairing_tolerance"] * 1e9))
+        self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
+        self.rejects = Throttled(self.get_logger())
+        self.updates = 0
+        self.invalid = 0
+        self.paired = 0
+        self.unpaired = 0
+        self._imu = None     # (stamp_ns, gyro, accel)
+        self._wheel = None   # (stamp_ns, angle, velocity)
+        self._last_ns = {"imu": -1, "wheel": -1, "true": -1}
+        self._next_update_ns = None
+
+        sq = C.sub_qos(self.mode)
+        self.pub_est = self.create_publisher(JointState, C.ESTIMATE, C.pub_qos(self.mode))
+        self.pub_cov = self.create_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE,
+                                             C.pub_qos(self.mode))
+        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.create_subscription(Imu, C.IMU, self.on_imu, sq)
+        self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
+        if self.bridge.uses_true_state:
+            self.create_subscription(JointState, C.TRUE_STATE, self.on_true, sq)
+        self.commands = 0
+        self._pending = None
+        if self.bridge.command is not None:
+            self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command, sq)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+        self.get_logger().info(f"observer: {self.bridge.describe()}")
+
+    # -- checks common to every input --------------------------------------------------------
+    def check_stamp(self, key: str, ns: int) -> None:
+        if ns <= self._last_ns[key]:
+            raise M.Rejected("out_of_order", f"{key} stamp {ns * 1e-9:.9f} s not after "
+                             f"{self._last_ns[key] * 1e-9:.9f} s")
+        now = self.get_clock().now().nanoseconds
+        if ns > now + self.future_ns:
+            raise M.Rejected("future_stamp", f"{key} stamp {ns * 1e-9:.6f} s is "
+                             f"{(ns - now) * 1e-9:.3g} s in the future")
+
+    def on_imu(self, msg: Imu) -> None:
+        try:
+            ns = M.stamp_ns(msg.header.stamp)
+            gyro, accel = M.parse_imu(msg, self.p["ros.imu_frame"], self.p["ros.max_rate"],
+                                      self.p["ros.max_accel"])
+            self.check_stamp("imu", ns)
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        self._last_ns["imu"] = ns
+        self._imu = (ns, gyro, accel)
+        self.try_pair()
+
+    def on_wheel(self, msg: JointState) -> None:
+        try:
+            ns = M.stamp_ns(msg.header.stamp)
+            angle, vel = M.parse_wheel(msg, self.p["ros.wheel_joint"],
+                                       self.p["ros.max_wheel_velocity"])
+            self.check_stamp("wheel", ns)
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        self._last_ns["wheel"] = ns
+        self._wheel = (ns, angle, vel)
+        self.try_pair()
+
+    def try_pair(self) -> None:
+        if self._imu is None or self._wheel is None:
+            return
+        d = self._imu[0] - self._wheel[0]
+        if abs(d) > self.tol_ns:
+            # Keep the newer one; the older can no longer find a partner.
+            if d < 0:
+                self._imu = None
+            else:
+                self._wheel = None
+            self.unpaired += 1
+            return
+        imu, wheel = self._imu, self._wheel
+        self._imu = self._wheel = None
+        self.paired += 1
+        ns = imu[0]
+        if not self.due(ns):
+            return
+        if self.bridge.uses_true_state:
+            return   # the exact seam updates on /wip/true_state
+        if (self.bridge.command is not None and self.mode == "lockstep"
+                and self.commands < self.updates):
+            self._pending = (imu, wheel)   # the previous period's command comes first
+            return
+        self.update(imu, wheel)
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            u = self.bridge.units.torque_from_si(M.parse_command(msg))
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        self.commands += 1
+        self.bridge.command(u)
+        if self._pending is not None and self.commands >= self.updates:
+            imu, wheel = self._pending
+            self._pending = None
+            self.update(imu, wheel)
+
+    def update(self, imu, wheel) -> None:
+        ns = imu[0]
+        try:
+            est = self.bridge.update_sensors(ns, self.period_ns, imu[1], imu[2], wheel[1],
+                                             wheel[2])
+        except B.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        except (ValueError, ArithmeticError) as e:  # the core refused this reading
+            self.rejects.reject("observer_error", repr(e))
+            return
+        self.publish(ns, est)
+
+    def due(self, ns: int) -> bool:
+        """Once per control period: the first reading at or after the next period's stamp."""
+        if self._next_update_ns is not None and ns < self._next_update_ns - self.tol_ns:
+            return False
+        nxt = (self._next_update_ns or ns) + self.period_ns
+        # After a gap (or a restart) re-align on this reading rather than catch up.
+        self._next_update_ns = nxt if nxt > ns else ns + self.period_ns
+        return True
+
+    def on_true(self, msg: JointState) -> None:
+        try:
+            ns = M.stamp_ns(msg.header.stamp)
+            values = M.parse_named(msg)
+            self.check_stamp("true", ns)
+            est = self.bridge.update_true(values)
+        except (M.Rejected, B.Rejected) as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        self._last_ns["true"] = ns
+        self.publish(ns, est)
+
+    def publish(self, ns: int, est) -> None:
+        if est is None:
+            return
+        self.updates += 1
+        if not est.valid:
+            self.invalid += 1
+            self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
+        t_s = ns * 1e-9
+        self.pub_est.publish(M.named_msg(t_s, M.estimate_values(est)))
+        cov = getattr(est, "covariance", None)
+        if cov is not None:
+            names = self.bridge.state_names(len(cov))
+            msg = M.covariance_msg(names, cov)
+            if all(map(math.isfinite, msg.data)):
+                self.pub_cov.publish(msg)
+
+    # -- reporting ---------------------------------------------------------------------------
+    def summary(self) -> dict:
+        return {"updates": self.updates, "invalid_estimates": self.invalid,
+                "paired": self.paired, "unpaired": self.unpaired,
+                "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
+                "method": self.bridge.describe()}
+
+    def publish_diagnostics(self) -> None:
+        st = self.summary()
+        level = M.WARN if st["rejected"] or st["invalid_estimates"] else M.OK
+        flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
+        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
+        self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_observer: estimate", level,
+                                                f"{st['updates']} updates, "
+                                                f"{st['rejected']} rejected", flat))
+
+    def finish(self) -> None:
+        pass
+
+    def exit_code(self) -> int:
+        return 0
+
+
+def main(argv=None) -> int:
+    return run(ObserverNode, "wip-observer", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""PID node: the paper's discrete PID on the estimate, publishing the effort command at the control period, with a watchdog."""

@@ -1,0 +1,160 @@
+"""wip-pid: the paper's discrete PID (wip_core.pid.DiscretePID) on /wip/estimate.
+
+One command per control period: an estimate stamped less than half a period after the last
+one used is skipped (counted). An invalid estimate holds the last command and leaves the
+integral alone (as wip_core.simulate.closed_loop does). A watchdog (node clock: sim time in
+lockstep) commands zero torque while the newest estimate is older than ros.watchdog_timeout,
+and says so. Gains k1, k2, k3, torque_limit and ros.watchdog_timeout change at runtime
+(ros2 param set), each checked against its Spec; a refused value keeps the old one.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from wip_core import wire
+from wip_core.pid import DiscretePID
+from wip_ros import contract as C
+from wip_ros import convert as M
+from wip_ros.node_params import declare_all, on_update
+from wip_ros.runtime import Throttled, run
+
+MUTABLE = ("k1", "k2", "k3", "torque_limit", "ros.watchdog_timeout")
+
+
+class PidNode(Node):
+    def __init__(self):
+        super().__init__("wip_pid")
+        p = self.p = declare_all(self, MUTABLE)
+        self.mode = p["ros.mode"]
+        self.done = False
+        self.units = wire.Units.from_params(p)
+        self.period_ns = int(round(p["dt"] * self.units.T * 1e9))
+        self.pid = DiscretePID.from_params(p)
+        self.rejects = Throttled(self.get_logger())
+        self.commands = 0
+        self.skipped = 0
+        self.invalid = 0
+        self.watchdog_trips = 0
+        self.stale = False
+        self.u = 0.0
+        self._last_used_ns = None
+        self._last_rx = None          # node-clock ns of the newest accepted estimate
+        self.latencies: list[float] = []
+
+        self.pub_cmd = self.create_publisher(Float64MultiArray, C.COMMAND, C.pub_qos(self.mode))
+        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.create_subscription(JointState, C.ESTIMATE, self.on_estimate, C.sub_qos(self.mode))
+        self.create_timer(p["dt"] * self.units.T, self.watchdog)    # node clock
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+        on_update(self, self.p, self.apply)
+
+    def apply(self, changed: dict) -> None:
+        for k in ("k1", "k2", "k3", "torque_limit"):
+            if k in changed:
+                setattr(self.pid, k, changed[k])
+        self.get_logger().info("parameters updated: " +
+                               ", ".join(f"{k}={v!r}" for k, v in changed.items()))
+
+    def on_estimate(self, msg: JointState) -> None:
+        try:
+            ns = M.stamp_ns(msg.header.stamp)
+            v = M.parse_named(msg)
+            if "valid" not in v:
+                raise M.Rejected("bad_length", "estimate without 'valid'")
+            valid = v["valid"] != 0.0
+            if valid and not ("alpha" in v and "alpha_dot" in v):
+                raise M.Rejected("bad_length", f"valid estimate without alpha/alpha_dot: {list(v)}")
+            if self._last_used_ns is not None and ns <= self._last_used_ns:
+                raise M.Rejected("out_of_order", f"estimate stamp {ns * 1e-9:.9f} s not after "
+                                 f"{self._last_used_ns * 1e-9:.9f} s")
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        if self._last_used_ns is not None and ns - self._last_used_ns < self.period_ns // 2:
+            self.skipped += 1
+            return
+        self._last_used_ns = ns
+        self._last_rx = self.get_clock().now().nanoseconds
+        if self.stale:
+            self.stale = False
+            self.get_logger().info("estimate back: PID control resumed")
+        if valid:
+            self.u = self.pid.update(v["alpha"], v["alpha_dot"])
+        else:
+            self.invalid += 1    # hold the last command, integral untouched
+        self.pub_cmd.publish(M.command_msg(self.units.torque_to_si(self.u)))
+        self.commands += 1
+        if self.mode == "realtime":
+            self.latencies.append((time.time_ns() - ns) * 1e-9)
+
+    def watchdog(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        limit = self.p["ros.watchdog_timeout"] * 1e9
+        if self._last_rx is None:
+            # Start-up (or the observer never came): zero torque, not counted as a trip.
+            start = self._start_ns()
+            if start is not None and now - start > limit:
+                self.pub_cmd.publish(M.command_msg(0.0))
+            return
+        if now - self._last_rx <= limit:
+            return
+        if not self.stale:
+            self.stale = True
+            self.watchdog_trips += 1
+            self.get_logger().warning(
+                "estimate stale for more than "
+                f"{self.p['ros.watchdog_timeout']} s: commanding zero torque")
+        self.pub_cmd.publish(M.command_msg(0.0))
+
+    def _start_ns(self):
+        # Before the first estimate, count from the first time the clock runs (sim time is 0
+        # until /clock arrives, and lockstep must not see a command before it asks).
+        now = self.get_clock().now().nanoseconds
+        if now == 0:
+            return None
+        if not hasattr(self, "_t_first"):
+            self._t_first = now
+        return self._t_first
+
+    def summary(self) -> dict:
+        out = {"commands": self.commands, "skipped": self.skipped,
+               "invalid_estimates": self.invalid, "watchdog_trips": self.watchdog_trips,
+               "stale": self.stale, "rejected": self.rejects.total,
+               "rejected_by_kind": dict(self.rejects.counts), "u": self.u, "A": self.pid.A,
+               "k1": self.pid.k1, "k2": self.pid.k2, "k3": self.pid.k3}
+        if self.latencies:
+            lat = np.array(self.latencies)
+            out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
+            out["latency_p99_ms"] = float(np.percentile(lat, 99)) * 1e3
+        return out
+
+    def publish_diagnostics(self) -> None:
+        st = self.summary()
+        level = M.WARN if st["stale"] or st["rejected"] else M.OK
+        flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
+        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
+        self.pub_diag.publish(M.diagnostics_msg(
+            time.time(), "wip_pid: control", level,
+            "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands", flat))
+
+    def finish(self) -> None:
+        pass
+
+    def exit_code(self) -> int:
+        return 0
+
+
+def main(argv=None) -> int:
+    return run(PidNode, "wip-pid", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Shared ROS 2 helpers of the WIP suite: topic contract, message conversions, parameter descriptors from wip_core.params.SPECS, diagnostics."""

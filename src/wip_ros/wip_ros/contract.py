@@ -1,0 +1,74 @@
+"""The topic contract of the suite (docs/ros.md): names, joint names, QoS and SI scale factors.
+
+Topic names are relative, so ``--ros-args -r __ns:=/robot`` or ``-r wip/imu:=/real/imu``
+remaps them the ROS way; /clock and /diagnostics are the standard absolute names.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
+                       qos_profile_sensor_data)
+
+IMU = "wip/imu"
+WHEEL = "wip/wheel/joint_states"
+COMMAND = "wip/effort_controller/commands"
+ESTIMATE = "wip/estimate"
+ESTIMATE_COVARIANCE = "wip/estimate/covariance"
+TRUE_STATE = "wip/true_state"
+CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
+
+# /wip/true_state and /wip/estimate are named arrays (sensor_msgs/JointState, one "joint" per
+# quantity, value in position[]) in the model's units, the very numbers and names of
+# wip-simulate's CSV, so bags and CSVs compare directly and the dimensionless PID gains apply
+# bit-exactly (an SI round trip x*s/s changes the last bit of ~10% of values).
+TRUE_STATE_NAMES = ("A", "alpha", "alpha_dot", "beta", "beta_dot", "alpha_ddot", "beta_ddot",
+                    "u", "contact", "z")
+ESTIMATE_NAMES = ("alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid")
+
+# Every subscriber is BEST_EFFORT in realtime: that matches both a sensor-data (REP 2003)
+# publisher and a real driver's default RELIABLE one. Lockstep needs every message, so there
+# all publishers and subscribers are RELIABLE (all of them are ours).
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+
+
+def sensor_pub_qos(mode: str) -> QoSProfile:
+    return RELIABLE if mode == "lockstep" else qos_profile_sensor_data
+
+
+def sub_qos(mode: str) -> QoSProfile:
+    return RELIABLE if mode == "lockstep" else BEST_EFFORT
+
+
+def pub_qos(mode: str) -> QoSProfile:
+    return RELIABLE
+
+
+@dataclass(frozen=True)
+class Units:
+    """Scale factors between the dimensionless model and SI (REP 103).
+
+    l = wheel_radius / rho, T0 = sqrt(l/g): a model time unit is T0 seconds, a model rate unit
+    1/T0 rad/s, a model acceleration unit l/T0^2 = g m/s^2, a model torque unit torque_scale N m.
+    """
+    wheel_radius: float
+    length: float
+    g: float
+    T0: float
+    torque_scale: float
+
+    @classmethod
+    def from_params(cls, p: dict) -> "Units":
+        length = p["wheel_radius"] / p["rho"]
+        return cls(p["wheel_radius"], length, p["g"], math.sqrt(length / p["g"]),
+                   p["ros.torque_scale"])
+
+
+def control_period_s(p: dict, units: Units) -> float:
+    return p["dt"] * units.T0

@@ -1,0 +1,191 @@
+"""Messages <-> core values. Builders never emit NaN/Inf; parsers raise Rejected with a reason.
+
+Units and frames: docs/ros.md. The IMU frame (REP 103/145) is the pendulum body: z along the
+pendulum towards the bob, x normal to it (forward when upright), y the wheel axle; a lean
+alpha > 0 is a positive rotation about +y, so the gyro rate alpha' is angular_velocity.y.
+"""
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from . import contract as C
+
+
+class Rejected(ValueError):
+    """A message that must not reach the core; ``kind`` is the counter it goes to."""
+
+    def __init__(self, kind: str, detail: str):
+        super().__init__(f"{kind}: {detail}")
+        self.kind = kind
+        self.detail = detail
+
+
+def stamp(t_s: float) -> Time:
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds(t: Time) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def stamp_ns(t: Time) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def clock_msg(t_s: float) -> Clock:
+    return Clock(clock=stamp(t_s))
+
+
+def _finite(*vals) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+# -- IMU ----------------------------------------------------------------------------------------
+def imu_msg(t_s: float, frame: str, gyro: float, accel: tuple, var_gyro: float,
+            var_accel: tuple) -> Imu:
+    """accel (None: not measured) = the Reading's two channels in m/s^2: body (along the pendulum -> z, normal -> x);
+    paper (y'' -> z, x'' -> x: the paper's world-axis definition, see docs/ros.md)."""
+    m = Imu()
+    m.header.stamp = stamp(t_s)
+    m.header.frame_id = frame
+    m.orientation_covariance[0] = -1.0       # REP 145: orientation not measured
+    m.angular_velocity.y = gyro
+    # The model has one gyro axis; x and z read 0 with the same variance.
+    m.angular_velocity_covariance[0] = m.angular_velocity_covariance[4] = \
+        m.angular_velocity_covariance[8] = var_gyro
+    if accel is None:
+        m.linear_acceleration_covariance[0] = -1.0   # no accelerometer model: not measured
+        return m
+    m.linear_acceleration.z, m.linear_acceleration.x = accel[0], accel[1]
+    vz, vx = var_accel
+    m.linear_acceleration_covariance[0] = vx
+    m.linear_acceleration_covariance[4] = vx  # no lateral axis in the model: reads 0
+    m.linear_acceleration_covariance[8] = vz
+    return m
+
+
+def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float) -> tuple[float, tuple]:
+    """(gyro rad/s, (accel channel 0 = z, channel 1 = x) m/s^2 or None) or Rejected."""
+    if m.header.frame_id != frame:
+        raise Rejected("wrong_frame", f"IMU frame_id {m.header.frame_id!r}, expected {frame!r}")
+    w = m.angular_velocity.y
+    a0, a1 = m.linear_acceleration.z, m.linear_acceleration.x
+    if not _finite(w, a0, a1, m.angular_velocity.x, m.angular_velocity.z,
+                   m.linear_acceleration.y):
+        raise Rejected("not_finite", "IMU value NaN or Inf")
+    if abs(w) > max_rate:
+        raise Rejected("out_of_range", f"gyro {w:g} rad/s beyond {max_rate:g}")
+    if m.linear_acceleration_covariance[0] == -1.0:
+        return w, None                      # REP 145: not measured
+    if abs(a0) > max_accel or abs(a1) > max_accel or abs(m.linear_acceleration.y) > max_accel:
+        raise Rejected("out_of_range", f"accel ({a1:g}, {a0:g}) m/s^2 beyond {max_accel:g}")
+    return w, (a0, a1)
+
+
+# -- wheel encoder ------------------------------------------------------------------------------
+def wheel_msg(t_s: float, joint: str, angle: float, velocity: float) -> JointState:
+    m = JointState()
+    m.header.stamp = stamp(t_s)
+    m.name = [joint]
+    m.position = [angle]
+    # A differenced rate is unknown on the first sample: leave the field empty, never NaN.
+    m.velocity = [velocity] if math.isfinite(velocity) else []
+    return m
+
+
+def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, float]:
+    """(angle rad, velocity rad/s, NaN when the driver gives none) or Rejected."""
+    n = len(m.name)
+    if len(m.position) != n or len(m.velocity) not in (0, n) or len(m.effort) not in (0, n):
+        raise Rejected("bad_length", f"JointState arrays {n}/{len(m.position)}/"
+                       f"{len(m.velocity)}/{len(m.effort)} (name/position/velocity/effort)")
+    try:
+        i = list(m.name).index(joint)
+    except ValueError:
+        raise Rejected("wrong_frame", f"no joint {joint!r} in {list(m.name)!r}") from None
+    angle = m.position[i]
+    vel = m.velocity[i] if len(m.velocity) else math.nan
+    if not math.isfinite(angle) or (len(m.velocity) and not math.isfinite(vel)):
+        raise Rejected("not_finite", "encoder value NaN or Inf")
+    if abs(vel) > max_velocity:
+        raise Rejected("out_of_range", f"encoder velocity {vel:g} rad/s beyond {max_velocity:g}")
+    return angle, vel
+
+
+# -- named arrays: true state, estimate ---------------------------------------------------------
+def named_msg(t_s: float, values: dict) -> JointState:
+    """A JointState used as a named array: one 'joint' per quantity, the value in position[]."""
+    m = JointState()
+    m.header.stamp = stamp(t_s)
+    items = [(k, float(v)) for k, v in values.items() if v is not None and math.isfinite(v)]
+    m.name = [k for k, _ in items]
+    m.position = [v for _, v in items]
+    return m
+
+
+def parse_named(m: JointState) -> dict:
+    if len(m.position) != len(m.name):
+        raise Rejected("bad_length", f"{len(m.name)} names, {len(m.position)} values")
+    out = dict(zip(m.name, m.position))
+    if not _finite(*out.values()):
+        raise Rejected("not_finite", "NaN or Inf in a named array")
+    return out
+
+
+def true_state_values(s) -> dict:
+    return {n: getattr(s, n) for n in C.TRUE_STATE_NAMES}
+
+
+def estimate_values(est, beta=None, beta_dot=None) -> dict:
+    return {"alpha": est.alpha, "alpha_dot": est.alpha_dot, "A": getattr(est, "A", None),
+            "u": est.u, "beta": getattr(est, "beta", beta),
+            "beta_dot": getattr(est, "beta_dot", beta_dot),
+            "valid": 1.0 if est.valid else 0.0}
+
+
+def covariance_msg(names: list, cov) -> Float64MultiArray:
+    """Row-major n x n covariance; the row dimension's label lists the state names."""
+    n = len(names)
+    m = Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label=",".join(names), size=n, stride=n * n),
+                    MultiArrayDimension(label="col", size=n, stride=n)]
+    m.data = [float(v) for row in cov for v in row]
+    return m
+
+
+# -- effort command (ros2_control forward/effort controller convention) -------------------------
+def command_msg(tau: float) -> Float64MultiArray:
+    m = Float64MultiArray()
+    m.data = [float(tau)]
+    return m
+
+
+def parse_command(m: Float64MultiArray) -> float:
+    if len(m.data) != 1:
+        raise Rejected("bad_length", f"effort command with {len(m.data)} values, expected 1")
+    tau = m.data[0]
+    if not math.isfinite(tau):
+        raise Rejected("not_finite", "effort command NaN or Inf")
+    return tau
+
+
+# -- diagnostics --------------------------------------------------------------------------------
+def diagnostics_msg(t_s: float, name: str, level: int, message: str, values: dict
+                    ) -> DiagnosticArray:
+    st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id="wip")
+    st.values = [KeyValue(key=k, value=(repr(v) if isinstance(v, float) else str(v)))
+                 for k, v in values.items()]
+    a = DiagnosticArray()
+    a.header.stamp = stamp(t_s)
+    a.status = [st]
+    return a
+
+
+OK, WARN, ERROR = 0, 1, 2

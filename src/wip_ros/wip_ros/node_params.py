@@ -1,0 +1,78 @@
+"""ROS parameters from wip_core.params.SPECS: one declaration, descriptors, validated updates."""
+from __future__ import annotations
+
+from typing import Callable, Iterable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+
+from wip_core import params as P
+
+_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+          str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
+          list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+_UNSET = {list: Parameter.Type.DOUBLE_ARRAY}
+
+
+def descriptor(spec: P.Spec, read_only: bool) -> ParameterDescriptor:
+    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.type], read_only=read_only,
+                            description=spec.description + f" (allowed: {spec.allowed()})")
+    if spec.type is float and spec.low is not None and spec.high is not None:
+        # The range is closed; an open lower bound is enforced by Spec.check.
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                     to_value=float(spec.high), step=0.0)]
+    elif spec.type is int and spec.low is not None and spec.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=0)]
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    return d
+
+
+def declare_all(node, mutable: Iterable[str] = ()) -> dict:
+    """Declare every SPECS parameter on node; return the validated dict or raise ParameterError.
+
+    Parameters not in ``mutable`` are read-only: the model cannot change under a running plant.
+    """
+    mutable = set(mutable)
+    values = {}
+    for name, spec in P.SPECS.items():
+        default = _UNSET.get(spec.type, spec.default)
+        try:
+            par = node.declare_parameter(name, default, descriptor(spec, name not in mutable))
+        except (InvalidParameterTypeException, InvalidParameterValueException) as e:
+            raise P.ParameterError(name, getattr(e, "value", "?"), spec.allowed()) from e
+        v = par.value
+        values[name] = [] if (v is None and spec.type is list) else v
+    return P.validate(values)
+
+
+def on_update(node, current: dict, apply: Callable[[dict], None]):
+    """Register a set-parameters callback: each new value is checked with Spec.check, then
+    the whole set with validate (relations such as h <= dt); a bad one is refused with the
+    reason and the old value kept. ``apply(changed)`` receives the accepted changes."""
+
+    def cb(params: list) -> SetParametersResult:
+        changed = {}
+        for par in params:
+            spec = P.SPECS.get(par.name)
+            if spec is None:
+                continue
+            try:
+                changed[par.name] = spec.check(par.value)
+            except P.ParameterError as e:
+                node.get_logger().warning(f"refused: {e}")
+                return SetParametersResult(successful=False, reason=str(e))
+        try:
+            merged = P.validate({**current, **changed})
+        except P.ParameterError as e:
+            node.get_logger().warning(f"refused: {e}")
+            return SetParametersResult(successful=False, reason=str(e))
+        for k in changed:
+            current[k] = merged[k]
+        if changed:
+            apply(changed)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(cb)

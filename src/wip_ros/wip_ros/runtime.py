@@ -1,0 +1,73 @@
+"""What every node's main() shares: start-up errors, clean shutdown, a summary line, counters."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections import Counter
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from wip_core import params as P
+
+SUMMARY_PREFIX = "WIP_SUMMARY "
+
+
+def print_summary(node_name: str, summary: dict) -> None:
+    """One machine-readable line on stdout, parsed by wip-bringup."""
+    print(SUMMARY_PREFIX + json.dumps({"node": node_name, **summary}, default=float), flush=True)
+
+
+class Throttled:
+    """Counted rejections, logged at most once per period per kind (the count says the rest)."""
+
+    def __init__(self, logger, period_s: float = 1.0):
+        self.logger = logger
+        self.period = period_s
+        self.counts: Counter = Counter()
+        self._last: dict = {}
+
+    def reject(self, kind: str, detail: str) -> None:
+        self.counts[kind] += 1
+        now = time.monotonic()
+        if now - self._last.get(kind, -1e9) >= self.period:
+            self._last[kind] = now
+            self.logger.warning(f"rejected ({kind}, {self.counts[kind]} so far): {detail}")
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+def run(make_node, name: str, argv=None) -> int:
+    """rclpy.init, build the node (ParameterError -> exit 2 naming the parameter), spin until
+    Ctrl-C / SIGTERM / node.done, print the node's summary, shut down."""
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except P.ParameterError as e:
+            print(f"{name}: {e}", file=sys.stderr, flush=True)
+            return 2
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        try:
+            while rclpy.ok() and not node.done:
+                ex.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        code = node.exit_code()
+    finally:
+        if node is not None:
+            try:
+                node.finish()
+            except Exception as e:  # a summary must still be printed on a broken shutdown
+                print(f"{name}: error while finishing: {e!r}", file=sys.stderr, flush=True)
+            print_summary(name, node.summary())
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

@@ -1,0 +1,336 @@
+"""wip-plant: the simulated WIP as a ROS 2 node (thin wrapper around wip_core.model.Plant).
+
+realtime: a wall-clock loop thread samples the sensors at ros.sensor_rate_hz (rounded to a
+whole number of samples per control period) and holds the newest command (zero-order hold);
+a period whose command did not arrive before the next period starts is a deadline miss.
+lockstep: publishes /clock, one sample per control period, and advances only once that
+period's command arrived (or ros.command_timeout passed: the last command is held, counted).
+The lockstep sequence Plant.sample -> sensors.read -> ... -> Plant.advance is that of
+wip_core.simulate.closed_loop, so the trajectory is the headless one, bit for bit.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+from wip_core.model import Plant
+from wip_core.simulate import format_row
+from wip_ros import contract as C
+from wip_ros import convert as M
+from wip_ros.node_params import declare_all
+from wip_ros.runtime import Throttled, run
+
+from .sensing import SensorPath
+
+TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact")
+
+
+class PlantNode(Node):
+    def __init__(self):
+        super().__init__("wip_plant")
+        p = self.p = declare_all(self)
+        self.mode = p["ros.mode"]
+        self.done = False
+        self._stop = threading.Event()
+        dt = p["dt"]
+        if self.mode == "realtime":
+            self.units_T = SensorPath(p, dt).units.T
+            self.n_sub = max(1, round(dt * self.units_T * p["ros.sensor_rate_hz"]))
+            sub_dt = dt / self.n_sub
+            self.plant = Plant(dict(p, dt=sub_dt, h=min(p["h"], sub_dt)))
+        else:
+            self.n_sub = 1
+            self.plant = Plant(p)
+            sub_dt = dt
+        self.sensors = SensorPath(p, sub_dt)
+        self.units = self.sensors.units
+        self.T = self.units.T
+        self.period_s = dt * self.T
+        self.sample_s = self.period_s / self.n_sub
+        self.periods = int(round(p["ros.duration"] / dt)) if p["ros.duration"] > 0 else -1
+        self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
+
+        sq = C.sensor_pub_qos(self.mode)
+        self.pub_imu = self.create_publisher(Imu, C.IMU, sq)
+        self.pub_wheel = self.create_publisher(JointState, C.WHEEL, sq)
+        self.pub_true = self.create_publisher(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
+        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.RELIABLE)
+                          if self.mode == "lockstep" else None)
+        self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
+                                                C.sub_qos(self.mode))
+        self.rejects = Throttled(self.get_logger())
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+
+        # counters
+        self.deadline_misses = 0    # realtime: a period without a new command
+        self.timeouts = 0           # lockstep: a period whose command did not come in time
+        self.zeroed = 0             # periods in which the plant zeroed the torque itself
+        self.commands = 0
+        self.samples = 0
+        self.skipped = 0            # realtime samples not published because the loop was late
+        self.fallen = False
+        self.latencies: list[float] = []
+        self.started_wall = None
+        self.finished_wall = None
+        self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8") if p["ros.trace_csv"] else None
+        if self._trace:
+            self._trace.write(",".join(TRACE_COLUMNS) + "\n")
+
+        # latest command (written by the executor thread, read by the realtime loop)
+        self._cmd_seq = 0
+        self._cmd_u = 0.0
+        self._cmd_wall = None
+        self._waiting = False
+        self._wait_started = 0.0
+        self._period_stamp_ns = 0
+        self._last_cmd_plant_t = 0.0   # plant time (s) of the last command taken
+
+        self.get_logger().info(
+            f"mode={self.mode} period={self.period_s * 1e3:.3f} ms "
+            f"samples/period={self.n_sub} (sensor rate {1.0 / self.sample_s:.1f} Hz) "
+            f"T={self.T:.6g} s sensors={p['sensors.model']}")
+        self._startup = self.create_timer(0.05, self.check_peers, clock=steady)
+        self._startup_t0 = time.monotonic()
+        self._timeout_timer = None
+
+    # -- start-up: wait until the observer and the PID are connected --------------------------
+    def peers_ready(self) -> bool:
+        if self.pub_imu.get_subscription_count() < 1 or self.pub_wheel.get_subscription_count() < 1:
+            return False
+        if self.p["observer.method"] == "exact" and self.pub_true.get_subscription_count() < 1:
+            return False
+        if self.count_publishers(self.sub_cmd.topic_name) < 1:
+            return False
+        est = self.resolve_topic_name(C.ESTIMATE)
+        return self.count_publishers(est) >= 1 and self.count_subscribers(est) >= 1
+
+    def check_peers(self) -> None:
+        if self.peers_ready():
+            self._startup.cancel()
+            # Endpoint matching trails graph discovery a little.
+            time.sleep(0.3)
+            self.start()
+        elif time.monotonic() - self._startup_t0 > self.p["ros.startup_timeout"]:
+            self._startup.cancel()
+            self.get_logger().error("observer/PID not connected after "
+                                    f"{self.p['ros.startup_timeout']} s; giving up")
+            self.startup_failed = True
+            self.done = True
+
+    def start(self) -> None:
+        self.started_wall = time.monotonic()
+        self.get_logger().info("peers connected; running")
+        if self.mode == "lockstep":
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"],
+                                                    self.on_timeout, clock=steady)
+            self.lockstep_publish()
+        else:
+            threading.Thread(target=self.realtime_loop, name="plant-loop", daemon=True).start()
+
+    # -- publishing one sample -----------------------------------------------------------------
+    def publish_sample(self, s, t_s: float, with_true: bool) -> None:
+        r = self.sensors.read(s)
+        self.pub_imu.publish(M.imu_msg(t_s, self.frame, r["gyro"], r["accel"], r["var_gyro"],
+                                       r["var_accel"]))
+        self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
+                                           r["encoder_velocity"]))
+        if with_true:
+            self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s)))
+        self.samples += 1
+
+    def trace(self, s, u: float) -> None:
+        if self._trace:
+            self._trace.write(format_row((s.t, s.A, s.alpha, s.alpha_dot, s.beta, s.beta_dot,
+                                          u, s.contact)) + "\n")
+
+    # -- commands ------------------------------------------------------------------------------
+    def on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            tau = M.parse_command(msg)
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        now_ns = time.time_ns()
+        self.commands += 1
+        self._cmd_u = self.units.torque_from_si(tau)
+        self._cmd_wall = time.monotonic()
+        self._cmd_seq += 1
+        if self.mode == "lockstep" and self._waiting:
+            self._waiting = False
+            self.lockstep_finish(self._cmd_u)
+        elif self.mode == "realtime" and self._period_stamp_ns:
+            self.latencies.append((now_ns - self._period_stamp_ns) * 1e-9)
+            self._period_stamp_ns = 0
+
+    # -- lockstep ------------------------------------------------------------------------------
+    def lockstep_publish(self) -> None:
+        s = self._sample = self.plant.sample()
+        t_s = s.t * self.T
+        self.pub_clock.publish(M.clock_msg(t_s))
+        self._waiting = True
+        self._timeout_timer.reset()
+        self.publish_sample(s, t_s, True)
+
+    def on_timeout(self) -> None:
+        if not self._waiting or self.done:
+            return
+        self._waiting = False
+        self.timeouts += 1
+        self.rejects.logger.warning(f"no command within {self.p['ros.command_timeout']} s "
+                                    f"at t={self._sample.t:g}: holding the last one "
+                                    f"({self.timeouts} timeouts)")
+        u = self.plant.u
+        if (self._sample.t * self.T - self._last_cmd_plant_t) > self.p["ros.torque_zero_after"]:
+            u = 0.0
+            self.zeroed += 1
+        self.lockstep_finish(u, timed_out=True)
+
+    def lockstep_finish(self, u: float, timed_out: bool = False) -> None:
+        s = self._sample
+        if not timed_out:
+            self._last_cmd_plant_t = s.t * self.T
+        self.trace(s, u)
+        if self.plant.fallen():
+            self.fall(s)
+            return
+        if self.periods >= 0 and self.plant.periods >= self.periods:
+            self.finish_run()
+            return
+        self.plant.advance(u)
+        self.lockstep_publish()
+
+    # -- realtime ------------------------------------------------------------------------------
+    def realtime_loop(self) -> None:
+        t0 = time.monotonic()
+        wall0 = time.time_ns()
+        dts = self.sample_s
+        i = 0
+        seen = 0
+        u_cmd = 0.0
+        zeroing = False
+        period_had_cmd = True
+        zero_after = self.p["ros.torque_zero_after"]
+        while not self._stop.is_set():
+            target = t0 + i * dts
+            lag = time.monotonic() - target
+            if lag < 0:
+                time.sleep(-lag)
+                lag = 0.0
+            if self._cmd_seq != seen:
+                seen = self._cmd_seq
+                period_had_cmd = True
+                u_cmd = self._cmd_u
+            boundary = i % self.n_sub == 0
+            if boundary and i > 0:
+                if not period_had_cmd:
+                    self.deadline_misses += 1
+                period_had_cmd = False
+            u = u_cmd
+            if self._cmd_wall is not None and time.monotonic() - self._cmd_wall > zero_after:
+                u = 0.0
+                if not zeroing:
+                    zeroing = True
+                    self.zeroed += 1
+                    self.get_logger().warning(f"no command for {zero_after} s: zero torque")
+            else:
+                zeroing = False
+            s = self.plant.sample()
+            stamp_ns = wall0 + int(round(i * dts * 1e9))
+            if lag > dts:
+                self.skipped += 1   # late by more than a sample: integrate, do not publish
+            else:
+                if boundary:
+                    self._period_stamp_ns = stamp_ns
+                self.publish_sample(s, stamp_ns * 1e-9, boundary)
+            if boundary:
+                self.trace(s, u)
+            if self.plant.fallen():
+                self.fall(s)
+                return
+            if self.periods >= 0 and i >= self.periods * self.n_sub:
+                self.finish_run()
+                return
+            self.plant.advance(u)
+            i += 1
+
+    # -- end of run ----------------------------------------------------------------------------
+    def fall(self, s) -> None:
+        self.fallen = True
+        self.get_logger().error(f"pendulum fell: |alpha| = {abs(s.alpha):.3g} rad > "
+                                f"{self.p['fall_limit']} at t = {s.t:g}; ending the run")
+        self.finish_run()
+
+    def finish_run(self) -> None:
+        self.finished_wall = time.monotonic()
+        self.publish_diagnostics()
+        self.done = True
+
+    def finish(self) -> None:
+        self._stop.set()
+        if self.finished_wall is None:
+            self.finished_wall = time.monotonic()
+        if self._trace:
+            self._trace.close()
+            self._trace = None
+
+    def exit_code(self) -> int:
+        return 1 if self.fallen or getattr(self, "startup_failed", False) else 0
+
+    # -- reporting -----------------------------------------------------------------------------
+    def stats(self) -> dict:
+        y = self.plant.y
+        wall = ((self.finished_wall or time.monotonic()) - self.started_wall
+                if self.started_wall else 0.0)
+        periods = self.plant.periods // self.n_sub
+        lat = np.array(self.latencies) if self.latencies else None
+        out = {"mode": self.mode, "periods": periods, "t": self.plant.t, "wall_s": wall,
+               "samples": self.samples, "skipped_samples": self.skipped,
+               "sensor_rate_hz": self.samples / wall if wall > 0 else 0.0,
+               "periods_per_s": periods / wall if wall > 0 else 0.0,
+               "commands": self.commands, "deadline_misses": self.deadline_misses,
+               "timeouts": self.timeouts, "zeroed": self.zeroed,
+               "rejected": self.rejects.total, "fallen": self.fallen,
+               "final": {"A": y[0], "alpha": y[1], "alpha_dot": y[2], "beta": y[3],
+                         "beta_dot": y[4], "contact": self.plant.mode}}
+        if lat is not None:
+            out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
+            out["latency_p99_ms"] = float(np.percentile(lat, 99)) * 1e3
+            out["latency_max_ms"] = float(lat.max()) * 1e3
+        return out
+
+    def summary(self) -> dict:
+        return self.stats()
+
+    def publish_diagnostics(self) -> None:
+        st = self.stats()
+        level = M.ERROR if st["fallen"] else (
+            M.WARN if st["deadline_misses"] or st["timeouts"] or st["zeroed"] else M.OK)
+        msg = ("fallen" if st["fallen"] else
+               f"{st['periods']} periods, {st['deadline_misses']} misses, {st['timeouts']} timeouts")
+        flat = {k: v for k, v in st.items() if k != "final"}
+        flat.update({f"final.{k}": v for k, v in st["final"].items()})
+        try:
+            self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_plant: loop", level, msg,
+                                                    flat))
+        except Exception:  # the context may already be shut down at the very end
+            pass
+
+
+def main(argv=None) -> int:
+    return run(PlantNode, "wip-plant", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
