@@ -330,7 +330,13 @@ class _Base:
                              beta_dot=self.beta_dot, reason=reason)
 
     def accept(self, r: Reading, alpha: float, u: float, contact: int, reason: str = "",
-               alpha_ddot: float = math.nan, beta_ddot: float = math.nan, covariance=None):
+               alpha_ddot: float = math.nan, beta_ddot: float = math.nan, covariance=None,
+               alpha_dot: float | None = None, beta: float | None = None,
+               beta_dot: float | None = None):
+        """Record an estimate (alpha' and the wheel default to the readings) and return it."""
+        alpha_dot = r.gyro if alpha_dot is None else alpha_dot
+        beta = r.encoder_angle if beta is None else beta
+        beta_dot = r.encoder_velocity if beta_dot is None else beta_dot
         if self.t is None:
             A = self.A
         else:
@@ -340,11 +346,11 @@ class _Base:
                 A = (u - self.k1 * self.alpha - self.k2 * self.alpha_dot) / self.k3 + step
             else:
                 A = self.A + step
-        self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, r.gyro, A, u
-        self.beta, self.beta_dot = r.encoder_angle, r.encoder_velocity
-        return self.Estimate(alpha, r.gyro, u, A, True, beta=r.encoder_angle,
-                             beta_dot=r.encoder_velocity, reason=reason, covariance=covariance,
-                             contact=contact, alpha_ddot=alpha_ddot, beta_ddot=beta_ddot)
+        self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, alpha_dot, A, u
+        self.beta, self.beta_dot = beta, beta_dot
+        return self.Estimate(alpha, alpha_dot, u, A, True, beta=beta, beta_dot=beta_dot,
+                             reason=reason, covariance=covariance, contact=contact,
+                             alpha_ddot=alpha_ddot, beta_ddot=beta_ddot)
 
     def hypothesis(self, r: Reading) -> int:
         if self.nu <= 0.0:

@@ -114,7 +114,12 @@ def _slip_intervals(p: dict) -> list[tuple[float, float]]:
 
 
 def quantize(value: float, lsb: float, lo_code: int, hi_code: int) -> tuple[float, bool]:
-    """Round to the nearest code in [lo_code, hi_code]; the flag says it was clamped."""
+    """Round to the nearest code in [lo_code, hi_code]; the flag says it was clamped.
+
+    A non-finite value (a diverged plant) stays NaN, which every observer rejects.
+    """
+    if not math.isfinite(value):
+        return math.nan, False
     code = round(value / lsb)
     if code < lo_code:
         return lo_code * lsb, True
@@ -249,7 +254,7 @@ class SensorSuite:
                 sat.append(f"accel_{k}")
             axes.append((vq - self.v0) / self.a_sens)
         # Encoder: counts of the counted angle; rate by differencing.
-        q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb
+        q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb if math.isfinite(angle) else math.nan
         if self._q_prev is None or s.t <= self._t_prev:
             vel = math.nan
         else:

@@ -1,0 +1,294 @@
+"""Unscented (sigma-point) Kalman filter over the stick-slip model (filterpy).
+
+State x = (alpha, alpha', u, beta, beta') = simulate.COVARIANCE_ORDER; u is the torque held
+since the previous sample. The forecast moves every sigma point through the compiled
+stick-slip kernel with located stops and breakaways (kernel.advance), so a sigma point that
+crosses beta' = 0 sticks or reverses as the plant would: nothing is linearized across the
+discontinuity, which is where an extended Kalman filter fails (the paper's remark).
+
+Corrections (observer.ukf.measure):
+* 'raw': the readings themselves through the sensor model (sensors.accel_reading), with the
+  per-channel variances the sensor model declares. The differenced encoder rate of the
+  datasheet model averages over the last period and is not a function of the state: only
+  the counted angle is used then.
+* 'inversion': (alpha, alpha', beta, u) from the inversion observer, with a covariance
+  propagated from the reading variances by finite differences of the inversion.
+
+When the loop says which torque it commands (``command(u)``, done by simulate.closed_loop)
+the forecast holds that torque; otherwise u is a random walk with std
+observer.ukf.torque_noise per control period.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from . import kernel
+from .model import MODEL_CODES
+from .observer import (A1, ACC0, ACC1, B1, InversionObserver, _Base, accelerations)
+from .sensors import Reading, SensorSuite, accel_reading, surface_dz
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = kernel.njit
+
+IA, IAD, IU, IB, IBD = range(5)
+VAR_FLOOR = 1e-14   # keeps R positive definite for exact ('ideal') channels
+
+
+@njit(cache=True)
+def forecast_points(sig, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, out):
+    """Each sigma point through one interval of the stick-slip kernel, torque held."""
+    work = np.empty((7, 5))
+    counts = np.zeros(4, dtype=np.int64)
+    elog = np.zeros((64, 2))
+    y = np.empty(5)
+    for i in range(sig.shape[0]):
+        y[0], y[1], y[2], y[3], y[4] = 0.0, sig[i, IA], sig[i, IAD], sig[i, IB], sig[i, IBD]
+        u = sig[i, IU]
+        mode = kernel.initial_mode(y, u, zeta, rho, nu, gamma, zkind, zpar)
+        kernel.advance(y, mode, 0.0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar,
+                       work, counts, elog)
+        out[i, IA], out[i, IAD], out[i, IU], out[i, IB], out[i, IBD] = y[1], y[2], u, y[3], y[4]
+
+
+@njit(cache=True)
+def state_accel(x, model, zeta, rho, nu, gamma, zkind, zpar):
+    """(alpha'', beta'', z) of state x under its own contact mode."""
+    y = np.empty(5)
+    y[0], y[1], y[2], y[3], y[4] = 0.0, x[IA], x[IAD], x[IB], x[IBD]
+    mode = kernel.initial_mode(y, x[IU], zeta, rho, nu, gamma, zkind, zpar)
+    z = kernel.surface_z(x[IB], zkind, zpar)
+    if mode == 0 and nu > 0.0:
+        add, _f = kernel.stick_accel_and_force(x[IA], x[IAD], x[IU], zeta, rho, gamma, z)
+        return add, 0.0, z
+    add, bdd = kernel.slip_accel(model, x[IA], x[IAD], x[IBD], x[IU], float(mode), zeta, rho,
+                                 nu, gamma, z)
+    return add, bdd, z
+
+
+@njit(cache=True)
+def measure_points(sig, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, out):
+    """The raw readings each sigma point implies: gyro, accelerometer, angle (, rate)."""
+    for i in range(sig.shape[0]):
+        x = sig[i]
+        add, bdd, z = state_accel(x, model, zeta, rho, nu, gamma, zkind, zpar)
+        zb = surface_dz(x[IB], zkind, zpar)
+        a0, a1 = accel_reading(defn, x[IA], x[IAD], x[IBD], add, bdd, z, zb, rho, gamma, d)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = x[IAD], a0, a1, x[IB]
+        if rate:
+            out[i, 4] = x[IBD]
+
+
+class _BatchUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the sigma points forecast in one compiled call."""
+
+    batch_fx = None
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.batch_fx(sigmas, dt)
+
+
+class UKFObserver(_Base):
+    """observer.method = 'ukf'."""
+
+    def __init__(self, p: dict):
+        self.model = MODEL_CODES[p["model"]]
+        self.measure = p["observer.ukf.measure"]
+        self.use_command = p["observer.ukf.use_command"]
+        self.q_acc = p["observer.ukf.accel_noise"]
+        self.q_u = p["observer.ukf.torque_noise"]
+        self.s0 = p["observer.ukf.initial_std"]
+        self.h = p["h"]
+        self.dt_ctrl = p["dt"]
+        self.sensors = SensorSuite(p)          # its variances, never its readings
+        self.defn = self.sensors.defn
+        self.d = p["sensors.mount_distance"]
+        self.rate_channel = p["sensors.model"] != "datasheet"
+        self.inv = InversionObserver(p) if self.measure == "inversion" else None
+        self.points = MerweScaledSigmaPoints(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0,
+                                             kappa=0.0)
+        self.work = np.empty((7, 5))
+        self.y = np.empty(5)
+        self.counts = np.zeros(4, dtype=np.int64)
+        self.elog = np.zeros((64, 2))
+        self.failures = 0
+        super().__init__(p)
+
+    # -- filter set-up --------------------------------------------------------------------------
+    def reset(self) -> None:
+        super().reset()
+        p = self.p
+        nz = 5 if self.measure == "raw" and self.rate_channel else 4
+        f = _BatchUKF(dim_x=5, dim_z=nz, dt=self.dt_ctrl, hx=self.hx, fx=self.fx,
+                      points=self.points)
+        f.batch_fx = self.fx_batch
+        self._h_rows = None
+        f.x = np.array([p["initial.alpha"], p["initial.alpha_dot"], 0.0, p["initial.beta"],
+                        p["initial.beta_dot"]])
+        f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
+        self.f = f
+        self.u_cmd = None            # torque commanded at the last sample, if told
+        if self.inv is not None:
+            self.inv.reset()
+
+    def command(self, u: float) -> None:
+        """The torque held from the last reading on (called by the loop after each update)."""
+        if self.use_command and math.isfinite(u):
+            self.u_cmd = float(u)
+
+    # -- the model ------------------------------------------------------------------------------
+    def mode_of(self, y, u) -> int:
+        return int(kernel.initial_mode(y, u, self.zeta, self.rho, self.nu, self.gamma,
+                                       self.zkind, self.zpar))
+
+    def fx_batch(self, sig, dt):
+        out = np.empty_like(sig)
+        nsub = max(1, math.ceil(dt / self.h - 1e-9))
+        forecast_points(sig, dt, nsub, self.model, self.zeta, self.rho, self.nu, self.gamma,
+                        self.zkind, self.zpar, out)
+        return out
+
+    def fx(self, x, dt):
+        y = self.y
+        y[0], y[1], y[2], y[3], y[4] = 0.0, x[IA], x[IAD], x[IB], x[IBD]
+        u = x[IU]
+        nsub = max(1, math.ceil(dt / self.h - 1e-9))
+        mode = self.mode_of(y, u)
+        kernel.advance(y, mode, 0.0, u, dt, nsub, self.model, self.zeta, self.rho, self.nu,
+                       self.gamma, self.zkind, self.zpar, self.work, self.counts, self.elog)
+        return np.array([y[1], y[2], u, y[3], y[4]])
+
+    def state_accelerations(self, x):
+        return state_accel(np.asarray(x, dtype=float), self.model, self.zeta, self.rho, self.nu,
+                           self.gamma, self.zkind, self.zpar)
+
+    def hx(self, x):
+        if self.measure == "inversion":
+            return np.array([x[IA], x[IAD], x[IB], x[IU]])
+        if self._h_rows is not None:
+            # filterpy passes its sigma points in order: the compiled batch computed them.
+            return next(self._h_rows)
+        add, bdd, z = self.state_accelerations(x)
+        zb = surface_dz(x[IB], self.zkind, self.zpar)
+        a0, a1 = accel_reading(self.defn, x[IA], x[IAD], x[IBD], add, bdd, z, zb, self.rho,
+                               self.gamma, self.d)
+        if self.rate_channel:
+            return np.array([x[IAD], a0, a1, x[IB], x[IBD]])
+        return np.array([x[IAD], a0, a1, x[IB]])
+
+    # -- measurements ---------------------------------------------------------------------------
+    def raw_measurement(self, r: Reading):
+        v = self.sensors.variances(r, dt=self.dt_ctrl)
+        z = [r.gyro, r.accel[0], r.accel[1], r.encoder_angle]
+        var = [v["gyro"], v["accel_0"], v["accel_1"], v["encoder_angle"]]
+        if self.rate_channel:
+            z.append(r.encoder_velocity)
+            var.append(v["encoder_velocity"])
+        return np.array(z), np.diag(np.maximum(var, VAR_FLOOR))
+
+    def inversion_measurement(self, r: Reading):
+        """(alpha, alpha', beta, u) and their covariance from the reading variances."""
+        inv = self.inv
+        out = inv.solve(r)
+        if isinstance(out, str):
+            return None
+        alpha, u = out[0], out[1]
+        v = self.sensors.variances(r, dt=self.dt_ctrl)
+        z = np.array([alpha, r.gyro, r.encoder_angle, u])
+        # d(alpha, u)/d(channel) by central differences of the same inversion.
+        J = np.zeros((4, 5))
+        J[1, 0] = 1.0
+        J[2, 3] = 1.0
+        base = inv.par.copy()
+        for k, (idx, var) in enumerate(((A1, v["gyro"]), (ACC0, v["accel_0"]), (ACC1, v["accel_1"]),
+                                        (None, v["encoder_angle"]), (B1, v["encoder_velocity"]))):
+            if idx is None or var <= 0.0:
+                continue
+            h = max(1e-7, 1e-3 * math.sqrt(var))
+            res = []
+            for sgn in (1.0, -1.0):
+                inv.par[:] = base
+                inv.par[idx] += sgn * h
+                from .observer import nearest_root, torque_of
+                st, a_ = nearest_root(0, out[2], alpha, inv.par)
+                res.append((a_, torque_of(out[2], a_, inv.par)) if st == 0 else (alpha, u))
+            J[0, k] = (res[0][0] - res[1][0]) / (2 * h)
+            J[3, k] = (res[0][1] - res[1][1]) / (2 * h)
+        inv.par[:] = base
+        var = np.array([v["gyro"], v["accel_0"], v["accel_1"], v["encoder_angle"],
+                        v["encoder_velocity"] if self.rate_channel else 0.0])
+        R = J @ np.diag(var) @ J.T + np.eye(4) * VAR_FLOOR
+        inv.t, inv.alpha, inv.alpha_dot = r.t, alpha, r.gyro
+        return z, R
+
+    # -- one sample -----------------------------------------------------------------------------
+    def process_noise(self, dt: float) -> np.ndarray:
+        q = self.q_acc ** 2
+        blk = q * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        Q = np.zeros((5, 5))
+        Q[np.ix_([IA, IAD], [IA, IAD])] = blk
+        Q[np.ix_([IB, IBD], [IB, IBD])] = blk
+        Q[IU, IU] = VAR_FLOOR if self.u_cmd is not None else self.q_u ** 2 * dt / self.dt_ctrl
+        return Q
+
+    def _estimate(self, r: Reading, valid_note: str, contact: int):
+        f = self.f
+        x = f.x
+        add, bdd, _z = self.state_accelerations(x)
+        return self.accept(r, float(x[IA]), float(x[IU]), contact, valid_note, float(add),
+                           float(bdd), covariance=f.P.copy(), alpha_dot=float(x[IAD]),
+                           beta=float(x[IB]), beta_dot=float(x[IBD]))
+
+    def update(self, r: Reading):
+        f = self.f
+        why = self.check(r)
+        if why in ("out of order",) or (why and self.t is None and why != "no encoder rate"):
+            return self.reject(r, why)
+        try:
+            if self.t is not None:
+                dt = r.t - self.t
+                if self.u_cmd is not None:
+                    f.x[IU] = self.u_cmd
+                    f.P[IU, :] = 0.0
+                    f.P[:, IU] = 0.0
+                    f.P[IU, IU] = VAR_FLOOR
+                f.Q = self.process_noise(dt)
+                f.predict(dt=dt)
+            note = ""
+            if why and why != "no encoder rate":
+                note = "forecast: " + why           # nothing usable to correct with
+            else:
+                meas = (self.raw_measurement(r) if self.measure == "raw"
+                        else self.inversion_measurement(r))
+                if meas is None:
+                    note = "forecast: no inversion"
+                elif not np.all(np.isfinite(meas[0])):
+                    note = "forecast: non-finite"
+                else:
+                    if self.measure == "raw":
+                        H = np.empty((f.sigmas_f.shape[0], meas[0].shape[0]))
+                        measure_points(f.sigmas_f, self.rate_channel, self.defn, self.d, self.model,
+                                       self.zeta, self.rho, self.nu, self.gamma, self.zkind,
+                                       self.zpar, H)
+                        self._h_rows = iter(H)
+                    try:
+                        f.update(meas[0], R=meas[1])
+                    finally:
+                        self._h_rows = None
+            if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))):
+                raise np.linalg.LinAlgError("non-finite filter state")
+        except (np.linalg.LinAlgError, ValueError) as e:
+            # A covariance that lost definiteness: restart from the last estimate.
+            self.failures += 1
+            f.x = np.array([self.alpha, self.alpha_dot, self.u, self.beta if math.isfinite(self.beta)
+                            else 0.0, self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
+            f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
+            return self.reject(r, f"filter restarted: {e}")
+        bd = f.x[IBD]
+        contact = 0 if self.nu <= 0.0 or bd == 0.0 else (1 if bd > 0.0 else -1)
+        return self._estimate(r, note, contact)
