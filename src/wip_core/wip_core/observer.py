@@ -396,8 +396,15 @@ class InversionObserver(_Base):
         f = stick_force(alpha, par)
         if abs(f) <= self.nu * (1.0 + 1e-9) + 1e-12:
             return alpha, float(torque_of(0, alpha, par)), 0, ""
-        # At rest but |f| > nu: the wheel may be breaking away at this instant. A slip
-        # solution is consistent when its own stuck force exceeds nu with the same sign.
+        # At rest but |f| > nu. Either the wheel breaks away at this instant (a slip solution
+        # whose own stuck force exceeds nu with its sign), or noise pushed the reading out of
+        # the stick layer and the inequality bounds alpha: alpha where |f| = nu. The candidate
+        # nearer the gyro-propagated previous estimate wins.
+        cands = []
+        par[TARGET] = math.copysign(self.nu, f)
+        st, ab = nearest_root(1, 0, alpha, par)
+        if st == OK:
+            cands.append((ab, float(torque_of(0, ab, par)), 0, "stuck: clipped to |f| = nu"))
         for sigma in (1, -1):
             st, a_s = nearest_root(0, sigma, seed, par)
             if st == OK:
@@ -405,13 +412,10 @@ class InversionObserver(_Base):
                 _add, f_s = kernel.stick_accel_and_force(a_s, par[A1], u_s, par[ZETA], par[RHO],
                                                         par[GAMMA], par[Z])
                 if sigma * f_s > self.nu:
-                    return a_s, float(u_s), sigma, "breakaway"
-        # The reading violates |f| <= nu: the inclusion only bounds alpha; take the bound.
-        par[TARGET] = math.copysign(self.nu, f)
-        st, ab = nearest_root(1, 0, alpha, par)
-        if st != OK:
+                    cands.append((a_s, float(u_s), sigma, "breakaway"))
+        if not cands:
             return "stuck: |f| > nu and no bound"
-        return ab, float(torque_of(0, ab, par)), 0, "stuck: clipped to |f| = nu"
+        return min(cands, key=lambda c: abs(c[0] - seed))
 
     def update(self, r: Reading):
         why = self.check(r)

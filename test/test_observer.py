@@ -1,0 +1,376 @@
+"""The observer of section 3: the corrected inversion, derived here with sympy, checked along
+closed-loop runs; the paper's printed corollary and small-angle formulas shown to fail."""
+import math
+import random
+
+import numpy as np
+import pytest
+import sympy as sp
+from hypothesis import given, settings, strategies as st
+
+from wip_core import observer as O
+from wip_core import params as P
+from wip_core import simulate as S
+from wip_core.sensors import Reading, accel_reading
+from conftest import CONFIG
+
+C = {name: i for i, name in enumerate(S.COLUMNS)}
+ZETA, RHO, NU, GAMMA = 10.0, 0.2, 0.05, 1.0
+D_STAR = (1 + RHO ** 2) / (1 + (ZETA + 2) * RHO ** 2 / ZETA)   # docs/observer.md
+
+
+def params(*overrides):
+    return P.load(CONFIG, list(overrides))
+
+
+def run(p, duration):
+    obs = S.make_observer(p)
+    res = S.closed_loop(p, duration, observer=obs)
+    return np.array(res.rows), obs, res
+
+
+# -- sympy: the kinematics and the trigonometric equation from the model --------------------
+
+def test_inverted_kinematics_has_cos_z_not_sin_z():
+    al, z, bdd, add, r, l, g = sp.symbols("alpha z beta_dd alpha_dd r l g")
+    xdd = bdd * r * sp.cos(z) + add * l * sp.sin(al)          # the paper's (x'', y'')
+    ydd = bdd * r * sp.sin(z) + add * l * sp.cos(al) + g
+    corrected = -xdd * sp.sin(z) + ydd * sp.cos(z) - g * sp.cos(z)
+    printed = -xdd * sp.sin(z) + ydd * sp.cos(z) - g * sp.sin(z)
+    target = add * l * sp.cos(al + z)
+    assert sp.simplify(sp.expand_trig(corrected - target)) == 0
+    assert sp.simplify(sp.expand_trig(printed - target)) != 0
+    # and the beta'' line of the paper is right
+    assert sp.simplify(sp.expand_trig(xdd * sp.cos(al) - (ydd - g) * sp.sin(al)
+                                      - bdd * r * sp.cos(al + z))) == 0
+
+
+def derived_equation(with_beta_dot_sq):
+    """Eliminate u from the section-2 equations with the paper's accelerometer, z = 0, nu = 0."""
+    al, a1, a2, b1, b2, u, ze, rh, ga = sp.symbols("alpha a1 a2 b1 b2 u zeta rho gamma")
+    add = (a2 - ga) / sp.cos(al)                   # from a2 = alpha'' cos(alpha) + gamma
+    bdd = b2 - add * sp.sin(al) / rh               # from b2 = beta'' + alpha'' sin(alpha)/rho
+    e1 = add - (ga * sp.sin(al) - (sp.cos(al) * bdd + sp.sin(al) * b1 ** 2 * with_beta_dot_sq) * rh
+                - 2 * rh * u / ze)
+    f = -(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh
+    e2 = (ze + 2) * rh * bdd - f
+    u_sol = sp.solve(e1, u)[0]
+    eq = sp.simplify(e2.subs(u, u_sol))
+    syms = (al, a1, a2, b1, b2, ze, rh, ga)
+    return sp.lambdify(syms, eq, "math"), syms
+
+
+def notes_equation(al, a1, a2, b1, b2, ze, rh, ga, with_beta_dot_sq):
+    """The notes' corrected equation; the notes set gamma = 1, here the leading 1 is gamma."""
+    d = a2 - ga
+    c, s = math.cos(al), math.sin(al)
+    lhs = s * c * (ga + rh ** 2 * a1 ** 2 - with_beta_dot_sq * rh * b1 ** 2)
+    return lhs - (d * (1 + rh ** 2 * c) + (b2 * rh * c - d * s) * (c + (ze + 2) * rh ** 2 / ze))
+
+
+@pytest.mark.parametrize("with_b1", [0, 1])
+def test_sympy_elimination_gives_the_notes_corrected_equation(with_b1):
+    eq, _ = derived_equation(with_b1)
+    rnd = random.Random(1)
+    ratios = []
+    for k in range(40):
+        ga = 1.0 if k < 20 else rnd.uniform(0.5, 2)      # the notes' units first, then any gamma
+        v = (rnd.uniform(-0.6, 0.6), rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1),
+             rnd.uniform(-1, 1), rnd.uniform(1, 20), rnd.uniform(0.05, 1), ga)
+        ratios.append(eq(*v) * math.cos(v[0]) / notes_equation(*v, with_b1) * v[6] ** 2 / v[5])
+    # derived * cos(alpha) * rho^2 / zeta == -(notes) for every reading: the same equation
+    assert np.allclose(ratios, -1.0, rtol=1e-9, atol=0)
+
+
+def test_implemented_residual_is_the_same_equation():
+    """The observer's cross-product residual vanishes where the notes' equation does."""
+    eq, _ = derived_equation(0)
+    p = params("model=hard_horizontal", "sensors.accel_definition=paper")
+    obs = O.InversionObserver(p)
+    rnd = random.Random(2)
+    for _ in range(20):
+        a1, a2, b1, b2 = rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1), rnd.uniform(-1, 1)
+        obs.load(Reading(0.0, a1, (a2, b2), 0.0, b1))
+        st_, root = O.nearest_root(0, 1, 0.0, obs.par)
+        if st_ != O.OK:
+            continue
+        assert abs(notes_equation(root, a1, a2, b1, b2, ZETA, RHO, GAMMA, 0)) < 1e-12
+        assert abs(eq(root, a1, a2, b1, b2, ZETA, RHO, GAMMA)) < 1e-12
+
+
+def test_sympy_body_accelerometer_is_specific_force_at_the_mount_point():
+    """sensors.accel_reading('body') = (P'' - gravity) in the pendulum frame, P = C + d e_b."""
+    t = sp.symbols("t")
+    rh, ga, d, z0, amp, k = sp.symbols("rho gamma d z0 amp k")
+    al = sp.Function("alpha")(t)
+    be = sp.Function("beta")(t)
+    zf = lambda b: z0 + amp * sp.sin(k * b)
+    # wheel centre: dC/dbeta = rho (cos z, sin z); its acceleration by the chain rule
+    bd, bdd = be.diff(t), be.diff(t, 2)
+    zz = zf(be)
+    zb = sp.diff(zf(sp.Symbol("b")), sp.Symbol("b")).subs(sp.Symbol("b"), be)
+    cdd = sp.Matrix([rh * bdd * sp.cos(zz) - rh * bd ** 2 * zb * sp.sin(zz),
+                     rh * bdd * sp.sin(zz) + rh * bd ** 2 * zb * sp.cos(zz)])
+    pdd = cdd + (d * sp.Matrix([sp.sin(al), sp.cos(al)])).diff(t, 2)
+    force = pdd + sp.Matrix([0, ga])
+    eb = sp.Matrix([sp.sin(al), sp.cos(al)])
+    en = sp.Matrix([sp.cos(al), -sp.sin(al)])
+    comp = [force.dot(eb) / ga, force.dot(en) / ga]
+    A, Ad, Add, B, Bd, Bdd = sp.symbols("A Ad Add B Bd Bdd")
+    subs = {al.diff(t, 2): Add, be.diff(t, 2): Bdd, al.diff(t): Ad, be.diff(t): Bd}
+    comp = [c.subs(subs).subs({al: A, be: B}) for c in comp]
+    fn = sp.lambdify((A, Ad, Add, B, Bd, Bdd, rh, ga, d, z0, amp, k), comp, "math")
+    rnd = random.Random(3)
+    for _ in range(30):
+        v = [rnd.uniform(-1, 1) for _ in range(6)]
+        r_, g_, d_ = rnd.uniform(0.1, 1), rnd.uniform(0.5, 2), rnd.uniform(0, 1.5)
+        z0_, a_, k_ = rnd.uniform(-0.2, 0.2), rnd.uniform(-0.1, 0.1), rnd.uniform(0, 2)
+        z = z0_ + a_ * math.sin(k_ * v[3])
+        zb = a_ * k_ * math.cos(k_ * v[3])
+        got = accel_reading(1, v[0], v[1], v[4], v[2], v[5], z, zb, r_, g_, d_)
+        want = fn(*v, r_, g_, d_, z0_, a_, k_)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+# -- the paper's printed corollary ------------------------------------------------------------
+
+def test_printed_corollary_does_not_recover_alpha():
+    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
+    rows, _, _ = run(p, 50.0)
+    xs = np.linspace(-1.5, 1.5, 6001)
+    for i in (0, 10, 100, 400):
+        r = rows[i]
+        args = (r[C["gyro"]], r[C["accel_0"]], r[C["encoder_velocity"]], r[C["accel_1"]],
+                ZETA, RHO, GAMMA)
+        g = np.array([O.printed_corollary_residual(x, *args) for x in xs])
+        # Fed the paper's own readings the printed equation has no root near upright at all
+        # (its value at the true alpha is about -2 zeta (1 + rho^2) a2 ~ 21), ...
+        assert np.all(g > 1.0)
+        assert O.printed_corollary_residual(r[C["alpha"]], *args) > 20.0
+        # ... while the corrected inversion recovered this sample exactly.
+        assert abs(r[C["alpha_obs"]] - r[C["alpha"]]) < 1e-12
+
+
+def test_printed_corollary_fails_even_with_gravity_removed_from_a2():
+    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
+    rows, _, _ = run(p, 50.0)
+    errs = []
+    for i in (5, 50, 200):
+        r = rows[i]
+        args = (r[C["gyro"]], r[C["accel_0"]] - GAMMA, r[C["encoder_velocity"]], r[C["accel_1"]],
+                ZETA, RHO, GAMMA)
+        xs = np.linspace(-1.5, 1.5, 30001)
+        g = np.array([O.printed_corollary_residual(x, *args) for x in xs])
+        k = np.where(np.sign(g[:-1]) != np.sign(g[1:]))[0]
+        roots = xs[k]
+        errs.append(np.min(np.abs(roots - r[C["alpha"]])) if len(roots) else np.inf)
+    assert min(errs) > 1e-3
+
+
+# -- noise-free round trip along closed-loop runs -------------------------------------------------
+
+GROUNDS = {
+    "hard": ("model=hard_horizontal",),
+    "soft": (),                                          # the paper's run, wheel always rolling
+    "soft_stick": ("initial.beta_dot=0.0",),             # breakaway at t = 0, a stop, a reversal
+}
+
+
+@pytest.mark.parametrize("ground", sorted(GROUNDS))
+@pytest.mark.parametrize("definition", ["paper", "body"])
+def test_noise_free_round_trip(definition, ground):
+    extra = [f"sensors.mount_distance={D_STAR!r}"] if definition == "body" else []
+    p = params(*GROUNDS[ground], "observer.method=inversion", "sensors.model=ideal",
+               f"sensors.accel_definition={definition}", *extra)
+    rows, obs, res = run(p, 300.0)
+    assert not res.fallen and obs.rejected == 0
+    err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
+    assert err.max() <= 1e-9
+    # the recovered torque is the one held since the previous sample
+    assert np.abs(rows[:, C["u_obs"]] - rows[:, C["u_held"]]).max() <= 1e-5
+    if ground == "soft_stick":
+        assert (rows[:, C["contact"]] == 0).sum() >= 5                  # stuck samples seen
+        assert rows[0, C["contact"]] != 0 and rows[0, C["beta_dot"]] == 0.0   # breakaway
+    # the trajectory equals the exact-observer one: the estimate fed the PID is the state
+    exact = np.array(S.closed_loop(P.validate({**p, "observer.method": "exact"}), 300.0).rows)
+    assert np.allclose(rows[:, :8], exact[:, :8], rtol=0, atol=1e-7)
+
+
+def test_body_accelerometer_off_the_torque_free_point_is_ill_conditioned_at_upright():
+    """Off d* the readings' Jacobian in (alpha, u) is singular at the upright equilibrium with a
+    null direction that moves alpha: rounding alone then costs ~1e-8 rad (docs/observer.md)."""
+    def null_alpha_component(d):
+        par = np.zeros(O.NPAR)
+        par[O.DEFN], par[O.MODEL] = 1, 3                 # body, hard horizontal
+        par[O.ZETA], par[O.RHO], par[O.GAMMA], par[O.DMOUNT] = ZETA, RHO, GAMMA, d
+        par[O.B1] = 0.3
+
+        def reading(al, u):
+            add, bdd = O.accelerations(1, al, u, par)
+            return np.array(accel_reading(1, al, 0.0, 0.3, add, bdd, 0.0, 0.0, RHO, GAMMA, d))
+        h = 1e-6
+        J = np.column_stack([(reading(h, 0) - reading(-h, 0)) / (2 * h),
+                             (reading(0, h) - reading(0, -h)) / (2 * h)])
+        _u, s, vt = np.linalg.svd(J)
+        return s[1] / s[0], abs(vt[1, 0])
+    cond_half, na_half = null_alpha_component(0.5)
+    cond_star, na_star = null_alpha_component(D_STAR)
+    assert cond_half < 1e-6 and cond_star < 1e-6         # singular at upright for both ...
+    assert na_half > 0.05                                # ... but off d* it hides alpha
+    assert na_star < 1e-3                                # at d* only u is unobservable there
+    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal",
+               "sensors.accel_definition=body", "sensors.mount_distance=0.5")
+    rows, _, _ = run(p, 400.0)
+    err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
+    assert 1e-9 < err.max() < 1e-6
+
+
+def test_stick_layer_inequality_bounds_a_noisy_estimate():
+    p = params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
+    rows, _, _ = run(p, 300.0)
+    stuck = np.where(rows[:, C["contact"]] == 0)[0]
+    assert len(stuck) >= 5
+    obs = O.InversionObserver(p)
+    lo_hi = []
+    for i in stuck:
+        r = rows[i]
+        t, gyro, a0, a1 = r[C["t"]], r[C["gyro"]], r[C["accel_0"]], r[C["accel_1"]]
+        exact = Reading(t, gyro, (a0, a1), r[C["encoder_angle"]], 0.0)
+        obs.reset()
+        obs.alpha = r[C["alpha"]]
+        e = obs.update(exact)
+        assert e.contact == 0 and abs(e.alpha - r[C["alpha"]]) < 1e-12
+        assert abs(O.stick_force(e.alpha, obs.par)) <= NU
+        # an accelerometer error that the stuck wheel cannot explain: the estimate is moved
+        # to the edge |f| = nu of the stick layer, and the error stays within the layer
+        bad = Reading(t, gyro, (a0, a1 + 0.05), r[C["encoder_angle"]], 0.0)
+        obs.reset()
+        obs.alpha = r[C["alpha"]]
+        e = obs.update(bad)
+        assert e.valid and e.reason.startswith("stuck: clipped")
+        assert abs(abs(O.stick_force(e.alpha, obs.par)) - NU) < 1e-9
+        st_, unclipped = O.nearest_root(0, 0, r[C["alpha"]], obs.par)
+        assert st_ == O.OK and abs(O.stick_force(unclipped, obs.par)) > NU
+        lo_hi.append((abs(e.alpha - r[C["alpha"]]), abs(unclipped - r[C["alpha"]])))
+    clipped, unclipped = np.array(lo_hi).T
+    # beta'' = 0 alone turns the error into ~ rho * 0.05 / alpha'': the bound keeps it small
+    assert clipped.max() < 0.01 and np.all(clipped < 0.2 * unclipped)
+
+
+# -- small-angle formulas -----------------------------------------------------------------------
+
+def test_small_angle_formulas_are_the_first_order_series_of_the_model():
+    eps = sp.symbols("epsilon")
+    Al, U, D, B2, N, a, b1 = sp.symbols("A U D B2 N a b1")
+    ze, rh, ga, sg = sp.symbols("zeta rho gamma sigma")
+    al = eps * Al                                     # alpha, a2 - gamma, b2, nu, alpha' small
+    a2 = ga + eps * D
+    b2 = eps * B2
+    a1 = eps * a
+    nu = eps * N
+    u = eps * U
+    add = (a2 - ga) / sp.cos(al)
+    bdd = b2 - add * sp.sin(al) / rh
+    e1 = add - (ga * sp.sin(al) - (sp.cos(al) * bdd + sp.sin(al) * b1 ** 2 * eps ** 2) * rh
+                - 2 * rh * u / ze)
+    e2 = (ze + 2) * rh * bdd - (-(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh - nu * sg)
+    lin = [sp.series(e, eps, 0, 2).removeO().coeff(eps, 1) for e in (e1, e2)]
+    sol = sp.solve(lin, [Al, U], dict=True)[0]
+    ours_alpha, ours_u = O.small_angle(D + ga, B2, sg, ze, rh, N, ga)
+    assert sp.simplify(sol[Al] - ours_alpha) == 0
+    assert sp.simplify(sol[U] - ours_u) == 0
+    printed_alpha, printed_u = O.printed_small_angle(D + ga, B2, ze, rh, ga)
+    assert sp.simplify((sol[Al] - printed_alpha).subs(N, 0)) != 0
+    assert sp.simplify((sol[U] - printed_u).subs(N, 0)) != 0
+
+
+@pytest.mark.parametrize("model", ["hard_horizontal", "no_beta_dot_sq"])
+def test_small_angle_error_is_second_order(model):
+    # (the paper model's rho sin(alpha) beta'^2 term is first order in alpha with a beta'
+    # that is not small: the formulas assume small beta', so check them without it)
+    p = params(f"model={model}", "observer.method=small_angle", "sensors.model=ideal")
+    rows, obs, res = run(p, 200.0)
+    assert not res.fallen
+    err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
+    small = np.abs(rows[:, [C["alpha"], C["gyro"], C["accel_1"]]]).max(axis=1)
+    small = np.maximum(small, np.abs(rows[:, C["accel_0"]] - GAMMA))
+    assert 0 < err.max() and np.all(err <= 2.0 * small ** 2)
+    assert small[-1] < 0.01 and err[-1] < 1e-8                # and it vanishes with them
+    # printed formula: first-order wrong (denominator ((rho^2+1) gamma - 1) zeta + 2 rho^2 gamma)
+    pa = np.array([O.printed_small_angle(r[C["accel_0"]], r[C["accel_1"]], ZETA, RHO, GAMMA)[0]
+                   for r in rows])
+    assert np.abs(pa - rows[:, C["alpha"]]).max() > 0.1
+
+
+def test_small_angle_stick_bounds_contain_the_true_angle():
+    p = params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
+    rows, _, _ = run(p, 300.0)
+    stuck = rows[rows[:, C["contact"]] == 0]
+    assert len(stuck) >= 5
+    sa = O.SmallAngleObserver(P.validate({**p, "observer.method": "small_angle"}))
+    for r in stuck:
+        lo, hi = O.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
+        slack = 2 * r[C["alpha"]] ** 2 + 1e-12             # first-order bounds
+        assert lo - slack <= r[C["alpha"]] <= hi + slack
+        sa.reset()
+        e = sa.update(Reading(r[C["t"]], r[C["gyro"]], (r[C["accel_0"]], r[C["accel_1"]]),
+                              r[C["encoder_angle"]], 0.0))
+        assert e.contact == 0 and lo <= e.alpha <= hi
+        assert abs(e.alpha - r[C["alpha"]]) <= hi - lo + slack
+
+
+def test_small_angle_refuses_the_body_accelerometer():
+    with pytest.raises(P.ParameterError) as e:
+        S.make_observer(params("observer.method=small_angle", "sensors.accel_definition=body"))
+    assert e.value.name == "observer.method"
+
+
+# -- the integral, the seam, rejections -------------------------------------------------------------
+
+@pytest.mark.parametrize("integral", ["trapezoid", "formula"])
+def test_observer_integral_matches_the_controllers(integral):
+    p = params("observer.method=inversion", "sensors.model=ideal", f"observer.integral={integral}")
+    rows, _, _ = run(p, 100.0)
+    diff = np.abs(rows[:, C["A_est"]] - rows[:, C["A_obs"]])
+    assert diff.max() < (1e-12 if integral == "trapezoid" else 1e-9)
+
+
+def test_make_observer_dispatches_on_the_parameter():
+    assert isinstance(S.make_observer(params()), S.ExactObserver)          # the default
+    assert isinstance(S.make_observer(params("observer.method=inversion")), O.InversionObserver)
+    assert isinstance(S.make_observer(params("observer.method=small_angle")), O.SmallAngleObserver)
+    from wip_core.ukf import UKFObserver
+    assert isinstance(S.make_observer(params("observer.method=ukf")), UKFObserver)
+    with pytest.raises(P.ParameterError):
+        params("observer.method=kalman")
+
+
+def test_bad_readings_are_rejected_with_a_reason_and_counted():
+    obs = O.InversionObserver(params("observer.method=inversion"))
+    good = Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5)
+    assert obs.update(good).valid
+    cases = [(Reading(0.1, math.nan, (1.0, 0.0), 0.0, 0.5), "non-finite reading"),
+             (Reading(0.2, 0.0, (1.0, math.inf), 0.0, 0.5), "non-finite reading"),
+             (Reading(0.3, 0.0, (1.0, 0.0), 0.0, math.nan), "no encoder rate"),
+             (Reading(0.4, 0.0, (1.0, 0.0), 0.0, 0.5, ("gyro",)), "saturated: gyro"),
+             (Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5), "out of order")]
+    for r, why in cases:
+        e = obs.update(r)
+        assert not e.valid and e.reason == why
+        assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
+    assert obs.rejected == len(cases)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=64)] * 5),
+       st.sampled_from(["paper", "body"]), st.sampled_from(["inversion", "small_angle"]))
+def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, method):
+    if method == "small_angle" and definition == "body":
+        return
+    obs = S.make_observer(params(f"observer.method={method}", f"sensors.accel_definition={definition}"))
+    g, a0, a1, b, bd = vals
+    e = obs.update(Reading(1.0, g, (a0, a1), b, bd))
+    if e.valid:
+        assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
+    else:
+        assert e.reason
