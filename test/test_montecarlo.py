@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from wip_core import dwell as D
-from wip_core import kernel
 from wip_core import params as P
-from wip_core.simulate import closed_loop
+from wip_core import simulate as S
+from wip_core.sensors import SensorSuite
 from wip_tools import mc_engine as E
 from wip_tools import montecarlo as MC
 
@@ -19,25 +19,21 @@ from conftest import CONFIG
 NEAR = ["initial.beta_dot=0.05"]
 
 
-def test_observer_inverts_the_alpha_equation():
-    rng = np.random.default_rng(2)
-    for model in (kernel.PAPER, kernel.NO_BETA_DOT_SQ):
-        for _ in range(200):
-            alpha, b1, b2, u = rng.uniform(-0.6, 0.6), rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1)
-            zeta, rho, gamma = 10.0, 0.2, 1.0
-            s, c = math.sin(alpha), math.cos(alpha)
-            # First row of the equations of motion at z = 0 (model notes, section 1).
-            a2 = gamma * s - rho * c * b2 - 2 * rho * u / zeta - (rho * s * b1 * b1 if model == kernel.PAPER else 0.0)
-            got = E.observe_alpha(a2, b1, b2, u, model, zeta, rho, gamma)
-            assert abs(got - alpha) < 1e-12
-    assert math.isnan(E.observe_alpha(5.0, 0.0, 0.0, 0.0, kernel.PAPER, 10.0, 0.2, 1.0))
+def reference_loop(monkeypatch, p, duration, seed):
+    """closed_loop with the core sensors drawing from RandomState(seed), the engine's stream."""
+    def make(pp):
+        suite = SensorSuite(pp)
+        suite.rng = np.random.RandomState(seed)
+        return suite
+    monkeypatch.setattr(S, "make_sensors", make)
+    return S.closed_loop(p, duration)
 
 
 def test_noise_free_engine_is_closed_loop():
-    p = P.load(CONFIG)
-    ref = closed_loop(p, 700.0)
-    r = E.simulate_batch(p, 7000, "relative", 0.0, [1, 2], [0.01, 0.05])
-    np.testing.assert_allclose(r.final[0], ref.plant.y, rtol=0, atol=1e-10)
+    p = P.load(CONFIG, ["observer.method=exact"])
+    ref = S.closed_loop(p, 700.0)
+    r = E.simulate_batch(p, 7000, [1, 2], [0.01, 0.05])
+    np.testing.assert_array_equal(r.final[0], ref.plant.y)
     assert r.info[0, 0] == 7000 and r.info[0, 1] == 0
     rows = np.array(ref.rows)
     for k, w in enumerate([0.01, 0.05]):
@@ -46,61 +42,77 @@ def test_noise_free_engine_is_closed_loop():
         assert L.size == 1       # the deterministic run crosses beta' = 0 once
 
 
-@pytest.mark.parametrize("noise, level", [("relative", 0.05), ("additive", 0.003),
-                                          ("gaussian", 0.005), ("additive", 0.01)])
-def test_engine_matches_closed_loop_draw_for_draw(noise, level):
-    p = P.load(CONFIG, NEAR)
+@pytest.mark.parametrize("sets", [
+    ["sensors.model=paper_relative", "sensors.error_bound=0.05"],
+    ["sensors.model=paper_additive", "sensors.error_bound=0.003"],
+    ["sensors.model=paper_additive", "sensors.error_bound=0.02"],   # with rejections
+    ["sensors.model=ideal"],
+    ["sensors.model=paper_relative", "sensors.error_bound=0.02", "sensors.accel_definition=body",
+     "model=no_beta_dot_sq"],
+])
+def test_engine_is_closed_loop_with_core_sensors_and_observer_draw_for_draw(monkeypatch, sets):
+    p = P.load(CONFIG, NEAR + ["observer.method=inversion"] + sets)
     seed, widths = 7, [0.005, 0.02, 0.1]
-    r = E.simulate_batch(p, 1500, noise, level, [seed, seed + 1], widths)
-    ob = E.PythonNoisyObserver(p, noise, level, seed)
-    res = closed_loop(p, 150.0, observer=ob)
-    np.testing.assert_allclose(r.final[0], res.plant.y, rtol=0, atol=1e-9)
-    assert r.info[0, 2] == ob.rejected
-    assert bool(r.info[0, 1]) == res.fallen
+    r = E.simulate_batch(p, 1500, [seed, seed + 1], widths)
+    res = reference_loop(monkeypatch, p, 150.0, seed)
     rows = np.array(res.rows)
+    # Bit for bit: the same compiled core functions in the same order.
+    np.testing.assert_array_equal(r.final[0], res.plant.y)
+    assert r.info[0, 2] == int(np.sum(rows[:, S.COLUMNS.index("obs_valid")] == 0))
+    assert bool(r.info[0, 1]) == res.fallen
     got_any = 0
     for k, w in enumerate(widths):
-        L = D.visit_lengths(D.in_layer(rows[:, 5], w))
-        Lo = D.visit_lengths(D.in_layer(np.array(ob.b1), w))
+        L = D.visit_lengths(D.in_layer(rows[:, S.COLUMNS.index("beta_dot")], w))
+        Lo = D.visit_lengths(D.in_layer(rows[:, S.COLUMNS.index("encoder_velocity")], w))
         assert (r.sums_true[0, k], r.counts_true[0, k]) == (L.sum(), L.size)
         assert (r.sums_obs[0, k], r.counts_obs[0, k]) == (Lo.sum(), Lo.size)
         np.testing.assert_array_equal(r.hist_true[0, k, 1:50], np.bincount(L, minlength=201)[1:50])
         got_any += L.size
     assert got_any > 0
-    # The second seed is another trajectory.
-    assert not np.array_equal(r.final[0], r.final[1]) or level == 0
+    if p["sensors.model"] != "ideal":
+        assert not np.array_equal(r.final[0], r.final[1])   # another seed, another trajectory
 
 
 def test_results_do_not_depend_on_thread_count():
-    p = P.load(CONFIG, NEAR)
+    p = P.load(CONFIG, NEAR + ["observer.method=inversion", "sensors.model=paper_additive",
+                               "sensors.error_bound=0.01"])
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        a = E.simulate_batch(p, 800, "additive", 0.01, np.arange(6), [0.01])
+        a = E.simulate_batch(p, 800, np.arange(6), [0.01])
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        b = E.simulate_batch(p, 800, "additive", 0.01, np.arange(6), [0.01])
+        b = E.simulate_batch(p, 800, np.arange(6), [0.01])
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(a.final, b.final)
     np.testing.assert_array_equal(a.hist_true, b.hist_true)
 
 
-def test_bad_settings_are_refused():
+@pytest.mark.parametrize("sets, name", [
+    (["model=hard_horizontal"], "model"),
+    (["sensors.model=datasheet"], "sensors.model"),
+    (["observer.method=ukf"], "observer.method"),
+    (["sensors.encoder.slip_ratio=0.1", "sensors.encoder.slip_intervals=[1.0, 2.0]"],
+     "sensors.encoder.slip_intervals"),
+])
+def test_what_the_engine_does_not_compile_is_refused(sets, name):
+    with pytest.raises(P.ParameterError) as e:
+        E.simulate_batch(P.load(CONFIG, sets), 10, [1], [0.1])
+    assert e.value.name == name
+
+
+def test_bad_widths_and_seeds_are_refused():
     p = P.load(CONFIG)
-    with pytest.raises(ValueError, match="noise model"):
-        E.simulate_batch(p, 10, "pink", 0.1, [1], [0.1])
-    with pytest.raises(ValueError, match="relative noise"):
-        E.simulate_batch(p, 10, "relative", 1.5, [1], [0.1])
     with pytest.raises(ValueError, match="widths"):
-        E.simulate_batch(p, 10, "relative", 0.1, [1], [0.0])
-    with pytest.raises(ValueError, match="soft-surface"):
-        E.simulate_batch(P.load(CONFIG, ["model=hard_horizontal"]), 10, "relative", 0.1, [1], [0.1])
+        E.simulate_batch(p, 10, [1], [0.0])
+    with pytest.raises(ValueError, match="seeds"):
+        E.simulate_batch(p, 10, [-1], [0.1])
 
 
 def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
     out = tmp_path / "mc"
     rc = MC.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
-                  "relative,additive", "--levels", "0.003,0.02", "--dt", "0.1,0.05",
+                  "relative,paper_additive", "--levels", "0.003,0.02", "--dt", "0.1,0.05",
                   "--widths", "0.01,0.05", "--trajectories", "6", "--chunk", "4",
                   "--duration", "120", "--out-dir", str(out)])
     assert rc == 0
@@ -115,7 +127,9 @@ def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
         assert int(r["trajectories"]) == 6
         assert math.isclose(float(r["paper_2dt"]), 2 * float(r["dt"]))
     # Relative errors vanish at beta' = 0: the true crossing is the deterministic one, long.
-    rel = [r for r in rows if r["noise"] == "relative" and r["source"] == "true"
+    assert {r["noise"] for r in rows} == {"paper_relative", "paper_additive"}
+    assert {r["observer"] for r in rows} == {"inversion"}
+    rel = [r for r in rows if r["noise"] == "paper_relative" and r["source"] == "true"
            and r["dt"] == "0.1" and r["width"] == "0.05"]
     assert all(float(r["ratio_to_2dt"]) > 10 and r["agrees"] == "no" for r in rel)
     for f in ("dwell_ratio_true.png", "dwell_ratio_observed.png", "dwell_pmf.png"):
@@ -131,9 +145,10 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
 
 
 def test_grid_chunks_reassemble_in_order():
-    p = P.load(CONFIG, NEAR)
-    cells, res, _, _ = MC.run_grid(p, ["additive"], [0.01], [0.1], [0.02], 7, 60.0, chunk=3,
-                                   stream=open("/dev/null", "w"))
+    p = P.load(CONFIG, NEAR + ["observer.method=inversion"])
+    cells, res, _, _ = MC.run_grid(p, ["paper_additive"], [0.01], [0.1], [0.02], 7, 60.0,
+                                   chunk=3, stream=open("/dev/null", "w"))
     seeds = MC.seeds_for(0, cells[0], 7)
-    whole = E.simulate_batch(P.validate(dict(p)), 600, "additive", 0.01, seeds, [0.02])
+    q = P.validate({**p, "sensors.model": "paper_additive", "sensors.error_bound": 0.01})
+    whole = E.simulate_batch(q, 600, seeds, [0.02])
     np.testing.assert_array_equal(res[0].final, whole.final)

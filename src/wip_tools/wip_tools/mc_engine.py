@@ -1,31 +1,32 @@
 """Compiled Monte Carlo engine: many noisy closed-loop trajectories in parallel (numba prange).
 
-One trajectory is exactly wip_core.simulate.closed_loop's loop (Plant -> sensors ->
-observer -> DiscretePID, torque held one period by wip_core.kernel.advance), with the
-sensor and observer math below compiled into the same loop:
+One trajectory is exactly wip_core.simulate.closed_loop's loop — Plant -> SensorSuite.read
+-> observer.update -> DiscretePID, torque held one period by wip_core.kernel.advance — with
+the core's own compiled functions called from one compiled loop:
 
-* sensors (paper, section 4): the gyro rate a1 = alpha', the angular accelerations
-  a2 = alpha'' and b2 = beta'' and the wheel rate b1 = beta' at t_i, each with an
-  independent error drawn per sample from one noise model:
-    NOISE_RELATIVE  x (1 + d),  d ~ U(-e, e)        (the paper's figures, e = 0.003/0.02/0.05)
-    NOISE_ADDITIVE  x + d,      d ~ U(-e, e)
-    NOISE_GAUSSIAN  x + d,      d ~ N(0, e^2)
-* observer: alpha from the first row of the equations of motion with z = 0 (as the
-  paper's observer assumes), given the measured a2, b1, b2 and the torque u that the
-  controller itself holds:
-      (gamma - rho b1^2) sin(alpha) - rho b2 cos(alpha) = a2 + 2 rho u / zeta
-  ('no_beta_dot_sq' drops the rho b1^2). Solved in closed form; with no noise it returns
-  the true alpha. If the measured values admit no solution (|rhs| > amplitude) the estimate
-  is rejected and the last torque is held (counted per trajectory), as closed_loop does
-  with an invalid Estimate.
+* sensors: wip_core.sensors' models 'ideal', 'paper_relative', 'paper_additive' (errors
+  uniform in (-b, b), b = sensors.error_bound; five draws per sample in the order gyro,
+  accel_0, accel_1, encoder angle, encoder rate), either accelerometer definition
+  (sensors.accel_definition: the paper's (y''/l, x''/r) or the body-frame specific force),
+  channel values from sensors.accel_reading; the counted encoder angle accumulated as
+  SensorSuite does. Not compiled here: 'datasheet' and encoder slip intervals.
+* observer: observer.method 'inversion' (wip_core.observer.InversionObserver: contact
+  hypothesis from the encoder rate, root of the trigonometric equation nearest the
+  gyro-advanced seed via observer.nearest_root / torque_of / stick_force, the stick-layer
+  breakaway and clipping branches, the same rejections) or 'exact' (the true state). A
+  rejected estimate holds the last torque, as closed_loop does. The observer's own A is
+  not needed: the PID integrates the estimated alpha itself (DiscretePID).
 * dwell: at every sample, for each layer width w, whether |beta'| < w, for the true beta'
-  and for the measured b1; complete visits (not touching the series' ends, nor cut off
-  by a fall) are accumulated per trajectory: count, total length, length histogram.
+  and for the encoder rate the observer is given; complete visits (not touching the
+  series' ends, nor cut off by a fall) are accumulated per trajectory: count, total
+  length, length histogram.
 
-Random numbers: np.random seeded per trajectory inside the parallel loop, which in numba
-seeds the executing thread's generator, so trajectory j's noise depends only on seeds[j]
-(not on the number of threads). numba's generator is NumPy's MT19937 (legacy RandomState),
-which the tests use to check this loop draw for draw against a Python reference.
+Random numbers: the core draws from numpy's PCG64 (one stream per run, seed = 'seed');
+here each trajectory j seeds numba's generator with seeds[j] inside the parallel loop,
+which seeds the executing thread's generator, so trajectory j's noise depends only on
+seeds[j], not on the number of threads. numba's generator is NumPy's MT19937 (legacy
+RandomState); test_montecarlo.py gives closed_loop's SensorSuite a RandomState with the same
+seed and checks the two draw for draw.
 """
 from __future__ import annotations
 
@@ -35,35 +36,101 @@ import numpy as np
 from numba import njit, prange
 
 from wip_core import kernel
+from wip_core import observer as O
+from wip_core.sensors import accel_reading, surface_dz
 
-NOISE_RELATIVE = 0
-NOISE_ADDITIVE = 1
-NOISE_GAUSSIAN = 2
-NOISE_MODELS = {"relative": NOISE_RELATIVE, "additive": NOISE_ADDITIVE,
-                "gaussian": NOISE_GAUSSIAN}
-
-
-@njit(cache=True)
-def measure(x, kind, level):
-    if level == 0.0:
-        return x
-    if kind == NOISE_RELATIVE:
-        return x * (1.0 + level * (2.0 * np.random.random() - 1.0))
-    if kind == NOISE_ADDITIVE:
-        return x + level * (2.0 * np.random.random() - 1.0)
-    return x + level * np.random.standard_normal()
+SENSOR_IDEAL = 0
+SENSOR_RELATIVE = 1
+SENSOR_ADDITIVE = 2
+SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
+                 "paper_additive": SENSOR_ADDITIVE}
+OBSERVER_EXACT = 0
+OBSERVER_INVERSION = 1
+OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION}
 
 
 @njit(cache=True)
-def observe_alpha(a2, b1, b2, u, model, zeta, rho, gamma):
-    """alpha from (gamma - rho b1^2) sin a - rho b2 cos a = a2 + 2 rho u / zeta; nan if none."""
-    p = gamma - (rho * b1 * b1 if model == kernel.PAPER else 0.0)
-    q = -rho * b2
-    amp = math.hypot(p, q)
-    rhs = a2 + 2.0 * rho * u / zeta
-    if not (amp > 0.0) or abs(rhs) > amp or not math.isfinite(rhs):
-        return math.nan
-    return math.asin(rhs / amp) - math.atan2(q, p)
+def read_sensors(y, add, bdd, counted, kind, bound, defn, rho, gamma, dmount, zkind, zpar, out):
+    """SensorSuite.read for the paper models: out = (gyro, acc0, acc1, angle, rate)."""
+    z = kernel.surface_z(y[3], zkind, zpar)
+    zb = surface_dz(y[3], zkind, zpar)
+    acc0, acc1 = accel_reading(defn, y[1], y[2], y[4], add, bdd, z, zb, rho, gamma, dmount)
+    if kind == SENSOR_IDEAL:
+        out[0], out[1], out[2], out[3], out[4] = y[2], acc0, acc1, counted, y[4]
+        return
+    e0 = np.random.uniform(-bound, bound)
+    e1 = np.random.uniform(-bound, bound)
+    e2 = np.random.uniform(-bound, bound)
+    e3 = np.random.uniform(-bound, bound)
+    e4 = np.random.uniform(-bound, bound)
+    if kind == SENSOR_RELATIVE:
+        if defn == 0:
+            out[1] = gamma + (acc0 - gamma) * (1.0 + e1)
+        else:
+            out[1] = acc0 * (1.0 + e1)
+        out[0] = y[2] * (1.0 + e0)
+        out[2] = acc1 * (1.0 + e2)
+        out[3] = counted * (1.0 + e3)
+        out[4] = y[4] * (1.0 + e4)
+    else:
+        out[0] = y[2] + e0
+        out[1] = acc0 + e1
+        out[2] = acc1 + e2
+        out[3] = counted + e3
+        out[4] = y[4] + e4
+
+
+@njit(cache=True)
+def invert(r, seed, nu, stick_threshold, zkind, zpar, par):
+    """InversionObserver.solve + update's checks: (ok, alpha). par is the observer's vector."""
+    for k in range(5):
+        if not math.isfinite(r[k]):
+            return False, math.nan
+    par[O.A1] = r[0]
+    par[O.ACC0] = r[1]
+    par[O.ACC1] = r[2]
+    par[O.B1] = r[4]
+    par[O.Z] = kernel.surface_z(r[3], zkind, zpar)
+    par[O.ZB] = surface_dz(r[3], zkind, zpar)
+    if nu <= 0.0:
+        hyp = 1
+    elif abs(r[4]) <= stick_threshold:
+        hyp = 0
+    else:
+        hyp = 1 if r[4] > 0.0 else -1
+    if hyp != 0:
+        st, alpha = O.nearest_root(0, hyp, seed, par)
+        if st != O.OK:
+            return False, math.nan
+        u = O.torque_of(hyp, alpha, par)
+        return math.isfinite(u), alpha
+    st, alpha = O.nearest_root(0, 0, seed, par)
+    if st != O.OK:
+        return False, math.nan
+    f = O.stick_force(alpha, par)
+    if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
+        return math.isfinite(O.torque_of(0, alpha, par)), alpha
+    # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
+    # whichever is nearer the seed (first of equals), as InversionObserver.solve.
+    best = math.nan
+    best_u = math.nan
+    par[O.TARGET] = math.copysign(nu, f)
+    st, ab = O.nearest_root(1, 0, alpha, par)
+    if st == O.OK:
+        best = ab
+        best_u = O.torque_of(0, ab, par)
+    for sigma in (1, -1):
+        st, a_s = O.nearest_root(0, sigma, seed, par)
+        if st == O.OK:
+            u_s = O.torque_of(sigma, a_s, par)
+            _add, f_s = kernel.stick_accel_and_force(a_s, par[O.A1], u_s, par[O.ZETA], par[O.RHO],
+                                                     par[O.GAMMA], par[O.Z])
+            if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
+                best = a_s
+                best_u = u_s
+    if math.isnan(best):
+        return False, math.nan
+    return math.isfinite(best_u), best
 
 
 @njit(cache=True)
@@ -95,7 +162,8 @@ def _dwell_update(x, i, widths, run, cens, sums, cnts, hist, lmax):
 
 @njit(cache=True)
 def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
-               model, zeta, rho, nu, gamma, zkind, zpar, noise_kind, noise_level, seed,
+               model, zeta, rho, nu, gamma, zkind, zpar, sensor_kind, bound, defn, dmount,
+               obs_kind, stick_threshold, alpha_prior, seed,
                widths, lmax, sums_t, cnts_t, hist_t, sums_o, cnts_o, hist_o, info):
     """One closed-loop trajectory from state y (modified in place).
 
@@ -111,8 +179,25 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
     work = np.empty((7, 5))
     counts = np.zeros(4, np.int64)
     elog = np.zeros((64, 2))
+    r = np.empty(5)
+    par = np.zeros(O.NPAR)
+    par[O.DEFN] = defn
+    par[O.MODEL] = model
+    par[O.ZETA] = zeta
+    par[O.RHO] = rho
+    par[O.NU] = nu
+    par[O.GAMMA] = gamma
+    par[O.DMOUNT] = dmount
     u_held = 0.0
     mode = kernel.initial_mode(y, u_held, zeta, rho, nu, gamma, zkind, zpar)
+    counted = y[3]
+    beta_prev = y[3]
+    # observer state (InversionObserver: last accepted estimate and its time)
+    est_alpha = alpha_prior
+    est_alpha_dot = 0.0
+    t_last = -1.0
+    have_est = False
+    # PID state (DiscretePID)
     a_ctrl = A0
     alpha_prev = 0.0
     have_prev = False
@@ -120,13 +205,24 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
     fallen = 0
     done = 0
     for i in range(n_periods + 1):
+        t = i * dt
         add, bdd = sample_accelerations(y, mode, u_held, model, zeta, rho, nu, gamma, zkind, zpar)
-        a1 = measure(y[2], noise_kind, noise_level)
-        a2 = measure(add, noise_kind, noise_level)
-        b1 = measure(y[4], noise_kind, noise_level)
-        b2 = measure(bdd, noise_kind, noise_level)
-        alpha_hat = observe_alpha(a2, b1, b2, u_held, model, zeta, rho, gamma)
-        if math.isnan(alpha_hat):
+        if i > 0:
+            counted += y[3] - beta_prev
+        beta_prev = y[3]
+        read_sensors(y, add, bdd, counted, sensor_kind, bound, defn, rho, gamma, dmount,
+                     zkind, zpar, r)
+        if obs_kind == OBSERVER_EXACT:
+            ok, alpha_hat, alpha_dot_hat = True, y[1], y[2]
+        else:
+            seed_alpha = est_alpha
+            if have_est:
+                seed_alpha = est_alpha + 0.5 * (t - t_last) * (est_alpha_dot + r[0])
+            ok, alpha_hat = invert(r, seed_alpha, nu, stick_threshold, zkind, zpar, par)
+            alpha_dot_hat = r[0]
+            if ok:
+                est_alpha, est_alpha_dot, t_last, have_est = alpha_hat, r[0], t, True
+        if not ok:
             rejected += 1
             u = u_held
         else:
@@ -134,11 +230,11 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
                 a_ctrl += 0.5 * dt * (alpha_prev + alpha_hat)
             alpha_prev = alpha_hat
             have_prev = True
-            u = k1 * alpha_hat + k2 * a1 + k3 * a_ctrl
+            u = k1 * alpha_hat + k2 * alpha_dot_hat + k3 * a_ctrl
             if umax > 0.0:
                 u = min(max(u, -umax), umax)
         _dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
-        _dwell_update(b1, i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
+        _dwell_update(r[4], i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
         if not (abs(y[1]) <= fall_limit) or not (math.isfinite(y[0]) and math.isfinite(y[2])
                                                  and math.isfinite(y[3]) and math.isfinite(y[4])):
             fallen = 1
@@ -148,7 +244,7 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
         if i == 0 and y[4] == 0.0 and nu > 0.0:
             mode = kernel.mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
         counts[3] = 0
-        mode = kernel.advance(y, mode, i * dt, u, dt, nsub, model, zeta, rho, nu, gamma,
+        mode = kernel.advance(y, mode, t, u, dt, nsub, model, zeta, rho, nu, gamma,
                               zkind, zpar, work, counts, elog)
         u_held = u
         done += 1
@@ -162,13 +258,15 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
 
 @njit(parallel=True, cache=True)
 def run_batch(y0, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit,
-              model, zeta, rho, nu, gamma, zkind, zpar, noise_kind, noise_level, seeds,
+              model, zeta, rho, nu, gamma, zkind, zpar, sensor_kind, bound, defn, dmount,
+              obs_kind, stick_threshold, seeds,
               widths, lmax, sums_t, cnts_t, hist_t, sums_o, cnts_o, hist_o, info, final):
     """Trajectories j = 0..len(seeds)-1 from y0 (len 5), in parallel; results per row j."""
     for j in prange(seeds.shape[0]):
         y = y0.copy()
         trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, y0[0],
-                   model, zeta, rho, nu, gamma, zkind, zpar, noise_kind, noise_level, seeds[j],
+                   model, zeta, rho, nu, gamma, zkind, zpar, sensor_kind, bound, defn, dmount,
+                   obs_kind, stick_threshold, y0[1], seeds[j],
                    widths, lmax, sums_t[j], cnts_t[j], hist_t[j], sums_o[j], cnts_o[j],
                    hist_o[j], info[j])
         for k in range(5):
@@ -197,23 +295,35 @@ class BatchResult:
         return out
 
 
-def simulate_batch(p: dict, n_periods: int, noise: str, level: float, seeds, widths,
-                   lmax: int = 200) -> BatchResult:
+def check_supported(p: dict) -> None:
+    """Refuse, naming the parameter, what the compiled loop does not reproduce."""
+    from wip_core.params import ParameterError
+    if p["model"] not in ("paper", "no_beta_dot_sq"):
+        raise ParameterError("model", p["model"], "'paper' or 'no_beta_dot_sq' in the Monte "
+                             "Carlo (the dwell layer needs the soft-surface friction)")
+    if p["sensors.model"] not in SENSOR_MODELS:
+        raise ParameterError("sensors.model", p["sensors.model"],
+                             f"one of {sorted(SENSOR_MODELS)} in the Monte Carlo")
+    if p["observer.method"] not in OBSERVERS:
+        raise ParameterError("observer.method", p["observer.method"],
+                             f"one of {sorted(OBSERVERS)} in the Monte Carlo")
+    if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
+        raise ParameterError("sensors.encoder.slip_intervals", p["sensors.encoder.slip_intervals"],
+                             "[] in the Monte Carlo (encoder slip is not compiled)")
+    if p["sensors.model"] == "paper_relative" and p["sensors.error_bound"] >= 1.0:
+        raise ParameterError("sensors.error_bound", p["sensors.error_bound"],
+                             "< 1 for relative errors")
+
+
+def simulate_batch(p: dict, n_periods: int, seeds, widths, lmax: int = 200) -> BatchResult:
     """Run len(seeds) trajectories of the validated parameters p; see the module docstring."""
     from wip_core.model import MODEL_CODES, surface_arrays
+    from wip_core.sensors import accel_code
 
-    if p["model"] not in ("paper", "no_beta_dot_sq"):
-        raise ValueError(f"model '{p['model']}': the Monte Carlo observer needs the soft-surface "
-                         "models 'paper' or 'no_beta_dot_sq'")
-    if noise not in NOISE_MODELS:
-        raise ValueError(f"noise model {noise!r}: allowed {sorted(NOISE_MODELS)}")
-    if not (math.isfinite(level) and level >= 0.0):
-        raise ValueError(f"noise level {level!r}: allowed a finite value >= 0")
-    if noise == "relative" and level >= 1.0:
-        raise ValueError(f"relative noise level {level!r}: allowed [0, 1)")
+    check_supported(p)
     seeds = np.asarray(seeds, dtype=np.int64)
-    if np.any(seeds < 0) or np.any(seeds >= 2**32):
-        raise ValueError("seeds must be in [0, 2^32) (numba's MT19937 seed range)")
+    if seeds.ndim != 1 or np.any(seeds < 0) or np.any(seeds >= 2**32):
+        raise ValueError("seeds must be a 1-D list in [0, 2^32) (numba's MT19937 seed range)")
     widths = np.asarray(widths, dtype=float)
     if widths.ndim != 1 or widths.size == 0 or not np.all(np.isfinite(widths) & (widths > 0)):
         raise ValueError(f"layer widths {widths!r}: allowed finite values > 0")
@@ -224,54 +334,9 @@ def simulate_batch(p: dict, n_periods: int, noise: str, level: float, seeds, wid
     res = BatchResult(seeds.size, widths.size, lmax)
     run_batch(y0, int(n_periods), p["dt"], nsub, p["k1"], p["k2"], p["k3"], p["torque_limit"],
               p["fall_limit"], MODEL_CODES[p["model"]], p["zeta"], p["rho"], p["nu"],
-              p["gamma"], zkind, zpar, NOISE_MODELS[noise], float(level), seeds, widths,
-              int(lmax), res.sums_true, res.counts_true, res.hist_true, res.sums_obs,
+              p["gamma"], zkind, zpar, SENSOR_MODELS[p["sensors.model"]],
+              float(p["sensors.error_bound"]), accel_code(p), float(p["sensors.mount_distance"]),
+              OBSERVERS[p["observer.method"]], float(p["observer.stick_threshold"]), seeds,
+              widths, int(lmax), res.sums_true, res.counts_true, res.hist_true, res.sums_obs,
               res.counts_obs, res.hist_obs, res.info, res.final)
     return res
-
-
-class PythonNoisyObserver:
-    """The engine's sensors + observer as a wip_core.simulate observer, for closed_loop.
-
-    Same equations and the same random stream (NumPy's legacy MT19937, seeded like the
-    engine, draws in the same order a1, a2, b1, b2), so closed_loop(p, T, observer=this)
-    is the single-trajectory version of one engine trajectory. Keeps the measured beta'
-    series in ``b1`` for the dwell check.
-    """
-
-    def __init__(self, p: dict, noise: str, level: float, seed: int):
-        from wip_core.model import MODEL_CODES
-        if noise not in NOISE_MODELS:
-            raise ValueError(f"noise model {noise!r}: allowed {sorted(NOISE_MODELS)}")
-        self.kind = NOISE_MODELS[noise]
-        self.level = float(level)
-        self.rng = np.random.RandomState(int(seed))
-        self.model = MODEL_CODES[p["model"]]
-        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
-        self.rejected = 0
-        self.b1: list[float] = []
-
-    def _measure(self, x: float) -> float:
-        if self.level == 0.0:
-            return x
-        if self.kind == NOISE_RELATIVE:
-            return x * (1.0 + self.level * (2.0 * self.rng.random_sample() - 1.0))
-        if self.kind == NOISE_ADDITIVE:
-            return x + self.level * (2.0 * self.rng.random_sample() - 1.0)
-        return x + self.level * self.rng.standard_normal()
-
-    def update(self, s):
-        from wip_core.simulate import Estimate
-        a1 = self._measure(s.alpha_dot)
-        a2 = self._measure(s.alpha_ddot)
-        b1 = self._measure(s.beta_dot)
-        b2 = self._measure(s.beta_ddot)
-        self.b1.append(b1)
-        p = self.gamma - (self.rho * b1 * b1 if self.model == kernel.PAPER else 0.0)
-        q = -self.rho * b2
-        amp = math.hypot(p, q)
-        rhs = a2 + 2.0 * self.rho * s.u / self.zeta
-        if not (amp > 0.0) or abs(rhs) > amp or not math.isfinite(rhs):
-            self.rejected += 1
-            return Estimate(math.nan, a1, s.u, valid=False)
-        return Estimate(math.asin(rhs / amp) - math.atan2(q, p), a1, s.u)

@@ -1,8 +1,9 @@
 """wip-montecarlo: dwell time near the upright position over a grid of noise model x level x dt x w.
 
-For every setting (noise model, noise level, dt) it runs --trajectories independent noisy
-closed-loop trajectories (wip_tools.mc_engine, compiled, parallel over trajectories) from
-the parameter file's initial state, and for every layer width w measures the visits to
+For every setting (sensor noise model sensors.model, its bound sensors.error_bound, dt) it
+runs --trajectories independent noisy closed-loop trajectories (wip_tools.mc_engine: the
+core's sensors and observer compiled into one loop, parallel over trajectories) from the
+parameter file's initial state, and for every layer width w measures the visits to
 |beta'| < w of the true beta' and of the measured one. The mean time per visit, with a
 cluster confidence interval over trajectories (wip_core.dwell.summarize_clusters), is set
 against the paper's 2 dt, and each row of the CSV says in plain words whether it agrees.
@@ -27,9 +28,10 @@ import numpy as np
 from wip_core import dwell as D
 from wip_core import params as P
 
-from .mc_engine import NOISE_MODELS, BatchResult, simulate_batch
+from .mc_engine import OBSERVERS, SENSOR_MODELS, BatchResult, check_supported, simulate_batch
 
-CSV_COLUMNS = ("noise", "level", "dt", "width", "source", "trajectories", "periods",
+ALIASES = {"relative": "paper_relative", "additive": "paper_additive"}
+CSV_COLUMNS = ("observer", "noise", "level", "dt", "width", "source", "trajectories", "periods",
                "fallen", "rejected", "visits", "mean_samples", "mean_time", "ci_low",
                "ci_high", "paper_2dt", "ratio_to_2dt", "agrees", "verdict")
 
@@ -56,8 +58,9 @@ class Chunk:
 
 def run_chunk(ch: Chunk) -> tuple[int, int, BatchResult]:
     """A task: top-level and picklable, so any backend can ship it."""
-    return ch.cell.index, ch.pos, simulate_batch(ch.params, ch.n_periods, ch.cell.noise, ch.cell.level,
-                                         np.array(ch.seeds, dtype=np.int64), ch.widths, ch.lmax)
+    return ch.cell.index, ch.pos, simulate_batch(ch.params, ch.n_periods,
+                                                 np.array(ch.seeds, dtype=np.int64), ch.widths,
+                                                 ch.lmax)
 
 
 def seeds_for(base_seed: int, cell: Cell, n: int) -> np.ndarray:
@@ -102,7 +105,10 @@ def make_chunks(p: dict, cells, duration: float, n_traj: int, widths, chunk: int
         pc["dt"] = cell.dt
         if pc["h"] > cell.dt:
             pc["h"] = cell.dt
+        pc["sensors.model"] = cell.noise
+        pc["sensors.error_bound"] = cell.level
         pc = P.validate(pc)
+        check_supported(pc)
         n_periods = int(round(duration / cell.dt))
         seeds = seeds_for(base_seed, cell, n_traj)
         for k in range(0, n_traj, chunk):
@@ -145,8 +151,8 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
              scheduler: str | None = None, stream=None):
     """Run every cell; returns (cells, {cell index: BatchResult}, seconds, periods)."""
     for n in noises:
-        if n not in NOISE_MODELS:
-            raise P.ParameterError("--noise", n, f"one of {sorted(NOISE_MODELS)}")
+        if n not in SENSOR_MODELS:
+            raise P.ParameterError("--noise", n, f"one of {sorted(SENSOR_MODELS)}")
     if n_traj < 2:
         raise P.ParameterError("--trajectories", n_traj, "an integer >= 2 (for a CI)")
     if not (duration > 0 and math.isfinite(duration)):
@@ -176,7 +182,7 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
     return cells, results, seconds, periods
 
 
-def table_rows(cells, results, widths, conf: float = 0.95) -> list[dict]:
+def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "") -> list[dict]:
     rows = []
     for c in cells:
         r = results[c.index]
@@ -187,7 +193,7 @@ def table_rows(cells, results, widths, conf: float = 0.95) -> list[dict]:
                 st = D.summarize_clusters(sums[:, k], cnts[:, k], c.dt, conf)
                 lo, hi = st.ci_time
                 rows.append({
-                    "noise": c.noise, "level": c.level, "dt": c.dt, "width": w,
+                    "observer": observer, "noise": c.noise, "level": c.level, "dt": c.dt, "width": w,
                     "source": source, "trajectories": n_traj,
                     "periods": int(r.info[:, 0].max()),
                     "fallen": int(r.info[:, 1].sum()), "rejected": int(r.info[:, 2].sum()),
@@ -304,10 +310,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     common_args(ap)
-    ap.add_argument("--noise", default="relative,additive",
-                    help=f"noise models, comma-separated: {', '.join(NOISE_MODELS)}")
+    ap.add_argument("--noise", default="paper_relative,paper_additive",
+                    help="sensor models (sensors.model), comma-separated: "
+                         f"{', '.join(SENSOR_MODELS)}; 'relative'/'additive' are short for "
+                         "paper_relative/paper_additive")
     ap.add_argument("--levels", default="0.003,0.02,0.05",
-                    help="noise levels e (relative/additive: U(-e,e); gaussian: sigma = e)")
+                    help="error bounds b (sensors.error_bound): errors uniform in (-b, b)")
+    ap.add_argument("--observer", default="inversion", choices=sorted(OBSERVERS),
+                    help="observer.method in the loop (default: the corrected inversion)")
     ap.add_argument("--dt", default="0.1", help="control periods, comma-separated")
     ap.add_argument("--widths", default="0.005,0.01,0.02,0.05,0.1",
                     help="layer widths w for |beta'| < w, comma-separated")
@@ -325,8 +335,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     args = ap.parse_args(argv)
     try:
+        args.set.append(f"observer.method={args.observer}")
         p = load_params(args)
-        noises = [n.strip() for n in args.noise.split(",") if n.strip()]
+        noises = [ALIASES.get(n.strip(), n.strip()) for n in args.noise.split(",") if n.strip()]
         levels = _floats(args.levels, "--levels")
         dts = _floats(args.dt, "--dt")
         widths = _floats(args.widths, "--widths")
@@ -341,7 +352,7 @@ def main(argv=None) -> int:
     except (P.ParameterError, ValueError, RuntimeError) as e:
         print(f"wip-montecarlo: {e}", file=sys.stderr)
         return 2
-    rows = table_rows(cells, results, widths, args.conf)
+    rows = table_rows(cells, results, widths, args.conf, p["observer.method"])
     path = os.path.join(args.out_dir, "montecarlo.csv")
     write_table(path, rows)
     print(f"wip-montecarlo: {len(cells)} settings x {args.trajectories} trajectories, "

@@ -1,0 +1,174 @@
+"""wip-play: replay a rosbag2 bag's topics (MCAP or sqlite3), e.g. recorded sensors into the observer.
+
+Publishes the stored CDR bytes unchanged (raw), in the bag's time order, spaced as
+recorded divided by --rate, each topic with the QoS its recorded publishers offered
+(reliable / transient-local only if all of them were; --reliable forces reliable).
+--topics selects topics, --remap OLD:=NEW renames them, --clock HZ also publishes
+/clock with the bag time (for nodes with use_sim_time), --wait-subscribers N waits until
+every replayed topic has N subscribers before the first message (so a node started
+alongside misses nothing).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+
+
+def parse_remaps(items) -> dict[str, str]:
+    out = {}
+    for it in items or ():
+        if ":=" not in it:
+            raise ValueError(f"--remap {it!r}: expected OLD:=NEW")
+        old, new = it.split(":=", 1)
+        if not old.startswith("/") or not new.startswith("/"):
+            raise ValueError(f"--remap {it!r}: topic names must be absolute (start with /)")
+        out[old] = new
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="wip-play", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("bag", help="bag folder (with metadata.yaml; see wip-bag-recover)")
+    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                    help="replay only these topics (bag names, before remapping)")
+    ap.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW")
+    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor (0: as fast as possible)")
+    ap.add_argument("--clock", type=float, default=0.0, metavar="HZ",
+                    help="publish /clock with the bag time at this rate (0: no clock)")
+    ap.add_argument("--reliable", action="store_true",
+                    help="offer reliable QoS on every topic (lossless replay into reliable subscribers)")
+    ap.add_argument("--keep-all", action="store_true", help="KEEP_ALL publisher history")
+    ap.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                    help="wait until every replayed topic has N subscribers")
+    ap.add_argument("--wait-timeout", type=float, default=30.0)
+    ap.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
+    ap.add_argument("--linger", type=float, default=0.5,
+                    help="seconds to keep the publishers up after the last message")
+    ap.add_argument("--node-name", default="wip_player")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        remaps = parse_remaps(args.remap)
+        if args.rate < 0:
+            raise ValueError("--rate must be >= 0")
+        if args.clock < 0:
+            raise ValueError("--clock must be >= 0")
+    except ValueError as e:
+        print(f"wip-play: {e}", file=sys.stderr)
+        return 2
+
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    try:
+        reader = Reader(args.bag)
+        reader.open()
+    except (ReaderError, OSError) as e:
+        print(f"wip-play: cannot open {args.bag}: {e} (a bag left by a killed recorder "
+              "needs wip-bag-recover first)", file=sys.stderr)
+        return 2
+
+    conns = [c for c in reader.connections if args.topics is None or c.topic in args.topics]
+    missing = set(args.topics or ()) - {c.topic for c in reader.connections}
+    if missing:
+        print(f"wip-play: not in the bag: {sorted(missing)}", file=sys.stderr)
+        reader.close()
+        return 2
+
+    import rclpy
+    from rclpy.qos import ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+
+    from .bagio import import_msg_class, qos_from_rosbags
+
+    stop = {"reason": None}
+
+    def on_signal(signum, _frame):
+        stop["reason"] = signal.Signals(signum).name
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = rclpy.create_node(args.node_name)
+    pubs = {}
+    counts = {}
+    try:
+        for c in conns:
+            name = remaps.get(c.topic, c.topic)
+            qos = qos_from_rosbags(c.ext.offered_qos_profiles, keep_all=args.keep_all)
+            if args.reliable:
+                qos.reliability = ReliabilityPolicy.RELIABLE
+            pubs[c.id] = node.create_publisher(import_msg_class(c.msgtype), name, qos)
+            counts[name] = 0
+            node.get_logger().info(f"{c.topic} -> {name} [{c.msgtype}] "
+                                   f"reliability={qos.reliability.name} durability={qos.durability.name}")
+        clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock > 0 else None
+
+        if args.wait_subscribers > 0:
+            t_end = time.monotonic() + args.wait_timeout
+            while any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values()):
+                if time.monotonic() > t_end or stop["reason"]:
+                    print("wip-play: subscribers did not appear in time", file=sys.stderr)
+                    return 1
+                time.sleep(0.02)
+        if args.delay > 0:
+            time.sleep(args.delay)
+
+        t_bag0 = reader.start_time
+        t_wall0 = time.monotonic()
+        next_clock = 0.0
+
+        def publish_clock(t_bag_ns):
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(int(t_bag_ns), 10**9)
+            clock_pub.publish(msg)
+
+        for conn, ts, data in reader.messages(connections=conns):
+            if stop["reason"]:
+                break
+            if args.rate > 0:
+                due = t_wall0 + (ts - t_bag0) / 1e9 / args.rate
+                while True:
+                    now = time.monotonic()
+                    if clock_pub is not None and now >= next_clock:
+                        bag_now = t_bag0 + (now - t_wall0) * args.rate * 1e9
+                        publish_clock(min(bag_now, ts))
+                        next_clock = now + 1.0 / args.clock
+                    if now >= due or stop["reason"]:
+                        break
+                    wait = due - now
+                    if clock_pub is not None:
+                        wait = min(wait, max(next_clock - now, 0.0))
+                    time.sleep(min(wait, 0.05))
+            elif clock_pub is not None:
+                publish_clock(ts)
+            pubs[conn.id].publish(data)
+            counts[remaps.get(conn.topic, conn.topic)] += 1
+        if not stop["reason"]:
+            from rclpy.duration import Duration
+            for p in pubs.values():
+                # Reliable: wait until every subscriber has acknowledged what was sent.
+                p.wait_for_all_acked(Duration(seconds=max(args.linger, 0.0) + 5.0))
+            if args.linger > 0:
+                time.sleep(args.linger)
+    finally:
+        reader.close()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    print(f"wip-play: {sum(counts.values())} messages from {args.bag}"
+          + (f" (stopped: {stop['reason']})" if stop["reason"] else ""))
+    for name, n in sorted(counts.items()):
+        print(f"  {name}: {n}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""wip-record: record the suite's topics into a rosbag2 bag (MCAP by default, or sqlite3).
+
+Raw (serialized) subscriptions: the CDR bytes go into the bag as they arrived, with each
+topic's message definition, RIHS01 type hash and the QoS profiles its publishers offered
+(metadata.yaml, and the MCAP channel metadata), so `ros2 bag info/play`, Foxglove,
+PlotJuggler and the rosbags library read the bag.
+
+Topics: those given with --topics, or else every topic discovered that matches --include
+(default: the suite's /wip/..., /clock, /diagnostics); --all takes every topic but
+/rosout and /parameter_events. Discovery runs the whole time, so topics that appear late
+are recorded from their first message.
+
+Subscriptions match the publishers (as ros2 bag record does): reliable if every publisher
+is, transient-local if every publisher is. --lockstep makes them KEEP_ALL so that nothing
+a reliable publisher sent is dropped; a best-effort publisher cannot be made lossless and
+is reported.
+
+Ctrl-C / SIGTERM: drains what has arrived, closes the bag, writes metadata.yaml. A hard
+kill (SIGKILL, power loss) leaves the storage file without metadata.yaml; every
+--flush-period seconds the storage is made durable, so at most that much is lost, and
+`wip-bag-recover BAG` rebuilds a complete bag from what is there.
+
+Timestamps: the receive time on the recorder's clock (system time, or /clock with
+--use-sim-time), as ros2 bag record stores them.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import sys
+import time
+
+DEFAULT_INCLUDE = r"^/wip(/|$)|^/clock$|^/diagnostics$"
+ALWAYS_EXCLUDED = ("/rosout", "/parameter_events")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="wip-record", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-o", "--output", default=None,
+                    help="bag folder to create (default: wip_bag_YYYYmmdd-HHMMSS)")
+    ap.add_argument("-s", "--storage", default="mcap", choices=("mcap", "sqlite3"))
+    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                    help="record exactly these topics (recorded once they are discovered)")
+    ap.add_argument("--all", action="store_true",
+                    help="every discovered topic except /rosout and /parameter_events")
+    ap.add_argument("--include", default=DEFAULT_INCLUDE,
+                    help="regex of topic names to record when neither --topics nor --all")
+    ap.add_argument("--exclude", default=None, help="regex of topic names never recorded")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="KEEP_ALL subscriptions: nothing from a reliable publisher is lost")
+    ap.add_argument("--depth", type=int, default=1000,
+                    help="subscription queue depth when not --lockstep")
+    ap.add_argument("--discovery-period", type=float, default=0.2,
+                    help="seconds between topic discovery passes")
+    ap.add_argument("--flush-period", type=float, default=0.5,
+                    help="seconds between making the storage durable (crash safety)")
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="stop after this many wall seconds (0: until Ctrl-C/SIGTERM)")
+    ap.add_argument("--max-messages", type=int, default=0,
+                    help="stop after this many messages in all (0: no limit)")
+    ap.add_argument("--use-sim-time", action="store_true",
+                    help="stamp messages with the /clock time instead of system time")
+    ap.add_argument("--node-name", default="wip_recorder")
+    return ap
+
+
+class Recorder:
+    """The recording node's logic; rclpy objects are made in start()."""
+
+    def __init__(self, args):
+        self.args = args
+        self.stop_reason: str | None = None
+        self.bag = None
+        self.subs: dict[str, object] = {}
+        self.refused: dict[str, str] = {}
+        self.total = 0
+        self.incomplete_warned: set[str] = set()
+
+    # -- topic selection ----------------------------------------------------------------
+    def wanted(self, topic: str) -> bool:
+        a = self.args
+        if a.exclude and re.search(a.exclude, topic):
+            return False
+        if a.topics:
+            return topic in a.topics
+        if topic in ALWAYS_EXCLUDED:
+            return False
+        if a.all:
+            return True
+        return re.search(a.include, topic) is not None
+
+    def start(self, node) -> None:
+        from .bagio import CrashSafeWriter
+        self.node = node
+        self.bag = CrashSafeWriter(self.args.output, self.args.storage)
+        self.discover()
+        node.create_timer(self.args.discovery_period, self.discover)
+        node.create_timer(self.args.flush_period, self.bag.flush)
+
+    def discover(self) -> None:
+        from .bagio import UnknownType, ensure_type, import_msg_class, qos_to_rosbags
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.subs or topic in self.refused or not self.wanted(topic):
+                continue
+            if len(types) != 1:
+                self._refuse(topic, f"published with several types {types}")
+                continue
+            msgtype = types[0]
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue   # only subscribers so far: wait for a publisher's QoS
+            try:
+                ensure_type(msgtype)
+                cls = import_msg_class(msgtype)
+            except UnknownType as e:
+                self._refuse(topic, str(e))
+                continue
+            offered = [i.qos_profile for i in infos]
+            self.bag.add_topic(topic, msgtype, [qos_to_rosbags(q) for q in offered])
+            qos = self.subscription_qos(topic, offered)
+            self.subs[topic] = self.node.create_subscription(
+                cls, topic, self._callback(topic), qos, raw=True)
+            self.node.get_logger().info(
+                f"recording {topic} [{msgtype}] reliability={qos.reliability.name} "
+                f"durability={qos.durability.name} history={qos.history.name}")
+
+    def subscription_qos(self, topic: str, offered):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        if self.args.lockstep and not reliable and topic not in self.incomplete_warned:
+            self.incomplete_warned.add(topic)
+            self.node.get_logger().warning(
+                f"--lockstep: {topic} has a best-effort publisher; its messages can be lost "
+                "in transport and the bag cannot be guaranteed complete for it")
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_ALL if self.args.lockstep else HistoryPolicy.KEEP_LAST,
+            depth=max(self.args.depth, 1),
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+    def _refuse(self, topic: str, why: str) -> None:
+        self.refused[topic] = why
+        self.node.get_logger().error(f"not recording {topic}: {why}")
+
+    def _callback(self, topic: str):
+        clock = self.node.get_clock()
+
+        def cb(data: bytes) -> None:
+            if self.bag.closed or (self.args.max_messages and self.total >= self.args.max_messages):
+                return
+            self.bag.write(topic, clock.now().nanoseconds, data)
+            self.total += 1
+            if self.args.max_messages and self.total >= self.args.max_messages:
+                self.stop_reason = f"{self.total} messages"
+        return cb
+
+    def summary(self) -> str:
+        lines = [f"wip-record: {self.args.output} ({self.args.storage}), {self.total} messages"]
+        for topic, n in sorted(self.bag.counts.items()):
+            lines.append(f"  {topic}: {n}")
+        for topic, why in sorted(self.refused.items()):
+            lines.append(f"  {topic}: NOT RECORDED ({why})")
+        return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("discovery_period", "flush_period"):
+        if not getattr(args, name) > 0:
+            print(f"wip-record: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
+            return 2
+    if args.output is None:
+        args.output = time.strftime("wip_bag_%Y%m%d-%H%M%S")
+    if os.path.exists(args.output):
+        print(f"wip-record: {args.output} exists already; not overwriting", file=sys.stderr)
+        return 2
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    rec = Recorder(args)
+
+    def on_signal(signum, _frame):
+        rec.stop_reason = signal.Signals(signum).name
+
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = rclpy.create_node(args.node_name, parameter_overrides=[
+        Parameter("use_sim_time", value=bool(args.use_sim_time))])
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        rec.start(node)
+        print(f"wip-record: recording to {args.output} ({args.storage})", flush=True)
+        t_end = time.monotonic() + args.duration if args.duration > 0 else None
+        while rec.stop_reason is None:
+            executor.spin_once(timeout_sec=0.05)
+            if t_end is not None and time.monotonic() >= t_end:
+                rec.stop_reason = f"{args.duration:g} s"
+        # Drain what DDS has delivered already, then close.
+        t_drain = time.monotonic() + 0.3
+        while time.monotonic() < t_drain and (not args.max_messages or rec.total < args.max_messages):
+            executor.spin_once(timeout_sec=0.02)
+    finally:
+        if rec.bag is not None:
+            rec.bag.close()
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    print(rec.summary(), flush=True)
+    print(f"wip-record: stopped ({rec.stop_reason}); bag closed, metadata.yaml written", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,247 @@
+"""wip-record / wip-play / wip-bag-recover: exact bags, crash recovery, replay.
+
+ROS tests start processes: they run only inside the private network namespace
+(./run-tests.sh test/test_bags.py), each with its own ROS_DOMAIN_ID, a timeout, and
+cleanup of every process they started.
+"""
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.errors import ReaderError
+
+from wip_tools import bagio, recover
+
+HERE = Path(__file__).resolve().parent
+PY = sys.executable
+N = 300
+SUITE = ["/wip/imu", "/wip/wheel/joint_states", "/clock"]
+in_netns = pytest.mark.skipif(os.environ.get("WIP_IN_NETNS") != "1",
+                              reason="starts ROS processes: run inside scripts/in-netns.sh "
+                                     "(./run-tests.sh test/test_bags.py)")
+_domain = itertools.count((os.getpid() % 50) * 4 + 20)
+
+
+@pytest.fixture
+def ros_env():
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(next(_domain) % 230)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    procs = []
+
+    def start(*cmd):
+        p = subprocess.Popen([PY, *cmd], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+        procs.append(p)
+        return p
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait(timeout=10)
+
+
+def wait_line(p, text, timeout=30.0):
+    """Read p's output until a line contains text; returns everything read."""
+    seen = []
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        line = p.stdout.readline()
+        if not line:
+            if p.poll() is not None:
+                break
+            continue
+        seen.append(line)
+        if text in line:
+            return "".join(seen)
+    raise AssertionError(f"'{text}' not seen; output so far:\n{''.join(seen)}")
+
+
+def finish(p, sig=signal.SIGINT, timeout=30.0):
+    p.send_signal(sig)
+    out, _ = p.communicate(timeout=timeout)
+    return out
+
+
+def expected_bytes():
+    """The CDR bytes the publisher sends, per topic, as rclpy serializes them."""
+    sys.path.insert(0, str(HERE))
+    import bag_publisher as bp
+    from rclpy.serialization import serialize_message
+    return {"/wip/imu": [serialize_message(bp.imu(i)) for i in range(N)],
+            "/wip/wheel/joint_states": [serialize_message(bp.joints(i)) for i in range(N)],
+            "/clock": [serialize_message(bp.clock(i)) for i in range(N)]}
+
+
+def read_bag(path):
+    with Reader(path) as r:
+        data = {c.topic: [] for c in r.connections}
+        for c, _ts, raw in r.messages():
+            data[c.topic].append(bytes(raw))
+        return r, {c.topic: c for c in r.connections}, data
+
+
+def record_suite(ros_env, bag, storage, extra=()):
+    rec = ros_env("-m", "wip_tools.record", "-o", str(bag), "--storage", storage,
+                  "--lockstep", "--topics", *SUITE, *extra)
+    wait_line(rec, "recording to")
+    pub = ros_env(str(HERE / "bag_publisher.py"), str(N))
+    assert f"published {N}" in pub.communicate(timeout=60)[0]
+    return rec
+
+
+@in_netns
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
+    bag = tmp_path / "bag"
+    rec = record_suite(ros_env, bag, storage)
+    time.sleep(0.3)
+    out = finish(rec)
+    assert rec.returncode == 0, out
+    assert "metadata.yaml written" in out
+    r, conns, data = read_bag(bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["storage_identifier"] == storage and meta["message_count"] == 3 * N
+    exp = expected_bytes()
+    ts = bagio.typestore()
+    for topic in SUITE:
+        assert len(data[topic]) == N, (topic, len(data[topic]))
+        assert conns[topic].msgcount == N
+        # Raw subscriptions: the bytes are the publisher's CDR, unchanged and in order.
+        assert data[topic] == exp[topic]
+        c = conns[topic]
+        assert c.digest == ts.hash_rihs01(c.msgtype)
+        assert c.msgdef.data                       # the definition is in the bag
+        qos = c.ext.offered_qos_profiles
+        assert qos and qos[0].reliability.name == "RELIABLE"
+    # The values, decoded by rosbags from the stored definition.
+    imu = ts.deserialize_cdr(data["/wip/imu"][123], "sensor_msgs/msg/Imu")
+    assert imu.header.stamp.sec == 123 and imu.angular_velocity.y == 0.123
+    assert imu.linear_acceleration.x == -0.25 * 123 and imu.orientation_covariance[0] == -1.0
+    js = ts.deserialize_cdr(data["/wip/wheel/joint_states"][299], "sensor_msgs/msg/JointState")
+    assert list(js.name) == ["wheel"] and js.position[0] == 0.01 * 299
+
+
+@in_netns
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_hard_kill_leaves_a_recoverable_bag(ros_env, tmp_path, storage):
+    bag = tmp_path / "bag"
+    rec = record_suite(ros_env, bag, storage, ["--flush-period", "0.1"])
+    time.sleep(1.0)          # several flush periods after the last message
+    rec.kill()
+    rec.wait(timeout=10)
+    assert not (bag / "metadata.yaml").exists()
+    with pytest.raises(ReaderError):
+        Reader(bag).open()
+    out = subprocess.run([PY, "-m", "wip_tools.recover", str(bag)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    _r, conns, data = read_bag(tmp_path / "bag.recovered")
+    exp = expected_bytes()
+    for topic in SUITE:
+        assert data[topic] == exp[topic], topic
+        assert conns[topic].ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
+
+
+@in_netns
+def test_play_replays_selected_remapped_topics_unchanged(ros_env, tmp_path):
+    src = tmp_path / "src"
+    rec = record_suite(ros_env, src, "mcap")
+    time.sleep(0.3)
+    finish(rec)
+    dst = tmp_path / "replayed"
+    rec2 = ros_env("-m", "wip_tools.record", "-o", str(dst), "--lockstep", "--topics",
+                   "/replay/imu", "/wip/wheel/joint_states", "/clock")
+    wait_line(rec2, "recording to")
+    play = ros_env("-m", "wip_tools.play", str(src), "--topics", "/wip/imu",
+                   "/wip/wheel/joint_states", "--remap", "/wip/imu:=/replay/imu",
+                   "--rate", "20", "--keep-all", "--wait-subscribers", "1")
+    out = play.communicate(timeout=60)[0]
+    assert play.returncode == 0, out
+    assert f"/replay/imu: {N}" in out
+    time.sleep(0.3)
+    finish(rec2)
+    _r, conns, data = read_bag(dst)
+    _r0, _c0, orig = read_bag(src)
+    assert data["/replay/imu"] == orig["/wip/imu"]
+    assert data["/wip/wheel/joint_states"] == orig["/wip/wheel/joint_states"]
+    assert "/clock" not in data                     # not selected, not replayed
+    # Replayed with the recorded (reliable) QoS.
+    assert conns["/replay/imu"].ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
+
+
+# --- no ROS processes below -------------------------------------------------------------
+
+CRASH = r"""
+import os, sys
+from rclpy.serialization import serialize_message
+sys.path.insert(0, sys.argv[3])
+import bag_publisher as bp
+from wip_tools.bagio import CrashSafeWriter
+w = CrashSafeWriter(sys.argv[1], sys.argv[2])
+w.add_topic("/wip/imu", "sensor_msgs/msg/Imu")
+w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+for i in range(250):
+    w.write("/wip/imu", 1000 + i, serialize_message(bp.imu(i)))
+    w.write("/clock", 1000 + i, serialize_message(bp.clock(i)))
+    if i == 199:
+        w.flush()
+os._exit(9)
+"""
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_writer_death_loses_only_what_came_after_the_last_flush(tmp_path, storage):
+    bag = tmp_path / "b"
+    subprocess.run([PY, "-c", CRASH, str(bag), storage, str(HERE)], timeout=60)
+    assert not (bag / "metadata.yaml").exists()
+    if storage == "mcap":
+        # Tear the last record too, as a kill in the middle of a write would.
+        f = next(bag.glob("*.mcap"))
+        f.write_bytes(f.read_bytes() + b"\x06\xff\xff\x00\x00\x00\x00\x00\x00garbage")
+    sal, counts = recover.recover(bag, tmp_path / "out")
+    assert counts == {"/wip/imu": 200, "/clock": 200}
+    if storage == "mcap":
+        assert any("torn record" in n for n in sal.notes)
+    _r, conns, data = read_bag(tmp_path / "out")
+    exp = expected_bytes()
+    assert data["/wip/imu"] == exp["/wip/imu"][:200]
+    assert data["/clock"] == exp["/clock"][:200]
+    with Reader(tmp_path / "out") as r:
+        assert [t for _c, t, _d in r.messages()][:3] == [1000, 1000, 1001]
+
+
+def test_recover_cli_refuses_what_it_cannot_use(tmp_path, capsys):
+    assert recover.main([str(tmp_path / "nope")]) == 2
+    (tmp_path / "empty").mkdir()
+    assert recover.main([str(tmp_path / "empty")]) == 1
+    assert "expected one .mcap or .db3" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "bad.mcap").write_bytes(b"not an mcap")
+    assert recover.main([str(bad)]) == 1
+    assert "bad magic" in capsys.readouterr().err
+
+
+def test_qos_round_trip_between_rclpy_and_rosbags():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    q = QoSProfile(depth=7, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    back = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q)])
+    assert (back.reliability, back.durability, back.depth) == (q.reliability, q.durability, 7)
+    # One best-effort publisher among reliable ones: replay best effort (REP 2003 sensors).
+    mixed = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q), bagio.qos_to_rosbags(qos_profile_sensor_data)])
+    assert mixed.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert mixed.durability == DurabilityPolicy.VOLATILE
+    assert bagio.qos_to_rosbags(q).deadline == bagio.INFINITE_TIME
