@@ -27,6 +27,12 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
          ("pid", "wip_pid_node.pid_node"))
 
 
+# The PID's watchdog runs on sim time in lockstep (a wall-clock one could fire during a slow
+# period and inject a command). The observer needs no clock but for its future-stamp check, and
+# a /clock subscription costs each lockstep period a callback, so it stays on wall time.
+SIM_TIME_ROLES = ("pid",)
+
+
 def default_config() -> str | None:
     for base in (os.getcwd(),):
         path = os.path.join(base, "config", "wip.yaml")
@@ -57,7 +63,7 @@ def node_argv(module: str, role: str, config: str | None, params: dict, remaps: 
         argv += ["-p", f"{k}:={ros_value(v)}"]
     for k, v in extra.items():
         argv += ["-p", f"{k}:={ros_value(v)}"]
-    if mode == "lockstep" and role != "plant":
+    if mode == "lockstep" and role in SIM_TIME_ROLES:
         argv += ["-p", "use_sim_time:=true"]
     for r in remaps:
         argv += ["-r", r]

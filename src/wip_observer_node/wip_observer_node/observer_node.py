@@ -54,10 +54,13 @@ class ObserverNode(Node):
         self.pub_cov = self.create_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE,
                                              C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.create_subscription(Imu, C.IMU, self.on_imu, sq)
-        self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
         if self.bridge.uses_true_state:
+            # The exact seam does not read the sensors: not subscribing saves a lockstep period
+            # two callbacks.
             self.create_subscription(JointState, C.TRUE_STATE, self.on_true, sq)
+        else:
+            self.create_subscription(Imu, C.IMU, self.on_imu, sq)
+            self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
         self.commands = 0
         self._pending = None
         if self.bridge.command is not None:

@@ -49,10 +49,11 @@ def _finite(*vals) -> bool:
 
 # -- IMU ----------------------------------------------------------------------------------------
 def imu_msg(t_s: float, frame: str, gyro: float, accel: tuple, var_gyro: float,
-            var_accel: tuple) -> Imu:
+            var_accel: tuple, m: Imu | None = None) -> Imu:
     """accel (None: not measured) = the Reading's two channels in m/s^2: body (along the pendulum -> z, normal -> x);
     paper (y'' -> z, x'' -> x: the paper's world-axis definition, see docs/ros.md)."""
-    m = Imu()
+    # Reusing m (publish serializes at once) saves building the nine-element arrays each time.
+    m = m if m is not None else Imu()
     m.header.stamp = stamp(t_s)
     m.header.frame_id = frame
     m.orientation_covariance[0] = -1.0       # REP 145: orientation not measured
@@ -62,6 +63,7 @@ def imu_msg(t_s: float, frame: str, gyro: float, accel: tuple, var_gyro: float,
         m.angular_velocity_covariance[8] = var_gyro
     if accel is None:
         m.linear_acceleration_covariance[0] = -1.0   # no accelerometer model: not measured
+        m.linear_acceleration.x = m.linear_acceleration.z = 0.0
         return m
     m.linear_acceleration.z, m.linear_acceleration.x = accel[0], accel[1]
     vz, vx = var_accel
@@ -90,8 +92,9 @@ def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float) -> tuple[fl
 
 
 # -- wheel encoder ------------------------------------------------------------------------------
-def wheel_msg(t_s: float, joint: str, angle: float, velocity: float) -> JointState:
-    m = JointState()
+def wheel_msg(t_s: float, joint: str, angle: float, velocity: float,
+              m: JointState | None = None) -> JointState:
+    m = m if m is not None else JointState()
     m.header.stamp = stamp(t_s)
     m.name = [joint]
     m.position = [angle]

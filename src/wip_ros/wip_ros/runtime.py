@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from collections import Counter
@@ -40,6 +41,18 @@ class Throttled:
         return sum(self.counts.values())
 
 
+def make_executor(kind: str | None = None):
+    """rclpy's C++ EventsExecutor (Jazzy, experimental) cuts the per-callback cost several-fold;
+    WIP_EXECUTOR=single selects the classic SingleThreadedExecutor."""
+    if (kind or os.environ.get("WIP_EXECUTOR", "events")) == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
 def run(make_node, name: str, argv=None) -> int:
     """rclpy.init, build the node (ParameterError -> exit 2 naming the parameter), spin until
     Ctrl-C / SIGTERM / node.done, print the node's summary, shut down."""
@@ -52,13 +65,21 @@ def run(make_node, name: str, argv=None) -> int:
         except P.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2
-        ex = SingleThreadedExecutor()
+        ex = make_executor(getattr(node, "executor_kind", None))
         ex.add_node(node)
+        prof = None
+        if os.environ.get("WIP_PROFILE"):   # a directory: one cProfile dump per node
+            import cProfile
+            prof = cProfile.Profile()
+            prof.enable()
         try:
             while rclpy.ok() and not node.done:
                 ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        if prof is not None:
+            prof.disable()
+            prof.dump_stats(os.path.join(os.environ["WIP_PROFILE"], f"{name}.prof"))
         code = node.exit_code()
     finally:
         if node is not None:

@@ -11,6 +11,7 @@ wip_core.simulate.closed_loop, so the trajectory is the headless one, bit for bi
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 
@@ -40,6 +41,12 @@ class PlantNode(Node):
         p = self.p = declare_all(self)
         self.mode = p["ros.mode"]
         self.done = False
+        if self.mode == "realtime":
+            # The sample loop runs in its own thread; the C++ events executor keeps the GIL
+            # while it waits, the classic one releases it in rcl_wait. A short switch interval
+            # hands the GIL to the woken loop thread promptly.
+            self.executor_kind = "single"
+            sys.setswitchinterval(2e-4)
         self._stop = threading.Event()
         dt = p["dt"]
         if self.mode == "realtime":
@@ -66,6 +73,7 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.RELIABLE)
                           if self.mode == "lockstep" else None)
+        self._imu_msg, self._wheel_msg = Imu(), JointState()
         self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
                                                 C.sub_qos(self.mode))
         self.rejects = Throttled(self.get_logger())
@@ -106,9 +114,11 @@ class PlantNode(Node):
 
     # -- start-up: wait until the observer and the PID are connected --------------------------
     def peers_ready(self) -> bool:
-        if self.pub_imu.get_subscription_count() < 1 or self.pub_wheel.get_subscription_count() < 1:
-            return False
-        if self.p["observer.method"] == "exact" and self.pub_true.get_subscription_count() < 1:
+        if self.p["observer.method"] == "exact":
+            if self.pub_true.get_subscription_count() < 1:
+                return False
+        elif (self.pub_imu.get_subscription_count() < 1
+              or self.pub_wheel.get_subscription_count() < 1):
             return False
         if self.count_publishers(self.sub_cmd.topic_name) < 1:
             return False
@@ -141,12 +151,16 @@ class PlantNode(Node):
 
     # -- publishing one sample -----------------------------------------------------------------
     def publish_sample(self, s, t_s: float, with_true: bool) -> None:
+        # Read on every sample, listened to or not: the noise draws stay those of the headless
+        # loop. A topic nobody subscribes to is not built (a publish costs ~0.2 ms here).
         r = self.sensors.read(s)
-        self.pub_imu.publish(M.imu_msg(t_s, self.frame, r["gyro"], r["accel"], r["var_gyro"],
-                                       r["var_accel"]))
-        self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
-                                           r["encoder_velocity"]))
-        if with_true:
+        if self.pub_imu.get_subscription_count():
+            self.pub_imu.publish(M.imu_msg(t_s, self.frame, r["gyro"], r["accel"],
+                                           r["var_gyro"], r["var_accel"], self._imu_msg))
+        if self.pub_wheel.get_subscription_count():
+            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
+                                               r["encoder_velocity"], self._wheel_msg))
+        if with_true and self.pub_true.get_subscription_count():
             self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s)))
         self.samples += 1
 
@@ -248,8 +262,10 @@ class PlantNode(Node):
                 zeroing = False
             s = self.plant.sample()
             stamp_ns = wall0 + int(round(i * dts * 1e9))
-            if lag > dts:
-                self.skipped += 1   # late by more than a sample: integrate, do not publish
+            if lag > dts and not boundary:
+                # Late by more than a sample: integrate to catch up, publish only the period
+                # samples (the control loop needs every one of those).
+                self.skipped += 1
             else:
                 if boundary:
                     self._period_stamp_ns = stamp_ns
