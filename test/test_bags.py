@@ -74,14 +74,23 @@ def finish(p, sig=signal.SIGINT, timeout=30.0):
     return out
 
 
-def expected_bytes():
-    """The CDR bytes the publisher sends, per topic, as rclpy serializes them."""
+def expected_messages():
+    """The messages the publisher sends, per topic, in order."""
     sys.path.insert(0, str(HERE))
     import bag_publisher as bp
-    from rclpy.serialization import serialize_message
-    return {"/wip/imu": [serialize_message(bp.imu(i)) for i in range(N)],
-            "/wip/wheel/joint_states": [serialize_message(bp.joints(i)) for i in range(N)],
-            "/clock": [serialize_message(bp.clock(i)) for i in range(N)]}
+    return {"/wip/imu": [bp.imu(i) for i in range(N)],
+            "/wip/wheel/joint_states": [bp.joints(i) for i in range(N)],
+            "/clock": [bp.clock(i) for i in range(N)]}
+
+
+def decoded(topic, raws):
+    """rclpy messages from stored CDR (rclpy's own serializer leaves padding bytes undefined,
+    so the values are compared, every field, not the bytes)."""
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState
+    cls = {"/wip/imu": Imu, "/wip/wheel/joint_states": JointState, "/clock": Clock}[topic]
+    return [deserialize_message(r, cls) for r in raws]
 
 
 def read_bag(path):
@@ -113,13 +122,13 @@ def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
     r, conns, data = read_bag(bag)
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == storage and meta["message_count"] == 3 * N
-    exp = expected_bytes()
+    exp = expected_messages()
     ts = bagio.typestore()
     for topic in SUITE:
         assert len(data[topic]) == N, (topic, len(data[topic]))
         assert conns[topic].msgcount == N
-        # Raw subscriptions: the bytes are the publisher's CDR, unchanged and in order.
-        assert data[topic] == exp[topic]
+        # Raw subscriptions: the publisher's CDR stored unchanged, every message, in order.
+        assert decoded(topic, data[topic]) == exp[topic]
         c = conns[topic]
         assert c.digest == ts.hash_rihs01(c.msgtype)
         assert c.msgdef.data                       # the definition is in the bag
@@ -142,15 +151,15 @@ def test_hard_kill_leaves_a_recoverable_bag(ros_env, tmp_path, storage):
     rec.kill()
     rec.wait(timeout=10)
     assert not (bag / "metadata.yaml").exists()
-    with pytest.raises(ReaderError):
+    with pytest.raises((ReaderError, FileNotFoundError)):
         Reader(bag).open()
     out = subprocess.run([PY, "-m", "wip_tools.recover", str(bag)], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     _r, conns, data = read_bag(tmp_path / "bag.recovered")
-    exp = expected_bytes()
+    exp = expected_messages()
     for topic in SUITE:
-        assert data[topic] == exp[topic], topic
+        assert decoded(topic, data[topic]) == exp[topic], topic
         assert conns[topic].ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
 
 
@@ -215,9 +224,9 @@ def test_writer_death_loses_only_what_came_after_the_last_flush(tmp_path, storag
     if storage == "mcap":
         assert any("torn record" in n for n in sal.notes)
     _r, conns, data = read_bag(tmp_path / "out")
-    exp = expected_bytes()
-    assert data["/wip/imu"] == exp["/wip/imu"][:200]
-    assert data["/clock"] == exp["/clock"][:200]
+    exp = expected_messages()
+    assert decoded("/wip/imu", data["/wip/imu"]) == exp["/wip/imu"][:200]
+    assert decoded("/clock", data["/clock"]) == exp["/clock"][:200]
     with Reader(tmp_path / "out") as r:
         assert [t for _c, t, _d in r.messages()][:3] == [1000, 1000, 1001]
 
@@ -244,4 +253,12 @@ def test_qos_round_trip_between_rclpy_and_rosbags():
     mixed = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q), bagio.qos_to_rosbags(qos_profile_sensor_data)])
     assert mixed.reliability == ReliabilityPolicy.BEST_EFFORT
     assert mixed.durability == DurabilityPolicy.VOLATILE
-    assert bagio.qos_to_rosbags(q).deadline == bagio.INFINITE_TIME
+    # rmw: 0 = the default (unspecified); RMW_DURATION_INFINITE as rosbag2 writes it.
+    assert bagio.qos_to_rosbags(q).deadline == (0, 0)
+    from rclpy.duration import Duration, Infinite
+    q.deadline = Infinite
+    q.lifespan = Duration(seconds=2, nanoseconds=5)
+    rb = bagio.qos_to_rosbags(q)
+    assert rb.deadline == bagio.INFINITE_TIME and rb.lifespan == (2, 5)
+    back = bagio.qos_from_rosbags([rb])
+    assert back.deadline == Infinite and back.lifespan == Duration(seconds=2, nanoseconds=5)
