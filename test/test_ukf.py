@@ -1,0 +1,152 @@
+"""The unscented Kalman filter: better than the raw inversion under datasheet noise, and
+statistically consistent across beta' = 0 (stops, sticking, breakaways)."""
+import math
+
+import numpy as np
+import pytest
+
+from wip_core import params as P
+from wip_core import simulate as S
+from wip_core.model import Plant
+from wip_core.pid import DiscretePID
+from wip_core.sensors import Reading, make_sensors
+from wip_core.ukf import UKFObserver
+from conftest import CONFIG
+
+
+def params(*overrides):
+    return P.load(CONFIG, list(overrides))
+
+
+def trajectory(p, duration):
+    """The paper's closed loop on the true state, with the readings the sensors would give.
+
+    Every observer is then scored on the same samples (a fair comparison: an observer in
+    the loop would change the trajectory it is scored on)."""
+    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
+    out = []
+    for _ in range(int(round(duration / p["dt"])) + 1):
+        s = plant.sample()
+        r = sensors.read(s)
+        u = pid.update(s.alpha, s.alpha_dot)
+        out.append((s, r, u))
+        plant.advance(u)
+    return out
+
+
+def score(p, traj):
+    """(rms alpha error over accepted estimates, rejected count, normalized errors)."""
+    obs = S.make_observer(p)
+    command = getattr(obs, "command", None)
+    err, z, rejected = [], [], 0
+    for s, r, u in traj:
+        e = obs.update(r)
+        if command:
+            command(u)
+        if not e.valid:
+            rejected += 1
+            continue
+        err.append(e.alpha - s.alpha)
+        if e.covariance is not None:
+            z.append((e.alpha - s.alpha) / math.sqrt(e.covariance[0][0]))
+    return math.sqrt(np.mean(np.square(err))), rejected, np.array(z)
+
+
+@pytest.fixture(scope="module")
+def datasheet_runs():
+    out = {}
+    for definition in ("paper", "body"):
+        p = params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
+        out[definition] = (p, trajectory(p, 200.0))
+    return out
+
+
+@pytest.mark.parametrize("definition", ["paper", "body"])
+@pytest.mark.parametrize("use_command", [True, False])
+def test_ukf_beats_the_raw_inversion_under_datasheet_noise(datasheet_runs, definition, use_command,
+                                                           capsys):
+    p, traj = datasheet_runs[definition]
+    inv, inv_rej, _ = score(P.validate({**p, "observer.method": "inversion"}), traj)
+    ukf, ukf_rej, z = score(P.validate({**p, "observer.method": "ukf",
+                                        "observer.ukf.use_command": use_command}), traj)
+    with capsys.disabled():
+        print(f"\n  datasheet noise, {definition} accelerometer, 200 time units: rms alpha error "
+              f"inversion {inv:.3e} rad ({inv_rej} rejected), ukf (command "
+              f"{'known' if use_command else 'unknown'}) {ukf:.3e} rad ({ukf_rej} rejected)")
+    assert ukf_rej == 0
+    assert ukf < 0.2 * inv
+    # consistent: the normalized alpha error has about unit variance
+    z = z[10:]
+    assert 0.3 < np.mean(z ** 2) < 3.0 and np.mean(np.abs(z) < 3.0) > 0.97
+
+
+@pytest.mark.parametrize("use_command", [True, False])
+def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
+    """Breakaway at t = 0, a stop, sticking and reversals."""
+    p = params("sensors.model=datasheet", "initial.beta_dot=0.0", "observer.method=ukf",
+               f"observer.ukf.use_command={str(use_command).lower()}")
+    traj = trajectory(p, 200.0)
+    contact = np.array([s.contact for s, _, _ in traj])
+    assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
+    obs = S.make_observer(p)
+    z, err = [], []
+    for s, r, u in traj:
+        e = obs.update(r)
+        obs.command(u)            # ignored unless observer.ukf.use_command
+        assert e.valid
+        z.append((e.alpha - s.alpha) / math.sqrt(e.covariance[0][0]))
+        err.append(e.alpha - s.alpha)
+    z = np.array(z)
+    assert obs.failures == 0
+    near = np.zeros(len(traj), dtype=bool)                 # within 3 periods of a mode change
+    for k in np.where(np.diff(contact) != 0)[0]:
+        near[max(0, k - 2):k + 4] = True
+    assert near.sum() >= 10
+    zz = z[10:]
+    assert np.mean(zz ** 2) < 2.5 and np.mean(np.abs(zz) < 3.5) > 0.95
+    if use_command:
+        zz = z[near]
+        assert 0.2 < np.mean(zz ** 2) < 2.0 and np.mean(np.abs(zz) < 3.0) > 0.9
+    else:
+        # The torque as a random walk lags the PID's ramp in the start-up transient, where
+        # these stops happen: the filter is over-confident there (mean z^2 ~ 6, docs/observer.md).
+        assert np.mean(z[near] ** 2) < 10.0
+    assert math.sqrt(np.mean(np.square(err[10:]))) < (1e-4 if use_command else 1e-3)
+
+
+def test_ukf_with_the_inversion_as_measurement(datasheet_runs):
+    p, traj = datasheet_runs["paper"]
+    inv, _, _ = score(P.validate({**p, "observer.method": "inversion"}), traj)
+    ukf, rej, _ = score(P.validate({**p, "observer.method": "ukf", "observer.ukf.measure": "inversion",
+                                    "observer.ukf.use_command": False}), traj)
+    assert rej == 0 and ukf < 0.2 * inv
+
+
+def test_ukf_in_the_loop_keeps_the_pendulum_up_and_fills_the_columns():
+    p = params("sensors.model=datasheet", "observer.method=ukf")
+    res = S.closed_loop(p, 100.0)
+    rows = np.array(res.rows)
+    c = {n: i for i, n in enumerate(S.COLUMNS)}
+    assert not res.fallen
+    assert np.all(rows[:, c["obs_valid"]] == 1)
+    for name in ("alpha_obs", "alpha_dot_obs", "u_obs", "A_est", "beta_obs", "beta_dot_obs", "alpha_std"):
+        assert np.all(np.isfinite(rows[:, c[name]])), name
+    assert np.sqrt(np.mean((rows[:, c["alpha_obs"]] - rows[:, c["alpha"]]) ** 2)) < 1e-3
+
+
+def test_a_bad_reading_is_bridged_by_the_forecast():
+    p = params("sensors.model=paper_relative", "observer.method=ukf")
+    obs = UKFObserver(p)
+    traj = trajectory(p, 3.0)
+    for s, r, u in traj[:10]:
+        obs.update(r)
+        obs.command(u)
+    s, r, u = traj[10]
+    e = obs.update(Reading(r.t, math.nan, r.accel, r.encoder_angle, r.encoder_velocity))
+    assert e.valid and e.reason == "forecast: non-finite reading"
+    assert abs(e.alpha - s.alpha) < 1e-3
+    cov = e.covariance
+    assert cov.shape == (5, 5) and np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > -1e-15)
+    # an old reading is refused outright
+    e = obs.update(traj[5][1])
+    assert not e.valid and e.reason == "out of order"
