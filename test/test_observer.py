@@ -374,3 +374,27 @@ def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, met
         assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
     else:
         assert e.reason
+
+
+def test_wip_simulate_runs_the_ukf_on_datasheet_sensors(tmp_path):
+    import csv
+    import os
+    import subprocess
+    import sys
+    exe = os.path.join(os.path.dirname(sys.executable), "wip-simulate")
+    out = tmp_path / "u.csv"
+    r = subprocess.run([exe, "--config", CONFIG, "--duration", "20", "--set", "observer.method=ukf",
+                        "--set", "sensors.model=datasheet", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "observer: ukf sensors=datasheet/paper rejected=0" in r.stdout
+    with open(out) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 201
+    for row in rows:
+        assert abs(float(row["alpha_obs"]) - float(row["alpha"])) < 5e-3
+        assert float(row["alpha_std"]) > 0 and row["obs_valid"] == "1"
+    r = subprocess.run([exe, "--config", CONFIG, "--set", "observer.method=small_angle", "--set",
+                        "sensors.accel_definition=body", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "'observer.method'" in r.stderr
