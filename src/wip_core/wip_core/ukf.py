@@ -83,14 +83,33 @@ def measure_points(sig, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar,
             out[i, 4] = x[IBD]
 
 
+def _upper_cholesky(a):
+    """U with U^T U = a, as filterpy's default scipy.linalg.cholesky, in half the time."""
+    return np.linalg.cholesky(a).T
+
+
+class _Points(MerweScaledSigmaPoints):
+    """filterpy's Merwe points, the same formula without the per-dimension Python loop."""
+
+    def sigma_points(self, x, P):
+        n = self.n
+        lam = self.alpha ** 2 * (n + self.kappa) - n
+        U = self.sqrt((lam + n) * np.atleast_2d(P))       # upper triangular: rows are offsets
+        x = np.asarray(x, dtype=float)
+        return np.vstack((x, x + U, x - U))
+
+
 class _BatchUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with the sigma points forecast in one compiled call."""
+    """filterpy's UKF with the sigma points forecast in one compiled call (numerics unchanged)."""
 
     batch_fx = None
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         self.sigmas_f = self.batch_fx(sigmas, dt)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
 
 
 class UKFObserver(_Base):
@@ -110,8 +129,8 @@ class UKFObserver(_Base):
         self.d = p["sensors.mount_distance"]
         self.rate_channel = p["sensors.model"] != "datasheet"
         self.inv = InversionObserver(p) if self.measure == "inversion" else None
-        self.points = MerweScaledSigmaPoints(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0,
-                                             kappa=0.0)
+        self.points = _Points(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0, kappa=0.0,
+                              sqrt_method=_upper_cholesky)
         self.work = np.empty((7, 5))
         self.y = np.empty(5)
         self.counts = np.zeros(4, dtype=np.int64)
@@ -228,11 +247,13 @@ class UKFObserver(_Base):
 
     # -- one sample -----------------------------------------------------------------------------
     def process_noise(self, dt: float) -> np.ndarray:
+        # white alpha'' and beta'' of std q_acc held over the interval
         q = self.q_acc ** 2
-        blk = q * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        a, b, c = q * dt ** 4 / 4, q * dt ** 3 / 2, q * dt ** 2
         Q = np.zeros((5, 5))
-        Q[np.ix_([IA, IAD], [IA, IAD])] = blk
-        Q[np.ix_([IB, IBD], [IB, IBD])] = blk
+        Q[IA, IA] = Q[IB, IB] = a
+        Q[IA, IAD] = Q[IAD, IA] = Q[IB, IBD] = Q[IBD, IB] = b
+        Q[IAD, IAD] = Q[IBD, IBD] = c
         Q[IU, IU] = VAR_FLOOR if self.u_cmd is not None else self.q_u ** 2 * dt / self.dt_ctrl
         return Q
 

@@ -1,0 +1,110 @@
+"""Estimates per second of every observer, side by side, on the same readings.
+
+One paper-parameter trajectory (the closed loop on the true state, so every observer sees the
+same samples) is read through the chosen sensor model; each observer then processes the whole
+reading sequence (best of --repeat passes, after one warm-up pass that also compiles).
+Printed per method: estimates/s, the ratio to the inversion, the rms alpha error over
+accepted estimates and the rejected count. Two sample periods: the control period dt = 0.1
+(wip-simulate) and 1 ms of real time (the observer node at a 1 kHz sensor rate).
+
+Usage: python benchmarks/bench_observer.py [--duration 200] [--sensors datasheet] [--repeat 3]
+"""
+import argparse
+import math
+import time
+
+import numpy as np
+
+from wip_core import params as P
+from wip_core import simulate as S
+from wip_core.model import Plant
+from wip_core.pid import DiscretePID
+from wip_core.sensors import make_sensors, time_unit_s
+
+METHODS = [
+    ("exact", {"observer.method": "exact"}),
+    ("small_angle", {"observer.method": "small_angle"}),
+    ("inversion", {"observer.method": "inversion"}),
+    ("inversion body d=0.5", {"observer.method": "inversion", "sensors.accel_definition": "body"}),
+    ("inversion body d*", {"observer.method": "inversion", "sensors.accel_definition": "body",
+                           "sensors.mount_distance": "dstar"}),
+    ("ukf raw", {"observer.method": "ukf"}),
+    ("ukf raw, u unknown", {"observer.method": "ukf", "observer.ukf.use_command": False}),
+    ("ukf raw body d=0.5", {"observer.method": "ukf", "sensors.accel_definition": "body"}),
+    ("ukf on inversion", {"observer.method": "ukf", "observer.ukf.measure": "inversion"}),
+]
+
+
+def trajectory(p, n):
+    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
+    out = []
+    for _ in range(n):
+        s = plant.sample()
+        r = sensors.read(s)
+        u = pid.update(s.alpha, s.alpha_dot)
+        out.append((s, r, u))
+        plant.advance(u)
+    return out
+
+
+def run(p, traj, repeat):
+    best = math.inf
+    for k in range(repeat + 1):
+        obs = S.make_observer(p)
+        truth = getattr(obs, "needs_truth", False)
+        command = getattr(obs, "command", None)
+        ests = []
+        t0 = time.perf_counter()
+        for s, r, u in traj:
+            ests.append(obs.update(s if truth else r))
+            if command is not None:
+                command(u)
+        el = time.perf_counter() - t0
+        if k > 0:                      # pass 0 warms up (numba compilation, caches)
+            best = min(best, el)
+    err = [e.alpha - s.alpha for e, (s, _, _) in zip(ests, traj) if e.valid]
+    rejected = len(traj) - len(err)
+    rms = math.sqrt(np.mean(np.square(err))) if err else math.nan
+    return len(traj) / best, rms, rejected
+
+
+def table(base, traj, repeat, title):
+    d_star = (1 + base["rho"] ** 2) / (1 + (base["zeta"] + 2) * base["rho"] ** 2 / base["zeta"])
+    print(f"\n{title}: {len(traj)} samples")
+    print(f"  {'method':24s} {'estimates/s':>12s} {'x inversion':>12s} {'rms alpha err':>14s} {'rejected':>9s}")
+    results = []
+    for name, over in METHODS:
+        over = {k: (d_star if v == "dstar" else v) for k, v in over.items()}
+        p = P.validate({**base, **over})
+        if name.startswith("inversion body") or name.startswith("ukf raw body"):
+            # the same trajectory, read by the body-frame accelerometer
+            sens = make_sensors(p)
+            tr = [(s, sens.read(s), u) for s, _, u in traj]
+        else:
+            tr = traj
+        results.append((name,) + run(p, tr, repeat))
+    ref = next(r[1] for r in results if r[0] == "inversion")
+    for name, rate, rms, rej in results:
+        print(f"  {name:24s} {rate:12.0f} {rate / ref:12.2f} {rms:14.3e} {rej:9d}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--duration", type=float, default=200.0, help="model time of the dt = 0.1 run")
+    ap.add_argument("--samples-1khz", type=int, default=3000, help="samples of the 1 kHz run")
+    ap.add_argument("--sensors", default="datasheet", choices=P.SENSOR_MODELS)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    base = P.validate({"sensors.model": args.sensors})
+    n = int(round(args.duration / base["dt"])) + 1
+    table(base, trajectory(base, n), args.repeat,
+          f"paper parameters, {args.sensors} sensors, sample period dt = {base['dt']}")
+    T = time_unit_s(base)
+    dt = 1e-3 / T                       # 1 ms of real time in model units
+    fast = P.validate({**base, "dt": dt, "h": dt})
+    table(fast, trajectory(fast, args.samples_1khz), args.repeat,
+          f"1 kHz sampling (dt = 1 ms = {dt:.5f} model units, controller at the same rate)")
+
+
+if __name__ == "__main__":
+    main()
