@@ -25,6 +25,7 @@ class Bridge:
     def __init__(self, p: dict):
         self.p = p
         self.units = wire.Units.from_params(p)
+        warm_up(p)
         self.obs = simulate.make_observer(p)
         self.uses_true_state = bool(getattr(self.obs, "needs_truth", False))
         # The UKF forecasts with the torque the loop commands (closed_loop calls command(u)).
@@ -63,6 +64,16 @@ class Bridge:
         kw = {k: values[k] for k in TRUE_FIELDS}
         kw["contact"] = int(kw["contact"])
         return self.obs.update(TrueSample(t=math.nan, **kw))
+
+
+def warm_up(p: dict) -> None:
+    """Run the estimator once on a throwaway instance: its numba code compiles (or loads from
+    the cache) now, before the node subscribes, not during the first control periods."""
+    from wip_core.model import Plant
+    from wip_core.sensors import make_sensors
+    obs = simulate.make_observer(p)
+    s = Plant(p).sample()
+    obs.update(s if getattr(obs, "needs_truth", False) else make_sensors(p).read(s))
 
 
 def make_bridge(p: dict) -> Bridge:

@@ -48,6 +48,33 @@ def declare_all(node, mutable: Iterable[str] = ()) -> dict:
     return P.validate(values)
 
 
+def check_command_line(argv) -> None:
+    """Check each ``-p name:=value`` of the ROS arguments against its Spec.
+
+    rcl silently keeps a parameter file's value when a -p override of the same name has
+    another type (-p k1:=fast after --params-file), so a typo would go unnoticed.
+    """
+    argv = list(argv or [])
+    for i, a in enumerate(argv[:-1]):
+        if a not in ("-p", "--param") or ":=" not in argv[i + 1]:
+            continue
+        name, raw = argv[i + 1].split(":=", 1)
+        name = name.split(":")[-1]            # node-prefixed form: wip_pid:k1:=2.0
+        spec = P.SPECS.get(name)
+        if spec is None:
+            continue
+        import yaml
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
+            # rcl would keep the file's double rather than take an integer.
+            raise P.ParameterError(name, value, spec.allowed() + f", written as a float "
+                                   f"({value}.0)")
+        spec.check(value)
+
+
 def on_update(node, current: dict, apply: Callable[[dict], None]):
     """Register a set-parameters callback: each new value is checked with Spec.check, then
     the whole set with validate (relations such as h <= dt); a bad one is refused with the

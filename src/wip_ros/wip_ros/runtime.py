@@ -12,6 +12,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from wip_core import params as P
 
+from .node_params import check_command_line
+
 SUMMARY_PREFIX = "WIP_SUMMARY "
 
 
@@ -56,11 +58,13 @@ def make_executor(kind: str | None = None):
 def run(make_node, name: str, argv=None) -> int:
     """rclpy.init, build the node (ParameterError -> exit 2 naming the parameter), spin until
     Ctrl-C / SIGTERM / node.done, print the node's summary, shut down."""
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    argv = argv if argv is not None else sys.argv
+    rclpy.init(args=argv)
     node = None
     code = 0
     try:
         try:
+            check_command_line(argv)
             node = make_node()
         except P.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)

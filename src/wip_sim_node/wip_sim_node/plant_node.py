@@ -58,6 +58,10 @@ class PlantNode(Node):
             self.n_sub = 1
             self.plant = Plant(p)
             sub_dt = dt
+        # Compile (or load from numba's cache) before the loop starts, not in its first period.
+        warm = Plant(p)
+        SensorPath(p, sub_dt).read(warm.sample())
+        warm.advance(0.0)
         self.sensors = SensorPath(p, sub_dt)
         self.units = self.sensors.units
         self.T = self.units.T

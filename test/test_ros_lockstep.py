@@ -1,0 +1,69 @@
+"""Lockstep over real DDS: three processes, the headless trajectory bit for bit."""
+import pytest
+
+from ros_util import CONFIG, Procs, bringup, in_netns, read_trace, ros_env
+from wip_core import params as P
+from wip_core import simulate, wire
+
+pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
+                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+
+
+@pytest.fixture
+def procs():
+    pr = Procs()
+    yield pr
+    pr.kill_all()
+
+
+def headless_rows(p, duration, through_topics):
+    """closed_loop's rows; through_topics: the readings as the SI topics carry them."""
+    inner = simulate.make_observer(p)
+    obs = inner
+    if through_topics:
+        units = wire.Units.from_params(p)
+
+        class OverTopics:
+            command = getattr(inner, "command", None)
+
+            def update(self, r):
+                return inner.update(wire.over_topics(r, units))
+        obs = OverTopics()
+    return [simulate.format_row(r[:8]).split(",")
+            for r in simulate.closed_loop(p, duration, observer=obs).rows]
+
+
+def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path):
+    """Paper parameters, exact observer (the file's default): the torques (and the whole state)
+    of the node suite are wip-simulate's, compared as repr strings."""
+    trace = tmp_path / "trace.csv"
+    code, s, out = bringup(procs, ros_env(), ["--mode", "lockstep", "--duration", "60",
+                                              "--seed", "3", "--trace", str(trace)], 90, tmp_path)
+    assert code == 0, out
+    assert s["plant"]["fallen"] is False and s["plant"]["periods"] == 600
+    assert s["plant"]["timeouts"] == 0 and s["plant"]["rejected"] == 0
+    assert s["pid"]["commands"] == 601 and s["pid"]["watchdog_trips"] == 0
+    ros = read_trace(trace)
+    ref = headless_rows(P.load(CONFIG, ["seed=3"]), 60.0, through_topics=False)
+    assert len(ros) == len(ref) == 601
+    torques = [r[6] for r in ros]
+    assert torques == [r[6] for r in ref]
+    assert ros == ref
+    assert max(abs(float(r[2])) for r in ros) < 0.05     # upright
+
+
+@pytest.mark.parametrize("method", ["inversion", "ukf"])
+def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):
+    """An observer on the sensor topics: the loop equals closed_loop fed the readings the SI
+    topics carry (wip_core.wire.over_topics), bit for bit -- including the UKF, whose
+    forecast needs the previous period's command before the next reading."""
+    trace = tmp_path / "trace.csv"
+    dur = 20.0
+    code, s, out = bringup(procs, ros_env(), ["--mode", "lockstep", "--duration", str(dur),
+                                              "--set", f"observer.method={method}",
+                                              "--trace", str(trace)], 90, tmp_path)
+    assert code == 0, out
+    assert s["observer"]["updates"] == 201 and s["observer"]["rejected"] == 0
+    ros = read_trace(trace)
+    p = P.load(CONFIG, [f"observer.method={method}"])
+    assert ros == headless_rows(p, dur, through_topics=True)

@@ -1,0 +1,162 @@
+"""Realtime mode, topic remapping and runtime parameters over real DDS (private netns)."""
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ros_util import CONFIG, Procs, bringup, in_netns, read_trace, ros_env
+
+pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
+                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+
+
+@pytest.fixture
+def procs():
+    pr = Procs()
+    yield pr
+    pr.kill_all()
+
+
+@pytest.fixture
+def probe():
+    """An rclpy node in this process, on its own context (domain set per test)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    made = []
+
+    def make(env):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node("test_probe", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        made.append((ctx, node))
+        return node, ex
+
+    yield make
+    for ctx, node in made:
+        node.destroy_node()
+        ctx.try_shutdown()
+
+
+def test_realtime_paper_run_stays_upright(procs, tmp_path):
+    """Wall-clock timers, 1 kHz sensors (rounded to 23 samples per 22.58 ms period)."""
+    trace = tmp_path / "trace.csv"
+    code, s, out = bringup(procs, ros_env(), ["--mode", "realtime", "--duration", "22",
+                                              "--trace", str(trace)], 90, tmp_path)
+    assert code == 0, out
+    pl = s["plant"]
+    assert pl["fallen"] is False
+    assert pl["periods"] == 220
+    assert pl["commands"] > 150            # most periods got their command
+    assert pl["samples"] > 1000            # loaded machines publish fewer than 5060
+    rows = read_trace(trace)
+    assert max(abs(float(r[2])) for r in rows) < 0.2
+    assert "deadline misses=" in out and "fallen: no" in out
+
+
+def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):
+    """--remap wip/imu:=/real/imu (passed to every node as -r): the sensor observer runs on
+    the remapped names and nothing is published on the defaults."""
+    from sensor_msgs.msg import Imu, JointState
+    from wip_ros.contract import BEST_EFFORT
+    env = ros_env()
+    node, ex = probe(env)
+    got = {"imu": 0, "wheel": 0, "default": 0}
+    node.create_subscription(Imu, "/real/imu", lambda m: got.__setitem__("imu", got["imu"] + 1),
+                             BEST_EFFORT)
+    node.create_subscription(JointState, "/real/wheel",
+                             lambda m: got.__setitem__("wheel", got["wheel"] + 1), BEST_EFFORT)
+    node.create_subscription(Imu, "/wip/imu",
+                             lambda m: got.__setitem__("default", got["default"] + 1), BEST_EFFORT)
+    js = tmp_path / "s.json"
+    argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
+            "--json", str(js), "--mode", "realtime", "--duration", "15",
+            "--set", "observer.method=inversion",
+            "--remap", "wip/imu:=/real/imu", "--remap", "wip/wheel/joint_states:=/real/wheel"]
+    pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    seen_topics = set()
+    while pr.poll() is None and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.05)
+        seen_topics |= {n for n, _ in node.get_topic_names_and_types()}
+    out = pr.communicate(timeout=30)[0]
+    assert pr.returncode == 0, out
+    import json
+    s = json.loads(js.read_text())
+    assert got["imu"] > 100 and got["wheel"] > 100
+    assert got["default"] == 0 and node.count_publishers("/wip/imu") == 0
+    assert "/real/imu" in seen_topics and "/real/wheel" in seen_topics
+    assert s["observer"]["updates"] > 100 and s["observer"]["method"].startswith("inversion")
+    assert s["plant"]["fallen"] is False
+
+
+def _set(node, ex, name, value):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    cli = node.create_client(SetParameters, "/wip_pid/set_parameters")
+    assert cli.wait_for_service(timeout_sec=20)
+    fut = cli.call_async(SetParameters.Request(parameters=[Parameter(name, value=value)
+                                                           .to_parameter_msg()]))
+    ex.spin_until_future_complete(fut, timeout_sec=10)
+    assert fut.done(), f"no answer setting {name}"
+    return fut.result().results[0]
+
+
+def _get(node, ex, name):
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    cli = node.create_client(GetParameters, "/wip_pid/get_parameters")
+    assert cli.wait_for_service(timeout_sec=20)
+    fut = cli.call_async(GetParameters.Request(names=[name]))
+    ex.spin_until_future_complete(fut, timeout_sec=10)
+    return parameter_value_to_python(fut.result().values[0])
+
+
+def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_path):
+    env = ros_env()
+    node, ex = probe(env)
+    js = tmp_path / "s.json"
+    argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
+            "--json", str(js), "--mode", "realtime", "--duration", "30"]
+    pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    ok = _set(node, ex, "k1", 2.0)
+    assert ok.successful, ok.reason
+    bad_type = _set(node, ex, "k1", "fast")
+    assert not bad_type.successful
+    too_big = _set(node, ex, "k2", 5e6)
+    assert not too_big.successful and too_big.reason
+    negative = _set(node, ex, "torque_limit", -1.0)
+    assert not negative.successful
+    timeout0 = _set(node, ex, "ros.watchdog_timeout", 0.0)   # open lower bound: Spec.check
+    assert not timeout0.successful and "ros.watchdog_timeout" in timeout0.reason
+    frozen = _set(node, ex, "zeta", 5.0)
+    assert not frozen.successful                              # model parameters are read-only
+    assert _get(node, ex, "k1") == 2.0 and _get(node, ex, "k2") == 0.2
+    out = pr.communicate(timeout=60)[0]
+    assert pr.returncode == 0, out
+    import json
+    pid = json.loads(js.read_text())["pid"]
+    assert pid["k1"] == 2.0 and pid["k2"] == 0.2
+
+
+@pytest.mark.parametrize("module, arg, name", [
+    ("wip_pid_node.pid_node", "k1:=fast", "k1"),
+    ("wip_sim_node.plant_node", "dt:=-0.1", "dt"),
+    ("wip_observer_node.observer_node", "ros.mode:=sometimes", "ros.mode"),
+])
+def test_a_bad_start_up_parameter_stops_the_node_naming_it(module, arg, name):
+    r = subprocess.run([sys.executable, "-m", module, "--ros-args", "--params-file", CONFIG,
+                        "-p", arg], env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert f"'{name}'" in r.stderr and "allowed" in r.stderr
+
+
+def test_bringup_refuses_a_bad_parameter_before_starting_anything():
+    r = subprocess.run([sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG,
+                        "--set", "h=0.5"], env=ros_env(), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "'h'" in r.stderr
