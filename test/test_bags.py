@@ -262,3 +262,57 @@ def test_qos_round_trip_between_rclpy_and_rosbags():
     assert rb.deadline == bagio.INFINITE_TIME and rb.lifespan == (2, 5)
     back = bagio.qos_from_rosbags([rb])
     assert back.deadline == Infinite and back.lifespan == Duration(seconds=2, nanoseconds=5)
+
+
+LIVE_TOPICS = ["/wip/imu:sensor_msgs/msg/Imu", "/wip/wheel/joint_states:sensor_msgs/msg/JointState",
+               "/wip/estimate:sensor_msgs/msg/JointState",
+               "/wip/effort_controller/commands:std_msgs/msg/Float64MultiArray",
+               "/clock:rosgraph_msgs/msg/Clock", "/wip/true_state:sensor_msgs/msg/JointState"]
+
+
+def estimates(bag):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    with Reader(bag) as r:
+        return [deserialize_message(bytes(d), JointState) for c, _t, d in r.messages()
+                if c.topic == "/wip/estimate"]
+
+
+@in_netns
+def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros_env, tmp_path):
+    """The node suite in lockstep (plant, inversion observer, PID), recorded; then only the
+    recorded IMU and encoder topics replayed into a fresh observer node: every estimate equal."""
+    live, again = tmp_path / "live", tmp_path / "again"
+    config = str(HERE.parent / "config" / "wip.yaml")
+    rec = ros_env("-m", "wip_tools.record", "-o", str(live), "--lockstep", "--topics", *LIVE_TOPICS)
+    wait_line(rec, "recording to")
+    # The plant starts once observer and PID match; give the recorder's participant time to
+    # be announced too, so its readers match the plant's writers before the first sample.
+    time.sleep(1.5)
+    run = ros_env("-m", "wip_bringup.bringup", "--config", config, "--mode", "lockstep",
+                  "--duration", "8", "--set", "observer.method=inversion", "--quiet")
+    run_out = run.communicate(timeout=90)[0]
+    assert run.returncode == 0, run_out
+    time.sleep(0.3)
+    out = finish(rec)
+    for t in LIVE_TOPICS:
+        assert f"  {t.split(':')[0]}: 81" in out, out + run_out   # 80 periods: 81 samples
+    live_est = estimates(live)
+    assert len(live_est) == 81
+
+    rec2 = ros_env("-m", "wip_tools.record", "-o", str(again), "--lockstep", "--topics",
+                   "/wip/estimate:sensor_msgs/msg/JointState")
+    wait_line(rec2, "recording to")
+    obs = ros_env("-m", "wip_observer_node.observer_node", "--ros-args", "--params-file", config,
+                  "-p", "ros.mode:=lockstep", "-p", "observer.method:=inversion")
+    play = ros_env("-m", "wip_tools.play", str(live), "--topics", "/wip/imu",
+                   "/wip/wheel/joint_states", "--keep-all", "--wait-subscribers", "1",
+                   "--delay", "0.5", "--step-reply", "/wip/estimate", "--step-topics",
+                   "/wip/imu", "/wip/wheel/joint_states")
+    out = play.communicate(timeout=90)[0]
+    assert play.returncode == 0, out
+    assert "answered 81, unanswered 0" in out, out
+    time.sleep(0.3)
+    finish(obs)
+    finish(rec2)
+    assert estimates(again) == live_est

@@ -173,3 +173,25 @@ class CrashSafeWriter:
         if not self.closed:
             self.closed = True
             self.writer.close()
+
+
+def stamp_reader(msgtype: str):
+    """A function CDR bytes -> stamp [ns] if msgtype starts with a Header or a Time, else None.
+
+    Both put int32 sec, uint32 nanosec right after the 4-byte CDR encapsulation header.
+    """
+    import struct
+    try:
+        fields = ensure_type(msgtype).fielddefs[msgtype][1]
+    except LookupError:
+        return None
+    if not fields or fields[0][1][1] not in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time"):
+        return None
+    little = struct.Struct("<iI")
+    big = struct.Struct(">iI")
+
+    def read(data) -> int:
+        # Encapsulation byte 1: 0x01 = CDR little endian, 0x00 = big endian.
+        sec, nsec = (little if data[1] & 1 else big).unpack_from(data, 4)
+        return sec * 1_000_000_000 + nsec
+    return read

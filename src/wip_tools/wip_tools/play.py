@@ -7,6 +7,13 @@ recorded divided by --rate, each topic with the QoS its recorded publishers offe
 /clock with the bag time (for nodes with use_sim_time), --wait-subscribers N waits until
 every replayed topic has N subscribers before the first message (so a node started
 alongside misses nothing).
+
+Lockstep replay (--step-reply TOPIC --step-topics T1 T2 ...): once one message of each
+step topic has been published, wait until the node under test answers on TOPIC (at most
+--reply-timeout s) before going on. A node whose subscriptions keep only the last few
+messages (KEEP_LAST) then cannot be outrun by the replay, whatever the machine's load:
+the recorded lockstep run is reproduced message for message. Time spacing (--rate) is
+not applied in this mode.
 """
 from __future__ import annotations
 
@@ -47,6 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
     ap.add_argument("--linger", type=float, default=0.5,
                     help="seconds to keep the publishers up after the last message")
+    ap.add_argument("--step-reply", default=None, metavar="TOPIC",
+                    help="lockstep replay: wait for one message on TOPIC per step")
+    ap.add_argument("--step-topics", nargs="+", default=None, metavar="TOPIC",
+                    help="lockstep replay: a step is one message of each of these bag topics")
+    ap.add_argument("--reply-timeout", type=float, default=2.0)
+    ap.add_argument("--order", choices=("received", "stamp"), default=None,
+                    help="message order: as received by the recorder (bag time; default) or by "
+                         "header stamp (default with --step-reply: a recorder's receive order "
+                         "across topics need not be the order of the events)")
     ap.add_argument("--node-name", default="wip_player")
     return ap
 
@@ -59,6 +75,8 @@ def main(argv=None) -> int:
             raise ValueError("--rate must be >= 0")
         if args.clock < 0:
             raise ValueError("--clock must be >= 0")
+        if bool(args.step_reply) != bool(args.step_topics):
+            raise ValueError("--step-reply and --step-topics go together")
     except ValueError as e:
         print(f"wip-play: {e}", file=sys.stderr)
         return 2
@@ -75,7 +93,7 @@ def main(argv=None) -> int:
         return 2
 
     conns = [c for c in reader.connections if args.topics is None or c.topic in args.topics]
-    missing = set(args.topics or ()) - {c.topic for c in reader.connections}
+    missing = (set(args.topics or ()) | set(args.step_topics or ())) - {c.topic for c in reader.connections}
     if missing:
         print(f"wip-play: not in the bag: {sorted(missing)}", file=sys.stderr)
         reader.close()
@@ -110,10 +128,37 @@ def main(argv=None) -> int:
             node.get_logger().info(f"{c.topic} -> {name} [{c.msgtype}] "
                                    f"reliability={qos.reliability.name} durability={qos.durability.name}")
         clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock > 0 else None
+        replies = {"n": 0}
+        step = set(args.step_topics or ())
+        if not step <= {c.topic for c in conns}:
+            print(f"wip-play: --step-topics {sorted(step)} must be replayed topics", file=sys.stderr)
+            return 2
+        executor = None
+        if args.step_reply:
+            from rclpy.executors import SingleThreadedExecutor
+            from rclpy.qos import HistoryPolicy, QoSProfile
+            t_end = time.monotonic() + args.wait_timeout
+            rtype = None
+            while rtype is None:
+                rtype = dict(node.get_topic_names_and_types()).get(args.step_reply)
+                if rtype is None:
+                    if time.monotonic() > t_end:
+                        print(f"wip-play: {args.step_reply} did not appear", file=sys.stderr)
+                        return 1
+                    time.sleep(0.05)
+            node.create_subscription(
+                import_msg_class(rtype[0]), args.step_reply,
+                lambda _d: replies.__setitem__("n", replies["n"] + 1),
+                QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                           reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+        timeouts = 0
 
         if args.wait_subscribers > 0:
             t_end = time.monotonic() + args.wait_timeout
-            while any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values()):
+            while any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values()) or (
+                    executor is not None and node.count_publishers(args.step_reply) < 1):
                 if time.monotonic() > t_end or stop["reason"]:
                     print("wip-play: subscribers did not appear in time", file=sys.stderr)
                     return 1
@@ -130,10 +175,24 @@ def main(argv=None) -> int:
             msg.clock.sec, msg.clock.nanosec = divmod(int(t_bag_ns), 10**9)
             clock_pub.publish(msg)
 
-        for conn, ts, data in reader.messages(connections=conns):
+        pending = set(step)
+        order = args.order or ("stamp" if args.step_reply else "received")
+        messages = reader.messages(connections=conns)
+        if order == "stamp":
+            from .bagio import stamp_reader
+            stampers = {c.id: stamp_reader(c.msgtype) for c in conns}
+            keyed = []
+            for k, (conn, ts, data) in enumerate(messages):
+                f = stampers[conn.id]
+                keyed.append(((f(data) if f else ts), k, conn, ts, bytes(data)))
+            keyed.sort(key=lambda x: (x[0], x[1]))
+            messages = [(c, t, d) for _s, _k, c, t, d in keyed]
+        for conn, ts, data in messages:
             if stop["reason"]:
                 break
-            if args.rate > 0:
+            if executor is not None:
+                pass
+            elif args.rate > 0:
                 due = t_wall0 + (ts - t_bag0) / 1e9 / args.rate
                 while True:
                     now = time.monotonic()
@@ -151,6 +210,16 @@ def main(argv=None) -> int:
                 publish_clock(ts)
             pubs[conn.id].publish(data)
             counts[remaps.get(conn.topic, conn.topic)] += 1
+            if executor is not None and conn.topic in pending:
+                pending.discard(conn.topic)
+                if not pending:
+                    pending = set(step)
+                    want = replies["n"] + 1
+                    t_end = time.monotonic() + args.reply_timeout
+                    while replies["n"] < want and time.monotonic() < t_end and not stop["reason"]:
+                        executor.spin_once(timeout_sec=0.01)
+                    if replies["n"] < want:
+                        timeouts += 1
         if not stop["reason"]:
             from rclpy.duration import Duration
             for p in pubs.values():
@@ -164,7 +233,9 @@ def main(argv=None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     print(f"wip-play: {sum(counts.values())} messages from {args.bag}"
-          + (f" (stopped: {stop['reason']})" if stop["reason"] else ""))
+          + (f" (stopped: {stop['reason']})" if stop["reason"] else "")
+          + (f"; lockstep steps answered {replies['n']}, unanswered {timeouts}"
+             if args.step_reply else ""))
     for name, n in sorted(counts.items()):
         print(f"  {name}: {n}")
     return 0

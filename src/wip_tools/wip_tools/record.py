@@ -42,8 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-o", "--output", default=None,
                     help="bag folder to create (default: wip_bag_YYYYmmdd-HHMMSS)")
     ap.add_argument("-s", "--storage", default="mcap", choices=("mcap", "sqlite3"))
-    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
-                    help="record exactly these topics (recorded once they are discovered)")
+    ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC[:TYPE]",
+                    help="record exactly these topics; TOPIC:pkg/msg/Type subscribes at once, "
+                         "before any publisher exists (nothing of a run started later is "
+                         "missed), plain TOPIC once it is discovered")
     ap.add_argument("--all", action="store_true",
                     help="every discovered topic except /rosout and /parameter_events")
     ap.add_argument("--include", default=DEFAULT_INCLUDE,
@@ -72,9 +74,19 @@ class Recorder:
 
     def __init__(self, args):
         self.args = args
+        self.declared: dict[str, str] = {}        # topic -> type given on the command line
+        names = []
+        for item in args.topics or ():
+            name, sep, typ = item.partition(":")
+            if sep:
+                self.declared[name] = typ
+            names.append(name)
+        if args.topics:
+            args.topics = names
         self.stop_reason: str | None = None
         self.bag = None
         self.subs: dict[str, object] = {}
+        self.types: dict[str, str] = {}
         self.refused: dict[str, str] = {}
         self.total = 0
         self.incomplete_warned: set[str] = set()
@@ -96,41 +108,73 @@ class Recorder:
         from .bagio import CrashSafeWriter
         self.node = node
         self.bag = CrashSafeWriter(self.args.output, self.args.storage)
+        for topic, msgtype in self.declared.items():
+            self.subscribe(topic, msgtype, [])
         self.discover()
         node.create_timer(self.args.discovery_period, self.discover)
         node.create_timer(self.args.flush_period, self.bag.flush)
 
     def discover(self) -> None:
-        from .bagio import UnknownType, ensure_type, import_msg_class, qos_to_rosbags
         for topic, types in self.node.get_topic_names_and_types():
-            if topic in self.subs or topic in self.refused or not self.wanted(topic):
+            if topic in self.refused or not self.wanted(topic):
+                continue
+            if topic in self.subs:
+                if topic not in self.bag.connections:
+                    self.add_connection(topic)
                 continue
             if len(types) != 1:
                 self._refuse(topic, f"published with several types {types}")
                 continue
-            msgtype = types[0]
-            infos = self.node.get_publishers_info_by_topic(topic)
-            if not infos:
+            offered = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
+            if not offered:
                 continue   # only subscribers so far: wait for a publisher's QoS
-            try:
-                ensure_type(msgtype)
-                cls = import_msg_class(msgtype)
-            except UnknownType as e:
-                self._refuse(topic, str(e))
-                continue
-            offered = [i.qos_profile for i in infos]
-            self.bag.add_topic(topic, msgtype, [qos_to_rosbags(q) for q in offered])
-            qos = self.subscription_qos(topic, offered)
-            self.subs[topic] = self.node.create_subscription(
-                cls, topic, self._callback(topic), qos, raw=True)
-            self.node.get_logger().info(
-                f"recording {topic} [{msgtype}] reliability={qos.reliability.name} "
-                f"durability={qos.durability.name} history={qos.history.name}")
+            self.subscribe(topic, types[0], offered)
+
+    def subscribe(self, topic: str, msgtype: str, offered) -> None:
+        from .bagio import UnknownType, ensure_type, import_msg_class
+        try:
+            ensure_type(msgtype)
+            cls = import_msg_class(msgtype)
+        except UnknownType as e:
+            self._refuse(topic, str(e))
+            return
+        self.types[topic] = msgtype
+        qos = self.subscription_qos(topic, offered)
+        self.subs[topic] = self.node.create_subscription(
+            cls, topic, self._callback(topic), qos, raw=True)
+        if offered:
+            self.add_connection(topic)
+        self.node.get_logger().info(
+            f"recording {topic} [{msgtype}] reliability={qos.reliability.name} "
+            f"durability={qos.durability.name} history={qos.history.name}")
+
+    def add_connection(self, topic: str) -> None:
+        """The bag's connection, with the QoS the publishers known now offer."""
+        from .bagio import qos_to_rosbags
+        infos = self.node.get_publishers_info_by_topic(topic)
+        for i in infos:
+            if i.topic_type != self.types[topic]:
+                self._refuse(topic, f"published as {i.topic_type}, declared {self.types[topic]}")
+                self.node.destroy_subscription(self.subs.pop(topic))
+                return
+        from rclpy.qos import ReliabilityPolicy
+        sub_reliable = self.subs[topic].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+        if sub_reliable and any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                                for i in infos):
+            self.node.get_logger().error(
+                f"{topic}: a best-effort publisher cannot reach this reliable subscription "
+                "(declared before discovery with --lockstep); its messages are not recorded")
+        self.bag.add_topic(topic, self.types[topic], [qos_to_rosbags(i.qos_profile) for i in infos])
 
     def subscription_qos(self, topic: str, offered):
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        if offered:
+            reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+            latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        else:
+            # Declared before any publisher: lockstep means reliable publishers (all ours);
+            # otherwise best effort, which every publisher matches.
+            reliable, latched = bool(self.args.lockstep), False
         if self.args.lockstep and not reliable and topic not in self.incomplete_warned:
             self.incomplete_warned.add(topic)
             self.node.get_logger().warning(
@@ -152,6 +196,10 @@ class Recorder:
         def cb(data: bytes) -> None:
             if self.bag.closed or (self.args.max_messages and self.total >= self.args.max_messages):
                 return
+            if topic not in self.bag.connections:
+                self.add_connection(topic)
+                if topic not in self.bag.connections:
+                    return
             self.bag.write(topic, clock.now().nanoseconds, data)
             self.total += 1
             if self.args.max_messages and self.total >= self.args.max_messages:
