@@ -131,12 +131,10 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
         lines.append(f"wip-bringup: mode={pl['mode']} periods={pl['periods']} "
                      f"t={pl['t']:g} ({pl['t'] * T:.3f} s simulated) in {pl['wall_s']:.2f} s wall "
                      f"({pl['periods_per_s']:.1f} periods/s)")
-        lat = (f" latency p50={pl['latency_p50_ms']:.3f} ms p99={pl['latency_p99_ms']:.3f} ms"
-               if "latency_p50_ms" in pl else "")
         lines.append(f"  plant: deadline misses={pl['deadline_misses']} "
                      f"command timeouts={pl['timeouts']} torque zeroed={pl['zeroed']} "
                      f"sensor samples={pl['samples']} ({pl['sensor_rate_hz']:.1f} Hz) "
-                     f"skipped={pl['skipped_samples']} rejected commands={pl['rejected']}{lat}")
+                     f"skipped={pl['skipped_samples']} rejected commands={pl['rejected']}")
         f = pl["final"]
         lines.append(f"  final: A={f['A']:.6g} alpha={f['alpha']:.6g} alpha'={f['alpha_dot']:.6g} "
                      f"beta={f['beta']:.6g} beta'={f['beta_dot']:.6g} contact={f['contact']}")
@@ -148,9 +146,11 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
                      f"{ob['rejected']} {ob['rejected_by_kind'] or ''} invalid estimates="
                      f"{ob['invalid_estimates']}")
     if pid:
+        lat = (f" sensor->command latency p50={pid['latency_p50_ms']:.3f} ms "
+               f"p99={pid['latency_p99_ms']:.3f} ms" if "latency_p50_ms" in pid else "")
         lines.append(f"  pid: commands={pid['commands']} watchdog trips={pid['watchdog_trips']} "
                      f"invalid estimates held={pid['invalid_estimates']} "
-                     f"rejected={pid['rejected']}")
+                     f"rejected={pid['rejected']}{lat}")
     lines.append(f"  total wall time {wall:.2f} s")
     return "\n".join(lines)
 

@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all
-from wip_ros.runtime import Throttled, run
+from wip_ros.runtime import Throttled, Usage, run
 
 from . import core_bridge as B
 
@@ -40,6 +40,7 @@ class ObserverNode(Node):
         self.tol_ns = int(round(p["ros.pairing_tolerance"] * 1e9))
         self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
         self.rejects = Throttled(self.get_logger())
+        self.usage = Usage()
         self.updates = 0
         self.invalid = 0
         self.paired = 0
@@ -80,6 +81,7 @@ class ObserverNode(Node):
                              f"{(ns - now) * 1e-9:.3g} s in the future")
 
     def on_imu(self, msg: Imu) -> None:
+        self.usage.active()
         try:
             ns = M.stamp_ns(msg.header.stamp)
             gyro, accel = M.parse_imu(msg, self.p["ros.imu_frame"], self.p["ros.max_rate"],
@@ -167,6 +169,7 @@ class ObserverNode(Node):
         return True
 
     def on_true(self, msg: JointState) -> None:
+        self.usage.active()
         try:
             ns = M.stamp_ns(msg.header.stamp)
             values = M.parse_named(msg)

@@ -23,7 +23,7 @@ from wip_core.pid import DiscretePID
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all, on_update
-from wip_ros.runtime import Throttled, run
+from wip_ros.runtime import Throttled, Usage, run
 
 MUTABLE = ("k1", "k2", "k3", "torque_limit", "ros.watchdog_timeout")
 
@@ -38,6 +38,7 @@ class PidNode(Node):
         self.period_ns = int(round(p["dt"] * self.units.T * 1e9))
         self.pid = DiscretePID.from_params(p)
         self.rejects = Throttled(self.get_logger())
+        self.usage = Usage()
         self.commands = 0
         self.skipped = 0
         self.invalid = 0
@@ -64,6 +65,7 @@ class PidNode(Node):
                                ", ".join(f"{k}={v!r}" for k, v in changed.items()))
 
     def on_estimate(self, msg: JointState) -> None:
+        self.usage.active()
         try:
             ns = M.stamp_ns(msg.header.stamp)
             v = M.parse_named(msg)
@@ -93,6 +95,7 @@ class PidNode(Node):
         self.pub_cmd.publish(M.command_msg(self.units.torque_to_si(self.u)))
         self.commands += 1
         if self.mode == "realtime":
+            # Sensor stamp of the sample this command answers -> command handed to DDS.
             self.latencies.append((time.time_ns() - ns) * 1e-9)
 
     def watchdog(self) -> None:
@@ -134,6 +137,7 @@ class PidNode(Node):
             lat = np.array(self.latencies)
             out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
             out["latency_p99_ms"] = float(np.percentile(lat, 99)) * 1e3
+            out["latency_max_ms"] = float(lat.max()) * 1e3
         return out
 
     def publish_diagnostics(self) -> None:

@@ -22,6 +22,32 @@ def print_summary(node_name: str, summary: dict) -> None:
     print(SUMMARY_PREFIX + json.dumps({"node": node_name, **summary}, default=float), flush=True)
 
 
+class Usage:
+    """CPU seconds of this process from its first data message to the end of the run, so the
+    figure is the steady loop's, without start-up (imports, JIT)."""
+
+    def __init__(self):
+        self._c0 = self._w0 = None
+        self._c1 = self._w1 = None
+
+    def active(self) -> None:
+        if self._c0 is None:
+            self._c0, self._w0 = time.process_time(), time.monotonic()
+
+    def stop(self) -> None:
+        if self._c0 is not None and self._c1 is None:
+            self._c1, self._w1 = time.process_time(), time.monotonic()
+
+    def as_dict(self) -> dict:
+        if self._c0 is None:
+            return {}
+        c1 = self._c1 if self._c1 is not None else time.process_time()
+        w1 = self._w1 if self._w1 is not None else time.monotonic()
+        wall = max(w1 - self._w0, 1e-9)
+        return {"cpu_run_s": c1 - self._c0, "wall_run_s": wall,
+                "cpu_percent": 100.0 * (c1 - self._c0) / wall}
+
+
 class Throttled:
     """Counted rejections, logged at most once per period per kind (the count says the rest)."""
 
@@ -91,7 +117,10 @@ def run(make_node, name: str, argv=None) -> int:
                 node.finish()
             except Exception as e:  # a summary must still be printed on a broken shutdown
                 print(f"{name}: error while finishing: {e!r}", file=sys.stderr, flush=True)
-            print_summary(name, node.summary())
+            usage = getattr(node, "usage", None)
+            if usage is not None:
+                usage.stop()
+            print_summary(name, {**node.summary(), **(usage.as_dict() if usage else {})})
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -15,7 +15,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -28,7 +27,7 @@ from wip_core.simulate import format_row
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all
-from wip_ros.runtime import Throttled, run
+from wip_ros.runtime import Throttled, Usage, run
 
 from .sensing import SensorPath
 
@@ -81,6 +80,7 @@ class PlantNode(Node):
         self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
                                                 C.sub_qos(self.mode))
         self.rejects = Throttled(self.get_logger())
+        self.usage = Usage()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
 
@@ -92,7 +92,6 @@ class PlantNode(Node):
         self.samples = 0
         self.skipped = 0            # realtime samples not published because the loop was late
         self.fallen = False
-        self.latencies: list[float] = []
         self.started_wall = None
         self.finished_wall = None
         self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8") if p["ros.trace_csv"] else None
@@ -105,7 +104,6 @@ class PlantNode(Node):
         self._cmd_wall = None
         self._waiting = False
         self._wait_started = 0.0
-        self._period_stamp_ns = 0
         self._last_cmd_plant_t = 0.0   # plant time (s) of the last command taken
 
         self.get_logger().info(
@@ -144,6 +142,7 @@ class PlantNode(Node):
 
     def start(self) -> None:
         self.started_wall = time.monotonic()
+        self.usage.active()
         self.get_logger().info("peers connected; running")
         if self.mode == "lockstep":
             steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -180,7 +179,6 @@ class PlantNode(Node):
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
-        now_ns = time.time_ns()
         self.commands += 1
         self._cmd_u = self.units.torque_from_si(tau)
         self._cmd_wall = time.monotonic()
@@ -188,9 +186,6 @@ class PlantNode(Node):
         if self.mode == "lockstep" and self._waiting:
             self._waiting = False
             self.lockstep_finish(self._cmd_u)
-        elif self.mode == "realtime" and self._period_stamp_ns:
-            self.latencies.append((now_ns - self._period_stamp_ns) * 1e-9)
-            self._period_stamp_ns = 0
 
     # -- lockstep ------------------------------------------------------------------------------
     def lockstep_publish(self) -> None:
@@ -271,8 +266,6 @@ class PlantNode(Node):
                 # samples (the control loop needs every one of those).
                 self.skipped += 1
             else:
-                if boundary:
-                    self._period_stamp_ns = stamp_ns
                 self.publish_sample(s, stamp_ns * 1e-9, boundary)
             if boundary:
                 self.trace(s, u)
@@ -294,6 +287,7 @@ class PlantNode(Node):
 
     def finish_run(self) -> None:
         self.finished_wall = time.monotonic()
+        self.usage.stop()
         self.publish_diagnostics()
         self.done = True
 
@@ -314,7 +308,6 @@ class PlantNode(Node):
         wall = ((self.finished_wall or time.monotonic()) - self.started_wall
                 if self.started_wall else 0.0)
         periods = self.plant.periods // self.n_sub
-        lat = np.array(self.latencies) if self.latencies else None
         out = {"mode": self.mode, "periods": periods, "t": self.plant.t, "wall_s": wall,
                "samples": self.samples, "skipped_samples": self.skipped,
                "sensor_rate_hz": self.samples / wall if wall > 0 else 0.0,
@@ -324,10 +317,6 @@ class PlantNode(Node):
                "rejected": self.rejects.total, "fallen": self.fallen,
                "final": {"A": y[0], "alpha": y[1], "alpha_dot": y[2], "beta": y[3],
                          "beta_dot": y[4], "contact": self.plant.mode}}
-        if lat is not None:
-            out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
-            out["latency_p99_ms"] = float(np.percentile(lat, 99)) * 1e3
-            out["latency_max_ms"] = float(lat.max()) * 1e3
         return out
 
     def summary(self) -> dict:
