@@ -94,3 +94,76 @@ def test_no_visits_cannot_be_tested():
     assert st.agrees is None
     with pytest.raises(ValueError, match="dt"):
         D.summarize([1, 2], 0.0)
+
+
+# --- wip-analyze on a CSV and on a bag ------------------------------------------------------
+
+def _write_csv(path, t, beta_dot, beta_dot_obs):
+    from wip_core.simulate import COLUMNS
+    with open(path, "w") as fh:
+        fh.write(",".join(COLUMNS) + "\n")
+        for i in range(t.size):
+            row = {c: 0.0 for c in COLUMNS}
+            row.update(t=t[i], beta_dot=beta_dot[i], beta=0.1 * i, alpha=0.01, alpha_obs=0.011,
+                       beta_dot_obs=beta_dot_obs[i], encoder_velocity=beta_dot_obs[i])
+            fh.write(",".join(repr(float(row[c])) for c in COLUMNS) + "\n")
+
+
+def test_analyze_csv_recovers_geometric_half(tmp_path, capsys):
+    from wip_tools import analyze as A
+    rng = np.random.default_rng(1)
+    series, truth = _series_with_geometric_visits(rng, 0.5, 3000)
+    t = 0.05 * np.arange(series.size)
+    obs = np.where(np.abs(series) < 0.01, 1.0, series)          # never in the layer
+    csv = tmp_path / "run.csv"
+    _write_csv(csv, t, series, obs)
+    assert A.main([str(csv), "--widths", "0.01", "--out-dir", str(tmp_path),
+                   "--json", str(tmp_path / "t.json")]) == 0
+    out = capsys.readouterr().out
+    assert "dt = 0.05" in out and "2 dt = 0.1" in out
+    import json
+    rows = {r["source"]: r for r in json.load(open(tmp_path / "t.json"))["rows"]}
+    assert rows["true"]["visits"] == truth.size
+    assert rows["true"]["lengths"] == truth.tolist()
+    assert rows["true"]["agrees"] is True and abs(rows["true"]["mean_time"] - 0.1) < 0.01
+    assert rows["observed"]["visits"] == 0 and rows["observed"]["agrees"] is None
+    for f in ("run_alpha.png", "run_phase.png", "run_dwell.png"):
+        assert (tmp_path / f).stat().st_size > 1000
+
+
+def test_analyze_reads_a_bag_of_the_node_suite(tmp_path, capsys):
+    """/wip/true_state and /wip/estimate as the nodes publish them (named arrays, SI stamps)."""
+    from rosbags.typesys.stores.ros2_jazzy import (builtin_interfaces__msg__Time as Time,
+                                                    sensor_msgs__msg__JointState as JS,
+                                                    std_msgs__msg__Header as Header)
+    from wip_core import params as P
+    from wip_tools import analyze as A
+    from wip_tools.bagio import CrashSafeWriter, typestore
+    from conftest import CONFIG
+    p = P.load(CONFIG)
+    T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])
+    ts = typestore()
+    bd = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.001, -0.002, 0.0, 1.0, 1.0])
+    w = CrashSafeWriter(tmp_path / "bag", "sqlite3")
+    w.add_topic("/wip/true_state", "sensor_msgs/msg/JointState")
+    w.add_topic("/wip/estimate", "sensor_msgs/msg/JointState")
+    for i, b in enumerate(bd):
+        ns = int(round(i * p["dt"] * T * 1e9))
+        h = Header(Time(ns // 10**9, ns % 10**9), "")
+        tru = JS(h, ["A", "alpha", "alpha_dot", "beta", "beta_dot"],
+                 np.array([0.2, 0.01, 0.0, 0.1 * i, b]), np.zeros(0), np.zeros(0))
+        est = JS(h, ["alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid"],
+                 np.array([0.012, 0.0, 0.2, 0.0, 0.1 * i, b + 0.5, 1.0]), np.zeros(0), np.zeros(0))
+        w.write("/wip/true_state", ns, ts.serialize_cdr(tru, "sensor_msgs/msg/JointState"))
+        if i != 4:       # one sample without an estimate
+            w.write("/wip/estimate", ns, ts.serialize_cdr(est, "sensor_msgs/msg/JointState"))
+    w.close()
+    assert A.main([str(tmp_path / "bag"), "--config", CONFIG, "--widths", "0.01",
+                   "--no-plots", "--json", str(tmp_path / "t.json")]) == 0
+    import json
+    res = json.load(open(tmp_path / "t.json"))
+    assert abs(res["dt"] - p["dt"]) < 1e-9
+    rows = {r["source"]: r for r in res["rows"]}
+    assert rows["true"]["lengths"] == [2, 1, 3]
+    assert rows["observed"]["lengths"] == []      # observed beta' = beta' + 0.5
+    assert A.main([str(tmp_path / "nothing.csv")]) == 2

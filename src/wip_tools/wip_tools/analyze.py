@@ -1,0 +1,225 @@
+"""wip-analyze: the paper's plots and the dwell statistics near the upright position, for one run.
+
+Input: a wip-simulate CSV, or a rosbag2 bag (MCAP or sqlite3) of the node suite with
+/wip/true_state and, if recorded, /wip/estimate (both named arrays in the model's units,
+stamped in SI seconds; time is converted back with T = sqrt(l/g) from --config).
+
+Output (to --out-dir):
+* <stem>_alpha.png   alpha(t), true and observed;
+* <stem>_phase.png   the (beta, beta') loop, true and observed;
+* <stem>_dwell.png   distribution of the samples per visit to |beta'| < w (narrowest w),
+                     against the paper's geometric(1/2);
+* a table on stdout: per width w and per source (true beta', observed beta'), the visits,
+  mean time per visit with a Student-t confidence interval (visits taken as independent),
+  and whether it agrees with the paper's 2 dt (wip_core.dwell).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+from wip_core import dwell as D
+
+
+def load_csv(path: str) -> dict[str, np.ndarray]:
+    from wip_core.plot import read_csv
+    d = read_csv(path)
+    out = {"t": d["t"], "alpha": d["alpha"], "beta": d["beta"], "beta_dot": d["beta_dot"]}
+    if "alpha_obs" in d:
+        out["alpha_obs"] = d["alpha_obs"]
+    for name in ("beta_dot_obs", "encoder_velocity"):
+        if name in d and np.any(np.isfinite(d[name])):
+            out["beta_dot_obs"] = d[name]
+            break
+    if "beta_obs" in d and np.any(np.isfinite(d["beta_obs"])):
+        out["beta_obs"] = d["beta_obs"]
+    return out
+
+
+def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
+    from rosbags.rosbag2 import Reader
+
+    from .bagio import typestore
+
+    ts = typestore()
+    T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
+    series: dict[str, dict[str, list]] = {"/wip/true_state": {}, "/wip/estimate": {}}
+    stamps: dict[str, list] = {"/wip/true_state": [], "/wip/estimate": []}
+    with Reader(path) as r:
+        conns = [c for c in r.connections if c.topic in series]
+        if not any(c.topic == "/wip/true_state" for c in conns):
+            raise ValueError(f"{path}: no /wip/true_state in the bag (record it: wip-record "
+                             "records every /wip topic by default)")
+        for c, _t, data in r.messages(connections=conns):
+            m = ts.deserialize_cdr(data, c.msgtype)
+            st = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            stamps[c.topic].append(st / T)
+            for name, v in zip(m.name, m.position):
+                series[c.topic].setdefault(name, []).append(float(v))
+    tr = {k: np.array(v) for k, v in series["/wip/true_state"].items()}
+    out = {"t": np.array(stamps["/wip/true_state"]), "alpha": tr["alpha"], "beta": tr["beta"],
+           "beta_dot": tr["beta_dot"]}
+    if "contact" in tr:
+        out["contact"] = tr["contact"]
+    est = {k: np.array(v) for k, v in series["/wip/estimate"].items()}
+    if est:
+        te = np.array(stamps["/wip/estimate"])
+        # Estimates are published per sample the observer used: align them on the truth's
+        # time axis (NaN where the observer published nothing).
+        idx = np.searchsorted(out["t"], te)
+        ok = (idx < out["t"].size) & (np.abs(out["t"][np.minimum(idx, out["t"].size - 1)] - te) < 1e-6)
+        for src, dst in (("alpha", "alpha_obs"), ("beta_dot", "beta_dot_obs"), ("beta", "beta_obs")):
+            if src in est:
+                a = np.full(out["t"].size, np.nan)
+                a[idx[ok]] = est[src][ok]
+                out[dst] = a
+    return out
+
+
+def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
+    rows = []
+    for w in widths:
+        for source, key in (("true", "beta_dot"), ("observed", "beta_dot_obs")):
+            if key not in d:
+                continue
+            x = d[key]
+            if not np.all(np.isfinite(x)):
+                # Samples without an estimate end a visit (they cannot continue one).
+                x = np.where(np.isfinite(x), x, np.inf)
+            lengths = D.visit_lengths(np.abs(x) < w)
+            st = D.summarize(lengths, dt, conf)
+            rows.append({"width": w, "source": source, "visits": st.n_visits,
+                         "mean_time": st.mean_time, "ci_low": st.ci_time[0],
+                         "ci_high": st.ci_time[1], "paper_2dt": st.paper_time,
+                         "agrees": st.agrees, "verdict": st.verdict(),
+                         "lengths": lengths.tolist()})
+    return rows
+
+
+def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if "alpha_obs" in d:
+        ax.plot(d["t"], d["alpha_obs"], lw=0.6, color="0.1", label="1: alpha observed")
+    ax.plot(d["t"], d["alpha"], lw=1.0, color="tab:orange", label="2: alpha true")
+    ax.set_xlabel("t  [sqrt(l/g)]")
+    ax.set_ylabel("alpha  [rad]")
+    ax.set_title("pendulum angle: true vs observed")
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    written.append(os.path.join(out_dir, f"{stem}_alpha.png"))
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    if "beta_dot_obs" in d:
+        b = d.get("beta_obs", d["beta"])
+        ax.plot(b, d["beta_dot_obs"], lw=1.2, color="0.1", label="observed")
+    ax.plot(d["beta"], d["beta_dot"], lw=0.5, color="w" if "beta_dot_obs" in d else "0.2",
+            label="true")
+    ax.axhspan(-widths[0], widths[0], color="tab:red", alpha=0.15, lw=0,
+               label=f"layer |beta'| < {widths[0]:g}")
+    ax.set_facecolor("0.85" if "beta_dot_obs" in d else "w")
+    ax.set_xlabel("beta  [rad]")
+    ax.set_ylabel("beta'  [1/sqrt(l/g)]")
+    ax.set_title("(beta, beta') hysteresis loop")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    written.append(os.path.join(out_dir, f"{stem}_phase.png"))
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    nmax = 1
+    for r in rows:
+        if r["width"] != widths[0] or not r["lengths"]:
+            continue
+        n, pmf = D.length_pmf(r["lengths"])
+        nmax = max(nmax, int(n.max()))
+        ax.step(n, pmf, where="mid", label=f"{r['source']} beta' ({r['visits']} visits)")
+    n = np.arange(1, max(nmax, 10) + 1)
+    ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2): paper, mean 2 dt")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"samples per visit to |beta'| < {widths[0]:g}")
+    ax.set_ylabel("P(n)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    written.append(os.path.join(out_dir, f"{stem}_dwell.png"))
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+    return written
+
+
+def main(argv=None) -> int:
+    from wip_core import params as P
+    from wip_core.simulate import common_args
+
+    ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("input", help="wip-simulate CSV, or a bag folder")
+    common_args(ap)
+    ap.add_argument("--widths", default="0.005,0.01,0.02,0.05",
+                    help="layer widths w for |beta'| < w, comma-separated")
+    ap.add_argument("--dt", type=float, default=None,
+                    help="sample period (default: the median spacing of the samples)")
+    ap.add_argument("--conf", type=float, default=0.95)
+    ap.add_argument("--out-dir", default=None, help="folder for the PNGs (default: beside the input)")
+    ap.add_argument("--json", default=None, help="also write the table as JSON here")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        widths = [float(w) for w in args.widths.split(",") if w.strip()]
+        if not widths or not all(math.isfinite(w) and w > 0 for w in widths):
+            raise ValueError(f"--widths {args.widths!r}: finite values > 0")
+        if not 0 < args.conf < 1:
+            raise ValueError("--conf must be in (0, 1)")
+        if os.path.isdir(args.input):
+            from wip_core.simulate import load_params
+            d = load_bag(args.input, load_params(args))
+        else:
+            d = load_csv(args.input)
+        if d["t"].size < 3:
+            raise ValueError(f"{args.input}: {d['t'].size} samples; need at least 3")
+        dt = args.dt or float(np.median(np.diff(d["t"])))
+        if not dt > 0:
+            raise ValueError(f"{args.input}: sample times do not increase")
+        rows = dwell_table(d, dt, widths, args.conf)
+    except (OSError, ValueError, KeyError, P.ParameterError) as e:
+        print(f"wip-analyze: {e}", file=sys.stderr)
+        return 2
+    print(f"wip-analyze: {args.input}: {d['t'].size} samples, dt = {dt:.6g}, "
+          f"paper's mean dwell 2 dt = {2 * dt:.6g}")
+    print("| w | beta' | visits | mean dwell | CI | 2 dt? |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        ag = {True: "yes", False: "no", None: "untestable"}[r["agrees"]]
+        print(f"| {r['width']:g} | {r['source']} | {r['visits']} | {r['mean_time']:.4g} | "
+              f"{r['ci_low']:.4g}..{r['ci_high']:.4g} | {ag} |")
+    for r in rows:
+        print(f"  w={r['width']:g} {r['source']}: {r['verdict']}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"dt": dt, "rows": [{k: v for k, v in r.items()} for r in rows]}, fh)
+    if not args.no_plots:
+        out_dir = args.out_dir or os.path.dirname(os.path.abspath(args.input.rstrip("/")))
+        stem = os.path.splitext(os.path.basename(args.input.rstrip("/")))[0]
+        for f in plot(d, rows, stem, out_dir, widths):
+            print(f"  wrote {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
