@@ -1,0 +1,124 @@
+"""Single nodes fed over DDS by this test: the observer's rejections, the PID's watchdog."""
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ros_util import CONFIG, Procs, in_netns, ros_env
+from test_ros_realtime import probe  # noqa: F401  (fixture)
+
+pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
+                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+
+
+@pytest.fixture
+def procs():
+    pr = Procs()
+    yield pr
+    pr.kill_all()
+
+
+def start_node(procs, module, env, *params):
+    argv = [sys.executable, "-m", module, "--ros-args", "--params-file", CONFIG]
+    for p in params:
+        argv += ["-p", p]
+    return procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def stop_and_summary(pr) -> dict:
+    pr.send_signal(signal.SIGINT)
+    out, err = pr.communicate(timeout=30)
+    line = [x for x in out.splitlines() if x.startswith("WIP_SUMMARY ")]
+    assert line, f"no summary:\n{out}\n{err}"
+    return json.loads(line[-1][len("WIP_SUMMARY "):])
+
+
+def spin_for(ex, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.02)
+
+
+def wait_matched(ex, pubs, timeout=30):
+    end = time.monotonic() + timeout
+    while any(p.get_subscription_count() < 1 for p in pubs):
+        assert time.monotonic() < end, "node did not subscribe"
+        ex.spin_once(timeout_sec=0.05)
+    spin_for(ex, 0.5)
+
+
+def test_observer_rejects_and_counts_bad_readings(procs, probe):  # noqa: F811
+    from sensor_msgs.msg import Imu, JointState
+    from wip_ros import convert as M
+    from wip_ros.contract import RELIABLE
+    env = ros_env()
+    node, ex = probe(env)
+    obs = start_node(procs, "wip_observer_node.observer_node", env,
+                     "observer.method:=inversion", "sensors.accel_definition:=body")
+    imu = node.create_publisher(Imu, "/wip/imu", RELIABLE)
+    wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", RELIABLE)
+    wait_matched(ex, [imu, wheel])
+    t0 = time.time()
+
+    def good(t):
+        imu.publish(M.imu_msg(t, "imu_link", 0.01, (9.8, -0.1), 1e-6, (1e-4, 1e-4)))
+        wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.5))
+
+    good(t0)
+    good(t0 + 0.0226)
+    bad = [M.imu_msg(t0 + 0.03, "imu_link", math.nan, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           M.imu_msg(t0 + 0.031, "base_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           M.imu_msg(t0 + 0.032, "imu_link", 99.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           M.imu_msg(t0 - 5.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           M.imu_msg(t0 + 100.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0))]
+    for m in bad:
+        imu.publish(m)
+        spin_for(ex, 0.05)
+    wheel.publish(JointState(name=["wheel_joint"], position=[], velocity=[]))
+    wheel.publish(M.wheel_msg(t0 + 0.04, "other_joint", 0.1, 0.5))
+    spin_for(ex, 0.5)
+    s = stop_and_summary(obs)
+    kinds = s["rejected_by_kind"]
+    for k in ("not_finite", "wrong_frame", "out_of_range", "out_of_order", "future_stamp",
+              "bad_length"):
+        assert kinds.get(k, 0) >= 1, (k, kinds)
+    assert kinds["wrong_frame"] >= 2 and s["updates"] == 2
+
+
+def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from wip_ros import convert as M
+    from wip_ros.contract import BEST_EFFORT, RELIABLE
+    env = ros_env()
+    node, ex = probe(env)
+    pid = start_node(procs, "wip_pid_node.pid_node", env)
+    est = node.create_publisher(JointState, "/wip/estimate", RELIABLE)
+    got = []
+    node.create_subscription(Float64MultiArray, "/wip/effort_controller/commands",
+                             lambda m: got.append((time.monotonic(), m.data[0])), BEST_EFFORT)
+    wait_matched(ex, [est])
+    period = 0.02258
+
+    def feed(seconds, alpha=0.05):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            est.publish(M.named_msg(time.time(), {"alpha": alpha, "alpha_dot": 0.0,
+                                                 "valid": 1.0}))
+            spin_for(ex, period)
+
+    feed(0.5)
+    live = [u for _, u in got]
+    assert live and all(u != 0.0 for u in live[-5:])
+    stop = time.monotonic()
+    spin_for(ex, 0.6)                                   # no estimates: watchdog after 0.1 s
+    stale = [u for t, u in got if t > stop + 0.2]
+    assert stale and all(u == 0.0 for u in stale)
+    feed(0.3)
+    assert got[-1][1] != 0.0                            # resumed
+    s = stop_and_summary(pid)
+    assert s["watchdog_trips"] == 1 and s["stale"] is False
