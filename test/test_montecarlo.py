@@ -152,3 +152,14 @@ def test_grid_chunks_reassemble_in_order():
     q = P.validate({**p, "sensors.model": "paper_additive", "sensors.error_bound": 0.01})
     whole = E.simulate_batch(q, 600, seeds, [0.02])
     np.testing.assert_array_equal(res[0].final, whole.final)
+
+
+def test_dask_backend_gives_the_local_results():
+    pytest.importorskip("dask.distributed")
+    p = P.load(CONFIG, NEAR + ["observer.method=inversion"])
+    args = (p, ["paper_additive"], [0.01], [0.1], [0.02], 5, 40.0)
+    null = open("/dev/null", "w")
+    _c, local, _s, _n = MC.run_grid(*args, chunk=2, stream=null)
+    _c, dist, _s, _n = MC.run_grid(*args, chunk=2, backend="dask", stream=null)
+    np.testing.assert_array_equal(local[0].final, dist[0].final)
+    np.testing.assert_array_equal(local[0].hist_obs, dist[0].hist_obs)
