@@ -150,3 +150,23 @@ def test_a_bad_reading_is_bridged_by_the_forecast():
     # an old reading is refused outright
     e = obs.update(traj[5][1])
     assert not e.valid and e.reason == "out of order"
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+UKF_PARAMS = {m: params("observer.method=ukf", f"observer.ukf.measure={m}") for m in ("raw", "inversion")}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=64)] * 5),
+                min_size=1, max_size=4),
+       st.sampled_from(["raw", "inversion"]))
+def test_arbitrary_readings_never_escape_the_ukf(readings, measure):
+    obs = UKFObserver(UKF_PARAMS[measure])
+    for k, (g, a0, a1, b, bd) in enumerate(readings):
+        e = obs.update(Reading(0.1 * k, g, (a0, a1), b, bd))
+        if e.valid:
+            assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
+        else:
+            assert e.reason

@@ -306,6 +306,11 @@ class _Base:
         self.beta_dot = p["initial.beta_dot"]
 
     def check(self, r: Reading) -> str:
+        try:
+            if len(r.accel) != 2:
+                return "accelerometer needs 2 channels"
+        except TypeError:
+            return "accelerometer needs 2 channels"
         vals = (r.t, r.gyro, r.accel[0], r.accel[1], r.encoder_angle)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
             return "non-finite reading"

@@ -266,6 +266,11 @@ class UKFObserver(_Base):
                            beta=float(x[IB]), beta_dot=float(x[IBD]))
 
     def update(self, r: Reading):
+        # Garbage readings can overflow inside filterpy; the result is checked below.
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            return self._update(r)
+
+    def _update(self, r: Reading):
         f = self.f
         why = self.check(r)
         if why in ("out of order",) or (why and self.t is None and why != "no encoder rate"):
