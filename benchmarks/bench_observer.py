@@ -8,6 +8,7 @@ accepted estimates and the rejected count. Two sample periods: the control perio
 (wip-simulate) and 1 ms of real time (the observer node at a 1 kHz sensor rate).
 
 Usage: python benchmarks/bench_observer.py [--duration 200] [--sensors datasheet] [--repeat 3]
+       python benchmarks/bench_observer.py --in-loop 300   # the loop closed on each estimator
 """
 import argparse
 import math
@@ -88,13 +89,46 @@ def table(base, traj, repeat, title):
         print(f"  {name:24s} {rate:12.0f} {rate / ref:12.2f} {rms:14.3e} {rej:9d}")
 
 
+IN_LOOP = [("paper_relative", 0.003, "paper", m) for m in ("inversion", "small_angle", "ukf")] + [
+    ("paper_relative", 0.02, "paper", "inversion"), ("paper_relative", 0.05, "paper", "inversion"),
+    ("paper_relative", 0.05, "paper", "ukf"), ("paper_additive", 0.003, "paper", "inversion"),
+    ("datasheet", None, "paper", "inversion"), ("datasheet", None, "paper", "small_angle"),
+    ("datasheet", None, "paper", "ukf"), ("datasheet", None, "body", "inversion"),
+    ("datasheet", None, "body", "ukf")]
+
+
+def in_loop(duration):
+    """The estimate drives the PID (simulate.closed_loop), seed 0: does the loop survive?"""
+    cols = {n: i for i, n in enumerate(S.COLUMNS)}
+    print(f"\nin the loop, {duration:g} time units, seed 0")
+    print("| sensors | accel | method | fallen | rms alpha error | rejected | max abs alpha |")
+    print("|---|---|---|---|---|---|---|")
+    for sm, b, defn, m in IN_LOOP:
+        over = {"sensors.model": sm, "sensors.accel_definition": defn, "observer.method": m}
+        if b is not None:
+            over["sensors.error_bound"] = b
+        p = P.validate(over)
+        res = S.closed_loop(p, duration)
+        a = np.array(res.rows)
+        ok = a[:, cols["obs_valid"]] == 1
+        e = (a[:, cols["alpha_obs"]] - a[:, cols["alpha"]])[ok]
+        fell = f"yes, t = {a[-1, 0]:.0f}" if res.fallen else "no"
+        print(f"| {sm}{'' if b is None else ' ' + str(b)} | {defn} | {m} | {fell} | "
+              f"{math.sqrt(np.mean(e ** 2)):.2e} | {(~ok).sum()} | {np.abs(a[:, cols['alpha']]).max():.3g} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=200.0, help="model time of the dt = 0.1 run")
     ap.add_argument("--samples-1khz", type=int, default=3000, help="samples of the 1 kHz run")
     ap.add_argument("--sensors", default="datasheet", choices=P.SENSOR_MODELS)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--in-loop", type=float, default=0.0, metavar="DURATION",
+                    help="instead: the in-loop table (estimate drives the PID) for DURATION")
     args = ap.parse_args()
+    if args.in_loop > 0:
+        in_loop(args.in_loop)
+        return
     base = P.validate({"sensors.model": args.sensors})
     n = int(round(args.duration / base["dt"])) + 1
     table(base, trajectory(base, n), args.repeat,
