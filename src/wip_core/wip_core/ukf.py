@@ -27,7 +27,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from . import kernel
 from .model import MODEL_CODES
-from .observer import (A1, ACC0, ACC1, B1, InversionObserver, _Base, accelerations)
+from .observer import A1, ACC0, ACC1, B1, InversionObserver, _Base, nearest_root, torque_of
 from .sensors import Reading, SensorSuite, accel_reading, surface_dz
 
 try:
@@ -233,7 +233,6 @@ class UKFObserver(_Base):
             for sgn in (1.0, -1.0):
                 inv.par[:] = base
                 inv.par[idx] += sgn * h
-                from .observer import nearest_root, torque_of
                 st, a_ = nearest_root(0, out[2], alpha, inv.par)
                 res.append((a_, torque_of(out[2], a_, inv.par)) if st == 0 else (alpha, u))
             J[0, k] = (res[0][0] - res[1][0]) / (2 * h)
