@@ -398,3 +398,52 @@ def test_wip_simulate_runs_the_ukf_on_datasheet_sensors(tmp_path):
                         "sensors.accel_definition=body", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "'observer.method'" in r.stderr
+
+
+def test_section_4_error_formulas_corrected_vs_printed():
+    """Sensitivity of the exact inversion to accelerometer errors near upright (hard ground):
+    d alpha / d a2 = (1 + rho^2)/gamma, d alpha / d b2 = rho (1 + (zeta+2) rho^2/zeta)/gamma,
+    and the sign flip of the encoder rate on soft ground moves alpha by 2 nu rho^2/(zeta gamma).
+    The printed coefficients of section 4 are not these."""
+    p = params("model=hard_horizontal", "observer.method=inversion")
+    obs = O.InversionObserver(p)
+    al, u = 1e-4, 1e-4
+    par = obs.par
+    par[O.B1] = 0.2
+    add, bdd = O.accelerations(1, al, u, par)
+    a2, b2 = accel_reading(0, al, 0.0, 0.2, add, bdd, 0.0, 0.0, RHO, GAMMA, 0.0)
+
+    def invert(a2_, b2_, b1=0.2, o=obs):
+        o.reset()
+        o.alpha = al
+        e = o.update(Reading(0.0, 0.0, (a2_, b2_), 0.0, b1))
+        assert e.valid
+        return e.alpha, e.u
+    h = 1e-7
+    da2 = (invert(a2 + h, b2)[0] - invert(a2 - h, b2)[0]) / (2 * h)
+    db2 = (invert(a2, b2 + h)[0] - invert(a2, b2 - h)[0]) / (2 * h)
+    du_a2 = (invert(a2 + h, b2)[1] - invert(a2 - h, b2)[1]) / (2 * h)
+    du_b2 = (invert(a2, b2 + h)[1] - invert(a2, b2 - h)[1]) / (2 * h)
+    # the small-angle formulas are linear: their coefficients are the exact sensitivities
+    base = np.array(O.small_angle(GAMMA, 0.0, 0, ZETA, RHO, 0.0, GAMMA))
+    ca2 = np.array(O.small_angle(GAMMA + 1, 0.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    cb2 = np.array(O.small_angle(GAMMA, 1.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    assert np.allclose([da2, du_a2], ca2, rtol=1e-3) and np.allclose([db2, du_b2], cb2, rtol=1e-3)
+    assert da2 == pytest.approx((1 + RHO ** 2) / GAMMA, rel=1e-3)
+    assert db2 == pytest.approx(RHO * (1 + (ZETA + 2) * RHO ** 2 / ZETA) / GAMMA, rel=1e-3)
+    assert du_a2 == pytest.approx(RHO * ZETA / 2, rel=1e-3)
+    assert du_b2 == pytest.approx(RHO ** 2 * (ZETA + 2) / 2, rel=1e-3)
+    # printed (gamma = 1): alpha + (rho^2+1) zeta / D delta2 - ((zeta+2) rho^2 + zeta) rho / D delta5,
+    # u - (zeta^2 + 2 zeta) rho / (2D) delta2 - (zeta^2 + 2 zeta) rho^2 / (2D) delta5, D = (zeta+2) rho^2
+    D = (ZETA + 2) * RHO ** 2
+    printed = {"da2": (RHO ** 2 + 1) * ZETA / D, "db2": -((ZETA + 2) * RHO ** 2 + ZETA) * RHO / D,
+               "du_a2": -(ZETA ** 2 + 2 * ZETA) * RHO / (2 * D), "du_b2": -(ZETA ** 2 + 2 * ZETA) * RHO ** 2 / (2 * D)}
+    for name, got in (("da2", da2), ("db2", db2), ("du_a2", du_a2), ("du_b2", du_b2)):
+        assert abs(got - printed[name]) > 0.1 * abs(got), name
+    # soft ground: a wrong encoder sign moves the exact estimate by 2 nu rho^2/(zeta gamma) (to
+    # first order); the printed error formula for alpha has no such term
+    ps = params("observer.method=inversion", "model=no_beta_dot_sq")
+    soft = O.InversionObserver(ps)
+    a_pos = invert(a2, b2, 0.2, soft)[0]
+    a_neg = invert(a2, b2, -0.2, soft)[0]
+    assert a_pos - a_neg == pytest.approx(2 * NU * RHO ** 2 / (ZETA * GAMMA), rel=1e-2)
