@@ -1,12 +1,11 @@
-"""The topic contract of the suite (docs/ros.md): names, joint names, QoS and SI scale factors.
+"""The topic contract of the suite (docs/ros.md): names, joint names, QoS.
+
+SI scale factors: wip_core.wire.Units.
 
 Topic names are relative, so ``--ros-args -r __ns:=/robot`` or ``-r wip/imu:=/real/imu``
 remaps them the ROS way; /clock and /diagnostics are the standard absolute names.
 """
 from __future__ import annotations
-
-import math
-from dataclasses import dataclass
 
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
@@ -48,27 +47,3 @@ def sub_qos(mode: str) -> QoSProfile:
 
 def pub_qos(mode: str) -> QoSProfile:
     return RELIABLE
-
-
-@dataclass(frozen=True)
-class Units:
-    """Scale factors between the dimensionless model and SI (REP 103).
-
-    l = wheel_radius / rho, T0 = sqrt(l/g): a model time unit is T0 seconds, a model rate unit
-    1/T0 rad/s, a model acceleration unit l/T0^2 = g m/s^2, a model torque unit torque_scale N m.
-    """
-    wheel_radius: float
-    length: float
-    g: float
-    T0: float
-    torque_scale: float
-
-    @classmethod
-    def from_params(cls, p: dict) -> "Units":
-        length = p["wheel_radius"] / p["rho"]
-        return cls(p["wheel_radius"], length, p["g"], math.sqrt(length / p["g"]),
-                   p["ros.torque_scale"])
-
-
-def control_period_s(p: dict, units: Units) -> float:
-    return p["dt"] * units.T0

@@ -122,6 +122,5 @@ def run(make_node, name: str, argv=None) -> int:
                 usage.stop()
             print_summary(name, {**node.summary(), **(usage.as_dict() if usage else {})})
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()   # a signal may have shut the context down already
     return code

@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
+from wip_core import wire
 from wip_core.model import Plant
 from wip_core.simulate import format_row
 from wip_ros import contract as C
@@ -49,8 +50,8 @@ class PlantNode(Node):
         self._stop = threading.Event()
         dt = p["dt"]
         if self.mode == "realtime":
-            self.units_T = SensorPath(p, dt).units.T
-            self.n_sub = max(1, round(dt * self.units_T * p["ros.sensor_rate_hz"]))
+            T = wire.Units.from_params(p).T
+            self.n_sub = max(1, round(dt * T * p["ros.sensor_rate_hz"]))
             sub_dt = dt / self.n_sub
             self.plant = Plant(dict(p, dt=sub_dt, h=min(p["h"], sub_dt)))
         else:
