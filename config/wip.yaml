@@ -52,6 +52,7 @@
       max_wheel_velocity: 1000.0  # [rad/s]
       diagnostics_period: 1.0 # [s] wall time between /diagnostics messages
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
+      recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
     # --- sensors and observer (docs/observer.md) ---
     sensors:
       model: paper_relative   # ideal | paper_relative | paper_additive | datasheet

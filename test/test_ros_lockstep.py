@@ -67,3 +67,27 @@ def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):
     ros = read_trace(trace)
     p = P.load(CONFIG, [f"observer.method={method}"])
     assert ros == headless_rows(p, dur, through_topics=True)
+
+
+def test_bringup_records_every_message_of_a_lockstep_run(procs, tmp_path):
+    """--record DIR: wip-record subscribes first and the plant waits for it, so the bag holds
+    every period's message, with the values the trace has."""
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    trace, bag = tmp_path / "trace.csv", tmp_path / "bag"
+    code, s, out = bringup(procs, ros_env(), ["--mode", "lockstep", "--duration", "10",
+                                              "--record", str(bag), "--trace", str(trace)],
+                           90, tmp_path)
+    assert code == 0, out
+    counts, alphas = {}, []
+    with AnyReader([Path(bag)]) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/wip/true_state":
+                m = reader.deserialize(raw, conn.msgtype)
+                alphas.append(repr(float(m.position[list(m.name).index("alpha")])))
+    for topic in ("/clock", "/wip/imu", "/wip/wheel/joint_states", "/wip/true_state",
+                  "/wip/estimate", "/wip/effort_controller/commands"):
+        assert counts.get(topic) == 101, (topic, counts)
+    assert alphas == [r[2] for r in read_trace(trace)]

@@ -23,6 +23,15 @@ import time
 from wip_core import params as P
 
 SUMMARY_PREFIX = "WIP_SUMMARY "
+# Everything the suite publishes, with types, so the recorder subscribes before the run starts.
+SUITE_TOPICS = (("/wip/imu", "sensor_msgs/msg/Imu"),
+                ("/wip/wheel/joint_states", "sensor_msgs/msg/JointState"),
+                ("/wip/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
+                ("/wip/estimate", "sensor_msgs/msg/JointState"),
+                ("/wip/estimate/covariance", "std_msgs/msg/Float64MultiArray"),
+                ("/wip/true_state", "sensor_msgs/msg/JointState"),
+                ("/clock", "rosgraph_msgs/msg/Clock"),
+                ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
 NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.observer_node"),
          ("pid", "wip_pid_node.pid_node"))
 
@@ -92,10 +101,23 @@ def reexec_in_netns(argv: list) -> None:
     os.execvp("unshare", cmd)
 
 
+def recorder_argv(out: str, storage: str, remaps: list, mode: str) -> list:
+    """wip-record (wip_tools) on every suite topic, remapped names included."""
+    ren = {}
+    for r in remaps:
+        a, b = r.split(":=", 1)
+        ren["/" + a.lstrip("/")] = "/" + b.lstrip("/")
+    topics = [f"{ren.get(t, t)}:{ty}" for t, ty in SUITE_TOPICS]
+    argv = [sys.executable, "-m", "wip_tools.record", "-o", out, "-s", storage,
+            "--topics", *topics]
+    return argv + (["--lockstep"] if mode == "lockstep" else [])
+
+
 class Child:
     def __init__(self, role: str, argv: list, env: dict, echo: bool):
         self.role = role
         self.summary = None
+        self.ready = threading.Event()
         self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True,
                                      start_new_session=True)
         self.echo = echo
@@ -104,6 +126,8 @@ class Child:
 
     def _read(self) -> None:
         for line in self.proc.stdout:
+            if line.startswith("wip-record: recording to"):
+                self.ready.set()
             if line.startswith(SUMMARY_PREFIX):
                 try:
                     self.summary = json.loads(line[len(SUMMARY_PREFIX):])
@@ -172,6 +196,11 @@ def main(argv=None) -> int:
                     help="plant writes one row per control period (t..contact) to CSV")
     ap.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
                     help="ROS remapping passed to every node, e.g. wip/imu:=/real/imu")
+    ap.add_argument("--record", default=None, metavar="DIR",
+                    help="record every suite topic into the rosbag2 bag DIR (wip-record; "
+                         "started and subscribed before the nodes)")
+    ap.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"),
+                    help="bag storage for --record")
     ap.add_argument("--netns", action="store_true",
                     help="run inside a private network namespace (loopback only)")
     ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
@@ -209,10 +238,20 @@ def main(argv=None) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
+    recorder = None
     try:
+        if args.record:
+            recorder = Child("record", recorder_argv(args.record, args.storage, args.remap,
+                                                     mode), env, True)
+            while not recorder.ready.wait(0.1):
+                if recorder.proc.poll() is not None or stop.is_set():
+                    raise SystemExit("wip-bringup: the recorder did not start")
         for role, module in NODES:
-            extra = {"ros.trace_csv": os.path.abspath(args.trace)} if (
-                role == "plant" and args.trace) else {}
+            extra = {}
+            if role == "plant" and args.trace:
+                extra["ros.trace_csv"] = os.path.abspath(args.trace)
+            if role == "plant" and recorder is not None:
+                extra["ros.recorders"] = 1      # start only once the recorder is matched
             children.append(Child(role, node_argv(module, role, config, cl, args.remap, mode,
                                                   extra), env, not args.quiet))
         plant = children[0]
@@ -222,6 +261,8 @@ def main(argv=None) -> int:
         # The plant first, so its summary is that of the loop it ran.
         for c in children:
             c.stop(10.0)
+        if recorder is not None:
+            recorder.stop(30.0)     # after the nodes: it drains what they sent, then closes
         for s, h in old.items():
             signal.signal(s, h)
     wall = time.monotonic() - t0

@@ -227,6 +227,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          0.0, 3600.0, low_open=True),
     Spec("ros.trace_csv", str, "", "plant: if set, write one row per control period "
          "(wip-simulate's t..contact columns) to this file"),
+    Spec("ros.recorders", int, 0, "plant: subscribers besides the observer (recorders) that "
+         "every published topic must have before the run starts", 0, 100),
 ]}
 
 

@@ -117,16 +117,21 @@ class PlantNode(Node):
 
     # -- start-up: wait until the observer and the PID are connected --------------------------
     def peers_ready(self) -> bool:
-        if self.p["observer.method"] == "exact":
-            if self.pub_true.get_subscription_count() < 1:
-                return False
-        elif (self.pub_imu.get_subscription_count() < 1
-              or self.pub_wheel.get_subscription_count() < 1):
+        rec = self.p["ros.recorders"]
+        exact = self.p["observer.method"] == "exact"
+        # The observer reads the true state (exact) or the sensors; recorders read everything.
+        if self.pub_true.get_subscription_count() < rec + exact:
             return False
-        if self.count_publishers(self.sub_cmd.topic_name) < 1:
+        if min(self.pub_imu.get_subscription_count(),
+               self.pub_wheel.get_subscription_count()) < rec + (not exact):
+            return False
+        if rec and self.pub_clock is not None and self.pub_clock.get_subscription_count() < rec + 1:
+            return False
+        cmd = self.sub_cmd.topic_name
+        if self.count_publishers(cmd) < 1 or self.count_subscribers(cmd) < 1 + rec:
             return False
         est = self.resolve_topic_name(C.ESTIMATE)
-        return self.count_publishers(est) >= 1 and self.count_subscribers(est) >= 1
+        return self.count_publishers(est) >= 1 and self.count_subscribers(est) >= 1 + rec
 
     def check_peers(self) -> None:
         if self.peers_ready():
