@@ -157,3 +157,12 @@ def test_command_line_overrides_are_checked(arg, name):
         check_command_line(["x", "--ros-args", "-p", arg])
     assert e.value.name == name
     check_command_line(["x", "--ros-args", "-p", "k1:=2.0", "-r", "a:=b"])
+
+
+def test_launch_file_compiles():
+    """The venv has no `launch` package to run it; at least it must be valid Python."""
+    import os
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        "src", "wip_bringup", "launch", "wip.launch.py")
+    with open(path, encoding="utf-8") as fh:
+        compile(fh.read(), path, "exec")

@@ -11,6 +11,7 @@
   <exec_depend>wip_observer_node</exec_depend>
   <exec_depend>wip_pid_node</exec_depend>
   <exec_depend>wip_core</exec_depend>
+  <exec_depend>wip_tools</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 
