@@ -61,6 +61,9 @@ def main():
         rates[th] = int(r.info[:, 0].sum()) / (time.perf_counter() - t0)
     numba.set_num_threads(threads_all)
 
+    import os
+    print(f"bench_montecarlo: load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+          "(other jobs slow both sides, the 2-thread engine most)")
     print(f"bench_montecarlo: paper parameters, paper_relative errors {args.level}, "
           f"inversion observer, T = {args.duration:g} ({n} periods, "
           f"{p['dt'] / p['h']:.0f} RK4 substeps each), {len(widths)} layer widths")
