@@ -1,3 +1,4 @@
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -12,8 +13,10 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
-        # The suite's parameter file, for the launch file of an installed workspace.
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        # The suite's parameter file (a link to the repository's config/wip.yaml), for the
+        # launch file of an installed workspace; left out when the package is built alone.
+        ("share/" + package_name + "/config",
+         [f for f in glob("config/*.yaml") if os.path.exists(f)]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

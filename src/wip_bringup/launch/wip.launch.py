@@ -16,7 +16,9 @@ from launch_ros.actions import Node
 
 
 def generate_launch_description():
-    share = get_package_share_directory("wip_bringup")
+    installed = os.path.join(get_package_share_directory("wip_bringup"), "config", "wip.yaml")
+    default = installed if os.path.exists(installed) else os.path.join(os.getcwd(), "config",
+                                                                       "wip.yaml")
     params = LaunchConfiguration("params_file")
     mode = LaunchConfiguration("mode")
     duration = LaunchConfiguration("duration")
@@ -30,8 +32,7 @@ def generate_launch_description():
     pid = Node(package="wip_pid_node", executable="wip-pid", name="wip_pid",
                parameters=common + [{"use_sim_time": lockstep}], output="screen")
     return LaunchDescription([
-        DeclareLaunchArgument("params_file", default_value=os.path.join(share, "config",
-                                                                         "wip.yaml")),
+        DeclareLaunchArgument("params_file", default_value=default),
         DeclareLaunchArgument("mode", default_value="realtime",
                               description="realtime | lockstep"),
         DeclareLaunchArgument("duration", default_value="0.0",
