@@ -101,9 +101,10 @@ def read_bag(path):
         return r, {c.topic: c for c in r.connections}, data
 
 
-def record_suite(ros_env, bag, storage, extra=()):
+def record_suite(ros_env, bag, storage, extra=(), topics=SUITE):
+    sel = ["--topics", *topics] if topics else []      # none: the default discovery
     rec = ros_env("-m", "wip_tools.record", "-o", str(bag), "--storage", storage,
-                  "--lockstep", "--topics", *SUITE, *extra)
+                  "--lockstep", *sel, *extra)
     wait_line(rec, "recording to")
     pub = ros_env(str(HERE / "bag_publisher.py"), str(N))
     assert f"published {N}" in pub.communicate(timeout=60)[0]
@@ -116,7 +117,7 @@ def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
     bag = tmp_path / "bag"
     rec = record_suite(ros_env, bag, storage)
     time.sleep(0.3)
-    out = finish(rec)
+    out = finish(rec, signal.SIGINT if storage == "mcap" else signal.SIGTERM)
     assert rec.returncode == 0, out
     assert "metadata.yaml written" in out
     r, conns, data = read_bag(bag)
@@ -146,7 +147,8 @@ def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_hard_kill_leaves_a_recoverable_bag(ros_env, tmp_path, storage):
     bag = tmp_path / "bag"
-    rec = record_suite(ros_env, bag, storage, ["--flush-period", "0.1"])
+    # Default topic discovery (the suite's /wip/..., /clock, /diagnostics as they appear).
+    rec = record_suite(ros_env, bag, storage, ["--flush-period", "0.1"], topics=None)
     time.sleep(1.0)          # several flush periods after the last message
     rec.kill()
     rec.wait(timeout=10)
