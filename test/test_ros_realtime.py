@@ -1,5 +1,6 @@
 """Realtime mode, topic remapping and runtime parameters over real DDS (private netns)."""
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -117,11 +118,13 @@ def _get(node, ex, name):
 
 
 def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_path):
+    """On a lockstep run that lasts until Ctrl-C (which the test then sends: a clean stop with
+    a summary), ros2-param-style calls on /wip_pid change k1 and are refused bad values."""
     env = ros_env()
     node, ex = probe(env)
     js = tmp_path / "s.json"
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
-            "--json", str(js), "--mode", "realtime", "--duration", "30"]
+            "--json", str(js), "--mode", "lockstep", "--duration", "1e6"]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     ok = _set(node, ex, "k1", 2.0)
     assert ok.successful, ok.reason
@@ -136,8 +139,13 @@ def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_pa
     frozen = _set(node, ex, "zeta", 5.0)
     assert not frozen.successful                              # model parameters are read-only
     assert _get(node, ex, "k1") == 2.0 and _get(node, ex, "k2") == 0.2
+    spin_until = time.monotonic() + 1.0
+    while time.monotonic() < spin_until:
+        ex.spin_once(timeout_sec=0.05)
+    pr.send_signal(signal.SIGINT)                       # Ctrl-C ends the run cleanly
     out = pr.communicate(timeout=60)[0]
     assert pr.returncode == 0, out
+    assert "fallen: no" in out
     import json
     pid = json.loads(js.read_text())["pid"]
     assert pid["k1"] == 2.0 and pid["k2"] == 0.2
