@@ -10,7 +10,6 @@ wip_core.simulate.closed_loop, so the trajectory is the headless one, bit for bi
 """
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
