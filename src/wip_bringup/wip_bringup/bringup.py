@@ -272,7 +272,9 @@ def main(argv=None) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(summaries, fh, indent=1, default=float)
     pl = summaries.get("plant")
-    if not pl:
+    if not pl or not pl.get("started"):
+        print("wip-bringup: the loop did not run (a node failed to start or to connect; see "
+              "the messages above)", file=sys.stderr)
         return 3
     return 1 if pl["fallen"] else 0
 

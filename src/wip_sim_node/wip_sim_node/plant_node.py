@@ -320,6 +320,7 @@ class PlantNode(Node):
                "commands": self.commands, "deadline_misses": self.deadline_misses,
                "timeouts": self.timeouts, "zeroed": self.zeroed,
                "rejected": self.rejects.total, "fallen": self.fallen,
+               "started": self.started_wall is not None,
                "final": {"A": y[0], "alpha": y[1], "alpha_dot": y[2], "beta": y[3],
                          "beta_dot": y[4], "contact": self.plant.mode}}
         return out
