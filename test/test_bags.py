@@ -295,6 +295,7 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
                   "--duration", "8", "--set", "observer.method=inversion", "--quiet")
     run_out = run.communicate(timeout=90)[0]
     assert run.returncode == 0, run_out
+    assert "command timeouts=0" in run_out, run_out     # a clean lockstep run
     time.sleep(0.3)
     out = finish(rec)
     for t in LIVE_TOPICS:
