@@ -5,4 +5,7 @@ root=$(cd "$(dirname "$0")" && pwd)
 cd "$root"
 bash scripts/ensure-venv.sh
 source scripts/dds-env.sh
-exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q test "$@"
+# Arguments go to pytest; without a test path among them the whole test/ folder runs.
+paths=(test)
+for a in "$@"; do [[ "$a" != -* && -e "$a" ]] && paths=(); done
+exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q "${paths[@]}" "$@"
