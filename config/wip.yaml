@@ -53,6 +53,7 @@
       diagnostics_period: 1.0 # [s] wall time between /diagnostics messages
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
       recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
+      sensor_drop_rate: 0.0   # observer drops this fraction of sensor messages (injected loss)
     # --- sensors and observer (docs/observer.md) ---
     sensors:
       model: paper_relative   # ideal | paper_relative | paper_additive | datasheet
