@@ -32,13 +32,17 @@ ESTIMATE_NAMES = ("alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid")
 # all publishers and subscribers are RELIABLE (all of them are ours).
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Lockstep publishers keep every sample until each reliable reader (the recorder too) has it:
+# with KEEP_LAST a reader that falls behind for ten periods silently loses messages.
+LOSSLESS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
 BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 
 
 def sensor_pub_qos(mode: str) -> QoSProfile:
-    return RELIABLE if mode == "lockstep" else qos_profile_sensor_data
+    return LOSSLESS if mode == "lockstep" else qos_profile_sensor_data
 
 
 def sub_qos(mode: str) -> QoSProfile:
@@ -46,4 +50,4 @@ def sub_qos(mode: str) -> QoSProfile:
 
 
 def pub_qos(mode: str) -> QoSProfile:
-    return RELIABLE
+    return LOSSLESS if mode == "lockstep" else RELIABLE

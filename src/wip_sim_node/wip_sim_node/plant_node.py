@@ -74,7 +74,7 @@ class PlantNode(Node):
         self.pub_wheel = self.create_publisher(JointState, C.WHEEL, sq)
         self.pub_true = self.create_publisher(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.RELIABLE)
+        self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
                           if self.mode == "lockstep" else None)
         self._imu_msg, self._wheel_msg = Imu(), JointState()
         self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
