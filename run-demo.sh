@@ -1,10 +1,14 @@
 #!/usr/bin/env bash
-# The main job: a paper-parameter closed-loop run and its plots, written to ./out/.
+# The main job: the paper's observed closed loop over DDS (plant, observer and PID nodes in
+# lockstep, in a private network namespace), recorded to an MCAP bag, then the paper's plots
+# and the dwell statistics near the upright position. Everything lands in ./out/demo/.
+# Extra arguments go to wip-bringup (e.g. --duration 3000, --set observer.method=ukf).
 set -euo pipefail
 root=$(cd "$(dirname "$0")" && pwd)
 cd "$root"
 bash scripts/ensure-venv.sh
 source scripts/dds-env.sh
-mkdir -p out
-.venv/bin/wip-simulate --config config/wip.yaml --duration 3000 --out out/paper.csv "$@"
-.venv/bin/wip-plot out/paper.csv --out-dir out
+rm -rf out/demo && mkdir -p out/demo
+.venv/bin/wip-bringup --netns --mode lockstep --duration 1000 --set observer.method=inversion \
+    --record out/demo/bag --trace out/demo/trace.csv --quiet "$@"
+.venv/bin/wip-analyze out/demo/bag --out-dir out/demo
