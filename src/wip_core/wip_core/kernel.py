@@ -84,45 +84,41 @@ def stick_accel_and_force(alpha, a, u, zeta, rho, gamma, z):
 
 
 @njit(cache=True)
-def deriv(y, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
-    z = surface_z(y[3], zkind, zpar)
-    out[0] = y[1]
-    out[1] = y[2]
+def deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar):
+    """d/dt of the state (A, alpha, alpha', beta, beta') in a fixed contact mode."""
+    z = surface_z(y3, zkind, zpar)
     if mode == 0 and nu > 0.0:
-        add, _f = stick_accel_and_force(y[1], y[2], u, zeta, rho, gamma, z)
-        out[2] = add
-        out[3] = 0.0
-        out[4] = 0.0
-    else:
-        add, bdd = slip_accel(model, y[1], y[2], y[4], u, float(mode), zeta, rho, nu, gamma, z)
-        out[2] = add
-        out[3] = y[4]
-        out[4] = bdd
+        add, _f = stick_accel_and_force(y1, y2, u, zeta, rho, gamma, z)
+        return y1, y2, add, 0.0, 0.0
+    add, bdd = slip_accel(model, y1, y2, y4, u, float(mode), zeta, rho, nu, gamma, z)
+    return y1, y2, add, y4, bdd
 
 
 @njit(cache=True)
-def rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work):
-    """One classical RK4 step of size hs with a fixed contact mode; result in out."""
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    deriv(y, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k1)
-    for j in range(5):
-        tmp[j] = y[j] + 0.5 * hs * k1[j]
-    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k2)
-    for j in range(5):
-        tmp[j] = y[j] + 0.5 * hs * k2[j]
-    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k3)
-    for j in range(5):
-        tmp[j] = y[j] + hs * k3[j]
-    deriv(tmp, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, k4)
-    for j in range(5):
-        out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+def rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
+    """One classical RK4 step of size hs with a fixed contact mode; result in out.
+
+    Scalars rather than work arrays: this is the hot loop of every simulation.
+    """
+    y0, y1, y2, y3, y4 = y[0], y[1], y[2], y[3], y[4]
+    a0, a1, a2, a3, a4 = deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    h2 = 0.5 * hs
+    b0, b1, b2, b3, b4 = deriv(y0 + h2 * a0, y1 + h2 * a1, y2 + h2 * a2, y3 + h2 * a3, y4 + h2 * a4,
+                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    c0, c1, c2, c3, c4 = deriv(y0 + h2 * b0, y1 + h2 * b1, y2 + h2 * b2, y3 + h2 * b3, y4 + h2 * b4,
+                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    d0, d1, d2, d3, d4 = deriv(y0 + hs * c0, y1 + hs * c1, y2 + hs * c2, y3 + hs * c3, y4 + hs * c4,
+                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    h6 = hs / 6.0
+    out[0] = y0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+    out[1] = y1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+    out[2] = y2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
     if mode == 0 and nu > 0.0:
-        out[3] = y[3]
+        out[3] = y3
         out[4] = 0.0
+    else:
+        out[3] = y3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        out[4] = y4 + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
 
 
 @njit(cache=True)
@@ -150,7 +146,7 @@ def event_fn(y, kind, m, u, zeta, rho, nu, gamma, zkind, zpar):
 
 
 @njit(cache=True)
-def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work):
+def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
     """Illinois regula falsi for the event time in (lo, hi]; the state there is left in out."""
     side = 0
     theta = hi
@@ -160,7 +156,7 @@ def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind,
         theta = (lo * ghi - hi * glo) / (ghi - glo)
         if not (lo < theta < hi):
             theta = 0.5 * (lo + hi)
-        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
         g = event_fn(out, kind, m, u, zeta, rho, nu, gamma, zkind, zpar)
         if g == 0.0 or hi - lo < ROOT_TOL * (1.0 + hi):
             break
@@ -179,7 +175,7 @@ def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind,
     # Take the side past the event so that the new mode starts consistently.
     if g != 0.0 and (g > 0.0) == before and theta < hi:
         theta = hi
-        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
     return theta
 
 
@@ -196,6 +192,7 @@ def log_event(elog, counts, t, new_mode):
 def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, counts, elog):
     """Advance y in place from t0 by hs, switching contact mode at located events.
 
+    work is a (7, 5) scratch array (rows 5 and 6 are used; the shape is the callers' API).
     counts[0] += wheel stops (slip ends), counts[1] += breakaways, counts[2] += steps
     finished by the chattering guard; each mode change is logged as (t, new mode) in elog
     (counts[3] rows). Returns the new mode.
@@ -204,7 +201,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
         # Frictionless: no discontinuity, the contact mode is only reported.
         out = work[5]
         rk4(y, hs, 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1), u, model, zeta, rho, nu,
-            gamma, zkind, zpar, out, work)
+            gamma, zkind, zpar, out)
         for j in range(5):
             y[j] = out[j]
         return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
@@ -219,7 +216,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 log_event(elog, counts, t0 + hs - remaining, m)
                 mode = m
                 continue
-            rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+            rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
             g1 = event_fn(out, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
             if g1 <= 0.0:
                 for j in range(5):
@@ -229,7 +226,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 y0[j] = y[j]
             g0 = event_fn(y0, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
             theta = locate(y0, 0.0, g0, remaining, g1, 1, 0, u, model, zeta, rho, nu, gamma,
-                           zkind, zpar, out, work)
+                           zkind, zpar, out)
             for j in range(5):
                 y[j] = out[j]
             remaining -= theta
@@ -240,7 +237,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 return mode
             continue
         # Slipping with friction sign = mode.
-        rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+        rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
         g1 = mode * out[4]
         if g1 >= 0.0 and not (g1 == 0.0 and y[4] != 0.0):
             for j in range(5):
@@ -256,7 +253,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
             found = False
             for _k in range(40):
                 t *= 0.5
-                rk4(y0, t, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+                rk4(y0, t, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
                 if mode * out[4] > 0.0:
                     found = True
                     break
@@ -267,7 +264,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 mode = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
                 if mode != 0:
                     # Breakaway keeps being demanded but reverses at once: hold for this step.
-                    rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+                    rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
                     for j in range(5):
                         y[j] = out[j]
                     return 0
@@ -275,7 +272,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
             lo = t
             g0 = mode * out[4]
         theta = locate(y0, lo, g0, remaining, g1, 0, mode, u, model, zeta, rho, nu, gamma,
-                       zkind, zpar, out, work)
+                       zkind, zpar, out)
         for j in range(5):
             y[j] = out[j]
         y[4] = 0.0
@@ -290,7 +287,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
             return mode
     # Chattering guard: more events than MAX_EVENTS_PER_STEP in one step; finish the step.
     counts[2] += 1
-    rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out, work)
+    rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
     for j in range(5):
         y[j] = out[j]
     if mode == 0:
