@@ -78,7 +78,7 @@
         slip_ratio: 0.0       # counted rotation = (1 + slip_ratio) x true while slipping
         slip_intervals: []    # [t0, t1, t2, t3, ...]: slipping on [t0, t1), [t2, t3), ...
     observer:
-      method: exact           # exact | inversion | small_angle | ukf (exact keeps the noise-free loop)
+      method: exact           # exact | inversion | small_angle | ukf | ekf (exact keeps the noise-free loop)
       integral: trapezoid     # trapezoid | formula
       stick_threshold: 0.0    # |encoder rate| <= this: wheel at rest
       ukf:
@@ -88,3 +88,12 @@
         torque_noise: 0.05    # process noise: std of the torque change per period
         initial_std: 0.01     # prior std of alpha, alpha', beta, beta'
         merwe_alpha: 1.0      # sigma-point spread
+      ekf:
+        fd_step: 1.0e-6       # relative central-difference step of the Jacobians
+    # --- wheel slip detection (docs/slip.md): UKF and EKF ---
+    slip:
+      detect: true            # test the encoder innovation; distrust the encoder while flagged
+      false_alarm_rate: 0.001 # P(alarm) per no-slip sample (chi-square quantile of the encoder NIS)
+      window: 1               # samples whose NIS are summed (1 = per-sample test)
+      hold: 2                 # samples the encoder stays distrusted after the last alarm
+      max_flagged: 50         # consecutive flagged samples before re-locking on the encoder (0: never)

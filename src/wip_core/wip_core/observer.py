@@ -485,5 +485,8 @@ def make_observer(p: dict):
     if m == "ukf":
         from .ukf import UKFObserver
         return UKFObserver(p)
-    raise P.ParameterError("observer.method", m, "'inversion', 'small_angle' or 'ukf' here "
+    if m == "ekf":
+        from .ekf import EKFObserver
+        return EKFObserver(p)
+    raise P.ParameterError("observer.method", m, "'inversion', 'small_angle', 'ukf' or 'ekf' here "
                            "('exact' reads the true state: wip_core.simulate.make_observer)")

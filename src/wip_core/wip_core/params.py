@@ -15,7 +15,7 @@ MODELS = ("paper", "no_beta_dot_sq", "hard_inclined", "hard_horizontal")
 SURFACES = ("constant", "sinusoid", "piecewise")
 SENSOR_MODELS = ("ideal", "paper_relative", "paper_additive", "datasheet")
 ACCEL_DEFINITIONS = ("paper", "body")
-OBSERVER_METHODS = ("exact", "inversion", "small_angle", "ukf")
+OBSERVER_METHODS = ("exact", "inversion", "small_angle", "ukf", "ekf")
 INTEGRALS = ("trapezoid", "formula")
 
 
@@ -167,7 +167,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          "state estimate given to the controller: 'exact' (the true state, noise-free seam), "
          "'inversion' (the corrected trigonometric inversion of the readings), 'small_angle' "
          "(its corrected linearization; paper accelerometer only), 'ukf' (unscented Kalman "
-         "filter over the stick-slip model)", choices=OBSERVER_METHODS),
+         "filter over the stick-slip model), 'ekf' (extended Kalman filter, finite-difference "
+         "Jacobians: the hard-surface baseline)", choices=OBSERVER_METHODS),
     Spec("observer.integral", str, "trapezoid",
          "the observer's A: 'trapezoid' = trapezoidal integral of the estimated alpha (the "
          "paper's figures), 'formula' = (u - k1 alpha - k2 alpha')/k3 at the previous sample "
@@ -190,6 +191,23 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          low_open=True),
     Spec("observer.ukf.merwe_alpha", float, 1.0,
          "spread of the Merwe scaled sigma points (beta = 2, kappa = 0)", 0.0, 1.0, low_open=True),
+    # --- wheel slip detection (issue 7, docs/slip.md): UKF and EKF only ---
+    Spec("slip.detect", bool, True,
+         "UKF/EKF: test the encoder innovation for wheel slip and, while flagged, leave the "
+         "encoder out of the correction"),
+    Spec("slip.false_alarm_rate", float, 1e-3,
+         "probability that a no-slip sample raises a slip alarm (chi-square quantile of the "
+         "encoder's normalized innovation squared)", 0.0, 0.5, low_open=True),
+    Spec("slip.window", int, 1,
+         "samples whose encoder NIS the test sums (1 = per-sample test)", 1, 1000),
+    Spec("slip.hold", int, 2,
+         "samples the encoder stays distrusted after the last alarm", 0, 100000),
+    Spec("slip.max_flagged", int, 50,
+         "after this many consecutive flagged samples the filter re-locks on the encoder "
+         "(resync); 0 = never", 0, 10**9),
+    Spec("observer.ekf.fd_step", float, 1e-6,
+         "EKF: relative central-difference step of the Jacobians (step = fd_step (1 + |x_i|))",
+         0.0, 1.0, low_open=True),
     Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0, low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
     # --- ROS node suite (issue 4): read by the nodes and wip-bringup, ignored headless ---

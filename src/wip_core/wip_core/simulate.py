@@ -19,7 +19,11 @@ COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
            # covariance), the torque held since the previous sample (what u_obs recovers)
            # and the raw readings.
            "A_est", "beta_obs", "beta_dot_obs", "obs_valid", "alpha_std", "u_held",
-           "gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity")
+           "gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity",
+           # added by the slip issue (docs/slip.md): the observer's slip flag (1: encoder
+           # distrusted), its test statistic (windowed encoder NIS; NaN: not tested) and
+           # whether the sensor model slipped on this sample (the injected truth).
+           "slip", "slip_statistic", "slip_injected")
 COVARIANCE_ORDER = ("alpha", "alpha_dot", "u", "beta", "beta_dot")
 
 
@@ -32,6 +36,8 @@ class Estimate:
     covariance, when the method has one, is over COVARIANCE_ORDER = (alpha, alpha_dot, u,
     beta, beta_dot). contact is the contact hypothesis used (-1/+1 slipping, 0 stuck or
     frictionless). A rejected reading gives valid=False, the reason, and the last values.
+    slip: the observer distrusts the encoder on this sample (reason then says why);
+    slip_statistic: the slip test's windowed encoder NIS (NaN when not tested).
     """
     alpha: float
     alpha_dot: float
@@ -45,6 +51,8 @@ class Estimate:
     contact: int = 0
     alpha_ddot: float = math.nan
     beta_ddot: float = math.nan
+    slip: bool = False
+    slip_statistic: float = math.nan
 
 
 class ExactObserver:
@@ -103,7 +111,8 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
                math.nan if est.A is None else est.A, est.beta, est.beta_dot, int(est.valid),
                math.nan if cov is None else math.sqrt(max(cov[0][0], 0.0)), s.u,
                reading.gyro, reading.accel[0], reading.accel[1], reading.encoder_angle,
-               reading.encoder_velocity)
+               reading.encoder_velocity, int(est.slip), est.slip_statistic,
+               int(bool(sensors.slip_ratio) and sensors.slipping(s.t)))
         rows.append(row)
         if on_row:
             on_row(row)
@@ -180,6 +189,11 @@ def main(argv=None) -> int:
         print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
               f"{p['sensors.accel_definition']} rejected={len(res.rows) - len(err)} "
               f"rms(alpha_obs - alpha)={rms:.3g} rad")
+        det = getattr(observer, "slip", None)
+        if det is not None and det.enabled:
+            inj = sum(r[COLUMNS.index("slip_injected")] for r in res.rows)
+            print(f"  slip: flagged {det.flagged} samples in {det.episodes} episodes "
+                  f"({det.alarms} alarms, threshold {det.threshold:.3g}); injected {inj} samples")
     print(f"  wrote {args.out} ({len(res.rows)} rows)")
     return 1 if res.fallen else 0
 

@@ -17,9 +17,15 @@ Corrections (observer.ukf.measure):
 When the loop says which torque it commands (``command(u)``, done by simulate.closed_loop)
 the forecast holds that torque; otherwise u is a random walk with std
 observer.ukf.torque_noise per control period.
+
+Encoder slip (slip.*, wip_core.slip): before each correction the encoder part of the
+innovation is tested (normalized innovation squared, chi-square); while slip is flagged the
+encoder channels are left out of the correction and the angle innovation is absorbed into
+an encoder offset (Estimate.slip, reason 'encoder slip: ...', counters in self.slip).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -29,6 +35,7 @@ from . import kernel
 from .model import MODEL_CODES
 from .observer import A1, ACC0, ACC1, B1, InversionObserver, _Base, nearest_root, torque_of
 from .sensors import Reading, SensorSuite, accel_reading, surface_dz
+from .slip import SlipDetector
 
 try:
     from numba import njit
@@ -106,6 +113,7 @@ class _BatchUKF(UnscentedKalmanFilter):
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):
         sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_prev = sigmas          # the slip test's wheel increment needs them
         self.sigmas_f = self.batch_fx(sigmas, dt)
 
     def cross_variance(self, x, z, sigmas_f, sigmas_h):
@@ -136,24 +144,40 @@ class UKFObserver(_Base):
         self.counts = np.zeros(4, dtype=np.int64)
         self.elog = np.zeros((64, 2))
         self.failures = 0
+        if self.measure == "raw":
+            self.angle_idx = 3
+            self.enc_idx = [3, 4] if self.rate_channel else [3]
+        else:
+            self.angle_idx = 2
+            self.enc_idx = [2]
+        self.slip = SlipDetector(p, len(self.enc_idx))
         super().__init__(p)
 
     # -- filter set-up --------------------------------------------------------------------------
     def reset(self) -> None:
         super().reset()
         p = self.p
-        nz = 5 if self.measure == "raw" and self.rate_channel else 4
-        f = _BatchUKF(dim_x=5, dim_z=nz, dt=self.dt_ctrl, hx=self.hx, fx=self.fx,
-                      points=self.points)
-        f.batch_fx = self.fx_batch
+        self.nz = 5 if self.measure == "raw" and self.rate_channel else 4
         self._h_rows = None
+        f = self.make_filter()
         f.x = np.array([p["initial.alpha"], p["initial.alpha_dot"], 0.0, p["initial.beta"],
                         p["initial.beta_dot"]])
         f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
         self.f = f
         self.u_cmd = None            # torque commanded at the last sample, if told
+        self.enc_offset = 0.0        # counted angle minus wheel angle, absorbed while slipping
+        self.resync_pending = False
+        self.counted = None          # the counted angle of this and of the last tested sample
+        self.prev_counted = None
+        self.slip.reset()
         if self.inv is not None:
             self.inv.reset()
+
+    def make_filter(self):
+        f = _BatchUKF(dim_x=5, dim_z=self.nz, dt=self.dt_ctrl, hx=self.hx, fx=self.fx,
+                      points=self.points)
+        f.batch_fx = self.fx_batch
+        return f
 
     def command(self, u: float) -> None:
         """The torque held from the last reading on (called by the loop after each update)."""
@@ -187,11 +211,11 @@ class UKFObserver(_Base):
                            self.gamma, self.zkind, self.zpar)
 
     def hx(self, x):
+        if self._h_rows is not None:
+            # filterpy passes its sigma points in order: the batch computed them.
+            return next(self._h_rows)
         if self.measure == "inversion":
             return np.array([x[IA], x[IAD], x[IB], x[IU]])
-        if self._h_rows is not None:
-            # filterpy passes its sigma points in order: the compiled batch computed them.
-            return next(self._h_rows)
         add, bdd, z = self.state_accelerations(x)
         zb = surface_dz(x[IB], self.zkind, self.zpar)
         a0, a1 = accel_reading(self.defn, x[IA], x[IAD], x[IBD], add, bdd, z, zb, self.rho,
@@ -203,7 +227,7 @@ class UKFObserver(_Base):
     # -- measurements ---------------------------------------------------------------------------
     def raw_measurement(self, r: Reading):
         v = self.sensors.variances(r, dt=self.dt_ctrl)
-        z = [r.gyro, r.accel[0], r.accel[1], r.encoder_angle]
+        z = [r.gyro, r.accel[0], r.accel[1], r.encoder_angle - self.enc_offset]
         var = [v["gyro"], v["accel_0"], v["accel_1"], v["encoder_angle"]]
         if self.rate_channel:
             z.append(r.encoder_velocity)
@@ -218,7 +242,7 @@ class UKFObserver(_Base):
             return None
         alpha, u = out[0], out[1]
         v = self.sensors.variances(r, dt=self.dt_ctrl)
-        z = np.array([alpha, r.gyro, r.encoder_angle, u])
+        z = np.array([alpha, r.gyro, r.encoder_angle - self.enc_offset, u])
         # d(alpha, u)/d(channel) by central differences of the same inversion.
         J = np.zeros((4, 5))
         J[1, 0] = 1.0
@@ -256,13 +280,103 @@ class UKFObserver(_Base):
         Q[IU, IU] = VAR_FLOOR if self.u_cmd is not None else self.q_u ** 2 * dt / self.dt_ctrl
         return Q
 
-    def _estimate(self, r: Reading, valid_note: str, contact: int):
+    def _estimate(self, r: Reading, valid_note: str, contact: int, slip=None):
         f = self.f
         x = f.x
         add, bdd, _z = self.state_accelerations(x)
-        return self.accept(r, float(x[IA]), float(x[IU]), contact, valid_note, float(add),
-                           float(bdd), covariance=f.P.copy(), alpha_dot=float(x[IAD]),
-                           beta=float(x[IB]), beta_dot=float(x[IBD]))
+        est = self.accept(r, float(x[IA]), float(x[IU]), contact, valid_note, float(add),
+                          float(bdd), covariance=f.P.copy(), alpha_dot=float(x[IAD]),
+                          beta=float(x[IB]), beta_dot=float(x[IBD]))
+        if slip is None:
+            return est
+        return dataclasses.replace(est, slip=slip.flag, slip_statistic=slip.statistic)
+
+    # -- the filter-specific steps (the EKF overrides these) -----------------------------------
+    def predict(self, dt: float) -> None:
+        f = self.f
+        f.Q = self.process_noise(dt)
+        f.predict(dt=dt)
+
+    def predicted_measurement(self, z, R):
+        """(zp, S, aux): the prior's predicted measurement, its covariance with R, and what
+        correct() reuses (here the measurement sigma points)."""
+        f = self.f
+        if self.measure == "raw":
+            H = np.empty((f.sigmas_f.shape[0], self.nz))
+            measure_points(f.sigmas_f, self.rate_channel, self.defn, self.d, self.model,
+                           self.zeta, self.rho, self.nu, self.gamma, self.zkind, self.zpar, H)
+        else:
+            H = f.sigmas_f[:, [IA, IAD, IB, IU]]
+        zp = f.Wm @ H
+        dz = H - zp
+        S = (dz * f.Wc[:, None]).T @ dz + R
+        return zp, S, H
+
+    def increment_prediction(self, R):
+        """(mean, cov) of the forecast wheel increment over the last period (and of the
+        measured rate when there is one), the two counted angles' noise included."""
+        f = self.f
+        prev = getattr(f, "sigmas_prev", None)
+        if prev is None:
+            return None
+        d = f.sigmas_f[:, IB] - prev[:, IB]
+        cols = [d] if len(self.enc_idx) == 1 else [d, f.sigmas_f[:, IBD]]
+        Hd = np.column_stack(cols)
+        mean = f.Wm @ Hd
+        dd = Hd - mean
+        cov = (dd * f.Wc[:, None]).T @ dd
+        cov[0, 0] += f.Q[IB, IB] + 2.0 * R[self.angle_idx, self.angle_idx]
+        if len(self.enc_idx) == 2:
+            cov[1, 1] += f.Q[IBD, IBD] + R[self.enc_idx[1], self.enc_idx[1]]
+            cov[0, 1] += f.Q[IB, IBD]
+            cov[1, 0] += f.Q[IB, IBD]
+        return mean[0], cov
+
+    def correct(self, z, R, keep, aux) -> None:
+        f = self.f
+        self._h_rows = iter(aux[:, keep])
+        try:
+            f.update(z[keep], R=R[np.ix_(keep, keep)])
+        finally:
+            self._h_rows = None
+
+    def slip_test(self, z, R):
+        """Test the encoder innovation; returns (channels to correct with, decision, aux)."""
+        zp, S, aux = self.predicted_measurement(z, R)
+        keep = list(range(len(z)))
+        if not self.slip.enabled:
+            return keep, None, aux
+        if self.t is None:
+            return keep, self.slip.untested(), aux     # no previous sample: no increment
+        if self.u_cmd is None:
+            # With the torque a random walk the wheel forecast is over-confident (the start-up
+            # transient, docs/observer.md): the test would flag the noise and lock the
+            # encoder out. It needs the commanded torque (docs/slip.md).
+            return keep, self.slip.untested(), aux
+        ei = self.enc_idx
+        inc = self.increment_prediction(R)
+        if inc is None or self.prev_counted is None:
+            return keep, self.slip.untested(), aux
+        # The counted increment over this period against the forecast's wheel increment:
+        # unlike the absolute angle its variance does not grow while the encoder is
+        # distrusted (the test keeps its power through a long slip). The rate, if measured,
+        # is tested beside it (the joint covariance from the same points).
+        d_mean, cov = inc
+        y = [self.counted - self.prev_counted - d_mean]
+        if len(ei) == 2:
+            y.append(z[ei[1]] - zp[ei[1]])
+        dec = self.slip.test(np.array(y), cov)
+        if dec.resync:
+            # Take the count as it is now (offset) and let the next increments teach the
+            # wheel rate again: its variance reopened, uncorrelated with alpha.
+            self.enc_offset += float(z[self.angle_idx] - zp[self.angle_idx])
+            self.resync_pending = True
+            keep = [k for k in keep if k not in ei]
+        elif dec.flag:
+            # The encoder is not trusted: its angle innovation becomes counted, not rolled.
+            self.enc_offset += float(z[self.angle_idx] - zp[self.angle_idx])
+            keep = [k for k in keep if k not in ei]
+        return keep, dec, aux
 
     def update(self, r: Reading):
         # Garbage readings can overflow inside filterpy; the result is checked below.
@@ -282,9 +396,9 @@ class UKFObserver(_Base):
                     f.P[IU, :] = 0.0
                     f.P[:, IU] = 0.0
                     f.P[IU, IU] = VAR_FLOOR
-                f.Q = self.process_noise(dt)
-                f.predict(dt=dt)
+                self.predict(dt)
             note = ""
+            dec = None
             if why and why != "no encoder rate":
                 note = "forecast: " + why           # nothing usable to correct with
             else:
@@ -295,16 +409,22 @@ class UKFObserver(_Base):
                 elif not np.all(np.isfinite(meas[0])):
                     note = "forecast: non-finite"
                 else:
-                    if self.measure == "raw":
-                        H = np.empty((f.sigmas_f.shape[0], meas[0].shape[0]))
-                        measure_points(f.sigmas_f, self.rate_channel, self.defn, self.d, self.model,
-                                       self.zeta, self.rho, self.nu, self.gamma, self.zkind,
-                                       self.zpar, H)
-                        self._h_rows = iter(H)
-                    try:
-                        f.update(meas[0], R=meas[1])
-                    finally:
-                        self._h_rows = None
+                    self.counted = float(r.encoder_angle)
+                    keep, dec, aux = self.slip_test(meas[0], meas[1])
+                    self.prev_counted = self.counted
+                    if dec is not None and dec.flag:
+                        note = dec.reason
+                    self.correct(meas[0], meas[1], keep, aux)
+                    if self.resync_pending:
+                        self.resync_pending = False
+                        P_ = f.P
+                        P_[IBD, :] = 0.0
+                        P_[:, IBD] = 0.0
+                        P_[IBD, IBD] = self.s0 ** 2
+            if dec is None:
+                self.prev_counted = None     # no increment over a bridged sample
+                if self.slip.enabled and self.t is not None:
+                    dec = self.slip.untested()
             if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))):
                 raise np.linalg.LinAlgError("non-finite filter state")
         except (np.linalg.LinAlgError, ValueError) as e:
@@ -316,4 +436,4 @@ class UKFObserver(_Base):
             return self.reject(r, f"filter restarted: {e}")
         bd = f.x[IBD]
         contact = 0 if self.nu <= 0.0 or bd == 0.0 else (1 if bd > 0.0 else -1)
-        return self._estimate(r, note, contact)
+        return self._estimate(r, note, contact, dec)
