@@ -162,13 +162,22 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
         f = pl["final"]
         lines.append(f"  final: A={f['A']:.6g} alpha={f['alpha']:.6g} alpha'={f['alpha_dot']:.6g} "
                      f"beta={f['beta']:.6g} beta'={f['beta_dot']:.6g} contact={f['contact']}")
-        lines.append(f"  fallen: {'YES' if pl['fallen'] else 'no'}")
+        fa = pl.get("fall")
+        lines.append("  fallen: " + (f"YES: |alpha| = {abs(fa['alpha']):.4g} rad > fall_limit "
+                                     f"{fa['fall_limit']:g} at t = {fa['t']:g} "
+                                     f"({fa['t'] * T:.3f} s); run ended" if fa else
+                                     "YES" if pl["fallen"] else "no"))
     else:
         lines.append("wip-bringup: the plant gave no summary (it did not start or was killed)")
     if ob:
         lines.append(f"  observer: {ob['method']}: updates={ob['updates']} rejected readings="
                      f"{ob['rejected']} {ob['rejected_by_kind'] or ''} invalid estimates="
                      f"{ob['invalid_estimates']}")
+        if ob.get("dropped_imu") or ob.get("dropped_wheel"):
+            lines.append(f"  injected loss: dropped imu={ob['dropped_imu']} "
+                         f"wheel={ob['dropped_wheel']}; periods without a reading="
+                         f"{ob['missing_readings']} (forecast {ob['forecasts']}, held "
+                         f"{ob['missing_readings'] - ob['forecasts']})")
     if pid:
         lat = (f" sensor->command latency p50={pid['latency_p50_ms']:.3f} ms "
                f"p99={pid['latency_p99_ms']:.3f} ms" if "latency_p50_ms" in pid else "")

@@ -57,6 +57,13 @@ class Bridge:
                     f["encoder_velocity"])
         return self.obs.update(r)
 
+    def update_missing(self, ns, period_ns):
+        """A period whose reading was lost: a Reading without values, which the core
+        observers treat as non-finite (the UKF forecasts, the inversion holds)."""
+        nan = math.nan
+        return self.obs.update(Reading(self.model_time(ns, period_ns), nan, (nan, nan), nan,
+                                       nan))
+
     def update_true(self, values: dict):
         missing = [k for k in TRUE_FIELDS if k not in values]
         if missing:

@@ -8,11 +8,20 @@ mismatched length. The estimator is wip_core.simulate.make_observer (observer.me
 'exact' reads /wip/true_state (the noise-free seam). An estimator that forecasts with the
 commanded torque (the UKF) also gets the command topic; in lockstep a period's reading then
 waits for the previous period's command, as in the headless loop.
+
+Injected loss (ros.sensor_drop_rate, docs/reliability.md): each arriving, valid IMU and
+encoder message is dropped with that probability (numpy PCG64 seeded by (seed, topic), so a
+lockstep run is reproducible). A dropped message still marks its stamp: in lockstep a period
+whose reading is incomplete goes to the estimator as a reading without values, on which the
+UKF forecasts and the inversion holds (valid = 0: the PID holds its command); in realtime the
+next complete sample of the period is used.
 """
 from __future__ import annotations
 
 import math
 import time
+
+import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -49,6 +58,14 @@ class ObserverNode(Node):
         self._wheel = None   # (stamp_ns, angle, velocity)
         self._last_ns = {"imu": -1, "wheel": -1, "true": -1}
         self._next_update_ns = None
+        self.drop_rate = p["ros.sensor_drop_rate"]
+        # One stream per topic: the interleaving of IMU and encoder callbacks cannot change
+        # which messages are dropped.
+        self._drop_rng = {k: np.random.default_rng([p["seed"], 0x5EED, i])
+                          for i, k in enumerate(("imu", "wheel"))}
+        self.dropped = {"imu": 0, "wheel": 0}
+        self.missing = 0       # periods whose reading was incomplete (dropped or rejected)
+        self.forecasts = 0     # of those, estimates the method still gave as valid (UKF)
 
         sq = C.sub_qos(self.mode)
         self.pub_est = self.create_publisher(JointState, C.ESTIMATE, C.pub_qos(self.mode))
@@ -82,30 +99,48 @@ class ObserverNode(Node):
 
     def on_imu(self, msg: Imu) -> None:
         self.usage.active()
-        try:
-            ns = M.stamp_ns(msg.header.stamp)
-            gyro, accel = M.parse_imu(msg, self.p["ros.imu_frame"], self.p["ros.max_rate"],
-                                      self.p["ros.max_accel"])
-            self.check_stamp("imu", ns)
-        except M.Rejected as e:
-            self.rejects.reject(e.kind, e.detail)
-            return
-        self._last_ns["imu"] = ns
-        self._imu = (ns, gyro, accel)
-        self.try_pair()
+        self.take("imu", msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"],
+                                                   self.p["ros.max_rate"],
+                                                   self.p["ros.max_accel"]))
 
     def on_wheel(self, msg: JointState) -> None:
+        self.take("wheel", msg, lambda: M.parse_wheel(msg, self.p["ros.wheel_joint"],
+                                                      self.p["ros.max_wheel_velocity"]))
+
+    def take(self, key: str, msg, parse) -> None:
+        """Check the values, then the stamp. A message whose values are rejected (or that is
+        dropped) but whose stamp is good still marks its sample, as a reading without values:
+        in lockstep the period then gets a forecast or a held estimate instead of stalling the
+        loop until the plant's command timeout."""
+        ns = M.stamp_ns(msg.header.stamp)
         try:
-            ns = M.stamp_ns(msg.header.stamp)
-            angle, vel = M.parse_wheel(msg, self.p["ros.wheel_joint"],
-                                       self.p["ros.max_wheel_velocity"])
-            self.check_stamp("wheel", ns)
+            a, b = parse()
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
-            return
-        self._last_ns["wheel"] = ns
-        self._wheel = (ns, angle, vel)
+            try:
+                self.check_stamp(key, ns)
+            except M.Rejected:
+                return          # counted once, under the value's kind
+            entry = (ns, None, None)
+        else:
+            try:
+                self.check_stamp(key, ns)
+            except M.Rejected as e:
+                self.rejects.reject(e.kind, e.detail)
+                return
+            entry = (ns, a, b) if not self.drop(key) else (ns, None, None)
+        self._last_ns[key] = ns
+        if key == "imu":
+            self._imu = entry
+        else:
+            self._wheel = entry
         self.try_pair()
+
+    def drop(self, key: str) -> bool:
+        if self.drop_rate <= 0.0 or self._drop_rng[key].random() >= self.drop_rate:
+            return False
+        self.dropped[key] += 1
+        return True
 
     def try_pair(self) -> None:
         if self._imu is None or self._wheel is None:
@@ -121,7 +156,11 @@ class ObserverNode(Node):
             return
         imu, wheel = self._imu, self._wheel
         self._imu = self._wheel = None
-        self.paired += 1
+        complete = imu[1] is not None and wheel[1] is not None
+        if complete:
+            self.paired += 1
+        elif self.mode != "lockstep":
+            return     # realtime: a later sample of this period will do
         ns = imu[0]
         if not self.due(ns):
             return
@@ -148,6 +187,13 @@ class ObserverNode(Node):
 
     def update(self, imu, wheel) -> None:
         ns = imu[0]
+        if imu[1] is None or wheel[1] is None:
+            self.missing += 1
+            est = self.bridge.update_missing(ns, self.period_ns)
+            if est is not None and est.valid:
+                self.forecasts += 1
+            self.publish(ns, est, counted=False)
+            return
         try:
             est = self.bridge.update_sensors(ns, self.period_ns, imu[1], imu[2], wheel[1],
                                              wheel[2])
@@ -181,11 +227,12 @@ class ObserverNode(Node):
         self._last_ns["true"] = ns
         self.publish(ns, est)
 
-    def publish(self, ns: int, est) -> None:
+    def publish(self, ns: int, est, counted: bool = True) -> None:
+        """counted=False: a period without a reading (injected loss), counted as missing."""
         if est is None:
             return
         self.updates += 1
-        if not est.valid:
+        if not est.valid and counted:
             self.invalid += 1
             self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
         t_s = ns * 1e-9
@@ -202,6 +249,8 @@ class ObserverNode(Node):
         return {"updates": self.updates, "invalid_estimates": self.invalid,
                 "paired": self.paired, "unpaired": self.unpaired,
                 "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
+                "dropped_imu": self.dropped["imu"], "dropped_wheel": self.dropped["wheel"],
+                "missing_readings": self.missing, "forecasts": self.forecasts,
                 "method": self.bridge.describe()}
 
     def publish_diagnostics(self) -> None:

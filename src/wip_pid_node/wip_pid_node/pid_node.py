@@ -4,7 +4,10 @@ One command per control period: an estimate stamped less than half a period afte
 one used is skipped (counted). An invalid estimate holds the last command and leaves the
 integral alone (as wip_core.simulate.closed_loop does). A watchdog (node clock: sim time in
 lockstep) commands zero torque while the newest estimate is older than ros.watchdog_timeout,
-and says so. Gains k1, k2, k3, torque_limit and ros.watchdog_timeout change at runtime
+and says so. Rejected estimates (counted per kind, logged at a throttled rate): NaN/Inf,
+arrays of mismatched length, |alpha| > pi or |alpha'| beyond the gyro range
+(ros.max_rate), stamps not after the last one used or later than now +
+ros.future_tolerance. Gains k1, k2, k3, torque_limit and ros.watchdog_timeout change at runtime
 (ros2 param set), each checked against its Spec; a refused value keeps the old one.
 """
 from __future__ import annotations
@@ -36,6 +39,8 @@ class PidNode(Node):
         self.done = False
         self.units = wire.Units.from_params(p)
         self.period_ns = int(round(p["dt"] * self.units.T * 1e9))
+        self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
+        self.max_alpha_dot = p["ros.max_rate"] * self.units.T     # rad/s -> rad per time unit
         self.pid = DiscretePID.from_params(p)
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
@@ -74,9 +79,17 @@ class PidNode(Node):
             valid = v["valid"] != 0.0
             if valid and not ("alpha" in v and "alpha_dot" in v):
                 raise M.Rejected("bad_length", f"valid estimate without alpha/alpha_dot: {list(v)}")
+            if valid and (abs(v["alpha"]) > np.pi or abs(v["alpha_dot"]) > self.max_alpha_dot):
+                raise M.Rejected("out_of_range", f"estimate alpha={v['alpha']:g} "
+                                 f"alpha_dot={v['alpha_dot']:g} beyond pi / "
+                                 f"{self.max_alpha_dot:g} (ros.max_rate)")
             if self._last_used_ns is not None and ns <= self._last_used_ns:
                 raise M.Rejected("out_of_order", f"estimate stamp {ns * 1e-9:.9f} s not after "
                                  f"{self._last_used_ns * 1e-9:.9f} s")
+            now = self.get_clock().now().nanoseconds
+            if now and ns > now + self.future_ns:
+                raise M.Rejected("future_stamp", f"estimate stamp {ns * 1e-9:.6f} s is "
+                                 f"{(ns - now) * 1e-9:.3g} s in the future")
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return

@@ -92,6 +92,7 @@ class PlantNode(Node):
         self.samples = 0
         self.skipped = 0            # realtime samples not published because the loop was late
         self.fallen = False
+        self.fall_at = None         # (t, alpha) of the sample found beyond fall_limit
         self.started_wall = None
         self.finished_wall = None
         self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8") if p["ros.trace_csv"] else None
@@ -181,11 +182,17 @@ class PlantNode(Node):
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
             tau = M.parse_command(msg)
+            u = self.units.torque_from_si(tau)
+            lim = self.p["torque_limit"]
+            if lim > 0.0 and abs(u) > lim * (1.0 + 1e-12):
+                # The PID clips to torque_limit: more is not a command of this loop.
+                raise M.Rejected("out_of_range", f"effort {tau:g} N m beyond torque_limit "
+                                 f"{lim:g} (x ros.torque_scale)")
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         self.commands += 1
-        self._cmd_u = self.units.torque_from_si(tau)
+        self._cmd_u = u
         self._cmd_wall = time.monotonic()
         self._cmd_seq += 1
         if self.mode == "lockstep" and self._waiting:
@@ -286,6 +293,7 @@ class PlantNode(Node):
     # -- end of run ----------------------------------------------------------------------------
     def fall(self, s) -> None:
         self.fallen = True
+        self.fall_at = {"t": s.t, "alpha": s.alpha, "fall_limit": self.p["fall_limit"]}
         self.get_logger().error(f"pendulum fell: |alpha| = {abs(s.alpha):.3g} rad > "
                                 f"{self.p['fall_limit']} at t = {s.t:g}; ending the run")
         self.finish_run()
@@ -294,6 +302,13 @@ class PlantNode(Node):
         self.finished_wall = time.monotonic()
         self.usage.stop()
         self.publish_diagnostics()
+        try:
+            # The final status (ERROR on a fall) must reach /diagnostics before the process
+            # goes; a reliable writer can wait for its readers' acknowledgements.
+            from rclpy.duration import Duration
+            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
+        except Exception:
+            pass
         self.done = True
 
     def finish(self) -> None:
@@ -319,7 +334,8 @@ class PlantNode(Node):
                "periods_per_s": periods / wall if wall > 0 else 0.0,
                "commands": self.commands, "deadline_misses": self.deadline_misses,
                "timeouts": self.timeouts, "zeroed": self.zeroed,
-               "rejected": self.rejects.total, "fallen": self.fallen,
+               "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
+               "fallen": self.fallen, "fall": self.fall_at,
                "started": self.started_wall is not None,
                "final": {"A": y[0], "alpha": y[1], "alpha_dot": y[2], "beta": y[3],
                          "beta_dot": y[4], "contact": self.plant.mode}}
@@ -332,10 +348,14 @@ class PlantNode(Node):
         st = self.stats()
         level = M.ERROR if st["fallen"] else (
             M.WARN if st["deadline_misses"] or st["timeouts"] or st["zeroed"] else M.OK)
-        msg = ("fallen" if st["fallen"] else
+        msg = (f"fallen: |alpha| = {abs(st['fall']['alpha']):.3g} rad > fall_limit "
+               f"{st['fall']['fall_limit']} at t = {st['fall']['t']:g}" if st["fallen"] else
                f"{st['periods']} periods, {st['deadline_misses']} misses, {st['timeouts']} timeouts")
-        flat = {k: v for k, v in st.items() if k != "final"}
+        flat = {k: v for k, v in st.items() if k not in ("final", "rejected_by_kind", "fall")}
         flat.update({f"final.{k}": v for k, v in st["final"].items()})
+        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
+        if st["fall"]:
+            flat.update({f"fall.{k}": v for k, v in st["fall"].items()})
         try:
             self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_plant: loop", level, msg,
                                                     flat))
