@@ -55,6 +55,10 @@ class Procs:
 def bringup(procs: Procs, env: dict, args: list, timeout: float, tmp_path) -> tuple[int, dict, str]:
     """Run wip-bringup to completion (bounded); return (exit code, summaries, stdout)."""
     js = os.path.join(str(tmp_path), f"summary-{next(_ids)}.json")
+    if not any(str(a).startswith("ros.command_timeout=") for a in args):
+        # A lockstep period held for the default 1 s timeout changes the trajectory; on a
+        # loaded CI machine a node can stall that long, so tests wait longer before holding.
+        args = [*args, "--set", "ros.command_timeout=10.0"]
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
             "--json", js, *args]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -12,6 +12,7 @@ from wip_core import params as P
 from wip_core import wire
 from wip_core.model import Plant
 from wip_core.sensors import make_sensors
+from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import check_command_line, descriptor
 
@@ -166,3 +167,12 @@ def test_launch_file_compiles():
                         "src", "wip_bringup", "launch", "wip.launch.py")
     with open(path, encoding="utf-8") as fh:
         compile(fh.read(), path, "exec")
+
+
+def test_estimate_message_names_the_slip_flag():
+    from wip_core.simulate import Estimate
+    est = Estimate(0.01, 0.0, 0.03, A=0.2, beta=1.0, beta_dot=0.1)
+    vals = M.estimate_values(est)
+    assert set(vals) == set(C.ESTIMATE_NAMES) and vals["slip"] == 0.0
+    slipping = Estimate(0.01, 0.0, 0.03, A=0.2, beta=1.0, beta_dot=0.1, slip=True)
+    assert M.parse_named(M.named_msg(0.1, M.estimate_values(slipping)))["slip"] == 1.0

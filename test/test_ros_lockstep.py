@@ -91,3 +91,17 @@ def test_bringup_records_every_message_of_a_lockstep_run(procs, tmp_path):
                   "/wip/estimate", "/wip/effort_controller/commands"):
         assert counts.get(topic) == 101, (topic, counts)
     assert alphas == [r[2] for r in read_trace(trace)]
+
+
+def test_slip_is_flagged_on_the_estimate_and_in_the_observer_diagnostics(procs, tmp_path):
+    """Encoder slip injected on [5, 7): the UKF's detector flags one episode of about the
+    20 slipping samples; the counters reach the node's summary (its diagnostics' keys)."""
+    code, s, out = bringup(procs, ros_env(), [
+        "--mode", "lockstep", "--duration", "20", "--set", "observer.method=ukf",
+        "--set", "sensors.model=datasheet", "--set", "sensors.encoder.slip_ratio=0.5",
+        "--set", "sensors.encoder.slip_intervals=[5.0,7.0]"], 90, tmp_path)
+    assert code == 0, out
+    obs = s["observer"]
+    assert obs["slip_detect"] == "true" and obs["slip_episodes"] == "1"
+    assert 18 <= int(obs["slip_alarms"]) <= 24 and obs["slip_flagged_now"] == 0
+    assert s["plant"]["fallen"] is False

@@ -25,7 +25,7 @@ DIAGNOSTICS = "/diagnostics"
 # bit-exactly (an SI round trip x*s/s changes the last bit of ~10% of values).
 TRUE_STATE_NAMES = ("A", "alpha", "alpha_dot", "beta", "beta_dot", "alpha_ddot", "beta_ddot",
                     "u", "contact", "z")
-ESTIMATE_NAMES = ("alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid")
+ESTIMATE_NAMES = ("alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid", "slip")
 
 # Every subscriber is BEST_EFFORT in realtime: that matches both a sensor-data (REP 2003)
 # publisher and a real driver's default RELIABLE one. Lockstep needs every message, so there

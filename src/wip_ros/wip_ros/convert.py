@@ -150,7 +150,8 @@ def estimate_values(est, beta=None, beta_dot=None) -> dict:
     return {"alpha": est.alpha, "alpha_dot": est.alpha_dot, "A": getattr(est, "A", None),
             "u": est.u, "beta": getattr(est, "beta", beta),
             "beta_dot": getattr(est, "beta_dot", beta_dot),
-            "valid": 1.0 if est.valid else 0.0}
+            "valid": 1.0 if est.valid else 0.0,
+            "slip": 1.0 if getattr(est, "slip", False) else 0.0}
 
 
 def covariance_msg(names: list, cov) -> Float64MultiArray:
