@@ -70,7 +70,7 @@ def main(argv=None) -> int:
           f"({args.duration / 0.1:.0f} periods), load average {os.getloadavg()[0]:.2f}",
           flush=True)
     print("method     rate seed  fallen  t_end   max|alpha|  periods_without_reading  "
-          "forecast  held  wall_s", flush=True)
+          "forecast  held  timeouts  wall_s", flush=True)
     results = []
     domain = 100 + os.getpid() % 50
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,7 +84,8 @@ def main(argv=None) -> int:
                     print(f"{method:10s} {rate:4.2f} {seed:4d}  {'YES' if r['fallen'] else 'no':6s}"
                           f"  {r['t_end']:6.1f}  {r['max_alpha']:10.4g}  {r['missing']:6d} "
                           f"({frac:5.1%})          {r['forecasts']:6d}  "
-                          f"{r['missing'] - r['forecasts']:5d}  {r['wall']:6.1f}", flush=True)
+                          f"{r['missing'] - r['forecasts']:5d}  {r['timeouts']:8d}  "
+                          f"{r['wall']:6.1f}", flush=True)
     print(f"# load average at the end {os.getloadavg()[0]:.2f}")
     print("\n| drop rate | " + " | ".join(args.methods) + " |")
     print("|---|" + "---|" * len(args.methods))

@@ -262,6 +262,19 @@ def test_a_bad_value_in_the_parameter_file_stops_the_node_naming_it(tmp_path, mo
     assert "Traceback" not in r.stderr
 
 
+@needs_netns
+def test_a_parameter_file_that_is_not_yaml_stops_node_and_bringup_naming_it(tmp_path):
+    path = tmp_path / "broken.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    dt: [0.1\n")
+    r = subprocess.run([PY, "-m", "wip_pid_node.pid_node", "--ros-args", "--params-file",
+                        str(path)], env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and str(path) in r.stderr and "valid YAML" in r.stderr, r.stderr
+    assert "line 4" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([PY, "-m", "wip_bringup.bringup", "--config", str(path)], env=ros_env(),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_bringup_refuses_a_bad_parameter_file_before_starting_anything(tmp_path):
     path = bad_config(tmp_path, {"model: paper_relative ": "model: gaussian "})
     r = subprocess.run([PY, "-m", "wip_bringup.bringup", "--config", path], env=ros_env(),

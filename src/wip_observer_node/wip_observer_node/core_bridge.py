@@ -37,6 +37,11 @@ class Bridge:
         src = "the true state" if self.uses_true_state else "the sensor topics"
         return f"{self.p['observer.method']} ({type(self.obs).__name__}) on {src}"
 
+    def slip_diagnostics(self) -> dict:
+        """The slip detector's counters (UKF/EKF with the command known), else nothing."""
+        det = getattr(self.obs, "slip", None)
+        return det.diagnostics() if det is not None else {}
+
     @staticmethod
     def state_names(n: int) -> list:
         names = simulate.COVARIANCE_ORDER
@@ -79,8 +84,15 @@ def warm_up(p: dict) -> None:
     from wip_core.model import Plant
     from wip_core.sensors import make_sensors
     obs = simulate.make_observer(p)
-    s = Plant(p).sample()
-    obs.update(s if getattr(obs, "needs_truth", False) else make_sensors(p).read(s))
+    plant, sens = Plant(p), make_sensors(p)
+    # Two samples: the UKF's forecast (compiled on its first predict) runs only from the
+    # second on. A compile in the loop can outlast the plant's lockstep command timeout.
+    for _ in range(2):
+        s = plant.sample()
+        obs.update(s if getattr(obs, "needs_truth", False) else sens.read(s))
+        if getattr(obs, "command", None) is not None:
+            obs.command(0.0)
+        plant.advance(0.0)
 
 
 def make_bridge(p: dict) -> Bridge:

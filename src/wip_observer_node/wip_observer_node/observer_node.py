@@ -52,6 +52,7 @@ class ObserverNode(Node):
         self.usage = Usage()
         self.updates = 0
         self.invalid = 0
+        self.slip_now = False       # the newest estimate says the encoder is slipping
         self.paired = 0
         self.unpaired = 0
         self._imu = None     # (stamp_ns, gyro, accel)
@@ -72,6 +73,26 @@ class ObserverNode(Node):
         self.pub_cov = self.create_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE,
                                              C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.commands = 0
+        self._pending = None
+        self.sub_cmd = None
+        if self.bridge.command is not None:
+            self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
+                                                    self.on_command, sq)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.mode == "lockstep":
+            # The plant starts once its sensor topics are matched. Subscribing to them only
+            # after the estimate reaches a reader (the PID) and, for the UKF, the PID's
+            # command reaches us, means no first estimate or command is published into an
+            # unmatched endpoint and lost: a lost one would hold the loop until the PID's
+            # watchdog (seen on a loaded machine: six command timeouts, then a fall).
+            self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
+        else:
+            self.subscribe_inputs(sq)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+        self.get_logger().info(f"observer: {self.bridge.describe()}")
+
+    def subscribe_inputs(self, sq) -> None:
         if self.bridge.uses_true_state:
             # The exact seam does not read the sensors: not subscribing saves a lockstep period
             # two callbacks.
@@ -79,13 +100,14 @@ class ObserverNode(Node):
         else:
             self.create_subscription(Imu, C.IMU, self.on_imu, sq)
             self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
-        self.commands = 0
-        self._pending = None
-        if self.bridge.command is not None:
-            self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command, sq)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
-        self.get_logger().info(f"observer: {self.bridge.describe()}")
+
+    def subscribe_when_matched(self) -> None:
+        if self.pub_est.get_subscription_count() < 1:
+            return
+        if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
+            return
+        self._gate.cancel()
+        self.subscribe_inputs(C.sub_qos(self.mode))
 
     # -- checks common to every input --------------------------------------------------------
     def check_stamp(self, key: str, ns: int) -> None:
@@ -235,6 +257,7 @@ class ObserverNode(Node):
         if not est.valid and counted:
             self.invalid += 1
             self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
+        self.slip_now = bool(getattr(est, "slip", False))
         t_s = ns * 1e-9
         self.pub_est.publish(M.named_msg(t_s, M.estimate_values(est)))
         cov = getattr(est, "covariance", None)
@@ -251,11 +274,12 @@ class ObserverNode(Node):
                 "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
                 "dropped_imu": self.dropped["imu"], "dropped_wheel": self.dropped["wheel"],
                 "missing_readings": self.missing, "forecasts": self.forecasts,
-                "method": self.bridge.describe()}
+                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
+                **self.bridge.slip_diagnostics()}
 
     def publish_diagnostics(self) -> None:
         st = self.summary()
-        level = M.WARN if st["rejected"] or st["invalid_estimates"] else M.OK
+        level = M.WARN if st["rejected"] or st["invalid_estimates"] or self.slip_now else M.OK
         flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
         flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
         self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_observer: estimate", level,

@@ -12,7 +12,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from wip_core import params as P
 
-from .node_params import check_command_line
+from .node_params import check_command_line, check_params_files
 
 SUMMARY_PREFIX = "WIP_SUMMARY "
 
@@ -85,6 +85,11 @@ def run(make_node, name: str, argv=None) -> int:
     """rclpy.init, build the node (ParameterError -> exit 2 naming the parameter), spin until
     Ctrl-C / SIGTERM / node.done, print the node's summary, shut down."""
     argv = argv if argv is not None else sys.argv
+    try:
+        check_params_files(argv)
+    except P.ParameterError as e:
+        print(f"{name}: {e}", file=sys.stderr, flush=True)
+        return 2
     rclpy.init(args=argv)
     node = None
     code = 0

@@ -128,7 +128,9 @@ class PlantNode(Node):
         if rec and self.pub_clock is not None and self.pub_clock.get_subscription_count() < rec + 1:
             return False
         cmd = self.sub_cmd.topic_name
-        if self.count_publishers(cmd) < 1 or self.count_subscribers(cmd) < 1 + rec:
+        # Matched (not just discovered) publisher of the command: the PID's first command
+        # must not go into an endpoint that has not matched ours yet.
+        if self.sub_cmd.get_publisher_count() < 1 or self.count_subscribers(cmd) < 1 + rec:
             return False
         est = self.resolve_topic_name(C.ESTIMATE)
         return self.count_publishers(est) >= 1 and self.count_subscribers(est) >= 1 + rec
