@@ -18,8 +18,6 @@ import numpy as np
 
 from wip_core import params as P
 from wip_core import simulate as S
-from wip_core.model import Plant
-from wip_core.pid import DiscretePID
 from wip_core.sensors import make_sensors, time_unit_s
 
 METHODS = [
@@ -36,16 +34,6 @@ METHODS = [
 ]
 
 
-def trajectory(p, n):
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
-    out = []
-    for _ in range(n):
-        s = plant.sample()
-        r = sensors.read(s)
-        u = pid.update(s.alpha, s.alpha_dot)
-        out.append((s, r, u))
-        plant.advance(u)
-    return out
 
 
 def run(p, traj, repeat):
@@ -56,14 +44,14 @@ def run(p, traj, repeat):
         command = getattr(obs, "command", None)
         ests = []
         t0 = time.perf_counter()
-        for s, r, u in traj:
+        for s, r, u, _ in traj:
             ests.append(obs.update(s if truth else r))
             if command is not None:
                 command(u)
         el = time.perf_counter() - t0
         if k > 0:                      # pass 0 warms up (numba compilation, caches)
             best = min(best, el)
-    err = [e.alpha - s.alpha for e, (s, _, _) in zip(ests, traj) if e.valid]
+    err = [e.alpha - s.alpha for e, (s, *_) in zip(ests, traj) if e.valid]
     rejected = len(traj) - len(err)
     rms = math.sqrt(np.mean(np.square(err))) if err else math.nan
     return len(traj) / best, rms, rejected
@@ -80,7 +68,7 @@ def table(base, traj, repeat, title):
         if name.startswith("inversion body") or name.startswith("ukf raw body"):
             # the same trajectory, read by the body-frame accelerometer
             sens = make_sensors(p)
-            tr = [(s, sens.read(s), u) for s, _, u in traj]
+            tr = [(s, sens.read(s), u, slipping) for s, _, u, slipping in traj]
         else:
             tr = traj
         results.append((name,) + run(p, tr, repeat))
@@ -131,12 +119,12 @@ def main():
         return
     base = P.validate({"sensors.model": args.sensors})
     n = int(round(args.duration / base["dt"])) + 1
-    table(base, trajectory(base, n), args.repeat,
+    table(base, S.truth_driven(base, (n - 1) * base["dt"]), args.repeat,
           f"paper parameters, {args.sensors} sensors, sample period dt = {base['dt']}")
     T = time_unit_s(base)
     dt = 1e-3 / T                       # 1 ms of real time in model units
     fast = P.validate({**base, "dt": dt, "h": dt})
-    table(fast, trajectory(fast, args.samples_1khz), args.repeat,
+    table(fast, S.truth_driven(fast, (args.samples_1khz - 1) * fast["dt"]), args.repeat,
           f"1 kHz sampling (dt = 1 ms = {dt:.5f} model units, controller at the same rate)")
 
 

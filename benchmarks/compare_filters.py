@@ -29,24 +29,11 @@ sys.path.insert(0, os.path.join(ROOT, "src", "wip_core"))
 
 from wip_core import params as P  # noqa: E402
 from wip_core import simulate as S  # noqa: E402
-from wip_core.model import Plant  # noqa: E402
-from wip_core.pid import DiscretePID  # noqa: E402
-from wip_core.sensors import make_sensors  # noqa: E402
 
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 SLIP_INTERVALS = [v for k in range(1, 20, 2) for v in (10.0 * k + 0.05, 10.0 * k + 2.05)]
 
 
-def trajectory(p, duration):
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
-    out = []
-    for _ in range(int(round(duration / p["dt"])) + 1):
-        s = plant.sample()
-        r = sensors.read(s)
-        u = pid.update(s.alpha, s.alpha_dot)
-        out.append((s, r, u, bool(sensors.slip_ratio) and sensors.slipping(s.t)))
-        plant.advance(u)
-    return out
 
 
 def score(p, traj):
@@ -83,7 +70,7 @@ def main(argv=None) -> int:
             if name.endswith("slip"):
                 ov += ["sensors.encoder.slip_ratio=0.5", f"sensors.encoder.slip_intervals={SLIP_INTERVALS}"]
             p = P.load(CONFIG, ov)
-            traj = trajectory(p, args.duration)
+            traj = S.truth_driven(p, args.duration)
             inj = np.array([x[3] for x in traj])
             near = np.array([abs(x[0].beta_dot) < 0.05 for x in traj])
             for m, c, det in rows:

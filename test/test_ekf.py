@@ -9,9 +9,7 @@ from hypothesis import given, settings, strategies as st
 from wip_core import params as P
 from wip_core import simulate as S
 from wip_core.ekf import EKFObserver
-from wip_core.model import Plant
-from wip_core.pid import DiscretePID
-from wip_core.sensors import Reading, make_sensors
+from wip_core.sensors import Reading
 from conftest import CONFIG
 
 
@@ -19,22 +17,12 @@ def params(*overrides):
     return P.load(CONFIG, ["sensors.model=datasheet", "initial.beta_dot=0.0", *overrides])
 
 
-def trajectory(p, duration):
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
-    out = []
-    for _ in range(int(round(duration / p["dt"])) + 1):
-        s = plant.sample()
-        r = sensors.read(s)
-        u = pid.update(s.alpha, s.alpha_dot)
-        out.append((s, r, u))
-        plant.advance(u)
-    return out
 
 
 def score(p, traj):
     obs = S.make_observer(p)
     err, z = [], []
-    for s, r, u in traj:
+    for s, r, u, _ in traj:
         e = obs.update(r)
         obs.command(u)
         assert e.valid
@@ -45,7 +33,7 @@ def score(p, traj):
 
 def test_ekf_on_hard_ground_matches_the_ukf(capsys):
     p = params("model=hard_horizontal")
-    traj = trajectory(p, 150.0)
+    traj = S.truth_driven(p, 150.0)
     res = {m: score(P.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
     rms = {m: math.sqrt(np.mean(r[0][10:] ** 2)) for m, r in res.items()}
     with capsys.disabled():
@@ -64,9 +52,9 @@ def test_ekf_near_beta_dot_zero_on_soft_ground_measured(capsys):
     wrong (below) lives in the wheel states. This pins the finding (docs/slip.md): if the EKF
     became much worse here, or much better, the documented table would be stale."""
     p = params("sensors.encoder.cpr=64")
-    traj = trajectory(p, 200.0)
-    bd = np.array([s.beta_dot for s, _, _ in traj])
-    contact = np.array([s.contact for s, _, _ in traj])
+    traj = S.truth_driven(p, 200.0)
+    bd = np.array([s.beta_dot for s, *_ in traj])
+    contact = np.array([s.contact for s, *_ in traj])
     assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
     near = np.abs(bd) < 0.05
     near[:11] = False

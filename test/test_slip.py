@@ -13,9 +13,6 @@ from scipy.stats import binom, chi2
 
 from wip_core import params as P
 from wip_core import simulate as S
-from wip_core.model import Plant
-from wip_core.pid import DiscretePID
-from wip_core.sensors import make_sensors
 from wip_core.slip import SlipDetector
 from conftest import CONFIG
 
@@ -27,17 +24,6 @@ def params(*overrides):
     return P.load(CONFIG, ["sensors.model=datasheet", "observer.method=ukf", *overrides])
 
 
-def trajectory(p, duration):
-    """Closed on the true state (every variant sees the same readings); with the injected truth."""
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
-    out = []
-    for _ in range(int(round(duration / p["dt"])) + 1):
-        s = plant.sample()
-        r = sensors.read(s)
-        u = pid.update(s.alpha, s.alpha_dot)
-        out.append((s, r, u, bool(sensors.slip_ratio) and sensors.slipping(s.t)))
-        plant.advance(u)
-    return out
 
 
 def run(p, traj):
@@ -66,7 +52,7 @@ def slip_runs():
     out = {}
     for ratio in (0.5, 0.1):
         p = params(f"sensors.encoder.slip_ratio={ratio}", f"sensors.encoder.slip_intervals={INTERVALS}")
-        traj = trajectory(p, 205.0)
+        traj = S.truth_driven(p, 205.0)
         out[ratio] = (p, traj, {det: run(P.validate({**p, "slip.detect": det}), traj)
                                 for det in (True, False)})
     return out
@@ -124,7 +110,7 @@ def test_false_alarms_without_slip_within_the_stated_rate(capsys):
     the test fails when it exceeds the binomial 99.9 % quantile, i.e. a correct detector
     fails this test with probability < 1e-3 per rate."""
     p = params()
-    traj = trajectory(p, 1000.0)
+    traj = S.truth_driven(p, 1000.0)
     for rate in (1e-3, 1e-2):
         obs, est = run(P.validate({**p, "slip.false_alarm_rate": rate}), traj)
         n, k = obs.slip.tested, obs.slip.alarms
@@ -190,7 +176,7 @@ def test_paper_sensors_rate_channel_slip_is_found():
     """The paper's sensor model measures the rate too: a 2-dof test (angle and rate)."""
     p = P.load(CONFIG, ["observer.method=ukf", "sensors.encoder.slip_ratio=0.5",
                         "sensors.encoder.slip_intervals=[10.05, 12.05, 30.05, 32.05]"])
-    traj = trajectory(p, 40.0)
+    traj = S.truth_driven(p, 40.0)
     obs, est = run(p, traj)
     assert obs.slip.dof == 2
     n, delays = detection(traj, est, [10.05, 12.05, 30.05, 32.05])

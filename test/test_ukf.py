@@ -7,9 +7,7 @@ import pytest
 
 from wip_core import params as P
 from wip_core import simulate as S
-from wip_core.model import Plant
-from wip_core.pid import DiscretePID
-from wip_core.sensors import Reading, make_sensors
+from wip_core.sensors import Reading
 from wip_core.ukf import UKFObserver
 from conftest import CONFIG
 
@@ -18,20 +16,6 @@ def params(*overrides):
     return P.load(CONFIG, list(overrides))
 
 
-def trajectory(p, duration):
-    """The paper's closed loop on the true state, with the readings the sensors would give.
-
-    Every observer is then scored on the same samples (a fair comparison: an observer in
-    the loop would change the trajectory it is scored on)."""
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
-    out = []
-    for _ in range(int(round(duration / p["dt"])) + 1):
-        s = plant.sample()
-        r = sensors.read(s)
-        u = pid.update(s.alpha, s.alpha_dot)
-        out.append((s, r, u))
-        plant.advance(u)
-    return out
 
 
 def score(p, traj):
@@ -39,7 +23,7 @@ def score(p, traj):
     obs = S.make_observer(p)
     command = getattr(obs, "command", None)
     err, z, rejected = [], [], 0
-    for s, r, u in traj:
+    for s, r, u, _ in traj:
         e = obs.update(r)
         if command:
             command(u)
@@ -57,7 +41,7 @@ def datasheet_runs():
     out = {}
     for definition in ("paper", "body"):
         p = params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
-        out[definition] = (p, trajectory(p, 200.0))
+        out[definition] = (p, S.truth_driven(p, 200.0))
     return out
 
 
@@ -85,12 +69,12 @@ def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
     """Breakaway at t = 0, a stop, sticking and reversals."""
     p = params("sensors.model=datasheet", "initial.beta_dot=0.0", "observer.method=ukf",
                f"observer.ukf.use_command={str(use_command).lower()}")
-    traj = trajectory(p, 200.0)
-    contact = np.array([s.contact for s, _, _ in traj])
+    traj = S.truth_driven(p, 200.0)
+    contact = np.array([s.contact for s, *_ in traj])
     assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
     obs = S.make_observer(p)
     z, err = [], []
-    for s, r, u in traj:
+    for s, r, u, _ in traj:
         e = obs.update(r)
         obs.command(u)            # ignored unless observer.ukf.use_command
         assert e.valid
@@ -137,11 +121,11 @@ def test_ukf_in_the_loop_keeps_the_pendulum_up_and_fills_the_columns():
 def test_a_bad_reading_is_bridged_by_the_forecast():
     p = params("sensors.model=paper_relative", "observer.method=ukf")
     obs = UKFObserver(p)
-    traj = trajectory(p, 3.0)
-    for s, r, u in traj[:10]:
+    traj = S.truth_driven(p, 3.0)
+    for s, r, u, _ in traj[:10]:
         obs.update(r)
         obs.command(u)
-    s, r, u = traj[10]
+    s, r, u, _ = traj[10]
     e = obs.update(Reading(r.t, math.nan, r.accel, r.encoder_angle, r.encoder_velocity))
     assert e.valid and e.reason == "forecast: non-finite reading"
     assert abs(e.alpha - s.alpha) < 1e-3

@@ -83,6 +83,24 @@ class Result:
     fallen: bool
 
 
+def truth_driven(p: dict, duration: float) -> list:
+    """The loop closed on the true state, with what the sensors read at each sample.
+
+    One (TrueSample, Reading, commanded u, encoder slipping) tuple per period: every
+    estimator can be scored on the same samples (one in the loop would change the
+    trajectory it is scored on).
+    """
+    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
+    out = []
+    for _ in range(int(round(duration / p["dt"])) + 1):
+        s = plant.sample()
+        r = sensors.read(s)
+        u = pid.update(s.alpha, s.alpha_dot)
+        out.append((s, r, u, bool(sensors.slip_ratio) and sensors.slipping(s.t)))
+        plant.advance(u)
+    return out
+
+
 def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
     """Run for duration (dimensionless time); stops early when the pendulum falls."""
     plant = Plant(p)
