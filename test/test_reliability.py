@@ -350,13 +350,25 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, p
     from diagnostic_msgs.msg import DiagnosticArray
     env = ros_env()
     node, ex = probe(env)
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import Float64MultiArray
+    from wip_ros.contract import RELIABLE
     diags = []
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.extend(m.status),
                              50)
+    # The probe subscribes like a recorder (ros.recorders = 1), so the plant, whose run lasts
+    # a fraction of a second, starts only once this participant is matched.
+    for typ, topic in ((Imu, "/wip/imu"), (JointState, "/wip/wheel/joint_states"),
+                       (JointState, "/wip/true_state"), (Clock, "/clock"),
+                       (Float64MultiArray, "/wip/effort_controller/commands"),
+                       (JointState, "/wip/estimate")):
+        node.create_subscription(typ, topic, lambda m: None, RELIABLE)
     js = tmp_path / "s.json"
     argv = [PY, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet", "--json", str(js),
             "--mode", "lockstep", "--duration", "100", "--set", "k1=0.0", "--set", "k2=0.0",
-            "--set", "k3=0.0"]                               # no control: it falls
+            "--set", "k3=0.0",                               # no control: it falls
+            "--set", "ros.recorders=1"]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     end = time.monotonic() + 120
     while pr.poll() is None:
