@@ -341,7 +341,46 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(procs
     assert 3 <= k - held <= 10 and last != 0.0, (last, u[-20:])
     # The plant says whether the pendulum fell, and the trace agrees.
     fell = max(abs(float(r[2])) for r in rows) > 1.2
-    assert s["fallen"] is fell and s["fall"] is None if not fell else True
+    assert s["fallen"] is fell and (s["fall"] is None) is (not fell)
+
+
+@needs_netns
+def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroes(procs, probe,  # noqa: F811
+                                                                                  tmp_path):
+    """Lockstep: without commands the plant times each period out (ros.command_timeout),
+    holds the last torque while the plant clock since the last command is within
+    ros.torque_zero_after (0.5 s = 22 periods of 22.58 ms), then zeroes it."""
+    from std_msgs.msg import Float64MultiArray
+    from wip_ros.contract import RELIABLE
+    env = ros_env()
+    node, ex = probe(env)
+    got = []
+    node.create_subscription(Float64MultiArray, "/wip/effort_controller/commands",
+                             lambda m: got.append(m.data[0]), RELIABLE)
+    trace = tmp_path / "trace.csv"
+    ls = ("ros.mode:=lockstep", "ros.command_timeout:=0.05")
+    plant = start_node(procs, "wip_sim_node.plant_node", env, *ls, f"ros.trace_csv:={trace}")
+    start_node(procs, "wip_observer_node.observer_node", env, *ls)
+    pid = start_node(procs, "wip_pid_node.pid_node", env, *ls, "use_sim_time:=true")
+    wait_for(ex, lambda: len(got) >= 100, 90, "the lockstep loop to run")
+    os.killpg(pid.pid, signal.SIGKILL)
+    pid.wait(10)
+    spin_for(ex, 3.0)                        # >= 23 timed-out periods of 0.05 s, then zeros
+    s, _ = stop_and_summary(plant)
+    u = [float(r[6]) for r in read_trace(trace)]
+    k = len(u)
+    while k and u[k - 1] == 0.0:
+        k -= 1
+    held = k
+    while held and u[held - 1] == u[k - 1]:
+        held -= 1
+    assert len(u) - k >= 5 and u[k - 1] != 0.0, u[-40:]
+    # The last commanded period, then 22 held (22 x 22.58 ms = 0.497 s <= 0.5 s), then zero.
+    assert k - held == 1 + 22, (k - held, u[-40:])
+    assert s["timeouts"] >= 22 + 5 and s["zeroed"] >= 5
+    # Unpowered, it may well have fallen by now: the plant says so, as its trace does.
+    fell = max(abs(float(r[2])) for r in read_trace(trace)) > 1.2
+    assert s["fallen"] is fell
 
 
 # -- 3. a fall ends the run cleanly, on /diagnostics and in the summary -------------------------
