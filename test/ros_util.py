@@ -12,6 +12,8 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 _ids = itertools.count(1)
@@ -19,6 +21,18 @@ _ids = itertools.count(1)
 
 def in_netns() -> bool:
     return os.environ.get("WIP_IN_NETNS") == "1"
+
+
+needs_netns = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
+                                 "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+
+
+@pytest.fixture
+def procs():
+    """The test's subprocesses, all killed at teardown."""
+    pr = Procs()
+    yield pr
+    pr.kill_all()
 
 
 def ros_env(domain: int | None = None) -> dict:

@@ -17,24 +17,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ros_util import CONFIG, Procs, bringup, in_netns, read_trace, ros_env
+from ros_util import bringup, CONFIG, needs_netns, Procs, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
 from test_ros_realtime import probe  # noqa: F401  (fixture)
 
 from sensor_msgs.msg import JointState
 from wip_core import params as P
 from wip_ros import convert as M
 
-needs_netns = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
-                                 "namespace (scripts/in-netns.sh)")
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 PY = sys.executable
 
-
-@pytest.fixture
-def procs():
-    pr = Procs()
-    yield pr
-    pr.kill_all()
 
 
 # -- 1. property tests: conversions and the observer node's pipeline, no DDS ---------------------

@@ -14,21 +14,14 @@ import time
 import pytest
 from rosbags.rosbag2 import Reader
 
-from ros_util import Procs, in_netns, ros_env
+from ros_util import needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
 from test_ros_realtime import probe  # noqa: F401  (fixture)
 
 PY = sys.executable
 FLUSH = 0.2          # --flush-period of the recorder [s]
 RATE = 200.0         # messages per second per topic
-pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
-                                "namespace (scripts/in-netns.sh)")
+pytestmark = needs_netns
 
-
-@pytest.fixture
-def procs():
-    pr = Procs()
-    yield pr
-    pr.kill_all()
 
 
 def read_indices(bag):

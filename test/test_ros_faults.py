@@ -8,18 +8,11 @@ import time
 
 import pytest
 
-from ros_util import CONFIG, Procs, in_netns, ros_env
+from ros_util import CONFIG, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
 from test_ros_realtime import probe  # noqa: F401  (fixture)
 
-pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
-                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+pytestmark = needs_netns
 
-
-@pytest.fixture
-def procs():
-    pr = Procs()
-    yield pr
-    pr.kill_all()
 
 
 def start_node(procs, module, env, *params):
@@ -61,6 +54,8 @@ def test_observer_rejects_and_counts_bad_readings(procs, probe):  # noqa: F811
                      "observer.method:=inversion", "sensors.accel_definition:=body")
     imu = node.create_publisher(Imu, "/wip/imu", RELIABLE)
     wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", RELIABLE)
+    # The observer reads its inputs once its estimate has a reader (the PID's place).
+    node.create_subscription(JointState, "/wip/estimate", lambda m: None, RELIABLE)
     wait_matched(ex, [imu, wheel])
     t0 = time.time()
 

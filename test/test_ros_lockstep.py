@@ -1,19 +1,12 @@
 """Lockstep over real DDS: three processes, the headless trajectory bit for bit."""
 import pytest
 
-from ros_util import CONFIG, Procs, bringup, in_netns, read_trace, ros_env
+from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
 from wip_core import params as P
 from wip_core import simulate, wire
 
-pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
-                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+pytestmark = needs_netns
 
-
-@pytest.fixture
-def procs():
-    pr = Procs()
-    yield pr
-    pr.kill_all()
 
 
 def headless_rows(p, duration, through_topics):

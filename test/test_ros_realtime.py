@@ -7,17 +7,10 @@ import time
 
 import pytest
 
-from ros_util import CONFIG, Procs, bringup, in_netns, read_trace, ros_env
+from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
 
-pytestmark = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a private network "
-                                "namespace: ./run-tests.sh (scripts/in-netns.sh)")
+pytestmark = needs_netns
 
-
-@pytest.fixture
-def procs():
-    pr = Procs()
-    yield pr
-    pr.kill_all()
 
 
 @pytest.fixture
@@ -139,9 +132,14 @@ def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_pa
     frozen = _set(node, ex, "zeta", 5.0)
     assert not frozen.successful                              # model parameters are read-only
     assert _get(node, ex, "k1") == 2.0 and _get(node, ex, "k2") == 0.2
-    spin_until = time.monotonic() + 1.0
-    while time.monotonic() < spin_until:
+    # Ctrl-C only once the loop runs (lockstep publishes /clock), however slow the start-up.
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    ticks = []
+    node.create_subscription(ClockMsg, "/clock", ticks.append, 10)
+    spin_until = time.monotonic() + 60.0
+    while len(ticks) < 20 and time.monotonic() < spin_until and pr.poll() is None:
         ex.spin_once(timeout_sec=0.05)
+    assert len(ticks) >= 20, "the lockstep loop did not start"
     pr.send_signal(signal.SIGINT)                       # Ctrl-C ends the run cleanly
     out = pr.communicate(timeout=60)[0]
     assert pr.returncode == 0, out

@@ -80,15 +80,12 @@ class ObserverNode(Node):
             self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
                                                     self.on_command, sq)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.mode == "lockstep":
-            # The plant starts once its sensor topics are matched. Subscribing to them only
-            # after the estimate reaches a reader (the PID) and, for the UKF, the PID's
-            # command reaches us, means no first estimate or command is published into an
-            # unmatched endpoint and lost: a lost one would hold the loop until the PID's
-            # watchdog (seen on a loaded machine: six command timeouts, then a fall).
-            self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
-        else:
-            self.subscribe_inputs(sq)
+        # The plant starts once its sensor topics are matched. Subscribing to them only after
+        # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
+        # us, means the plant cannot start while a link of the loop is still unmatched: in
+        # lockstep a lost first estimate held the loop until the PID's watchdog (six command
+        # timeouts, then a fall), in realtime the uncontrolled pendulum fell in 0.6 s (CI).
+        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
         self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
         self.get_logger().info(f"observer: {self.bridge.describe()}")
 
