@@ -288,11 +288,10 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
     config = str(HERE.parent / "config" / "wip.yaml")
     rec = ros_env("-m", "wip_tools.record", "-o", str(live), "--lockstep", "--topics", *LIVE_TOPICS)
     wait_line(rec, "recording to")
-    # The plant starts once observer and PID match; give the recorder's participant time to
-    # be announced too, so its readers match the plant's writers before the first sample.
-    time.sleep(1.5)
+    # ros.recorders=1: every node waits until the recorder's readers are matched too.
     run = ros_env("-m", "wip_bringup.bringup", "--config", config, "--mode", "lockstep",
-                  "--duration", "8", "--set", "observer.method=inversion", "--quiet")
+                  "--duration", "8", "--set", "observer.method=inversion",
+                  "--set", "ros.recorders=1", "--quiet")
     run_out = run.communicate(timeout=90)[0]
     assert run.returncode == 0, run_out
     assert "command timeouts=0" in run_out, run_out     # a clean lockstep run
@@ -307,7 +306,9 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
                    "/wip/estimate:sensor_msgs/msg/JointState")
     wait_line(rec2, "recording to")
     obs = ros_env("-m", "wip_observer_node.observer_node", "--ros-args", "--params-file", config,
-                  "-p", "ros.mode:=lockstep", "-p", "observer.method:=inversion")
+                  "-p", "ros.mode:=lockstep", "-p", "observer.method:=inversion",
+                  # two estimate readers: this recorder and the player's step reply
+                  "-p", "ros.recorders:=1")
     play = ros_env("-m", "wip_tools.play", str(live), "--topics", "/wip/imu",
                    "/wip/wheel/joint_states", "--keep-all", "--wait-subscribers", "1",
                    "--delay", "0.5", "--step-reply", "/wip/estimate", "--step-topics",

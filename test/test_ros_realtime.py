@@ -66,10 +66,16 @@ def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):
                              lambda m: got.__setitem__("wheel", got["wheel"] + 1), BEST_EFFORT)
     node.create_subscription(Imu, "/wip/imu",
                              lambda m: got.__setitem__("default", got["default"] + 1), BEST_EFFORT)
+    # This probe reads the loop's topics like a recorder (ros.recorders=1), so the nodes wait
+    # for it too instead of taking its sensor subscriptions for the observer's.
+    from std_msgs.msg import Float64MultiArray
+    for typ, name in ((JointState, "/wip/true_state"), (JointState, "/wip/estimate"),
+                      (Float64MultiArray, "/wip/effort_controller/commands")):
+        node.create_subscription(typ, name, lambda m: None, BEST_EFFORT)
     js = tmp_path / "s.json"
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
             "--json", str(js), "--mode", "realtime", "--duration", "15",
-            "--set", "observer.method=inversion",
+            "--set", "observer.method=inversion", "--set", "ros.recorders=1",
             "--remap", "wip/imu:=/real/imu", "--remap", "wip/wheel/joint_states:=/real/wheel"]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60

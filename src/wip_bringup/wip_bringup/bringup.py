@@ -267,8 +267,8 @@ def main(argv=None) -> int:
             extra = {}
             if role == "plant" and args.trace:
                 extra["ros.trace_csv"] = os.path.abspath(args.trace)
-            if role == "plant" and recorder is not None:
-                extra["ros.recorders"] = 1      # start only once the recorder is matched
+            if recorder is not None:
+                extra["ros.recorders"] = 1      # every node waits until the recorder is matched
             children.append(Child(role, node_argv(module, role, config, cl, args.remap, mode,
                                                   extra), env, not args.quiet))
         plant = children[0]

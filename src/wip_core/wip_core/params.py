@@ -245,8 +245,9 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          0.0, 3600.0, low_open=True),
     Spec("ros.trace_csv", str, "", "plant: if set, write one row per control period "
          "(wip-simulate's t..contact columns) to this file"),
-    Spec("ros.recorders", int, 0, "plant: subscribers besides the observer (recorders) that "
-         "every published topic must have before the run starts", 0, 100),
+    Spec("ros.recorders", int, 0, "subscribers besides the loop's own nodes (recorders) that "
+         "every published topic must have before the run starts (plant, observer and PID "
+         "wait for them)", 0, 100),
     Spec("ros.sensor_drop_rate", float, 0.0, "observer: fraction of IMU and encoder messages "
          "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",

@@ -99,7 +99,7 @@ class ObserverNode(Node):
             self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
 
     def subscribe_when_matched(self) -> None:
-        if self.pub_est.get_subscription_count() < 1:
+        if self.pub_est.get_subscription_count() < 1 + self.p["ros.recorders"]:
             return
         if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
             return

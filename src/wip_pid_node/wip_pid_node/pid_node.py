@@ -56,11 +56,20 @@ class PidNode(Node):
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, C.COMMAND, C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.create_subscription(JointState, C.ESTIMATE, self.on_estimate, C.sub_qos(self.mode))
         self.create_timer(p["dt"] * self.units.T, self.watchdog)    # node clock
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Estimates are read only once the command reaches the plant and every recorder
+        # (matched, not just discovered): the observer waits for this subscription, the
+        # plant for the observer's, so no first command goes to an unmatched endpoint.
+        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
         self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
         on_update(self, self.p, self.apply)
+
+    def subscribe_when_matched(self) -> None:
+        if self.pub_cmd.get_subscription_count() < 1 + self.p["ros.recorders"]:
+            return
+        self._gate.cancel()
+        self.create_subscription(JointState, C.ESTIMATE, self.on_estimate, C.sub_qos(self.mode))
 
     def apply(self, changed: dict) -> None:
         for k in ("k1", "k2", "k3", "torque_limit"):
