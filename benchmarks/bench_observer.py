@@ -34,8 +34,6 @@ METHODS = [
 ]
 
 
-
-
 def run(p, traj, repeat):
     best = math.inf
     for k in range(repeat + 1):

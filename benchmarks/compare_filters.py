@@ -34,8 +34,6 @@ CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 SLIP_INTERVALS = [v for k in range(1, 20, 2) for v in (10.0 * k + 0.05, 10.0 * k + 2.05)]
 
 
-
-
 def score(p, traj):
     obs = S.make_observer(p)
     err, flags = [], []

@@ -17,8 +17,6 @@ def params(*overrides):
     return P.load(CONFIG, ["sensors.model=datasheet", "initial.beta_dot=0.0", *overrides])
 
 
-
-
 def score(p, traj):
     obs = S.make_observer(p)
     err, z = [], []

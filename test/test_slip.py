@@ -24,8 +24,6 @@ def params(*overrides):
     return P.load(CONFIG, ["sensors.model=datasheet", "observer.method=ukf", *overrides])
 
 
-
-
 def run(p, traj):
     obs = S.make_observer(p)
     est = []

@@ -16,8 +16,6 @@ def params(*overrides):
     return P.load(CONFIG, list(overrides))
 
 
-
-
 def score(p, traj):
     """(rms alpha error over accepted estimates, rejected count, normalized errors)."""
     obs = S.make_observer(p)
