@@ -192,21 +192,21 @@ def log_event(elog, counts, t, new_mode):
 def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, counts, elog):
     """Advance y in place from t0 by hs, switching contact mode at located events.
 
-    work is a (7, 5) scratch array (rows 5 and 6 are used; the shape is the callers' API).
+    work is a (2, 5) scratch array: the trial step and the state at the step's start.
     counts[0] += wheel stops (slip ends), counts[1] += breakaways, counts[2] += steps
     finished by the chattering guard; each mode change is logged as (t, new mode) in elog
     (counts[3] rows). Returns the new mode.
     """
     if nu <= 0.0:
         # Frictionless: no discontinuity, the contact mode is only reported.
-        out = work[5]
+        out = work[0]
         rk4(y, hs, 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1), u, model, zeta, rho, nu,
             gamma, zkind, zpar, out)
         for j in range(5):
             y[j] = out[j]
         return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
-    out = work[5]
-    y0 = work[6]
+    out = work[0]
+    y0 = work[1]
     remaining = hs
     for _ in range(MAX_EVENTS_PER_STEP):
         if mode == 0:
@@ -320,7 +320,7 @@ def run_exact_pid(y, n_periods, dt, nsub, k1, k2, k3, umax, model, zeta, rho, nu
     A_i is the controller's trapezoidal integral of the sampled alpha (starting at y[0]).
     Rows of out_states hold the state at t_i (row n_periods: the final state).
     """
-    work = np.empty((7, 5))
+    work = np.empty((2, 5))
     a_ctrl = y[0]
     alpha_prev = y[1]
     mode = 0

@@ -57,7 +57,7 @@ class Plant:
         self.t = 0.0
         self.periods = 0
         self.u = 0.0  # no torque before the first command
-        self.work = np.empty((7, 5))
+        self.work = np.empty((2, 5))
         # counts: wheel stops, breakaways, chattering-guard steps, events in elog this period
         self.counts = np.zeros(4, dtype=np.int64)
         self.elog = np.zeros((64, 2))

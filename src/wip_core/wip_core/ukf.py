@@ -49,7 +49,7 @@ VAR_FLOOR = 1e-14   # keeps R positive definite for exact ('ideal') channels
 @njit(cache=True)
 def forecast_points(sig, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, out):
     """Each sigma point through one interval of the stick-slip kernel, torque held."""
-    work = np.empty((7, 5))
+    work = np.empty((2, 5))
     counts = np.zeros(4, dtype=np.int64)
     elog = np.zeros((64, 2))
     y = np.empty(5)
@@ -139,7 +139,7 @@ class UKFObserver(_Base):
         self.inv = InversionObserver(p) if self.measure == "inversion" else None
         self.points = _Points(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0, kappa=0.0,
                               sqrt_method=_upper_cholesky)
-        self.work = np.empty((7, 5))
+        self.work = np.empty((2, 5))
         self.y = np.empty(5)
         self.counts = np.zeros(4, dtype=np.int64)
         self.elog = np.zeros((64, 2))

@@ -176,7 +176,7 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
     run_o = np.zeros(nw, np.int64)
     cens_t = np.zeros(nw, np.bool_)
     cens_o = np.zeros(nw, np.bool_)
-    work = np.empty((7, 5))
+    work = np.empty((2, 5))
     counts = np.zeros(4, np.int64)
     elog = np.zeros((64, 2))
     r = np.empty(5)
