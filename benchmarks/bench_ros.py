@@ -5,8 +5,14 @@ sample an estimate was made from to the PID handing the command to DDS: two DDS 
 three nodes' work; the last hop to the plant is not in it), deadline misses, CPU per node.
 lockstep: control periods per second, beside the headless closed_loop in the same run.
 
+Each run is repeated per scheduling setting (--tunings), side by side:
+  default   the scheduler places the nodes' threads;
+  cpu       ros.cpu = the last CPU: every thread of all three nodes on one core;
+  cpu+fifo  that, plus ros.realtime_priority = 10 (SCHED_FIFO; needs root or CAP_SYS_NICE).
+
 Runs inside a private network namespace (re-executes itself under scripts/in-netns.sh).
     .venv/bin/python benchmarks/bench_ros.py [--realtime-seconds 60] [--lockstep-periods 3000]
+        [--methods exact,inversion] [--tunings default,cpu,cpu+fifo]
 """
 from __future__ import annotations
 
@@ -47,6 +53,8 @@ def main() -> int:
     ap.add_argument("--lockstep-periods", type=int, default=3000)
     ap.add_argument("--methods", default="exact,inversion",
                     help="observer.method values to run (comma-separated)")
+    ap.add_argument("--tunings", default="default,cpu,cpu+fifo",
+                    help="scheduling settings to run (comma-separated; see above)")
     args = ap.parse_args()
     if os.environ.get("WIP_IN_NETNS") != "1":
         os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
@@ -62,12 +70,26 @@ def main() -> int:
           f"{load[2]:.2f} at start (other work on the machine shares these cores)")
     print(f"  control period {p['dt']} = {p['dt'] * T * 1e3:.3f} ms; "
           f"sensor rate {p['ros.sensor_rate_hz']:g} Hz requested")
-    for method in args.methods.split(","):
+    last_cpu = max(os.sched_getaffinity(0))
+    tunings = {"default": [], "cpu": [f"ros.cpu={last_cpu}"],
+               "cpu+fifo": [f"ros.cpu={last_cpu}", "ros.realtime_priority=10"]}
+    runs = [(m, t) for m in args.methods.split(",") for t in args.tunings.split(",")]
+    for t in args.tunings.split(","):
+        if t not in tunings:
+            raise SystemExit(f"bench_ros: unknown tuning {t!r} (one of {', '.join(tunings)})")
+
+    def sets(method, tuning):
+        return [a for kv in [f"observer.method={method}", *tunings[tuning]] for a in ("--set", kv)]
+
+    for method, tuning in runs:
         dur = args.realtime_seconds / T
-        s = bringup(["--mode", "realtime", "--duration", repr(dur), "--set",
-                     f"observer.method={method}"], env, args.realtime_seconds + 120)
+        s = bringup(["--mode", "realtime", "--duration", repr(dur), *sets(method, tuning)],
+                    env, args.realtime_seconds + 120)
         pl, pid = s["plant"], s["pid"]
-        print(f"realtime [{method}] {pl['wall_s']:.1f} s: sensor rate {pl['sensor_rate_hz']:.1f} Hz "
+        refused = s["plant"].get("scheduling", {}).get("refused")
+        if refused:
+            print(f"  [{tuning}] scheduling refused: {refused}")
+        print(f"realtime [{method}, {tuning}] {pl['wall_s']:.1f} s: sensor rate {pl['sensor_rate_hz']:.1f} Hz "
               f"({pl['samples']} samples, {pl['skipped_samples']} not published: loop late), "
               f"periods {pl['periods']}, deadline misses {pl['deadline_misses']}, "
               f"fallen {pl['fallen']}")
@@ -78,17 +100,17 @@ def main() -> int:
         print(f"    CPU (of one core, over the run): {cpu(s)};  observer rejected "
               f"{s['observer']['rejected']} {s['observer']['rejected_by_kind'] or ''}, "
               f"unpaired {s['observer']['unpaired']}, PID watchdog trips {pid['watchdog_trips']}")
-    for method in args.methods.split(","):
+    for method, tuning in runs:
         q = P.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
         simulate.closed_loop(q, 2 * p["dt"])                 # compile outside the timing
         t0 = time.perf_counter()
         res = simulate.closed_loop(q, dur)
         head = len(res.rows) / (time.perf_counter() - t0)
-        s = bringup(["--mode", "lockstep", "--duration", repr(dur), "--set",
-                     f"observer.method={method}"], env, 600)
+        s = bringup(["--mode", "lockstep", "--duration", repr(dur), *sets(method, tuning)],
+                    env, 600)
         pl = s["plant"]
-        print(f"lockstep [{method}] {pl['periods']} periods in {pl['wall_s']:.2f} s: "
+        print(f"lockstep [{method}, {tuning}] {pl['periods']} periods in {pl['wall_s']:.2f} s: "
               f"{pl['periods_per_s']:.1f} periods/s over DDS vs {head:.0f} periods/s headless "
               f"(closed_loop, same run): ratio {head / pl['periods_per_s']:.1f}; timeouts "
               f"{pl['timeouts']}; CPU {cpu(s)}")

@@ -54,6 +54,8 @@
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
       recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
       sensor_drop_rate: 0.0   # observer drops this fraction of sensor messages (injected loss)
+      cpu: -1                 # pin every thread of each node to this CPU (-1 = no pinning)
+      realtime_priority: 0    # SCHED_FIFO priority of each node's threads (0 = normal)
     # --- sensors and observer (docs/observer.md) ---
     sensors:
       model: paper_relative   # ideal | paper_relative | paper_additive | datasheet

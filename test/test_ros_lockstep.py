@@ -98,3 +98,22 @@ def test_slip_is_flagged_on_the_estimate_and_in_the_observer_diagnostics(procs, 
     assert obs["slip_detect"] == "true" and obs["slip_episodes"] == "1"
     assert 18 <= int(obs["slip_alarms"]) <= 24 and obs["slip_flagged_now"] == 0
     assert s["plant"]["fallen"] is False
+
+
+def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
+    """ros.cpu and ros.realtime_priority change how fast the loop runs, not what it computes:
+    every node reports the scheduling it got, and the trajectory is closed_loop's bit for bit."""
+    trace = tmp_path / "trace.csv"
+    dur = 10.0
+    code, s, out = bringup(procs, ros_env(), ["--mode", "lockstep", "--duration", str(dur),
+                                              "--set", "observer.method=inversion",
+                                              "--set", "ros.cpu=0",
+                                              "--set", "ros.realtime_priority=5",
+                                              "--trace", str(trace)], 90, tmp_path)
+    assert code == 0, out
+    for role in ("plant", "observer", "pid"):
+        got = s[role]["scheduling"]
+        assert got["cpu"] == 0, (role, got)
+        assert got["realtime_priority"] == 5 or "ros.realtime_priority=5" in got["refused"]
+    p = P.load(CONFIG, ["observer.method=inversion"])
+    assert read_trace(trace) == headless_rows(p, dur, through_topics=True)

@@ -248,6 +248,12 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.recorders", int, 0, "subscribers besides the loop's own nodes (recorders) that "
          "every published topic must have before the run starts (plant, observer and PID "
          "wait for them)", 0, 100),
+    Spec("ros.cpu", int, -1, "CPU every thread of the node is pinned to (-1 = the scheduler "
+         "chooses); the lockstep chain runs one node at a time, and on a VM waking a thread "
+         "on another, idle CPU costs more than the node's own work (docs/ros.md)", -1, 4095),
+    Spec("ros.realtime_priority", int, 0, "SCHED_FIFO priority of every thread of the node "
+         "(1-98; 0 = normal scheduling); needs root or CAP_SYS_NICE, refused with a warning "
+         "otherwise", 0, 98),
     Spec("ros.sensor_drop_rate", float, 0.0, "observer: fraction of IMU and encoder messages "
          "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",

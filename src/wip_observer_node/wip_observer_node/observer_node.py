@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all
-from wip_ros.runtime import Throttled, Usage, run
+from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 from . import core_bridge as B
 
@@ -50,6 +50,8 @@ class ObserverNode(Node):
         self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
+        self._now_ns = wall_or_node_clock_ns(self)
+        self._est_msg = JointState()
         self.updates = 0
         self.invalid = 0
         self.slip_now = False       # the newest estimate says the encoder is slipping
@@ -111,7 +113,7 @@ class ObserverNode(Node):
         if ns <= self._last_ns[key]:
             raise M.Rejected("out_of_order", f"{key} stamp {ns * 1e-9:.9f} s not after "
                              f"{self._last_ns[key] * 1e-9:.9f} s")
-        now = self.get_clock().now().nanoseconds
+        now = self._now_ns()
         if ns > now + self.future_ns:
             raise M.Rejected("future_stamp", f"{key} stamp {ns * 1e-9:.6f} s is "
                              f"{(ns - now) * 1e-9:.3g} s in the future")
@@ -256,7 +258,7 @@ class ObserverNode(Node):
             self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
         self.slip_now = bool(getattr(est, "slip", False))
         t_s = ns * 1e-9
-        self.pub_est.publish(M.named_msg(t_s, M.estimate_values(est)))
+        self.pub_est.publish(M.named_msg(t_s, M.estimate_values(est), self._est_msg))
         cov = getattr(est, "covariance", None)
         if cov is not None:
             names = self.bridge.state_names(len(cov))

@@ -26,7 +26,7 @@ from wip_core.pid import DiscretePID
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all, on_update
-from wip_ros.runtime import Throttled, Usage, run
+from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 MUTABLE = ("k1", "k2", "k3", "torque_limit", "ros.watchdog_timeout")
 
@@ -53,10 +53,13 @@ class PidNode(Node):
         self._last_used_ns = None
         self._last_rx = None          # node-clock ns of the newest accepted estimate
         self.latencies: list[float] = []
+        self._cmd_msg = Float64MultiArray()
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, C.COMMAND, C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.create_timer(p["dt"] * self.units.T, self.watchdog)    # node clock
+        self._now_ns = wall_or_node_clock_ns(self)
+        self._watchdog = None
+        self.start_watchdog()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Estimates are read only once the command reaches the plant and every recorder
         # (matched, not just discovered): the observer waits for this subscription, the
@@ -64,6 +67,14 @@ class PidNode(Node):
         self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
         self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
         on_update(self, self.p, self.apply)
+
+    def start_watchdog(self) -> None:
+        """Checked twice per ros.watchdog_timeout on the node clock (sim time in lockstep): a
+        stale estimate is answered within 1.5 timeouts, and a lockstep period does not pay a
+        timer callback of its own (at 0.1 s the check comes every fifth period)."""
+        if self._watchdog is not None:
+            self.destroy_timer(self._watchdog)
+        self._watchdog = self.create_timer(self.p["ros.watchdog_timeout"] / 2.0, self.watchdog)
 
     def subscribe_when_matched(self) -> None:
         if self.pub_cmd.get_subscription_count() < 1 + self.p["ros.recorders"]:
@@ -75,6 +86,8 @@ class PidNode(Node):
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
+        if "ros.watchdog_timeout" in changed:
+            self.start_watchdog()
         self.get_logger().info("parameters updated: " +
                                ", ".join(f"{k}={v!r}" for k, v in changed.items()))
 
@@ -95,7 +108,7 @@ class PidNode(Node):
             if self._last_used_ns is not None and ns <= self._last_used_ns:
                 raise M.Rejected("out_of_order", f"estimate stamp {ns * 1e-9:.9f} s not after "
                                  f"{self._last_used_ns * 1e-9:.9f} s")
-            now = self.get_clock().now().nanoseconds
+            now = self._now_ns()
             if now and ns > now + self.future_ns:
                 raise M.Rejected("future_stamp", f"estimate stamp {ns * 1e-9:.6f} s is "
                                  f"{(ns - now) * 1e-9:.3g} s in the future")
@@ -106,7 +119,7 @@ class PidNode(Node):
             self.skipped += 1
             return
         self._last_used_ns = ns
-        self._last_rx = self.get_clock().now().nanoseconds
+        self._last_rx = now
         if self.stale:
             self.stale = False
             self.get_logger().info("estimate back: PID control resumed")
@@ -114,7 +127,7 @@ class PidNode(Node):
             self.u = self.pid.update(v["alpha"], v["alpha_dot"])
         else:
             self.invalid += 1    # hold the last command, integral untouched
-        self.pub_cmd.publish(M.command_msg(self.units.torque_to_si(self.u)))
+        self.pub_cmd.publish(M.command_msg(self.units.torque_to_si(self.u), self._cmd_msg))
         self.commands += 1
         if self.mode == "realtime":
             # Sensor stamp of the sample this command answers -> command handed to DDS.

@@ -39,8 +39,10 @@ def stamp_ns(t: Time) -> int:
     return t.sec * 1_000_000_000 + t.nanosec
 
 
-def clock_msg(t_s: float) -> Clock:
-    return Clock(clock=stamp(t_s))
+def clock_msg(t_s: float, m: Clock | None = None) -> Clock:
+    m = m if m is not None else Clock()
+    m.clock = stamp(t_s)
+    return m
 
 
 def _finite(*vals) -> bool:
@@ -123,9 +125,10 @@ def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, 
 
 
 # -- named arrays: true state, estimate ---------------------------------------------------------
-def named_msg(t_s: float, values: dict) -> JointState:
-    """A JointState used as a named array: one 'joint' per quantity, the value in position[]."""
-    m = JointState()
+def named_msg(t_s: float, values: dict, m: JointState | None = None) -> JointState:
+    """A JointState used as a named array: one 'joint' per quantity, the value in position[].
+    m: a message to refill (publish serializes at once, so one per publisher will do)."""
+    m = m if m is not None else JointState()
     m.header.stamp = stamp(t_s)
     items = [(k, float(v)) for k, v in values.items() if v is not None and math.isfinite(v)]
     m.name = [k for k, _ in items]
@@ -165,8 +168,8 @@ def covariance_msg(names: list, cov) -> Float64MultiArray:
 
 
 # -- effort command (ros2_control forward/effort controller convention) -------------------------
-def command_msg(tau: float) -> Float64MultiArray:
-    m = Float64MultiArray()
+def command_msg(tau: float, m: Float64MultiArray | None = None) -> Float64MultiArray:
+    m = m if m is not None else Float64MultiArray()
     m.data = [float(tau)]
     return m
 

@@ -12,6 +12,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from wip_core import params as P
 
+from . import scheduling
 from .node_params import check_command_line, check_params_files
 
 SUMMARY_PREFIX = "WIP_SUMMARY "
@@ -69,6 +70,16 @@ class Throttled:
         return sum(self.counts.values())
 
 
+def wall_or_node_clock_ns(node):
+    """A now() in ns for the node's clock: time.time_ns while the node is not on sim time
+    (rclpy's Clock.now() builds two Python objects per call, ~35 us here, paid on every
+    message), else the node clock's."""
+    if not node.get_parameter("use_sim_time").value:
+        return time.time_ns
+    clock = node.get_clock()
+    return lambda: clock.now().nanoseconds
+
+
 def make_executor(kind: str | None = None):
     """rclpy's C++ EventsExecutor (Jazzy, experimental) cuts the per-callback cost several-fold;
     WIP_EXECUTOR=single selects the classic SingleThreadedExecutor."""
@@ -92,14 +103,21 @@ def run(make_node, name: str, argv=None) -> int:
         return 2
     rclpy.init(args=argv)
     node = None
+    sched = {}
     code = 0
     try:
         try:
             check_command_line(argv)
             node = make_node()
+            sched = scheduling.apply(node.p)
         except P.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2
+        if sched["refused"]:
+            node.get_logger().warning(f"scheduling not applied: {sched['refused']}")
+        elif sched["cpu"] >= 0 or sched["realtime_priority"]:
+            node.get_logger().info(f"scheduling: cpu={sched['cpu']} "
+                                   f"SCHED_FIFO priority={sched['realtime_priority']}")
         ex = make_executor(getattr(node, "executor_kind", None))
         ex.add_node(node)
         prof = None
@@ -125,7 +143,8 @@ def run(make_node, name: str, argv=None) -> int:
             usage = getattr(node, "usage", None)
             if usage is not None:
                 usage.stop()
-            print_summary(name, {**node.summary(), **(usage.as_dict() if usage else {})})
+            print_summary(name, {**node.summary(), **(usage.as_dict() if usage else {}),
+                                 "scheduling": sched})
             node.destroy_node()
         rclpy.try_shutdown()   # a signal may have shut the context down already
     return code

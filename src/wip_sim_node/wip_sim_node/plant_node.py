@@ -31,6 +31,7 @@ from wip_ros.runtime import Throttled, Usage, run
 
 from .sensing import SensorPath
 
+SPIN_BEFORE_PERIOD_S = 1e-3   # 4 % of one core at the default 22.6 ms period
 TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact")
 
 
@@ -76,7 +77,9 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
                           if self.mode == "lockstep" else None)
-        self._imu_msg, self._wheel_msg = Imu(), JointState()
+        # One message per publisher, refilled (publish serializes at once).
+        self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
+        self._clock_msg = ClockMsg()
         self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
                                                 C.sub_qos(self.mode))
         self.rejects = Throttled(self.get_logger())
@@ -154,17 +157,19 @@ class PlantNode(Node):
         self.get_logger().info("peers connected; running")
         if self.mode == "lockstep":
             steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"],
+            # A check four times per timeout rather than a timer reset every period: a reset
+            # wakes the executor's timer thread, once per period, for a timeout that
+            # almost never comes. A missing command is answered within 1.25 timeouts.
+            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"] / 4.0,
                                                     self.on_timeout, clock=steady)
             self.lockstep_publish()
         else:
             threading.Thread(target=self.realtime_loop, name="plant-loop", daemon=True).start()
 
     # -- publishing one sample -----------------------------------------------------------------
-    def publish_sample(self, s, t_s: float, with_true: bool) -> None:
-        # Read on every sample, listened to or not: the noise draws stay those of the headless
-        # loop. A topic nobody subscribes to is not built (a publish costs ~0.2 ms here).
-        r = self.sensors.read(s)
+    def publish_sample(self, s, r: dict, t_s: float, with_true: bool) -> None:
+        """r = self.sensors.read(s), read on every sample, published or not: the noise draws
+        stay those of the headless loop. A topic nobody subscribes to is not built."""
         if self.pub_imu.get_subscription_count():
             self.pub_imu.publish(M.imu_msg(t_s, self.frame, r["gyro"], r["accel"],
                                            r["var_gyro"], r["var_accel"], self._imu_msg))
@@ -172,7 +177,7 @@ class PlantNode(Node):
             self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
                                                r["encoder_velocity"], self._wheel_msg))
         if with_true and self.pub_true.get_subscription_count():
-            self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s)))
+            self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s), self._true_msg))
         self.samples += 1
 
     def trace(self, s, u: float) -> None:
@@ -205,13 +210,14 @@ class PlantNode(Node):
     def lockstep_publish(self) -> None:
         s = self._sample = self.plant.sample()
         t_s = s.t * self.T
-        self.pub_clock.publish(M.clock_msg(t_s))
+        self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
+        self._wait_started = time.monotonic()
         self._waiting = True
-        self._timeout_timer.reset()
-        self.publish_sample(s, t_s, True)
+        self.publish_sample(s, self.sensors.read(s), t_s, True)
 
     def on_timeout(self) -> None:
-        if not self._waiting or self.done:
+        if (not self._waiting or self.done
+                or time.monotonic() - self._wait_started < self.p["ros.command_timeout"]):
             return
         self._waiting = False
         self.timeouts += 1
@@ -240,6 +246,10 @@ class PlantNode(Node):
 
     # -- realtime ------------------------------------------------------------------------------
     def realtime_loop(self) -> None:
+        """Sample i is computed (state, readings) right after sample i-1 is advanced, so at its
+        instant only the publish is left; before a period's first sample the last
+        SPIN_BEFORE_PERIOD_S are spun rather than slept (a sleep here overshoots by 0.15 ms
+        typically, 0.9 ms at p99), since that sample is the one the control loop answers."""
         t0 = time.monotonic()
         wall0 = time.time_ns()
         dts = self.sample_s
@@ -249,17 +259,33 @@ class PlantNode(Node):
         zeroing = False
         period_had_cmd = True
         zero_after = self.p["ros.torque_zero_after"]
+        s = self.plant.sample()
+        r = self.sensors.read(s)
         while not self._stop.is_set():
             target = t0 + i * dts
+            boundary = i % self.n_sub == 0
             lag = time.monotonic() - target
             if lag < 0:
-                time.sleep(-lag)
+                if boundary:
+                    if lag < -SPIN_BEFORE_PERIOD_S:
+                        time.sleep(-lag - SPIN_BEFORE_PERIOD_S)
+                    while time.monotonic() < target:
+                        pass
+                else:
+                    time.sleep(-lag)
                 lag = 0.0
+            stamp_ns = wall0 + int(round(i * dts * 1e9))
+            if lag > dts and not boundary:
+                # Late by more than a sample: integrate to catch up, publish only the period
+                # samples (the control loop needs every one of those).
+                self.skipped += 1
+            else:
+                self.publish_sample(s, r, stamp_ns * 1e-9, boundary)
+            # A command that came during this publish still counts for the period before.
             if self._cmd_seq != seen:
                 seen = self._cmd_seq
                 period_had_cmd = True
                 u_cmd = self._cmd_u
-            boundary = i % self.n_sub == 0
             if boundary and i > 0:
                 if not period_had_cmd:
                     self.deadline_misses += 1
@@ -273,14 +299,6 @@ class PlantNode(Node):
                     self.get_logger().warning(f"no command for {zero_after} s: zero torque")
             else:
                 zeroing = False
-            s = self.plant.sample()
-            stamp_ns = wall0 + int(round(i * dts * 1e9))
-            if lag > dts and not boundary:
-                # Late by more than a sample: integrate to catch up, publish only the period
-                # samples (the control loop needs every one of those).
-                self.skipped += 1
-            else:
-                self.publish_sample(s, stamp_ns * 1e-9, boundary)
             if boundary:
                 self.trace(s, u)
             if self.plant.fallen():
@@ -291,6 +309,8 @@ class PlantNode(Node):
                 return
             self.plant.advance(u)
             i += 1
+            s = self.plant.sample()
+            r = self.sensors.read(s)
 
     # -- end of run ----------------------------------------------------------------------------
     def fall(self, s) -> None:
