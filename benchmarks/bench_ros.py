@@ -41,6 +41,33 @@ def bringup(args: list, env: dict, timeout: float) -> dict:
             return json.load(fh)
 
 
+def cpu_ticks() -> dict:
+    """Per-CPU (busy, steal) jiffies from /proc/stat ({} where there is none). Steal is time
+    the hypervisor ran something else while this VM's CPU had work: a stall no node can
+    shorten, so each run reports it beside its tail latencies and misses."""
+    out = {}
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            for line in fh:
+                f = line.split()
+                if f[0].startswith("cpu") and f[0] != "cpu":
+                    v = [int(x) for x in f[1:9]]
+                    out[int(f[0][3:])] = (v[0] + v[1] + v[2] + v[5] + v[6], v[7])
+    except OSError:
+        pass
+    return out
+
+
+def steal(before: dict, after: dict, cpus) -> str:
+    parts = []
+    for c in cpus:
+        if c in before and c in after:
+            busy = after[c][0] - before[c][0]
+            st = after[c][1] - before[c][1]
+            parts.append(f"cpu{c} {100.0 * st / max(busy + st, 1):.1f}% of its run time")
+    return "steal " + (", ".join(parts) if parts else "not available")
+
+
 def cpu(s: dict) -> str:
     return "  ".join(f"{k} {s[k].get('cpu_percent', float('nan')):5.1f}%"
                      for k in ("plant", "observer", "pid") if s.get(k))
@@ -78,13 +105,18 @@ def main() -> int:
         if t not in tunings:
             raise SystemExit(f"bench_ros: unknown tuning {t!r} (one of {', '.join(tunings)})")
 
+    def cpus(tuning):
+        return [last_cpu] if tuning != "default" else sorted(os.sched_getaffinity(0))
+
     def sets(method, tuning):
         return [a for kv in [f"observer.method={method}", *tunings[tuning]] for a in ("--set", kv)]
 
     for method, tuning in runs:
         dur = args.realtime_seconds / T
+        c0 = cpu_ticks()
         s = bringup(["--mode", "realtime", "--duration", repr(dur), *sets(method, tuning)],
                     env, args.realtime_seconds + 120)
+        c1 = cpu_ticks()
         pl, pid = s["plant"], s["pid"]
         refused = s["plant"].get("scheduling", {}).get("refused")
         if refused:
@@ -100,6 +132,7 @@ def main() -> int:
         print(f"    CPU (of one core, over the run): {cpu(s)};  observer rejected "
               f"{s['observer']['rejected']} {s['observer']['rejected_by_kind'] or ''}, "
               f"unpaired {s['observer']['unpaired']}, PID watchdog trips {pid['watchdog_trips']}")
+        print(f"    {steal(c0, c1, cpus(tuning))}")
     for method, tuning in runs:
         q = P.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
@@ -107,13 +140,15 @@ def main() -> int:
         t0 = time.perf_counter()
         res = simulate.closed_loop(q, dur)
         head = len(res.rows) / (time.perf_counter() - t0)
+        c0 = cpu_ticks()
         s = bringup(["--mode", "lockstep", "--duration", repr(dur), *sets(method, tuning)],
                     env, 600)
+        c1 = cpu_ticks()
         pl = s["plant"]
         print(f"lockstep [{method}, {tuning}] {pl['periods']} periods in {pl['wall_s']:.2f} s: "
               f"{pl['periods_per_s']:.1f} periods/s over DDS vs {head:.0f} periods/s headless "
               f"(closed_loop, same run): ratio {head / pl['periods_per_s']:.1f}; timeouts "
-              f"{pl['timeouts']}; CPU {cpu(s)}")
+              f"{pl['timeouts']}; CPU {cpu(s)}; {steal(c0, c1, cpus(tuning))}")
     load = os.getloadavg()
     print(f"  load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end")
     return 0

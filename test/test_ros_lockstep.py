@@ -114,6 +114,7 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
     for role in ("plant", "observer", "pid"):
         got = s[role]["scheduling"]
         assert got["cpu"] == 0, (role, got)
-        assert got["realtime_priority"] == 5 or "ros.realtime_priority=5" in got["refused"]
+        rank = {"plant": 0, "observer": 1, "pid": 2}[role]   # each above the node feeding it
+        assert got["realtime_priority"] == 5 + rank or "ros.realtime_priority" in got["refused"]
     p = P.load(CONFIG, ["observer.method=inversion"])
     assert read_trace(trace) == headless_rows(p, dur, through_topics=True)

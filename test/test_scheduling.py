@@ -20,7 +20,7 @@ t = threading.Thread(target=worker); t.start(); started.wait()
 p = P.validate({**P.defaults(), "ros.cpu": int(sys.argv[1]),
                 "ros.realtime_priority": int(sys.argv[2])})
 try:
-    got = scheduling.apply(p)
+    got = scheduling.apply(p, sys.argv[3] if len(sys.argv) > 3 else None)
 except P.ParameterError as e:
     print(json.dumps({"error": str(e)})); stop.set(); sys.exit(0)
 late = threading.Thread(target=stop.wait); late.start()     # started after apply()
@@ -33,8 +33,9 @@ stop.set()
 """
 
 
-def child(cpu: int, prio: int) -> dict:
-    r = subprocess.run([sys.executable, "-c", CHILD, str(cpu), str(prio)], capture_output=True,
+def child(cpu: int, prio: int, role: str = "") -> dict:
+    r = subprocess.run([sys.executable, "-c", CHILD, str(cpu), str(prio), *([role] if role else [])],
+                       capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -68,6 +69,13 @@ def test_realtime_priority_is_fifo_for_every_thread_or_a_stated_refusal():
     else:
         assert out["got"]["realtime_priority"] == 7
         assert out["policy"] == [out["fifo"]] * 3
+
+
+def test_each_node_of_the_loop_runs_above_the_node_feeding_it():
+    got = [child(-1, 7, role)["got"] for role in ("plant", "observer", "pid")]
+    if any(g["refused"] for g in got):
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert [g["realtime_priority"] for g in got] == [7, 8, 9]
 
 
 @pytest.mark.parametrize("name,value", [("ros.cpu", -2), ("ros.realtime_priority", 99),

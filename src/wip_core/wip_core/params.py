@@ -251,9 +251,10 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.cpu", int, -1, "CPU every thread of the node is pinned to (-1 = the scheduler "
          "chooses); the lockstep chain runs one node at a time, and on a VM waking a thread "
          "on another, idle CPU costs more than the node's own work (docs/ros.md)", -1, 4095),
-    Spec("ros.realtime_priority", int, 0, "SCHED_FIFO priority of every thread of the node "
-         "(1-98; 0 = normal scheduling); needs root or CAP_SYS_NICE, refused with a warning "
-         "otherwise", 0, 98),
+    Spec("ros.realtime_priority", int, 0, "SCHED_FIFO priority of every thread of the plant "
+         "(1-96; 0 = normal scheduling); the observer runs one above, the PID two above, so "
+         "each preempts the node that sends it a message. Needs root or CAP_SYS_NICE, refused "
+         "with a warning otherwise", 0, 96),
     Spec("ros.sensor_drop_rate", float, 0.0, "observer: fraction of IMU and encoder messages "
          "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",

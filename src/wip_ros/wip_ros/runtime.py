@@ -109,7 +109,7 @@ def run(make_node, name: str, argv=None) -> int:
         try:
             check_command_line(argv)
             node = make_node()
-            sched = scheduling.apply(node.p)
+            sched = scheduling.apply(node.p, getattr(node, "role", None))
         except P.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2

@@ -19,12 +19,21 @@ def _threads() -> list[int]:
         return [0]
 
 
-def apply(p: dict) -> dict:
-    """Pin and prioritise this process as p asks. Returns what took effect, for the summary
-    and the diagnostics: {"cpu": int, "realtime_priority": int, "refused": str}. An
-    impossible request (a CPU this machine lacks) raises ParameterError."""
+# Each node of the chain one priority above the node that feeds it: a message wakes a node
+# that preempts its sender at once, instead of waiting until the sender's period work is done
+# (with equal FIFO priorities on one CPU the woken thread queues behind the running one).
+CHAIN_RANK = {"plant": 0, "observer": 1, "pid": 2}
+
+
+def apply(p: dict, role: str | None = None) -> dict:
+    """Pin and prioritise this process as p asks; role (CHAIN_RANK) raises the priority by
+    the node's place in the loop. Returns what took effect, for the summary:
+    {"cpu": int, "realtime_priority": int, "refused": str}. An impossible request (a CPU
+    this machine lacks) raises ParameterError."""
     out = {"cpu": -1, "realtime_priority": 0, "refused": ""}
     cpu, prio = p["ros.cpu"], p["ros.realtime_priority"]
+    if prio > 0:
+        prio += CHAIN_RANK.get(role, 0)
     refused = []
     if cpu >= 0:
         try:

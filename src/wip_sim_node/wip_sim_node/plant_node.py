@@ -36,6 +36,7 @@ TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "conta
 
 
 class PlantNode(Node):
+    role = "plant"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
     def __init__(self):
         super().__init__("wip_plant")
         p = self.p = declare_all(self)
