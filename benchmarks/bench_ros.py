@@ -41,31 +41,62 @@ def bringup(args: list, env: dict, timeout: float) -> dict:
             return json.load(fh)
 
 
-def cpu_ticks() -> dict:
-    """Per-CPU (busy, steal) jiffies from /proc/stat ({} where there is none). Steal is time
-    the hypervisor ran something else while this VM's CPU had work: a stall no node can
-    shorten, so each run reports it beside its tail latencies and misses."""
+def cpu_ticks() -> tuple[float, dict]:
+    """(monotonic time, per-CPU steal jiffies) from /proc/stat ({} where there is none).
+    Steal is time the hypervisor kept this VM's CPU from running while it had work: a stall
+    no node can shorten, so each run reports it beside its tail latencies and misses."""
     out = {}
     try:
         with open("/proc/stat", encoding="ascii") as fh:
             for line in fh:
                 f = line.split()
                 if f[0].startswith("cpu") and f[0] != "cpu":
-                    v = [int(x) for x in f[1:9]]
-                    out[int(f[0][3:])] = (v[0] + v[1] + v[2] + v[5] + v[6], v[7])
-    except OSError:
+                    out[int(f[0][3:])] = int(f[8])
+    except (OSError, IndexError, ValueError):
         pass
-    return out
+    return time.monotonic(), out
 
 
-def steal(before: dict, after: dict, cpus) -> str:
-    parts = []
-    for c in cpus:
-        if c in before and c in after:
-            busy = after[c][0] - before[c][0]
-            st = after[c][1] - before[c][1]
-            parts.append(f"cpu{c} {100.0 * st / max(busy + st, 1):.1f}% of its run time")
-    return "steal " + (", ".join(parts) if parts else "not available")
+def steal(before: tuple, after: tuple, cpus) -> str:
+    hz = os.sysconf("SC_CLK_TCK")
+    wall = max(after[0] - before[0], 1e-9)
+    parts = [f"cpu{c} {1e3 * (after[1][c] - before[1][c]) / hz / wall:.0f} ms/s"
+             for c in cpus if c in before[1] and c in after[1]]
+    return "host steal " + (", ".join(parts) if parts else "not available")
+
+
+def sleep_loop_floor(cpu_index: int, seconds: float) -> str:
+    """The machine's own floor, for comparison: a bare 1 kHz time.sleep loop, nothing else,
+    pinned like the tuned runs (SCHED_FIFO where permitted). Its lateness is the host's
+    scheduling noise that any node on this CPU sees as well."""
+    ticks0 = cpu_ticks()
+    lates = []
+    pid = os.fork()
+    if pid == 0:      # the child measures; the parent only waits
+        os.sched_setaffinity(0, {cpu_index})
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except OSError:
+            pass
+        t0 = time.monotonic()
+        n = int(seconds * 1000)
+        with open(f"/tmp/bench_ros_floor_{os.getpid()}", "w", encoding="ascii") as fh:
+            for i in range(n):
+                target = t0 + i * 1e-3
+                d = target - time.monotonic()
+                if d > 0:
+                    time.sleep(d)
+                fh.write(f"{time.monotonic() - target}\n")
+        os._exit(0)
+    os.waitpid(pid, 0)
+    path = f"/tmp/bench_ros_floor_{pid}"
+    with open(path, encoding="ascii") as fh:
+        lates = sorted(float(x) for x in fh)
+    os.unlink(path)
+    q = lambda f: lates[min(len(lates) - 1, int(f * len(lates)))] * 1e3
+    return (f"bare 1 kHz sleep loop on cpu{cpu_index}, {seconds:g} s: lateness p50 {q(0.5):.3f} "
+            f"ms p99 {q(0.99):.3f} ms max {lates[-1] * 1e3:.1f} ms; "
+            f"{steal(ticks0, cpu_ticks(), [cpu_index])}")
 
 
 def cpu(s: dict) -> str:
@@ -101,6 +132,7 @@ def main() -> int:
     tunings = {"default": [], "cpu": [f"ros.cpu={last_cpu}"],
                "cpu+fifo": [f"ros.cpu={last_cpu}", "ros.realtime_priority=10"]}
     runs = [(m, t) for m in args.methods.split(",") for t in args.tunings.split(",")]
+    print("  " + sleep_loop_floor(last_cpu, min(20.0, args.realtime_seconds)))
     for t in args.tunings.split(","):
         if t not in tunings:
             raise SystemExit(f"bench_ros: unknown tuning {t!r} (one of {', '.join(tunings)})")
