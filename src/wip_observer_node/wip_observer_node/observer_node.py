@@ -39,6 +39,7 @@ from . import core_bridge as B
 
 class ObserverNode(Node):
     role = "observer"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+
     def __init__(self):
         super().__init__("wip_observer")
         p = self.p = declare_all(self)

@@ -33,6 +33,7 @@ MUTABLE = ("k1", "k2", "k3", "torque_limit", "ros.watchdog_timeout")
 
 class PidNode(Node):
     role = "pid"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+
     def __init__(self):
         super().__init__("wip_pid")
         p = self.p = declare_all(self, MUTABLE)

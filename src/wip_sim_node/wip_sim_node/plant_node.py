@@ -37,6 +37,7 @@ TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "conta
 
 class PlantNode(Node):
     role = "plant"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+
     def __init__(self):
         super().__init__("wip_plant")
         p = self.p = declare_all(self)
@@ -158,10 +159,7 @@ class PlantNode(Node):
         self.get_logger().info("peers connected; running")
         if self.mode == "lockstep":
             steady = Clock(clock_type=ClockType.STEADY_TIME)
-            # A check four times per timeout rather than a timer reset every period: a reset
-            # wakes the executor's timer thread, once per period, for a timeout that
-            # almost never comes. A missing command is answered within 1.25 timeouts.
-            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"] / 4.0,
+            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"],
                                                     self.on_timeout, clock=steady)
             self.lockstep_publish()
         else:
@@ -212,13 +210,12 @@ class PlantNode(Node):
         s = self._sample = self.plant.sample()
         t_s = s.t * self.T
         self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
-        self._wait_started = time.monotonic()
         self._waiting = True
+        self._timeout_timer.reset()
         self.publish_sample(s, self.sensors.read(s), t_s, True)
 
     def on_timeout(self) -> None:
-        if (not self._waiting or self.done
-                or time.monotonic() - self._wait_started < self.p["ros.command_timeout"]):
+        if not self._waiting or self.done:
             return
         self._waiting = False
         self.timeouts += 1
