@@ -143,7 +143,10 @@ def test_every_subscriber_rejects_counts_and_throttles_bad_input(procs, probe): 
     env = ros_env()
     node, ex = probe(env)
     common = ("ros.diagnostics_period:=0.3",)
-    pid = start_node(procs, "wip_pid_node.pid_node", env, "ros.watchdog_timeout:=5.0", *common)
+    # ros.recorders:=1: the PID reads estimates only once its command is matched by the plant
+    # *and* the UKF observer, so neither misses one of its two commands.
+    pid = start_node(procs, "wip_pid_node.pid_node", env, "ros.watchdog_timeout:=5.0",
+                     "ros.recorders:=1", *common)
     plant = start_node(procs, "wip_sim_node.plant_node", env, "ros.mode:=lockstep",
                        "torque_limit:=1.0", *common)
     # lockstep: reliable subscriptions, so every message sent is received and counted.

@@ -322,13 +322,18 @@ class PlantNode(Node):
         self.finished_wall = time.monotonic()
         self.usage.stop()
         self.publish_diagnostics()
-        try:
-            # The final status (ERROR on a fall) must reach /diagnostics before the process
-            # goes; a reliable writer can wait for its readers' acknowledgements.
-            from rclpy.duration import Duration
-            self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
-        except Exception:
-            pass
+        # The last samples and the final status (ERROR on a fall) must reach every reliable
+        # reader before the process goes: a recorder that is behind could otherwise lose them
+        # with the writer (a fresh-clone CI run recorded 80 of 81 true states).
+        from rclpy.duration import Duration
+        end = time.monotonic() + 2.0
+        for pub in (self.pub_true, self.pub_imu, self.pub_wheel, self.pub_clock, self.pub_diag):
+            if pub is None:
+                continue
+            try:
+                pub.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+            except Exception:   # the context may be shutting down
+                pass
         self.done = True
 
     def finish(self) -> None:
