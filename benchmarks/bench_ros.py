@@ -70,7 +70,6 @@ def sleep_loop_floor(cpu_index: int, seconds: float) -> str:
     pinned like the tuned runs (SCHED_FIFO where permitted). Its lateness is the host's
     scheduling noise that any node on this CPU sees as well."""
     ticks0 = cpu_ticks()
-    lates = []
     pid = os.fork()
     if pid == 0:      # the child measures; the parent only waits
         os.sched_setaffinity(0, {cpu_index})
@@ -131,11 +130,11 @@ def main() -> int:
     last_cpu = max(os.sched_getaffinity(0))
     tunings = {"default": [], "cpu": [f"ros.cpu={last_cpu}"],
                "cpu+fifo": [f"ros.cpu={last_cpu}", "ros.realtime_priority=10"]}
-    runs = [(m, t) for m in args.methods.split(",") for t in args.tunings.split(",")]
-    print("  " + sleep_loop_floor(last_cpu, min(20.0, args.realtime_seconds)))
     for t in args.tunings.split(","):
         if t not in tunings:
             raise SystemExit(f"bench_ros: unknown tuning {t!r} (one of {', '.join(tunings)})")
+    runs = [(m, t) for m in args.methods.split(",") for t in args.tunings.split(",")]
+    print("  " + sleep_loop_floor(last_cpu, min(20.0, args.realtime_seconds)))
 
     def cpus(tuning):
         return [last_cpu] if tuning != "default" else sorted(os.sched_getaffinity(0))

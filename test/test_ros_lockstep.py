@@ -4,6 +4,7 @@ import pytest
 from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
 from wip_core import params as P
 from wip_core import simulate, wire
+from wip_ros.scheduling import CHAIN_RANK
 
 pytestmark = needs_netns
 
@@ -114,7 +115,6 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
     for role in ("plant", "observer", "pid"):
         got = s[role]["scheduling"]
         assert got["cpu"] == 0, (role, got)
-        rank = {"plant": 0, "observer": 1, "pid": 2}[role]   # each above the node feeding it
-        assert got["realtime_priority"] == 5 + rank or "ros.realtime_priority" in got["refused"]
+        assert got["realtime_priority"] == 5 + CHAIN_RANK[role] or "ros.realtime_priority" in got["refused"]
     p = P.load(CONFIG, ["observer.method=inversion"])
     assert read_trace(trace) == headless_rows(p, dur, through_topics=True)

@@ -34,9 +34,8 @@ stop.set()
 
 
 def child(cpu: int, prio: int, role: str = "") -> dict:
-    r = subprocess.run([sys.executable, "-c", CHILD, str(cpu), str(prio), *([role] if role else [])],
-                       capture_output=True,
-                       text=True, timeout=120)
+    argv = [sys.executable, "-c", CHILD, str(cpu), str(prio), *([role] if role else [])]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])
 

@@ -59,7 +59,7 @@ def apply(p: dict, role: str | None = None) -> dict:
                 except ProcessLookupError:
                     pass
             out["realtime_priority"] = prio
-        except (AttributeError, PermissionError, OSError) as e:
+        except (AttributeError, OSError) as e:    # EPERM without CAP_SYS_NICE
             refused.append(f"ros.realtime_priority={prio}: {e}")
     out["refused"] = "; ".join(refused)
     return out
