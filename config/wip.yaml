@@ -45,7 +45,6 @@
       torque_scale: 1.0       # [N m] per model torque unit on the command topic
       imu_frame: imu_link
       wheel_joint: wheel_joint
-      pairing_tolerance: 0.0005  # [s] IMU/encoder stamps paired into one reading
       future_tolerance: 0.5   # [s] stamps beyond now + this are rejected
       max_rate: 34.9          # [rad/s] gyro range (2000 deg/s)
       max_accel: 156.9        # [m/s^2] accelerometer range (16 g)
@@ -62,12 +61,17 @@
       accel_definition: paper # paper = (y''/l, x''/r) of the paper | body = specific force [g]
       mount_distance: 0.5     # accelerometer distance from the axle [units of l]
       error_bound: 0.003      # paper models: uniform errors in (-b, b)
+      timing: synchronous     # synchronous (one combined reading) | drivers (three streams, below)
       gyro:                   # datasheet: MPU-6000-like
         full_scale_dps: 500.0 # 250 | 500 | 1000 | 2000
         noise_density: 0.005  # [deg/s/sqrt(Hz)]
         bandwidth_hz: 42.0    # noise-equivalent bandwidth [Hz]
         bias_dps: 0.0         # zero-rate offset after calibration [deg/s]
         bits: 16
+        rate_hz: 200.0        # drivers timing: sample rate [Hz]
+        phase_s: 0.0          # first sample instant [s]
+        stamp_offset_s: 0.0   # stamp minus true sample instant [s]
+        stamp_jitter_s: 0.0   # further stamp error, uniform in (-j, j) [s]
       accel:                  # datasheet: MMA7361L-like, analog, read by an ADC
         range_g: 1.5          # 1.5 | 6
         noise_density_ug: 350.0  # [ug/sqrt(Hz)]
@@ -75,10 +79,18 @@
         offset_g: 0.0         # zero-g offset after calibration [g]
         adc_bits: 12
         adc_vref: 3.3         # [V], 0 g at vref/2
+        rate_hz: 100.0        # drivers timing (as for the gyro)
+        phase_s: 0.0
+        stamp_offset_s: 0.0
+        stamp_jitter_s: 0.0
       encoder:
         cpr: 4096             # counts per wheel revolution
         slip_ratio: 0.0       # counted rotation = (1 + slip_ratio) x true while slipping
         slip_intervals: []    # [t0, t1, t2, t3, ...]: slipping on [t0, t1), [t2, t3), ...
+        rate_hz: 50.0         # drivers timing (as for the gyro)
+        phase_s: 0.0
+        stamp_offset_s: 0.0
+        stamp_jitter_s: 0.0
     observer:
       method: exact           # exact | inversion | small_angle | ukf | ekf (exact keeps the noise-free loop)
       integral: trapezoid     # trapezoid | formula
@@ -92,6 +104,14 @@
         merwe_alpha: 1.0      # sigma-point spread
       ekf:
         fd_step: 1.0e-6       # relative central-difference step of the Jacobians
+      fusion:                 # the front end fusing the sensor topics (docs/fusion.md)
+        max_age: 0.03         # [s] inversion: oldest value usable at a control instant
+        max_wait: 0.002       # [s] realtime: wait this long past a control instant for late topics
+        restart_timeout: 0.5  # [s] stamps behind this long: the driver restarted, re-base them
+        stale_timeout: 0.25   # [s] a topic silent or unusable this long: WARN
+        error_periods: 5      # periods without a valid estimate: ERROR
+        encoder_counts: 4     # a rate from counted angles spans at least this many counts
+        encoder_window: 0.1   # [s] ... or this long
     # --- wheel slip detection (docs/slip.md): UKF and EKF ---
     slip:
       detect: true            # test the encoder innovation; distrust the encoder while flagged

@@ -29,7 +29,8 @@ def random_samples(n, seed=7, dt=0.1, rate_scale=1.0):
 
 
 def channel_values(r):
-    return (r.gyro, r.accel[0], r.accel[1], r.encoder_angle, r.encoder_velocity)
+    return (r.gyro, r.accel[0], r.accel[1], r.encoder_angle, r.encoder_velocity,
+            *r.specific_force)
 
 
 def errors(p, samples):

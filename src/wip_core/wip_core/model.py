@@ -87,8 +87,9 @@ class Plant:
         return TrueSample(self.t, float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]),
                           add, bdd, self.u, self.mode, self.z())
 
-    def advance(self, u: float) -> None:
-        """Hold torque u for one control period."""
+    def advance(self, u: float, stops=()) -> list[TrueSample]:
+        """Hold torque u for one control period; returns the samples at ``stops``, increasing
+        model times strictly inside the period (sensor instants; none: one integration)."""
         if not math.isfinite(u):
             raise ValueError(f"torque u = {u!r} is not finite")
         self.u = float(u)
@@ -96,12 +97,26 @@ class Plant:
             self.mode = int(kernel.mode_at_rest(self.y, self.u, self.zeta, self.rho, self.nu,
                                                 self.gamma, self.zkind, self.zpar))
         self.counts[3] = 0
-        self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, self.dt, self.nsub,
-                                       *self.args(), self.work, self.counts, self.elog))
-        k = min(int(self.counts[3]), len(self.elog))
-        self.events.extend((float(t), int(m)) for t, m in self.elog[:k])
+        t0 = self.t
+        end = t0 + self.dt
+        samples = []
+        for stop in (*stops, end):
+            if stops:
+                span = stop - self.t
+                nsub = max(1, math.ceil(span / self.p["h"] - 1e-9))
+            else:
+                span, nsub = self.dt, self.nsub
+            self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, span, nsub,
+                                           *self.args(), self.work, self.counts, self.elog))
+            k = min(int(self.counts[3]), len(self.elog))
+            self.events.extend((float(t), int(m)) for t, m in self.elog[:k])
+            self.counts[3] = 0
+            self.t = stop
+            if stop is not end:
+                samples.append(self.sample())
         self.periods += 1
         self.t = self.periods * self.dt
+        return samples
 
     def fallen(self) -> bool:
         return abs(self.y[1]) > self.p["fall_limit"] or not np.all(np.isfinite(self.y))

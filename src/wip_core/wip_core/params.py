@@ -17,6 +17,7 @@ SENSOR_MODELS = ("ideal", "paper_relative", "paper_additive", "datasheet")
 ACCEL_DEFINITIONS = ("paper", "body")
 OBSERVER_METHODS = ("exact", "inversion", "small_angle", "ukf", "ekf")
 INTEGRALS = ("trapezoid", "formula")
+TIMINGS = ("synchronous", "drivers")
 
 
 class ParameterError(ValueError):
@@ -163,6 +164,61 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
            -1.0, 100.0),
     Spec("sensors.encoder.slip_intervals", list, [],
            "times [t0, t1, t2, t3, ...]: the encoder slips on [t0, t1), [t2, t3), ..."),
+    # --- sensor timing (docs/fusion.md): when each sensor is read and how it is stamped ---
+    Spec("sensors.timing", str, "synchronous",
+         "'synchronous' = every sensor read at once (at each control instant headless and in "
+         "lockstep, at ros.sensor_rate_hz in realtime), the gyro and accelerometer in one "
+         "wip/imu message (the paper's combined reading); 'drivers' = three drivers, each at "
+         "its own sensors.<gyro|accel|encoder>.rate_hz and phase_s with its own stamp_offset_s "
+         "and stamp_jitter_s, on wip/imu (gyro), wip/accel and wip/wheel/joint_states",
+         choices=TIMINGS),
+    Spec("sensors.gyro.rate_hz", float, 200.0, "drivers timing: gyro sample rate [Hz]",
+         0.0, 100000.0, low_open=True),
+    Spec("sensors.gyro.phase_s", float, 0.0, "drivers timing: gyro first sample instant "
+         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
+    Spec("sensors.gyro.stamp_offset_s", float, 0.0, "drivers timing: gyro stamp minus the "
+         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
+    Spec("sensors.gyro.stamp_jitter_s", float, 0.0, "drivers timing: gyro stamps carry a "
+         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
+         0.0, 1.0),
+    Spec("sensors.accel.rate_hz", float, 100.0, "drivers timing: accelerometer sample rate [Hz]",
+         0.0, 100000.0, low_open=True),
+    Spec("sensors.accel.phase_s", float, 0.0, "drivers timing: accelerometer first sample instant "
+         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
+    Spec("sensors.accel.stamp_offset_s", float, 0.0, "drivers timing: accelerometer stamp minus the "
+         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
+    Spec("sensors.accel.stamp_jitter_s", float, 0.0, "drivers timing: accelerometer stamps carry a "
+         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
+         0.0, 1.0),
+    Spec("sensors.encoder.rate_hz", float, 50.0, "drivers timing: encoder sample rate [Hz]",
+         0.0, 100000.0, low_open=True),
+    Spec("sensors.encoder.phase_s", float, 0.0, "drivers timing: encoder first sample instant "
+         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
+    Spec("sensors.encoder.stamp_offset_s", float, 0.0, "drivers timing: encoder stamp minus the "
+         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
+    Spec("sensors.encoder.stamp_jitter_s", float, 0.0, "drivers timing: encoder stamps carry a "
+         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
+         0.0, 1.0),
+    # --- the observer's fusion front end (docs/fusion.md, wip_core.fusion) ---
+    Spec("observer.fusion.max_age", float, 0.03, "inversion / small-angle: a gyro, "
+         "accelerometer or encoder value older than this at the control instant [s] is stale "
+         "(the estimate is invalid); UKF/EKF: an estimate with no measurement this recent is "
+         "invalid", 0.0, 60.0, low_open=True),
+    Spec("observer.fusion.max_wait", float, 0.002, "realtime: the estimate for a control "
+         "instant is made once every live topic has a message stamped at or after it, or this "
+         "long [s] after it, whichever comes first (the reorder window)", 0.0, 1.0),
+    Spec("observer.fusion.restart_timeout", float, 0.5, "a topic whose stamps went back and "
+         "stay behind for this long [s] is taken as a restarted driver: its stamps are re-based "
+         "on their arrival times", 0.0, 3600.0, low_open=True),
+    Spec("observer.fusion.stale_timeout", float, 0.25, "a sensor topic silent, or with no "
+         "usable message, for this long [s] makes /diagnostics WARN", 0.0, 3600.0,
+         low_open=True),
+    Spec("observer.fusion.error_periods", int, 5, "/diagnostics is ERROR after this many "
+         "consecutive control periods without a valid estimate", 1, 10**6),
+    Spec("observer.fusion.encoder_counts", int, 4, "an encoder rate computed from counted "
+         "angles (a JointState without velocity) spans at least this many counts", 1, 10**6),
+    Spec("observer.fusion.encoder_window", float, 0.1, "... or this long [s], whichever is "
+         "reached first (a wheel at rest)", 0.0, 60.0, low_open=True),
     Spec("observer.method", str, "exact",
          "state estimate given to the controller: 'exact' (the true state, noise-free seam), "
          "'inversion' (the corrected trigonometric inversion of the readings), 'small_angle' "
@@ -231,8 +287,6 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          "lockstep equality with wip-simulate needs a power of two", 0.0, G, low_open=True),
     Spec("ros.imu_frame", str, "imu_link", "frame_id the IMU messages must carry"),
     Spec("ros.wheel_joint", str, "wheel_joint", "joint name of the wheel encoder and command"),
-    Spec("ros.pairing_tolerance", float, 0.0005, "observer: max stamp difference [s] between "
-         "an IMU and an encoder message paired into one reading", 0.0, 10.0),
     Spec("ros.future_tolerance", float, 0.5, "observer: stamps later than now + this [s] are "
          "rejected", 0.0, 3600.0),
     Spec("ros.max_rate", float, 34.9, "observer: |gyro| above this [rad/s] is rejected "
@@ -334,6 +388,13 @@ def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
                              f"'constant' for model '{out['model']}'")
     if out["model"] == "hard_horizontal" and out["surface.z0"] != 0.0:
         raise ParameterError("surface.z0", out["surface.z0"], "0 for model 'hard_horizontal'")
+    for name in ("gyro", "accel", "encoder"):
+        # Larger jitter could reorder a driver's own stamps.
+        half = 0.5 / out[f"sensors.{name}.rate_hz"]
+        if out[f"sensors.{name}.stamp_jitter_s"] >= half:
+            raise ParameterError(f"sensors.{name}.stamp_jitter_s",
+                                 out[f"sensors.{name}.stamp_jitter_s"],
+                                 f"below half a sample interval ({half:g} s)")
     return out
 
 

@@ -33,7 +33,7 @@ incremental encoder). Every model draws from numpy's PCG64 seeded with ``seed``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,20 +50,29 @@ SENSOR_MODELS = P.SENSOR_MODELS
 ACCEL_DEFINITIONS = P.ACCEL_DEFINITIONS
 GYRO_FULL_SCALES_DPS = (250.0, 500.0, 1000.0, 2000.0)   # MPU-6000 FS_SEL 0..3
 ACCEL_RANGES_G = {1.5: 0.800, 6.0: 0.206}               # MMA7361L range -> sensitivity [V/g]
-CHANNELS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity")
+CHANNELS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity",
+            "specific_force_0", "specific_force_1")
 # The sensors.* parameters are declared in params.py (a parameter file must validate
 # without importing this module).
 
 
 @dataclass(frozen=True)
 class Reading:
-    """One sample of all sensors (units in the module docstring)."""
+    """One sample of the sensors (units in the module docstring); a channel a sensor did not
+    read on this sample (drivers timing) is NaN."""
     t: float
     gyro: float
-    accel: tuple
+    accel: tuple                     # the two channels of sensors.accel_definition
     encoder_angle: float
     encoder_velocity: float          # NaN when not available (first differenced sample)
     saturated: tuple = ()            # names of channels that hit their range this sample
+    # What an IMU reads whatever the definition: the body-frame specific force at the mount
+    # point in g (along, normal), with the same errors as accel (accel itself for 'body').
+    specific_force: tuple = (math.nan, math.nan)
+
+
+SENSORS = ("gyro", "accel", "encoder")   # the drivers of sensors.timing = 'drivers'
+NAN2 = (math.nan, math.nan)
 
 
 @njit(cache=True)
@@ -174,6 +183,10 @@ class SensorSuite:
         self._q_prev = None       # previous quantized angle and its time (differencing)
         self._t_prev = None
         self._last = None
+        # drivers timing: each sensor draws from its own stream, so one driver's rate does not
+        # change another's noise
+        self._driver_rng = {k: np.random.default_rng([self.p["seed"], 0xD81, i])
+                            for i, k in enumerate(SENSORS)}
 
     # -- the noise-free channel values ------------------------------------------------------
     def true_accel(self, s: TrueSample) -> tuple[float, float]:
@@ -195,15 +208,27 @@ class SensorSuite:
         return self._counted, k * s.beta_dot
 
     # -- one sample ---------------------------------------------------------------------------
-    def read(self, s: TrueSample) -> Reading:
-        acc = self.true_accel(s)
-        angle, rate = self._count(s)
+    def read(self, s: TrueSample, sensor: str | None = None) -> Reading:
+        """All sensors at once (sensor None), or one driver of SENSORS with its own noise
+        stream (drivers timing: the other channels are NaN)."""
+        if sensor is None:
+            rng, chans = self.rng, SENSORS
+        else:
+            rng, chans = self._driver_rng[sensor], (sensor,)
+        gyro_on, accel_on, enc_on = (c in chans for c in SENSORS)
+        acc = self.true_accel(s) if accel_on else NAN2
+        sf = (self.true_specific_force(s) if self.defn == 0 else acc) if accel_on else NAN2
+        angle, rate = self._count(s) if enc_on else (math.nan, math.nan)
         sat: list[str] = []
         m = self.model
         if m == "ideal":
-            r = Reading(s.t, s.alpha_dot, (acc[0], acc[1]), angle, rate)
+            r = Reading(s.t, s.alpha_dot if gyro_on else math.nan, acc, angle, rate,
+                        specific_force=sf)
         elif m in ("paper_relative", "paper_additive"):
-            e = self.rng.uniform(-self.bound, self.bound, size=5)
+            # One draw per channel read (all five at once for a synchronous reading).
+            e = np.zeros(5)
+            idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on, enc_on, enc_on)) if c]
+            e[idx] = rng.uniform(-self.bound, self.bound, size=len(idx))
             if m == "paper_relative":
                 # The figures perturb alpha'' and alpha': the motion part of a2 is scaled,
                 # gravity (a known constant) is not. The body-frame force is scaled whole
@@ -212,15 +237,29 @@ class SensorSuite:
                     a0 = self.gamma + (acc[0] - self.gamma) * (1.0 + e[1])
                 else:
                     a0 = acc[0] * (1.0 + e[1])
-                r = Reading(s.t, s.alpha_dot * (1.0 + e[0]), (a0, acc[1] * (1.0 + e[2])),
-                            angle * (1.0 + e[3]), rate * (1.0 + e[4]))
+                r = Reading(s.t, s.alpha_dot * (1.0 + e[0]) if gyro_on else math.nan,
+                            (a0, acc[1] * (1.0 + e[2])), angle * (1.0 + e[3]),
+                            rate * (1.0 + e[4]),
+                            specific_force=(sf[0] * (1.0 + e[1]), sf[1] * (1.0 + e[2])))
             else:
-                r = Reading(s.t, s.alpha_dot + e[0], (acc[0] + e[1], acc[1] + e[2]),
-                            angle + e[3], rate + e[4])
+                r = Reading(s.t, s.alpha_dot + e[0] if gyro_on else math.nan,
+                            (acc[0] + e[1], acc[1] + e[2]), angle + e[3], rate + e[4],
+                            specific_force=(sf[0] + e[1], sf[1] + e[2]))
         else:
-            r = self._datasheet(s, acc, angle, sat)
+            n = np.zeros(3)
+            idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on)) if c]
+            n[idx] = rng.standard_normal(len(idx))
+            r = self._datasheet(s, n, acc, sf, angle, sat, gyro_on, enc_on)
+        if sf is acc:
+            r = replace(r, specific_force=r.accel)
         self._last = r
         return r
+
+    def true_specific_force(self, s: TrueSample) -> tuple[float, float]:
+        """The body-frame specific force at the mount point [g] (what an IMU reads)."""
+        zb = surface_dz(s.beta, self.zkind, self.zpar)
+        return accel_reading(1, s.alpha, s.alpha_dot, s.beta_dot, s.alpha_ddot, s.beta_ddot,
+                             s.z, zb, self.rho, self.gamma, self.d)
 
     def _axes_g(self, acc) -> tuple[float, float]:
         """The two sensitive axes in g: paper (y'', x''), body (along, normal)."""
@@ -233,34 +272,44 @@ class SensorSuite:
             return ax[0] * self.gamma, ax[1] * self.gamma / self.rho
         return ax[0], ax[1]
 
-    def _datasheet(self, s: TrueSample, acc, angle: float, sat: list) -> Reading:
-        n = self.rng.standard_normal(3)
-        T = self.T
-        # Gyro: rate in deg/s, offset and white noise, then the 16-bit converter clamps.
-        w = math.degrees(s.alpha_dot / T) + self.g_bias + self.g_sigma * n[0]
-        wq, clamped = quantize(w, self.g_lsb, *self.g_codes)
-        if clamped:
-            sat.append("gyro")
-        gyro = math.radians(wq) * T
-        # Accelerometer: analog output v0 + S a (clipped at the range), sampled by the ADC.
-        axes = []
-        for k, a_g in enumerate(self._axes_g(acc)):
+    def _adc(self, axes_g, n, sat: list, mark: bool) -> list:
+        """The analog accelerometer (clipped at its range) sampled by the ADC, in g."""
+        out = []
+        for k, a_g in enumerate(axes_g):
             a = a_g + self.a_offset + self.a_sigma * n[1 + k]
             if abs(a) > self.a_range:
                 a = math.copysign(self.a_range, a)
-                sat.append(f"accel_{k}")
+                if mark:
+                    sat.append(f"accel_{k}")
             vq, clamped = quantize(self.v0 + self.a_sens * a, self.v_lsb, *self.v_codes)
-            if clamped and f"accel_{k}" not in sat:
+            if clamped and mark and f"accel_{k}" not in sat:
                 sat.append(f"accel_{k}")
-            axes.append((vq - self.v0) / self.a_sens)
-        # Encoder: counts of the counted angle; rate by differencing.
-        q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb if math.isfinite(angle) else math.nan
-        if self._q_prev is None or s.t <= self._t_prev:
-            vel = math.nan
-        else:
-            vel = (q - self._q_prev) / (s.t - self._t_prev)
-        self._q_prev, self._t_prev = q, s.t
-        return Reading(s.t, gyro, self._from_axes_g(axes), q, vel, tuple(sat))
+            out.append((vq - self.v0) / self.a_sens)
+        return out
+
+    def _datasheet(self, s: TrueSample, n, acc, sf, angle: float, sat: list, gyro_on: bool,
+                   enc_on: bool) -> Reading:
+        T = self.T
+        gyro = math.nan
+        if gyro_on:
+            # Gyro: rate in deg/s, offset and white noise, then the 16-bit converter clamps.
+            w = math.degrees(s.alpha_dot / T) + self.g_bias + self.g_sigma * n[0]
+            wq, clamped = quantize(w, self.g_lsb, *self.g_codes)
+            if clamped:
+                sat.append("gyro")
+            gyro = math.radians(wq) * T
+        accel = self._from_axes_g(self._adc(self._axes_g(acc), n, sat, True))
+        force = self._adc(sf, n, [], False) if self.defn == 0 else accel
+        q = vel = math.nan
+        if enc_on:
+            # Encoder: counts of the counted angle; rate by differencing.
+            q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb if math.isfinite(angle) else math.nan
+            if self._q_prev is None or s.t <= self._t_prev:
+                vel = math.nan
+            else:
+                vel = (q - self._q_prev) / (s.t - self._t_prev)
+            self._q_prev, self._t_prev = q, s.t
+        return Reading(s.t, gyro, accel, q, vel, tuple(sat), specific_force=tuple(force))
 
     # -- what the model implies ---------------------------------------------------------------
     def variances(self, reading: Reading | None = None, dt: float | None = None) -> dict:
@@ -280,7 +329,8 @@ class SensorSuite:
             if r is None:
                 raise ValueError("relative errors: variances() needs a reading")
             a0 = r.accel[0] - self.gamma if self.defn == 0 else r.accel[0]
-            vals = (r.gyro, a0, r.accel[1], r.encoder_angle, r.encoder_velocity)
+            vals = (r.gyro, a0, r.accel[1], r.encoder_angle, r.encoder_velocity,
+                    *r.specific_force)
             # v = x (1 + e): var = x^2 b^2/3, with x ~ v to first order in b.
             return {c: (0.0 if not math.isfinite(v) else v * v * b2) for c, v in zip(CHANNELS, vals)}
         T = self.T
@@ -290,7 +340,8 @@ class SensorSuite:
         q_var = self.enc_lsb ** 2 / 12.0
         dt = dt or self.p["dt"]
         return {"gyro": g_var, "accel_0": a_var_g * scale[0] ** 2, "accel_1": a_var_g * scale[1] ** 2,
-                "encoder_angle": q_var, "encoder_velocity": 2.0 * q_var / dt ** 2}
+                "encoder_angle": q_var, "encoder_velocity": 2.0 * q_var / dt ** 2,
+                "specific_force_0": a_var_g, "specific_force_1": a_var_g}
 
 
 def make_sensors(p: dict) -> SensorSuite:

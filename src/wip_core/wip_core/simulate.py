@@ -10,7 +10,9 @@ from dataclasses import dataclass
 from . import params as P
 from .model import Plant, TrueSample
 from .pid import DiscretePID
-from .sensors import make_sensors
+from .fusion import FusionFrontEnd, measurements
+from .sensors import Reading, make_sensors
+from .timing import Schedule
 
 COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
            "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs",
@@ -102,27 +104,50 @@ def truth_driven(p: dict, duration: float) -> list:
 
 
 def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
-    """Run for duration (dimensionless time); stops early when the pendulum falls."""
+    """Run for duration (dimensionless time); stops early when the pendulum falls.
+
+    The sensors are read on sensors.timing's schedule and reach the observer through the
+    fusion front end (wip_core.fusion), as over ROS; the estimate is made at each control
+    instant.
+    """
     plant = Plant(p)
     pid = DiscretePID.from_params(p)
     observer = observer or make_observer(p)
     sensors = make_sensors(p)
+    schedule = Schedule(p)
     truth = getattr(observer, "needs_truth", False)
-    command = getattr(observer, "command", None)
+    fe = None if truth else FusionFrontEnd(p, observer)
+    counts_only = p["sensors.model"] == "datasheet"
     n = int(round(duration / p["dt"]))
     rows = []
     fallen = False
-    for _ in range(n + 1):
+    inside = []             # (sample, reading) of the period just integrated
+    nan = math.nan
+    last = {"gyro": nan, "accel": (nan, nan), "encoder": (nan, nan)}
+    for k in range(n + 1):
         s = plant.sample()
-        reading = sensors.read(s)
-        est = observer.update(s if truth else reading)
+        if schedule.synchronous:
+            reading = sensors.read(s)
+            if fe is not None:
+                for m in measurements(reading, None, s.t):
+                    fe.add(m, s.t)
+        else:
+            done = [(smp, r) for smp, r in inside]
+            done += [(smp, sensors.read(s, smp.sensor)) for smp in schedule.period(k)
+                     if smp.t == s.t]
+            for smp, r in done:
+                for m in measurements(r, smp.sensor, smp.stamp, counts_only):
+                    fe.add(m, smp.t)
+                last.update(channel_values(r, smp.sensor))
+            reading = Reading(s.t, last["gyro"], last["accel"], *last["encoder"])
+        est = observer.update(s) if truth else fe.estimate(s.t)
         if not est.valid:
             # Hold the last command: a rejected estimate must not reach the torque.
             u = plant.u
         else:
             u = pid.update(est.alpha, est.alpha_dot)
-        if command is not None:
-            command(u)      # the torque held from now on (the UKF forecasts with it)
+        if fe is not None:
+            fe.command(u, s.t)      # the torque held from now on (the UKF forecasts with it)
         cov = est.covariance
         row = (s.t, s.A, s.alpha, s.alpha_dot, s.beta, s.beta_dot, u, s.contact,
                est.alpha, est.alpha_dot, pid.A, est.u,
@@ -139,8 +164,22 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
             break
         if len(rows) > n:
             break
-        plant.advance(u)
+        if schedule.synchronous or truth:
+            plant.advance(u)
+            continue
+        nxt = [smp for smp in schedule.period(k + 1) if smp.t < (k + 1) * p["dt"]]
+        stops = sorted({smp.t for smp in nxt})
+        states = dict(zip(stops, plant.advance(u, stops)))
+        inside = [(smp, sensors.read(states[smp.t], smp.sensor)) for smp in nxt]
     return Result(rows, plant, fallen)
+
+
+def channel_values(r: Reading, sensor: str) -> dict:
+    if sensor == "gyro":
+        return {"gyro": r.gyro}
+    if sensor == "accel":
+        return {"accel": r.accel}
+    return {"encoder": (r.encoder_angle, r.encoder_velocity)}
 
 
 def format_row(row) -> str:

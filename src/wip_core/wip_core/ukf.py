@@ -165,6 +165,7 @@ class UKFObserver(_Base):
         f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
         self.f = f
         self.u_cmd = None            # torque commanded at the last sample, if told
+        self.t_filter = None         # the time the filter state is at
         self.enc_offset = 0.0        # counted angle minus wheel angle, absorbed while slipping
         self.resync_pending = False
         self.counted = None          # the counted angle of this and of the last tested sample
@@ -379,61 +380,105 @@ class UKFObserver(_Base):
         return keep, dec, aux
 
     def update(self, r: Reading):
-        # Garbage readings can overflow inside filterpy; the result is checked below.
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            return self._update(r)
-
-    def _update(self, r: Reading):
-        f = self.f
+        """One synchronous reading: fuse it at r.t, then the estimate at r.t."""
         why = self.check(r)
         if why in ("out of order",) or (why and self.t is None and why != "no encoder rate"):
             return self.reject(r, why)
-        try:
-            if self.t is not None:
-                dt = r.t - self.t
-                if self.u_cmd is not None:
-                    f.x[IU] = self.u_cmd
-                    f.P[IU, :] = 0.0
-                    f.P[:, IU] = 0.0
-                    f.P[IU, IU] = VAR_FLOOR
-                self.predict(dt)
-            note = ""
-            dec = None
-            if why and why != "no encoder rate":
-                note = "forecast: " + why           # nothing usable to correct with
+        failed, note, dec = self.fuse(r, why)
+        if failed:
+            return self.reject(r, failed)
+        return self.estimate_at(r.t, note, dec)
+
+    # -- sequential use (wip_core.fusion): each measurement at its own stamp -------------------
+    def predict_to(self, t: float) -> None:
+        """Forecast the filter to t (the torque in force: the last command()'s)."""
+        if self.t_filter is None:
+            self.t_filter = t
+            return
+        if t <= self.t_filter:
+            return
+        f = self.f
+        if self.u_cmd is not None:
+            f.x[IU] = self.u_cmd
+            f.P[IU, :] = 0.0
+            f.P[:, IU] = 0.0
+            f.P[IU, IU] = VAR_FLOOR
+        self.predict(t - self.t_filter)
+        self.t_filter = t
+
+    def fuse(self, r: Reading, why: str = ""):
+        """Predict to r.t and correct with the channels r measures (NaN: not measured).
+
+        Returns (failure reason or '', note, slip decision). why: a reason the reading
+        cannot correct (the filter only forecasts).
+        """
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            try:
+                return ("",) + self._fuse(r, why)
+            except (np.linalg.LinAlgError, ValueError) as e:
+                # A covariance that lost definiteness: restart from the last estimate.
+                self.failures += 1
+                f = self.f
+                f.x = np.array([self.alpha, self.alpha_dot, self.u,
+                                self.beta if math.isfinite(self.beta) else 0.0,
+                                self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
+                f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2,
+                               self.s0 ** 2])
+                self.t_filter = self.t       # the state is the last estimate's
+                return f"filter restarted: {e}", "", None
+
+    def _fuse(self, r: Reading, why: str):
+        f = self.f
+        self.predict_to(r.t)
+        note = ""
+        dec = None
+        if why and why != "no encoder rate":
+            note = "forecast: " + why           # nothing usable to correct with
+        else:
+            meas = (self.raw_measurement(r) if self.measure == "raw"
+                    else self.inversion_measurement(r))
+            if meas is None:
+                note = "forecast: no inversion"
             else:
-                meas = (self.raw_measurement(r) if self.measure == "raw"
-                        else self.inversion_measurement(r))
-                if meas is None:
-                    note = "forecast: no inversion"
-                elif not np.all(np.isfinite(meas[0])):
+                z, R = meas
+                rows = [k for k in range(len(z)) if math.isfinite(z[k])]
+                enc = all(k in rows for k in self.enc_idx)
+                if not rows:
                     note = "forecast: non-finite"
                 else:
-                    self.counted = float(r.encoder_angle)
-                    keep, dec, aux = self.slip_test(meas[0], meas[1])
-                    self.prev_counted = self.counted
-                    if dec is not None and dec.flag:
-                        note = dec.reason
-                    self.correct(meas[0], meas[1], keep, aux)
+                    if enc:
+                        self.counted = float(r.encoder_angle)
+                        keep, dec, aux = self.slip_test(z, R)
+                        self.prev_counted = self.counted
+                        if dec is not None and dec.flag:
+                            note = dec.reason
+                    else:
+                        # The slip test needs the increment since the previous encoder
+                        # correction in one forecast: not over other sensors' updates.
+                        self.prev_counted = None
+                        keep, aux = list(range(len(z))), self.predicted_measurement(z, R)[2]
+                    keep = [k for k in keep if k in rows]
+                    if keep:
+                        self.correct(np.where(np.isfinite(z), z, 0.0), R, keep, aux)
                     if self.resync_pending:
                         self.resync_pending = False
                         P_ = f.P
                         P_[IBD, :] = 0.0
                         P_[:, IBD] = 0.0
                         P_[IBD, IBD] = self.s0 ** 2
-            if dec is None:
-                self.prev_counted = None     # no increment over a bridged sample
-                if self.slip.enabled and self.t is not None:
-                    dec = self.slip.untested()
-            if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))):
-                raise np.linalg.LinAlgError("non-finite filter state")
-        except (np.linalg.LinAlgError, ValueError) as e:
-            # A covariance that lost definiteness: restart from the last estimate.
-            self.failures += 1
-            f.x = np.array([self.alpha, self.alpha_dot, self.u, self.beta if math.isfinite(self.beta)
-                            else 0.0, self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
-            f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
-            return self.reject(r, f"filter restarted: {e}")
+        if dec is None:
+            self.prev_counted = None     # no increment over a bridged sample
+            if self.slip.enabled and self.t is not None:
+                dec = self.slip.untested()
+        if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))):
+            raise np.linalg.LinAlgError("non-finite filter state")
+        return note, dec
+
+    def estimate_at(self, t: float, note: str = "", dec=None):
+        """The estimate at t (the filter forecast to t); the integral A steps to t."""
+        self.predict_to(t)
+        f = self.f
         bd = f.x[IBD]
         contact = 0 if self.nu <= 0.0 or bd == 0.0 else (1 if bd > 0.0 else -1)
-        return self._estimate(r, note, contact, dec)
+        nan = math.nan
+        return self._estimate(Reading(t, nan, (nan, nan), nan, nan), note, contact, dec)

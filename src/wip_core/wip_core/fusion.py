@@ -1,0 +1,390 @@
+"""The observer's front end: sensor messages at their own stamps -> one estimate per control
+instant. No ROS import: the observer node, wip-simulate and the tests call the same class.
+
+Inputs are Measurements, each from one topic at its own stamp, carrying whichever of the
+quantities its topic measures (NaN: not measured there): the gyro rate, the accelerometer's
+two channels (those of sensors.accel_definition), the counted wheel angle and, if the driver
+gives one, the wheel rate. All times are model time (the node converts stamps).
+
+Policies (docs/fusion.md):
+
+* Order is checked per topic: a stamp not after the topic's previous one is rejected
+  (``out_of_order``). If a topic's stamps stay behind for ``observer.fusion.restart_timeout``
+  (arrival time), the driver restarted: its stamps are re-based so that their arrival lag is
+  the one it had before, and it is used again (``restarts``).
+* Kalman observers (UKF, EKF with observer.ukf.measure = 'raw') fuse every measurement at its
+  stamp: at a control instant t_k the measurements stamped up to t_k are fused in stamp order
+  (those sharing a stamp in one correction), each after a forecast to its stamp, with the
+  commanded torque switched in at its own time; the filter is then forecast to t_k. A
+  measurement stamped before one already fused is late: dropped and counted (``late``). The
+  wait before an estimate (``observer.fusion.max_wait``, ControlClock) is the reorder window.
+* Methods that invert one instant (the inversion, small-angle, a UKF correcting with the
+  inversion) get at t_k the newest gyro, accelerometer and encoder values stamped up to t_k,
+  each at most ``observer.fusion.max_age`` old (else the estimate is invalid: ``stale``). The
+  counted angle is carried to t_k with the wheel rate. The wheel rate is the driver's when it
+  gives one, else counted angles differenced over a window spanning at least
+  ``observer.fusion.encoder_counts`` counts or ``observer.fusion.encoder_window``.
+* Starvation (status()): WARN when a quantity has had no usable measurement, or a topic that
+  was live has been silent, for ``observer.fusion.stale_timeout``; ERROR after
+  ``observer.fusion.error_periods`` control periods in a row without a valid estimate.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+from .sensors import Reading, time_unit_s
+
+NAN2 = (math.nan, math.nan)
+QUANTITIES = ("gyro", "accel", "encoder")
+HISTORY = 512       # values kept per quantity (the encoder window at 1 kHz needs 100)
+TOL_S = 1e-6        # stamps this close to a control instant [s] are at it (ns rounding)
+OK, WARN, ERROR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Measurement:
+    topic: str
+    stamp: float
+    gyro: float = math.nan
+    accel: tuple = NAN2
+    angle: float = math.nan
+    rate: float = math.nan
+    saturated: tuple = ()            # channels at their range (the sensor model's flags)
+
+    def quantities(self) -> tuple:
+        out = []
+        if math.isfinite(self.gyro):
+            out.append("gyro")
+        if math.isfinite(self.accel[0]) and math.isfinite(self.accel[1]):
+            out.append("accel")
+        if math.isfinite(self.angle):
+            out.append("encoder")
+        return tuple(out)
+
+
+@dataclass
+class TopicState:
+    last: float | None = None        # newest accepted stamp (re-based)
+    shift: float = 0.0               # added to the stamps after a restart
+    lag: float = 0.0                 # arrival - stamp of the newest accepted message
+    behind_since: float | None = None
+    first_arrival: float | None = None
+    last_arrival: float | None = None
+    last_usable: float | None = None
+    received: int = 0
+    used: int = 0
+    late: int = 0
+    out_of_order: int = 0
+    restarts: int = 0
+    rejected: int = 0                # refused by the node (values), counted here for staleness
+    quantities: set = field(default_factory=set)
+
+
+class FusionFrontEnd:
+    """Feeds ``observer`` (wip_core.simulate.make_observer's) from per-topic measurements."""
+
+    def __init__(self, p: dict, observer):
+        self.p = p
+        self.obs = observer
+        T = time_unit_s(p)
+        self.dt = p["dt"]
+        self.tol = TOL_S / T
+        self.max_age = p["observer.fusion.max_age"] / T
+        self.restart_timeout = p["observer.fusion.restart_timeout"] / T
+        self.stale_timeout = p["observer.fusion.stale_timeout"] / T
+        self.error_periods = p["observer.fusion.error_periods"]
+        self.enc_counts = p["observer.fusion.encoder_counts"]
+        self.enc_window = p["observer.fusion.encoder_window"] / T
+        self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
+        self.sequential = hasattr(observer, "fuse") and p["observer.ukf.measure"] == "raw"
+        self.topics: dict[str, TopicState] = {}
+        self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
+        self.fused_until = -math.inf               # stamp of the newest fused measurement
+        self.commands: list[tuple[float, float]] = []   # (time, torque) not yet applied
+        self.hist = {q: deque(maxlen=HISTORY) for q in ("gyro", "accel", "angle", "rate")}
+        self.latest_stamp = {q: -math.inf for q in QUANTITIES}
+        self.estimates = 0
+        self.invalid_run = 0                       # control periods in a row without a valid one
+        self.stale = 0                             # estimates refused for a stale quantity
+        self.last_instant = None
+
+    # -- input ----------------------------------------------------------------------------------
+    def topic(self, name: str) -> TopicState:
+        return self.topics.setdefault(name, TopicState())
+
+    def refused(self, topic: str, now: float) -> None:
+        """The node refused a message of topic (bad values): it counts, it is not usable."""
+        ts = self.topic(topic)
+        ts.rejected += 1
+        ts.received += 1
+        self._arrived(ts, now)
+
+    def _arrived(self, ts: TopicState, now: float) -> None:
+        if ts.first_arrival is None:
+            ts.first_arrival = now
+        ts.last_arrival = now
+
+    def add(self, m: Measurement, now: float) -> str:
+        """Take one measurement that arrived at now; returns '' or why it was not taken."""
+        ts = self.topic(m.topic)
+        ts.received += 1
+        self._arrived(ts, now)
+        stamp = m.stamp + ts.shift
+        if ts.last is not None and stamp <= ts.last:
+            if ts.behind_since is None:
+                ts.behind_since = now
+            if now - ts.behind_since < self.restart_timeout:
+                ts.out_of_order += 1
+                return "out_of_order"
+            ts.restarts += 1
+            ts.shift = (now - ts.lag) - m.stamp
+            stamp = m.stamp + ts.shift
+        ts.behind_since = None
+        ts.last = stamp
+        ts.lag = now - stamp
+        if ts.shift:
+            m = replace(m, stamp=stamp)
+        if self.sequential:
+            if stamp < self.fused_until - self.tol:
+                ts.late += 1
+                return "late"
+            i = len(self.pending)
+            while i and self.pending[i - 1].stamp > stamp:
+                i -= 1
+            self.pending.insert(i, m)
+        qs = m.quantities()
+        ts.quantities.update(qs)
+        ts.last_usable = now
+        for q in qs:
+            self.latest_stamp[q] = max(self.latest_stamp[q], stamp)
+        if not self.sequential:
+            sat = m.saturated
+            if "gyro" in qs:
+                self._keep("gyro", stamp, m.gyro, ts, tuple(c for c in sat if c == "gyro"))
+            if "accel" in qs:
+                self._keep("accel", stamp, m.accel, ts, tuple(c for c in sat if c.startswith("accel")))
+            if "encoder" in qs:
+                self._keep("angle", stamp, m.angle, ts, ())
+                if math.isfinite(m.rate):
+                    self._keep("rate", stamp, m.rate, ts, ())
+        return ""
+
+    def _keep(self, q: str, stamp: float, value, ts: TopicState, sat: tuple) -> None:
+        h = self.hist[q]
+        if h and stamp <= h[-1][0]:
+            # Two topics carry this quantity and this one is behind: the newer value stands.
+            ts.late += 1
+            return
+        h.append((stamp, value, ts, sat))
+
+    def command(self, u: float, t: float) -> None:
+        """The torque commanded at t (held from t on: the Kalman forecasts use it)."""
+        if self.sequential:
+            self.commands.append((t, u))
+        elif hasattr(self.obs, "command"):
+            self.obs.command(u)
+
+    # -- the control instant --------------------------------------------------------------------
+    def ready(self, t_k: float, now: float, max_wait: float) -> bool:
+        """Every live topic has a message stamped at or after t_k, or max_wait has passed."""
+        if now >= t_k + max_wait:
+            return True
+        live = [ts for ts in self.topics.values() if ts.last is not None
+                and ts.last_arrival is not None and now - ts.last_arrival <= self.stale_timeout]
+        return bool(live) and all(ts.last >= t_k - self.tol for ts in live)
+
+    def estimate(self, t_k: float):
+        """The one estimate of control instant t_k (increasing from call to call)."""
+        self.last_instant = t_k
+        est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
+        self.estimates += 1
+        self.invalid_run = 0 if est.valid else self.invalid_run + 1
+        return est
+
+    def _apply_commands(self, until: float) -> None:
+        while self.commands and self.commands[0][0] <= until:
+            t, u = self.commands.pop(0)
+            self.obs.predict_to(t)
+            self.obs.command(u)
+
+    def _sequential(self, t_k: float):
+        obs = self.obs
+        failed = note = ""
+        dec = None
+        failures = []
+        while self.pending and self.pending[0].stamp <= t_k + self.tol:
+            stamp = self.pending[0].stamp
+            group = []
+            while self.pending and self.pending[0].stamp == stamp:
+                group.append(self.pending.pop(0))
+            if abs(stamp - t_k) <= self.tol:
+                stamp = t_k        # a synchronous reading: at the instant exactly
+            self._apply_commands(stamp)
+            r = merge(stamp, group)
+            failed, note, dec = obs.fuse(r)
+            if failed:
+                failures.append(failed)
+            for m in group:
+                self.topics[m.topic].used += 1
+            self.fused_until = max(self.fused_until, stamp)
+        self._apply_commands(t_k)
+        if failures:
+            return obs.reject(blank(t_k), failures[-1])
+        if obs.t_filter is None:
+            return obs.reject(blank(t_k), "stale: no measurement yet")
+        if t_k - self.fused_until > self.max_age:
+            self.stale += 1
+            obs.predict_to(t_k)
+            return obs.reject(blank(t_k), f"stale: no measurement for {t_k - self.fused_until:.3g}")
+        return obs.estimate_at(t_k, note, dec)
+
+    def _aligned(self, t_k: float):
+        lim = t_k + self.tol
+        vals = {}
+        stale = []
+        for q in ("gyro", "accel", "angle"):
+            item = newest(self.hist[q], lim)
+            if item is None or t_k - item[0] > self.max_age:
+                stale.append("encoder" if q == "angle" else q)
+            else:
+                vals[q] = item
+        rate = math.nan
+        if "angle" in vals:
+            rate = self._rate(vals["angle"], lim)
+        if stale:
+            self.stale += 1
+            return self.obs.reject(blank(t_k), "stale: " + ",".join(stale))
+        for _stamp, _v, ts, _sat in vals.values():
+            ts.used += 1
+        a_stamp, angle, _ts, _sat = vals["angle"]
+        if math.isfinite(rate) and t_k - a_stamp > self.tol:
+            angle = angle + rate * (t_k - a_stamp)      # carried to the instant
+        sat = tuple(c for q in vals.values() for c in q[3])
+        r = Reading(t_k, vals["gyro"][1], tuple(vals["accel"][1]), angle, rate, sat)
+        return self.obs.update(r)
+
+    def _rate(self, angle_item, lim: float) -> float:
+        """The driver's rate stamped with the angle, else counted angles over a window."""
+        stamp, angle = angle_item[0], angle_item[1]
+        r = newest(self.hist["rate"], lim)
+        if r is not None and r[0] == stamp:
+            return r[1]
+        h = self.hist["angle"]
+        need = self.enc_counts * self.lsb * (1.0 - 1e-9)
+        oldest = None
+        for s0, a0, *_ in reversed(h):
+            if s0 >= stamp:
+                continue
+            if abs(angle - a0) >= need or stamp - s0 >= self.enc_window:
+                return (angle - a0) / (stamp - s0)
+            oldest = (s0, a0)
+        if oldest is None:
+            return math.nan          # a single counted angle: no rate yet
+        return (angle - oldest[1]) / (stamp - oldest[0])
+
+    # -- reporting ------------------------------------------------------------------------------
+    def status(self, now: float) -> tuple[int, str, dict]:
+        """(level, message, values) for /diagnostics; now in model time."""
+        problems = []
+        for q in QUANTITIES:
+            src = [n for n, ts in self.topics.items() if q in ts.quantities]
+            usable = [self.topics[n].last_usable for n in src if self.topics[n].last_usable is not None]
+            if not usable or now - max(usable) > self.stale_timeout:
+                problems.append(f"no usable {q}")
+        for n, ts in self.topics.items():
+            if ts.last_arrival is not None and now - ts.last_arrival > self.stale_timeout:
+                problems.append(f"{n} silent")
+        values = {"estimates": self.estimates, "stale_estimates": self.stale,
+                  "periods_without_estimate": self.invalid_run}
+        for n, ts in sorted(self.topics.items()):
+            age = math.nan if ts.last_arrival is None else now - ts.last_arrival
+            values.update({f"{n}.received": ts.received, f"{n}.used": ts.used,
+                           f"{n}.late": ts.late, f"{n}.out_of_order": ts.out_of_order,
+                           f"{n}.restarts": ts.restarts, f"{n}.rejected": ts.rejected,
+                           f"{n}.age_periods": age / self.dt,
+                           f"{n}.measures": ",".join(sorted(ts.quantities)) or "nothing"})
+        if self.invalid_run >= self.error_periods:
+            return ERROR, (f"no valid estimate for {self.invalid_run} periods"
+                           + (": " + ", ".join(problems) if problems else "")), values
+        if problems:
+            return WARN, ", ".join(problems), values
+        return OK, f"{self.estimates} estimates", values
+
+
+TOPIC = {"gyro": "wip/imu", "accel": "wip/accel", "encoder": "wip/wheel/joint_states"}
+
+
+def measurements(r: Reading, sensor: str | None, stamp: float, counts_only: bool = False
+                 ) -> list[Measurement]:
+    """The messages a sensor reading becomes: sensor None = a synchronous reading (gyro and
+    accelerometer in one IMU message); counts_only: the encoder gives no rate."""
+    rate = math.nan if counts_only else r.encoder_velocity
+    wheel = Measurement(TOPIC["encoder"], stamp, angle=r.encoder_angle, rate=rate)
+    if sensor is None:
+        return [Measurement(TOPIC["gyro"], stamp, gyro=r.gyro, accel=tuple(r.accel),
+                            saturated=r.saturated), wheel]
+    if sensor == "gyro":
+        return [Measurement(TOPIC["gyro"], stamp, gyro=r.gyro, saturated=r.saturated)]
+    if sensor == "accel":
+        return [Measurement(TOPIC["accel"], stamp, accel=tuple(r.accel), saturated=r.saturated)]
+    return [wheel]
+
+
+def newest(h, lim: float):
+    for item in reversed(h):
+        if item[0] <= lim:
+            return item
+    return None
+
+
+def blank(t: float) -> Reading:
+    return Reading(t, math.nan, NAN2, math.nan, math.nan)
+
+
+def merge(t: float, group) -> Reading:
+    """One Reading of the measurements sharing a stamp (NaN where none measures it)."""
+    g, acc, angle, rate = math.nan, NAN2, math.nan, math.nan
+    sat = tuple(c for m in group for c in m.saturated)
+    for m in group:
+        if math.isfinite(m.gyro):
+            g = m.gyro
+        if math.isfinite(m.accel[0]):
+            acc = tuple(m.accel)
+        if math.isfinite(m.angle):
+            angle, rate = m.angle, m.rate
+    return Reading(t, g, acc, angle, rate, sat)
+
+
+class ControlClock:
+    """Control instants t_k = t_0 + k dt on the stamp clock (t_0: the first stamp seen).
+
+    due(now) gives the instant to estimate now, if any: the next instant once the front end
+    is ready for it (every live topic past it, or max_wait after it). After a gap of more than
+    a period the clock skips to the newest instant instead of catching up (``skipped``)."""
+
+    def __init__(self, dt: float, max_wait: float):
+        self.dt = dt
+        self.max_wait = max_wait
+        self.t0 = None
+        self.k = 0
+        self.skipped = 0
+
+    def start(self, stamp: float) -> None:
+        if self.t0 is None:
+            self.t0 = stamp
+
+    def due(self, fe: FusionFrontEnd, now: float):
+        if self.t0 is None:
+            return None
+        t_k = self.t0 + self.k * self.dt
+        behind = math.floor((now - self.max_wait - self.t0) / self.dt) - self.k
+        if behind > 1:
+            self.k += behind
+            self.skipped += behind
+            t_k = self.t0 + self.k * self.dt
+        if now < t_k - fe.tol or not fe.ready(t_k, now, self.max_wait):
+            return None
+        self.k += 1
+        return t_k

@@ -1,0 +1,78 @@
+"""When each sensor is read and what stamp its message carries (sensors.timing). No ROS import.
+
+'synchronous': every sensor is read at once at each control instant (the paper's combined
+reading; the realtime plant reads them together at ros.sensor_rate_hz).
+
+'drivers': three independent drivers, as on a real robot. Driver j samples at
+
+    t_n = phase_j + n / rate_j            (seconds; n = 0, 1, ...)
+
+and stamps its message t_n + offset_j + e_n with e_n uniform in (-jitter_j, jitter_j), from a
+stream of its own (seeded by ``seed``), so the same seed gives the same stamps. Control period
+k (k >= 1) holds the samples with k-1 < t_n / (dt T) <= k; period 0 holds those at t = 0.
+The schedule works in the model's time (t / T) like the plant.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .sensors import SENSORS, time_unit_s
+
+EPS = 1e-9      # relative: a sample within this of a control instant is at it
+
+
+@dataclass(frozen=True)
+class Sample:
+    t: float        # true sample instant (model time)
+    stamp: float    # what the message says (model time)
+    sensor: str     # one of SENSORS
+
+
+class Schedule:
+    """The samples of each control period, in time order (ties: gyro, accel, encoder)."""
+
+    def __init__(self, p: dict):
+        self.synchronous = p["sensors.timing"] == "synchronous"
+        self.T = time_unit_s(p)
+        self.dt = p["dt"]
+        self.rate = {k: p[f"sensors.{k}.rate_hz"] * self.T for k in SENSORS}    # per unit
+        self.phase = {k: p[f"sensors.{k}.phase_s"] / self.T for k in SENSORS}
+        self.offset = {k: p[f"sensors.{k}.stamp_offset_s"] / self.T for k in SENSORS}
+        self.jitter = {k: p[f"sensors.{k}.stamp_jitter_s"] / self.T for k in SENSORS}
+        self.rng = {k: np.random.default_rng([p["seed"], 0x717, i]) for i, k in enumerate(SENSORS)}
+
+    def last_index(self, sensor: str, t: float) -> int:
+        """Index of the last sample of sensor at or before t (-1: none yet)."""
+        x = (t - self.phase[sensor]) * self.rate[sensor]
+        return math.floor(x + EPS * max(1.0, abs(x)))
+
+    def count_until(self, sensor: str, k: int) -> int:
+        """How many samples of sensor fall in control periods 0..k."""
+        return self.last_index(sensor, k * self.dt) + 1
+
+    def period(self, k: int) -> list[Sample]:
+        """The samples of period k; a sample at the period's end carries t = k dt exactly.
+        Asked once per period, in order (the jitter streams advance)."""
+        if self.synchronous:
+            t = k * self.dt
+            return [Sample(t, t, s) for s in SENSORS]
+        out = []
+        end = k * self.dt
+        for s in SENSORS:
+            lo = self.last_index(s, (k - 1) * self.dt) + 1 if k > 0 else 0
+            hi = self.last_index(s, end)
+            for n in range(max(lo, 0), hi + 1):
+                t = self.phase[s] + n / self.rate[s]
+                if abs(t - end) <= EPS * max(1.0, abs(end)):
+                    t = end
+                out.append(Sample(t, t + self.offset[s] + self.stamp_error(s), s))
+        order = {s: i for i, s in enumerate(SENSORS)}
+        out.sort(key=lambda x: (x.t, order[x.sensor]))
+        return out
+
+    def stamp_error(self, sensor: str) -> float:
+        j = self.jitter[sensor]
+        return self.rng[sensor].uniform(-j, j) if j > 0.0 else 0.0
