@@ -172,12 +172,20 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
     if ob:
         lines.append(f"  observer: {ob['method']}: updates={ob['updates']} rejected readings="
                      f"{ob['rejected']} {ob['rejected_by_kind'] or ''} invalid estimates="
-                     f"{ob['invalid_estimates']}")
-        if ob.get("dropped_imu") or ob.get("dropped_wheel"):
-            lines.append(f"  injected loss: dropped imu={ob['dropped_imu']} "
-                         f"wheel={ob['dropped_wheel']}; periods without a reading="
-                         f"{ob['missing_readings']} (forecast {ob['forecasts']}, held "
-                         f"{ob['missing_readings'] - ob['forecasts']})")
+                     f"{ob['invalid_estimates']} instants without an estimate="
+                     f"{ob.get('instants_without_estimate', 0)}")
+        if ob.get("dropped"):
+            lines.append("  injected loss: dropped " + " ".join(f"{k}={v}" for k, v in
+                                                            ob["dropped"].items()))
+        fu = ob.get("fusion") or {}
+        for topic in sorted({k.rsplit(".", 1)[0] for k in fu if k.endswith(".received")}):
+            lines.append(f"  {topic}: measures {fu[topic + '.measures']}: received="
+                         f"{fu[topic + '.received']} used={fu[topic + '.used']} "
+                         f"late={fu[topic + '.late']} out of order={fu[topic + '.out_of_order']} "
+                         f"restarts={fu[topic + '.restarts']} refused={fu[topic + '.rejected']}")
+        if "status" in ob:
+            lines.append(f"  observer status: {('OK', 'WARN', 'ERROR')[ob['level']]}: "
+                         f"{ob['status']}")
     if pid:
         lat = (f" sensor->command latency p50={pid['latency_p50_ms']:.3f} ms "
                f"p99={pid['latency_p99_ms']:.3f} ms" if "latency_p50_ms" in pid else "")

@@ -121,6 +121,12 @@ class FusionFrontEnd:
         ts.received += 1
         self._arrived(ts, now)
 
+    def ignored(self, topic: str, now: float) -> None:
+        """A message carrying nothing this observer uses (e.g. the specific force when the
+        observer reads the paper's accelerometer): counted, not a starving topic."""
+        ts = self.topic(topic)
+        ts.received += 1
+
     def _arrived(self, ts: TopicState, now: float) -> None:
         if ts.first_arrival is None:
             ts.first_arrival = now

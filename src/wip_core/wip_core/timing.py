@@ -51,6 +51,8 @@ class Schedule:
 
     def count_until(self, sensor: str, k: int) -> int:
         """How many samples of sensor fall in control periods 0..k."""
+        if self.synchronous:
+            return k + 1
         return self.last_index(sensor, k * self.dt) + 1
 
     def period(self, k: int) -> list[Sample]:

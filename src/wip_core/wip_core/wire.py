@@ -31,8 +31,7 @@ class Units:
         length = p["wheel_radius"] / p["rho"]
         T = math.sqrt(length / (p["gamma"] * p["g"]))
         return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
-                   p.get("ros.torque_scale", 1.0),
-                   p.get("sensors.accel_definition", "body") == "body", p["rho"])
+                   p["ros.torque_scale"], p["sensors.accel_definition"] == "body", p["rho"])
 
     @property
     def accel_scales(self) -> tuple[float, float]:
@@ -63,10 +62,12 @@ class Units:
 
 
 def reading_to_si(r, units: Units) -> dict:
-    """The SI values a plant node publishes for Reading r (accel as the Reading's 2 channels)."""
+    """The SI values a plant node publishes for Reading r: accel as the Reading's 2 channels
+    (the configured definition's), specific_force (what an IMU reads) in m/s^2."""
     sa = units.accel_scales
     return {"t": units.time_to_si(r.t), "gyro": units.rate_to_si(r.gyro),
             "accel": (r.accel[0] * sa[0], r.accel[1] * sa[1]),
+            "specific_force": (r.specific_force[0] * units.g, r.specific_force[1] * units.g),
             "encoder_angle": r.encoder_angle,
             "encoder_velocity": units.rate_to_si(r.encoder_velocity)}
 

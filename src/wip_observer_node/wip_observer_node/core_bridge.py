@@ -1,15 +1,26 @@
-"""Message values -> the core observer's inputs. No ROS import.
+"""Message values -> the core observer through the fusion front end. No ROS import.
 
-The estimator is wip_core.simulate.make_observer(p), the very seam the headless loop uses
-(observer.method): 'exact' reads the true state (needs_truth), the others read the sensors.
+The estimator is wip_core.simulate.make_observer(p), the seam the headless loop uses
+(observer.method): 'exact' reads the true state, the others read the sensor topics through
+wip_core.fusion.FusionFrontEnd, one estimate per control instant:
+
+* lockstep: the instants are k dt of sim time, and instant k is estimated once every input
+  topic has delivered its messages of periods 0..k (wip_core.timing says how many; a dropped
+  or refused message counts, so loss never stalls the loop) and, for a filter that forecasts
+  with the command, once the command of instant k-1 came;
+* realtime: wip_core.fusion.ControlClock, anchored on the first stamp.
+
+Stamps (ns) become model time by whole control periods plus the remainder, so a stamp at a
+control instant is k dt exactly, as in the headless loop.
 """
 from __future__ import annotations
 
 import math
 
 from wip_core import simulate, wire
+from wip_core.fusion import ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TrueSample
-from wip_core.sensors import Reading
+from wip_core.timing import Schedule
 
 TRUE_FIELDS = ("A", "alpha", "alpha_dot", "beta", "beta_dot", "alpha_ddot", "beta_ddot",
                "u", "contact", "z")
@@ -22,16 +33,30 @@ class Rejected(ValueError):
 
 
 class Bridge:
-    def __init__(self, p: dict):
+    def __init__(self, p: dict, topics: dict):
+        """topics: the node's input topic names by role ('imu', 'accel', 'paper_accel',
+        'wheel'), as the front end reports them."""
         self.p = p
         self.units = wire.Units.from_params(p)
         warm_up(p)
         self.obs = simulate.make_observer(p)
         self.uses_true_state = bool(getattr(self.obs, "needs_truth", False))
-        # The UKF forecasts with the torque the loop commands (closed_loop calls command(u)).
-        self.command = getattr(self.obs, "command", None)
+        self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
+        # A filter that forecasts with the command it is told (the UKF, EKF).
+        self.takes_command = hasattr(self.obs, "command")
         self.dt = p["dt"]
-        self.first_ns = 0 if p["ros.mode"] == "lockstep" else None
+        self.T = self.units.T
+        self.period_ns = int(round(self.dt * self.T * 1e9))
+        self.lockstep = p["ros.mode"] == "lockstep"
+        self.first_ns = 0 if self.lockstep else None
+        self.paper = p["sensors.accel_definition"] == "paper"
+        self.topics = topics
+        self.clock = ControlClock(self.dt, p["observer.fusion.max_wait"] / self.T)
+        self.k = 0                          # lockstep: the next instant to estimate
+        self.arrived = {r: 0 for r in topics}
+        self.expected = self._expected(Schedule(p))
+        self.commands = 0
+        self.latest = 0.0                   # lockstep: the newest stamp, the front end's now
 
     def describe(self) -> str:
         src = "the true state" if self.uses_true_state else "the sensor topics"
@@ -47,27 +72,95 @@ class Bridge:
         names = simulate.COVARIANCE_ORDER
         return list(names) if len(names) == n else [f"x{i}" for i in range(n)]
 
-    def model_time(self, ns: int, period_ns: int) -> float:
-        # Plant.t is periods * dt: rebuild it the same way, not from the rounded stamp.
+    # -- time -----------------------------------------------------------------------------------
+    def model_time(self, ns: int) -> float:
         if self.first_ns is None:
             self.first_ns = ns
-        return round((ns - self.first_ns) / period_ns) * self.dt
+        q, rem = divmod(ns - self.first_ns, self.period_ns)
+        return q * self.dt + rem / self.period_ns * self.dt
 
-    def update_sensors(self, ns, period_ns, gyro, accel, angle, velocity):
-        if accel is None:
-            raise Rejected("not_measured", "the IMU reports no linear acceleration")
-        f = wire.reading_fields_from_si({"gyro": gyro, "accel": accel, "encoder_angle": angle,
-                                         "encoder_velocity": velocity}, self.units)
-        r = Reading(self.model_time(ns, period_ns), f["gyro"], f["accel"], f["encoder_angle"],
-                    f["encoder_velocity"])
-        return self.obs.update(r)
+    def stamp_ns(self, t: float) -> int:
+        """The ns stamp of model time t (a control instant: the plant's own rounding)."""
+        return (self.first_ns or 0) + int(round(t * self.T * 1e9))
 
-    def update_missing(self, ns, period_ns):
-        """A period whose reading was lost: a Reading without values, which the core
-        observers treat as non-finite (the UKF forecasts, the inversion holds)."""
+    # -- inputs ---------------------------------------------------------------------------------
+    def _expected(self, sched: Schedule):
+        """Lockstep: role -> (sensor stream) whose messages gate an instant."""
+        accel_role = "paper_accel" if self.paper else ("imu" if sched.synchronous else "accel")
+        streams = {"imu": "gyro", "wheel": "encoder", accel_role: "accel"}
+        return {role: (sched, stream) for role, stream in streams.items() if role in self.topics}
+
+    def sensor(self, role: str, ns: int, now_ns: int, gyro=None, accel=None, angle=None,
+               rate=math.nan) -> str:
+        """One sensor message's values (SI; None: not measured); '' or why it was not taken."""
+        self.arrived[role] += 1
         nan = math.nan
-        return self.obs.update(Reading(self.model_time(ns, period_ns), nan, (nan, nan), nan,
-                                       nan))
+        u = self.units
+        g = u.rate_from_si(gyro) if gyro is not None else nan
+        acc = (nan, nan)
+        if accel is not None and (role == "paper_accel") == self.paper:
+            sa = u.accel_scales
+            acc = (accel[0] / sa[0], accel[1] / sa[1])
+        a = angle if angle is not None else nan
+        m = Measurement(self.topics[role], self.model_time(ns), g, acc, a, u.rate_from_si(rate))
+        if self.lockstep:
+            self.latest = max(self.latest, m.stamp)
+        if not m.quantities():
+            self.fe.ignored(m.topic, self.now(now_ns))
+            return "not_used"
+        return self.fe.add(m, self.now(now_ns))
+
+    def refused(self, role: str, now_ns: int) -> None:
+        """A message refused for its values (or dropped): it arrived, it is not usable."""
+        self.arrived[role] += 1
+        self.fe.refused(self.topics[role], self.now(now_ns))
+
+    def now(self, now_ns: int) -> float:
+        """The front end's clock: sim time in lockstep (the newest stamp), else the node's."""
+        if self.lockstep:
+            return self.latest
+        return self.model_time(now_ns) if self.first_ns is not None else 0.0
+
+    def command(self, u: float, now_ns: int) -> None:
+        """The PID's torque, held from the instant it answers (lockstep) or from now."""
+        self.commands += 1
+        if self.fe is None:
+            return
+        t = (self.k - 1) * self.dt if self.lockstep else self.now(now_ns)
+        self.fe.command(u, t)
+
+    # -- estimates ------------------------------------------------------------------------------
+    def due(self, now_ns: int) -> list:
+        """The control instants (model time) to estimate now, in order."""
+        if self.fe is None:
+            return []
+        out = []
+        if self.lockstep:
+            while self._lockstep_ready(self.k):
+                out.append(self.k * self.dt)
+                self.k += 1
+                if self.takes_command:
+                    break          # the next instant waits for this one's command
+            return out
+        if self.first_ns is None:
+            return out
+        now = self.now(now_ns)
+        self.clock.start(0.0)
+        while (t := self.clock.due(self.fe, now)) is not None:
+            out.append(t)
+        return out
+
+    def _lockstep_ready(self, k: int) -> bool:
+        if self.takes_command and self.commands < k:
+            return False
+        return all(self.arrived[role] >= sched.count_until(stream, k)
+                   for role, (sched, stream) in self.expected.items())
+
+    def estimate(self, t: float):
+        return self.fe.estimate(t)
+
+    def status(self, now_ns: int):
+        return self.fe.status(self.now(now_ns) if not self.lockstep else self.k * self.dt)
 
     def update_true(self, values: dict):
         missing = [k for k in TRUE_FIELDS if k not in values]
@@ -79,21 +172,10 @@ class Bridge:
 
 
 def warm_up(p: dict) -> None:
-    """Run the estimator once on a throwaway instance: its numba code compiles (or loads from
-    the cache) now, before the node subscribes, not during the first control periods."""
-    from wip_core.model import Plant
-    from wip_core.sensors import make_sensors
-    obs = simulate.make_observer(p)
-    plant, sens = Plant(p), make_sensors(p)
-    # Two samples: the UKF's forecast (compiled on its first predict) runs only from the
-    # second on. A compile in the loop can outlast the plant's lockstep command timeout.
-    for _ in range(2):
-        s = plant.sample()
-        obs.update(s if getattr(obs, "needs_truth", False) else sens.read(s))
-        if getattr(obs, "command", None) is not None:
-            obs.command(0.0)
-        plant.advance(0.0)
+    """Run the estimator on a throwaway instance: its numba code compiles (or loads from the
+    cache) now, before the node subscribes, not during the first control periods."""
+    simulate.closed_loop(dict(p, **{"sensors.timing": "synchronous"}), 2 * p["dt"])
 
 
-def make_bridge(p: dict) -> Bridge:
-    return Bridge(p)
+def make_bridge(p: dict, topics: dict) -> Bridge:
+    return Bridge(p, topics)

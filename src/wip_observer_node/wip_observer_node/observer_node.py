@@ -1,20 +1,20 @@
-"""wip-observer: pairs IMU and encoder readings by stamp, rejects bad ones, runs the core
-observer once per control period and publishes the estimate (thin wrapper around wip_core).
+"""wip-observer: the sensor topics -> one state estimate per control period (thin wrapper
+around wip_core: the fusion front end, the observer of observer.method).
+
+Inputs (REP 145: a field whose covariance[0] is -1 is not measured on that topic; each
+quantity is taken from whichever topic measures it, so a combined IMU and separate drivers
+both work with no parameter change): wip/imu and wip/accel (sensor_msgs/Imu: the gyro and/or
+the specific force), wip/paper_accel (the paper's accelerometer, used when
+sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rate if given).
+Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
+wip/true_state instead.
 
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
-beyond the sensor range (ros.max_*), stamps out of order or later than now +
-ros.future_tolerance, a wrong IMU frame_id or wheel joint name, JointState arrays of
-mismatched length. The estimator is wip_core.simulate.make_observer (observer.method);
-'exact' reads /wip/true_state (the noise-free seam). An estimator that forecasts with the
-commanded torque (the UKF) also gets the command topic; in lockstep a period's reading then
-waits for the previous period's command, as in the headless loop.
-
-Injected loss (ros.sensor_drop_rate, docs/reliability.md): each arriving, valid IMU and
-encoder message is dropped with that probability (numpy PCG64 seeded by (seed, topic), so a
-lockstep run is reproducible). A dropped message still marks its stamp: in lockstep a period
-whose reading is incomplete goes to the estimator as a reading without values, on which the
-UKF forecasts and the inversion holds (valid = 0: the PID holds its command); in realtime the
-next complete sample of the period is used.
+beyond the sensor range (ros.max_*), stamps later than now + ros.future_tolerance, a wrong
+frame_id or wheel joint name, JointState arrays of mismatched length; the front end adds
+out-of-order and late stamps per topic. Injected loss (ros.sensor_drop_rate,
+docs/reliability.md): each arriving, valid sensor message is dropped with that probability
+(numpy PCG64 seeded by (seed, topic), so a lockstep run is reproducible).
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelWithCovarianceStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
@@ -36,6 +37,9 @@ from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 from . import core_bridge as B
 
+ROLES = {"imu": C.IMU, "accel": C.ACCEL, "paper_accel": C.PAPER_ACCEL, "wheel": C.WHEEL}
+STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (published on a change)
+
 
 class ObserverNode(Node):
     role = "observer"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
@@ -45,10 +49,8 @@ class ObserverNode(Node):
         p = self.p = declare_all(self)
         self.mode = p["ros.mode"]
         self.done = False
-        self.bridge = B.make_bridge(p)
-        self.T = self.bridge.units.T
-        self.period_ns = int(round(p["dt"] * self.T * 1e9))
-        self.tol_ns = int(round(p["ros.pairing_tolerance"] * 1e9))
+        names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
+        self.bridge = B.make_bridge(p, names)
         self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
@@ -56,41 +58,33 @@ class ObserverNode(Node):
         self._est_msg = JointState()
         self.updates = 0
         self.invalid = 0
+        self.unestimated = 0        # realtime control instants with no estimate (starved)
         self.slip_now = False       # the newest estimate says the encoder is slipping
-        self.paired = 0
-        self.unpaired = 0
-        self._imu = None     # (stamp_ns, gyro, accel)
-        self._wheel = None   # (stamp_ns, angle, velocity)
-        self._last_ns = {"imu": -1, "wheel": -1, "true": -1}
-        self._next_update_ns = None
         self.drop_rate = p["ros.sensor_drop_rate"]
-        # One stream per topic: the interleaving of IMU and encoder callbacks cannot change
-        # which messages are dropped.
+        # One stream per topic: the interleaving of the callbacks cannot change which
+        # messages are dropped.
         self._drop_rng = {k: np.random.default_rng([p["seed"], 0x5EED, i])
-                          for i, k in enumerate(("imu", "wheel"))}
-        self.dropped = {"imu": 0, "wheel": 0}
-        self.missing = 0       # periods whose reading was incomplete (dropped or rejected)
-        self.forecasts = 0     # of those, estimates the method still gave as valid (UKF)
+                          for i, k in enumerate(ROLES)}
+        self.dropped = {k: 0 for k in ROLES}
+        self._level = None
+        self._rejected_mark = 0     # rejections counted up to the last periodic status
 
-        sq = C.sub_qos(self.mode)
         self.pub_est = self.create_publisher(JointState, C.ESTIMATE, C.pub_qos(self.mode))
         self.pub_cov = self.create_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE,
                                              C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.commands = 0
-        self._pending = None
         self.sub_cmd = None
-        if self.bridge.command is not None:
+        if self.bridge.takes_command:
             self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
-                                                    self.on_command, sq)
+                                                    self.on_command, C.sub_qos(self.mode))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # The plant starts once its sensor topics are matched. Subscribing to them only after
         # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
-        # us, means the plant cannot start while a link of the loop is still unmatched: in
-        # lockstep a lost first estimate held the loop until the PID's watchdog (six command
-        # timeouts, then a fall), in realtime the uncontrolled pendulum fell in 0.6 s (CI).
+        # us, means the plant cannot start while a link of the loop is still unmatched.
         self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
+        self._control_timer = None
         self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+        self.create_timer(STATUS_PERIOD_S, self.check_level, clock=steady)
         self.get_logger().info(f"observer: {self.bridge.describe()}")
 
     def subscribe_inputs(self, sq) -> None:
@@ -98,9 +92,13 @@ class ObserverNode(Node):
             # The exact seam does not read the sensors: not subscribing saves a lockstep period
             # two callbacks.
             self.create_subscription(JointState, C.TRUE_STATE, self.on_true, sq)
-        else:
-            self.create_subscription(Imu, C.IMU, self.on_imu, sq)
-            self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
+            return
+        self.create_subscription(Imu, C.IMU, lambda m: self.on_imu("imu", m), sq)
+        self.create_subscription(Imu, C.ACCEL, lambda m: self.on_imu("accel", m), sq)
+        if self.p["sensors.accel_definition"] == "paper":
+            self.create_subscription(AccelWithCovarianceStamped, C.PAPER_ACCEL,
+                                     self.on_paper_accel, sq)
+        self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
 
     def subscribe_when_matched(self) -> None:
         if self.pub_est.get_subscription_count() < 1 + self.p["ros.recorders"]:
@@ -110,90 +108,47 @@ class ObserverNode(Node):
         self._gate.cancel()
         self.subscribe_inputs(C.sub_qos(self.mode))
 
-    # -- checks common to every input --------------------------------------------------------
-    def check_stamp(self, key: str, ns: int) -> None:
-        if ns <= self._last_ns[key]:
-            raise M.Rejected("out_of_order", f"{key} stamp {ns * 1e-9:.9f} s not after "
-                             f"{self._last_ns[key] * 1e-9:.9f} s")
-        now = self._now_ns()
-        if ns > now + self.future_ns:
-            raise M.Rejected("future_stamp", f"{key} stamp {ns * 1e-9:.6f} s is "
-                             f"{(ns - now) * 1e-9:.3g} s in the future")
+    # -- sensor messages ---------------------------------------------------------------------
+    def on_imu(self, role: str, msg: Imu) -> None:
+        self.take(role, msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"],
+                                                  self.p["ros.max_rate"], self.p["ros.max_accel"]),
+                  lambda v: {"gyro": v[0], "accel": v[1]})
 
-    def on_imu(self, msg: Imu) -> None:
-        self.usage.active()
-        self.take("imu", msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"],
-                                                   self.p["ros.max_rate"],
-                                                   self.p["ros.max_accel"]))
+    def on_paper_accel(self, msg: AccelWithCovarianceStamped) -> None:
+        self.take("paper_accel", msg, lambda: M.parse_paper_accel(msg, self.p["ros.max_accel"]),
+                  lambda v: {"accel": v})
 
     def on_wheel(self, msg: JointState) -> None:
         self.take("wheel", msg, lambda: M.parse_wheel(msg, self.p["ros.wheel_joint"],
-                                                      self.p["ros.max_wheel_velocity"]))
+                                                      self.p["ros.max_wheel_velocity"]),
+                  lambda v: {"angle": v[0], "rate": v[1]})
 
-    def take(self, key: str, msg, parse) -> None:
-        """Check the values, then the stamp. A message whose values are rejected (or that is
-        dropped) but whose stamp is good still marks its sample, as a reading without values:
-        in lockstep the period then gets a forecast or a held estimate instead of stalling the
-        loop until the plant's command timeout."""
+    def take(self, role: str, msg, parse, fields) -> None:
+        self.usage.active()
         ns = M.stamp_ns(msg.header.stamp)
+        now = self._now_ns()
         try:
-            a, b = parse()
+            values = fields(parse())
+            if ns > now + self.future_ns:
+                raise M.Rejected("future_stamp", f"{role} stamp {ns * 1e-9:.6f} s is "
+                                 f"{(ns - now) * 1e-9:.3g} s in the future")
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
-            try:
-                self.check_stamp(key, ns)
-            except M.Rejected:
-                return          # counted once, under the value's kind
-            entry = (ns, None, None)
+            self.bridge.refused(role, now)
+            return
+        if self.drop(role):
+            self.bridge.refused(role, now)
         else:
-            try:
-                self.check_stamp(key, ns)
-            except M.Rejected as e:
-                self.rejects.reject(e.kind, e.detail)
-                return
-            entry = (ns, a, b) if not self.drop(key) else (ns, None, None)
-        self._last_ns[key] = ns
-        if key == "imu":
-            self._imu = entry
-        else:
-            self._wheel = entry
-        self.try_pair()
+            why = self.bridge.sensor(role, ns, now, **values)
+            if why in ("out_of_order", "late"):
+                self.rejects.reject(why, f"{ROLES[role]} stamp {ns * 1e-9:.9f} s")
+        self.estimate_due(now)
 
-    def drop(self, key: str) -> bool:
-        if self.drop_rate <= 0.0 or self._drop_rng[key].random() >= self.drop_rate:
+    def drop(self, role: str) -> bool:
+        if self.drop_rate <= 0.0 or self._drop_rng[role].random() >= self.drop_rate:
             return False
-        self.dropped[key] += 1
+        self.dropped[role] += 1
         return True
-
-    def try_pair(self) -> None:
-        if self._imu is None or self._wheel is None:
-            return
-        d = self._imu[0] - self._wheel[0]
-        if abs(d) > self.tol_ns:
-            # Keep the newer one; the older can no longer find a partner.
-            if d < 0:
-                self._imu = None
-            else:
-                self._wheel = None
-            self.unpaired += 1
-            return
-        imu, wheel = self._imu, self._wheel
-        self._imu = self._wheel = None
-        complete = imu[1] is not None and wheel[1] is not None
-        if complete:
-            self.paired += 1
-        elif self.mode != "lockstep":
-            return     # realtime: a later sample of this period will do
-        ns = imu[0]
-        if not self.due(ns):
-            return
-        if self.bridge.uses_true_state:
-            return   # the exact seam updates on /wip/true_state
-        if (self.bridge.command is not None and self.mode == "lockstep"
-                and self.commands < self.updates):
-            self._pending = (imu, wheel)   # the previous period's command comes first
-            return
-        self.update(imu, wheel)
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -201,66 +156,62 @@ class ObserverNode(Node):
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
-        self.commands += 1
-        self.bridge.command(u)
-        if self._pending is not None and self.commands >= self.updates:
-            imu, wheel = self._pending
-            self._pending = None
-            self.update(imu, wheel)
+        now = self._now_ns()
+        self.bridge.command(u, now)
+        self.estimate_due(now)
 
-    def update(self, imu, wheel) -> None:
-        ns = imu[0]
-        if imu[1] is None or wheel[1] is None:
-            self.missing += 1
-            est = self.bridge.update_missing(ns, self.period_ns)
-            if est is not None and est.valid:
-                self.forecasts += 1
-            self.publish(ns, est, counted=False)
-            return
-        try:
-            est = self.bridge.update_sensors(ns, self.period_ns, imu[1], imu[2], wheel[1],
-                                             wheel[2])
-        except B.Rejected as e:
-            self.rejects.reject(e.kind, e.detail)
-            return
-        except (ValueError, ArithmeticError) as e:  # the core refused this reading
-            self.rejects.reject("observer_error", repr(e))
-            return
-        self.publish(ns, est)
+    # -- one estimate per control instant ------------------------------------------------------
+    def estimate_due(self, now: int) -> None:
+        for t in self.bridge.due(now):
+            est = self.bridge.estimate(t)
+            if self.mode == "realtime" and est.reason.startswith("stale"):
+                # No estimate could be made: none goes out, so the PID's watchdog zeroes the
+                # torque (an invalid estimate would make it hold the last one). Lockstep
+                # publishes it: the loop waits for every period's command.
+                self.unestimated += 1
+                continue
+            self.publish(self.bridge.stamp_ns(t), est)
+        if self._control_timer is None and self.mode == "realtime" and \
+                self.bridge.first_ns is not None:
+            self.start_control_timer(now)
 
-    def due(self, ns: int) -> bool:
-        """Once per control period: the first reading at or after the next period's stamp."""
-        if self._next_update_ns is not None and ns < self._next_update_ns - self.tol_ns:
-            return False
-        nxt = (self._next_update_ns or ns) + self.period_ns
-        # After a gap (or a restart) re-align on this reading rather than catch up.
-        self._next_update_ns = nxt if nxt > ns else ns + self.period_ns
-        return True
+    def start_control_timer(self, now: int) -> None:
+        """Realtime: a check once per period, max_wait after each control instant, so an
+        instant whose topics are late is still estimated (ControlClock.due)."""
+        b = self.bridge
+        phase = (now - b.first_ns) % b.period_ns
+        wait = int(self.p["observer.fusion.max_wait"] * 1e9) + 100_000
+        first = (wait - phase) % b.period_ns or b.period_ns
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        def periodic():
+            self.estimate_due(self._now_ns())
+
+        def once():
+            self.destroy_timer(self._control_timer)
+            self._control_timer = self.create_timer(b.period_ns * 1e-9, periodic, clock=steady)
+            periodic()
+
+        self._control_timer = self.create_timer(first * 1e-9, once, clock=steady)
 
     def on_true(self, msg: JointState) -> None:
         self.usage.active()
         try:
             ns = M.stamp_ns(msg.header.stamp)
             values = M.parse_named(msg)
-            self.check_stamp("true", ns)
             est = self.bridge.update_true(values)
         except (M.Rejected, B.Rejected) as e:
             self.rejects.reject(e.kind, e.detail)
             return
-        self._last_ns["true"] = ns
         self.publish(ns, est)
 
-    def publish(self, ns: int, est, counted: bool = True) -> None:
-        """counted=False: a period without a reading (injected loss), counted as missing."""
-        if est is None:
-            return
+    def publish(self, ns: int, est) -> None:
         self.updates += 1
-        if not est.valid and counted:
+        if not est.valid:
             self.invalid += 1
             self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
         self.slip_now = bool(getattr(est, "slip", False))
-        t_s = ns * 1e-9
-        self.pub_est.publish(M.named_msg(t_s, M.estimate_values(est), self._est_msg))
+        self.pub_est.publish(M.named_msg(ns * 1e-9, M.estimate_values(est), self._est_msg))
         cov = getattr(est, "covariance", None)
         if cov is not None:
             names = self.bridge.state_names(len(cov))
@@ -270,22 +221,47 @@ class ObserverNode(Node):
 
     # -- reporting ---------------------------------------------------------------------------
     def summary(self) -> dict:
-        return {"updates": self.updates, "invalid_estimates": self.invalid,
-                "paired": self.paired, "unpaired": self.unpaired,
-                "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
-                "dropped_imu": self.dropped["imu"], "dropped_wheel": self.dropped["wheel"],
-                "missing_readings": self.missing, "forecasts": self.forecasts,
-                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
-                **self.bridge.slip_diagnostics()}
+        out = {"updates": self.updates, "invalid_estimates": self.invalid,
+               "instants_without_estimate": self.unestimated,
+               "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
+               "dropped": {ROLES[k]: v for k, v in self.dropped.items() if v},
+               "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
+               **self.bridge.slip_diagnostics()}
+        if self.bridge.fe is not None:
+            level, message, values = self.bridge.status(self._now_ns())
+            out.update({"level": level, "status": message, "fusion": values})
+        return out
 
-    def publish_diagnostics(self) -> None:
+    def diagnostics(self):
+        """(level, message, values): the front end's level (starvation), WARN also when
+        messages were rejected or the encoder slips since the last periodic status."""
         st = self.summary()
-        level = M.WARN if st["rejected"] or st["invalid_estimates"] or self.slip_now else M.OK
-        flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
+        flat = {k: v for k, v in st.items() if k not in ("rejected_by_kind", "fusion", "dropped")}
         flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
+        flat.update({f"dropped.{k}": v for k, v in st["dropped"].items()})
+        recent = st["rejected"] - self._rejected_mark
+        if "fusion" in st:
+            flat.update(st["fusion"])
+            level, message = st["level"], st["status"]
+        else:
+            level, message = M.OK, f"{st['updates']} updates"
+        if level == M.OK and (recent or self.slip_now):
+            level = M.WARN
+            message += f", {recent} rejected" if recent else ", encoder slipping"
+        return level, message, flat
+
+    def publish_diagnostics(self, periodic: bool = True) -> None:
+        level, message, flat = self.diagnostics()
+        self._level = level
+        if periodic:
+            self._rejected_mark = self.rejects.total
         self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_observer: estimate", level,
-                                                f"{st['updates']} updates, "
-                                                f"{st['rejected']} rejected", flat))
+                                                message, flat))
+
+    def check_level(self) -> None:
+        """A change of level goes out at once, not at the next diagnostics period."""
+        if self.diagnostics()[0] != self._level:
+            self.publish_diagnostics(periodic=False)
 
     def finish(self) -> None:
         pass

@@ -10,8 +10,11 @@ from __future__ import annotations
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 
-IMU = "wip/imu"
+IMU = "wip/imu"                  # gyro (and, from a combined IMU, the specific force)
+ACCEL = "wip/accel"              # an accelerometer of its own (drivers timing)
+PAPER_ACCEL = "wip/paper_accel"  # the paper's (x'', y''): not what any sensor reads
 WHEEL = "wip/wheel/joint_states"
+PAPER_FRAME = "wip_paper_axes"   # frame_id of PAPER_ACCEL: x forward, z up (world axes)
 COMMAND = "wip/effort_controller/commands"
 ESTIMATE = "wip/estimate"
 ESTIMATE_COVARIANCE = "wip/estimate/covariance"

@@ -10,6 +10,7 @@ import math
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -31,10 +32,6 @@ def stamp(t_s: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def seconds(t: Time) -> float:
-    return t.sec + t.nanosec * 1e-9
-
-
 def stamp_ns(t: Time) -> int:
     return t.sec * 1_000_000_000 + t.nanosec
 
@@ -50,47 +47,88 @@ def _finite(*vals) -> bool:
 
 
 # -- IMU ----------------------------------------------------------------------------------------
-def imu_msg(t_s: float, frame: str, gyro: float, accel: tuple, var_gyro: float,
-            var_accel: tuple, m: Imu | None = None) -> Imu:
-    """accel (None: not measured) = the Reading's two channels in m/s^2: body (along the pendulum -> z, normal -> x);
-    paper (y'' -> z, x'' -> x: the paper's world-axis definition, see docs/ros.md)."""
+def imu_msg(t_s: float, frame: str, gyro: float | None, force: tuple | None, var_gyro: float,
+            var_force: tuple, m: Imu | None = None) -> Imu:
+    """REP 145: gyro (None: not measured) = alpha' about +y [rad/s]; force (None: not
+    measured) = the specific force (along the pendulum -> z, normal -> x) [m/s^2]; a field not
+    measured has covariance[0] = -1. Orientation is never measured."""
     # Reusing m (publish serializes at once) saves building the nine-element arrays each time.
     m = m if m is not None else Imu()
     m.header.stamp = stamp(t_s)
     m.header.frame_id = frame
-    m.orientation_covariance[0] = -1.0       # REP 145: orientation not measured
-    m.angular_velocity.y = gyro
-    # The model has one gyro axis; x and z read 0 with the same variance.
-    m.angular_velocity_covariance[0] = m.angular_velocity_covariance[4] = \
-        m.angular_velocity_covariance[8] = var_gyro
-    if accel is None:
-        m.linear_acceleration_covariance[0] = -1.0   # no accelerometer model: not measured
+    m.orientation_covariance[0] = -1.0
+    if gyro is None:
+        m.angular_velocity.y = 0.0
+        m.angular_velocity_covariance[0] = -1.0
+        m.angular_velocity_covariance[4] = m.angular_velocity_covariance[8] = 0.0
+    else:
+        m.angular_velocity.y = gyro
+        # The model has one gyro axis; x and z read 0 with the same variance.
+        m.angular_velocity_covariance[0] = m.angular_velocity_covariance[4] = \
+            m.angular_velocity_covariance[8] = var_gyro
+    if force is None:
+        m.linear_acceleration_covariance[0] = -1.0
+        m.linear_acceleration_covariance[4] = m.linear_acceleration_covariance[8] = 0.0
         m.linear_acceleration.x = m.linear_acceleration.z = 0.0
         return m
-    m.linear_acceleration.z, m.linear_acceleration.x = accel[0], accel[1]
-    vz, vx = var_accel
+    m.linear_acceleration.z, m.linear_acceleration.x = force[0], force[1]
+    vz, vx = var_force
     m.linear_acceleration_covariance[0] = vx
     m.linear_acceleration_covariance[4] = vx  # no lateral axis in the model: reads 0
     m.linear_acceleration_covariance[8] = vz
     return m
 
 
-def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float) -> tuple[float, tuple]:
-    """(gyro rad/s, (accel channel 0 = z, channel 1 = x) m/s^2 or None) or Rejected."""
+def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float
+              ) -> tuple[float | None, tuple | None]:
+    """(gyro rad/s or None, (force z, force x) m/s^2 or None): None where the covariance says
+    not measured (REP 145); Rejected when it measures nothing or a value is bad."""
     if m.header.frame_id != frame:
         raise Rejected("wrong_frame", f"IMU frame_id {m.header.frame_id!r}, expected {frame!r}")
+    has_gyro = m.angular_velocity_covariance[0] != -1.0
+    has_acc = m.linear_acceleration_covariance[0] != -1.0
+    if not (has_gyro or has_acc):
+        raise Rejected("not_measured", "IMU message with neither angular velocity nor "
+                       "linear acceleration (both covariance[0] = -1)")
     w = m.angular_velocity.y
+    if has_gyro:
+        if not _finite(w, m.angular_velocity.x, m.angular_velocity.z):
+            raise Rejected("not_finite", "IMU angular velocity NaN or Inf")
+        if abs(w) > max_rate:
+            raise Rejected("out_of_range", f"gyro {w:g} rad/s beyond {max_rate:g}")
+    if not has_acc:
+        return w, None
     a0, a1 = m.linear_acceleration.z, m.linear_acceleration.x
-    if not _finite(w, a0, a1, m.angular_velocity.x, m.angular_velocity.z,
-                   m.linear_acceleration.y):
-        raise Rejected("not_finite", "IMU value NaN or Inf")
-    if abs(w) > max_rate:
-        raise Rejected("out_of_range", f"gyro {w:g} rad/s beyond {max_rate:g}")
-    if m.linear_acceleration_covariance[0] == -1.0:
-        return w, None                      # REP 145: not measured
+    if not _finite(a0, a1, m.linear_acceleration.y):
+        raise Rejected("not_finite", "IMU linear acceleration NaN or Inf")
     if abs(a0) > max_accel or abs(a1) > max_accel or abs(m.linear_acceleration.y) > max_accel:
         raise Rejected("out_of_range", f"accel ({a1:g}, {a0:g}) m/s^2 beyond {max_accel:g}")
-    return w, (a0, a1)
+    return (w if has_gyro else None), (a0, a1)
+
+
+def paper_accel_msg(t_s: float, accel: tuple, var: tuple,
+                    m: AccelWithCovarianceStamped | None = None) -> AccelWithCovarianceStamped:
+    """The paper's accelerometer (x'', y'') [m/s^2] in world axes (x forward, z up; y'' holds
+    +g at rest): linear.z = y'' (channel 0), linear.x = x'' (channel 1). Not an IMU reading."""
+    m = m if m is not None else AccelWithCovarianceStamped()
+    m.header.stamp = stamp(t_s)
+    m.header.frame_id = C.PAPER_FRAME
+    m.accel.accel.linear.z, m.accel.accel.linear.x = accel[0], accel[1]
+    m.accel.covariance[0], m.accel.covariance[14] = var[1], var[0]
+    return m
+
+
+def parse_paper_accel(m: AccelWithCovarianceStamped, max_accel: float) -> tuple:
+    if m.header.frame_id != C.PAPER_FRAME:
+        raise Rejected("wrong_frame", f"paper accelerometer frame_id {m.header.frame_id!r}, "
+                       f"expected {C.PAPER_FRAME!r}")
+    lin = m.accel.accel.linear
+    if not _finite(lin.x, lin.y, lin.z):
+        raise Rejected("not_finite", "paper accelerometer NaN or Inf")
+    if max(abs(lin.x), abs(lin.z)) > max_accel:
+        raise Rejected("out_of_range", f"paper accel ({lin.x:g}, {lin.z:g}) m/s^2 beyond "
+                       f"{max_accel:g}")
+    return lin.z, lin.x
 
 
 # -- wheel encoder ------------------------------------------------------------------------------

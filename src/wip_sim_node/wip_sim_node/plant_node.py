@@ -1,11 +1,18 @@
 """wip-plant: the simulated WIP as a ROS 2 node (thin wrapper around wip_core.model.Plant).
 
-realtime: a wall-clock loop thread samples the sensors at ros.sensor_rate_hz (rounded to a
-whole number of samples per control period) and holds the newest command (zero-order hold);
-a period whose command did not arrive before the next period starts is a deadline miss.
-lockstep: publishes /clock, one sample per control period, and advances only once that
-period's command arrived (or ros.command_timeout passed: the last command is held, counted).
-The lockstep sequence Plant.sample -> sensors.read -> ... -> Plant.advance is that of
+realtime: a wall-clock loop thread integrates in steps of 1/ros.sensor_rate_hz (rounded to a
+whole number per control period) and holds the newest command (zero-order hold); a period
+whose command did not arrive before the next period starts is a deadline miss.
+lockstep: publishes /clock once per control period and advances only once that period's
+command arrived (or ros.command_timeout passed: the last command is held, counted).
+
+Sensors (sensors.timing): 'synchronous' reads every sensor at each step (lockstep: at each
+control instant) and publishes the gyro with the specific force on wip/imu; 'drivers' reads
+the gyro, the accelerometer and the encoder on wip_core.timing's schedule, each at its own
+instants and stamped with its own offset and jitter, on wip/imu (gyro only), wip/accel
+(specific force only) and wip/wheel/joint_states (realtime: a sample goes out at the first
+step at or after its instant). With sensors.accel_definition 'paper' the paper's channels
+also go out, on wip/paper_accel. The lockstep sequence is that of
 wip_core.simulate.closed_loop, so the trajectory is the headless one, bit for bit.
 """
 from __future__ import annotations
@@ -18,12 +25,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelWithCovarianceStamped
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core import wire
 from wip_core.model import Plant
 from wip_core.simulate import format_row
+from wip_core.timing import Schedule
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all
@@ -72,8 +81,15 @@ class PlantNode(Node):
         self.periods = int(round(p["ros.duration"] / dt)) if p["ros.duration"] > 0 else -1
         self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
 
+        self.schedule = Schedule(p)
+        self.drivers = not self.schedule.synchronous
+        self.samples_of = self.schedule_samples() if self.drivers else None
+        self._next_sample = None
         sq = C.sensor_pub_qos(self.mode)
         self.pub_imu = self.create_publisher(Imu, C.IMU, sq)
+        self.pub_accel = self.create_publisher(Imu, C.ACCEL, sq) if self.drivers else None
+        self.pub_paper = (self.create_publisher(AccelWithCovarianceStamped, C.PAPER_ACCEL, sq)
+                          if p["sensors.accel_definition"] == "paper" else None)
         self.pub_wheel = self.create_publisher(JointState, C.WHEEL, sq)
         self.pub_true = self.create_publisher(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
@@ -81,6 +97,7 @@ class PlantNode(Node):
                           if self.mode == "lockstep" else None)
         # One message per publisher, refilled (publish serializes at once).
         self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
+        self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
         self._clock_msg = ClockMsg()
         self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
                                                 C.sub_qos(self.mode))
@@ -109,7 +126,6 @@ class PlantNode(Node):
         self._cmd_u = 0.0
         self._cmd_wall = None
         self._waiting = False
-        self._wait_started = 0.0
         self._last_cmd_plant_t = 0.0   # plant time (s) of the last command taken
 
         self.get_logger().info(
@@ -119,6 +135,7 @@ class PlantNode(Node):
         self._startup = self.create_timer(0.05, self.check_peers, clock=steady)
         self._startup_t0 = time.monotonic()
         self._timeout_timer = None
+        self._inside = []
 
     # -- start-up: wait until the observer and the PID are connected --------------------------
     def peers_ready(self) -> bool:
@@ -127,8 +144,7 @@ class PlantNode(Node):
         # The observer reads the true state (exact) or the sensors; recorders read everything.
         if self.pub_true.get_subscription_count() < rec + exact:
             return False
-        if min(self.pub_imu.get_subscription_count(),
-               self.pub_wheel.get_subscription_count()) < rec + (not exact):
+        if min(p.get_subscription_count() for p in self.sensor_pubs()) < rec + (not exact):
             return False
         if rec and self.pub_clock is not None and self.pub_clock.get_subscription_count() < rec + 1:
             return False
@@ -165,19 +181,76 @@ class PlantNode(Node):
         else:
             threading.Thread(target=self.realtime_loop, name="plant-loop", daemon=True).start()
 
-    # -- publishing one sample -----------------------------------------------------------------
+    # -- publishing ---------------------------------------------------------------------------
+    def sensor_pubs(self) -> list:
+        pubs = [self.pub_imu, self.pub_wheel, self.pub_accel, self.pub_paper]
+        return [p for p in pubs if p is not None]
+
     def publish_sample(self, s, r: dict, t_s: float, with_true: bool) -> None:
-        """r = self.sensors.read(s), read on every sample, published or not: the noise draws
-        stay those of the headless loop. A topic nobody subscribes to is not built."""
-        if self.pub_imu.get_subscription_count():
-            self.pub_imu.publish(M.imu_msg(t_s, self.frame, r["gyro"], r["accel"],
-                                           r["var_gyro"], r["var_accel"], self._imu_msg))
-        if self.pub_wheel.get_subscription_count():
-            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
-                                               r["encoder_velocity"], self._wheel_msg))
+        """Synchronous: r = self.sensors.read(s), read on every sample, published or not (the
+        noise draws stay those of the headless loop); the true state on period samples."""
+        if r is not None:
+            self.publish_reading(r, t_s)
         if with_true and self.pub_true.get_subscription_count():
             self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s), self._true_msg))
+
+    def publish_reading(self, r: dict, t_s: float) -> None:
+        """One reading as its messages (a topic nobody subscribes to is not built)."""
+        sensor = r["sensor"]
+        if "gyro" in r or (sensor is None and "force" in r):
+            if self.pub_imu.get_subscription_count():
+                force = r.get("force") if sensor is None else None
+                self.pub_imu.publish(M.imu_msg(t_s, self.frame, r.get("gyro"), force,
+                                               r.get("var_gyro", 0.0),
+                                               r.get("var_force", (0.0, 0.0)), self._imu_msg))
+        if "force" in r and sensor == "accel" and self.pub_accel.get_subscription_count():
+            self.pub_accel.publish(M.imu_msg(t_s, self.frame, None, r["force"], 0.0,
+                                             r["var_force"], self._accel_msg))
+        if "paper" in r and self.pub_paper.get_subscription_count():
+            self.pub_paper.publish(M.paper_accel_msg(t_s, r["paper"], r["var_paper"],
+                                                     self._paper_msg))
+        if "encoder_angle" in r and self.pub_wheel.get_subscription_count():
+            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
+                                               r["encoder_velocity"], self._wheel_msg))
         self.samples += 1
+
+    def schedule_samples(self):
+        """Every driver sample in time order: (true t, stamp, sensor), period by period."""
+        k = 0
+        while True:
+            for smp in self.schedule.period(k):
+                yield smp
+            k += 1
+
+    def driver_samples_until(self, t_end: float, inclusive: bool) -> list:
+        """Pops the driver samples with t < t_end (or <= with inclusive) off the schedule."""
+        out = []
+        tol = 1e-9 * max(1.0, abs(t_end))
+        while True:
+            if self._next_sample is None:
+                self._next_sample = next(self.samples_of)
+            smp = self._next_sample
+            if smp.t < t_end - tol or (inclusive and smp.t <= t_end + tol):
+                out.append(smp)
+                self._next_sample = None
+            else:
+                return out
+
+    def advance_reading(self, u: float, t_end: float) -> list:
+        """Advance one plant step holding u; the driver samples inside it, read on the way:
+        [(stamp s, reading)]."""
+        inside = self.driver_samples_until(t_end, False) if self.drivers else []
+        stops = sorted({smp.t for smp in inside})
+        states = dict(zip(stops, self.plant.advance(u, stops)))
+        return [(smp.stamp * self.T, self.sensors.read(states[smp.t], smp.sensor))
+                for smp in inside]
+
+    def read_at(self, s) -> list:
+        """The readings at sample s: all sensors (synchronous) or the drivers due at s.t."""
+        if not self.drivers:
+            return [(s.t * self.T, self.sensors.read(s))]
+        due = self.driver_samples_until(s.t, True)
+        return [(smp.stamp * self.T, self.sensors.read(s, smp.sensor)) for smp in due]
 
     def trace(self, s, u: float) -> None:
         if self._trace:
@@ -212,7 +285,12 @@ class PlantNode(Node):
         self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
         self._waiting = True
         self._timeout_timer.reset()
-        self.publish_sample(s, self.sensors.read(s), t_s, True)
+        # The period's samples in time order: those inside it (read while advancing), then
+        # those at its instant.
+        for stamp_s, r in self._inside + self.read_at(s):
+            self.publish_reading(r, stamp_s if self.drivers else t_s)
+        self._inside = []
+        self.publish_sample(s, None, t_s, True)
 
     def on_timeout(self) -> None:
         if not self._waiting or self.done:
@@ -239,7 +317,7 @@ class PlantNode(Node):
         if self.periods >= 0 and self.plant.periods >= self.periods:
             self.finish_run()
             return
-        self.plant.advance(u)
+        self._inside = self.advance_reading(u, (self.plant.periods + 1) * self.p["dt"])
         self.lockstep_publish()
 
     # -- realtime ------------------------------------------------------------------------------
@@ -258,7 +336,9 @@ class PlantNode(Node):
         period_had_cmd = True
         zero_after = self.p["ros.torque_zero_after"]
         s = self.plant.sample()
-        r = self.sensors.read(s)
+        r = self.read_at(s)
+        inside = []             # drivers: the samples of the step just integrated
+        wall0_s = wall0 * 1e-9
         while not self._stop.is_set():
             target = t0 + i * dts
             boundary = i % self.n_sub == 0
@@ -273,12 +353,17 @@ class PlantNode(Node):
                     time.sleep(-lag)
                 lag = 0.0
             stamp_ns = wall0 + int(round(i * dts * 1e9))
-            if lag > dts and not boundary:
+            if self.drivers:
+                # A driver's sample is never skipped: it goes out late, with its own stamp.
+                for stamp_s, rd in inside + r:
+                    self.publish_reading(rd, wall0_s + stamp_s)
+                self.publish_sample(s, None, stamp_ns * 1e-9, boundary)
+            elif lag > dts and not boundary:
                 # Late by more than a sample: integrate to catch up, publish only the period
                 # samples (the control loop needs every one of those).
                 self.skipped += 1
             else:
-                self.publish_sample(s, r, stamp_ns * 1e-9, boundary)
+                self.publish_sample(s, r[0][1], stamp_ns * 1e-9, boundary)
             # A command that came during this publish still counts for the period before.
             if self._cmd_seq != seen:
                 seen = self._cmd_seq
@@ -305,10 +390,10 @@ class PlantNode(Node):
             if self.periods >= 0 and i >= self.periods * self.n_sub:
                 self.finish_run()
                 return
-            self.plant.advance(u)
+            inside = self.advance_reading(u, (i + 1) * self.plant.dt)
             i += 1
             s = self.plant.sample()
-            r = self.sensors.read(s)
+            r = self.read_at(s)
 
     # -- end of run ----------------------------------------------------------------------------
     def fall(self, s) -> None:

@@ -1,9 +1,13 @@
 """The plant's sensor path: TrueSample -> wip_core.sensors -> SI message values. No ROS import.
 
-The readings are those of the configured sensor model, read once per sample exactly as the
-headless loop reads them (so the noise draws are the same), then scaled to SI.
+The readings are those of the configured sensor model, read exactly as the headless loop
+reads them (so the noise draws are the same), then scaled to SI. Each value goes out as what
+it is: the gyro rate, the specific force (what an IMU reads), the paper's accelerometer
+channels when sensors.accel_definition is 'paper', the counted wheel angle and rate.
 """
 from __future__ import annotations
+
+import math
 
 from wip_core import sensors, wire
 
@@ -14,15 +18,29 @@ class SensorPath:
         self.units = wire.Units.from_params(p)
         self.sample_dt = sample_dt
         self.suite = sensors.make_sensors(p)
+        self.paper = p["sensors.accel_definition"] == "paper"
+        # A driver-timed incremental encoder gives counts: the observer differences them.
+        self.counts_only = p["sensors.timing"] == "drivers" and p["sensors.model"] == "datasheet"
 
-    def read(self, s) -> dict:
-        """SI values and variances of one sample: t, gyro, accel (2 channels), encoder."""
+    def read(self, s, sensor: str | None = None) -> dict:
+        """SI values and variances of one sample: all sensors (None) or one driver's."""
         u = self.units
-        r = self.suite.read(s)
-        out = wire.reading_to_si(r, u)
+        r = self.suite.read(s, sensor)
+        si = wire.reading_to_si(r, u)
         v = self.suite.variances(r, self.sample_dt)
-        sa = u.accel_scales
-        out["var_gyro"] = v["gyro"] / u.T ** 2
-        out["var_accel"] = (v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2)
-        out["saturated"] = r.saturated
+        out = {"sensor": sensor}
+        if sensor in (None, "gyro"):
+            out["gyro"] = si["gyro"]
+            out["var_gyro"] = v["gyro"] / u.T ** 2
+        if sensor in (None, "accel"):
+            g2 = u.g ** 2
+            out["force"] = si["specific_force"]
+            out["var_force"] = (v["specific_force_0"] * g2, v["specific_force_1"] * g2)
+            if self.paper:
+                sa = u.accel_scales
+                out["paper"] = si["accel"]
+                out["var_paper"] = (v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2)
+        if sensor in (None, "encoder"):
+            out["encoder_angle"] = si["encoder_angle"]
+            out["encoder_velocity"] = math.nan if self.counts_only else si["encoder_velocity"]
         return out
