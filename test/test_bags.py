@@ -267,6 +267,7 @@ def test_qos_round_trip_between_rclpy_and_rosbags():
 
 
 LIVE_TOPICS = ["/wip/imu:sensor_msgs/msg/Imu", "/wip/wheel/joint_states:sensor_msgs/msg/JointState",
+               "/wip/paper_accel:geometry_msgs/msg/AccelWithCovarianceStamped",
                "/wip/estimate:sensor_msgs/msg/JointState",
                "/wip/effort_controller/commands:std_msgs/msg/Float64MultiArray",
                "/clock:rosgraph_msgs/msg/Clock", "/wip/true_state:sensor_msgs/msg/JointState"]
@@ -283,7 +284,7 @@ def estimates(bag):
 @in_netns
 def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros_env, tmp_path):
     """The node suite in lockstep (plant, inversion observer, PID), recorded; then only the
-    recorded IMU and encoder topics replayed into a fresh observer node: every estimate equal."""
+    recorded sensor topics replayed into a fresh observer node: every estimate equal."""
     live, again = tmp_path / "live", tmp_path / "again"
     config = str(HERE.parent / "config" / "wip.yaml")
     rec = ros_env("-m", "wip_tools.record", "-o", str(live), "--lockstep", "--topics", *LIVE_TOPICS)
@@ -310,9 +311,9 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
                   # two estimate readers: this recorder and the player's step reply
                   "-p", "ros.recorders:=1")
     play = ros_env("-m", "wip_tools.play", str(live), "--topics", "/wip/imu",
-                   "/wip/wheel/joint_states", "--keep-all", "--wait-subscribers", "1",
-                   "--delay", "0.5", "--step-reply", "/wip/estimate", "--step-topics",
-                   "/wip/imu", "/wip/wheel/joint_states")
+                   "/wip/wheel/joint_states", "/wip/paper_accel", "--keep-all",
+                   "--wait-subscribers", "1", "--delay", "0.5", "--step-reply", "/wip/estimate",
+                   "--step-topics", "/wip/imu", "/wip/wheel/joint_states", "/wip/paper_accel")
     out = play.communicate(timeout=90)[0]
     assert play.returncode == 0, out
     assert "answered 81, unanswered 0" in out, out
@@ -320,3 +321,44 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
     finish(obs)
     finish(rec2)
     assert estimates(again) == live_est
+
+
+@in_netns
+def test_recorded_imu_is_the_specific_force_of_the_recorded_true_state(ros_env, tmp_path):
+    """Default parameter file (the paper's accelerometer definition): wip/imu still carries
+    what an IMU reads, the body-frame specific force at the mount point, equal to the one
+    computed from the recorded true state within the sensors' relative error; the paper's
+    channels travel on wip/paper_accel."""
+    from rclpy.serialization import deserialize_message
+    from geometry_msgs.msg import AccelWithCovarianceStamped
+    from sensor_msgs.msg import Imu, JointState
+    from wip_core import params as P
+    from wip_core.sensors import accel_reading
+    config = str(HERE.parent / "config" / "wip.yaml")
+    p = P.load(config)
+    assert p["sensors.accel_definition"] == "paper"
+    bag = tmp_path / "bag"
+    run = ros_env("-m", "wip_bringup.bringup", "--config", config, "--mode", "lockstep",
+                  "--duration", "20", "--set", "observer.method=inversion", "--record",
+                  str(bag), "--quiet")
+    out = run.communicate(timeout=120)[0]
+    assert run.returncode == 0, out
+    msgs = {"/wip/imu": {}, "/wip/true_state": {}, "/wip/paper_accel": {}}
+    cls = {"/wip/imu": Imu, "/wip/true_state": JointState,
+           "/wip/paper_accel": AccelWithCovarianceStamped}
+    with Reader(bag) as r:
+        for c, _t, raw in r.messages():
+            if c.topic in msgs:
+                m = deserialize_message(bytes(raw), cls[c.topic])
+                msgs[c.topic][(m.header.stamp.sec, m.header.stamp.nanosec)] = m
+    assert len(msgs["/wip/imu"]) == 201 and msgs["/wip/imu"].keys() == msgs["/wip/true_state"].keys()
+    assert len(msgs["/wip/paper_accel"]) == 201
+    g, b = p["g"], p["sensors.error_bound"]
+    for key, imu in msgs["/wip/imu"].items():
+        s = dict(zip(msgs["/wip/true_state"][key].name, msgs["/wip/true_state"][key].position))
+        f0, f1 = accel_reading(1, s["alpha"], s["alpha_dot"], s["beta_dot"], s["alpha_ddot"],
+                               s["beta_ddot"], s["z"], 0.0, p["rho"], p["gamma"],
+                               p["sensors.mount_distance"])
+        for got, want in ((imu.linear_acceleration.z, f0 * g), (imu.linear_acceleration.x, f1 * g)):
+            assert abs(got - want) <= b * abs(want) * (1 + 1e-9) + 1e-12, (key, got, want)
+        assert imu.linear_acceleration_covariance[0] >= 0.0 and imu.orientation_covariance[0] == -1

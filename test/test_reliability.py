@@ -45,19 +45,17 @@ def test_parse_wheel_lets_only_a_rejection_escape(names, pos, vel, eff):
     assert abs(v) <= 1000.0 or math.isnan(v)
 
 
-_bridges = {}
+_params = {}
+TOPICS = {"imu": "/wip/imu", "accel": "/wip/accel", "paper_accel": "/wip/paper_accel",
+          "wheel": "/wip/wheel/joint_states"}
 
 
 def bridge(method):
-    """The observer node's bridge to the core (no ROS), one per method (numba warm-up once)."""
+    """The observer node's bridge to the core (no ROS), fresh for each example."""
     from wip_observer_node import core_bridge as B
-    if method not in _bridges:
-        p = P.load(CONFIG, [f"observer.method={method}", "ros.mode=lockstep"])
-        _bridges[method] = B.make_bridge(p)
-    b = _bridges[method]
-    b.obs.reset()
-    b.first_ns = 0
-    return b
+    if method not in _params:
+        _params[method] = P.load(CONFIG, [f"observer.method={method}", "ros.mode=lockstep"])
+    return B.make_bridge(_params[method], TOPICS)
 
 
 reading = st.tuples(floats, floats, floats, floats, floats, st.booleans())
@@ -67,33 +65,44 @@ reading = st.tuples(floats, floats, floats, floats, floats, st.booleans())
 @settings(max_examples=60, deadline=None)
 @given(readings=st.lists(reading, min_size=1, max_size=8))
 def test_observer_node_pipeline_never_raises_nor_publishes_nan(method, readings):
-    """Arbitrary IMU/encoder values (NaN, Inf, huge, lost) through the node's path: message ->
-    parse (range checks) -> core observer -> estimate message. Only counted rejections leave
-    it, and no estimate or covariance message carries a NaN."""
-    from wip_observer_node import core_bridge as B
+    """Arbitrary gyro, accelerometer and encoder values (NaN, Inf, huge, lost) through the
+    node's path: message -> parse (range checks) -> fusion front end -> core observer ->
+    estimate message. Only counted rejections leave it, every lockstep instant gets its
+    estimate, and no estimate or covariance message carries a NaN."""
     b = bridge(method)
-    period_ns = 22_580_000
+    estimates = 0
     for k, (gyro, a0, a1, angle, vel, lost) in enumerate(readings):
-        ns = k * period_ns
-        try:
-            if lost:
-                est = b.update_missing(ns, period_ns)
-            else:
-                imu = M.imu_msg(ns * 1e-9, "imu_link", gyro, (a0, a1), 0.0, (0.0, 0.0))
-                wheel = JointState(name=["wheel_joint"], position=[angle], velocity=[vel])
-                g, acc = M.parse_imu(imu, "imu_link", 34.9, 156.9)
-                ang, v = M.parse_wheel(wheel, "wheel_joint", 1000.0)
-                est = b.update_sensors(ns, period_ns, g, acc, ang, v)
-        except (M.Rejected, B.Rejected):
-            continue
-        msg = M.named_msg(ns * 1e-9, M.estimate_values(est))
-        assert all(math.isfinite(x) for x in msg.position)
-        assert "valid" in msg.name
-        if est.valid:
-            assert {"alpha", "alpha_dot", "u"} <= set(msg.name)
-        cov = getattr(est, "covariance", None)
-        if cov is not None and est.valid:
-            assert all(math.isfinite(x) for x in M.covariance_msg(list("abcde"), cov).data)
+        ns = k * b.period_ns
+        t = ns * 1e-9
+        msgs = {"imu": lambda: {"gyro": M.parse_imu(M.imu_msg(t, "imu_link", gyro, None, 0.0,
+                                                              (0.0, 0.0)), "imu_link", 34.9,
+                                                    156.9)[0]},
+                "paper_accel": lambda: {"accel": M.parse_paper_accel(
+                    M.paper_accel_msg(t, (a0, a1), (0.0, 0.0)), 156.9)},
+                "wheel": lambda: dict(zip(("angle", "rate"), M.parse_wheel(
+                    JointState(name=["wheel_joint"], position=[angle], velocity=[vel]),
+                    "wheel_joint", 1000.0)))}
+        for role, parse in msgs.items():
+            try:
+                if lost:
+                    raise M.Rejected("dropped", "lost")
+                b.sensor(role, ns, ns, **parse())
+            except M.Rejected:
+                b.refused(role, ns)
+        if b.takes_command and k:
+            b.command(0.0, ns)
+        for t_k in b.due(ns):
+            est = b.estimate(t_k)
+            estimates += 1
+            msg = M.named_msg(t_k, M.estimate_values(est))
+            assert all(math.isfinite(x) for x in msg.position)
+            assert "valid" in msg.name
+            if est.valid:
+                assert {"alpha", "alpha_dot", "u"} <= set(msg.name)
+            cov = getattr(est, "covariance", None)
+            if cov is not None and est.valid:
+                assert all(math.isfinite(x) for x in M.covariance_msg(list("abcde"), cov).data)
+    assert estimates == len(readings)
 
 
 # -- 1. bad input on every subscriber, over DDS --------------------------------------------------
@@ -393,7 +402,9 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, p
                              50)
     # The probe subscribes like a recorder (ros.recorders = 1), so the plant, whose run lasts
     # a fraction of a second, starts only once this participant is matched.
+    from geometry_msgs.msg import AccelWithCovarianceStamped
     for typ, topic in ((Imu, "/wip/imu"), (JointState, "/wip/wheel/joint_states"),
+                       (AccelWithCovarianceStamped, "/wip/paper_accel"),
                        (JointState, "/wip/true_state"), (Clock, "/clock"),
                        (Float64MultiArray, "/wip/effort_controller/commands"),
                        (JointState, "/wip/estimate")):

@@ -69,7 +69,9 @@ def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):
     # This probe reads the loop's topics like a recorder (ros.recorders=1), so the nodes wait
     # for it too instead of taking its sensor subscriptions for the observer's.
     from std_msgs.msg import Float64MultiArray
+    from geometry_msgs.msg import AccelWithCovarianceStamped
     for typ, name in ((JointState, "/wip/true_state"), (JointState, "/wip/estimate"),
+                      (AccelWithCovarianceStamped, "/wip/paper_accel"),
                       (Float64MultiArray, "/wip/effort_controller/commands")):
         node.create_subscription(typ, name, lambda m: None, BEST_EFFORT)
     js = tmp_path / "s.json"

@@ -229,3 +229,39 @@ def test_a_diverged_state_gives_a_nan_reading_not_an_exception():
     sens = make_sensors(params("sensors.model=datasheet"))
     r = sens.read(sample(alpha_dot=math.nan, beta=math.nan))
     assert math.isnan(r.gyro) and math.isnan(r.encoder_angle)
+
+
+@pytest.mark.parametrize("model", ["ideal", "datasheet", "paper_relative"])
+def test_the_specific_force_is_what_an_imu_reads_whatever_the_definition(model):
+    """With the paper's accelerometer definition the reading still carries the body-frame
+    specific force at the mount point (what wip/imu publishes): exactly the 'body' reading
+    for ideal sensors, within the declared error otherwise."""
+    paper = make_sensors(params(f"sensors.model={model}", "sensors.accel_definition=paper"))
+    body = make_sensors(params("sensors.model=ideal", "sensors.accel_definition=body"))
+    z = []
+    for s in random_samples(2000):
+        r, b = paper.read(s), body.read(s)
+        assert r.accel != b.accel or model != "ideal"
+        v = paper.variances(r)
+        for k in range(2):
+            if model == "ideal":
+                assert r.specific_force[k] == b.accel[k]
+            else:
+                z.append((r.specific_force[k] - b.accel[k]) / math.sqrt(v[f"specific_force_{k}"]))
+    if z:
+        z = np.array(z)
+        assert abs(z.mean()) < 0.15 and 0.5 < np.mean(z * z) < 1.5
+
+
+@pytest.mark.parametrize("model", ["datasheet", "paper_additive"])
+def test_each_driver_draws_from_its_own_stream(model):
+    """drivers timing: the accelerometer's noise does not depend on how often the gyro was
+    read in between; a driver's read leaves the other channels NaN."""
+    p = params(f"sensors.model={model}")
+    a, b = make_sensors(p), make_sensors(p)
+    for i, s in enumerate(random_samples(300)):
+        for _ in range(i % 4):
+            g = b.read(s, "gyro")
+            assert math.isfinite(g.gyro) and math.isnan(g.accel[0]) and math.isnan(g.encoder_angle)
+        ra, rb = a.read(s, "accel"), b.read(s, "accel")
+        assert ra.accel == rb.accel and math.isnan(ra.gyro) and math.isnan(ra.encoder_angle)

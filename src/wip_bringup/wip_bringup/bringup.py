@@ -25,6 +25,8 @@ from wip_core import params as P
 SUMMARY_PREFIX = "WIP_SUMMARY "
 # Everything the suite publishes, with types, so the recorder subscribes before the run starts.
 SUITE_TOPICS = (("/wip/imu", "sensor_msgs/msg/Imu"),
+                ("/wip/accel", "sensor_msgs/msg/Imu"),
+                ("/wip/paper_accel", "geometry_msgs/msg/AccelWithCovarianceStamped"),
                 ("/wip/wheel/joint_states", "sensor_msgs/msg/JointState"),
                 ("/wip/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
                 ("/wip/estimate", "sensor_msgs/msg/JointState"),

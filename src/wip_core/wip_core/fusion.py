@@ -189,7 +189,7 @@ class FusionFrontEnd:
         """The torque commanded at t (held from t on: the Kalman forecasts use it)."""
         if self.sequential:
             self.commands.append((t, u))
-        elif hasattr(self.obs, "command"):
+        elif getattr(self.obs, "command", None) is not None:
             self.obs.command(u)
 
     # -- the control instant --------------------------------------------------------------------

@@ -1,0 +1,136 @@
+"""A real robot's sensors over real DDS: three driver processes (test/sensor_driver.py, not
+the plant) at 200 / 100 / 50 Hz with their own stamp offsets, jitter and RELIABLE QoS,
+re-publishing a realtime plant's readings on the topic names of typical drivers; the observer
+reads them through remaps, as a user would wire a robot."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ros_util import CONFIG, ROOT, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
+
+pytestmark = needs_netns
+PY = sys.executable
+DRIVER = os.path.join(ROOT, "test", "sensor_driver.py")
+# kind, rate [Hz], stamp offset [s], jitter [s], topic
+DRIVERS = (("gyro", 200, 0.0004, 0.0001, "/robot/imu"),
+           ("accel", 100, 0.0007, 0.0002, "/robot/accel"),
+           ("encoder", 50, 0.0011, 0.0002, "/robot/joint_states"))
+OBSERVER_REMAPS = ("wip/imu:=/robot/imu", "wip/accel:=/robot/accel",
+                   "wip/paper_accel:=/robot/paper_accel", "wip/wheel/joint_states:=/robot/joint_states")
+PLANT_REMAPS = ("wip/imu:=/sim/imu", "wip/paper_accel:=/sim/paper_accel",
+                "wip/wheel/joint_states:=/sim/wheel")
+SETUPS = {"ukf": ("observer.method:=ukf", "sensors.model:=datasheet",
+                  "sensors.accel_definition:=body"),
+          "inversion": ("observer.method:=inversion",)}     # the paper's sensors (file default)
+
+
+def node(procs, module, env, params, remaps=()):
+    argv = [PY, "-m", module, "--ros-args", "--params-file", CONFIG]
+    for p in params:
+        argv += ["-p", p]
+    for r in remaps:
+        argv += ["-r", r]
+    return procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def driver(procs, env, kind, rate, offset, jitter, topic, seed=0):
+    return procs.start([PY, DRIVER, kind, str(rate), str(offset), str(jitter), topic, str(seed)],
+                       env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def summary(pr, sig=signal.SIGINT):
+    if pr.poll() is None:
+        pr.send_signal(sig)
+    out, err = pr.communicate(timeout=30)
+    line = [x for x in out.splitlines() if x.startswith("WIP_SUMMARY ")]
+    assert line, f"no summary:\n{out}\n{err[-3000:]}"
+    return json.loads(line[-1][len("WIP_SUMMARY "):])
+
+
+@pytest.fixture
+def probe():
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    made = []
+
+    def make(env):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        n = rclpy.create_node("test_probe", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(n)
+        made.append((ctx, n))
+        return n, ex
+
+    yield make
+    for ctx, n in made:
+        n.destroy_node()
+        ctx.try_shutdown()
+
+
+@pytest.mark.parametrize("setup", ["ukf", "inversion"])
+def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup):
+    """100 time units (22.6 s) of realtime: one estimate per control period, upright, and the
+    summary says what each topic gave and how much of it was used. With the UKF the encoder
+    driver is also stopped for 2 s and started again: /diagnostics goes WARN within 1 s and
+    back to OK once it returns."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = ros_env()
+    n, ex = probe(env)
+    levels = []          # (monotonic time, level) of the observer's status
+    n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: levels.extend(
+        (time.monotonic(), s.level[0] if isinstance(s.level, bytes) else s.level)
+        for s in m.status if s.name == "wip_observer: estimate"), 50)
+    params = (*SETUPS[setup], "ros.mode:=realtime", "ros.diagnostics_period:=0.5")
+    drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
+    obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
+    pid = node(procs, "wip_pid_node.pid_node", env, params)
+    plant = node(procs, "wip_sim_node.plant_node", env, (*params, "ros.duration:=100.0"),
+                 PLANT_REMAPS)
+    stopped_at = restarted_at = None
+    t_end = time.monotonic() + 120
+    started = None
+    while plant.poll() is None:
+        assert time.monotonic() < t_end, "the plant did not finish"
+        ex.spin_once(timeout_sec=0.05)
+        if started is None and levels:
+            started = time.monotonic()
+        if setup != "ukf" or started is None:
+            continue
+        now = time.monotonic()
+        if stopped_at is None and now - started > 8.0:
+            drivers["encoder"].send_signal(signal.SIGKILL)
+            stopped_at = now
+        elif stopped_at and restarted_at is None and now - stopped_at > 2.0:
+            drivers["encoder"] = driver(procs, env, *DRIVERS[2], seed=1)
+            restarted_at = now
+    pl = summary(plant)
+    ob = summary(obs)
+    pi = summary(pid)
+    for k, pr in drivers.items():
+        if pr.poll() is None:
+            pr.send_signal(signal.SIGINT)
+            out, _ = pr.communicate(timeout=20)
+            assert "published" in out
+    assert pl["fallen"] is False and pl["periods"] == 1000, pl
+    assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, ob
+    assert ob["invalid_estimates"] <= 20, ob
+    fu = ob["fusion"]
+    for topic, measures in (("/robot/imu", "gyro"), ("/robot/accel", "accel"),
+                            ("/robot/joint_states", "encoder")):
+        if setup == "inversion" and topic == "/robot/accel":
+            assert fu[topic + ".measures"] == "nothing"        # the paper's channels are used
+            topic, measures = "/robot/paper_accel", "accel"
+        assert fu[topic + ".measures"] == measures and fu[topic + ".used"] > 500, (topic, fu)
+    assert pi["commands"] >= 900
+    if setup == "ukf":
+        warn = [t for t, lv in levels if stopped_at < t and lv >= 1]
+        assert warn and warn[0] - stopped_at <= 1.0, (levels, stopped_at)
+        after = [lv for t, lv in levels if t > restarted_at + 1.5]
+        assert after and all(lv == 0 for lv in after[:3]), levels
