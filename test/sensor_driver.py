@@ -9,7 +9,6 @@ covariance[0] = -1), stamped with the sample's stamp + OFFSET_S + a uniform erro
 forwards the paper's accelerometer to OUT_TOPIC's sibling 'paper_accel'. Runs until SIGINT or
 SIGTERM and then prints 'published N'.
 """
-import copy
 import random
 import signal
 import sys
@@ -53,15 +52,15 @@ def main():
             return
         last["imu"] = m
         err = offset + rng.uniform(-jitter, jitter)
-        m = copy.deepcopy(m)
+        # Each callback hands over a message of its own: it is re-stamped in place.
         shifted(m.header.stamp, err)
         if kind == "gyro":
             m.linear_acceleration_covariance[0] = -1.0
         elif kind == "accel":
             m.angular_velocity_covariance[0] = -1.0
             p = newest.get("paper")
-            if p is not None:
-                p = copy.deepcopy(p)
+            if p is not None and last.get("paper") is not p:
+                last["paper"] = p
                 p.header.stamp = m.header.stamp
                 pub_paper.publish(p)
         pub.publish(m)

@@ -85,14 +85,29 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     n, ex = probe(env)
     levels = []          # (monotonic time, level) of the observer's status
     n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: levels.extend(
-        (time.monotonic(), s.level[0] if isinstance(s.level, bytes) else s.level)
+        (time.monotonic(), s.level[0] if isinstance(s.level, bytes) else s.level, s.message)
         for s in m.status if s.name == "wip_observer: estimate"), 50)
     params = (*SETUPS[setup], "ros.mode:=realtime", "ros.diagnostics_period:=0.5")
     drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
     obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
     pid = node(procs, "wip_pid_node.pid_node", env, params)
-    plant = node(procs, "wip_sim_node.plant_node", env, (*params, "ros.duration:=100.0"),
-                 PLANT_REMAPS)
+    # A robot's drivers run before its controller starts: the plant (the robot) starts once
+    # every driver publishes and, where the observer reads its inputs before the loop runs
+    # (a filter fed the command subscribes once the PID is there), they reach it.
+    wired = [d[4] for d in DRIVERS] + (["/robot/paper_accel"] if setup == "inversion" else [])
+    early = setup == "ukf"
+    t_end = time.monotonic() + 60
+    while not all(n.count_publishers(t) and (n.count_subscribers(t) or not early)
+                  for t in wired):
+        assert time.monotonic() < t_end, "the observer did not subscribe to the drivers"
+        ex.spin_once(timeout_sec=0.05)
+    t_end = time.monotonic() + 0.5
+    while time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    # 500 Hz of plant samples for the drivers to take theirs from (at most 2 ms old): the
+    # 2-core machine runs seven processes here.
+    plant = node(procs, "wip_sim_node.plant_node", env,
+                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=500.0"), PLANT_REMAPS)
     stopped_at = restarted_at = None
     t_end = time.monotonic() + 120
     started = None
@@ -118,7 +133,7 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
             pr.send_signal(signal.SIGINT)
             out, _ = pr.communicate(timeout=20)
             assert "published" in out
-    assert pl["fallen"] is False and pl["periods"] == 1000, pl
+    assert pl["fallen"] is False and pl["periods"] == 1000, (pl, ob, pi)
     assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, ob
     assert ob["invalid_estimates"] <= 20, ob
     fu = ob["fusion"]
@@ -129,8 +144,10 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
             topic, measures = "/robot/paper_accel", "accel"
         assert fu[topic + ".measures"] == measures and fu[topic + ".used"] > 500, (topic, fu)
     assert pi["commands"] >= 900
-    if setup == "ukf":
-        warn = [t for t, lv in levels if stopped_at < t and lv >= 1]
+    if stopped_at is not None:
+        warn = [t for t, lv, _m in levels if stopped_at < t and lv >= 1]
         assert warn and warn[0] - stopped_at <= 1.0, (levels, stopped_at)
-        after = [lv for t, lv in levels if t > restarted_at + 1.5]
-        assert after and all(lv == 0 for lv in after[:3]), levels
+        # A fresh driver process takes a second or two to start and be matched.
+        back = [t for t, lv, _m in levels if t > restarted_at and lv == 0]
+        assert back and back[0] - restarted_at < 6.0, [
+            (round(t - stopped_at, 2), lv, m) for t, lv, m in levels]

@@ -438,9 +438,11 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, p
 @needs_netns
 @pytest.mark.parametrize("method", ["ukf", "inversion"])
 def test_sensor_loss_degrades_gracefully(procs, tmp_path, method):
-    """30 % of the IMU and encoder messages dropped (about half of the periods lose their
-    reading): the UKF forecasts through every such period, the inversion holds (the PID keeps
-    its command); the lockstep loop never stalls and stays upright."""
+    """30 % of the sensor messages dropped, each topic on its own: the UKF fuses whatever came
+    and forecasts through a period that lost everything (invalid only when nothing came for
+    observer.fusion.max_age), the inversion uses a value one period old and is invalid when a
+    quantity is older (the PID holds its command); the lockstep loop never stalls and stays
+    upright."""
     code, s, out = bringup(procs, ros_env(), ["--mode", "lockstep", "--duration", "60",
                                               "--set", f"observer.method={method}",
                                               "--set", "ros.sensor_drop_rate=0.3",
@@ -450,12 +452,15 @@ def test_sensor_loss_degrades_gracefully(procs, tmp_path, method):
     assert code == 0, out
     pl, ob, pid = s["plant"], s["observer"], s["pid"]
     assert pl["fallen"] is False and pl["periods"] == 600 and pl["timeouts"] == 0
-    n = ob["dropped_imu"] + ob["dropped_wheel"]
-    assert 0.25 * 2 * 601 < n < 0.35 * 2 * 601
-    assert 0.4 * 601 < ob["missing_readings"] < 0.6 * 601
+    topics = ("/wip/imu", "/wip/paper_accel", "/wip/wheel/joint_states")
+    assert set(ob["dropped"]) == set(topics)
+    assert 0.25 * 3 * 601 < sum(ob["dropped"].values()) < 0.35 * 3 * 601
     assert ob["updates"] == 601 and pid["commands"] == 601
+    assert pid["invalid_estimates"] == ob["invalid_estimates"]
     if method == "ukf":
-        assert ob["forecasts"] == ob["missing_readings"] and pid["invalid_estimates"] == 0
+        # all three lost in two periods running: 0.027^2 per period
+        assert ob["invalid_estimates"] <= 5
     else:
-        assert ob["forecasts"] == 0 and pid["invalid_estimates"] >= ob["missing_readings"]
+        # some quantity lost in two periods running: 1 - (1 - 0.09)^3 = 0.25 per period
+        assert 0.15 * 601 < ob["invalid_estimates"] < 0.35 * 601
     assert "injected loss: dropped" in out

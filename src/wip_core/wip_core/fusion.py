@@ -24,6 +24,9 @@ Policies (docs/fusion.md):
   counted angle is carried to t_k with the wheel rate. The wheel rate is the driver's when it
   gives one, else counted angles differenced over a window spanning at least
   ``observer.fusion.encoder_counts`` counts or ``observer.fusion.encoder_window``.
+* An encoder back after more than ``observer.fusion.stale_timeout`` of silence re-bases the
+  Kalman filter's wheel on its count (UKFObserver.rebase_encoder) instead of correcting the
+  whole drift in one step.
 * Starvation (status()): WARN when a quantity has had no usable measurement, or a topic that
   was live has been silent, for ``observer.fusion.stale_timeout``; ERROR after
   ``observer.fusion.error_periods`` control periods in a row without a valid estimate.
@@ -108,6 +111,7 @@ class FusionFrontEnd:
         self.estimates = 0
         self.invalid_run = 0                       # control periods in a row without a valid one
         self.stale = 0                             # estimates refused for a stale quantity
+        self.rebased = 0                           # encoder returns after a gap (Kalman)
         self.last_instant = None
 
     # -- input ----------------------------------------------------------------------------------
@@ -163,6 +167,12 @@ class FusionFrontEnd:
         qs = m.quantities()
         ts.quantities.update(qs)
         ts.last_usable = now
+        if (self.sequential and "encoder" in qs and math.isfinite(self.latest_stamp["encoder"])
+                and stamp - self.latest_stamp["encoder"] > self.stale_timeout):
+            # The encoder is back after a gap: the wheel the filter forecast meanwhile is
+            # re-based on the count, not corrected by it in one jolt.
+            self.obs.rebase_encoder()
+            self.rebased += 1
         for q in qs:
             self.latest_stamp[q] = max(self.latest_stamp[q], stamp)
         if not self.sequential:
@@ -303,6 +313,7 @@ class FusionFrontEnd:
             if ts.last_arrival is not None and now - ts.last_arrival > self.stale_timeout:
                 problems.append(f"{n} silent")
         values = {"estimates": self.estimates, "stale_estimates": self.stale,
+                  "encoder_rebased": self.rebased,
                   "periods_without_estimate": self.invalid_run}
         for n, ts in sorted(self.topics.items()):
             age = math.nan if ts.last_arrival is None else now - ts.last_arrival

@@ -168,6 +168,7 @@ class UKFObserver(_Base):
         self.t_filter = None         # the time the filter state is at
         self.enc_offset = 0.0        # counted angle minus wheel angle, absorbed while slipping
         self.resync_pending = False
+        self.rebase_pending = False  # rebase_encoder(): the next count re-bases the wheel
         self.counted = None          # the counted angle of this and of the last tested sample
         self.prev_counted = None
         self.slip.reset()
@@ -179,6 +180,12 @@ class UKFObserver(_Base):
                       points=self.points)
         f.batch_fx = self.fx_batch
         return f
+
+    def rebase_encoder(self) -> None:
+        """The encoder was silent: take its next count as it is (an offset, as after a slip)
+        and reopen the wheel rate's variance, rather than read the gap's drift as motion."""
+        self.rebase_pending = True
+        self.prev_counted = None
 
     def command(self, u: float) -> None:
         """The torque held from the last reading on (called by the loop after each update)."""
@@ -446,6 +453,12 @@ class UKFObserver(_Base):
                 if not rows:
                     note = "forecast: non-finite"
                 else:
+                    if enc and self.rebase_pending:
+                        self.rebase_pending = False
+                        zp = self.predicted_measurement(z, R)[0]
+                        self.enc_offset += float(z[self.angle_idx] - zp[self.angle_idx])
+                        z[self.angle_idx] = zp[self.angle_idx]
+                        self.resync_pending = True
                     if enc:
                         self.counted = float(r.encoder_angle)
                         keep, dec, aux = self.slip_test(z, R)

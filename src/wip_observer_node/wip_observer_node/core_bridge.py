@@ -160,7 +160,11 @@ class Bridge:
         return self.fe.estimate(t)
 
     def status(self, now_ns: int):
-        return self.fe.status(self.now(now_ns) if not self.lockstep else self.k * self.dt)
+        level, message, values = self.fe.status(self.now(now_ns) if not self.lockstep
+                                                 else self.k * self.dt)
+        if not self.lockstep:
+            values["control_instants_skipped"] = self.clock.skipped
+        return level, message, values
 
     def update_true(self, values: dict):
         missing = [k for k in TRUE_FIELDS if k not in values]

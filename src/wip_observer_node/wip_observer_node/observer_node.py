@@ -140,8 +140,10 @@ class ObserverNode(Node):
             self.bridge.refused(role, now)
         else:
             why = self.bridge.sensor(role, ns, now, **values)
-            if why in ("out_of_order", "late"):
-                self.rejects.reject(why, f"{ROLES[role]} stamp {ns * 1e-9:.9f} s")
+            # A late message is normal on a robot (counted per topic by the front end); a
+            # stamp going back is not.
+            if why == "out_of_order":
+                self.rejects.reject(why, f"{self.bridge.topics[role]} stamp {ns * 1e-9:.9f} s")
         self.estimate_due(now)
 
     def drop(self, role: str) -> bool:
@@ -224,7 +226,7 @@ class ObserverNode(Node):
         out = {"updates": self.updates, "invalid_estimates": self.invalid,
                "instants_without_estimate": self.unestimated,
                "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
-               "dropped": {ROLES[k]: v for k, v in self.dropped.items() if v},
+               "dropped": {self.bridge.topics[k]: v for k, v in self.dropped.items() if v},
                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
                **self.bridge.slip_diagnostics()}
         if self.bridge.fe is not None:
