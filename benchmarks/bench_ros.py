@@ -162,7 +162,8 @@ def main() -> int:
               f"{pid.get('latency_max_ms', math.nan):.3f} ms")
         print(f"    CPU (of one core, over the run): {cpu(s)};  observer rejected "
               f"{s['observer']['rejected']} {s['observer']['rejected_by_kind'] or ''}, "
-              f"unpaired {s['observer']['unpaired']}, PID watchdog trips {pid['watchdog_trips']}")
+              f"invalid estimates {s['observer']['invalid_estimates']}, "
+              f"PID watchdog trips {pid['watchdog_trips']}")
         print(f"    {steal(c0, c1, cpus(tuning))}")
     for method, tuning in runs:
         q = P.load(CONFIG, [f"observer.method={method}"])

@@ -2,8 +2,8 @@
 
 Lockstep runs of the node suite over DDS (wip-bringup, each run in its own private network
 namespace and ROS domain) at the paper's parameters (config/wip.yaml), with
-ros.sensor_drop_rate = r injected at the observer (each IMU and encoder message dropped with
-probability r, seeded), for the UKF and the inversion observer. A run "stays upright" when
+ros.sensor_drop_rate = r injected at the observer (each sensor message dropped with
+probability r, each topic its own seeded stream), for the UKF and the inversion observer. A run "stays upright" when
 the plant reports no fall (|alpha| <= fall_limit) over the whole duration.
 
     .venv/bin/python benchmarks/loss_tolerance.py                 # the table of docs/reliability.md
@@ -52,8 +52,8 @@ def one_run(method: str, rate: float, seed: int, duration: float, domain: int, t
             "fallen": pl["fallen"], "t_end": pl["t"], "periods": pl["periods"],
             "max_alpha": max_alpha, "timeouts": pl["timeouts"],
             "observer_summary": bool(ob.get("updates") is not None),
-            "missing": ob["missing_readings"], "forecasts": ob["forecasts"],
-            "updates": ob["updates"], "invalid": ob["invalid_estimates"], "wall": wall}
+            "dropped": sum(ob["dropped"].values()), "updates": ob["updates"],
+            "invalid": ob["invalid_estimates"], "wall": wall}
 
 
 def main(argv=None) -> int:
@@ -69,8 +69,8 @@ def main(argv=None) -> int:
     print(f"# lockstep, paper parameters, duration {args.duration:g} "
           f"({args.duration / 0.1:.0f} periods), load average {os.getloadavg()[0]:.2f}",
           flush=True)
-    print("method     rate seed  fallen  t_end   max|alpha|  periods_without_reading  "
-          "forecast  held  timeouts  wall_s", flush=True)
+    print("method     rate seed  fallen  t_end   max|alpha|  dropped  invalid_estimates  "
+          "timeouts  wall_s", flush=True)
     results = []
     domain = 100 + os.getpid() % 50
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,11 +80,10 @@ def main(argv=None) -> int:
                     domain = domain % 230 + 1
                     r = one_run(method, rate, seed, args.duration, domain, tmp, args.timeout)
                     results.append(r)
-                    frac = r["missing"] / max(r["updates"], 1)
+                    frac = r["invalid"] / max(r["updates"], 1)
                     print(f"{method:10s} {rate:4.2f} {seed:4d}  {'YES' if r['fallen'] else 'no':6s}"
-                          f"  {r['t_end']:6.1f}  {r['max_alpha']:10.4g}  {r['missing']:6d} "
-                          f"({frac:5.1%})          {r['forecasts']:6d}  "
-                          f"{r['missing'] - r['forecasts']:5d}  {r['timeouts']:8d}  "
+                          f"  {r['t_end']:6.1f}  {r['max_alpha']:10.4g}  {r['dropped']:7d}  "
+                          f"{r['invalid']:6d} ({frac:5.1%})    {r['timeouts']:8d}  "
                           f"{r['wall']:6.1f}", flush=True)
     print(f"# load average at the end {os.getloadavg()[0]:.2f}")
     print("\n| drop rate | " + " | ".join(args.methods) + " |")

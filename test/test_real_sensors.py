@@ -133,7 +133,13 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
             pr.send_signal(signal.SIGINT)
             out, _ = pr.communicate(timeout=20)
             assert "published" in out
-    assert pl["fallen"] is False and pl["periods"] == 1000, (pl, ob, pi)
+    brief = ({k: pl[k] for k in ("t", "fallen", "deadline_misses", "zeroed", "fall")},
+             {k: ob.get(k) for k in ("updates", "invalid_estimates", "instants_without_estimate",
+                                     "status", "fusion")},
+             {k: pi.get(k) for k in ("commands", "watchdog_trips", "latency_p50_ms",
+                                     "latency_p99_ms", "latency_max_ms")},
+             [(round(t - (stopped_at or 0), 2), lv, m) for t, lv, m in levels])
+    assert pl["fallen"] is False and pl["periods"] == 1000, brief
     assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, ob
     assert ob["invalid_estimates"] <= 20, ob
     fu = ob["fusion"]

@@ -118,3 +118,30 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
         assert got["realtime_priority"] == 5 + CHAIN_RANK[role] or "ros.realtime_priority" in got["refused"]
     p = P.load(CONFIG, ["observer.method=inversion"])
     assert read_trace(trace) == headless_rows(p, dur, through_topics=True)
+
+
+def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
+    """sensors.timing = drivers (200 / 100 / 50 Hz, stamp offsets and jitter) in lockstep:
+    the same seed gives the same trajectory, and it is the headless loop's to rounding (the
+    stamps cross the topics as whole nanoseconds)."""
+    over = ["observer.method=ukf", "sensors.model=datasheet", "sensors.accel_definition=body",
+            "sensors.timing=drivers", "sensors.gyro.stamp_offset_s=0.0004",
+            "sensors.accel.stamp_offset_s=0.0007", "sensors.encoder.stamp_offset_s=0.0011",
+            "sensors.gyro.stamp_jitter_s=0.0001"]
+    traces = []
+    for run in range(2):
+        trace = tmp_path / f"trace{run}.csv"
+        args = ["--mode", "lockstep", "--duration", "20", "--trace", str(trace)]
+        for o in over:
+            args += ["--set", o]
+        code, s, out = bringup(procs, ros_env(), args, 90, tmp_path)
+        assert code == 0, out
+        assert s["observer"]["updates"] == 201 and s["plant"]["timeouts"] == 0
+        fu = s["observer"]["fusion"]
+        assert fu["/wip/imu.measures"] == "gyro" and fu["/wip/accel.measures"] == "accel"
+        assert fu["/wip/wheel/joint_states.late"] == 0
+        traces.append(read_trace(trace))
+    assert traces[0] == traces[1]
+    ref = simulate.closed_loop(P.load(CONFIG, over), 20.0).rows
+    assert len(ref) == len(traces[0]) == 201
+    assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-9

@@ -152,3 +152,21 @@ def test_arbitrary_readings_never_escape_the_ukf(readings, measure):
             assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
         else:
             assert e.reason
+
+
+def test_a_covariance_a_hair_short_of_definite_is_repaired_not_restarted():
+    """Rounding can leave P with an eigenvalue of -1e-16 (the commanded torque's variance is
+    VAR_FLOOR): the sigma points are taken from P with its eigenvalues clipped at VAR_FLOOR,
+    counted, instead of an exception that restarts the filter."""
+    from wip_core.ukf import VAR_FLOOR, _Points, _upper_cholesky
+    pts = _Points(5, alpha=1.0, beta=2.0, kappa=0.0, sqrt_method=_upper_cholesky)
+    P = np.diag([1e-4, 1e-4, VAR_FLOOR, 1e-4, 1e-4])
+    P[2, 2] = -1e-16
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(5 * P)
+    sig = pts.sigma_points(np.zeros(5), P)
+    assert sig.shape == (11, 5) and np.all(np.isfinite(sig)) and pts.repairs == 1
+    spread = sig[1:6] - sig[0]
+    # the points span (n + lambda) P = 5 P with its negative eigenvalue clipped at VAR_FLOOR
+    assert np.allclose(spread.T @ spread, np.diag([5e-4, 5e-4, VAR_FLOOR, 5e-4, 5e-4]),
+                       rtol=1e-12, atol=1e-20)

@@ -272,8 +272,9 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          choices=("realtime", "lockstep")),
     Spec("ros.duration", float, 0.0, "model time to run (units of sqrt(l/g), as wip-simulate "
          "--duration); 0 = until stopped", 0.0, 1e9),
-    Spec("ros.sensor_rate_hz", float, 1000.0, "realtime sensor rate [Hz]; rounded to a whole "
-         "number of samples per control period (lockstep: one sample per period)",
+    Spec("ros.sensor_rate_hz", float, 1000.0, "realtime plant step rate [Hz], rounded to a "
+         "whole number of steps per control period: the sensor rate with sensors.timing "
+         "'synchronous' (lockstep: one sample per period)",
          0.0, 100000.0, low_open=True),
     Spec("ros.command_timeout", float, 1.0, "lockstep: wall seconds to wait for a period's "
          "command before holding the last one (counted as a timeout)", 0.0, 3600.0, low_open=True),

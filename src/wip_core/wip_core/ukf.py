@@ -96,12 +96,27 @@ def _upper_cholesky(a):
 
 
 class _Points(MerweScaledSigmaPoints):
-    """filterpy's Merwe points, the same formula without the per-dimension Python loop."""
+    """filterpy's Merwe points, the same formula without the per-dimension Python loop.
+
+    A covariance that rounding left a hair short of positive definite (the commanded torque's
+    variance is VAR_FLOOR; a period can hold many sequential corrections) is repaired by
+    clipping its eigenvalues at VAR_FLOOR and counted: a restart would throw the state away.
+    """
+
+    repairs = 0
 
     def sigma_points(self, x, P):
         n = self.n
         lam = self.alpha ** 2 * (n + self.kappa) - n
-        U = self.sqrt((lam + n) * np.atleast_2d(P))       # upper triangular: rows are offsets
+        P = (lam + n) * np.atleast_2d(P)
+        try:
+            U = self.sqrt(P)                               # upper triangular: rows are offsets
+        except np.linalg.LinAlgError:
+            w, v = np.linalg.eigh(0.5 * (P + P.T))
+            if not np.all(np.isfinite(w)):
+                raise
+            self.repairs += 1
+            U = self.sqrt((v * np.maximum(w, VAR_FLOOR)) @ v.T)
         x = np.asarray(x, dtype=float)
         return np.vstack((x, x + U, x - U))
 
@@ -166,6 +181,7 @@ class UKFObserver(_Base):
         self.f = f
         self.u_cmd = None            # torque commanded at the last sample, if told
         self.t_filter = None         # the time the filter state is at
+        self.failed = ""             # a restart since the last fuse / estimate: its reason
         self.enc_offset = 0.0        # counted angle minus wheel angle, absorbed while slipping
         self.resync_pending = False
         self.rebase_pending = False  # rebase_encoder(): the next count re-bases the wheel
@@ -180,6 +196,10 @@ class UKFObserver(_Base):
                       points=self.points)
         f.batch_fx = self.fx_batch
         return f
+
+    def health(self) -> dict:
+        """Counters for diagnostics: filter restarts and repaired covariances."""
+        return {"filter_restarts": self.failures, "covariance_repairs": self.points.repairs}
 
     def rebase_encoder(self) -> None:
         """The encoder was silent: take its next count as it is (an offset, as after a slip)
@@ -410,7 +430,13 @@ class UKFObserver(_Base):
             f.P[IU, :] = 0.0
             f.P[:, IU] = 0.0
             f.P[IU, IU] = VAR_FLOOR
-        self.predict(t - self.t_filter)
+        try:
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                self.predict(t - self.t_filter)
+                if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))):
+                    raise np.linalg.LinAlgError("non-finite filter state")
+        except (np.linalg.LinAlgError, ValueError) as e:
+            self.failed = self.restart(e)
         self.t_filter = t
 
     def fuse(self, r: Reading, why: str = ""):
@@ -421,18 +447,22 @@ class UKFObserver(_Base):
         """
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
             try:
-                return ("",) + self._fuse(r, why)
+                out = self._fuse(r, why)
             except (np.linalg.LinAlgError, ValueError) as e:
-                # A covariance that lost definiteness: restart from the last estimate.
-                self.failures += 1
-                f = self.f
-                f.x = np.array([self.alpha, self.alpha_dot, self.u,
-                                self.beta if math.isfinite(self.beta) else 0.0,
-                                self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
-                f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2,
-                               self.s0 ** 2])
-                self.t_filter = self.t       # the state is the last estimate's
-                return f"filter restarted: {e}", "", None
+                self.failed = self.restart(e)
+            failed, self.failed = self.failed, ""
+            return (failed, "", None) if failed else ("",) + out
+
+    def restart(self, e) -> str:
+        """A covariance beyond repair: restart from the last estimate; the reason."""
+        self.failures += 1
+        f = self.f
+        f.x = np.array([self.alpha, self.alpha_dot, self.u,
+                        self.beta if math.isfinite(self.beta) else 0.0,
+                        self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
+        f.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
+        self.t_filter = self.t       # the state is the last estimate's
+        return f"filter restarted: {e}"
 
     def _fuse(self, r: Reading, why: str):
         f = self.f
@@ -490,8 +520,11 @@ class UKFObserver(_Base):
     def estimate_at(self, t: float, note: str = "", dec=None):
         """The estimate at t (the filter forecast to t); the integral A steps to t."""
         self.predict_to(t)
+        nan = math.nan
+        if self.failed:
+            failed, self.failed = self.failed, ""
+            return self.reject(Reading(t, nan, (nan, nan), nan, nan), failed)
         f = self.f
         bd = f.x[IBD]
         contact = 0 if self.nu <= 0.0 or bd == 0.0 else (1 if bd > 0.0 else -1)
-        nan = math.nan
         return self._estimate(Reading(t, nan, (nan, nan), nan, nan), note, contact, dec)

@@ -164,6 +164,8 @@ class Bridge:
                                                  else self.k * self.dt)
         if not self.lockstep:
             values["control_instants_skipped"] = self.clock.skipped
+        if hasattr(self.obs, "health"):
+            values.update(self.obs.health())
         return level, message, values
 
     def update_true(self, values: dict):

@@ -165,7 +165,12 @@ class ObserverNode(Node):
     # -- one estimate per control instant ------------------------------------------------------
     def estimate_due(self, now: int) -> None:
         for t in self.bridge.due(now):
-            est = self.bridge.estimate(t)
+            try:
+                est = self.bridge.estimate(t)
+            except (ValueError, ArithmeticError) as e:   # the core refused this instant
+                self.rejects.reject("observer_error", repr(e))
+                self.unestimated += 1
+                continue
             if self.mode == "realtime" and est.reason.startswith("stale"):
                 # No estimate could be made: none goes out, so the PID's watchdog zeroes the
                 # torque (an invalid estimate would make it hold the last one). Lockstep
