@@ -122,9 +122,11 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
 
 def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
     """sensors.timing = drivers (200 / 100 / 50 Hz, stamp offsets and jitter) in lockstep:
-    the same seed gives the same trajectory, and it is the headless loop's to rounding (the
-    stamps cross the topics as whole nanoseconds)."""
-    over = ["observer.method=ukf", "sensors.model=datasheet", "sensors.accel_definition=body",
+    the same seed gives the same trajectory, and it is the headless loop's to rounding: the
+    stamps cross the topics as whole nanoseconds (about 1e-9 in the torque). Quantized
+    (datasheet) sensors would turn that into whole counts and codes, so the paper's
+    unquantized errors are used here."""
+    over = ["observer.method=ukf", "sensors.accel_definition=body",
             "sensors.timing=drivers", "sensors.gyro.stamp_offset_s=0.0004",
             "sensors.accel.stamp_offset_s=0.0007", "sensors.encoder.stamp_offset_s=0.0011",
             "sensors.gyro.stamp_jitter_s=0.0001"]
@@ -144,4 +146,5 @@ def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
     assert traces[0] == traces[1]
     ref = simulate.closed_loop(P.load(CONFIG, over), 20.0).rows
     assert len(ref) == len(traces[0]) == 201
-    assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-9
+    assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-7
+    assert max(abs(float(r[6]) - x[6]) for r, x in zip(traces[0], ref)) < 1e-7

@@ -122,6 +122,7 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
     rows = []
     fallen = False
     inside = []             # (sample, reading) of the period just integrated
+    at_end = [] if schedule.synchronous else schedule.period(0)   # samples at its instant
     nan = math.nan
     last = {"gyro": nan, "accel": (nan, nan), "encoder": (nan, nan)}
     for k in range(n + 1):
@@ -132,9 +133,7 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
                 for m in measurements(reading, None, s.t):
                     fe.add(m, s.t)
         else:
-            done = [(smp, r) for smp, r in inside]
-            done += [(smp, sensors.read(s, smp.sensor)) for smp in schedule.period(k)
-                     if smp.t == s.t]
+            done = inside + [(smp, sensors.read(s, smp.sensor)) for smp in at_end]
             for smp, r in done:
                 for m in measurements(r, smp.sensor, smp.stamp, counts_only):
                     fe.add(m, smp.t)
@@ -167,7 +166,10 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
         if schedule.synchronous or truth:
             plant.advance(u)
             continue
-        nxt = [smp for smp in schedule.period(k + 1) if smp.t < (k + 1) * p["dt"]]
+        nxt = schedule.period(k + 1)
+        end = (k + 1) * p["dt"]
+        at_end = [smp for smp in nxt if smp.t == end]
+        nxt = [smp for smp in nxt if smp.t < end]
         stops = sorted({smp.t for smp in nxt})
         states = dict(zip(stops, plant.advance(u, stops)))
         inside = [(smp, sensors.read(states[smp.t], smp.sensor)) for smp in nxt]
