@@ -73,7 +73,6 @@ class TopicState:
     shift: float = 0.0               # added to the stamps after a restart
     lag: float = 0.0                 # arrival - stamp of the newest accepted message
     behind_since: float | None = None
-    first_arrival: float | None = None
     last_arrival: float | None = None
     last_usable: float | None = None
     received: int = 0
@@ -112,7 +111,6 @@ class FusionFrontEnd:
         self.invalid_run = 0                       # control periods in a row without a valid one
         self.stale = 0                             # estimates refused for a stale quantity
         self.rebased = 0                           # encoder returns after a gap (Kalman)
-        self.last_instant = None
 
     # -- input ----------------------------------------------------------------------------------
     def topic(self, name: str) -> TopicState:
@@ -125,15 +123,13 @@ class FusionFrontEnd:
         ts.received += 1
         self._arrived(ts, now)
 
-    def ignored(self, topic: str, now: float) -> None:
+    def ignored(self, topic: str) -> None:
         """A message carrying nothing this observer uses (e.g. the specific force when the
         observer reads the paper's accelerometer): counted, not a starving topic."""
         ts = self.topic(topic)
         ts.received += 1
 
     def _arrived(self, ts: TopicState, now: float) -> None:
-        if ts.first_arrival is None:
-            ts.first_arrival = now
         ts.last_arrival = now
 
     def add(self, m: Measurement, now: float) -> str:
@@ -213,7 +209,6 @@ class FusionFrontEnd:
 
     def estimate(self, t_k: float):
         """The one estimate of control instant t_k (increasing from call to call)."""
-        self.last_instant = t_k
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
         self.invalid_run = 0 if est.valid else self.invalid_run + 1

@@ -12,7 +12,7 @@ from .model import Plant, TrueSample
 from .pid import DiscretePID
 from .fusion import FusionFrontEnd, measurements
 from .sensors import Reading, make_sensors
-from .timing import Schedule
+from .timing import Sampler, Schedule
 
 COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
            "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs",
@@ -121,8 +121,8 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
     n = int(round(duration / p["dt"]))
     rows = []
     fallen = False
+    sampler = None if schedule.synchronous else Sampler(schedule, plant, sensors.read)
     inside = []             # (sample, reading) of the period just integrated
-    at_end = [] if schedule.synchronous else schedule.period(0)   # samples at its instant
     nan = math.nan
     last = {"gyro": nan, "accel": (nan, nan), "encoder": (nan, nan)}
     for k in range(n + 1):
@@ -133,7 +133,7 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
                 for m in measurements(reading, None, s.t):
                     fe.add(m, s.t)
         else:
-            done = inside + [(smp, sensors.read(s, smp.sensor)) for smp in at_end]
+            done = inside + sampler.at(s)
             for smp, r in done:
                 for m in measurements(r, smp.sensor, smp.stamp, counts_only):
                     fe.add(m, smp.t)
@@ -163,16 +163,10 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
             break
         if len(rows) > n:
             break
-        if schedule.synchronous or truth:
+        if sampler is None or truth:
             plant.advance(u)
-            continue
-        nxt = schedule.period(k + 1)
-        end = (k + 1) * p["dt"]
-        at_end = [smp for smp in nxt if smp.t == end]
-        nxt = [smp for smp in nxt if smp.t < end]
-        stops = sorted({smp.t for smp in nxt})
-        states = dict(zip(stops, plant.advance(u, stops)))
-        inside = [(smp, sensors.read(states[smp.t], smp.sensor)) for smp in nxt]
+        else:
+            inside = sampler.advance(u, (k + 1) * p["dt"])
     return Result(rows, plant, fallen)
 
 

@@ -78,3 +78,46 @@ class Schedule:
     def stamp_error(self, sensor: str) -> float:
         j = self.jitter[sensor]
         return self.rng[sensor].uniform(-j, j) if j > 0.0 else 0.0
+
+
+class Sampler:
+    """Reads the drivers of a Schedule while a Plant advances: the plant node and the
+    headless loop share it. ``read(sample, sensor)`` reads one driver (SensorSuite.read, or
+    the plant node's path to SI)."""
+
+    def __init__(self, schedule: Schedule, plant, read):
+        self.plant = plant
+        self.read = read
+        self._all = self._samples(schedule)
+        self._next = None
+
+    @staticmethod
+    def _samples(schedule: Schedule):
+        k = 0
+        while True:
+            yield from schedule.period(k)
+            k += 1
+
+    def until(self, t_end: float, inclusive: bool) -> list[Sample]:
+        """Takes the samples with t < t_end (or <= t_end: inclusive) off the schedule."""
+        out = []
+        tol = EPS * max(1.0, abs(t_end))
+        while True:
+            if self._next is None:
+                self._next = next(self._all)
+            smp = self._next
+            if not (smp.t < t_end - tol or (inclusive and smp.t <= t_end + tol)):
+                return out
+            out.append(smp)
+            self._next = None
+
+    def advance(self, u: float, t_end: float) -> list:
+        """Plant.advance holding u up to t_end; [(sample, reading)] of the drivers on the way."""
+        inside = self.until(t_end, False)
+        stops = sorted({smp.t for smp in inside})
+        states = dict(zip(stops, self.plant.advance(u, stops)))
+        return [(smp, self.read(states[smp.t], smp.sensor)) for smp in inside]
+
+    def at(self, s) -> list:
+        """[(sample, reading)] of the drivers due at the plant's sample s."""
+        return [(smp, self.read(s, smp.sensor)) for smp in self.until(s.t, True)]

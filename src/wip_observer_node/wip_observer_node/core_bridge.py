@@ -106,7 +106,7 @@ class Bridge:
         if self.lockstep:
             self.latest = max(self.latest, m.stamp)
         if not m.quantities():
-            self.fe.ignored(m.topic, self.now(now_ns))
+            self.fe.ignored(m.topic)
             return "not_used"
         return self.fe.add(m, self.now(now_ns))
 

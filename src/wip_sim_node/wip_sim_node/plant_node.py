@@ -32,7 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from wip_core import wire
 from wip_core.model import Plant
 from wip_core.simulate import format_row
-from wip_core.timing import Schedule
+from wip_core.timing import Sampler, Schedule
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.node_params import declare_all
@@ -81,10 +81,9 @@ class PlantNode(Node):
         self.periods = int(round(p["ros.duration"] / dt)) if p["ros.duration"] > 0 else -1
         self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
 
-        self.schedule = Schedule(p)
-        self.drivers = not self.schedule.synchronous
-        self.samples_of = self.schedule_samples() if self.drivers else None
-        self._next_sample = None
+        schedule = Schedule(p)
+        self.drivers = not schedule.synchronous
+        self.sampler = Sampler(schedule, self.plant, self.sensors.read) if self.drivers else None
         sq = C.sensor_pub_qos(self.mode)
         self.pub_imu = self.create_publisher(Imu, C.IMU, sq)
         self.pub_accel = self.create_publisher(Imu, C.ACCEL, sq) if self.drivers else None
@@ -214,43 +213,18 @@ class PlantNode(Node):
                                                r["encoder_velocity"], self._wheel_msg))
         self.samples += 1
 
-    def schedule_samples(self):
-        """Every driver sample in time order: (true t, stamp, sensor), period by period."""
-        k = 0
-        while True:
-            for smp in self.schedule.period(k):
-                yield smp
-            k += 1
-
-    def driver_samples_until(self, t_end: float, inclusive: bool) -> list:
-        """Pops the driver samples with t < t_end (or <= with inclusive) off the schedule."""
-        out = []
-        tol = 1e-9 * max(1.0, abs(t_end))
-        while True:
-            if self._next_sample is None:
-                self._next_sample = next(self.samples_of)
-            smp = self._next_sample
-            if smp.t < t_end - tol or (inclusive and smp.t <= t_end + tol):
-                out.append(smp)
-                self._next_sample = None
-            else:
-                return out
-
     def advance_reading(self, u: float, t_end: float) -> list:
-        """Advance one plant step holding u; the driver samples inside it, read on the way:
-        [(stamp s, reading)]."""
-        inside = self.driver_samples_until(t_end, False) if self.drivers else []
-        stops = sorted({smp.t for smp in inside})
-        states = dict(zip(stops, self.plant.advance(u, stops)))
-        return [(smp.stamp * self.T, self.sensors.read(states[smp.t], smp.sensor))
-                for smp in inside]
+        """Advance one plant step holding u: [(stamp s, reading)] of the drivers inside it."""
+        if self.sampler is None:
+            self.plant.advance(u)
+            return []
+        return [(smp.stamp * self.T, r) for smp, r in self.sampler.advance(u, t_end)]
 
     def read_at(self, s) -> list:
         """The readings at sample s: all sensors (synchronous) or the drivers due at s.t."""
-        if not self.drivers:
+        if self.sampler is None:
             return [(s.t * self.T, self.sensors.read(s))]
-        due = self.driver_samples_until(s.t, True)
-        return [(smp.stamp * self.T, self.sensors.read(s, smp.sensor)) for smp in due]
+        return [(smp.stamp * self.T, r) for smp, r in self.sampler.at(s)]
 
     def trace(self, s, u: float) -> None:
         if self._trace:
