@@ -12,6 +12,7 @@ import time
 import pytest
 
 from ros_util import CONFIG, ROOT, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
+from test_ros_realtime import probe  # noqa: F401  (fixture)
 
 pytestmark = needs_netns
 PY = sys.executable
@@ -52,35 +53,13 @@ def summary(pr, sig=signal.SIGINT):
     return json.loads(line[-1][len("WIP_SUMMARY "):])
 
 
-@pytest.fixture
-def probe():
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    made = []
-
-    def make(env):
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-        n = rclpy.create_node("test_probe", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(n)
-        made.append((ctx, n))
-        return n, ex
-
-    yield make
-    for ctx, n in made:
-        n.destroy_node()
-        ctx.try_shutdown()
-
-
 @pytest.mark.parametrize("setup", ["ukf", "inversion"])
-def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup):
+def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup):  # noqa: F811
     """100 time units (22.6 s) of realtime: one estimate per control period, upright, and the
     summary says what each topic gave and how much of it was used. With the UKF the encoder
     driver is also stopped for 2 s and started again: /diagnostics goes WARN within 1 s and
     back to OK once it returns."""
     from diagnostic_msgs.msg import DiagnosticArray
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = ros_env()
     n, ex = probe(env)
     levels = []          # (monotonic time, level) of the observer's status

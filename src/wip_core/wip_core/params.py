@@ -86,6 +86,20 @@ class Spec:
 
 
 G = 1e6  # generous bound for gains and such: finite, but not limiting
+
+
+def driver_timing(name: str, rate: float, what: str) -> list[Spec]:
+    """sensors.<name>.*: when the driver of sensors.timing = 'drivers' samples and stamps."""
+    k = f"sensors.{name}."
+    return [
+        Spec(k + "rate_hz", float, rate, f"drivers timing: {what} sample rate [Hz]", 0.0,
+             100000.0, low_open=True),
+        Spec(k + "phase_s", float, 0.0, f"drivers timing: {what} first sample instant [s]; "
+             "samples at phase_s + n / rate_hz", 0.0, 10.0),
+        Spec(k + "stamp_offset_s", float, 0.0, f"drivers timing: {what} stamp minus the true "
+             "sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
+        Spec(k + "stamp_jitter_s", float, 0.0, f"drivers timing: {what} stamps carry a further "
+             "error uniform in (-jitter, jitter) [s], below half a sample interval", 0.0, 1.0)]
 SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("model", str, "paper", "equations of motion: 'paper' = section 2 as printed "
          "(with the rho sin(alpha-z) beta'^2 term), 'no_beta_dot_sq' = without it, "
@@ -172,33 +186,9 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          "its own sensors.<gyro|accel|encoder>.rate_hz and phase_s with its own stamp_offset_s "
          "and stamp_jitter_s, on wip/imu (gyro), wip/accel and wip/wheel/joint_states",
          choices=TIMINGS),
-    Spec("sensors.gyro.rate_hz", float, 200.0, "drivers timing: gyro sample rate [Hz]",
-         0.0, 100000.0, low_open=True),
-    Spec("sensors.gyro.phase_s", float, 0.0, "drivers timing: gyro first sample instant "
-         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
-    Spec("sensors.gyro.stamp_offset_s", float, 0.0, "drivers timing: gyro stamp minus the "
-         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
-    Spec("sensors.gyro.stamp_jitter_s", float, 0.0, "drivers timing: gyro stamps carry a "
-         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
-         0.0, 1.0),
-    Spec("sensors.accel.rate_hz", float, 100.0, "drivers timing: accelerometer sample rate [Hz]",
-         0.0, 100000.0, low_open=True),
-    Spec("sensors.accel.phase_s", float, 0.0, "drivers timing: accelerometer first sample instant "
-         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
-    Spec("sensors.accel.stamp_offset_s", float, 0.0, "drivers timing: accelerometer stamp minus the "
-         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
-    Spec("sensors.accel.stamp_jitter_s", float, 0.0, "drivers timing: accelerometer stamps carry a "
-         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
-         0.0, 1.0),
-    Spec("sensors.encoder.rate_hz", float, 50.0, "drivers timing: encoder sample rate [Hz]",
-         0.0, 100000.0, low_open=True),
-    Spec("sensors.encoder.phase_s", float, 0.0, "drivers timing: encoder first sample instant "
-         "[s]; samples at phase_s + n / rate_hz", 0.0, 10.0),
-    Spec("sensors.encoder.stamp_offset_s", float, 0.0, "drivers timing: encoder stamp minus the "
-         "true sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
-    Spec("sensors.encoder.stamp_jitter_s", float, 0.0, "drivers timing: encoder stamps carry a "
-         "further error uniform in (-jitter, jitter) [s], below half a sample interval",
-         0.0, 1.0),
+    *(spec for name, rate, what in (("gyro", 200.0, "gyro"), ("accel", 100.0, "accelerometer"),
+                                    ("encoder", 50.0, "encoder"))
+      for spec in driver_timing(name, rate, what)),
     # --- the observer's fusion front end (docs/fusion.md, wip_core.fusion) ---
     Spec("observer.fusion.max_age", float, 0.03, "inversion / small-angle: a gyro, "
          "accelerometer or encoder value older than this at the control instant [s] is stale "
