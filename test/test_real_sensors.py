@@ -62,10 +62,15 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     from diagnostic_msgs.msg import DiagnosticArray
     env = ros_env()
     n, ex = probe(env)
-    levels = []          # (monotonic time, level) of the observer's status
-    n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: levels.extend(
-        (time.monotonic(), s.level[0] if isinstance(s.level, bytes) else s.level, s.message)
-        for s in m.status if s.name == "wip_observer: estimate"), 50)
+    levels = []          # (monotonic time, level, message) of the observer's status
+    values = {}          # the newest observer status's key/values
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name == "wip_observer: estimate":
+                levels.append((time.monotonic(), st.level[0], st.message))
+                values.update({kv.key: kv.value for kv in st.values})
+    n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     params = (*SETUPS[setup], "ros.mode:=realtime", "ros.diagnostics_period:=0.5")
     drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
     obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
@@ -128,6 +133,8 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
             assert fu[topic + ".measures"] == "nothing"        # the paper's channels are used
             topic, measures = "/robot/paper_accel", "accel"
         assert fu[topic + ".measures"] == measures and fu[topic + ".used"] > 500, (topic, fu)
+        # /diagnostics says the same, per topic
+        assert values[topic + ".measures"] == measures and int(values[topic + ".used"]) > 500
     assert pi["commands"] >= 900
     if stopped_at is not None:
         warn = [t for t, lv, _m in levels if stopped_at < t and lv >= 1]
