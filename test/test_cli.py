@@ -58,3 +58,20 @@ def test_plot_writes_both_figures(tmp_path):
     bad.write_text("x,y\n1,2\n")
     r = run("wip-plot", str(bad), cwd=tmp_path)
     assert r.returncode == 2 and "no column" in r.stderr
+
+
+def test_output_folders_are_created_and_failures_are_one_line(tmp_path):
+    """The README's first headless command in a fresh folder (out/ does not exist yet); a
+    missing parameter file or an unwritable path: one line naming it, exit 2, no traceback."""
+    r = run("wip-simulate", "--config", CONFIG, "--duration", "5", "--out", "out/paper.csv",
+            cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "out" / "paper.csv").exists()
+    for args, what in ((("wip-simulate", "--config", "nope.yaml", "--duration", "1"), "nope.yaml"),
+                       (("wip-simulate", "--config", CONFIG, "--duration", "1", "--out",
+                         "/proc/no/x.csv"), "/proc/no/x.csv"),
+                       (("wip-montecarlo", "--config", CONFIG, "--out-dir", "/proc/no",
+                         "--levels", "0.003", "--trajectories", "2"), "/proc/no")):
+        r = run(*args, cwd=tmp_path)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert what in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -330,8 +330,13 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
 
 def load_yaml(path: str) -> dict[str, Any]:
     """Flattened ros__parameters of a parameter file: the '/**' section, then each node's."""
-    with open(path, encoding="utf-8") as fh:
-        doc = yaml.safe_load(fh) or {}
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh) or {}
+    except OSError as e:
+        raise ParameterError("--config", path, f"a readable parameter file ({e.strerror})") from e
+    except yaml.YAMLError as e:
+        raise ParameterError("--config", path, f"valid YAML ({e})") from e
     if not isinstance(doc, dict):
         raise ParameterError(path, type(doc).__name__, "a ros__parameters mapping")
     merged: dict[str, Any] = {}

@@ -183,6 +183,10 @@ def format_row(row) -> str:
 
 
 def write_csv(path: str, rows) -> None:
+    """Writes the rows under COLUMNS, creating the file's folder."""
+    folder = os.path.dirname(path)
+    if folder:
+        os.makedirs(folder, exist_ok=True)
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(",".join(COLUMNS) + "\n")
         for r in rows:
@@ -226,7 +230,11 @@ def main(argv=None) -> int:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
     res = closed_loop(p, args.duration, observer=observer)
-    write_csv(args.out, res.rows)
+    try:
+        write_csv(args.out, res.rows)
+    except OSError as e:
+        print(f"wip-simulate: cannot write {args.out}: {e.strerror}", file=sys.stderr)
+        return 2
     pl = res.plant
     y = pl.y
     print(f"wip-simulate: model={p['model']} periods={pl.periods} t={pl.t:g} "

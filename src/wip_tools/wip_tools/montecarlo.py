@@ -345,7 +345,11 @@ def main(argv=None) -> int:
             raise P.ParameterError("--widths", args.widths, "values > 0")
         if not 0 < args.conf < 1:
             raise P.ParameterError("--conf", args.conf, "a value in (0, 1)")
-        os.makedirs(args.out_dir, exist_ok=True)
+        try:
+            os.makedirs(args.out_dir, exist_ok=True)
+        except OSError as e:
+            raise P.ParameterError("--out-dir", args.out_dir,
+                                   f"a folder that can be created ({e.strerror})") from e
         cells, results, seconds, periods = run_grid(
             p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
             args.chunk, args.lmax, args.backend, args.scheduler)
