@@ -150,7 +150,7 @@ def test_descriptors_carry_type_range_and_description():
     assert descriptor(P.SPECS["surface.breaks"], True).type == ParameterType.PARAMETER_DOUBLE_ARRAY
 
 
-@pytest.mark.parametrize("arg, name", [("k1:=fast", "k1"), ("dt:=1", "dt"),
+@pytest.mark.parametrize("arg, name", [("k1:=fast", "k1"), ("dt:=0", "dt"),
                                        ("wip_pid:ros.watchdog_timeout:=-1.0",
                                         "ros.watchdog_timeout")])
 def test_command_line_overrides_are_checked(arg, name):
@@ -158,6 +158,7 @@ def test_command_line_overrides_are_checked(arg, name):
         check_command_line(["x", "--ros-args", "-p", arg])
     assert e.value.name == name
     check_command_line(["x", "--ros-args", "-p", "k1:=2.0", "-r", "a:=b"])
+    check_command_line(["x", "--ros-args", "-p", "dt:=1", "-p", "ros.duration:=20"])  # integers
 
 
 def test_launch_file_compiles():

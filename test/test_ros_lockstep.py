@@ -148,3 +148,23 @@ def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
     assert len(ref) == len(traces[0]) == 201
     assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-7
     assert max(abs(float(r[6]) - x[6]) for r, x in zip(traces[0], ref)) < 1e-7
+
+
+def test_a_parameter_file_with_integer_literals_runs_the_loop(procs, tmp_path):
+    """Hand-written YAML writes whole floats as integers (zeta: 10, duration: 20): every node
+    takes them as the floats they are, and the run is the one of the file with 10.0, 20.0."""
+    import re
+    text = open(CONFIG, encoding="utf-8").read()
+    for name, value in (("zeta", "10"), ("gamma", "1"), ("wheel_radius", "0.1"),
+                        ("duration", "20"), ("command_timeout", "10"), ("startup_timeout", "30")):
+        text, n = re.subn(rf"^(\s*{name}:)\s*[0-9.e+-]+", rf"\g<1> {value}", text, count=1,
+                          flags=re.M)
+        assert n == 1, name
+    ints = tmp_path / "ints.yaml"
+    ints.write_text(text.replace("mode: realtime", "mode: lockstep"), encoding="utf-8")
+    trace = tmp_path / "trace.csv"
+    code, s, out = bringup(procs, ros_env(), ["--config", str(ints), "--trace", str(trace)],
+                           90, tmp_path)
+    assert code == 0, out
+    assert s["plant"]["periods"] == 200 and s["plant"]["timeouts"] == 0
+    assert read_trace(trace) == headless_rows(P.load(CONFIG), 20.0, through_topics=False)

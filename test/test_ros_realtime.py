@@ -127,7 +127,7 @@ def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_pa
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet",
             "--json", str(js), "--mode", "lockstep", "--duration", "1e6"]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    ok = _set(node, ex, "k1", 2.0)
+    ok = _set(node, ex, "k1", 2)            # an integer for a float: the way people type it
     assert ok.successful, ok.reason
     bad_type = _set(node, ex, "k1", "fast")
     assert not bad_type.successful

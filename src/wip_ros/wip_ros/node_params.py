@@ -39,13 +39,42 @@ def declare_all(node, mutable: Iterable[str] = ()) -> dict:
     values = {}
     for name, spec in P.SPECS.items():
         default = _UNSET.get(spec.type, spec.default)
+        desc = descriptor(spec, name not in mutable)
         try:
-            par = node.declare_parameter(name, default, descriptor(spec, name not in mutable))
-        except (InvalidParameterTypeException, InvalidParameterValueException) as e:
+            par = node.declare_parameter(name, default, desc)
+        except InvalidParameterTypeException as e:
+            par = _declare_integer_as_float(node, name, spec, desc, e)
+        except InvalidParameterValueException as e:
             raise P.ParameterError(name, getattr(e, "value", "?"), spec.allowed()) from e
         v = par.value
         values[name] = [] if (v is None and spec.type is list) else v
+    node.add_pre_set_parameters_callback(_integers_as_floats)
     return P.validate(values)
+
+
+def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
+    """A parameter file or -p override wrote a float parameter as an integer literal (k1: 2,
+    duration:=20): declared as that float. Any other type stays refused, naming it."""
+    probe = node.declare_parameter(name, None, ParameterDescriptor(dynamic_typing=True))
+    value = probe.value
+    node.undeclare_parameter(name)
+    if spec.type is not float or isinstance(value, bool) or not isinstance(value, int):
+        raise P.ParameterError(name, value, spec.allowed()) from error
+    try:
+        return node.declare_parameter(name, float(value), desc, ignore_override=True)
+    except InvalidParameterValueException as e:
+        raise P.ParameterError(name, value, spec.allowed()) from e
+
+
+def _integers_as_floats(params: list) -> list:
+    """ros2 param set / set_parameters: an integer for a float parameter is that float."""
+    out = []
+    for par in params:
+        spec = P.SPECS.get(par.name)
+        if (spec is not None and spec.type is float and par.type_ == Parameter.Type.INTEGER):
+            par = Parameter(par.name, Parameter.Type.DOUBLE, float(par.value))
+        out.append(par)
+    return out
 
 
 def check_command_line(argv) -> None:
@@ -68,10 +97,6 @@ def check_command_line(argv) -> None:
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
             value = raw
-        if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
-            # rcl would keep the file's double rather than take an integer.
-            raise P.ParameterError(name, value, spec.allowed() + f", written as a float "
-                                   f"({value}.0)")
         spec.check(value)
 
 
