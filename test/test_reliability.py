@@ -276,7 +276,8 @@ def test_a_parameter_file_that_is_not_yaml_stops_node_and_bringup_naming_it(tmp_
     assert "line 4" in r.stderr and "Traceback" not in r.stderr
     r = subprocess.run([PY, "-m", "wip_bringup.bringup", "--config", str(path)], env=ros_env(),
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "not valid YAML" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and str(path) in r.stderr and "valid YAML" in r.stderr, r.stderr
+    assert "line 4" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_bringup_refuses_a_bad_parameter_file_before_starting_anything(tmp_path):

@@ -244,14 +244,6 @@ def main(argv=None) -> int:
     except P.ParameterError as e:
         print(f"wip-bringup: {e}", file=sys.stderr)
         return 2
-    except OSError as e:
-        print(f"wip-bringup: parameter file {config}: {e.strerror}", file=sys.stderr)
-        return 2
-    except Exception as e:  # yaml.YAMLError: say which file and where, not a traceback
-        if type(e).__module__.split(".")[0] != "yaml":
-            raise
-        print(f"wip-bringup: parameter file {config} is not valid YAML: {e}", file=sys.stderr)
-        return 2
     # What differs from the file goes on the command line, so the nodes see the same values.
     given = dict(P.parse_override(o) for o in overrides)
     cl = {k: p[k] for k in given}

@@ -328,15 +328,24 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def load_yaml(path: str) -> dict[str, Any]:
-    """Flattened ros__parameters of a parameter file: the '/**' section, then each node's."""
+def read_yaml(path: str, option: str):
+    """The YAML document in path; a file that cannot be read or parsed is a ParameterError of
+    option naming the file and, for bad YAML, the problem and where (one line)."""
     try:
         with open(path, encoding="utf-8") as fh:
-            doc = yaml.safe_load(fh) or {}
+            return yaml.safe_load(fh)
     except OSError as e:
-        raise ParameterError("--config", path, f"a readable parameter file ({e.strerror})") from e
+        raise ParameterError(option, path, f"a readable file ({e.strerror})") from e
     except yaml.YAMLError as e:
-        raise ParameterError("--config", path, f"valid YAML ({e})") from e
+        where = getattr(e, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+        raise ParameterError(option, path, "valid YAML (a '/**: ros__parameters:' mapping); "
+                             f"{getattr(e, 'problem', e)}{at}") from e
+
+
+def load_yaml(path: str) -> dict[str, Any]:
+    """Flattened ros__parameters of a parameter file: the '/**' section, then each node's."""
+    doc = read_yaml(path, "--config") or {}
     if not isinstance(doc, dict):
         raise ParameterError(path, type(doc).__name__, "a ros__parameters mapping")
     merged: dict[str, Any] = {}

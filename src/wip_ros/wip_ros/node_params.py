@@ -103,22 +103,10 @@ def check_command_line(argv) -> None:
 def check_params_files(argv) -> None:
     """Each ``--params-file FILE`` must be readable YAML: rcl's own parser would stop
     rclpy.init with a traceback that does not say which file or where."""
-    import yaml
     argv = list(argv or [])
     for i, a in enumerate(argv[:-1]):
-        if a != "--params-file":
-            continue
-        path = argv[i + 1]
-        try:
-            with open(path, encoding="utf-8") as fh:
-                yaml.safe_load(fh)
-        except OSError as e:
-            raise P.ParameterError("--params-file", path, f"a readable file ({e.strerror})") from e
-        except yaml.YAMLError as e:
-            where = getattr(e, "problem_mark", None)
-            at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
-            raise P.ParameterError("--params-file", path, "valid YAML (a '/**: ros__parameters:' "
-                                   f"mapping); {getattr(e, 'problem', e)}{at}") from e
+        if a == "--params-file":
+            P.read_yaml(argv[i + 1], "--params-file")
 
 
 def on_update(node, current: dict, apply: Callable[[dict], None]):
