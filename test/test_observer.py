@@ -6,7 +6,7 @@ import random
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from wip_core import observer as O
 from wip_core import params as P
@@ -364,6 +364,7 @@ def test_bad_readings_are_rejected_with_a_reason_and_counted():
 @settings(max_examples=150, deadline=None)
 @given(st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=64)] * 5),
        st.sampled_from(["paper", "body"]), st.sampled_from(["inversion", "small_angle"]))
+@example((0.0, 1.7285510912137651e+308, 0.0, 0.0, 0.0), "paper", "small_angle")  # overflowed
 def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, method):
     if method == "small_angle" and definition == "body":
         return

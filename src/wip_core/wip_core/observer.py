@@ -461,6 +461,8 @@ class SmallAngleObserver(_Base):
         if hyp != 0:
             sigma = hyp if nu > 0 else 0
             alpha, u = small_angle(a2, b2, sigma, z, rho, nu, g)
+            if not (math.isfinite(alpha) and math.isfinite(u)):
+                return self.reject(r, "reading beyond the linearization (non-finite estimate)")
             return self.accept(r, alpha, u, sigma)
         lo, hi = small_angle_stick_bounds(a2, z, rho, nu, g)
         d = a2 - g
@@ -472,6 +474,8 @@ class SmallAngleObserver(_Base):
             alpha = min(max(alpha, lo), hi)
             note = "stuck: clipped to |f| = nu"
         u = z * (g * alpha - d) / (2 * rho)
+        if not (math.isfinite(alpha) and math.isfinite(u)):
+            return self.reject(r, "reading beyond the linearization (non-finite estimate)")
         return self.accept(r, alpha, u, 0, note)
 
 
