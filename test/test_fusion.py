@@ -349,3 +349,13 @@ def test_the_robot_parameter_file_runs_the_ukf_on_three_drivers():
     r = np.array(res.rows)
     assert not res.fallen and np.mean(r[:, 15]) > 0.99
     assert np.sqrt(np.mean((r[1:, 8] - r[1:, 2]) ** 2)) < 2e-4
+
+
+def test_the_exact_seam_runs_with_driver_timing():
+    """observer.method = exact reads the true state; the drivers are still read (the CSV's
+    reading columns) and the plant integrates to their instants, as the plant node does."""
+    p = params("sensors.timing=drivers", "sensors.model=datasheet")
+    res = simulate.closed_loop(p, 20.0)
+    r = np.array(res.rows)
+    assert not res.fallen and len(r) == 201 and np.all(r[:, 15] == 1)
+    assert np.all(np.isfinite(r[1:, simulate.COLUMNS.index("gyro")]))

@@ -222,9 +222,7 @@ class FusionFrontEnd:
 
     def _sequential(self, t_k: float):
         obs = self.obs
-        failed = note = ""
-        dec = None
-        failures = []
+        note, dec, failure = "", None, ""
         while self.pending and self.pending[0].stamp <= t_k + self.tol:
             stamp = self.pending[0].stamp
             group = []
@@ -235,14 +233,13 @@ class FusionFrontEnd:
             self._apply_commands(stamp)
             r = merge(stamp, group)
             failed, note, dec = obs.fuse(r)
-            if failed:
-                failures.append(failed)
+            failure = failed or failure
             for m in group:
                 self.topics[m.topic].used += 1
             self.fused_until = max(self.fused_until, stamp)
         self._apply_commands(t_k)
-        if failures:
-            return obs.reject(blank(t_k), failures[-1])
+        if failure:
+            return obs.reject(blank(t_k), failure)
         if obs.t_filter is None:
             return obs.reject(blank(t_k), "stale: no measurement yet")
         if t_k - self.fused_until > self.max_age:

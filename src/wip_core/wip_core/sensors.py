@@ -33,7 +33,7 @@ incremental encoder). Every model draws from numpy's PCG64 seeded with ``seed``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -250,8 +250,6 @@ class SensorSuite:
             idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on)) if c]
             n[idx] = rng.standard_normal(len(idx))
             r = self._datasheet(s, n, acc, sf, angle, sat, gyro_on, enc_on)
-        if sf is acc:
-            r = replace(r, specific_force=r.accel)
         self._last = r
         return r
 

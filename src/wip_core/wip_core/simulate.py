@@ -135,8 +135,9 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
         else:
             done = inside + sampler.at(s)
             for smp, r in done:
-                for m in measurements(r, smp.sensor, smp.stamp, counts_only):
-                    fe.add(m, smp.t)
+                if fe is not None:
+                    for m in measurements(r, smp.sensor, smp.stamp, counts_only):
+                        fe.add(m, smp.t)
                 last.update(channel_values(r, smp.sensor))
             reading = Reading(s.t, last["gyro"], last["accel"], *last["encoder"])
         est = observer.update(s) if truth else fe.estimate(s.t)
@@ -163,7 +164,7 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
             break
         if len(rows) > n:
             break
-        if sampler is None or truth:
+        if sampler is None:
             plant.advance(u)
         else:
             inside = sampler.advance(u, (k + 1) * p["dt"])

@@ -54,7 +54,8 @@ class Bridge:
         self.clock = ControlClock(self.dt, p["observer.fusion.max_wait"] / self.T)
         self.k = 0                          # lockstep: the next instant to estimate
         self.arrived = {r: 0 for r in topics}
-        self.expected = self._expected(Schedule(p))
+        self.schedule = Schedule(p)
+        self.expected = self._expected()
         self.commands = 0
         self.latest = 0.0                   # lockstep: the newest stamp, the front end's now
 
@@ -84,11 +85,15 @@ class Bridge:
         return (self.first_ns or 0) + int(round(t * self.T * 1e9))
 
     # -- inputs ---------------------------------------------------------------------------------
-    def _expected(self, sched: Schedule):
-        """Lockstep: role -> (sensor stream) whose messages gate an instant."""
-        accel_role = "paper_accel" if self.paper else ("imu" if sched.synchronous else "accel")
-        streams = {"imu": "gyro", "wheel": "encoder", accel_role: "accel"}
-        return {role: (sched, stream) for role, stream in streams.items() if role in self.topics}
+    def _expected(self) -> dict:
+        """Lockstep: role -> the sensor stream whose messages gate an instant (a combined IMU
+        message is counted once, as the gyro's)."""
+        streams = {"imu": "gyro", "wheel": "encoder"}
+        if self.paper:
+            streams["paper_accel"] = "accel"
+        elif not self.schedule.synchronous:
+            streams["accel"] = "accel"
+        return {role: stream for role, stream in streams.items() if role in self.topics}
 
     def sensor(self, role: str, ns: int, now_ns: int, gyro=None, accel=None, angle=None,
                rate=math.nan) -> str:
@@ -153,8 +158,8 @@ class Bridge:
     def _lockstep_ready(self, k: int) -> bool:
         if self.takes_command and self.commands < k:
             return False
-        return all(self.arrived[role] >= sched.count_until(stream, k)
-                   for role, (sched, stream) in self.expected.items())
+        return all(self.arrived[role] >= self.schedule.count_until(stream, k)
+                   for role, stream in self.expected.items())
 
     def estimate(self, t: float):
         return self.fe.estimate(t)
