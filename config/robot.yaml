@@ -18,6 +18,9 @@
     rho: 0.2                  # r / l: l = wheel axle to the pendulum's centre of mass
     zeta: 10.0                # pendulum mass / rim mass
     nu: 0.05                  # rolling resistance (dimensionless, docs/model.md)
+    # The gains: keep false on a robot (true accepts gains whose linearised closed loop is
+    # unstable; docs/model.md, "Stability check of the gains").
+    allow_unstable_gains: false
     ros:
       mode: realtime
       imu_frame: imu_link     # frame_id of both IMU topics: z along the pendulum, y the axle

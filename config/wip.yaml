@@ -12,6 +12,7 @@
     k1: 1.7
     k2: 0.2
     k3: 0.02
+    allow_unstable_gains: false  # true: accept gains whose linearised closed loop is unstable
     dt: 0.1                 # control period
     h: 0.01                 # RK4 step (<= dt)
     torque_limit: 0.0       # |u| limit, 0 = none
@@ -53,6 +54,8 @@
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
       recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
       sensor_drop_rate: 0.0   # observer drops this fraction of sensor messages (injected loss)
+      autostart: true         # configure + activate at start-up (wip-bringup manages instead)
+      controller: wip_pid     # plant: the only node whose commands drive the wheel ("" = any)
       cpu: -1                 # pin every thread of each node to this CPU (-1 = no pinning)
       realtime_priority: 0    # SCHED_FIFO priority of each node's threads (0 = normal)
     # --- sensors and observer (docs/observer.md) ---

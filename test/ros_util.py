@@ -93,3 +93,36 @@ def read_trace(path) -> list[list[str]]:
     with open(path, encoding="utf-8") as fh:
         rows = [line.rstrip("\n").split(",") for line in fh]
     return rows[1:]
+
+
+@pytest.fixture
+def probe():
+    """make(env, name) -> (node, executor): an rclpy node in this process, on its own context,
+    in the test's domain; destroyed at teardown."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    made = []
+
+    def make(env, name="test_probe"):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+        node = rclpy.create_node(name, context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        made.append((ctx, node))
+        return node, ex
+
+    yield make
+    for ctx, node in made:
+        node.destroy_node()
+        ctx.try_shutdown()
+
+
+def spin_until(ex, cond, timeout: float, what: str) -> None:
+    import time
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        ex.spin_once(timeout_sec=0.02)

@@ -235,6 +235,52 @@ def test_the_silent_topic_warns_after_stale_timeout_not_before():
     assert fe.status(0.5 / T + 1.1 * stale)[0] == WARN
 
 
+def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
+    """Readings arrive but no instant is ever estimated (the node's case of 0 updates with
+    hundreds of readings): the clock starts at the first message."""
+    from wip_core.fusion import ERROR_TIMEOUTS
+    p = params("observer.method=inversion")
+    T = time_unit_s(p)
+    stale = p["observer.fusion.stale_timeout"] / T
+    fe = FusionFrontEnd(p, Aligned())
+    assert fe.status(0.0)[0] == WARN                # nothing yet: no usable quantity
+    t0 = 5.0
+    for k in range(400):
+        t = t0 + k * 0.3 * stale / 100
+        fe.add(Measurement(IMU, t, gyro=0.0, accel=(1.0, 0.0)), t)
+        fe.add(Measurement(WHEEL, t, angle=0.0, rate=0.0), t)
+        level, msg, _ = fe.status(t)
+        if t - t0 < 0.99 * stale:
+            assert level == OK, (t - t0, msg)
+        elif t - t0 > 1.01 * stale and t - t0 < 0.99 * ERROR_TIMEOUTS * stale:
+            assert level == WARN and msg.startswith("no valid estimate for"), (t - t0, msg)
+        elif t - t0 > 1.01 * ERROR_TIMEOUTS * stale:
+            assert level == ERROR and "no valid estimate" in msg, (t - t0, msg)
+    fe.estimate(t)
+    assert fe.status(t)[0] == OK
+
+
+def test_most_messages_unusable_warns():
+    p = params("observer.method=inversion")
+    T = time_unit_s(p)
+    stale = p["observer.fusion.stale_timeout"] / T
+    fe = FusionFrontEnd(p, Aligned())
+    step = 0.005 / T
+    feed(fe, 0.0, 3 * stale, step)
+    assert fe.status(3 * stale)[0] == OK
+    t = 3 * stale
+    while t < 5.5 * stale:                          # 3 of 5 messages refused
+        t += step
+        for _ in range(3):
+            fe.refused(IMU, t)
+        fe.add(Measurement(IMU, t, gyro=0.0, accel=(1.0, 0.0)), t)
+        fe.add(Measurement(WHEEL, t, angle=0.0, rate=0.0), t)
+        fe.estimate(t)
+        fe.status(t)
+    level, msg, _ = fe.status(t)
+    assert level == WARN and "most messages unusable" in msg, msg
+
+
 def test_a_restarted_driver_is_used_again_after_restart_timeout():
     """The encoder driver restarts with its stamps 0.8 s behind: rejected as out of order
     until restart_timeout, then re-based on its arrival lag and fused again."""

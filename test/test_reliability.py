@@ -156,11 +156,12 @@ def test_every_subscriber_rejects_counts_and_throttles_bad_input(procs, probe): 
     # *and* the UKF observer, so neither misses one of its two commands.
     pid = start_node(procs, "wip_pid_node.pid_node", env, "ros.watchdog_timeout:=5.0",
                      "ros.recorders:=1", *common)
+    # ros.controller:='': the probe's commands are taken (and checked), not refused as foreign.
     plant = start_node(procs, "wip_sim_node.plant_node", env, "ros.mode:=lockstep",
-                       "torque_limit:=1.0", *common)
+                       "torque_limit:=1.0", "ros.controller:=''", *common)
     # lockstep: reliable subscriptions, so every message sent is received and counted.
     obs = start_node(procs, "wip_observer_node.observer_node", env, "observer.method:=ukf",
-                     "ros.mode:=lockstep", *common)
+                     "ros.mode:=lockstep", "ros.controller:=''", *common)
     est = node.create_publisher(JointState, "/wip/estimate", RELIABLE)
     cmd = node.create_publisher(Float64MultiArray, "/wip/effort_controller/commands", RELIABLE)
     imu = node.create_publisher(Imu, "/wip/imu", RELIABLE)
@@ -413,7 +414,7 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, p
     js = tmp_path / "s.json"
     argv = [PY, "-m", "wip_bringup.bringup", "--config", CONFIG, "--quiet", "--json", str(js),
             "--mode", "lockstep", "--duration", "100", "--set", "k1=0.0", "--set", "k2=0.0",
-            "--set", "k3=0.0",                               # no control: it falls
+            "--set", "k3=0.0", "--set", "allow_unstable_gains=true",   # no control: it falls
             "--set", "ros.recorders=1"]
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     end = time.monotonic() + 120

@@ -10,6 +10,8 @@
   <exec_depend>wip_sim_node</exec_depend>
   <exec_depend>wip_observer_node</exec_depend>
   <exec_depend>wip_pid_node</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>wip_core</exec_depend>
   <exec_depend>wip_tools</exec_depend>
   <exec_depend>launch</exec_depend>

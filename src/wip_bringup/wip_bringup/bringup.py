@@ -1,8 +1,12 @@
 """wip-bringup: the closed loop over DDS: plant, observer and PID as three processes.
 
 Each node gets ``--ros-args --params-file CONFIG`` plus the mode, duration and overrides as
-``-p name:=value``. The run ends when the plant ends it (duration reached, or a fall), or on
-Ctrl-C / SIGTERM; then the observer and PID are stopped with SIGINT (SIGKILL after a grace
+``-p name:=value``, and ros.autostart false: wip-bringup is their lifecycle manager. It
+configures the three and activates the PID, the observer and the plant through the standard
+lifecycle_msgs services, as any client may (`ros2 lifecycle set /wip_pid deactivate`). The run
+ends when the plant ends it (duration reached, or a fall: the plant deactivates itself, and the
+PID and the observer are deactivated at once, so their watchdogs do not count the end as a
+fault), or on Ctrl-C / SIGTERM; then the nodes are stopped with SIGINT (SIGKILL after a grace
 period) and a summary is printed. DDS stays on loopback: ROS_AUTOMATIC_DISCOVERY_RANGE is set
 to LOCALHOST for every child, and ``--netns`` runs the whole loop in a private network
 namespace (unshare), as the tests do.
@@ -21,6 +25,7 @@ import threading
 import time
 
 from wip_core import params as P
+from wip_core.stability import check_gains
 
 SUMMARY_PREFIX = "WIP_SUMMARY "
 # Everything the suite publishes, with types, so the recorder subscribes before the run starts.
@@ -42,6 +47,86 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
 # period and inject a command). The observer needs no clock but for its future-stamp check, and
 # a /clock subscription costs each lockstep period a callback, so it stays on wall time.
 SIM_TIME_ROLES = ("pid",)
+
+
+class Manager:
+    """The lifecycle client of the three nodes (rclpy, in this process)."""
+
+    def __init__(self, names: dict):
+        import rclpy
+        from lifecycle_msgs.msg import TransitionEvent
+        from lifecycle_msgs.srv import ChangeState, GetState
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[])
+        self.node = rclpy.create_node("wip_bringup", context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.names = names
+        self.change = {r: self.node.create_client(ChangeState, f"{n}/change_state")
+                       for r, n in names.items()}
+        self.get = {r: self.node.create_client(GetState, f"{n}/get_state")
+                    for r, n in names.items()}
+        self.ChangeState, self.GetState = ChangeState, GetState
+        self.plant_ended = False
+        self.node.create_subscription(TransitionEvent, f"{names['plant']}/transition_event",
+                                      self._on_plant_transition, 10)
+
+    def _on_plant_transition(self, ev) -> None:
+        if ev.start_state.label == "active":       # deactivating (run over) or shutting down
+            if not self.plant_ended:
+                self.plant_ended = True
+                for role in ("pid", "observer"):
+                    self.transition(role, "deactivate", wait=False)
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def wait_services(self, alive, timeout: float) -> str | None:
+        """None once every node's lifecycle services are up, else what is missing."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            missing = [r for r in self.names if not (self.change[r].service_is_ready()
+                                                    and self.get[r].service_is_ready())]
+            if not missing:
+                return None
+            dead = alive()
+            if dead:
+                return dead
+            self.spin(0.05)
+        return "no lifecycle services from " + ", ".join(self.names[r] for r in missing)
+
+    def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0):
+        from lifecycle_msgs.msg import Transition
+        req = self.ChangeState.Request(transition=Transition(label=label))
+        fut = self.change[role].call_async(req)
+        if not wait:
+            return None
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            self.spin(0.05)
+        return bool(fut.done() and fut.result().success)
+
+    def state(self, role: str, timeout: float = 5.0) -> str:
+        fut = self.get[role].call_async(self.GetState.Request())
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            self.spin(0.05)
+        return fut.result().current_state.label if fut.done() else "unknown"
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def node_names(remaps: list) -> dict:
+    """The nodes' fully qualified names, with a namespace given by --remap __ns:=/robot."""
+    ns = ""
+    for r in remaps:
+        a, _, b = r.partition(":=")
+        if a == "__ns":
+            ns = "/" + b.strip("/") if b.strip("/") else ""
+    return {role: f"{ns}/wip_{role}" for role, _ in NODES}
 
 
 def default_config() -> str | None:
@@ -149,6 +234,27 @@ class Child:
         self.reader.join(2)
 
 
+def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: float
+             ) -> str | None:
+    """Configure the three nodes, then activate the PID, the observer and the plant. None, or
+    why the loop could not be brought up."""
+    def dead():
+        gone = [f"{c.role} exited ({c.proc.returncode})" for c in children
+                if c.proc.poll() is not None]
+        return ", ".join(gone) if gone else ("interrupted" if stop.is_set() else None)
+
+    why = manager.wait_services(dead, timeout)
+    if why:
+        return why
+    for role in ("plant", "observer", "pid"):
+        if not manager.transition(role, "configure"):
+            return f"{manager.names[role]}: configure failed (see its log)"
+    for role in ("pid", "observer", "plant"):
+        if not manager.transition(role, "activate"):
+            return f"{manager.names[role]}: activate failed (see its log)"
+    return None
+
+
 def format_summary(p: dict, s: dict, wall: float) -> str:
     pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
@@ -241,6 +347,11 @@ def main(argv=None) -> int:
         for r in args.remap:
             if ":=" not in r:
                 raise P.ParameterError("--remap", r, "FROM:=TO")
+        gains = check_gains(p)
+        if not gains.stable and not p["allow_unstable_gains"]:
+            raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                   f"gains with a stable loop: {gains.reason} (set "
+                                   "allow_unstable_gains for experiments)")
     except P.ParameterError as e:
         print(f"wip-bringup: {e}", file=sys.stderr)
         return 2
@@ -258,7 +369,13 @@ def main(argv=None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
     recorder = None
+    manager = None
+    failed = None
+    for k, v in env.items():
+        if k.startswith(("ROS_", "RMW_")):
+            os.environ[k] = v
     try:
+        manager = Manager(node_names(args.remap))
         if args.record:
             recorder = Child("record", recorder_argv(args.record, args.storage, args.remap,
                                                      mode), env, True)
@@ -271,15 +388,19 @@ def main(argv=None) -> int:
                 extra["ros.trace_csv"] = os.path.abspath(args.trace)
             if recorder is not None:
                 extra["ros.recorders"] = 1      # every node waits until the recorder is matched
+            extra["ros.autostart"] = False
             children.append(Child(role, node_argv(module, role, config, cl, args.remap, mode,
                                                   extra), env, not args.quiet))
         plant = children[0]
-        while not stop.is_set() and plant.proc.poll() is None:
-            stop.wait(0.1)
+        failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
+        while failed is None and not stop.is_set() and plant.proc.poll() is None:
+            manager.spin(0.1)
     finally:
         # The plant first, so its summary is that of the loop it ran.
         for c in children:
             c.stop(10.0)
+        if manager is not None:
+            manager.close()
         if recorder is not None:
             recorder.stop(30.0)     # after the nodes: it drains what they sent, then closes
         for s, h in old.items():
@@ -287,6 +408,8 @@ def main(argv=None) -> int:
     wall = time.monotonic() - t0
     summaries = {c.role: c.summary for c in children}
     print(format_summary(p, summaries, wall), flush=True)
+    if failed:
+        print(f"wip-bringup: {failed}", file=sys.stderr)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(summaries, fh, indent=1, default=float)

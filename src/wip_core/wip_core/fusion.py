@@ -27,9 +27,11 @@ Policies (docs/fusion.md):
 * An encoder back after more than ``observer.fusion.stale_timeout`` of silence re-bases the
   Kalman filter's wheel on its count (UKFObserver.rebase_encoder) instead of correcting the
   whole drift in one step.
-* Starvation (status()): WARN when a quantity has had no usable measurement, or a topic that
-  was live has been silent, for ``observer.fusion.stale_timeout``; ERROR after
-  ``observer.fusion.error_periods`` control periods in a row without a valid estimate.
+* Starvation (status()): WARN when a quantity has had no usable measurement, a topic that
+  was live has been silent, or no valid estimate was made, for ``observer.fusion.stale_timeout``,
+  and when most messages of the last such window were refused, late or out of order; ERROR
+  after ``observer.fusion.error_periods`` control periods in a row without a valid estimate, or
+  ERROR_TIMEOUTS stale timeouts since the last one (the clock starts at the first message).
 """
 from __future__ import annotations
 
@@ -38,6 +40,8 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 from .sensors import Reading, time_unit_s
+
+ERROR_TIMEOUTS = 4     # stale timeouts without a valid estimate before the status is ERROR
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")
@@ -90,7 +94,7 @@ class FusionFrontEnd:
     def __init__(self, p: dict, observer):
         self.p = p
         self.obs = observer
-        T = time_unit_s(p)
+        T = self.T = time_unit_s(p)
         self.dt = p["dt"]
         self.tol = TOL_S / T
         self.max_age = p["observer.fusion.max_age"] / T
@@ -111,6 +115,10 @@ class FusionFrontEnd:
         self.invalid_run = 0                       # control periods in a row without a valid one
         self.stale = 0                             # estimates refused for a stale quantity
         self.rebased = 0                           # encoder returns after a gap (Kalman)
+        self.first_arrival = None
+        self.last_valid = None                     # instant of the newest valid estimate
+        self._window = (None, 0, 0)                # (start, received, unusable) at its start
+        self.last_window = (0, 0)                  # (received, unusable) of the last full one
 
     # -- input ----------------------------------------------------------------------------------
     def topic(self, name: str) -> TopicState:
@@ -131,6 +139,8 @@ class FusionFrontEnd:
 
     def _arrived(self, ts: TopicState, now: float) -> None:
         ts.last_arrival = now
+        if self.first_arrival is None:
+            self.first_arrival = now
 
     def add(self, m: Measurement, now: float) -> str:
         """Take one measurement that arrived at now; returns '' or why it was not taken."""
@@ -212,6 +222,8 @@ class FusionFrontEnd:
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
         self.invalid_run = 0 if est.valid else self.invalid_run + 1
+        if est.valid:
+            self.last_valid = t_k
         return est
 
     def _apply_commands(self, until: float) -> None:
@@ -304,6 +316,16 @@ class FusionFrontEnd:
         for n, ts in self.topics.items():
             if ts.last_arrival is not None and now - ts.last_arrival > self.stale_timeout:
                 problems.append(f"{n} silent")
+        received, bad = self._unusable(now)
+        if received >= 10 and 2 * bad > received:
+            problems.append(f"most messages unusable ({bad} of {received} refused, late or "
+                            "out of order)")
+        without = None
+        if self.first_arrival is not None:
+            without = now - (self.first_arrival if self.last_valid is None else
+                             max(self.last_valid, self.first_arrival))
+            if without > self.stale_timeout:
+                problems.insert(0, f"no valid estimate for {without * self.T:.3g} s")
         values = {"estimates": self.estimates, "stale_estimates": self.stale,
                   "encoder_rebased": self.rebased,
                   "periods_without_estimate": self.invalid_run}
@@ -317,9 +339,24 @@ class FusionFrontEnd:
         if self.invalid_run >= self.error_periods:
             return ERROR, (f"no valid estimate for {self.invalid_run} periods"
                            + (": " + ", ".join(problems) if problems else "")), values
+        if without is not None and without > ERROR_TIMEOUTS * self.stale_timeout:
+            return ERROR, ", ".join(problems), values
         if problems:
             return WARN, ", ".join(problems), values
         return OK, f"{self.estimates} estimates", values
+
+
+    def _unusable(self, now: float) -> tuple[int, int]:
+        """(received, refused + late + out of order) over the last full stale_timeout window."""
+        received = sum(ts.received for ts in self.topics.values())
+        bad = sum(ts.rejected + ts.late + ts.out_of_order for ts in self.topics.values())
+        start, r0, b0 = self._window
+        if start is None:
+            self._window = (now, received, bad)
+        elif now - start >= self.stale_timeout:
+            self.last_window = (received - r0, bad - b0)
+            self._window = (now, received, bad)
+        return self.last_window
 
 
 TOPIC = {"gyro": "wip/imu", "accel": "wip/accel", "encoder": "wip/wheel/joint_states"}

@@ -113,6 +113,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("k1", float, 1.7, "PID gain on alpha", -G, G),
     Spec("k2", float, 0.2, "PID gain on alpha'", -G, G),
     Spec("k3", float, 0.02, "PID gain on the integral A", -G, G),
+    Spec("allow_unstable_gains", bool, False, "accept gains whose linearised closed loop is "
+         "unstable, for experiments (wip_core.stability, docs/model.md)"),
     Spec("dt", float, 0.1, "control period (dimensionless time)", 0.0, 100.0, low_open=True),
     Spec("h", float, 0.01, "RK4 step, at most dt (the step used is dt/ceil(dt/h))",
          0.0, 100.0, low_open=True),
@@ -300,6 +302,12 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          "(1-96; 0 = normal scheduling); the observer runs one above, the PID two above, so "
          "each preempts the node that sends it a message. Needs root or CAP_SYS_NICE, refused "
          "with a warning otherwise", 0, 96),
+    Spec("ros.autostart", bool, True, "configure and activate the node at start-up (a "
+         "managed node left to itself); wip-bringup and the launch file set it false and drive "
+         "the lifecycle transitions through the lifecycle_msgs services"),
+    Spec("ros.controller", str, "wip_pid", "plant: the node whose commands drive the wheel "
+         "(name, or /namespace/name); commands of any other publisher are refused and "
+         "reported. Empty: every publisher is taken (your own controller, ros2 topic pub)"),
     Spec("ros.sensor_drop_rate", float, 0.0, "observer: fraction of IMU and encoder messages "
          "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",

@@ -12,6 +12,7 @@ from .model import Plant, TrueSample
 from .pid import DiscretePID
 from .fusion import FusionFrontEnd, measurements
 from .sensors import Reading, make_sensors
+from .stability import check_gains
 from .timing import Sampler, Schedule
 
 COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
@@ -230,6 +231,10 @@ def main(argv=None) -> int:
     except P.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
+    gains = check_gains(p)
+    if not gains.stable:
+        # wip-simulate runs experiments: it warns, whatever allow_unstable_gains says.
+        print(f"wip-simulate: warning: {gains.reason}", file=sys.stderr)
     res = closed_loop(p, args.duration, observer=observer)
     try:
         write_csv(args.out, res.rows)

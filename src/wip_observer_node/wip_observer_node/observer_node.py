@@ -15,6 +15,10 @@ frame_id or wheel joint name, JointState arrays of mismatched length; the front 
 out-of-order and late stamps per topic. Injected loss (ros.sensor_drop_rate,
 docs/reliability.md): each arriving, valid sensor message is dropped with that probability
 (numpy PCG64 seeded by (seed, topic), so a lockstep run is reproducible).
+
+Managed (wip_ros.managed): inactive, it reads nothing and publishes no estimate, and its status
+is the one it had when deactivated; each activation after the first starts a fresh estimator
+(the one it had has missed the motion meanwhile).
 """
 from __future__ import annotations
 
@@ -26,12 +30,12 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelWithCovarianceStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_ros import contract as C
 from wip_ros import convert as M
+from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
@@ -41,16 +45,15 @@ ROLES = {"imu": C.IMU, "accel": C.ACCEL, "paper_accel": C.PAPER_ACCEL, "wheel": 
 STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (published on a change)
 
 
-class ObserverNode(Node):
-    role = "observer"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+class ObserverNode(ManagedNode):
+    role = "observer"
 
     def __init__(self):
         super().__init__("wip_observer")
         p = self.p = declare_all(self)
         self.mode = p["ros.mode"]
-        self.done = False
-        names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
-        self.bridge = B.make_bridge(p, names)
+        self.names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
+        self.bridge = B.make_bridge(p, self.names)
         self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
@@ -68,37 +71,62 @@ class ObserverNode(Node):
         self.dropped = {k: 0 for k in ROLES}
         self._level = None
         self._rejected_mark = 0     # rejections counted up to the last periodic status
-
-        self.pub_est = self.create_publisher(JointState, C.ESTIMATE, C.pub_qos(self.mode))
-        self.pub_cov = self.create_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE,
-                                             C.pub_qos(self.mode))
+        self._frozen = None         # the status when last deactivated
+        self.pub_est = self.pub_cov = self.sub_cmd = self._gate = self._control_timer = None
+        self._subs = []
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.sub_cmd = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+                          clock=self._steady)
+        self.create_timer(STATUS_PERIOD_S, self.check_level, clock=self._steady)
+        self.get_logger().info(f"observer: {self.bridge.describe()}")
+
+    def configure(self) -> None:
+        q = C.pub_qos(self.mode)
+        self.pub_est = self.create_lifecycle_publisher(JointState, C.ESTIMATE, q)
+        self.pub_cov = self.create_lifecycle_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE, q)
+
+    def activate(self) -> None:
+        if self.activations > 1:
+            self.bridge = B.make_bridge(self.p, self.names)
+        self._frozen = None
         if self.bridge.takes_command:
-            self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
-                                                    self.on_command, C.sub_qos(self.mode))
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.sub_cmd = self.create_subscription(
+                Float64MultiArray, C.COMMAND, self.on_command,
+                C.command_sub_qos(self.mode, bool(self.p["ros.controller"])))
         # The plant starts once its sensor topics are matched. Subscribing to them only after
         # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
         # us, means the plant cannot start while a link of the loop is still unmatched.
-        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
-        self._control_timer = None
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
-        self.create_timer(STATUS_PERIOD_S, self.check_level, clock=steady)
-        self.get_logger().info(f"observer: {self.bridge.describe()}")
+        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=self._steady)
+
+    def deactivate(self) -> None:
+        self._frozen = self.status_now()
+        for t in (self._gate, self._control_timer):
+            if t is not None:
+                self.destroy_timer(t)
+        for sub in self._subs + ([self.sub_cmd] if self.sub_cmd is not None else []):
+            self.destroy_subscription(sub)
+        self._gate = self._control_timer = self.sub_cmd = None
+        self._subs = []
+
+    def cleanup(self) -> None:
+        for pub in (self.pub_est, self.pub_cov):
+            self.destroy_lifecycle_publisher(pub)
+        self.pub_est = self.pub_cov = None
 
     def subscribe_inputs(self, sq) -> None:
+        sub = self.create_subscription
         if self.bridge.uses_true_state:
             # The exact seam does not read the sensors: not subscribing saves a lockstep period
             # two callbacks.
-            self.create_subscription(JointState, C.TRUE_STATE, self.on_true, sq)
+            self._subs = [sub(JointState, C.TRUE_STATE, self.on_true, sq)]
             return
-        self.create_subscription(Imu, C.IMU, lambda m: self.on_imu("imu", m), sq)
-        self.create_subscription(Imu, C.ACCEL, lambda m: self.on_imu("accel", m), sq)
+        self._subs = [sub(Imu, C.IMU, lambda m: self.on_imu("imu", m), sq),
+                      sub(Imu, C.ACCEL, lambda m: self.on_imu("accel", m), sq),
+                      sub(JointState, C.WHEEL, self.on_wheel, sq)]
         if self.p["sensors.accel_definition"] == "paper":
-            self.create_subscription(AccelWithCovarianceStamped, C.PAPER_ACCEL,
-                                     self.on_paper_accel, sq)
-        self.create_subscription(JointState, C.WHEEL, self.on_wheel, sq)
+            self._subs.append(sub(AccelWithCovarianceStamped, C.PAPER_ACCEL,
+                                  self.on_paper_accel, sq))
 
     def subscribe_when_matched(self) -> None:
         if self.pub_est.get_subscription_count() < 1 + self.p["ros.recorders"]:
@@ -189,7 +217,7 @@ class ObserverNode(Node):
         phase = (now - b.first_ns) % b.period_ns
         wait = int(self.p["observer.fusion.max_wait"] * 1e9) + 100_000
         first = (wait - phase) % b.period_ns or b.period_ns
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        steady = self._steady
 
         def periodic():
             self.estimate_due(self._now_ns())
@@ -234,10 +262,17 @@ class ObserverNode(Node):
                "dropped": {self.bridge.topics[k]: v for k, v in self.dropped.items() if v},
                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
                **self.bridge.slip_diagnostics()}
-        if self.bridge.fe is not None:
-            level, message, values = self.bridge.status(self._now_ns())
+        status = self.status_now() if self._frozen is None else self._frozen
+        if status is not None:
+            level, message, values = status
             out.update({"level": level, "status": message, "fusion": values})
         return out
+
+    def status_now(self):
+        """The front end's (level, message, values), while active; None for the exact seam."""
+        if self.bridge.fe is None:
+            return None
+        return self.bridge.status(self._now_ns())
 
     def diagnostics(self):
         """(level, message, values): the front end's level (starvation), WARN also when
@@ -255,6 +290,11 @@ class ObserverNode(Node):
         if level == M.OK and (recent or self.slip_now):
             level = M.WARN
             message += f", {recent} rejected" if recent else ", encoder slipping"
+        flat["lifecycle_state"] = self.state
+        if self.state != "active":
+            message = f"{self.state} (lifecycle)" + (
+                f"; when deactivated: {message}" if self._frozen is not None else "")
+            level = M.OK
         return level, message, flat
 
     def publish_diagnostics(self, periodic: bool = True) -> None:

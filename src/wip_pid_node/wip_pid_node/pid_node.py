@@ -8,7 +8,15 @@ and says so. Rejected estimates (counted per kind, logged at a throttled rate): 
 arrays of mismatched length, |alpha| > pi or |alpha'| beyond the gyro range
 (ros.max_rate), stamps not after the last one used or later than now +
 ros.future_tolerance. Gains k1, k2, k3, torque_limit and ros.watchdog_timeout change at runtime
-(ros2 param set), each checked against its Spec; a refused value keeps the old one.
+(ros2 param set), each checked against its Spec; a refused value keeps the old one. Gains
+whose linearised closed loop is unstable (wip_core.stability) are refused, at start-up and at
+runtime, with the spectral radius in the reason, unless allow_unstable_gains; the margin is in
+/diagnostics.
+
+Managed (wip_ros.managed): inactive, it neither reads estimates nor commands, so the plant
+holds and then zeroes the torque as for a dead controller; activated again it resumes with the
+integral A it had (the trapezoid restarts). Its commands offer the command contract
+(wip_ros.contract), which binds the plant to it.
 """
 from __future__ import annotations
 
@@ -17,32 +25,34 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core import wire
+from wip_core import params as P
 from wip_core.pid import DiscretePID
+from wip_core.stability import check_gains
 from wip_ros import contract as C
 from wip_ros import convert as M
+from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
-MUTABLE = ("k1", "k2", "k3", "torque_limit", "ros.watchdog_timeout")
+MUTABLE = ("k1", "k2", "k3", "torque_limit", "allow_unstable_gains", "ros.watchdog_timeout")
 
 
-class PidNode(Node):
-    role = "pid"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+class PidNode(ManagedNode):
+    role = "pid"
 
     def __init__(self):
         super().__init__("wip_pid")
         p = self.p = declare_all(self, MUTABLE)
         self.mode = p["ros.mode"]
-        self.done = False
         self.units = wire.Units.from_params(p)
         self.period_ns = int(round(p["dt"] * self.units.T * 1e9))
         self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
         self.max_alpha_dot = p["ros.max_rate"] * self.units.T     # rad/s -> rad per time unit
+        self.gains = self.check_gains(p)
         self.pid = DiscretePID.from_params(p)
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
@@ -52,23 +62,55 @@ class PidNode(Node):
         self.watchdog_trips = 0
         self.stale = False
         self.u = 0.0
-        self._last_used_ns = None
-        self._last_rx = None          # node-clock ns of the newest accepted estimate
         self.latencies: list[float] = []
         self._cmd_msg = Float64MultiArray()
-
-        self.pub_cmd = self.create_publisher(Float64MultiArray, C.COMMAND, C.pub_qos(self.mode))
+        self.pub_cmd = self._watchdog = self._gate = self._sub = None
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self._now_ns = wall_or_node_clock_ns(self)
-        self._watchdog = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+                          clock=self._steady)
+        on_update(self, self.p, self.apply, self.check_gains)
+
+    def check_gains(self, p: dict):
+        """The linearised loop of p's gains (wip_core.stability); ParameterError if unstable
+        and not allowed."""
+        g = check_gains(p)
+        if not g.stable:
+            if not p["allow_unstable_gains"]:
+                raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                       f"gains with a stable loop: {g.reason} (set "
+                                       "allow_unstable_gains for experiments)")
+            self.get_logger().warning(f"allow_unstable_gains: {g.reason}")
+        return g
+
+    def configure(self) -> None:
+        self.pub_cmd = self.create_lifecycle_publisher(Float64MultiArray, C.COMMAND,
+                                                       C.command_pub_qos(self.mode))
+
+    def activate(self) -> None:
+        self.pid.restart()
+        self.stale = False
+        self._last_used_ns = None
+        self._last_rx = None          # node-clock ns of the newest accepted estimate
+        self._t_first = None
         self.start_watchdog()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Estimates are read only once the command reaches the plant and every recorder
         # (matched, not just discovered): the observer waits for this subscription, the
         # plant for the observer's, so no first command goes to an unmatched endpoint.
-        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=steady)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
-        on_update(self, self.p, self.apply)
+        self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=self._steady)
+
+    def deactivate(self) -> None:
+        for t in (self._watchdog, self._gate):
+            if t is not None:
+                self.destroy_timer(t)
+        if self._sub is not None:
+            self.destroy_subscription(self._sub)
+        self._watchdog = self._gate = self._sub = None
+
+    def cleanup(self) -> None:
+        self.destroy_lifecycle_publisher(self.pub_cmd)
+        self.pub_cmd = None
 
     def start_watchdog(self) -> None:
         """Checked twice per ros.watchdog_timeout on the node clock (sim time in lockstep): a
@@ -82,13 +124,15 @@ class PidNode(Node):
         if self.pub_cmd.get_subscription_count() < 1 + self.p["ros.recorders"]:
             return
         self._gate.cancel()
-        self.create_subscription(JointState, C.ESTIMATE, self.on_estimate, C.sub_qos(self.mode))
+        self._sub = self.create_subscription(JointState, C.ESTIMATE, self.on_estimate,
+                                             C.sub_qos(self.mode))
 
     def apply(self, changed: dict) -> None:
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
-        if "ros.watchdog_timeout" in changed:
+        self.gains = check_gains(self.p)
+        if "ros.watchdog_timeout" in changed and self._watchdog is not None:
             self.start_watchdog()
         self.get_logger().info("parameters updated: " +
                                ", ".join(f"{k}={v!r}" for k, v in changed.items()))
@@ -160,7 +204,7 @@ class PidNode(Node):
         now = self.get_clock().now().nanoseconds
         if now == 0:
             return None
-        if not hasattr(self, "_t_first"):
+        if self._t_first is None:
             self._t_first = now
         return self._t_first
 
@@ -169,7 +213,8 @@ class PidNode(Node):
                "invalid_estimates": self.invalid, "watchdog_trips": self.watchdog_trips,
                "stale": self.stale, "rejected": self.rejects.total,
                "rejected_by_kind": dict(self.rejects.counts), "u": self.u, "A": self.pid.A,
-               "k1": self.pid.k1, "k2": self.pid.k2, "k3": self.pid.k3}
+               "k1": self.pid.k1, "k2": self.pid.k2, "k3": self.pid.k3,
+               "spectral_radius": self.gains.radius, "stability_margin": self.gains.margin}
         if self.latencies:
             lat = np.array(self.latencies)
             out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
@@ -179,12 +224,19 @@ class PidNode(Node):
 
     def publish_diagnostics(self) -> None:
         st = self.summary()
-        level = M.WARN if st["stale"] or st["rejected"] else M.OK
+        active = self.state == "active"
+        level = M.WARN if active and (st["stale"] or st["rejected"]) else M.OK
+        if not self.gains.stable:
+            level = M.WARN
         flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
         flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
-        self.pub_diag.publish(M.diagnostics_msg(
-            time.time(), "wip_pid: control", level,
-            "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands", flat))
+        flat["lifecycle_state"] = self.state
+        message = (f"{self.state} (lifecycle): no commands" if not active else
+                   "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands")
+        message += (f", stability margin {self.gains.margin:.4g}" if self.gains.stable else
+                    f"; {self.gains.reason} (allow_unstable_gains)")
+        self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_pid: control", level,
+                                                message, flat))
 
     def finish(self) -> None:
         pass

@@ -7,6 +7,9 @@ remaps them the ROS way; /clock and /diagnostics are the standard absolute names
 """
 from __future__ import annotations
 
+import copy
+
+from rclpy.duration import Duration
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 
@@ -54,3 +57,30 @@ def sub_qos(mode: str) -> QoSProfile:
 
 def pub_qos(mode: str) -> QoSProfile:
     return LOSSLESS if mode == "lockstep" else RELIABLE
+
+
+# The command contract: the controller offers a finite deadline and the plant's (and the UKF's)
+# command subscription requests it, so DDS matches only publishers that offer one. A teleop or
+# `ros2 topic pub` left running offers the default (infinite) deadline: DDS never delivers its
+# samples, and both sides log the incompatible QoS. Which node offers it is checked on the
+# graph (wip_ros.commander); this guards against mistakes, not attackers (no DDS-Security).
+COMMAND_DEADLINE = Duration(seconds=3600)
+
+
+def command_pub_qos(mode: str) -> QoSProfile:
+    q = copy.copy(pub_qos(mode))
+    q.deadline = COMMAND_DEADLINE
+    return q
+
+
+def command_sub_qos(mode: str, bound: bool) -> QoSProfile:
+    q = copy.copy(sub_qos(mode))
+    if bound:
+        q.deadline = COMMAND_DEADLINE
+    return q
+
+
+def offers_command_contract(qos) -> bool:
+    """True if a publisher offering qos (a graph endpoint's profile) matches a bound reader."""
+    ns = qos.deadline.nanoseconds
+    return 0 < ns <= COMMAND_DEADLINE.nanoseconds

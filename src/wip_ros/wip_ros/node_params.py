@@ -109,10 +109,12 @@ def check_params_files(argv) -> None:
             P.read_yaml(argv[i + 1], "--params-file")
 
 
-def on_update(node, current: dict, apply: Callable[[dict], None]):
+def on_update(node, current: dict, apply: Callable[[dict], None],
+              check: Callable[[dict], None] | None = None):
     """Register a set-parameters callback: each new value is checked with Spec.check, then
-    the whole set with validate (relations such as h <= dt); a bad one is refused with the
-    reason and the old value kept. ``apply(changed)`` receives the accepted changes."""
+    the whole set with validate (relations such as h <= dt) and ``check(merged)`` (the node's
+    own, raising ParameterError); a bad one is refused with the reason and the old value kept.
+    ``apply(changed)`` receives the accepted changes."""
 
     def cb(params: list) -> SetParametersResult:
         changed = {}
@@ -127,6 +129,8 @@ def on_update(node, current: dict, apply: Callable[[dict], None]):
                 return SetParametersResult(successful=False, reason=str(e))
         try:
             merged = P.validate({**current, **changed})
+            if check is not None and changed:
+                check(merged)
         except P.ParameterError as e:
             node.get_logger().warning(f"refused: {e}")
             return SetParametersResult(successful=False, reason=str(e))

@@ -113,6 +113,11 @@ def run(make_node, name: str, argv=None) -> int:
         except P.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2
+        if not node.autostart():
+            print(f"{name}: a start-up transition (ros.autostart) failed; see the log above",
+                  file=sys.stderr, flush=True)
+            code = 1
+            node.done = True
         if sched["refused"]:
             node.get_logger().warning(f"scheduling not applied: {sched['refused']}")
         elif sched["cpu"] >= 0 or sched["realtime_priority"]:
@@ -133,7 +138,7 @@ def run(make_node, name: str, argv=None) -> int:
         if prof is not None:
             prof.disable()
             prof.dump_stats(os.path.join(os.environ["WIP_PROFILE"], f"{name}.prof"))
-        code = node.exit_code()
+        code = code or node.exit_code()
     finally:
         if node is not None:
             try:
@@ -144,7 +149,8 @@ def run(make_node, name: str, argv=None) -> int:
             if usage is not None:
                 usage.stop()
             print_summary(name, {**node.summary(), **(usage.as_dict() if usage else {}),
-                                 "scheduling": sched})
+                                 "lifecycle_state": node.state,
+                                 "activations": node.activations, "scheduling": sched})
             node.destroy_node()
         rclpy.try_shutdown()   # a signal may have shut the context down already
     return code

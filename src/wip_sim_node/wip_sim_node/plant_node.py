@@ -14,6 +14,12 @@ instants and stamped with its own offset and jitter, on wip/imu (gyro only), wip
 step at or after its instant). With sensors.accel_definition 'paper' the paper's channels
 also go out, on wip/paper_accel. The lockstep sequence is that of
 wip_core.simulate.closed_loop, so the trajectory is the headless one, bit for bit.
+
+Managed (wip_ros.managed): activation starts the run once the observer and the PID are
+connected; deactivation pauses it (the physics stops with the sensors) and activation resumes
+it. At the end of the run (duration, or a fall) the plant deactivates itself, so a manager
+(wip-bringup) sees the end on the standard transition_event topic. Torque is taken only from
+ros.controller (wip_ros.commander).
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ import threading
 import time
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rosgraph_msgs.msg import Clock as ClockMsg
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelWithCovarianceStamped
@@ -35,6 +41,8 @@ from wip_core.simulate import format_row
 from wip_core.timing import Sampler, Schedule
 from wip_ros import contract as C
 from wip_ros import convert as M
+from wip_ros.commander import CommandGuard, Endpoint, qualify
+from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all
 from wip_ros.runtime import Throttled, Usage, run
 
@@ -44,14 +52,16 @@ SPIN_BEFORE_PERIOD_S = 1e-3   # 4 % of one core at the default 22.6 ms period
 TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact")
 
 
-class PlantNode(Node):
-    role = "plant"     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
+GRAPH_PERIOD_S = 0.2           # how often the command topic's publishers are checked
+
+
+class PlantNode(ManagedNode):
+    role = "plant"
 
     def __init__(self):
         super().__init__("wip_plant")
         p = self.p = declare_all(self)
         self.mode = p["ros.mode"]
-        self.done = False
         if self.mode == "realtime":
             # The sample loop runs in its own thread; the C++ events executor keeps the GIL
             # while it waits, the classic one releases it in rcl_wait. A short switch interval
@@ -59,51 +69,30 @@ class PlantNode(Node):
             self.executor_kind = "single"
             sys.setswitchinterval(2e-4)
         self._stop = threading.Event()
+        self._thread = None
         dt = p["dt"]
-        if self.mode == "realtime":
-            T = wire.Units.from_params(p).T
-            self.n_sub = max(1, round(dt * T * p["ros.sensor_rate_hz"]))
-            sub_dt = dt / self.n_sub
-            self.plant = Plant(dict(p, dt=sub_dt, h=min(p["h"], sub_dt)))
-        else:
-            self.n_sub = 1
-            self.plant = Plant(p)
-            sub_dt = dt
+        T = wire.Units.from_params(p).T
+        self.n_sub = max(1, round(dt * T * p["ros.sensor_rate_hz"])) if self.mode == "realtime" else 1
+        self.sub_dt = dt / self.n_sub
         # Compile (or load from numba's cache) before the loop starts, not in its first period.
         warm = Plant(p)
-        SensorPath(p, sub_dt).read(warm.sample())
+        SensorPath(p, self.sub_dt).read(warm.sample())
         warm.advance(0.0)
-        self.sensors = SensorPath(p, sub_dt)
-        self.units = self.sensors.units
+        self.units = wire.Units.from_params(p)
         self.T = self.units.T
         self.period_s = dt * self.T
         self.sample_s = self.period_s / self.n_sub
         self.periods = int(round(p["ros.duration"] / dt)) if p["ros.duration"] > 0 else -1
         self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
-
-        schedule = Schedule(p)
-        self.drivers = not schedule.synchronous
-        self.sampler = Sampler(schedule, self.plant, self.sensors.read) if self.drivers else None
-        sq = C.sensor_pub_qos(self.mode)
-        self.pub_imu = self.create_publisher(Imu, C.IMU, sq)
-        self.pub_accel = self.create_publisher(Imu, C.ACCEL, sq) if self.drivers else None
-        self.pub_paper = (self.create_publisher(AccelWithCovarianceStamped, C.PAPER_ACCEL, sq)
-                          if p["sensors.accel_definition"] == "paper" else None)
-        self.pub_wheel = self.create_publisher(JointState, C.WHEEL, sq)
-        self.pub_true = self.create_publisher(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
-        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
-        self.pub_clock = (self.create_publisher(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
-                          if self.mode == "lockstep" else None)
-        # One message per publisher, refilled (publish serializes at once).
-        self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
-        self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
-        self._clock_msg = ClockMsg()
-        self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND, self.on_command,
-                                                C.sub_qos(self.mode))
+        self.drivers = not Schedule(p).synchronous
+        self.guard = CommandGuard(qualify(p["ros.controller"], self.get_namespace()))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics, clock=steady)
+        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+                          clock=self._steady)
+        self._level = None
 
         # counters
         self.deadline_misses = 0    # realtime: a period without a new command
@@ -116,25 +105,136 @@ class PlantNode(Node):
         self.fall_at = None         # (t, alpha) of the sample found beyond fall_limit
         self.started_wall = None
         self.finished_wall = None
-        self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8") if p["ros.trace_csv"] else None
-        if self._trace:
-            self._trace.write(",".join(TRACE_COLUMNS) + "\n")
+        self.paused_s = 0.0         # wall seconds deactivated during the run
+        self._paused_at = None
+        self.plant = None
+        self._trace = None
 
         # latest command (written by the executor thread, read by the realtime loop)
         self._cmd_seq = 0
         self._cmd_u = 0.0
         self._cmd_wall = None
         self._waiting = False
+        self._published_seq = 0
         self._last_cmd_plant_t = 0.0   # plant time (s) of the last command taken
+        self._startup = self._timeout_timer = self._monitor = None
+        self._inside = []
+        self._rt_i = 0               # realtime: samples done (the loop resumes from here)
+        self._rt_next = None         # realtime: (sample, readings, inside) not yet published
+        # Realtime: the loop thread finds the end of the run and hands it to the executor
+        # thread (the classic executor's guard condition), which makes the transition.
+        self._end = (self.create_guard_condition(self.end_run) if self.mode == "realtime"
+                     else None)
 
+    def configure(self) -> None:
+        p = self.p
+        self.plant = Plant(dict(p, dt=self.sub_dt, h=min(p["h"], self.sub_dt)) if self.n_sub > 1
+                           else p)
+        self.sensors = SensorPath(p, self.sub_dt)
+        schedule = Schedule(p)
+        self.sampler = Sampler(schedule, self.plant, self.sensors.read) if self.drivers else None
+        sq = C.sensor_pub_qos(self.mode)
+        pub = self.create_lifecycle_publisher
+        self.pub_imu = pub(Imu, C.IMU, sq)
+        self.pub_accel = pub(Imu, C.ACCEL, sq) if self.drivers else None
+        self.pub_paper = (pub(AccelWithCovarianceStamped, C.PAPER_ACCEL, sq)
+                          if p["sensors.accel_definition"] == "paper" else None)
+        self.pub_wheel = pub(JointState, C.WHEEL, sq)
+        self.pub_true = pub(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
+        self.pub_clock = (pub(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
+                          if self.mode == "lockstep" else None)
+        # One message per publisher, refilled (publish serializes at once).
+        self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
+        self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
+        self._clock_msg = ClockMsg()
+        self.sub_cmd = self.create_subscription(
+            Float64MultiArray, C.COMMAND, self.on_command,
+            C.command_sub_qos(self.mode, not self.guard.open),
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self.on_incompatible))
+        self._graph = self.create_timer(GRAPH_PERIOD_S, self.check_graph, clock=self._steady)
+        if p["ros.trace_csv"]:
+            self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8")
+            self._trace.write(",".join(TRACE_COLUMNS) + "\n")
         self.get_logger().info(
             f"mode={self.mode} period={self.period_s * 1e3:.3f} ms "
             f"samples/period={self.n_sub} (sensor rate {1.0 / self.sample_s:.1f} Hz) "
-            f"T={self.T:.6g} s sensors={p['sensors.model']}")
-        self._startup = self.create_timer(0.05, self.check_peers, clock=steady)
-        self._startup_t0 = time.monotonic()
-        self._timeout_timer = None
-        self._inside = []
+            f"T={self.T:.6g} s sensors={p['sensors.model']} torque from "
+            f"{self.guard.controller or 'any publisher'}")
+
+    def activate(self) -> None:
+        if self.started_wall is None:
+            self._startup = self.create_timer(0.05, self.check_peers, clock=self._steady)
+            self._startup_t0 = time.monotonic()
+            return
+        if self._paused_at is not None:
+            self.paused_s += time.monotonic() - self._paused_at
+            self._paused_at = None
+        self.get_logger().info("resumed")
+        self.resume()
+
+    def deactivate(self) -> None:
+        if self._startup is not None:
+            self.destroy_timer(self._startup)
+            self._startup = None
+        if self.started_wall is None or self.finished_wall is not None:
+            return
+        self._paused_at = time.monotonic()
+        if self.mode == "lockstep":
+            self._waiting = False
+            if self._timeout_timer is not None:
+                self._timeout_timer.cancel()
+        else:
+            self._stop.set()
+            if self._thread is not None and self._thread is not threading.current_thread():
+                self._thread.join(5.0)
+        self.get_logger().info("paused (deactivated)")
+
+    def cleanup(self) -> None:
+        for pub in self.sensor_pubs() + [self.pub_true, self.pub_clock]:
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        for sub in (self.sub_cmd, self._monitor):
+            if sub is not None:
+                self.destroy_subscription(sub)
+        self.destroy_timer(self._graph)
+        self.sub_cmd = self._monitor = None
+        if self._trace:
+            self._trace.close()
+            self._trace = None
+
+    # -- the one commander (wip_ros.commander) ---------------------------------------------
+    def check_graph(self) -> None:
+        found = [Endpoint(qualify(e.node_name, e.node_namespace), bytes(e.endpoint_gid).hex(),
+                          C.offers_command_contract(e.qos_profile))
+                 for e in self.get_publishers_info_by_topic(self.sub_cmd.topic_name)]
+        came, went = self.guard.endpoints(found)
+        for e in came:
+            self.get_logger().error(
+                f"{e.node} publishes on {self.sub_cmd.topic_name}: only "
+                f"{self.guard.controller} drives the wheel (ros.controller); "
+                + ("it offers the command contract, so its commands cannot be told apart"
+                   if e.contract else "its commands are refused"))
+        for e in went:
+            self.get_logger().info(f"{e.node} no longer publishes commands")
+        if self.guard.watching and self._monitor is None:
+            self._monitor = self.create_subscription(
+                Float64MultiArray, C.COMMAND, self.on_monitored, C.BEST_EFFORT,
+                event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda e: None))
+        elif not self.guard.watching and self._monitor is not None:
+            self.destroy_subscription(self._monitor)
+            self._monitor = None
+        self.guard.settle(self._monitor is not None
+                          and self._monitor.get_publisher_count() >= len(found))
+        if self.guard.status()[0] != (self._level or 0) and self.guard.status()[0] == M.ERROR:
+            self.publish_diagnostics()
+
+    def on_monitored(self, msg) -> None:
+        self.guard.seen()
+
+    def on_incompatible(self, event) -> None:
+        self.rejects.reject("incompatible_qos", f"a command publisher does not offer the "
+                            f"command contract ({event.last_policy_kind.name}): none of its "
+                            "commands reach the plant")
 
     # -- start-up: wait until the observer and the PID are connected --------------------------
     def peers_ready(self) -> bool:
@@ -147,6 +247,9 @@ class PlantNode(Node):
             return False
         if rec and self.pub_clock is not None and self.pub_clock.get_subscription_count() < rec + 1:
             return False
+        self.check_graph()
+        if not (self.guard.open or self.guard.controller_present):
+            return False
         cmd = self.sub_cmd.topic_name
         # Matched (not just discovered) publisher of the command: the PID's first command
         # must not go into an endpoint that has not matched ours yet.
@@ -157,12 +260,14 @@ class PlantNode(Node):
 
     def check_peers(self) -> None:
         if self.peers_ready():
-            self._startup.cancel()
+            self.destroy_timer(self._startup)
+            self._startup = None
             # Endpoint matching trails graph discovery a little.
             time.sleep(0.3)
             self.start()
         elif time.monotonic() - self._startup_t0 > self.p["ros.startup_timeout"]:
-            self._startup.cancel()
+            self.destroy_timer(self._startup)
+            self._startup = None
             self.get_logger().error("observer/PID not connected after "
                                     f"{self.p['ros.startup_timeout']} s; giving up")
             self.startup_failed = True
@@ -173,12 +278,24 @@ class PlantNode(Node):
         self.usage.active()
         self.get_logger().info("peers connected; running")
         if self.mode == "lockstep":
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
             self._timeout_timer = self.create_timer(self.p["ros.command_timeout"],
-                                                    self.on_timeout, clock=steady)
+                                                    self.on_timeout, clock=self._steady)
             self.lockstep_publish()
         else:
-            threading.Thread(target=self.realtime_loop, name="plant-loop", daemon=True).start()
+            self.resume()
+
+    def resume(self) -> None:
+        if self.mode == "lockstep":
+            if self._cmd_seq != self._published_seq:    # the period's command came meanwhile
+                self.lockstep_finish(self._cmd_u)
+            else:
+                self._waiting = True
+                self._timeout_timer.reset()
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self.realtime_loop, name="plant-loop",
+                                        daemon=True)
+        self._thread.start()
 
     # -- publishing ---------------------------------------------------------------------------
     def sensor_pubs(self) -> list:
@@ -233,6 +350,10 @@ class PlantNode(Node):
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
+        if not self.guard.accept():
+            self.rejects.reject("not_controller", f"a command offering the contract while "
+                                f"{self.guard.controller} is not on the graph")
+            return
         try:
             tau = M.parse_command(msg)
             u = self.units.torque_from_si(tau)
@@ -248,7 +369,7 @@ class PlantNode(Node):
         self._cmd_u = u
         self._cmd_wall = time.monotonic()
         self._cmd_seq += 1
-        if self.mode == "lockstep" and self._waiting:
+        if self.mode == "lockstep" and self._waiting and self.state == "active":
             self._waiting = False
             self.lockstep_finish(self._cmd_u)
 
@@ -258,6 +379,7 @@ class PlantNode(Node):
         t_s = s.t * self.T
         self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
         self._waiting = True
+        self._published_seq = self._cmd_seq
         self._timeout_timer.reset()
         # The period's samples in time order: those inside it (read while advancing), then
         # those at its instant.
@@ -300,18 +422,19 @@ class PlantNode(Node):
         instant only the publish is left; before a period's first sample the last
         SPIN_BEFORE_PERIOD_S are spun rather than slept (a sleep here overshoots by 0.15 ms
         typically, 0.9 ms at p99), since that sample is the one the control loop answers."""
-        t0 = time.monotonic()
-        wall0 = time.time_ns()
         dts = self.sample_s
-        i = 0
-        seen = 0
-        u_cmd = 0.0
+        i = self._rt_i           # a resumed run goes on from its sample, stamped from now
+        t0 = time.monotonic() - i * dts
+        wall0 = time.time_ns() - int(round(i * dts * 1e9))
+        seen = self._cmd_seq
+        u_cmd = self._cmd_u
         zeroing = False
         period_had_cmd = True
         zero_after = self.p["ros.torque_zero_after"]
-        s = self.plant.sample()
-        r = self.read_at(s)
-        inside = []             # drivers: the samples of the step just integrated
+        if self._rt_next is None:
+            s = self.plant.sample()
+            self._rt_next = (s, self.read_at(s), [])   # inside: the drivers' samples of the step
+        s, r, inside = self._rt_next
         wall0_s = wall0 * 1e-9
         while not self._stop.is_set():
             target = t0 + i * dts
@@ -368,6 +491,7 @@ class PlantNode(Node):
             i += 1
             s = self.plant.sample()
             r = self.read_at(s)
+            self._rt_i, self._rt_next = i, (s, r, inside)
 
     # -- end of run ----------------------------------------------------------------------------
     def fall(self, s) -> None:
@@ -380,10 +504,21 @@ class PlantNode(Node):
     def finish_run(self) -> None:
         self.finished_wall = time.monotonic()
         self.usage.stop()
+        if self._end is not None:
+            self._end.trigger()
+        else:
+            self.end_run()
+
+    def end_run(self) -> None:
+        """The run is over: deactivate (a manager sees it on transition_event and stops the
+        observer and the PID before their watchdogs take the silence for a fault), then
+        see the last messages delivered."""
+        if self.state == "active":
+            self.trigger_deactivate()
         self.publish_diagnostics()
         # The last samples and the final status (ERROR on a fall) must reach every reliable
         # reader before the process goes: a recorder that is behind could otherwise lose them
-        # with the writer (a fresh-clone CI run recorded 80 of 81 true states).
+        # with the writer.
         from rclpy.duration import Duration
         end = time.monotonic() + 2.0
         for pub in (self.pub_true, self.pub_imu, self.pub_wheel, self.pub_clock, self.pub_diag):
@@ -408,6 +543,9 @@ class PlantNode(Node):
 
     # -- reporting -----------------------------------------------------------------------------
     def stats(self) -> dict:
+        if self.plant is None:      # never configured
+            return {"mode": self.mode, "started": False, "fallen": False, "fall": None,
+                    "rejected_by_kind": {}, "final": {}}
         y = self.plant.y
         wall = ((self.finished_wall or time.monotonic()) - self.started_wall
                 if self.started_wall else 0.0)
@@ -420,21 +558,37 @@ class PlantNode(Node):
                "timeouts": self.timeouts, "zeroed": self.zeroed,
                "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
                "fallen": self.fallen, "fall": self.fall_at,
-               "started": self.started_wall is not None,
+               "started": self.started_wall is not None, "paused_s": self.paused_s,
                "final": {"A": y[0], "alpha": y[1], "alpha_dot": y[2], "beta": y[3],
                          "beta_dot": y[4], "contact": self.plant.mode}}
         return out
 
     def summary(self) -> dict:
-        return self.stats()
+        level, message, values = self.guard.status()
+        return {**self.stats(), "command_level": level, "command_status": message,
+                "command": values}
 
     def publish_diagnostics(self) -> None:
         st = self.stats()
-        level = M.ERROR if st["fallen"] else (
-            M.WARN if st["deadline_misses"] or st["timeouts"] or st["zeroed"] else M.OK)
-        msg = (f"fallen: |alpha| = {abs(st['fall']['alpha']):.3g} rad > fall_limit "
-               f"{st['fall']['fall_limit']} at t = {st['fall']['t']:g}" if st["fallen"] else
-               f"{st['periods']} periods, {st['deadline_misses']} misses, {st['timeouts']} timeouts")
+        if self.plant is None:
+            level, msg = M.OK, "not configured"
+        elif st["fallen"]:
+            level = M.ERROR
+            msg = (f"fallen: |alpha| = {abs(st['fall']['alpha']):.3g} rad > fall_limit "
+                   f"{st['fall']['fall_limit']} at t = {st['fall']['t']:g}")
+        else:
+            level = M.WARN if st["deadline_misses"] or st["timeouts"] or st["zeroed"] else M.OK
+            msg = (f"{st['periods']} periods, {st['deadline_misses']} misses, "
+                   f"{st['timeouts']} timeouts")
+        c_level, c_msg, c_values = self.guard.status()
+        if c_level > level:
+            level, msg = c_level, c_msg
+        elif c_level:
+            msg += "; " + c_msg
+        if self.state != "active" and self.finished_wall is None:
+            msg = f"{self.state} (lifecycle): {msg}"
+        self._level = level
+        st.update(c_values, lifecycle_state=self.state)
         flat = {k: v for k, v in st.items() if k not in ("final", "rejected_by_kind", "fall")}
         flat.update({f"final.{k}": v for k, v in st["final"].items()})
         flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})

@@ -1,0 +1,110 @@
+"""The plant's one commander: which publishers of the command topic may drive the wheel.
+
+ROS-free (the plant node passes graph endpoints and message keys in, and publishes what comes
+out), so the policy is tested without DDS.
+
+The bound controller (ros.controller) is identified on the graph by its node name; the command
+contract (wip_ros.contract.COMMAND_DEADLINE) keeps the samples of publishers that do not offer
+it out of the plant's command subscription. While any other publisher is on the topic, an open
+"monitor" subscription sees every sample; once it is matched with every publisher, what it
+sees beyond what the bound subscription takes came from the others and is counted as refused,
+under the names of the others present (exact while there is one). rclpy gives no publisher
+identity per message (Jazzy), so the counts are of samples, not of senders.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def qualify(name: str, namespace: str) -> str:
+    """A node name as the graph reports it: /namespace/name ('' stays '')."""
+    if not name or name.startswith("/"):
+        return name
+    return namespace.rstrip("/") + "/" + name
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    node: str           # fully qualified node name
+    gid: str            # the endpoint's GID, hex
+    contract: bool      # offers the command contract: DDS delivers its samples to the plant
+
+
+class CommandGuard:
+    def __init__(self, controller: str):
+        self.controller = controller          # fully qualified; '' = every publisher is taken
+        self.others: dict[str, Endpoint] = {}  # gid -> a publisher that is not the controller
+        self.controller_present = False
+        self.refused: Counter = Counter()     # samples of other publishers, by their names
+        self.not_controller = 0               # samples taken while only others offered the contract
+        self._seen = self._taken = self._counted = 0   # since the monitor matched everyone
+
+    @property
+    def open(self) -> bool:
+        return not self.controller
+
+    def endpoints(self, found: list[Endpoint]) -> tuple[list[Endpoint], list[Endpoint]]:
+        """The command topic's publishers now: (those that appeared, those that went)."""
+        self.controller_present = any(e.node == self.controller for e in found)
+        now = {e.gid: e for e in found if e.node != self.controller}
+        if self.open:
+            now = {}
+        came = [e for g, e in now.items() if g not in self.others]
+        went = [e for g, e in self.others.items() if g not in now]
+        self.others = now
+        return came, went
+
+    @property
+    def watching(self) -> bool:
+        """Whether the open monitor subscription is needed (another publisher is present)."""
+        return bool(self.others)
+
+    def accept(self) -> bool:
+        """A sample on the bound subscription: taken unless the controller is absent (then
+        whoever offered the contract is not the controller)."""
+        if not self.open and not self.controller_present:
+            self.not_controller += 1
+            return False
+        self._taken += 1
+        return True
+
+    def seen(self) -> None:
+        """A sample on the monitor subscription."""
+        self._seen += 1
+
+    def settle(self, monitor_matched: bool) -> None:
+        """Count the samples refused since the last call. Until the monitor is matched with
+        every publisher the two counts do not cover the same samples: they restart."""
+        if not (self.watching and monitor_matched):
+            self._seen = self._taken = self._counted = 0
+            return
+        new = self._seen - self._taken - self._counted
+        if new > 0:
+            self.refused[self._names()] += new
+            self._counted += new
+
+    def _names(self) -> str:
+        return ",".join(sorted({e.node for e in self.others.values()}))
+
+    def status(self) -> tuple[int, str, dict]:
+        values = {"command.controller": self.controller or "(any)",
+                  "command.controller_present": self.controller_present,
+                  "command.other_publishers": self._names(),
+                  "command.taken_without_controller": self.not_controller}
+        values.update({f"command.refused.{k}": v for k, v in self.refused.items()})
+        if self.open:
+            return OK, "commands from any publisher", values
+        if not self.others:
+            return OK, f"commands from {self.controller}", values
+        parts = []
+        for e in sorted(self.others.values(), key=lambda e: e.node):
+            if e.contract:
+                parts.append(f"{e.node} offers the command contract (is it another controller? "
+                             f"its commands cannot be told apart from {self.controller}'s)")
+            else:
+                parts.append(f"{e.node} publishes commands (refused: "
+                             f"{sum(v for k, v in self.refused.items() if e.node in k.split(','))})")
+        return ERROR, "other command publisher: " + "; ".join(parts), values

@@ -1,0 +1,70 @@
+"""The plant's one commander (wip_ros.commander), without DDS."""
+from wip_ros.commander import ERROR, OK, CommandGuard, Endpoint, qualify
+
+PID = Endpoint("/wip_pid", "aa", True)
+TELEOP = Endpoint("/teleop", "bb", False)
+OTHER_PID = Endpoint("/my_pid", "cc", True)
+
+
+def test_names_are_qualified_as_the_graph_reports_them():
+    assert qualify("wip_pid", "/") == "/wip_pid"
+    assert qualify("wip_pid", "/robot") == "/robot/wip_pid"
+    assert qualify("/robot/pid", "/") == "/robot/pid"
+    assert qualify("", "/robot") == ""
+
+
+def test_only_the_controller_is_ok_and_its_commands_are_taken():
+    g = CommandGuard("/wip_pid")
+    assert g.endpoints([PID]) == ([], [])
+    assert g.accept() and not g.watching
+    assert g.status()[0] == OK
+
+
+def test_another_publisher_is_an_error_naming_it_and_its_samples_are_refused():
+    g = CommandGuard("/wip_pid")
+    came, went = g.endpoints([PID, TELEOP])
+    assert came == [TELEOP] and went == [] and g.watching
+    g.settle(monitor_matched=False)          # the monitor is not matched yet: nothing counted
+    for _ in range(3):
+        g.seen()                             # the monitor sees the controller's ...
+        assert g.accept()                    # ... which the bound reader takes
+    for _ in range(5):
+        g.seen()                             # and the teleop's, which never reach it
+    g.settle(monitor_matched=True)
+    level, message, values = g.status()
+    assert level == ERROR and "/teleop publishes commands (refused: 5)" in message
+    assert values["command.refused./teleop"] == 5
+    g.settle(monitor_matched=True)           # counted once
+    assert g.refused["/teleop"] == 5
+    assert g.endpoints([PID]) == ([], [TELEOP])
+    assert g.status()[0] == OK and g.refused["/teleop"] == 5   # the count stays in the summary
+
+
+def test_counts_restart_until_the_monitor_sees_every_publisher():
+    g = CommandGuard("/wip_pid")
+    g.endpoints([PID, TELEOP])
+    g.accept()                               # taken before the monitor matched the controller
+    g.settle(monitor_matched=False)
+    g.seen()
+    g.accept()
+    g.settle(monitor_matched=True)
+    assert sum(g.refused.values()) == 0
+
+
+def test_another_contract_publisher_cannot_be_told_apart_and_says_so():
+    g = CommandGuard("/wip_pid")
+    g.endpoints([PID, OTHER_PID])
+    level, message, _ = g.status()
+    assert level == ERROR and "/my_pid offers the command contract" in message
+
+
+def test_without_the_controller_contract_commands_are_refused():
+    g = CommandGuard("/wip_pid")
+    g.endpoints([OTHER_PID])
+    assert not g.accept() and g.not_controller == 1
+
+
+def test_open_plant_takes_every_publisher():
+    g = CommandGuard("")
+    g.endpoints([TELEOP, OTHER_PID])
+    assert g.accept() and not g.watching and g.status()[0] == OK
