@@ -112,7 +112,7 @@
         max_wait: 0.002       # [s] realtime: wait this long past a control instant for late topics
         restart_timeout: 0.5  # [s] stamps behind this long: the driver restarted, re-base them
         stale_timeout: 0.25   # [s] a topic silent or unusable this long: WARN
-        error_periods: 5      # periods without a valid estimate: ERROR
+        error_periods: 45     # periods without a valid estimate: ERROR (~1 s)
         encoder_counts: 4     # a rate from counted angles spans at least this many counts
         encoder_window: 0.1   # [s] ... or this long
     # --- wheel slip detection (docs/slip.md): UKF and EKF ---

@@ -27,5 +27,5 @@ pipi -r "$root/requirements.txt"
 for pkg in "$root"/src/*/; do
   pipi --no-deps -e "$pkg"
 done
-"$venv/bin/python" -c "import numpy, scipy, sympy, matplotlib, numba, filterpy, yaml, pytest, hypothesis, rosbags, rclpy, sensor_msgs, wip_core"
+"$venv/bin/python" -c "import numpy, scipy, sympy, matplotlib, numba, filterpy, yaml, pytest, hypothesis, rosbags, mcap, mcap_ros2, rclpy, sensor_msgs, wip_core"
 touch "$stamp"

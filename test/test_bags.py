@@ -123,6 +123,7 @@ def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
     r, conns, data = read_bag(bag)
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == storage and meta["message_count"] == 3 * N
+    assert meta["version"] == 9 and meta["ros_distro"] == "jazzy"
     exp = expected_messages()
     ts = bagio.typestore()
     for topic in SUITE:
@@ -133,8 +134,10 @@ def test_lockstep_recording_is_exact(ros_env, tmp_path, storage):
         c = conns[topic]
         assert c.digest == ts.hash_rihs01(c.msgtype)
         assert c.msgdef.data                       # the definition is in the bag
+        # The one publisher's offer (bag_publisher: reliable, volatile), although the topics
+        # were subscribed before it existed (test_bag_qos.py compares every field).
         qos = c.ext.offered_qos_profiles
-        assert qos and qos[0].reliability.name == "RELIABLE"
+        assert [(q.reliability.name, q.durability.name) for q in qos] == [("RELIABLE", "VOLATILE")]
     # The values, decoded by rosbags from the stored definition.
     imu = ts.deserialize_cdr(data["/wip/imu"][123], "sensor_msgs/msg/Imu")
     assert imu.header.stamp.sec == 123 and imu.angular_velocity.y == 0.123
@@ -162,7 +165,8 @@ def test_hard_kill_leaves_a_recoverable_bag(ros_env, tmp_path, storage):
     exp = expected_messages()
     for topic in SUITE:
         assert decoded(topic, data[topic]) == exp[topic], topic
-        assert conns[topic].ext.offered_qos_profiles[0].reliability.name == "RELIABLE"
+        qos = conns[topic].ext.offered_qos_profiles
+        assert [(q.reliability.name, q.durability.name) for q in qos] == [("RELIABLE", "VOLATILE")]
 
 
 @in_netns

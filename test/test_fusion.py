@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wip_core import params as P, simulate
+from wip_core.estimation import Estimate, Fused, KalmanObserver, Why
 from wip_core.fusion import ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement
 from wip_core.sensors import make_sensors, time_unit_s
-from wip_core.simulate import Estimate
 from wip_core.timing import Schedule
 
 from conftest import CONFIG
@@ -24,6 +24,8 @@ def params(*over):
 class Aligned:
     """Records what an instant-inverting observer is given."""
 
+    needs_truth = False
+
     def __init__(self):
         self.readings = []
 
@@ -31,9 +33,16 @@ class Aligned:
         self.readings.append(r)
         return Estimate(r.gyro, r.gyro, 0.0, 0.0, True)
 
+    def command(self, u):
+        pass
+
+    def reset(self):
+        pass
+
     def reject(self, r, reason):
         self.readings.append(None)
-        return Estimate(math.nan, math.nan, math.nan, None, False, reason=reason)
+        return Estimate(math.nan, math.nan, math.nan, None, False, reason=reason.text,
+                        status=reason.why)
 
 
 class Kalman(Aligned):
@@ -57,12 +66,15 @@ class Kalman(Aligned):
         got = tuple(n for n, v in (("gyro", r.gyro), ("accel", r.accel[0]),
                                    ("encoder", r.encoder_angle)) if math.isfinite(v))
         self.log.append(("fuse", r.t, got))
-        return "", "", None
+        return Fused()
 
-    def estimate_at(self, t, note, dec):
+    def estimate_at(self, t, fused):
         self.predict_to(t)
         self.log.append(("estimate", t))
         return Estimate(0.0, 0.0, 0.0, 0.0, True)
+
+
+KalmanObserver.register(Kalman)     # the front end fuses at the stamps for a Kalman observer
 
 
 def kalman_front_end(*over):
@@ -110,7 +122,7 @@ def test_aligned_values_are_the_newest_stamped_up_to_the_instant(rates, phases, 
             if arr <= t_k and m.stamp <= t_k:
                 newest[m.topic] = m.stamp
         if any(t_k - newest.get(tp, -1e9) > age for tp in (IMU, ACC, WHEEL)):
-            assert not est.valid and est.reason.startswith("stale")
+            assert not est.valid and est.status is Why.STALE and est.reason.startswith("stale")
             continue
         r = obs.readings[-1]
         assert r.t == t_k and r.gyro == newest[IMU] and r.accel == (newest[ACC], -newest[ACC])
@@ -203,7 +215,7 @@ def feed(fe, t0, t1, step, topics=(IMU, WHEEL), shift=0.0):
 
 
 def test_a_silent_sensor_warns_then_errors_and_recovers():
-    p = params("observer.method=inversion")
+    p = params("observer.method=inversion", "observer.fusion.error_periods=5")
     T = time_unit_s(p)
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T                                      # 200 Hz
@@ -217,7 +229,7 @@ def test_a_silent_sensor_warns_then_errors_and_recovers():
     ests = feed(fe, 1.2 / T + step, 1.4 / T, step, topics=(IMU,))
     level, msg, _ = fe.status(1.4 / T)
     assert level == ERROR and "no usable encoder" in msg and f"{WHEEL} silent" in msg
-    # WARN: starved for more than stale_timeout, ERROR after error_periods invalid estimates
+    # WARN: starved for more than stale_timeout, ERROR after error_periods without a valid one
     ests = feed(fe, 1.4 / T + step, 1.6 / T, step)
     assert ests[-1].valid and fe.status(1.6 / T)[0] == OK
 
@@ -238,23 +250,24 @@ def test_the_silent_topic_warns_after_stale_timeout_not_before():
 def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
     """Readings arrive but no instant is ever estimated (the node's case of 0 updates with
     hundreds of readings): the clock starts at the first message."""
-    from wip_core.fusion import ERROR_TIMEOUTS
     p = params("observer.method=inversion")
     T = time_unit_s(p)
     stale = p["observer.fusion.stale_timeout"] / T
+    error = p["observer.fusion.error_periods"] * p["dt"]
+    assert error > 2 * stale
     fe = FusionFrontEnd(p, Aligned())
     assert fe.status(0.0)[0] == WARN                # nothing yet: no usable quantity
     t0 = 5.0
     for k in range(400):
-        t = t0 + k * 0.3 * stale / 100
+        t = t0 + k * 1.5 * error / 400
         fe.add(Measurement(IMU, t, gyro=0.0, accel=(1.0, 0.0)), t)
         fe.add(Measurement(WHEEL, t, angle=0.0, rate=0.0), t)
         level, msg, _ = fe.status(t)
         if t - t0 < 0.99 * stale:
             assert level == OK, (t - t0, msg)
-        elif t - t0 > 1.01 * stale and t - t0 < 0.99 * ERROR_TIMEOUTS * stale:
+        elif t - t0 > 1.01 * stale and t - t0 < 0.99 * error:
             assert level == WARN and msg.startswith("no valid estimate for"), (t - t0, msg)
-        elif t - t0 > 1.01 * ERROR_TIMEOUTS * stale:
+        elif t - t0 > 1.01 * error:
             assert level == ERROR and "no valid estimate" in msg, (t - t0, msg)
     fe.estimate(t)
     assert fe.status(t)[0] == OK

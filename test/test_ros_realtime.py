@@ -50,6 +50,9 @@ def test_realtime_paper_run_stays_upright(procs, tmp_path):
     rows = read_trace(trace)
     assert max(abs(float(r[2])) for r in rows) < 0.2
     assert "deadline misses=" in out and "fallen: no" in out
+    # The end of the run is not a fault (the manager deactivates the PID as the plant ends).
+    assert s["pid"]["watchdog_trips"] == 0 and "watchdog trips=0" in out, s["pid"]
+    assert s["observer"]["lifecycle_state"] == "inactive"
 
 
 def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):
@@ -129,6 +132,8 @@ def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_pa
     pr = procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     ok = _set(node, ex, "k1", 2)            # an integer for a float: the way people type it
     assert ok.successful, ok.reason
+    unstable = _set(node, ex, "k1", -1.0)   # in its declared range, but the loop diverges
+    assert not unstable.successful and "spectral radius" in unstable.reason, unstable.reason
     bad_type = _set(node, ex, "k1", "fast")
     assert not bad_type.successful
     too_big = _set(node, ex, "k2", 5e6)

@@ -25,13 +25,13 @@ Policies (docs/fusion.md):
   gives one, else counted angles differenced over a window spanning at least
   ``observer.fusion.encoder_counts`` counts or ``observer.fusion.encoder_window``.
 * An encoder back after more than ``observer.fusion.stale_timeout`` of silence re-bases the
-  Kalman filter's wheel on its count (UKFObserver.rebase_encoder) instead of correcting the
+  Kalman filter's wheel on its count (KalmanObserver.rebase_encoder) instead of correcting the
   whole drift in one step.
 * Starvation (status()): WARN when a quantity has had no usable measurement, a topic that
   was live has been silent, or no valid estimate was made, for ``observer.fusion.stale_timeout``,
   and when most messages of the last such window were refused, late or out of order; ERROR
-  after ``observer.fusion.error_periods`` control periods in a row without a valid estimate, or
-  ERROR_TIMEOUTS stale timeouts since the last one (the clock starts at the first message).
+  when no valid estimate was made for ``observer.fusion.error_periods`` control periods (the
+  clock starts at the first message).
 """
 from __future__ import annotations
 
@@ -39,9 +39,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 
+from .estimation import Estimate, KalmanObserver, ReadingObserver, Reason, Why
 from .sensors import Reading, time_unit_s
-
-ERROR_TIMEOUTS = 4     # stale timeouts without a valid estimate before the status is ERROR
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")
@@ -89,9 +88,10 @@ class TopicState:
 
 
 class FusionFrontEnd:
-    """Feeds ``observer`` (wip_core.simulate.make_observer's) from per-topic measurements."""
+    """Feeds ``observer`` (wip_core.estimation.make_observer's, not the exact one) from
+    per-topic measurements."""
 
-    def __init__(self, p: dict, observer):
+    def __init__(self, p: dict, observer: ReadingObserver):
         self.p = p
         self.obs = observer
         T = self.T = time_unit_s(p)
@@ -104,7 +104,8 @@ class FusionFrontEnd:
         self.enc_counts = p["observer.fusion.encoder_counts"]
         self.enc_window = p["observer.fusion.encoder_window"] / T
         self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
-        self.sequential = hasattr(observer, "fuse") and p["observer.ukf.measure"] == "raw"
+        self.sequential = (isinstance(observer, KalmanObserver)
+                           and p["observer.ukf.measure"] == "raw")
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
         self.fused_until = -math.inf               # stamp of the newest fused measurement
@@ -205,7 +206,7 @@ class FusionFrontEnd:
         """The torque commanded at t (held from t on: the Kalman forecasts use it)."""
         if self.sequential:
             self.commands.append((t, u))
-        elif getattr(self.obs, "command", None) is not None:
+        else:
             self.obs.command(u)
 
     # -- the control instant --------------------------------------------------------------------
@@ -217,7 +218,7 @@ class FusionFrontEnd:
                 and ts.last_arrival is not None and now - ts.last_arrival <= self.stale_timeout]
         return bool(live) and all(ts.last >= t_k - self.tol for ts in live)
 
-    def estimate(self, t_k: float):
+    def estimate(self, t_k: float) -> Estimate:
         """The one estimate of control instant t_k (increasing from call to call)."""
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
@@ -232,9 +233,9 @@ class FusionFrontEnd:
             self.obs.predict_to(t)
             self.obs.command(u)
 
-    def _sequential(self, t_k: float):
+    def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs
-        note, dec, failure = "", None, ""
+        fused, failure = None, None
         while self.pending and self.pending[0].stamp <= t_k + self.tol:
             stamp = self.pending[0].stamp
             group = []
@@ -244,23 +245,24 @@ class FusionFrontEnd:
                 stamp = t_k        # a synchronous reading: at the instant exactly
             self._apply_commands(stamp)
             r = merge(stamp, group)
-            failed, note, dec = obs.fuse(r)
-            failure = failed or failure
+            fused = obs.fuse(r)
+            failure = fused.failure or failure
             for m in group:
                 self.topics[m.topic].used += 1
             self.fused_until = max(self.fused_until, stamp)
         self._apply_commands(t_k)
-        if failure:
+        if failure is not None:
             return obs.reject(blank(t_k), failure)
         if obs.t_filter is None:
-            return obs.reject(blank(t_k), "stale: no measurement yet")
+            return obs.reject(blank(t_k), Reason(Why.STALE, "stale: no measurement yet"))
         if t_k - self.fused_until > self.max_age:
             self.stale += 1
             obs.predict_to(t_k)
-            return obs.reject(blank(t_k), f"stale: no measurement for {t_k - self.fused_until:.3g}")
-        return obs.estimate_at(t_k, note, dec)
+            return obs.reject(blank(t_k), Reason(
+                Why.STALE, f"stale: no measurement for {t_k - self.fused_until:.3g}"))
+        return obs.estimate_at(t_k, fused)
 
-    def _aligned(self, t_k: float):
+    def _aligned(self, t_k: float) -> Estimate:
         lim = t_k + self.tol
         vals = {}
         stale = []
@@ -275,7 +277,7 @@ class FusionFrontEnd:
             rate = self._rate(vals["angle"], lim)
         if stale:
             self.stale += 1
-            return self.obs.reject(blank(t_k), "stale: " + ",".join(stale))
+            return self.obs.reject(blank(t_k), Reason(Why.STALE, "stale: " + ",".join(stale)))
         for _stamp, _v, ts, _sat in vals.values():
             ts.used += 1
         a_stamp, angle, _ts, _sat = vals["angle"]
@@ -336,10 +338,7 @@ class FusionFrontEnd:
                            f"{n}.restarts": ts.restarts, f"{n}.rejected": ts.rejected,
                            f"{n}.age_periods": age / self.dt,
                            f"{n}.measures": ",".join(sorted(ts.quantities)) or "nothing"})
-        if self.invalid_run >= self.error_periods:
-            return ERROR, (f"no valid estimate for {self.invalid_run} periods"
-                           + (": " + ", ".join(problems) if problems else "")), values
-        if without is not None and without > ERROR_TIMEOUTS * self.stale_timeout:
+        if without is not None and without > self.error_periods * self.dt:
             return ERROR, ", ".join(problems), values
         if problems:
             return WARN, ", ".join(problems), values

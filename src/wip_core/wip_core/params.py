@@ -205,8 +205,9 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("observer.fusion.stale_timeout", float, 0.25, "a sensor topic silent, or with no "
          "usable message, for this long [s] makes /diagnostics WARN", 0.0, 3600.0,
          low_open=True),
-    Spec("observer.fusion.error_periods", int, 5, "/diagnostics is ERROR after this many "
-         "consecutive control periods without a valid estimate", 1, 10**6),
+    Spec("observer.fusion.error_periods", int, 45, "/diagnostics is ERROR when no valid "
+         "estimate was made for this many control periods (45: about 1 s at the default "
+         "period; WARN comes first, after observer.fusion.stale_timeout)", 1, 10**6),
     Spec("observer.fusion.encoder_counts", int, 4, "an encoder rate computed from counted "
          "angles (a JointState without velocity) spans at least this many counts", 1, 10**6),
     Spec("observer.fusion.encoder_window", float, 0.1, "... or this long [s], whichever is "

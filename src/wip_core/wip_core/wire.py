@@ -15,6 +15,15 @@ import math
 from dataclasses import dataclass, replace
 
 
+class Rejected(ValueError):
+    """Input that must not reach the core; ``kind`` is the counter it goes to."""
+
+    def __init__(self, kind: str, detail: str):
+        super().__init__(f"{kind}: {detail}")
+        self.kind = kind
+        self.detail = detail
+
+
 @dataclass(frozen=True)
 class Units:
     wheel_radius: float   # r [m]

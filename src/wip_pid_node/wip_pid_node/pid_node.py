@@ -1,17 +1,14 @@
 """wip-pid: the paper's discrete PID (wip_core.pid.DiscretePID) on /wip/estimate.
 
-One command per control period: an estimate stamped less than half a period after the last
-one used is skipped (counted). An invalid estimate holds the last command and leaves the
-integral alone (as wip_core.simulate.closed_loop does). A watchdog (node clock: sim time in
-lockstep) commands zero torque while the newest estimate is older than ros.watchdog_timeout,
-and says so. Rejected estimates (counted per kind, logged at a throttled rate): NaN/Inf,
-arrays of mismatched length, |alpha| > pi or |alpha'| beyond the gyro range
-(ros.max_rate), stamps not after the last one used or later than now +
-ros.future_tolerance. Gains k1, k2, k3, torque_limit and ros.watchdog_timeout change at runtime
-(ros2 param set), each checked against its Spec; a refused value keeps the old one. Gains
-whose linearised closed loop is unstable (wip_core.stability) are refused, at start-up and at
-runtime, with the spectral radius in the reason, unless allow_unstable_gains; the margin is in
-/diagnostics.
+Which estimates are used, the one-per-period rule, the rejections and the watchdog are
+wip_pid_node.guard's (ROS-free); this node unpacks the estimate, calls it and the PID, and
+packs the command. An invalid estimate holds the last command and leaves the integral alone
+(as wip_core.simulate.closed_loop does); the watchdog runs on the node clock (sim time in
+lockstep). Gains k1, k2, k3, torque_limit, allow_unstable_gains and ros.watchdog_timeout change
+at runtime (ros2 param set), each checked against its Spec; a refused value keeps the old one.
+Gains whose linearised closed loop is unstable (wip_core.stability) are refused, at start-up
+and at runtime, with the spectral radius in the reason, unless allow_unstable_gains; the
+margin is in /diagnostics.
 
 Managed (wip_ros.managed): inactive, it neither reads estimates nor commands, so the plant
 holds and then zeroes the torque as for a dead controller; activated again it resumes with the
@@ -38,6 +35,8 @@ from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
+from .guard import EstimateGuard
+
 MUTABLE = ("k1", "k2", "k3", "torque_limit", "allow_unstable_gains", "ros.watchdog_timeout")
 
 
@@ -49,18 +48,16 @@ class PidNode(ManagedNode):
         p = self.p = declare_all(self, MUTABLE)
         self.mode = p["ros.mode"]
         self.units = wire.Units.from_params(p)
-        self.period_ns = int(round(p["dt"] * self.units.T * 1e9))
-        self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
-        self.max_alpha_dot = p["ros.max_rate"] * self.units.T     # rad/s -> rad per time unit
+        self.guard = EstimateGuard(int(round(p["dt"] * self.units.T * 1e9)),
+                                   int(round(p["ros.future_tolerance"] * 1e9)),
+                                   p["ros.max_rate"] * self.units.T,   # rad/s -> model units
+                                   p["ros.watchdog_timeout"])
         self.gains = self.check_gains(p)
         self.pid = DiscretePID.from_params(p)
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
         self.commands = 0
-        self.skipped = 0
         self.invalid = 0
-        self.watchdog_trips = 0
-        self.stale = False
         self.u = 0.0
         self.latencies: list[float] = []
         self._cmd_msg = Float64MultiArray()
@@ -90,10 +87,7 @@ class PidNode(ManagedNode):
 
     def activate(self) -> None:
         self.pid.restart()
-        self.stale = False
-        self._last_used_ns = None
-        self._last_rx = None          # node-clock ns of the newest accepted estimate
-        self._t_first = None
+        self.guard.restart()
         self.start_watchdog()
         # Estimates are read only once the command reaches the plant and every recorder
         # (matched, not just discovered): the observer waits for this subscription, the
@@ -132,42 +126,26 @@ class PidNode(ManagedNode):
             if k in changed:
                 setattr(self.pid, k, changed[k])
         self.gains = check_gains(self.p)
-        if "ros.watchdog_timeout" in changed and self._watchdog is not None:
-            self.start_watchdog()
+        if "ros.watchdog_timeout" in changed:
+            self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9
+            if self._watchdog is not None:
+                self.start_watchdog()
         self.get_logger().info("parameters updated: " +
                                ", ".join(f"{k}={v!r}" for k, v in changed.items()))
 
     def on_estimate(self, msg: JointState) -> None:
         self.usage.active()
+        was_stale = self.guard.stale
         try:
             ns = M.stamp_ns(msg.header.stamp)
             v = M.parse_named(msg)
-            if "valid" not in v:
-                raise M.Rejected("bad_length", "estimate without 'valid'")
-            valid = v["valid"] != 0.0
-            if valid and not ("alpha" in v and "alpha_dot" in v):
-                raise M.Rejected("bad_length", f"valid estimate without alpha/alpha_dot: {list(v)}")
-            if valid and (abs(v["alpha"]) > np.pi or abs(v["alpha_dot"]) > self.max_alpha_dot):
-                raise M.Rejected("out_of_range", f"estimate alpha={v['alpha']:g} "
-                                 f"alpha_dot={v['alpha_dot']:g} beyond pi / "
-                                 f"{self.max_alpha_dot:g} (ros.max_rate)")
-            if self._last_used_ns is not None and ns <= self._last_used_ns:
-                raise M.Rejected("out_of_order", f"estimate stamp {ns * 1e-9:.9f} s not after "
-                                 f"{self._last_used_ns * 1e-9:.9f} s")
-            now = self._now_ns()
-            if now and ns > now + self.future_ns:
-                raise M.Rejected("future_stamp", f"estimate stamp {ns * 1e-9:.6f} s is "
-                                 f"{(ns - now) * 1e-9:.3g} s in the future")
+            valid = self.guard.take(ns, v, self._now_ns())
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
-        if self._last_used_ns is not None and ns - self._last_used_ns < self.period_ns // 2:
-            self.skipped += 1
+        if valid is None:
             return
-        self._last_used_ns = ns
-        self._last_rx = now
-        if self.stale:
-            self.stale = False
+        if was_stale:
             self.get_logger().info("estimate back: PID control resumed")
         if valid:
             self.u = self.pid.update(v["alpha"], v["alpha_dot"])
@@ -180,38 +158,18 @@ class PidNode(ManagedNode):
             self.latencies.append((time.time_ns() - ns) * 1e-9)
 
     def watchdog(self) -> None:
-        now = self.get_clock().now().nanoseconds
-        limit = self.p["ros.watchdog_timeout"] * 1e9
-        if self._last_rx is None:
-            # Start-up (or the observer never came): zero torque, not counted as a trip.
-            start = self._start_ns()
-            if start is not None and now - start > limit:
-                self.pub_cmd.publish(M.command_msg(0.0))
-            return
-        if now - self._last_rx <= limit:
-            return
-        if not self.stale:
-            self.stale = True
-            self.watchdog_trips += 1
+        zero, trip = self.guard.watchdog(self.get_clock().now().nanoseconds)
+        if trip:
             self.get_logger().warning(
                 "estimate stale for more than "
                 f"{self.p['ros.watchdog_timeout']} s: commanding zero torque")
-        self.pub_cmd.publish(M.command_msg(0.0))
-
-    def _start_ns(self):
-        # Before the first estimate, count from the first time the clock runs (sim time is 0
-        # until /clock arrives, and lockstep must not see a command before it asks).
-        now = self.get_clock().now().nanoseconds
-        if now == 0:
-            return None
-        if self._t_first is None:
-            self._t_first = now
-        return self._t_first
+        if zero:
+            self.pub_cmd.publish(M.command_msg(0.0))
 
     def summary(self) -> dict:
-        out = {"commands": self.commands, "skipped": self.skipped,
-               "invalid_estimates": self.invalid, "watchdog_trips": self.watchdog_trips,
-               "stale": self.stale, "rejected": self.rejects.total,
+        out = {"commands": self.commands, "skipped": self.guard.skipped,
+               "invalid_estimates": self.invalid, "watchdog_trips": self.guard.watchdog_trips,
+               "stale": self.guard.stale, "rejected": self.rejects.total,
                "rejected_by_kind": dict(self.rejects.counts), "u": self.u, "A": self.pid.A,
                "k1": self.pid.k1, "k2": self.pid.k2, "k3": self.pid.k3,
                "spectral_radius": self.gains.radius, "stability_margin": self.gains.margin}

@@ -15,16 +15,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from wip_core.wire import Rejected  # noqa: F401 (the parsers' error, for the nodes)
+
 from . import contract as C
-
-
-class Rejected(ValueError):
-    """A message that must not reach the core; ``kind`` is the counter it goes to."""
-
-    def __init__(self, kind: str, detail: str):
-        super().__init__(f"{kind}: {detail}")
-        self.kind = kind
-        self.detail = detail
 
 
 def stamp(t_s: float) -> Time:

@@ -5,6 +5,12 @@
 * QoS profiles are converted between rclpy and rosbags, so the offered profiles of the
   publishers go into metadata.yaml / the MCAP channel metadata, and the player offers them
   back.
+* The bag is what rosbag2 (Jazzy, metadata version 9) writes, where rosbags 0.11 differs:
+  ``ros_distro: jazzy`` (rosbags writes "rosbags"), in metadata.yaml, in the serialized
+  metadata inside the storage and, for MCAP, as ``ROS_DISTRO`` of the ``rosbag2`` metadata
+  record; the offered profiles in the storage (MCAP channel metadata, sqlite3 topics table)
+  as rosbag2 dumps them (its key order, enum names in lower case), and the MCAP channel
+  metadata also carries ``topic_type_hash``. ``Rosbag2Writer`` below does this.
 * ``CrashSafeWriter`` wraps rosbags.rosbag2.Writer and makes what is on disk readable after
   a hard kill at every ``flush``: it closes the MCAP writer's pending chunk and flushes the
   file, or commits the sqlite3 transaction. rosbags keeps the whole pending MCAP chunk
@@ -17,16 +23,25 @@ from __future__ import annotations
 
 import importlib
 import os
+from io import BytesIO, StringIO
 from pathlib import Path
 
+import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import storage_mcap as _mcap
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from ruamel.yaml import YAML
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+# The distribution the message definitions and type hashes come from (the typestore below).
+ROS_DISTRO = "jazzy"
 # rosbag2 writes an infinite duration as this (sec, nsec) pair.
 INFINITE_TIME = QosTime(9223372036, 854775807)
 _INFINITE_NS = 9223372036854775807
+# Player history depth where the bag records none (wip-play --keep-all: KEEP_ALL instead).
+DEFAULT_DEPTH = 100
 
 _TYPESTORE = None
 
@@ -103,16 +118,21 @@ def qos_from_rosbags(profiles, keep_all: bool = False):
     """One rclpy QoSProfile to offer for a recorded topic, from its offered profiles.
 
     As ros2 bag play: reliable / transient-local only if every recorded publisher offered
-    it (so no recorded subscriber is left incompatible), depth the largest recorded one.
+    it (so no recorded subscriber is left incompatible); deadline, lifespan and lease
+    duration as recorded. History is not part of what a publisher offers over DDS (the graph
+    reports it "unknown", depth 0, and so does a bag from ros2 bag record): depth is the
+    largest recorded KEEP_LAST depth if a bag has one, else DEFAULT_DEPTH.
     """
     from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                            ReliabilityPolicy)
     profiles = list(profiles)
     if not profiles:
-        return QoSProfile(depth=100, history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST)
+        return QoSProfile(depth=DEFAULT_DEPTH,
+                          history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST)
     reliable = all(p.reliability == QosReliability.RELIABLE for p in profiles)
     latched = all(p.durability == QosDurability.TRANSIENT_LOCAL for p in profiles)
-    depth = max(max(int(p.depth) for p in profiles), 1)
+    depths = [int(p.depth) for p in profiles if p.history == QosHistory.KEEP_LAST and p.depth > 0]
+    depth = max(depths) if depths else DEFAULT_DEPTH
     first = profiles[0]
     return QoSProfile(
         history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
@@ -126,6 +146,165 @@ def qos_from_rosbags(profiles, keep_all: bool = False):
     )
 
 
+def dump_qos(profiles) -> str:
+    """offered_qos_profiles as rosbag2 Jazzy serializes them into the storage.
+
+    rosbag2_storage (metadata version 9) writes each profile as a YAML map in this key order,
+    the policies by their rmw names (rmw_qos_*_policy_to_str: keep_last, reliable,
+    transient_local, automatic, ..., "unknown"), durations as {sec, nsec}. The list is
+    block YAML; none is "[]".
+    """
+    return yaml.safe_dump([{
+        "history": q.history.name.lower(),
+        "depth": int(q.depth),
+        "reliability": q.reliability.name.lower(),
+        "durability": q.durability.name.lower(),
+        "deadline": {"sec": int(q.deadline.sec), "nsec": int(q.deadline.nsec)},
+        "lifespan": {"sec": int(q.lifespan.sec), "nsec": int(q.lifespan.nsec)},
+        "liveliness": q.liveliness.name.lower(),
+        "liveliness_lease_duration": {"sec": int(q.liveliness_lease_duration.sec),
+                                      "nsec": int(q.liveliness_lease_duration.nsec)},
+        "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+    } for q in profiles], sort_keys=False, default_flow_style=False).strip()
+
+
+def _yaml_with_distro(text: str) -> str:
+    """rosbags' serialized metadata (YAML) with ros_distro set to ROS_DISTRO."""
+    y = YAML(typ="safe")
+    y.default_flow_style = False
+    data = y.load(text)
+    target = data.get("rosbag2_bagfile_information", data)
+    target["ros_distro"] = ROS_DISTRO
+    out = StringIO()
+    y.dump(data, out)
+    return out.getvalue()
+
+
+class _McapStorage(_mcap.McapWriter):
+    """rosbags' MCAP writer with the channel and bag metadata rosbag2 writes."""
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        for key, value in (("offered_qos_profiles", dump_qos(connection.ext.offered_qos_profiles)),
+                           ("topic_type_hash", connection.digest)):
+            _mcap.write_string(meta, key)
+            _mcap.write_string(meta, value)
+        self.channels.append(_mcap.Channel(connection.id, connection.msgtype, connection.topic,
+                                           connection.ext.serialization_format, meta.getvalue()))
+        self.channel_stats[connection.id] = 0
+        _mcap.write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def close(self, version: int, metadata: str) -> None:
+        """rosbags 0.11's McapWriter.close, but for the 'rosbag2' metadata record.
+
+        rosbags puts only serialized_metadata (with ros_distro "rosbags") in it. This record
+        holds ROS_DISTRO (the key rosbag2's MCAP plugin has written since Iron, rosbag2 0.22
+        / 0.24) and serialized_metadata (added in rosbag2 0.25, i.e. Jazzy), with ros_distro
+        jazzy. The rest (data end, summary, summary offsets, footer) is rosbags' layout.
+        """
+        w = _mcap
+        if self.chunk.bio.tell():
+            self.close_chunk()
+
+        metadata_start = self.bio.tell()
+        rec = BytesIO()
+        w.write_string(rec, "rosbag2")
+        sub = BytesIO()
+        for key, value in (("ROS_DISTRO", ROS_DISTRO),
+                           ("serialized_metadata", _yaml_with_distro(metadata).strip())):
+            w.write_string(sub, key)
+            w.write_string(sub, value)
+        w.write_uint32(rec, sub.tell())
+        rec.write(sub.getbuffer())
+        w.write_record(self.bio, 0x0C, rec)
+        metadata_end = self.bio.tell()
+
+        rec = BytesIO()
+        w.write_uint32(rec, 0)
+        w.write_record(self.bio, 0x0F, rec)                  # data end
+
+        schema_start = self.bio.tell()
+        for schema in self.schemas:
+            w.write_schema(self.bio, schema)
+        channel_start = self.bio.tell()
+        for channel in self.channels:
+            w.write_channel(self.bio, channel, self.schemas)
+        chunk_start = self.bio.tell()
+        for chunk in self.chunks:
+            w.write_record(self.bio, 0x08, chunk)             # chunk indexes
+
+        metadata_index_start = self.bio.tell()
+        rec = BytesIO()
+        w.write_uint64(rec, metadata_start)
+        w.write_uint64(rec, metadata_end - metadata_start)
+        w.write_string(rec, "rosbag2")
+        w.write_record(self.bio, 0x0D, rec)
+
+        statistics_start = self.bio.tell()
+        rec = BytesIO()
+        w.write_uint64(rec, sum(self.channel_stats.values()))
+        w.write_uint16(rec, len(self.schemas))
+        w.write_uint32(rec, len(self.channels))
+        w.write_uint32(rec, 0)                                # attachments
+        w.write_uint32(rec, 1)                                # metadata records
+        w.write_uint32(rec, len(self.chunks))
+        w.write_uint64(rec, self.message_start_time)
+        w.write_uint64(rec, self.message_end_time)
+        w.write_uint32(rec, len(self.channel_stats) * 10)
+        for cid, count in sorted(self.channel_stats.items()):
+            w.write_uint16(rec, cid)
+            w.write_uint64(rec, count)
+        w.write_record(self.bio, 0x0B, rec)
+
+        summary_offset_start = self.bio.tell()
+        for opcode, start, end in ((0x03, schema_start, channel_start),
+                                   (0x04, channel_start, chunk_start),
+                                   (0x08, chunk_start, metadata_index_start),
+                                   (0x0D, metadata_index_start, statistics_start),
+                                   (0x0B, statistics_start, summary_offset_start)):
+            if start != end or opcode in (0x0D, 0x0B):
+                rec = BytesIO()
+                rec.write(bytes([opcode]))
+                w.write_uint64(rec, start)
+                w.write_uint64(rec, end - start)
+                w.write_record(self.bio, 0x0E, rec)
+
+        rec = BytesIO()
+        w.write_uint64(rec, schema_start)
+        w.write_uint64(rec, summary_offset_start)
+        w.write_uint32(rec, 0)
+        w.write_record(self.bio, 0x02, rec)                   # footer
+        self.bio.write(b"\x89MCAP0\r\n")                     # magic
+        self.bio.close()
+
+
+class _Sqlite3Storage(Sqlite3Writer):
+    """rosbags' sqlite3 writer with ros_distro and the offered profiles as rosbag2 writes them."""
+
+    def __init__(self, path, compression):
+        super().__init__(path, compression)
+        self.cursor.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        super().add_connection(connection, dump_qos(connection.ext.offered_qos_profiles))
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _yaml_with_distro(metadata).strip())
+
+
+class Rosbag2Writer(Writer):
+    """rosbags' rosbag2 writer, writing the bag as rosbag2 Jazzy does (see the module doc)."""
+
+    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _Sqlite3Storage, StoragePlugin.MCAP: _McapStorage}
+
+    def close(self) -> None:
+        super().close()
+        text = _yaml_with_distro(self.metapath.read_text("utf8"))
+        tmp = self.metapath.with_suffix(".yaml.tmp")
+        tmp.write_text(text, "utf8")
+        tmp.replace(self.metapath)
+
+
 class CrashSafeWriter:
     """rosbags Writer that can be made durable (readable after a hard kill) at any time."""
 
@@ -134,8 +313,8 @@ class CrashSafeWriter:
             raise ValueError(f"storage {storage!r}: allowed {sorted(STORAGES)}")
         self.storage = storage
         self.path = Path(path)
-        self.writer = Writer(self.path, version=Writer.VERSION_LATEST,
-                             storage_plugin=STORAGES[storage])
+        self.writer = Rosbag2Writer(self.path, version=Writer.VERSION_LATEST,
+                                    storage_plugin=STORAGES[storage])
         self.writer.open()
         self.connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}

@@ -5,6 +5,12 @@ topic's message definition, RIHS01 type hash and the QoS profiles its publishers
 (metadata.yaml, and the MCAP channel metadata), so `ros2 bag info/play`, Foxglove,
 PlotJuggler and the rosbags library read the bag.
 
+A topic's bag connection (its metadata.yaml entry, MCAP channel) is written once its
+publishers are known, since their offered profiles are part of it: a topic declared
+TOPIC:TYPE is subscribed before any publisher exists, and its connection is added at its
+first message, with every publisher the graph knows then; messages that arrive before the
+graph shows a publisher wait in memory (they keep their receive time), so none is lost.
+
 Topics: those given with --topics, or else every topic discovered that matches --include
 (default: the suite's /wip/..., /clock, /diagnostics); --all takes every topic but
 /rosout and /parameter_events. Discovery runs the whole time, so topics that appear late
@@ -32,6 +38,9 @@ import signal
 import sys
 import time
 
+# Messages of a topic kept in memory while the graph shows none of its publishers; beyond
+# this the topic is recorded without their QoS rather than held on to.
+MAX_WAITING = 2000
 DEFAULT_INCLUDE = r"^/wip(/|$)|^/clock$|^/diagnostics$"
 ALWAYS_EXCLUDED = ("/rosout", "/parameter_events")
 
@@ -90,6 +99,10 @@ class Recorder:
         self.refused: dict[str, str] = {}
         self.total = 0
         self.incomplete_warned: set[str] = set()
+        # Subscribed topics without a bag connection yet: messages received (receive time,
+        # CDR) and the publishers last seen, declared at close if no message came.
+        self.pending: dict[str, list[tuple[int, bytes]]] = {}
+        self.last_offers: dict[str, list] = {}
 
     # -- topic selection ----------------------------------------------------------------
     def wanted(self, topic: str) -> bool:
@@ -120,17 +133,59 @@ class Recorder:
                 continue
             if topic in self.subs:
                 if topic not in self.bag.connections:
-                    self.add_connection(topic)
+                    self.try_connect(topic, at_close=False)
                 continue
             if len(types) != 1:
                 self._refuse(topic, f"published with several types {types}")
                 continue
-            offered = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
-            if not offered:
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
                 continue   # only subscribers so far: wait for a publisher's QoS
-            self.subscribe(topic, types[0], offered)
+            self.subscribe(topic, types[0], infos)
 
-    def subscribe(self, topic: str, msgtype: str, offered) -> None:
+    def try_connect(self, topic: str, at_close: bool) -> None:
+        """Add the connection of a subscribed topic once its publishers are known.
+
+        Before the first message only the publishers are remembered: more may appear before
+        the run starts (several nodes publish /diagnostics), and the connection takes the
+        profiles of all publishers known when it is written. At the first message, or at
+        close, it is written and the waiting messages go into the bag.
+        """
+        infos = self.node.get_publishers_info_by_topic(topic)
+        if infos:
+            self.last_offers[topic] = infos
+        waiting = self.pending.get(topic)
+        if not waiting and not at_close:
+            return
+        if not infos:
+            infos = self.last_offers.get(topic, [])
+            if not infos and not at_close and len(waiting) < MAX_WAITING:
+                return      # data before the graph shows its publisher: wait for it
+            if not infos and not waiting:
+                return      # never published: not in the bag (as ros2 bag record)
+        if not infos:
+            self.node.get_logger().warning(
+                f"{topic}: no publisher in the ROS graph (a plain DDS writer?); recorded "
+                "without offered QoS profiles")
+        self.add_connection(topic, infos)
+        waiting = self.pending.pop(topic, [])
+        if topic in self.bag.connections:
+            for ts, data in waiting:
+                self.bag.write(topic, ts, data)
+        elif waiting:
+            self.total -= len(waiting)         # refused (type mismatch): not recorded
+
+    def finish(self) -> None:
+        """Before the bag closes: connections for the topics still without one."""
+        for topic in list(self.subs):
+            if topic not in self.bag.connections and topic not in self.refused:
+                try:
+                    self.try_connect(topic, at_close=True)
+                except Exception as e:  # noqa: BLE001 - the graph may be gone at shutdown
+                    self.node.get_logger().error(f"{topic}: {e}")
+
+    def subscribe(self, topic: str, msgtype: str, infos) -> None:
+        """Subscribe to topic; with its publishers' endpoint infos, add its connection too."""
         from .bagio import UnknownType, ensure_type, import_msg_class
         try:
             ensure_type(msgtype)
@@ -139,19 +194,18 @@ class Recorder:
             self._refuse(topic, str(e))
             return
         self.types[topic] = msgtype
-        qos = self.subscription_qos(topic, offered)
+        qos = self.subscription_qos(topic, [i.qos_profile for i in infos])
         self.subs[topic] = self.node.create_subscription(
             cls, topic, self._callback(topic), qos, raw=True)
-        if offered:
-            self.add_connection(topic)
+        if infos:
+            self.add_connection(topic, infos)
         self.node.get_logger().info(
             f"recording {topic} [{msgtype}] reliability={qos.reliability.name} "
             f"durability={qos.durability.name} history={qos.history.name}")
 
-    def add_connection(self, topic: str) -> None:
-        """The bag's connection, with the QoS the publishers known now offer."""
+    def add_connection(self, topic: str, infos) -> None:
+        """The bag's connection, with the QoS the publishers infos (endpoint infos) offer."""
         from .bagio import qos_to_rosbags
-        infos = self.node.get_publishers_info_by_topic(topic)
         for i in infos:
             if i.topic_type != self.types[topic]:
                 self._refuse(topic, f"published as {i.topic_type}, declared {self.types[topic]}")
@@ -165,6 +219,8 @@ class Recorder:
                 f"{topic}: a best-effort publisher cannot reach this reliable subscription "
                 "(declared before discovery with --lockstep); its messages are not recorded")
         self.bag.add_topic(topic, self.types[topic], [qos_to_rosbags(i.qos_profile) for i in infos])
+        self.node.get_logger().info(
+            f"{topic}: bag connection with the profiles of {len(infos)} publisher(s)")
 
     def subscription_qos(self, topic: str, offered):
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -196,12 +252,16 @@ class Recorder:
         def cb(data: bytes) -> None:
             if self.bag.closed or (self.args.max_messages and self.total >= self.args.max_messages):
                 return
+            now = clock.now().nanoseconds
             if topic not in self.bag.connections:
-                self.add_connection(topic)
-                if topic not in self.bag.connections:
+                if topic in self.refused:
                     return
-            self.bag.write(topic, clock.now().nanoseconds, data)
-            self.total += 1
+                self.pending.setdefault(topic, []).append((now, bytes(data)))
+                self.total += 1
+                self.try_connect(topic, at_close=False)
+            else:
+                self.bag.write(topic, now, data)
+                self.total += 1
             if self.args.max_messages and self.total >= self.args.max_messages:
                 self.stop_reason = f"{self.total} messages"
         return cb
@@ -258,6 +318,7 @@ def main(argv=None) -> int:
             executor.spin_once(timeout_sec=0.02)
     finally:
         if rec.bag is not None:
+            rec.finish()
             rec.bag.close()
         executor.shutdown()
         node.destroy_node()

@@ -102,7 +102,7 @@ def _mcap_inner(op, body, sal: Salvage, schemas: dict, channels: dict) -> None:
         name, _senc, data = schemas[sid]
         channels[cid] = sid
         sal.topics[cid] = Topic(topic, name, data, meta.get("offered_qos_profiles", ""),
-                                serialization_format=enc)
+                                meta.get("topic_type_hash", ""), serialization_format=enc)
     elif op == OP_MESSAGE:
         cid, o = _u16(body, 0)
         _seq, o = _u32(body, o)

@@ -1,0 +1,80 @@
+"""Which estimates the PID uses, and when it must command zero: ROS-free, so the policy is
+tested without DDS (test/test_pid_guard.py); wip_pid_node.pid_node only unpacks and packs.
+
+* An estimate is rejected (wip_core.wire.Rejected, with the counter's kind) when it lacks
+  'valid', is valid without alpha/alpha_dot, has |alpha| > pi or |alpha'| beyond the gyro range,
+  is stamped not after the last one used or later than now + the future tolerance.
+* One command per control period: an estimate stamped less than half a period after the last
+  one used is skipped (counted).
+* The watchdog: while the newest estimate is older than the timeout the PID commands zero
+  torque; the first time is counted as a trip (and logged by the node), until estimates
+  return. Before the first estimate it commands zero too, counted from the first time the
+  clock runs, and that is no trip (start-up, or an observer that never came).
+"""
+from __future__ import annotations
+
+import math
+
+from wip_core.wire import Rejected
+
+
+class EstimateGuard:
+    def __init__(self, period_ns: int, future_ns: int, max_alpha_dot: float, timeout_s: float):
+        self.period_ns = period_ns
+        self.future_ns = future_ns
+        self.max_alpha_dot = max_alpha_dot      # model units (rad per time unit)
+        self.timeout_ns = timeout_s * 1e9
+        self.skipped = 0
+        self.watchdog_trips = 0
+        self.restart()
+
+    def restart(self) -> None:
+        """A fresh start (activation): no estimate used yet."""
+        self.stale = False
+        self._last_used_ns = None
+        self._last_rx = None       # clock ns of the newest estimate used
+        self._t_first = None
+
+    def take(self, stamp_ns: int, values: dict, now_ns: int) -> bool | None:
+        """The estimate's validity if it is to be used now, None if skipped (too soon after
+        the last one); raises Rejected. now_ns: the clock the watchdog reads."""
+        if "valid" not in values:
+            raise Rejected("bad_length", "estimate without 'valid'")
+        valid = values["valid"] != 0.0
+        if valid and not ("alpha" in values and "alpha_dot" in values):
+            raise Rejected("bad_length", f"valid estimate without alpha/alpha_dot: {list(values)}")
+        if valid and (abs(values["alpha"]) > math.pi
+                      or abs(values["alpha_dot"]) > self.max_alpha_dot):
+            raise Rejected("out_of_range", f"estimate alpha={values['alpha']:g} "
+                           f"alpha_dot={values['alpha_dot']:g} beyond pi / "
+                           f"{self.max_alpha_dot:g} (ros.max_rate)")
+        last = self._last_used_ns
+        if last is not None and stamp_ns <= last:
+            raise Rejected("out_of_order", f"estimate stamp {stamp_ns * 1e-9:.9f} s not after "
+                           f"{last * 1e-9:.9f} s")
+        if now_ns and stamp_ns > now_ns + self.future_ns:
+            raise Rejected("future_stamp", f"estimate stamp {stamp_ns * 1e-9:.6f} s is "
+                           f"{(stamp_ns - now_ns) * 1e-9:.3g} s in the future")
+        if last is not None and stamp_ns - last < self.period_ns // 2:
+            self.skipped += 1
+            return None
+        self._last_used_ns = stamp_ns
+        self._last_rx = now_ns
+        self.stale = False
+        return valid
+
+    def watchdog(self, now_ns: int) -> tuple[bool, bool]:
+        """(command zero now, this is a new trip)."""
+        if self._last_rx is None:
+            if now_ns == 0:          # sim time before the first /clock
+                return False, False
+            if self._t_first is None:
+                self._t_first = now_ns
+            return now_ns - self._t_first > self.timeout_ns, False
+        if now_ns - self._last_rx <= self.timeout_ns:
+            return False, False
+        trip = not self.stale
+        if trip:
+            self.stale = True
+            self.watchdog_trips += 1
+        return True, trip

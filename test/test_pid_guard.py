@@ -1,0 +1,65 @@
+"""The PID's estimate guard (wip_pid_node.guard), without DDS."""
+import math
+
+import pytest
+
+from wip_core.wire import Rejected
+from wip_pid_node.guard import EstimateGuard
+
+MS = 1_000_000
+PERIOD = 22 * MS
+
+
+def guard(timeout_s=0.1):
+    return EstimateGuard(PERIOD, 500 * MS, 10.0, timeout_s)
+
+
+def est(alpha=0.01, alpha_dot=0.0, valid=1.0):
+    return {"alpha": alpha, "alpha_dot": alpha_dot, "valid": valid}
+
+
+@pytest.mark.parametrize("values, kind", [
+    ({"alpha": 0.0, "alpha_dot": 0.0}, "bad_length"),                 # no 'valid'
+    ({"valid": 1.0, "alpha": 0.0}, "bad_length"),                     # no alpha'
+    (est(alpha=4.0), "out_of_range"),
+    (est(alpha_dot=11.0), "out_of_range"),
+])
+def test_malformed_or_out_of_range_estimates_are_rejected_by_kind(values, kind):
+    with pytest.raises(Rejected) as e:
+        guard().take(100 * MS, values, 100 * MS)
+    assert e.value.kind == kind
+
+
+def test_order_future_and_one_per_period():
+    g = guard()
+    assert g.take(100 * MS, est(), 100 * MS) is True
+    with pytest.raises(Rejected) as e:
+        g.take(100 * MS, est(), 101 * MS)
+    assert e.value.kind == "out_of_order"
+    with pytest.raises(Rejected) as e:
+        g.take(700 * MS, est(), 101 * MS)
+    assert e.value.kind == "future_stamp"
+    assert g.take(105 * MS, est(), 105 * MS) is None and g.skipped == 1   # within half a period
+    assert g.take(122 * MS, est(valid=0.0), 122 * MS) is False           # used, invalid
+
+
+def test_watchdog_zeroes_a_stale_estimate_and_counts_one_trip_until_estimates_return():
+    g = guard(0.1)
+    assert g.watchdog(0) == (False, False)                  # sim time not running yet
+    assert g.watchdog(50 * MS) == (False, False)            # start-up: clock starts here
+    assert g.watchdog(200 * MS) == (True, False)            # no estimate yet: zero, no trip
+    g.take(300 * MS, est(), 300 * MS)
+    assert g.watchdog(390 * MS) == (False, False)
+    assert g.watchdog(410 * MS) == (True, True) and g.stale
+    assert g.watchdog(460 * MS) == (True, False)            # still stale: one trip
+    g.take(470 * MS, est(), 470 * MS)
+    assert not g.stale and g.watchdog(480 * MS) == (False, False)
+    assert g.watchdog_trips == 1
+
+
+def test_restart_forgets_the_last_estimate():
+    g = guard()
+    g.take(100 * MS, est(), 100 * MS)
+    g.restart()
+    assert g.take(90 * MS, est(), 90 * MS) is True          # an earlier stamp after a restart
+    assert math.isclose(g.timeout_ns, 0.1e9)

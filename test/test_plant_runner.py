@@ -1,0 +1,147 @@
+"""The plant node's ROS-free runner (wip_sim_node.runner): the lockstep sequence, the hold and
+zeroing policies, the realtime pacing and the end of the run, without DDS."""
+import math
+import threading
+
+from wip_core import params as P
+from wip_core.pid import DiscretePID
+from wip_core.simulate import closed_loop
+from wip_sim_node.runner import PlantRunner
+
+from conftest import CONFIG
+
+
+class Out:
+    """Records what the node would publish."""
+
+    def __init__(self):
+        self.readings, self.states, self.ticks, self.warnings = [], [], [], []
+        self.ended = 0
+
+    def reading(self, r, stamp_s):
+        self.readings.append((stamp_s, r))
+
+    def true_state(self, s, stamp_s):
+        self.states.append(s)
+
+    def clock_tick(self, t_s):
+        self.ticks.append(t_s)
+
+    def end(self):
+        self.ended += 1
+
+    def warn(self, message):
+        self.warnings.append(message)
+
+
+def params(*over):
+    return P.load(CONFIG, ["ros.mode=lockstep", *over])
+
+
+def test_lockstep_is_the_headless_loop_bit_for_bit():
+    p = params("ros.duration=30")
+    out = Out()
+    runner = PlantRunner(p, "lockstep", out)
+    pid = DiscretePID.from_params(p)
+    runner.lockstep_start()
+    while not runner.over:
+        s = out.states[-1]
+        runner.command(pid.update(s.alpha, s.alpha_dot))
+    ref = closed_loop(p, 30.0).rows
+    got = [(s.t, s.A, s.alpha, s.alpha_dot, s.beta, s.beta_dot) for s in out.states]
+    assert got == [r[:6] for r in ref] and len(got) == 301
+    assert out.ended == 1 and not runner.fallen and runner.stats()["periods"] == 300
+    assert len(out.ticks) == 301 and len(out.readings) == 301   # one synchronous reading each
+
+
+def test_lockstep_timeout_holds_the_last_command_then_zeroes_it():
+    p = params("ros.duration=100", "ros.torque_zero_after=0.05")   # ~0.22 time units
+    out = Out()
+    runner = PlantRunner(p, "lockstep", out)
+    runner.lockstep_start()
+    runner.command(0.01)                  # period 0 answered
+    assert runner.plant.u == 0.01
+    assert runner.timeout()               # period 1: held
+    assert runner.plant.u == 0.01 and runner.zeroed == 0
+    assert runner.timeout() and runner.timeout()   # 0.05 s of plant time passed: zeroed
+    assert runner.plant.u == 0.0 and runner.zeroed >= 1 and runner.timeouts == 3
+    assert any("holding the last one" in w for w in out.warnings)
+    runner.waiting = False                # paused: a timeout does nothing
+    assert not runner.timeout()
+
+
+def test_a_fall_ends_the_run_with_where_it_fell():
+    p = params("ros.duration=1000")
+    out = Out()
+    runner = PlantRunner(p, "lockstep", out)
+    runner.lockstep_start()
+    while not runner.over:
+        runner.command(0.0)               # no control
+    assert runner.fallen and out.ended == 1
+    assert abs(runner.fall_at["alpha"]) > p["fall_limit"] and runner.fall_at["t"] < 1000
+
+
+class FakeClock:
+    """Wall time that moves only when the loop sleeps or spins."""
+
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        self.t += 1e-5
+        return self.t
+
+    def sleep(self, d):
+        self.t += d
+
+    def wall_ns(self):
+        return int(self.t * 1e9)
+
+
+def controlled(p, clock, out, until=math.inf):
+    """A runner whose true states are answered at once by the PID, up to t = until."""
+    runner = PlantRunner(p, "realtime", out, clock=clock, wall_ns=clock.wall_ns,
+                         sleep=clock.sleep)
+    pid = DiscretePID.from_params(p)
+
+    def answer(s, stamp_s, _record=out.true_state):
+        _record(s, stamp_s)
+        if s.t < until:
+            runner.command(pid.update(s.alpha, s.alpha_dot))
+
+    out.true_state = answer
+    return runner
+
+
+def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
+    p = P.load(CONFIG, ["ros.mode=realtime", "ros.duration=5", "ros.torque_zero_after=0.1"])
+    clock, out = FakeClock(), Out()
+    runner = controlled(p, clock, out, until=4.05)   # periods 0..40 answered
+    assert runner.n_sub == 23                      # 1 kHz rounded per 22.58 ms period
+    runner.realtime_loop(threading.Event())
+    st = runner.stats()
+    assert out.ended == 1 and st["periods"] == 50 and not runner.fallen
+    assert len(out.states) == 51 and st["samples"] == 50 * 23 + 1
+    assert st["deadline_misses"] == 10             # t = 4.1 ... 5.0 got no command
+    assert st["zeroed"] == 1 and any("zero torque" in w for w in out.warnings)
+    assert runner.plant.u == 0.0
+    stamps = [t for t, _ in out.readings]
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert all(math.isclose(d, runner.sample_s, rel_tol=1e-6) for d in steps)
+
+
+def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
+    p = P.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
+    clock, out = FakeClock(), Out()
+    runner = controlled(p, clock, out)
+    stop = threading.Event()
+    out.reading = lambda r, st, _f=out.reading: (_f(r, st), len(out.readings) == 100
+                                                 and stop.set())
+    runner.realtime_loop(stop)
+    assert not runner.over and len(out.readings) == 100
+    clock.t += 10.0                                # paused for 10 s
+    stop.clear()
+    runner.realtime_loop(stop)
+    stamps = [t for t, _ in out.readings]
+    assert stamps[100] - stamps[99] > 9.9         # the pause, then steps again
+    assert runner.over and runner.stats()["periods"] == 50 and len(out.readings) == 50 * 23 + 1
