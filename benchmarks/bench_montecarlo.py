@@ -29,7 +29,8 @@ def main():
     args = ap.parse_args()
 
     from wip_core import params as P
-    from wip_core.simulate import ExactObserver, closed_loop
+    from wip_core.estimation import ExactObserver
+    from wip_core.simulate import closed_loop
     from wip_tools.mc_engine import simulate_batch
 
     p = P.validate({"sensors.model": "paper_relative", "sensors.error_bound": args.level,

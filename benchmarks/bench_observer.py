@@ -18,6 +18,7 @@ import numpy as np
 
 from wip_core import params as P
 from wip_core import simulate as S
+from wip_core.estimation import make_observer
 from wip_core.sensors import make_sensors, time_unit_s
 
 METHODS = [
@@ -37,15 +38,13 @@ METHODS = [
 def run(p, traj, repeat):
     best = math.inf
     for k in range(repeat + 1):
-        obs = S.make_observer(p)
-        truth = getattr(obs, "needs_truth", False)
-        command = getattr(obs, "command", None)
+        obs = make_observer(p)
+        truth = obs.needs_truth
         ests = []
         t0 = time.perf_counter()
         for s, r, u, _ in traj:
             ests.append(obs.update(s if truth else r))
-            if command is not None:
-                command(u)
+            obs.command(u)
         el = time.perf_counter() - t0
         if k > 0:                      # pass 0 warms up (numba compilation, caches)
             best = min(best, el)

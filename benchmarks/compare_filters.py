@@ -29,13 +29,14 @@ sys.path.insert(0, os.path.join(ROOT, "src", "wip_core"))
 
 from wip_core import params as P  # noqa: E402
 from wip_core import simulate as S  # noqa: E402
+from wip_core.estimation import make_observer  # noqa: E402
 
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 SLIP_INTERVALS = [v for k in range(1, 20, 2) for v in (10.0 * k + 0.05, 10.0 * k + 2.05)]
 
 
 def score(p, traj):
-    obs = S.make_observer(p)
+    obs = make_observer(p)
     err, flags = [], []
     for s, r, u, _inj in traj:
         e = obs.update(r)

@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 from wip_core import params as P
 from wip_core import simulate as S
-from wip_core.ekf import EKFObserver
+from wip_core.estimation import EKFObserver, make_observer
 from wip_core.sensors import Reading
 from conftest import CONFIG
 
@@ -18,7 +18,7 @@ def params(*overrides):
 
 
 def score(p, traj):
-    obs = S.make_observer(p)
+    obs = make_observer(p)
     err, z = [], []
     for s, r, u, _ in traj:
         e = obs.update(r)
@@ -76,11 +76,11 @@ def test_ekf_linearization_breaks_at_beta_dot_zero_on_soft_ground():
     for model in ("paper", "hard_horizontal"):
         p = params(f"model={model}", "observer.method=ekf")
         obs = EKFObserver(p)
-        obs.f.x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+        obs.x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
         z, R = np.zeros(4), np.eye(4)
         zp, S_, (zp, J) = obs.predicted_measurement(z, R)
-        pts, h = obs._stencil(obs.f.x)
-        f = obs.fx_batch(pts, p["dt"])
+        pts, h = obs._stencil(obs.x)
+        f = obs.propagate(pts, p["dt"])
         F = ((f[1:6] - f[6:11]) / (2.0 * h)[:, None]).T
         out[model] = (abs(J[2, 4]), F[4, 4])
     jump, stuck = out["paper"]

@@ -8,9 +8,11 @@ import pytest
 import sympy as sp
 from hypothesis import example, given, settings, strategies as st
 
-from wip_core import observer as O
+from wip_core import estimation as E
 from wip_core import params as P
 from wip_core import simulate as S
+from wip_core.estimation import inversion as O
+from wip_core.estimation import small_angle as SA
 from wip_core.sensors import Reading, accel_reading
 from conftest import CONFIG
 
@@ -24,7 +26,7 @@ def params(*overrides):
 
 
 def run(p, duration):
-    obs = S.make_observer(p)
+    obs = E.make_observer(p)
     res = S.closed_loop(p, duration, observer=obs)
     return np.array(res.rows), obs, res
 
@@ -247,7 +249,7 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
         obs.reset()
         obs.alpha = r[C["alpha"]]
         e = obs.update(bad)
-        assert e.valid and e.reason.startswith("stuck: clipped")
+        assert e.valid and e.status is E.Why.CLIPPED and e.reason.startswith("stuck: clipped")
         assert abs(abs(O.stick_force(e.alpha, obs.par)) - NU) < 1e-9
         st_, unclipped = O.nearest_root(0, 0, r[C["alpha"]], obs.par)
         assert st_ == O.OK and abs(O.stick_force(unclipped, obs.par)) > NU
@@ -276,10 +278,10 @@ def test_small_angle_formulas_are_the_first_order_series_of_the_model():
     e2 = (ze + 2) * rh * bdd - (-(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh - nu * sg)
     lin = [sp.series(e, eps, 0, 2).removeO().coeff(eps, 1) for e in (e1, e2)]
     sol = sp.solve(lin, [Al, U], dict=True)[0]
-    ours_alpha, ours_u = O.small_angle(D + ga, B2, sg, ze, rh, N, ga)
+    ours_alpha, ours_u = SA.small_angle(D + ga, B2, sg, ze, rh, N, ga)
     assert sp.simplify(sol[Al] - ours_alpha) == 0
     assert sp.simplify(sol[U] - ours_u) == 0
-    printed_alpha, printed_u = O.printed_small_angle(D + ga, B2, ze, rh, ga)
+    printed_alpha, printed_u = SA.printed_small_angle(D + ga, B2, ze, rh, ga)
     assert sp.simplify((sol[Al] - printed_alpha).subs(N, 0)) != 0
     assert sp.simplify((sol[U] - printed_u).subs(N, 0)) != 0
 
@@ -297,7 +299,7 @@ def test_small_angle_error_is_second_order(model):
     assert 0 < err.max() and np.all(err <= 2.0 * small ** 2)
     assert small[-1] < 0.01 and err[-1] < 1e-8                # and it vanishes with them
     # printed formula: first-order wrong (denominator ((rho^2+1) gamma - 1) zeta + 2 rho^2 gamma)
-    pa = np.array([O.printed_small_angle(r[C["accel_0"]], r[C["accel_1"]], ZETA, RHO, GAMMA)[0]
+    pa = np.array([SA.printed_small_angle(r[C["accel_0"]], r[C["accel_1"]], ZETA, RHO, GAMMA)[0]
                    for r in rows])
     assert np.abs(pa - rows[:, C["alpha"]]).max() > 0.1
 
@@ -307,9 +309,9 @@ def test_small_angle_stick_bounds_contain_the_true_angle():
     rows, _, _ = run(p, 300.0)
     stuck = rows[rows[:, C["contact"]] == 0]
     assert len(stuck) >= 5
-    sa = O.SmallAngleObserver(P.validate({**p, "observer.method": "small_angle"}))
+    sa = SA.SmallAngleObserver(P.validate({**p, "observer.method": "small_angle"}))
     for r in stuck:
-        lo, hi = O.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
+        lo, hi = SA.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
         slack = 2 * r[C["alpha"]] ** 2 + 1e-12             # first-order bounds
         assert lo - slack <= r[C["alpha"]] <= hi + slack
         sa.reset()
@@ -321,7 +323,7 @@ def test_small_angle_stick_bounds_contain_the_true_angle():
 
 def test_small_angle_refuses_the_body_accelerometer():
     with pytest.raises(P.ParameterError) as e:
-        S.make_observer(params("observer.method=small_angle", "sensors.accel_definition=body"))
+        E.make_observer(params("observer.method=small_angle", "sensors.accel_definition=body"))
     assert e.value.name == "observer.method"
 
 
@@ -336,11 +338,11 @@ def test_observer_integral_matches_the_controllers(integral):
 
 
 def test_make_observer_dispatches_on_the_parameter():
-    assert isinstance(S.make_observer(params()), S.ExactObserver)          # the default
-    assert isinstance(S.make_observer(params("observer.method=inversion")), O.InversionObserver)
-    assert isinstance(S.make_observer(params("observer.method=small_angle")), O.SmallAngleObserver)
-    from wip_core.ukf import UKFObserver
-    assert isinstance(S.make_observer(params("observer.method=ukf")), UKFObserver)
+    assert isinstance(E.make_observer(params()), E.ExactObserver)          # the default
+    assert isinstance(E.make_observer(params("observer.method=inversion")), O.InversionObserver)
+    assert isinstance(E.make_observer(params("observer.method=small_angle")), SA.SmallAngleObserver)
+    assert isinstance(E.make_observer(params("observer.method=ukf")), E.UKFObserver)
+    assert isinstance(E.make_observer(params("observer.method=ekf")), E.EKFObserver)
     with pytest.raises(P.ParameterError):
         params("observer.method=kalman")
 
@@ -349,14 +351,15 @@ def test_bad_readings_are_rejected_with_a_reason_and_counted():
     obs = O.InversionObserver(params("observer.method=inversion"))
     good = Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5)
     assert obs.update(good).valid
-    cases = [(Reading(0.1, math.nan, (1.0, 0.0), 0.0, 0.5), "non-finite reading"),
-             (Reading(0.2, 0.0, (1.0, math.inf), 0.0, 0.5), "non-finite reading"),
-             (Reading(0.3, 0.0, (1.0, 0.0), 0.0, math.nan), "no encoder rate"),
-             (Reading(0.4, 0.0, (1.0, 0.0), 0.0, 0.5, ("gyro",)), "saturated: gyro"),
-             (Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5), "out of order")]
-    for r, why in cases:
+    W = E.Why
+    cases = [(Reading(0.1, math.nan, (1.0, 0.0), 0.0, 0.5), W.NON_FINITE, "non-finite reading"),
+             (Reading(0.2, 0.0, (1.0, math.inf), 0.0, 0.5), W.NON_FINITE, "non-finite reading"),
+             (Reading(0.3, 0.0, (1.0, 0.0), 0.0, math.nan), W.NO_RATE, "no encoder rate"),
+             (Reading(0.4, 0.0, (1.0, 0.0), 0.0, 0.5, ("gyro",)), W.SATURATED, "saturated: gyro"),
+             (Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5), W.OUT_OF_ORDER, "out of order")]
+    for r, status, why in cases:
         e = obs.update(r)
-        assert not e.valid and e.reason == why
+        assert not e.valid and e.status is status and e.reason == why
         assert all(math.isfinite(v) for v in (e.alpha, e.alpha_dot, e.u, e.A))
     assert obs.rejected == len(cases)
 
@@ -368,7 +371,7 @@ def test_bad_readings_are_rejected_with_a_reason_and_counted():
 def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, method):
     if method == "small_angle" and definition == "body":
         return
-    obs = S.make_observer(params(f"observer.method={method}", f"sensors.accel_definition={definition}"))
+    obs = E.make_observer(params(f"observer.method={method}", f"sensors.accel_definition={definition}"))
     g, a0, a1, b, bd = vals
     e = obs.update(Reading(1.0, g, (a0, a1), b, bd))
     if e.valid:
@@ -426,9 +429,9 @@ def test_section_4_error_formulas_corrected_vs_printed():
     du_a2 = (invert(a2 + h, b2)[1] - invert(a2 - h, b2)[1]) / (2 * h)
     du_b2 = (invert(a2, b2 + h)[1] - invert(a2, b2 - h)[1]) / (2 * h)
     # the small-angle formulas are linear: their coefficients are the exact sensitivities
-    base = np.array(O.small_angle(GAMMA, 0.0, 0, ZETA, RHO, 0.0, GAMMA))
-    ca2 = np.array(O.small_angle(GAMMA + 1, 0.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
-    cb2 = np.array(O.small_angle(GAMMA, 1.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    base = np.array(SA.small_angle(GAMMA, 0.0, 0, ZETA, RHO, 0.0, GAMMA))
+    ca2 = np.array(SA.small_angle(GAMMA + 1, 0.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    cb2 = np.array(SA.small_angle(GAMMA, 1.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
     assert np.allclose([da2, du_a2], ca2, rtol=1e-3) and np.allclose([db2, du_b2], cb2, rtol=1e-3)
     assert da2 == pytest.approx((1 + RHO ** 2) / GAMMA, rel=1e-3)
     assert db2 == pytest.approx(RHO * (1 + (ZETA + 2) * RHO ** 2 / ZETA) / GAMMA, rel=1e-3)

@@ -171,7 +171,7 @@ def test_launch_file_compiles():
 
 
 def test_estimate_message_names_the_slip_flag():
-    from wip_core.simulate import Estimate
+    from wip_core.estimation import Estimate
     est = Estimate(0.01, 0.0, 0.03, A=0.2, beta=1.0, beta_dot=0.1)
     vals = M.estimate_values(est)
     assert set(vals) == set(C.ESTIMATE_NAMES) and vals["slip"] == 0.0

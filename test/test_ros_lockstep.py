@@ -4,6 +4,7 @@ import pytest
 from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
 from wip_core import params as P
 from wip_core import simulate, wire
+from wip_core.estimation import make_observer
 from wip_ros.scheduling import CHAIN_RANK
 
 pytestmark = needs_netns
@@ -12,13 +13,14 @@ pytestmark = needs_netns
 
 def headless_rows(p, duration, through_topics):
     """closed_loop's rows; through_topics: the readings as the SI topics carry them."""
-    inner = simulate.make_observer(p)
+    inner = make_observer(p)
     obs = inner
     if through_topics:
         units = wire.Units.from_params(p)
 
         class OverTopics:
-            command = getattr(inner, "command", None)
+            needs_truth = False
+            command = inner.command
 
             def update(self, r):
                 return inner.update(wire.over_topics(r, units))

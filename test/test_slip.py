@@ -13,6 +13,7 @@ from scipy.stats import binom, chi2
 
 from wip_core import params as P
 from wip_core import simulate as S
+from wip_core.estimation import Why, make_observer
 from wip_core.slip import SlipDetector
 from conftest import CONFIG
 
@@ -25,7 +26,7 @@ def params(*overrides):
 
 
 def run(p, traj):
-    obs = S.make_observer(p)
+    obs = make_observer(p)
     est = []
     for s, r, u, _ in traj:
         est.append(obs.update(r))
@@ -73,7 +74,7 @@ def test_injected_slip_is_found_at_once(slip_runs, ratio, capsys):
     assert delays.max() <= 0.05 + 1e-9          # the first sample after the slip starts
     assert covered > 0.8
     # every flagged estimate says why
-    assert all(e.reason.startswith("encoder slip") for e in est if e.slip)
+    assert all(e.status is Why.SLIP and e.reason.startswith("encoder slip") for e in est if e.slip)
     # no alarm far from a slip (more than 1 time unit after its end)
     t = np.array([x[0].t for x in traj])
     far = np.ones(len(t), dtype=bool)

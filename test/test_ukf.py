@@ -7,8 +7,8 @@ import pytest
 
 from wip_core import params as P
 from wip_core import simulate as S
+from wip_core.estimation import UKFObserver, Why, make_observer
 from wip_core.sensors import Reading
-from wip_core.ukf import UKFObserver
 from conftest import CONFIG
 
 
@@ -18,13 +18,11 @@ def params(*overrides):
 
 def score(p, traj):
     """(rms alpha error over accepted estimates, rejected count, normalized errors)."""
-    obs = S.make_observer(p)
-    command = getattr(obs, "command", None)
+    obs = make_observer(p)
     err, z, rejected = [], [], 0
     for s, r, u, _ in traj:
         e = obs.update(r)
-        if command:
-            command(u)
+        obs.command(u)            # a no-op for the inversion
         if not e.valid:
             rejected += 1
             continue
@@ -70,7 +68,7 @@ def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
     traj = S.truth_driven(p, 200.0)
     contact = np.array([s.contact for s, *_ in traj])
     assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
-    obs = S.make_observer(p)
+    obs = make_observer(p)
     z, err = [], []
     for s, r, u, _ in traj:
         e = obs.update(r)
@@ -125,13 +123,13 @@ def test_a_bad_reading_is_bridged_by_the_forecast():
         obs.command(u)
     s, r, u, _ = traj[10]
     e = obs.update(Reading(r.t, math.nan, r.accel, r.encoder_angle, r.encoder_velocity))
-    assert e.valid and e.reason == "forecast: non-finite reading"
+    assert e.valid and e.status is Why.FORECAST and e.reason == "forecast: non-finite reading"
     assert abs(e.alpha - s.alpha) < 1e-3
     cov = e.covariance
     assert cov.shape == (5, 5) and np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > -1e-15)
     # an old reading is refused outright
     e = obs.update(traj[5][1])
-    assert not e.valid and e.reason == "out of order"
+    assert not e.valid and e.status is Why.OUT_OF_ORDER and e.reason == "out of order"
 
 
 from hypothesis import given, settings, strategies as st  # noqa: E402
@@ -158,7 +156,8 @@ def test_a_covariance_a_hair_short_of_definite_is_repaired_not_restarted():
     """Rounding can leave P with an eigenvalue of -1e-16 (the commanded torque's variance is
     VAR_FLOOR): the sigma points are taken from P with its eigenvalues clipped at VAR_FLOOR,
     counted, instead of an exception that restarts the filter."""
-    from wip_core.ukf import VAR_FLOOR, _Points, _upper_cholesky
+    from wip_core.estimation.kalman import VAR_FLOOR
+    from wip_core.estimation.ukf import _Points, _upper_cholesky
     pts = _Points(5, alpha=1.0, beta=2.0, kappa=0.0, sqrt_method=_upper_cholesky)
     P = np.diag([1e-4, 1e-4, VAR_FLOOR, 1e-4, 1e-4])
     P[2, 2] = -1e-16

@@ -26,19 +26,11 @@ import time
 
 from wip_core import params as P
 from wip_core.stability import check_gains
+from wip_ros import contract as C
+from wip_ros.contract import SUMMARY_PREFIX
 
-SUMMARY_PREFIX = "WIP_SUMMARY "
-# Everything the suite publishes, with types, so the recorder subscribes before the run starts.
-SUITE_TOPICS = (("/wip/imu", "sensor_msgs/msg/Imu"),
-                ("/wip/accel", "sensor_msgs/msg/Imu"),
-                ("/wip/paper_accel", "geometry_msgs/msg/AccelWithCovarianceStamped"),
-                ("/wip/wheel/joint_states", "sensor_msgs/msg/JointState"),
-                ("/wip/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
-                ("/wip/estimate", "sensor_msgs/msg/JointState"),
-                ("/wip/estimate/covariance", "std_msgs/msg/Float64MultiArray"),
-                ("/wip/true_state", "sensor_msgs/msg/JointState"),
-                ("/clock", "rosgraph_msgs/msg/Clock"),
-                ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
+# The suite's topics in the default namespace, as the recorder subscribes to them.
+SUITE_TOPICS = tuple(("/" + t.lstrip("/"), ty) for t, ty in C.SUITE_TOPICS)
 NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.observer_node"),
          ("pid", "wip_pid_node.pid_node"))
 

@@ -316,12 +316,6 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
 ]}
 
 
-def register(*specs: Spec) -> None:
-    """Add parameters owned by another core module (sensors, observer)."""
-    for s in specs:
-        SPECS[s.name] = s
-
-
 def defaults() -> dict[str, Any]:
     return {n: (list(s.default) if s.type is list else s.default) for n, s in SPECS.items()}
 

@@ -8,9 +8,10 @@ import sys
 from dataclasses import dataclass
 
 from . import params as P
-from .model import Plant, TrueSample
-from .pid import DiscretePID
+from .estimation import KalmanObserver, Observer, make_observer
 from .fusion import FusionFrontEnd, measurements
+from .model import Plant
+from .pid import DiscretePID
 from .sensors import Reading, make_sensors
 from .stability import check_gains
 from .timing import Sampler, Schedule
@@ -27,56 +28,6 @@ COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
            # distrusted), its test statistic (windowed encoder NIS; NaN: not tested) and
            # whether the sensor model slipped on this sample (the injected truth).
            "slip", "slip_statistic", "slip_injected")
-COVARIANCE_ORDER = ("alpha", "alpha_dot", "u", "beta", "beta_dot")
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """What the controller is given at t_i.
-
-    u is the torque the observer recovers: the one held since t_{i-1} (the accelerometer
-    at t_i reads what that torque produced). A is the observer's integral (observer.integral).
-    covariance, when the method has one, is over COVARIANCE_ORDER = (alpha, alpha_dot, u,
-    beta, beta_dot). contact is the contact hypothesis used (-1/+1 slipping, 0 stuck or
-    frictionless). A rejected reading gives valid=False, the reason, and the last values.
-    slip: the observer distrusts the encoder on this sample (reason then says why);
-    slip_statistic: the slip test's windowed encoder NIS (NaN when not tested).
-    """
-    alpha: float
-    alpha_dot: float
-    u: float
-    A: float | None = None
-    valid: bool = True
-    beta: float = math.nan
-    beta_dot: float = math.nan
-    reason: str = ""
-    covariance: object = None          # numpy (5, 5) over COVARIANCE_ORDER, or None
-    contact: int = 0
-    alpha_ddot: float = math.nan
-    beta_ddot: float = math.nan
-    slip: bool = False
-    slip_statistic: float = math.nan
-
-
-class ExactObserver:
-    """The noise-free seam: the controller sees the true state (needs_truth: given TrueSample)."""
-
-    needs_truth = True
-
-    def update(self, s: TrueSample) -> Estimate:
-        return Estimate(s.alpha, s.alpha_dot, s.u, s.A, beta=s.beta, beta_dot=s.beta_dot,
-                        contact=s.contact, alpha_ddot=s.alpha_ddot, beta_ddot=s.beta_ddot)
-
-    def reset(self) -> None:
-        pass
-
-
-def make_observer(p: dict):
-    """The estimator of observer.method: 'exact' (true state) or one of wip_core.observer's."""
-    if p["observer.method"] == "exact":
-        return ExactObserver()
-    from .observer import make_observer as make
-    return make(p)
 
 
 @dataclass
@@ -104,7 +55,8 @@ def truth_driven(p: dict, duration: float) -> list:
     return out
 
 
-def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
+def closed_loop(p: dict, duration: float, observer: Observer | None = None,
+                on_row=None) -> Result:
     """Run for duration (dimensionless time); stops early when the pendulum falls.
 
     The sensors are read on sensors.timing's schedule and reach the observer through the
@@ -116,7 +68,7 @@ def closed_loop(p: dict, duration: float, observer=None, on_row=None) -> Result:
     observer = observer or make_observer(p)
     sensors = make_sensors(p)
     schedule = Schedule(p)
-    truth = getattr(observer, "needs_truth", False)
+    truth = observer.needs_truth
     fe = None if truth else FusionFrontEnd(p, observer)
     counts_only = p["sensors.model"] == "datasheet"
     n = int(round(duration / p["dt"]))
@@ -256,7 +208,7 @@ def main(argv=None) -> int:
         print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
               f"{p['sensors.accel_definition']} rejected={len(res.rows) - len(err)} "
               f"rms(alpha_obs - alpha)={rms:.3g} rad")
-        det = getattr(observer, "slip", None)
+        det = observer.slip if isinstance(observer, KalmanObserver) else None
         if det is not None and det.enabled:
             inj = sum(r[COLUMNS.index("slip_injected")] for r in res.rows)
             print(f"  slip: flagged {det.flagged} samples in {det.episodes} episodes "

@@ -24,6 +24,14 @@ class Rejected(ValueError):
         self.detail = detail
 
 
+def check_stamp(stamp_ns: int, now_ns: int, future_ns: int, what: str) -> None:
+    """Raise Rejected('future_stamp') for a stamp later than now + future_ns (now 0: a clock
+    not running yet, e.g. sim time before the first /clock)."""
+    if now_ns and stamp_ns > now_ns + future_ns:
+        raise Rejected("future_stamp", f"{what} stamp {stamp_ns * 1e-9:.6f} s is "
+                       f"{(stamp_ns - now_ns) * 1e-9:.3g} s in the future")
+
+
 @dataclass(frozen=True)
 class Units:
     wheel_radius: float   # r [m]

@@ -1,6 +1,6 @@
 """Message values -> the core observer through the fusion front end. No ROS import.
 
-The estimator is wip_core.simulate.make_observer(p), the seam the headless loop uses
+The estimator is wip_core.estimation.make_observer(p), the seam the headless loop uses
 (observer.method): 'exact' reads the true state, the others read the sensor topics through
 wip_core.fusion.FusionFrontEnd, one estimate per control instant:
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 from wip_core import simulate, wire
+from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
 from wip_core.fusion import ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TrueSample
 from wip_core.timing import Schedule
@@ -39,11 +40,11 @@ class Bridge:
         self.p = p
         self.units = wire.Units.from_params(p)
         warm_up(p)
-        self.obs = simulate.make_observer(p)
-        self.uses_true_state = bool(getattr(self.obs, "needs_truth", False))
+        self.obs = make_observer(p)
+        self.uses_true_state = self.obs.needs_truth
         self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
         # A filter that forecasts with the command it is told (the UKF, EKF).
-        self.takes_command = hasattr(self.obs, "command")
+        self.takes_command = isinstance(self.obs, KalmanObserver)
         self.dt = p["dt"]
         self.T = self.units.T
         self.period_ns = int(round(self.dt * self.T * 1e9))
@@ -65,12 +66,11 @@ class Bridge:
 
     def slip_diagnostics(self) -> dict:
         """The slip detector's counters (UKF/EKF with the command known), else nothing."""
-        det = getattr(self.obs, "slip", None)
-        return det.diagnostics() if det is not None else {}
+        return self.obs.slip.diagnostics() if isinstance(self.obs, KalmanObserver) else {}
 
     @staticmethod
     def state_names(n: int) -> list:
-        names = simulate.COVARIANCE_ORDER
+        names = COVARIANCE_ORDER
         return list(names) if len(names) == n else [f"x{i}" for i in range(n)]
 
     # -- time -----------------------------------------------------------------------------------
@@ -169,7 +169,7 @@ class Bridge:
                                                  else self.k * self.dt)
         if not self.lockstep:
             values["control_instants_skipped"] = self.clock.skipped
-        if hasattr(self.obs, "health"):
+        if isinstance(self.obs, KalmanObserver):
             values.update(self.obs.health())
         return level, message, values
 

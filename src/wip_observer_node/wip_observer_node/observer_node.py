@@ -33,6 +33,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
+from wip_core.estimation import Why
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
@@ -199,7 +200,7 @@ class ObserverNode(ManagedNode):
                 self.rejects.reject("observer_error", repr(e))
                 self.unestimated += 1
                 continue
-            if self.mode == "realtime" and est.reason.startswith("stale"):
+            if self.mode == "realtime" and est.status is Why.STALE:
                 # No estimate could be made: none goes out, so the PID's watchdog zeroes the
                 # torque (an invalid estimate would make it hold the last one). Lockstep
                 # publishes it: the loop waits for every period's command.

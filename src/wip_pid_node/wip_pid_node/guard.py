@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from wip_core.wire import Rejected
+from wip_core.wire import Rejected, check_stamp
 
 
 class EstimateGuard:
@@ -52,9 +52,7 @@ class EstimateGuard:
         if last is not None and stamp_ns <= last:
             raise Rejected("out_of_order", f"estimate stamp {stamp_ns * 1e-9:.9f} s not after "
                            f"{last * 1e-9:.9f} s")
-        if now_ns and stamp_ns > now_ns + self.future_ns:
-            raise Rejected("future_stamp", f"estimate stamp {stamp_ns * 1e-9:.6f} s is "
-                           f"{(stamp_ns - now_ns) * 1e-9:.3g} s in the future")
+        check_stamp(stamp_ns, now_ns, self.future_ns, "estimate")
         if last is not None and stamp_ns - last < self.period_ns // 2:
             self.skipped += 1
             return None

@@ -186,9 +186,7 @@ class PidNode(ManagedNode):
         level = M.WARN if active and (st["stale"] or st["rejected"]) else M.OK
         if not self.gains.stable:
             level = M.WARN
-        flat = {k: v for k, v in st.items() if k != "rejected_by_kind"}
-        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
-        flat["lifecycle_state"] = self.state
+        flat = M.flat_values({**st, "lifecycle_state": self.state})
         message = (f"{self.state} (lifecycle): no commands" if not active else
                    "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands")
         message += (f", stability margin {self.gains.margin:.4g}" if self.gains.stable else

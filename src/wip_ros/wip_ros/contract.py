@@ -25,6 +25,20 @@ TRUE_STATE = "wip/true_state"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
 
+# Every topic the suite publishes, with its type (what wip-bringup --record subscribes to
+# before the run starts).
+SUITE_TOPICS = ((IMU, "sensor_msgs/msg/Imu"), (ACCEL, "sensor_msgs/msg/Imu"),
+                (PAPER_ACCEL, "geometry_msgs/msg/AccelWithCovarianceStamped"),
+                (WHEEL, "sensor_msgs/msg/JointState"),
+                (COMMAND, "std_msgs/msg/Float64MultiArray"),
+                (ESTIMATE, "sensor_msgs/msg/JointState"),
+                (ESTIMATE_COVARIANCE, "std_msgs/msg/Float64MultiArray"),
+                (TRUE_STATE, "sensor_msgs/msg/JointState"),
+                (CLOCK, "rosgraph_msgs/msg/Clock"),
+                (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"))
+# Each node's last line on stdout: this prefix and its summary as JSON (read by wip-bringup).
+SUMMARY_PREFIX = "WIP_SUMMARY "
+
 # /wip/true_state and /wip/estimate are named arrays (sensor_msgs/JointState, one "joint" per
 # quantity, value in position[]) in the model's units, the very numbers and names of
 # wip-simulate's CSV, so bags and CSVs compare directly and the dimensionless PID gains apply

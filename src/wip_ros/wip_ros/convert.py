@@ -215,6 +215,21 @@ def parse_command(m: Float64MultiArray) -> float:
 
 
 # -- diagnostics --------------------------------------------------------------------------------
+def flat_values(summary: dict) -> dict:
+    """A node's summary as diagnostics key/values: nested dicts as dotted keys ("fall": {"t":
+    ...} -> "fall.t"), "<x>_by_kind" counts as "<x>.<kind>", and the front end's "fusion"
+    values, already dotted by topic, as they are."""
+    out = {}
+    for k, v in summary.items():
+        if not isinstance(v, dict):
+            out[k] = v
+            continue
+        prefix = "" if k == "fusion" else (k[:-len("_by_kind")] if k.endswith("_by_kind")
+                                           else k) + "."
+        out.update({f"{prefix}{kk}": vv for kk, vv in v.items()})
+    return out
+
+
 def diagnostics_msg(t_s: float, name: str, level: int, message: str, values: dict
                     ) -> DiagnosticArray:
     st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id="wip")

@@ -13,9 +13,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from wip_core import params as P
 
 from . import scheduling
+from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
-SUMMARY_PREFIX = "WIP_SUMMARY "
 
 
 def print_summary(node_name: str, summary: dict) -> None:

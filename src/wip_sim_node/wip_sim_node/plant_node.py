@@ -378,11 +378,7 @@ class PlantNode(ManagedNode):
             msg = f"{self.state} (lifecycle): {msg}"
         self._level = level
         st.update(c_values, lifecycle_state=self.state)
-        flat = {k: v for k, v in st.items() if k not in ("final", "rejected_by_kind", "fall")}
-        flat.update({f"final.{k}": v for k, v in st["final"].items()})
-        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
-        if st["fall"]:
-            flat.update({f"fall.{k}": v for k, v in st["fall"].items()})
+        flat = M.flat_values({k: v for k, v in st.items() if v is not None})
         try:
             self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_plant: loop", level, msg,
                                                     flat))

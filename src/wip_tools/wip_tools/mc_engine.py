@@ -10,9 +10,9 @@ the core's own compiled functions called from one compiled loop:
   (sensors.accel_definition: the paper's (y''/l, x''/r) or the body-frame specific force),
   channel values from sensors.accel_reading; the counted encoder angle accumulated as
   SensorSuite does. Not compiled here: 'datasheet' and encoder slip intervals.
-* observer: observer.method 'inversion' (wip_core.observer.InversionObserver: contact
+* observer: observer.method 'inversion' (wip_core.estimation.InversionObserver: contact
   hypothesis from the encoder rate, root of the trigonometric equation nearest the
-  gyro-advanced seed via observer.nearest_root / torque_of / stick_force, the stick-layer
+  gyro-advanced seed via inversion.nearest_root / torque_of / stick_force, the stick-layer
   breakaway and clipping branches, the same rejections) or 'exact' (the true state). A
   rejected estimate holds the last torque, as closed_loop does. The observer's own A is
   not needed: the PID integrates the estimated alpha itself (DiscretePID).
@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from wip_core import kernel
-from wip_core import observer as O
+from wip_core.estimation import inversion as O
 from wip_core.sensors import accel_reading, surface_dz
 
 SENSOR_IDEAL = 0

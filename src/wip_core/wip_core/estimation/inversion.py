@@ -1,4 +1,4 @@
-"""Observers that invert one sample of readings into (alpha, alpha', u, A, beta, beta').
+"""observer.method = 'inversion': one sample of readings inverted into (alpha, alpha', u, A, beta, beta').
 
 The paper's section 3 (corrected, docs/model-notes.md section 3; docs/observer.md):
 at a sample the gyro gives alpha', the encoder beta and beta', and the accelerometer two
@@ -32,13 +32,15 @@ inequality bounds the estimate.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
-from . import params as P
-from .model import MODEL_CODES, surface_arrays
-from .sensors import Reading, accel_affine, accel_code, surface_dz
+from .. import kernel
+from ..model import MODEL_CODES
+from ..sensors import Reading, accel_affine, accel_code, surface_dz
+from .base import ReadingObserver
+from .estimate import Estimate, Reason, Why
 
 try:
     from numba import njit
@@ -49,7 +51,7 @@ except ImportError:  # pragma: no cover
 DEFN, MODEL, ZETA, RHO, NU, GAMMA, DMOUNT, A1, ACC0, ACC1, B1, Z, ZB, TARGET = range(14)
 NPAR = 14
 
-OK, NO_ROOT = 0, 1
+OK, NO_ROOT = 0, 1  # status of the compiled root search (nearest_root, tangent_root)
 H0 = 1e-7          # first bracket half-width [rad]; the bracket doubles from there
 ALPHA_LIMIT = 1.5  # roots are sought in (-1.5, 1.5) rad: the pendulum above the axle
 DSLOPE = 1e-5      # central-difference step for a tangent root
@@ -239,135 +241,39 @@ def printed_corollary_residual(alpha, a1, a2, b1, b2, zeta, rho, gamma):
     return lhs - rhs
 
 
-def printed_small_angle(a2, b2, zeta, rho, gamma):
-    """The paper's printed small-angle (alpha, u) for hard horizontal ground (wrong; see notes)."""
-    den = ((rho ** 2 + 1) * gamma - 1) * zeta + 2 * rho ** 2 * gamma
-    alpha = -((rho ** 2 + 1) * zeta * a2 + ((rho ** 3 + rho) * zeta + 2 * rho ** 3) * b2) / den
-    u = -((rho * zeta ** 2 + 2 * rho * gamma * zeta) * a2
-          + (rho ** 2 * zeta ** 2 + 2 * rho ** 2 * zeta) * b2) / (2 * den)
-    return alpha, u
+# -- the observer --------------------------------------------------------------------------------
 
 
-def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
-    """Corrected small-angle (alpha, u) with the wheel moving (sigma = sgn beta', 0 on hard ground).
+@dataclass(frozen=True)
+class Solution:
+    """The inversion of one reading: alpha and the held torque u under contact hypothesis
+    ``contact`` (-1/+1 slipping, 0 stuck or frictionless); note: CLIPPED or BREAKAWAY, or None."""
 
-    alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
-    u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
+    alpha: float
+    u: float
+    contact: int
+    note: Reason | None = None
+
+
+CLIPPED = Reason.of(Why.CLIPPED)
+BREAKAWAY = Reason.of(Why.BREAKAWAY)
+
+
+class InversionObserver(ReadingObserver):
+    """The corrected trigonometric inversion, for either accelerometer definition.
+
+    With p = K + M D - acc and q = M E at alpha (module docstring), alpha is the root of
+
+        g(alpha) = p0 q1 - p1 q0
+
+    nearest the seed alpha_{i-1} + (t_i - t_{i-1}) (alpha'_{i-1} + gyro_i) / 2, and
+
+        u = -(p . q) / (q . q),   alpha' = gyro,   (beta, beta') = the encoder's.
+
+    Stuck (|beta'| <= observer.stick_threshold on soft ground) the hypothesis is beta'' = 0;
+    a root whose stuck force breaks |f| <= nu is replaced by the nearer of the bound |f| = nu
+    and a breakaway (a slip root whose stuck force exceeds nu with its sign).
     """
-    d = a2 - gamma
-    alpha = ((1 + rho ** 2) * d + rho * (1 + (zeta + 2) * rho ** 2 / zeta) * b2
-             + nu * rho ** 2 * sigma / zeta) / gamma
-    u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
-    return alpha, u
-
-
-def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
-    """The stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
-    d = a2 - gamma
-    mid = (1 + rho ** 2) * d / gamma
-    half = nu * rho ** 2 / (zeta * gamma)
-    return mid - half, mid + half
-
-
-# -- the observers -------------------------------------------------------------------------------
-
-def _estimate_cls():
-    from .simulate import Estimate  # simulate imports this module
-    return Estimate
-
-
-class _Base:
-    """Reading checks, the seed for the next root search and the observer's integral A."""
-
-    def __init__(self, p: dict):
-        self.p = p
-        self.hard = p["model"] in ("hard_inclined", "hard_horizontal")
-        self.nu = 0.0 if self.hard else p["nu"]
-        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
-        self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]
-        self.integral = p["observer.integral"]
-        if self.integral == "formula" and self.k3 == 0.0:
-            raise P.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
-        self.stick_threshold = p["observer.stick_threshold"]
-        self.zkind, self.zpar = surface_arrays(p)
-        self.Estimate = _estimate_cls()
-        self.rejected = 0
-        self.reasons: dict[str, int] = {}
-        self.reset()
-
-    def reset(self) -> None:
-        p = self.p
-        self.t = None                          # time of the last accepted reading
-        self.alpha = p["initial.alpha"]        # prior until the first accepted reading
-        self.alpha_dot = p["initial.alpha_dot"]
-        self.A = p["initial.A"]
-        self.u = 0.0
-        self.beta = p["initial.beta"]
-        self.beta_dot = p["initial.beta_dot"]
-
-    def check(self, r: Reading) -> str:
-        try:
-            if len(r.accel) != 2:
-                return "accelerometer needs 2 channels"
-        except TypeError:
-            return "accelerometer needs 2 channels"
-        vals = (r.t, r.gyro, r.accel[0], r.accel[1], r.encoder_angle)
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
-            return "non-finite reading"
-        if not (isinstance(r.encoder_velocity, (int, float)) and math.isfinite(r.encoder_velocity)):
-            return "no encoder rate"
-        if r.saturated:
-            return "saturated: " + ",".join(r.saturated)
-        if self.t is not None and not r.t > self.t:
-            return "out of order"
-        return ""
-
-    def seed(self, r: Reading) -> float:
-        if self.t is None:
-            return self.alpha
-        return self.alpha + 0.5 * (r.t - self.t) * (self.alpha_dot + r.gyro)
-
-    def reject(self, r: Reading, reason: str):
-        self.rejected += 1
-        key = reason.split(":")[0]
-        self.reasons[key] = self.reasons.get(key, 0) + 1
-        return self.Estimate(self.alpha, self.alpha_dot, self.u, self.A, False, beta=self.beta,
-                             beta_dot=self.beta_dot, reason=reason)
-
-    def accept(self, r: Reading, alpha: float, u: float, contact: int, reason: str = "",
-               alpha_ddot: float = math.nan, beta_ddot: float = math.nan, covariance=None,
-               alpha_dot: float | None = None, beta: float | None = None,
-               beta_dot: float | None = None):
-        """Record an estimate (alpha' and the wheel default to the readings) and return it."""
-        alpha_dot = r.gyro if alpha_dot is None else alpha_dot
-        beta = r.encoder_angle if beta is None else beta
-        beta_dot = r.encoder_velocity if beta_dot is None else beta_dot
-        if self.t is None:
-            A = self.A
-        else:
-            step = 0.5 * (r.t - self.t) * (self.alpha + alpha)
-            if self.integral == "formula":
-                # u was commanded at the previous sample from the previous estimate.
-                A = (u - self.k1 * self.alpha - self.k2 * self.alpha_dot) / self.k3 + step
-            else:
-                A = self.A + step
-        self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, alpha_dot, A, u
-        self.beta, self.beta_dot = beta, beta_dot
-        return self.Estimate(alpha, alpha_dot, u, A, True, beta=beta, beta_dot=beta_dot,
-                             reason=reason, covariance=covariance, contact=contact,
-                             alpha_ddot=alpha_ddot, beta_ddot=beta_ddot)
-
-    def hypothesis(self, r: Reading) -> int:
-        if self.nu <= 0.0:
-            return 1          # frictionless: the friction sign does not enter
-        b1 = r.encoder_velocity
-        if abs(b1) <= self.stick_threshold:
-            return 0
-        return 1 if b1 > 0.0 else -1
-
-
-class InversionObserver(_Base):
-    """The corrected trigonometric inversion, for either accelerometer definition."""
 
     def __init__(self, p: dict):
         super().__init__(p)
@@ -384,8 +290,8 @@ class InversionObserver(_Base):
         par[Z] = kernel.surface_z(r.encoder_angle, self.zkind, self.zpar)
         par[ZB] = surface_dz(r.encoder_angle, self.zkind, self.zpar)
 
-    def solve(self, r: Reading):
-        """(alpha, u, contact hypothesis, note) or a rejection reason string."""
+    def solve(self, r: Reading) -> Solution | Reason:
+        """The inversion of r, or why there is none (NO_ROOT, NO_BOUND)."""
         self.load(r)
         par = self.par
         hyp = self.hypothesis(r)
@@ -393,14 +299,14 @@ class InversionObserver(_Base):
         if hyp != 0:
             st, alpha = nearest_root(0, hyp, seed, par)
             if st != OK:
-                return "no root"
-            return alpha, float(torque_of(hyp, alpha, par)), (hyp if self.nu > 0 else 0), ""
+                return Reason.of(Why.NO_ROOT)
+            return Solution(alpha, float(torque_of(hyp, alpha, par)), hyp if self.nu > 0 else 0)
         st, alpha = nearest_root(0, 0, seed, par)
         if st != OK:
-            return "no root (stuck)"
+            return Reason(Why.NO_ROOT, "no root (stuck)")
         f = stick_force(alpha, par)
         if abs(f) <= self.nu * (1.0 + 1e-9) + 1e-12:
-            return alpha, float(torque_of(0, alpha, par)), 0, ""
+            return Solution(alpha, float(torque_of(0, alpha, par)), 0)
         # At rest but |f| > nu. Either the wheel breaks away at this instant (a slip solution
         # whose own stuck force exceeds nu with its sign), or noise pushed the reading out of
         # the stick layer and the inequality bounds alpha: alpha where |f| = nu. The candidate
@@ -409,88 +315,27 @@ class InversionObserver(_Base):
         par[TARGET] = math.copysign(self.nu, f)
         st, ab = nearest_root(1, 0, alpha, par)
         if st == OK:
-            cands.append((ab, float(torque_of(0, ab, par)), 0, "stuck: clipped to |f| = nu"))
+            cands.append(Solution(ab, float(torque_of(0, ab, par)), 0, CLIPPED))
         for sigma in (1, -1):
             st, a_s = nearest_root(0, sigma, seed, par)
             if st == OK:
                 u_s = torque_of(sigma, a_s, par)
                 _add, f_s = kernel.stick_accel_and_force(a_s, par[A1], u_s, par[ZETA], par[RHO],
-                                                        par[GAMMA], par[Z])
+                                                         par[GAMMA], par[Z])
                 if sigma * f_s > self.nu:
-                    cands.append((a_s, float(u_s), sigma, "breakaway"))
+                    cands.append(Solution(a_s, float(u_s), sigma, BREAKAWAY))
         if not cands:
-            return "stuck: |f| > nu and no bound"
-        return min(cands, key=lambda c: abs(c[0] - seed))
+            return Reason.of(Why.NO_BOUND)
+        return min(cands, key=lambda c: abs(c.alpha - seed))
 
-    def update(self, r: Reading):
+    def update(self, r: Reading) -> Estimate:
         why = self.check(r)
-        if why:
+        if why is not None:
             return self.reject(r, why)
-        out = self.solve(r)
-        if isinstance(out, str):
-            return self.reject(r, out)
-        alpha, u, hyp, note = out
-        if not math.isfinite(u):
-            return self.reject(r, "torque not observable")
-        add, bdd = accelerations(hyp, alpha, u, self.par)
-        return self.accept(r, alpha, u, hyp, note, float(add), float(bdd))
-
-
-class SmallAngleObserver(_Base):
-    """The corrected small-angle formulas (paper accelerometer, horizontal ground)."""
-
-    def __init__(self, p: dict):
-        if p["sensors.accel_definition"] != "paper":
-            raise P.ParameterError("observer.method", "small_angle",
-                                   "'inversion' or 'ukf' with sensors.accel_definition = "
-                                   f"'{p['sensors.accel_definition']}' (the small-angle formulas "
-                                   "are for the paper's accelerometer)")
-        if p["model"] == "hard_inclined" or p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
-            raise P.ParameterError("observer.method", "small_angle",
-                                   "'inversion' or 'ukf' on inclined ground (the small-angle "
-                                   "formulas are for z = 0)")
-        super().__init__(p)
-
-    def update(self, r: Reading):
-        why = self.check(r)
-        if why:
-            return self.reject(r, why)
-        a2, b2 = r.accel
-        hyp = self.hypothesis(r)
-        z, rho, nu, g = self.zeta, self.rho, self.nu, self.gamma
-        if hyp != 0:
-            sigma = hyp if nu > 0 else 0
-            alpha, u = small_angle(a2, b2, sigma, z, rho, nu, g)
-            if not (math.isfinite(alpha) and math.isfinite(u)):
-                return self.reject(r, "reading beyond the linearization (non-finite estimate)")
-            return self.accept(r, alpha, u, sigma)
-        lo, hi = small_angle_stick_bounds(a2, z, rho, nu, g)
-        d = a2 - g
-        # beta'' = 0 makes b2 = alpha'' sin(alpha)/rho: tan alpha = rho b2 / d, to second
-        # order; the stick inequality bounds it to [lo, hi].
-        alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
-        note = ""
-        if not lo <= alpha <= hi:
-            alpha = min(max(alpha, lo), hi)
-            note = "stuck: clipped to |f| = nu"
-        u = z * (g * alpha - d) / (2 * rho)
-        if not (math.isfinite(alpha) and math.isfinite(u)):
-            return self.reject(r, "reading beyond the linearization (non-finite estimate)")
-        return self.accept(r, alpha, u, 0, note)
-
-
-def make_observer(p: dict):
-    """The observer named by observer.method (not 'exact': that one is simulate's seam)."""
-    m = p["observer.method"]
-    if m == "inversion":
-        return InversionObserver(p)
-    if m == "small_angle":
-        return SmallAngleObserver(p)
-    if m == "ukf":
-        from .ukf import UKFObserver
-        return UKFObserver(p)
-    if m == "ekf":
-        from .ekf import EKFObserver
-        return EKFObserver(p)
-    raise P.ParameterError("observer.method", m, "'inversion', 'small_angle', 'ukf' or 'ekf' here "
-                           "('exact' reads the true state: wip_core.simulate.make_observer)")
+        sol = self.solve(r)
+        if isinstance(sol, Reason):
+            return self.reject(r, sol)
+        if not math.isfinite(sol.u):
+            return self.reject(r, Reason.of(Why.UNOBSERVABLE))
+        add, bdd = accelerations(sol.contact, sol.alpha, sol.u, self.par)
+        return self.accept(r, sol.alpha, sol.u, sol.contact, sol.note, float(add), float(bdd))

@@ -1,0 +1,44 @@
+"""The observers: what turns sensor readings (or the true state) into the controller's estimate.
+
+Every observer has the Observer interface (update at a stamp, command, reset, needs_truth);
+make_observer(p) builds the one observer.method names:
+
+* 'exact' (exact.ExactObserver): the true state, needs_truth;
+* 'inversion' (inversion.InversionObserver): the corrected trigonometric inversion of one
+  sample (docs/observer.md);
+* 'small_angle' (small_angle.SmallAngleObserver): its first-order formulas;
+* 'ukf' (ukf.UKFObserver) and 'ekf' (ekf.EKFObserver): Kalman filters over the stick-slip
+  model, siblings under kalman.KalmanObserver, which adds the sequential interface the
+  fusion front end uses (predict_to, fuse, estimate_at, restart, rebase_encoder, health).
+
+An Estimate's status (Why) says why it is what it is; its reason says it in words.
+"""
+from __future__ import annotations
+
+from .. import params as P
+from .base import ReadingObserver
+from .ekf import EKFObserver
+from .estimate import COVARIANCE_ORDER, Estimate, Observer, Reason, Why
+from .exact import ExactObserver
+from .inversion import InversionObserver
+from .kalman import Fused, KalmanObserver
+from .small_angle import SmallAngleObserver
+from .ukf import UKFObserver
+
+READING_OBSERVERS = {"inversion": InversionObserver, "small_angle": SmallAngleObserver,
+                     "ukf": UKFObserver, "ekf": EKFObserver}
+
+
+def make_observer(p: dict) -> Observer:
+    """The observer of observer.method."""
+    m = p["observer.method"]
+    if m == "exact":
+        return ExactObserver()
+    if m not in READING_OBSERVERS:
+        raise P.ParameterError("observer.method", m, ", ".join(map(repr, P.OBSERVER_METHODS)))
+    return READING_OBSERVERS[m](p)
+
+
+__all__ = ["COVARIANCE_ORDER", "EKFObserver", "Estimate", "ExactObserver", "Fused",
+           "InversionObserver", "KalmanObserver", "Observer", "READING_OBSERVERS", "ReadingObserver",
+           "Reason", "SmallAngleObserver", "UKFObserver", "Why", "make_observer"]

@@ -1,0 +1,115 @@
+"""What every observer of sensor readings shares: the reading checks, the seed of the next
+root search, the contact hypothesis and the observer's integral A."""
+from __future__ import annotations
+
+import math
+
+from .. import params as P
+from ..model import surface_arrays
+from ..sensors import Reading
+from .estimate import Estimate, Reason, Why
+
+
+class ReadingObserver:
+    """Base of the observers that read sensors.Reading (inversion, small-angle, UKF, EKF).
+
+    The last accepted estimate is kept (t, alpha, alpha_dot, A, u, beta, beta_dot): a rejected
+    reading returns it with valid = False. The integral A steps by the trapezoid of the
+    estimated alpha, or (observer.integral = 'formula') is recovered from the PID law
+    u = k1 alpha + k2 alpha' + k3 A of the previous sample.
+    """
+
+    needs_truth = False
+
+    def __init__(self, p: dict):
+        self.p = p
+        self.hard = p["model"] in ("hard_inclined", "hard_horizontal")
+        self.nu = 0.0 if self.hard else p["nu"]
+        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
+        self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]
+        self.integral = p["observer.integral"]
+        if self.integral == "formula" and self.k3 == 0.0:
+            raise P.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
+        self.stick_threshold = p["observer.stick_threshold"]
+        self.zkind, self.zpar = surface_arrays(p)
+        self.rejected = 0
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.p
+        self.t = None                          # time of the last accepted reading
+        self.alpha = p["initial.alpha"]        # prior until the first accepted reading
+        self.alpha_dot = p["initial.alpha_dot"]
+        self.A = p["initial.A"]
+        self.u = 0.0
+        self.beta = p["initial.beta"]
+        self.beta_dot = p["initial.beta_dot"]
+
+    def command(self, u: float) -> None:
+        """An instant's inversion does not forecast: the command is not needed."""
+
+    def check(self, r: Reading) -> Reason | None:
+        """Why r cannot be inverted, or None."""
+        try:
+            if len(r.accel) != 2:
+                return Reason.of(Why.MALFORMED)
+        except TypeError:
+            return Reason.of(Why.MALFORMED)
+        vals = (r.t, r.gyro, r.accel[0], r.accel[1], r.encoder_angle)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            return Reason.of(Why.NON_FINITE)
+        if not (isinstance(r.encoder_velocity, (int, float)) and math.isfinite(r.encoder_velocity)):
+            return Reason.of(Why.NO_RATE)
+        if r.saturated:
+            return Reason(Why.SATURATED, "saturated: " + ",".join(r.saturated))
+        if self.t is not None and not r.t > self.t:
+            return Reason.of(Why.OUT_OF_ORDER)
+        return None
+
+    def seed(self, r: Reading) -> float:
+        """The previous alpha advanced to r.t by the trapezoid of the gyro."""
+        if self.t is None:
+            return self.alpha
+        return self.alpha + 0.5 * (r.t - self.t) * (self.alpha_dot + r.gyro)
+
+    def reject(self, r: Reading, reason: Reason) -> Estimate:
+        """The last estimate, invalid, with why."""
+        self.rejected += 1
+        return Estimate(self.alpha, self.alpha_dot, self.u, self.A, False, beta=self.beta,
+                        beta_dot=self.beta_dot, reason=reason.text, status=reason.why)
+
+    def accept(self, r: Reading, alpha: float, u: float, contact: int,
+               note: Reason | None = None, alpha_ddot: float = math.nan,
+               beta_ddot: float = math.nan, covariance=None, alpha_dot: float | None = None,
+               beta: float | None = None, beta_dot: float | None = None, slip: bool = False,
+               slip_statistic: float = math.nan) -> Estimate:
+        """Record an estimate (alpha' and the wheel default to the readings) and return it."""
+        alpha_dot = r.gyro if alpha_dot is None else alpha_dot
+        beta = r.encoder_angle if beta is None else beta
+        beta_dot = r.encoder_velocity if beta_dot is None else beta_dot
+        if self.t is None:
+            A = self.A
+        else:
+            step = 0.5 * (r.t - self.t) * (self.alpha + alpha)
+            if self.integral == "formula":
+                # u was commanded at the previous sample from the previous estimate.
+                A = (u - self.k1 * self.alpha - self.k2 * self.alpha_dot) / self.k3 + step
+            else:
+                A = self.A + step
+        self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, alpha_dot, A, u
+        self.beta, self.beta_dot = beta, beta_dot
+        return Estimate(alpha, alpha_dot, u, A, True, beta=beta, beta_dot=beta_dot,
+                        reason="" if note is None else note.text, covariance=covariance,
+                        contact=contact, alpha_ddot=alpha_ddot, beta_ddot=beta_ddot, slip=slip,
+                        slip_statistic=slip_statistic,
+                        status=Why.OK if note is None else note.why)
+
+    def hypothesis(self, r: Reading) -> int:
+        """The contact hypothesis of r: 0 stuck (wheel at rest on soft ground), else the
+        friction sign sgn(beta') (1 when frictionless: the sign does not enter)."""
+        if self.nu <= 0.0:
+            return 1
+        b1 = r.encoder_velocity
+        if abs(b1) <= self.stick_threshold:
+            return 0
+        return 1 if b1 > 0.0 else -1

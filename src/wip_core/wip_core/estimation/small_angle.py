@@ -1,0 +1,96 @@
+"""observer.method = 'small_angle': the corrected first-order formulas (paper accelerometer,
+horizontal ground); docs/observer.md, docs/model-notes.md section 3. The paper's printed
+formula is kept to pin its error in the tests."""
+from __future__ import annotations
+
+import math
+
+from .. import params as P
+from ..sensors import Reading
+from .base import ReadingObserver
+from .estimate import Estimate, Reason, Why
+
+CLIPPED = Reason.of(Why.CLIPPED)
+
+
+def printed_small_angle(a2, b2, zeta, rho, gamma):
+    """The paper's printed small-angle (alpha, u) for hard horizontal ground (wrong; see notes)."""
+    den = ((rho ** 2 + 1) * gamma - 1) * zeta + 2 * rho ** 2 * gamma
+    alpha = -((rho ** 2 + 1) * zeta * a2 + ((rho ** 3 + rho) * zeta + 2 * rho ** 3) * b2) / den
+    u = -((rho * zeta ** 2 + 2 * rho * gamma * zeta) * a2
+          + (rho ** 2 * zeta ** 2 + 2 * rho ** 2 * zeta) * b2) / (2 * den)
+    return alpha, u
+
+
+def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
+    """Corrected small-angle (alpha, u) with the wheel moving (sigma = sgn beta', 0 on hard ground).
+
+    alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
+    u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
+    """
+    d = a2 - gamma
+    alpha = ((1 + rho ** 2) * d + rho * (1 + (zeta + 2) * rho ** 2 / zeta) * b2
+             + nu * rho ** 2 * sigma / zeta) / gamma
+    u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
+    return alpha, u
+
+
+def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
+    """The stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
+    d = a2 - gamma
+    mid = (1 + rho ** 2) * d / gamma
+    half = nu * rho ** 2 / (zeta * gamma)
+    return mid - half, mid + half
+
+
+class SmallAngleObserver(ReadingObserver):
+    """The corrected small-angle formulas (paper accelerometer, horizontal ground).
+
+    Wheel moving (or frictionless), d = a2 - gamma, sigma = sgn beta' (0 on hard ground):
+
+        alpha = [(1 + rho^2) d + rho (1 + (zeta + 2) rho^2 / zeta) b2 + nu rho^2 sigma / zeta] / gamma
+        u     = (rho / 2) [zeta d + (zeta + 2) rho b2 + nu sigma]
+
+    Wheel stuck (beta'' = 0): tan alpha = rho b2 / d, bounded by the stick layer
+    (1 + rho^2) d / gamma -+ nu rho^2 / (zeta gamma), and u = zeta (gamma alpha - d) / (2 rho).
+    alpha' = gyro, (beta, beta') = the encoder's.
+    """
+
+    def __init__(self, p: dict):
+        if p["sensors.accel_definition"] != "paper":
+            raise P.ParameterError("observer.method", "small_angle",
+                                   "'inversion' or 'ukf' with sensors.accel_definition = "
+                                   f"'{p['sensors.accel_definition']}' (the small-angle formulas "
+                                   "are for the paper's accelerometer)")
+        if p["model"] == "hard_inclined" or p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
+            raise P.ParameterError("observer.method", "small_angle",
+                                   "'inversion' or 'ukf' on inclined ground (the small-angle "
+                                   "formulas are for z = 0)")
+        super().__init__(p)
+
+    def update(self, r: Reading) -> Estimate:
+        why = self.check(r)
+        if why is not None:
+            return self.reject(r, why)
+        a2, b2 = r.accel
+        hyp = self.hypothesis(r)
+        z, rho, nu, g = self.zeta, self.rho, self.nu, self.gamma
+        if hyp != 0:
+            sigma = hyp if nu > 0 else 0
+            alpha, u = small_angle(a2, b2, sigma, z, rho, nu, g)
+            if not (math.isfinite(alpha) and math.isfinite(u)):
+                return self.reject(r, Reason.of(Why.BEYOND_LINEARIZATION))
+            return self.accept(r, alpha, u, sigma)
+        lo, hi = small_angle_stick_bounds(a2, z, rho, nu, g)
+        d = a2 - g
+        # beta'' = 0 makes b2 = alpha'' sin(alpha)/rho: tan alpha = rho b2 / d, to second
+        # order; the stick inequality bounds it to [lo, hi].
+        alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
+        note = None
+        if not lo <= alpha <= hi:
+            alpha = min(max(alpha, lo), hi)
+            note = CLIPPED
+        u = z * (g * alpha - d) / (2 * rho)
+        if not (math.isfinite(alpha) and math.isfinite(u)):
+            return self.reject(r, Reason.of(Why.BEYOND_LINEARIZATION))
+        return self.accept(r, alpha, u, 0, note)
