@@ -68,13 +68,17 @@ def main():
     print(f"bench_montecarlo: paper parameters, paper_relative errors {args.level}, "
           f"inversion observer, T = {args.duration:g} ({n} periods, "
           f"{p['dt'] / p['h']:.0f} RK4 substeps each), {len(widths)} layer widths")
-    print(f"  {'closed_loop, one trajectory at a time (same computation)':60s} {noisy:12.4g} periods/s")
-    print(f"  {'closed_loop, one trajectory at a time, exact observer':60s} {exact:12.4g} periods/s")
+    print(f"  {'closed_loop, one trajectory at a time (same computation)':60s} "
+          f"{noisy:12.4g} periods/s")
+    print(f"  {'closed_loop, one trajectory at a time, exact observer':60s} "
+          f"{exact:12.4g} periods/s")
     for th, rt in rates.items():
         print(f"  {f'Monte Carlo engine, {th} thread(s)':60s} {rt:12.4g} periods/s")
     best = rates[threads_all]
-    print(f"  ratio engine({threads_all} threads) / closed_loop, same computation : {best / noisy:7.1f}x")
-    print(f"  ratio engine({threads_all} threads) / closed_loop, exact observer   : {best / exact:7.1f}x")
+    print(f"  ratio engine({threads_all} threads) / closed_loop, same computation : "
+          f"{best / noisy:7.1f}x")
+    print(f"  ratio engine({threads_all} threads) / closed_loop, exact observer   : "
+          f"{best / exact:7.1f}x")
     print(f"  ratio engine(1 thread)  / closed_loop, same computation : {rates[1] / noisy:7.1f}x")
 
 

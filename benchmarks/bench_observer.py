@@ -57,7 +57,8 @@ def run(p, traj, repeat):
 def table(base, traj, repeat, title):
     d_star = (1 + base["rho"] ** 2) / (1 + (base["zeta"] + 2) * base["rho"] ** 2 / base["zeta"])
     print(f"\n{title}: {len(traj)} samples")
-    print(f"  {'method':24s} {'estimates/s':>12s} {'x inversion':>12s} {'rms alpha err':>14s} {'rejected':>9s}")
+    print(f"  {'method':24s} {'estimates/s':>12s} {'x inversion':>12s} {'rms alpha err':>14s} "
+          f"{'rejected':>9s}")
     results = []
     for name, over in METHODS:
         over = {k: (d_star if v == "dstar" else v) for k, v in over.items()}
@@ -83,7 +84,10 @@ IN_LOOP = [("paper_relative", 0.003, "paper", m) for m in ("inversion", "small_a
 
 
 def in_loop(duration):
-    """The estimate drives the PID (simulate.closed_loop), seed 0: does the loop survive?"""
+    """Report whether the loop survives when the estimate drives the PID, seed 0.
+
+    The loop is simulate.closed_loop.
+    """
     cols = {n: i for i, n in enumerate(S.COLUMNS)}
     print(f"\nin the loop, {duration:g} time units, seed 0")
     print("| sensors | accel | method | fallen | rms alpha error | rejected | max abs alpha |")
@@ -99,7 +103,8 @@ def in_loop(duration):
         e = (a[:, cols["alpha_obs"]] - a[:, cols["alpha"]])[ok]
         fell = f"yes, t = {a[-1, 0]:.0f}" if res.fallen else "no"
         print(f"| {sm}{'' if b is None else ' ' + str(b)} | {defn} | {m} | {fell} | "
-              f"{math.sqrt(np.mean(e ** 2)):.2e} | {(~ok).sum()} | {np.abs(a[:, cols['alpha']]).max():.3g} |")
+              f"{math.sqrt(np.mean(e ** 2)):.2e} | {(~ok).sum()} | "
+              f"{np.abs(a[:, cols['alpha']]).max():.3g} |")
 
 
 def main():

@@ -42,9 +42,11 @@ def bringup(args: list, env: dict, timeout: float) -> dict:
 
 
 def cpu_ticks() -> tuple[float, dict]:
-    """(monotonic time, per-CPU steal jiffies) from /proc/stat ({} where there is none).
+    """Return (monotonic time, per-CPU steal jiffies) from /proc/stat ({} where there is none).
+
     Steal is time the hypervisor kept this VM's CPU from running while it had work: a stall
-    no node can shorten, so each run reports it beside its tail latencies and misses."""
+    no node can shorten, so each run reports it beside its tail latencies and misses.
+    """
     out = {}
     try:
         with open("/proc/stat", encoding="ascii") as fh:
@@ -66,9 +68,12 @@ def steal(before: tuple, after: tuple, cpus) -> str:
 
 
 def sleep_loop_floor(cpu_index: int, seconds: float) -> str:
-    """The machine's own floor, for comparison: a bare 1 kHz time.sleep loop, nothing else,
-    pinned like the tuned runs (SCHED_FIFO where permitted). Its lateness is the host's
-    scheduling noise that any node on this CPU sees as well."""
+    """Measure the machine's own floor, for comparison.
+
+    The floor is a bare 1 kHz time.sleep loop, nothing else, pinned like the tuned runs
+    (SCHED_FIFO where permitted). Its lateness is the host's scheduling noise that any node on
+    this CPU sees as well.
+    """
     ticks0 = cpu_ticks()
     pid = os.fork()
     if pid == 0:      # the child measures; the parent only waits
@@ -92,7 +97,10 @@ def sleep_loop_floor(cpu_index: int, seconds: float) -> str:
     with open(path, encoding="ascii") as fh:
         lates = sorted(float(x) for x in fh)
     os.unlink(path)
-    q = lambda f: lates[min(len(lates) - 1, int(f * len(lates)))] * 1e3
+
+    def q(f):
+        return lates[min(len(lates) - 1, int(f * len(lates)))] * 1e3
+
     return (f"bare 1 kHz sleep loop on cpu{cpu_index}, {seconds:g} s: lateness p50 {q(0.5):.3f} "
             f"ms p99 {q(0.99):.3f} ms max {lates[-1] * 1e3:.1f} ms; "
             f"{steal(ticks0, cpu_ticks(), [cpu_index])}")
@@ -152,7 +160,8 @@ def main() -> int:
         refused = s["plant"].get("scheduling", {}).get("refused")
         if refused:
             print(f"  [{tuning}] scheduling refused: {refused}")
-        print(f"realtime [{method}, {tuning}] {pl['wall_s']:.1f} s: sensor rate {pl['sensor_rate_hz']:.1f} Hz "
+        print(f"realtime [{method}, {tuning}] {pl['wall_s']:.1f} s: sensor rate "
+              f"{pl['sensor_rate_hz']:.1f} Hz "
               f"({pl['samples']} samples, {pl['skipped_samples']} not published: loop late), "
               f"periods {pl['periods']}, deadline misses {pl['deadline_misses']}, "
               f"fallen {pl['fallen']}")

@@ -67,7 +67,8 @@ def main(argv=None) -> int:
         for name, over in scen.items():
             ov = base + over + [f"sensors.encoder.cpr={cpr}"]
             if name.endswith("slip"):
-                ov += ["sensors.encoder.slip_ratio=0.5", f"sensors.encoder.slip_intervals={SLIP_INTERVALS}"]
+                ov += ["sensors.encoder.slip_ratio=0.5",
+                       f"sensors.encoder.slip_intervals={SLIP_INTERVALS}"]
             p = P.load(CONFIG, ov)
             traj = S.truth_driven(p, args.duration)
             inj = np.array([x[3] for x in traj])
@@ -75,7 +76,8 @@ def main(argv=None) -> int:
             for m, c, det in rows:
                 if c != cpr:
                     continue
-                err, flags, obs = score(P.validate({**p, "observer.method": m, "slip.detect": det}), traj)
+                err, flags, obs = score(
+                    P.validate({**p, "observer.method": m, "slip.detect": det}), traj)
                 err[:10] = math.nan        # start-up transient of the prior
                 table[(m, c, det)][name] = rms(err)
                 if name == "soft":

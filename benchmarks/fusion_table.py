@@ -49,7 +49,7 @@ DRIVERS = ("gyro", "accel", "encoder")
 
 
 def drivers(gyro=200.0, accel=100.0, encoder=50.0, offset_s=None):
-    """Overrides for drivers timing; offset_s: {driver: stamp_offset_s} (others 0)."""
+    """Return the overrides for drivers timing; offset_s: {driver: stamp_offset_s} (others 0)."""
     offset_s = offset_s or {}
     ov = ["sensors.timing=drivers"]
     for name, rate in zip(DRIVERS, (gyro, accel, encoder)):
@@ -106,7 +106,8 @@ def cell(runs):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=200.0, help="model time of each run")
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 per cell")
     ap.add_argument("--workers", type=int, default=2, help="parallel processes")
@@ -136,8 +137,8 @@ def main():
     p = P.load(CONFIG)
     period_ms = p["dt"] * time_unit_s(p) * 1e3
     print(f"rms alpha error [rad] in the closed loop, {args.duration:g} model time units "
-          f"({int(round(args.duration / p['dt']))} control periods of {period_ms:.1f} ms), mean over seeds "
-          f"0..{args.seeds - 1} (max over seeds)")
+          f"({int(round(args.duration / p['dt']))} control periods of {period_ms:.1f} ms), "
+          f"mean over seeds 0..{args.seeds - 1} (max over seeds)")
     for ti, (title, rows) in enumerate(TABLES):
         print(f"\n### {ti + 1}. {title}\n")
         print("| sensor timing | " + " | ".join(n for n, _ in OBSERVERS) + " |")

@@ -3,10 +3,11 @@
 Lockstep runs of the node suite over DDS (wip-bringup, each run in its own private network
 namespace and ROS domain) at the paper's parameters (config/wip.yaml), with
 ros.sensor_drop_rate = r injected at the observer (each sensor message dropped with
-probability r, each topic its own seeded stream), for the UKF and the inversion observer. A run "stays upright" when
-the plant reports no fall (|alpha| <= fall_limit) over the whole duration.
+probability r, each topic its own seeded stream), for the UKF and the inversion observer. A
+run "stays upright" when the plant reports no fall (|alpha| <= fall_limit) over the whole
+duration.
 
-    .venv/bin/python benchmarks/loss_tolerance.py                 # the table of docs/reliability.md
+    .venv/bin/python benchmarks/loss_tolerance.py                # the table of docs/reliability.md
     .venv/bin/python benchmarks/loss_tolerance.py --rates 0 0.5 --methods ukf --seeds 0
 """
 from __future__ import annotations
@@ -81,7 +82,8 @@ def main(argv=None) -> int:
                     r = one_run(method, rate, seed, args.duration, domain, tmp, args.timeout)
                     results.append(r)
                     frac = r["invalid"] / max(r["updates"], 1)
-                    print(f"{method:10s} {rate:4.2f} {seed:4d}  {'YES' if r['fallen'] else 'no':6s}"
+                    print(f"{method:10s} {rate:4.2f} {seed:4d}  "
+                          f"{'YES' if r['fallen'] else 'no':6s}"
                           f"  {r['t_end']:6.1f}  {r['max_alpha']:10.4g}  {r['dropped']:7d}  "
                           f"{r['invalid']:6d} ({frac:5.1%})    {r['timeouts']:8d}  "
                           f"{r['wall']:6.1f}", flush=True)

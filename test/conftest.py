@@ -10,5 +10,5 @@ CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 
 @pytest.fixture
 def paper():
-    """The paper's parameters, from the project's parameter file."""
+    """Return the paper's parameters, from the project's parameter file."""
     return P.load(CONFIG)

@@ -1,9 +1,9 @@
 """Test helper (not a test): publishes on three topics, each with a QoS profile of its own.
 
 Usage: python qos_publisher.py N [SUBSCRIBERS]
-Waits until every publisher has SUBSCRIBERS subscribers (default 1), publishes N messages per topic, waits until the
-reliable ones are acknowledged, prints 'published N', stays 1 s longer, exits. PROFILES is what the tests
-compare the recorded and replayed offers with.
+Waits until every publisher has SUBSCRIBERS subscribers (default 1), publishes N messages per
+topic, waits until the reliable ones are acknowledged, prints 'published N', stays 1 s longer,
+exits. PROFILES is what the tests compare the recorded and replayed offers with.
 """
 import sys
 import time
@@ -17,10 +17,14 @@ from sensor_msgs.msg import Imu, JointState
 
 
 def profiles():
-    """topic -> (message class, QoS): a REP 2003 sensor, a reliable topic with a deadline
-    and a lifespan, a latched (transient-local) one."""
+    """Return topic -> (message class, QoS).
+
+    A REP 2003 sensor, a reliable topic with a deadline and a lifespan, a latched
+    (transient-local) one.
+    """
     timed = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
     timed.deadline = Duration(seconds=2, nanoseconds=500)
     timed.lifespan = Duration(seconds=30)
     latched = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,

@@ -29,7 +29,7 @@ needs_netns = pytest.mark.skipif(not in_netns(), reason="ROS tests run in a priv
 
 @pytest.fixture
 def procs():
-    """The test's subprocesses, all killed at teardown."""
+    """Yield the test's subprocesses, all killed at teardown."""
     pr = Procs()
     yield pr
     pr.kill_all()
@@ -66,7 +66,8 @@ class Procs:
                 pr.wait(10)
 
 
-def bringup(procs: Procs, env: dict, args: list, timeout: float, tmp_path) -> tuple[int, dict, str]:
+def bringup(procs: Procs, env: dict, args: list, timeout: float,
+            tmp_path) -> tuple[int, dict, str]:
     """Run wip-bringup to completion (bounded); return (exit code, summaries, stdout)."""
     js = os.path.join(str(tmp_path), f"summary-{next(_ids)}.json")
     if not any(str(a).startswith("ros.command_timeout=") for a in args):
@@ -97,8 +98,10 @@ def read_trace(path) -> list[list[str]]:
 
 @pytest.fixture
 def probe():
-    """make(env, name) -> (node, executor): an rclpy node in this process, on its own context,
-    in the test's domain; destroyed at teardown."""
+    """Yield make(env, name) -> (node, executor): an rclpy node in this process.
+
+    The node is on its own context, in the test's domain; destroyed at teardown.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     made = []

@@ -10,7 +10,6 @@ node in the test watches the graph while the run goes on, as the recorder does.
 The DDS tests run only in a private network namespace (./run-tests.sh test/test_bag_qos.py);
 each has its own ROS_DOMAIN_ID, bounded processes, all killed at teardown.
 """
-import os
 import signal
 import sqlite3
 import subprocess
@@ -22,7 +21,7 @@ import pytest
 import yaml
 from rosbags.rosbag2 import Reader
 
-from ros_util import CONFIG, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
+from ros_util import CONFIG, needs_netns, probe, procs, ros_env  # noqa: F401 (fixtures)
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
@@ -105,8 +104,10 @@ def check_storage_matches_metadata(bag, storage, topics):
         for t in topics:
             ch = channels[t]
             assert storage_offers(ch.metadata["offered_qos_profiles"]) == [
-                offer_from_yaml(d) for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
-            assert ch.metadata["topic_type_hash"] == by_topic[t]["topic_metadata"]["type_description_hash"]
+                offer_from_yaml(d)
+                for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
+            assert (ch.metadata["topic_type_hash"]
+                    == by_topic[t]["topic_metadata"]["type_description_hash"])
     else:
         con = sqlite3.connect(next(Path(bag).glob("*.db3")))
         try:
@@ -164,7 +165,8 @@ def test_writer_stores_rosbag2_jazzy_metadata_and_recovery_keeps_it(tmp_path, st
             w.writer.abort()
             bag = tmp_path / "recovered"
         _meta, by_topic = metadata_yaml(bag)
-        got = [offer_from_yaml(d) for d in by_topic["/wip/imu"]["topic_metadata"]["offered_qos_profiles"]]
+        got = [offer_from_yaml(d)
+               for d in by_topic["/wip/imu"]["topic_metadata"]["offered_qos_profiles"]]
         assert got == want, (bag, got)
         check_storage_matches_metadata(bag, storage, ["/wip/imu"])
         with Reader(bag) as r:
@@ -196,26 +198,6 @@ def test_player_profile_from_recorded_offers():
 
 # --- over DDS -----------------------------------------------------------------------------
 
-@pytest.fixture
-def probe():
-    """An rclpy node in this process, on its own context, in the test's domain."""
-    import rclpy
-    made = []
-
-    def make(env):
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-        node = rclpy.create_node("qos_probe", context=ctx)
-        made.append((ctx, node))
-        return node
-
-    yield make
-    for ctx, node in made:
-        node.destroy_node()
-        ctx.try_shutdown()
-
-
 def watch(node, topics, proc, timeout, node_name=None):
     """Until proc exits: topic -> {publisher endpoint: offer} as the graph shows them."""
     seen = {t: {} for t in topics}
@@ -231,7 +213,7 @@ def watch(node, topics, proc, timeout, node_name=None):
     return seen
 
 
-def start(procs, env, argv, log):
+def start(procs, env, argv, log):  # noqa: F811
     return procs.start([PY, *argv], env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
 
@@ -250,7 +232,7 @@ def stop(proc, log, timeout=30.0):
     return out
 
 
-def replayed_offers(procs, env, node, bag, topics, tmp_path):
+def replayed_offers(procs, env, node, bag, topics, tmp_path):  # noqa: F811
     """wip-play the bag (its recorded QoS, nothing forced); the player's offers as seen."""
     from rclpy.qos import qos_profile_sensor_data
     from wip_tools.bagio import import_msg_class
@@ -271,8 +253,8 @@ def replayed_offers(procs, env, node, bag, topics, tmp_path):
 
 @needs_netns
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(procs, probe, tmp_path,  # noqa: F811
-                                                                       storage):
+def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(
+        procs, probe, tmp_path, storage):  # noqa: F811
     """wip-record --topics TOPIC:TYPE (subscribed before any publisher exists, as wip-bringup
     does): three publishers with three different profiles (sensor data; reliable with a
     deadline and a lifespan; transient-local). Each topic's recorded offer is its
@@ -280,7 +262,7 @@ def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(procs, p
     sys.path.insert(0, str(HERE))
     import qos_publisher
     env = ros_env()
-    node = probe(env)
+    node, _ex = probe(env, "qos_probe")
     topics = list(qos_publisher.profiles())
     bag, rlog = tmp_path / "bag", tmp_path / "rec.log"
     rec = start(procs, env, ["-m", "wip_tools.record", "-o", str(bag), "-s", storage, "--topics",
@@ -306,7 +288,8 @@ def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(procs, p
     for t in topics:
         assert len(seen[t]) == 1, (t, seen[t])                 # one publisher per topic
         (pub_offer,) = seen[t].values()
-        recorded = [offer_from_yaml(d) for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
+        recorded = [offer_from_yaml(d)
+                    for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
         assert recorded == [pub_offer], (t, recorded, pub_offer)
         # ... and that is what the publisher set (history and depth are not visible over
         # DDS: every ROS graph reports them "unknown", 0, and so does ros2 bag record).
@@ -315,26 +298,28 @@ def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(procs, p
         assert pub_offer[:2] == ("unknown", 0)
         assert by_topic[t]["message_count"] > 0, out
     timed = by_topic["/wip/wheel/joint_states"]["topic_metadata"]["offered_qos_profiles"][0]
-    assert (timed["deadline"], timed["lifespan"]) == ({"sec": 2, "nsec": 500}, {"sec": 30, "nsec": 0})
+    assert (timed["deadline"], timed["lifespan"]) == ({"sec": 2, "nsec": 500},
+                                                      {"sec": 30, "nsec": 0})
     imu = by_topic["/wip/imu"]["topic_metadata"]["offered_qos_profiles"][0]
     assert (imu["deadline"]["sec"], imu["deadline"]["nsec"]) == INF
 
     # Replayed: the player's publishers offer the recorded profiles, every field.
     played = replayed_offers(procs, env, node, bag, topics, tmp_path)
     for t in topics:
-        recorded = [offer_from_yaml(d) for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
+        recorded = [offer_from_yaml(d)
+                    for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
         assert list(played[t].values()) == recorded, (t, played[t], recorded)
 
 
 @needs_netns
-def test_lockstep_bringup_record_keeps_every_nodes_qos_and_replay_offers_it(procs, probe,  # noqa: F811
-                                                                             tmp_path):
+def test_lockstep_bringup_record_keeps_every_nodes_qos_and_replay_offers_it(
+        procs, probe, tmp_path):  # noqa: F811
     """The README's path: wip-bringup --mode lockstep --record (plant, observer, PID; the
     recorder on every suite topic declared TOPIC:TYPE). Every recorded topic holds the
     offers of all its publishers (three on /diagnostics), every message from the first, and
     wip-play offers the recorded profiles."""
     env = ros_env()
-    node = probe(env)
+    node, _ex = probe(env, "qos_probe")
     bag, log = tmp_path / "bag", tmp_path / "bringup.log"
     from wip_bringup.bringup import SUITE_TOPICS
     topics = [t for t, _ty in SUITE_TOPICS]
@@ -349,7 +334,8 @@ def test_lockstep_bringup_record_keeps_every_nodes_qos_and_replay_offers_it(proc
     assert set(by_topic) == published, (sorted(by_topic), sorted(published))
     assert len(seen["/diagnostics"]) == 3                   # one per node
     for t in published:
-        recorded = [offer_from_yaml(d) for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
+        recorded = [offer_from_yaml(d)
+                    for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
         if t == "/diagnostics":
             # Every node publishes it from its start: the connection, written at the first
             # message, lists the publishers known then (at least that message's).
@@ -368,6 +354,7 @@ def test_lockstep_bringup_record_keeps_every_nodes_qos_and_replay_offers_it(proc
     replay = ["/clock", "/wip/imu", "/wip/effort_controller/commands", "/diagnostics"]
     played = replayed_offers(procs, env, node, bag, replay, tmp_path)
     for t in replay:
-        recorded = [offer_from_yaml(d) for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
+        recorded = [offer_from_yaml(d)
+                    for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
         assert len(set(recorded)) == 1, (t, recorded)     # the suite's publishers agree
         assert list(played[t].values()) == recorded[:1], (t, played[t], recorded)

@@ -12,7 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from rosbags.rosbag2 import Reader
@@ -256,7 +255,8 @@ def test_qos_round_trip_between_rclpy_and_rosbags():
     back = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q)])
     assert (back.reliability, back.durability, back.depth) == (q.reliability, q.durability, 7)
     # One best-effort publisher among reliable ones: replay best effort (REP 2003 sensors).
-    mixed = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q), bagio.qos_to_rosbags(qos_profile_sensor_data)])
+    mixed = bagio.qos_from_rosbags([bagio.qos_to_rosbags(q),
+                                    bagio.qos_to_rosbags(qos_profile_sensor_data)])
     assert mixed.reliability == ReliabilityPolicy.BEST_EFFORT
     assert mixed.durability == DurabilityPolicy.VOLATILE
     # rmw: 0 = the default (unspecified); RMW_DURATION_INFINITE as rosbag2 writes it.
@@ -270,7 +270,8 @@ def test_qos_round_trip_between_rclpy_and_rosbags():
     assert back.deadline == Infinite and back.lifespan == Duration(seconds=2, nanoseconds=5)
 
 
-LIVE_TOPICS = ["/wip/imu:sensor_msgs/msg/Imu", "/wip/wheel/joint_states:sensor_msgs/msg/JointState",
+LIVE_TOPICS = ["/wip/imu:sensor_msgs/msg/Imu",
+               "/wip/wheel/joint_states:sensor_msgs/msg/JointState",
                "/wip/paper_accel:geometry_msgs/msg/AccelWithCovarianceStamped",
                "/wip/estimate:sensor_msgs/msg/JointState",
                "/wip/effort_controller/commands:std_msgs/msg/Float64MultiArray",
@@ -291,7 +292,8 @@ def test_recorded_sensors_replayed_into_the_observer_give_the_live_estimates(ros
     recorded sensor topics replayed into a fresh observer node: every estimate equal."""
     live, again = tmp_path / "live", tmp_path / "again"
     config = str(HERE.parent / "config" / "wip.yaml")
-    rec = ros_env("-m", "wip_tools.record", "-o", str(live), "--lockstep", "--topics", *LIVE_TOPICS)
+    rec = ros_env("-m", "wip_tools.record", "-o", str(live), "--lockstep", "--topics",
+                  *LIVE_TOPICS)
     wait_line(rec, "recording to")
     # ros.recorders=1: every node waits until the recorder's readers are matched too.
     run = ros_env("-m", "wip_bringup.bringup", "--config", config, "--mode", "lockstep",
@@ -355,7 +357,8 @@ def test_recorded_imu_is_the_specific_force_of_the_recorded_true_state(ros_env, 
             if c.topic in msgs:
                 m = deserialize_message(bytes(raw), cls[c.topic])
                 msgs[c.topic][(m.header.stamp.sec, m.header.stamp.nanosec)] = m
-    assert len(msgs["/wip/imu"]) == 201 and msgs["/wip/imu"].keys() == msgs["/wip/true_state"].keys()
+    assert (len(msgs["/wip/imu"]) == 201
+            and msgs["/wip/imu"].keys() == msgs["/wip/true_state"].keys())
     assert len(msgs["/wip/paper_accel"]) == 201
     g, b = p["g"], p["sensors.error_bound"]
     for key, imu in msgs["/wip/imu"].items():
@@ -363,6 +366,7 @@ def test_recorded_imu_is_the_specific_force_of_the_recorded_true_state(ros_env, 
         f0, f1 = accel_reading(1, s["alpha"], s["alpha_dot"], s["beta_dot"], s["alpha_ddot"],
                                s["beta_ddot"], s["z"], 0.0, p["rho"], p["gamma"],
                                p["sensors.mount_distance"])
-        for got, want in ((imu.linear_acceleration.z, f0 * g), (imu.linear_acceleration.x, f1 * g)):
+        for got, want in ((imu.linear_acceleration.z, f0 * g),
+                          (imu.linear_acceleration.x, f1 * g)):
             assert abs(got - want) <= b * abs(want) * (1 + 1e-9) + 1e-12, (key, got, want)
         assert imu.linear_acceleration_covariance[0] >= 0.0 and imu.orientation_covariance[0] == -1

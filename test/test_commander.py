@@ -68,3 +68,12 @@ def test_open_plant_takes_every_publisher():
     g = CommandGuard("")
     g.endpoints([TELEOP, OTHER_PID])
     assert g.accept() and not g.watching and g.status()[0] == OK
+
+
+def test_a_publisher_the_graph_has_not_named_yet_is_neither_refused_nor_reported():
+    g = CommandGuard("/wip_pid")
+    unnamed = Endpoint("_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_", "dd", True)
+    assert g.endpoints([unnamed]) == ([], [])
+    assert g.accept() and g.status()[0] == OK and not g.watching
+    g.endpoints([PID])                       # the graph caught up: it is the controller
+    assert g.accept() and g.status()[0] == OK

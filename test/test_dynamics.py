@@ -134,13 +134,16 @@ def test_noise_free_paper_run_stops_sticks_reverses_and_loops(paper):
 def test_surface_profiles():
     zpar = np.array([0.01, 0.05, 2.0, 0.0])
     for beta in (0.0, 0.3, -1.2):
-        assert kernel.surface_z(beta, kernel.Z_SINUSOID, zpar) == pytest.approx(0.01 + 0.05 * math.sin(2 * beta))
+        assert kernel.surface_z(beta, kernel.Z_SINUSOID, zpar) == pytest.approx(
+            0.01 + 0.05 * math.sin(2 * beta))
     pw = np.array([3.0, 1.0, 2.0, 0.0, 0.1, -0.1])
-    assert [kernel.surface_z(x, kernel.Z_PIECEWISE, pw) for x in (0.5, 1.0, 1.5, 2.5)] == [0.0, 0.1, 0.1, -0.1]
+    assert ([kernel.surface_z(x, kernel.Z_PIECEWISE, pw) for x in (0.5, 1.0, 1.5, 2.5)]
+            == [0.0, 0.1, 0.1, -0.1])
 
 
 def test_upright_on_a_gentle_sinusoidal_slope():
-    p = P.validate({"surface.kind": "sinusoid", "surface.amplitude": 0.01, "surface.wavenumber": 0.05})
+    p = P.validate({"surface.kind": "sinusoid", "surface.amplitude": 0.01,
+                    "surface.wavenumber": 0.05})
     res = closed_loop(p, 500.0)
     assert not res.fallen
     assert max(abs(r[2]) for r in res.rows) < 0.1

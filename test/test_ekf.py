@@ -35,7 +35,8 @@ def test_ekf_on_hard_ground_matches_the_ukf(capsys):
     res = {m: score(P.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
     rms = {m: math.sqrt(np.mean(r[0][10:] ** 2)) for m, r in res.items()}
     with capsys.disabled():
-        print(f"\n  hard ground, datasheet: rms alpha error EKF {rms['ekf']:.3e}, UKF {rms['ukf']:.3e} rad")
+        print(f"\n  hard ground, datasheet: rms alpha error EKF {rms['ekf']:.3e}, "
+              f"UKF {rms['ukf']:.3e} rad")
     assert isinstance(res["ekf"][2], EKFObserver) and res["ekf"][2].failures == 0
     assert rms["ekf"] < 1e-4 and abs(rms["ekf"] / rms["ukf"] - 1.0) < 0.2
     z = res["ekf"][1][10:]
@@ -61,9 +62,9 @@ def test_ekf_near_beta_dot_zero_on_soft_ground_measured(capsys):
     r_near = {m: math.sqrt(np.mean(r[0][near] ** 2)) for m, r in res.items()}
     r_all = {m: math.sqrt(np.mean(r[0][11:] ** 2)) for m, r in res.items()}
     with capsys.disabled():
-        print(f"\n  soft ground, 64-count encoder, |beta'| < 0.05 ({near.sum()} samples): rms alpha "
-              f"error EKF {r_near['ekf']:.3e}, UKF {r_near['ukf']:.3e} rad; whole run EKF "
-              f"{r_all['ekf']:.3e}, UKF {r_all['ukf']:.3e}")
+        print(f"\n  soft ground, 64-count encoder, |beta'| < 0.05 ({near.sum()} samples): "
+              f"rms alpha error EKF {r_near['ekf']:.3e}, UKF {r_near['ukf']:.3e} rad; "
+              f"whole run EKF {r_all['ekf']:.3e}, UKF {r_all['ukf']:.3e}")
     assert r_near["ekf"] < 2.0 * r_near["ukf"]
     assert abs(r_all["ekf"] / r_all["ukf"] - 1.0) < 0.2
 

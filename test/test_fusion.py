@@ -147,7 +147,7 @@ def test_a_synchronous_reading_reaches_the_observer_unchanged(paper):
         x.gyro, x.accel, x.encoder_angle, x.encoder_velocity)
 
 
-# -- Kalman methods: each measurement at its own stamp ---------------------------------------------
+# -- Kalman methods: each measurement at its own stamp --------------------------------------------
 def test_kalman_fuses_in_stamp_order_whatever_the_arrival_order():
     """A 50 Hz encoder message arriving after newer IMU messages is normal: at the instant all
     are fused in stamp order, each after a forecast to its stamp, sharing stamps in one
@@ -194,7 +194,7 @@ def test_order_is_checked_per_topic():
     assert fe.topics[IMU].out_of_order == 2
 
 
-# -- starvation, restart ----------------------------------------------------------------------------
+# -- starvation, restart --------------------------------------------------------------------------
 def feed(fe, t0, t1, step, topics=(IMU, WHEEL), shift=0.0):
     """Messages every step on topics from t0 to t1 (the encoder's stamps shift behind its
     arrival), estimates at each control instant; returns the estimates."""
@@ -336,7 +336,7 @@ def test_encoder_rate_from_counts_spans_enough_counts(w):
         assert abs(r.encoder_velocity - w) <= lsb / span * 1.5 + 1e-12
 
 
-# -- the control clock and the lockstep gate ---------------------------------------------------------
+# -- the control clock and the lockstep gate ------------------------------------------------------
 def test_control_clock_waits_for_live_topics_or_max_wait():
     fe = kalman_front_end()
     clock = ControlClock(0.1, 0.01)

@@ -1,6 +1,4 @@
 """Sympy checks of section 2 of the paper and of the kernel's formulas (model notes, sec. 1-2)."""
-import math
-
 import numpy as np
 import pytest
 import sympy as sp
@@ -99,13 +97,16 @@ def test_kernel_soft_accelerations_equal_the_symbolic_solution(model, bdsq):
 
 @pytest.mark.parametrize("model", [kernel.HARD_INCLINED, kernel.HARD_HORIZONTAL])
 def test_kernel_hard_models_are_the_printed_reduced_equations(model):
-    printed = printed_reduced_inclined() if model == kernel.HARD_INCLINED else printed_reduced_horizontal()
-    f = sp.lambdify((al, a, u, zeta, rho, eps), printed.subs(eps, eps if model == kernel.HARD_INCLINED else 0), "math")
+    printed = (printed_reduced_inclined() if model == kernel.HARD_INCLINED
+               else printed_reduced_horizontal())
+    f = sp.lambdify((al, a, u, zeta, rho, eps),
+                    printed.subs(eps, eps if model == kernel.HARD_INCLINED else 0), "math")
     _, sb = solve(eps, beta_dot_sq=False, gamma=1)
     fb = sp.lambdify((al, a, b, u, zeta, rho, eps), sb.subs({nu: 0, sig: 0}), "math")
     rng = np.random.default_rng(3)
     for _ in range(50):
-        al_, a_, u_, ze, rh = rng.uniform(-1, 1), rng.uniform(-2, 2), rng.uniform(-1, 1), rng.uniform(1, 20), rng.uniform(0.05, 1)
+        al_, a_, u_, ze, rh = (rng.uniform(-1, 1), rng.uniform(-2, 2), rng.uniform(-1, 1),
+                               rng.uniform(1, 20), rng.uniform(0.05, 1))
         e_ = rng.uniform(-0.3, 0.3) if model == kernel.HARD_INCLINED else 0.0
         ka, kb = kernel.slip_accel(model, al_, a_, 0.3, u_, 0.0, ze, rh, 0.0, 1.0, e_)
         assert ka == pytest.approx(f(al_, a_, u_, ze, rh, e_), rel=1e-12, abs=1e-12)

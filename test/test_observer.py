@@ -11,7 +11,7 @@ from hypothesis import example, given, settings, strategies as st
 from wip_core import estimation as E
 from wip_core import params as P
 from wip_core import simulate as S
-from wip_core.estimation import inversion as O
+from wip_core.estimation import inversion as INV
 from wip_core.estimation import small_angle as SA
 from wip_core.sensors import Reading, accel_reading
 from conftest import CONFIG
@@ -88,13 +88,14 @@ def test_implemented_residual_is_the_same_equation():
     """The observer's cross-product residual vanishes where the notes' equation does."""
     eq, _ = derived_equation(0)
     p = params("model=hard_horizontal", "sensors.accel_definition=paper")
-    obs = O.InversionObserver(p)
+    obs = INV.InversionObserver(p)
     rnd = random.Random(2)
     for _ in range(20):
-        a1, a2, b1, b2 = rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1), rnd.uniform(-1, 1)
+        a1, a2, b1, b2 = (rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1),
+                          rnd.uniform(-1, 1))
         obs.load(Reading(0.0, a1, (a2, b2), 0.0, b1))
-        st_, root = O.nearest_root(0, 1, 0.0, obs.par)
-        if st_ != O.OK:
+        st_, root = INV.nearest_root(0, 1, 0.0, obs.par)
+        if st_ != INV.OK:
             continue
         assert abs(notes_equation(root, a1, a2, b1, b2, ZETA, RHO, GAMMA, 0)) < 1e-12
         assert abs(eq(root, a1, a2, b1, b2, ZETA, RHO, GAMMA)) < 1e-12
@@ -106,7 +107,10 @@ def test_sympy_body_accelerometer_is_specific_force_at_the_mount_point():
     rh, ga, d, z0, amp, k = sp.symbols("rho gamma d z0 amp k")
     al = sp.Function("alpha")(t)
     be = sp.Function("beta")(t)
-    zf = lambda b: z0 + amp * sp.sin(k * b)
+
+    def zf(b):
+        return z0 + amp * sp.sin(k * b)
+
     # wheel centre: dC/dbeta = rho (cos z, sin z); its acceleration by the chain rule
     bd, bdd = be.diff(t), be.diff(t, 2)
     zz = zf(be)
@@ -144,11 +148,11 @@ def test_printed_corollary_does_not_recover_alpha():
         r = rows[i]
         args = (r[C["gyro"]], r[C["accel_0"]], r[C["encoder_velocity"]], r[C["accel_1"]],
                 ZETA, RHO, GAMMA)
-        g = np.array([O.printed_corollary_residual(x, *args) for x in xs])
+        g = np.array([INV.printed_corollary_residual(x, *args) for x in xs])
         # Fed the paper's own readings the printed equation has no root near upright at all
         # (its value at the true alpha is about -2 zeta (1 + rho^2) a2 ~ 21), ...
         assert np.all(g > 1.0)
-        assert O.printed_corollary_residual(r[C["alpha"]], *args) > 20.0
+        assert INV.printed_corollary_residual(r[C["alpha"]], *args) > 20.0
         # ... while the corrected inversion recovered this sample exactly.
         assert abs(r[C["alpha_obs"]] - r[C["alpha"]]) < 1e-12
 
@@ -162,7 +166,7 @@ def test_printed_corollary_fails_even_with_gravity_removed_from_a2():
         args = (r[C["gyro"]], r[C["accel_0"]] - GAMMA, r[C["encoder_velocity"]], r[C["accel_1"]],
                 ZETA, RHO, GAMMA)
         xs = np.linspace(-1.5, 1.5, 30001)
-        g = np.array([O.printed_corollary_residual(x, *args) for x in xs])
+        g = np.array([INV.printed_corollary_residual(x, *args) for x in xs])
         k = np.where(np.sign(g[:-1]) != np.sign(g[1:]))[0]
         roots = xs[k]
         errs.append(np.min(np.abs(roots - r[C["alpha"]])) if len(roots) else np.inf)
@@ -202,13 +206,13 @@ def test_body_accelerometer_off_the_torque_free_point_is_ill_conditioned_at_upri
     """Off d* the readings' Jacobian in (alpha, u) is singular at the upright equilibrium with a
     null direction that moves alpha: rounding alone then costs ~1e-8 rad (docs/observer.md)."""
     def null_alpha_component(d):
-        par = np.zeros(O.NPAR)
-        par[O.DEFN], par[O.MODEL] = 1, 3                 # body, hard horizontal
-        par[O.ZETA], par[O.RHO], par[O.GAMMA], par[O.DMOUNT] = ZETA, RHO, GAMMA, d
-        par[O.B1] = 0.3
+        par = np.zeros(INV.NPAR)
+        par[INV.DEFN], par[INV.MODEL] = 1, 3                 # body, hard horizontal
+        par[INV.ZETA], par[INV.RHO], par[INV.GAMMA], par[INV.DMOUNT] = ZETA, RHO, GAMMA, d
+        par[INV.B1] = 0.3
 
         def reading(al, u):
-            add, bdd = O.accelerations(1, al, u, par)
+            add, bdd = INV.accelerations(1, al, u, par)
             return np.array(accel_reading(1, al, 0.0, 0.3, add, bdd, 0.0, 0.0, RHO, GAMMA, d))
         h = 1e-6
         J = np.column_stack([(reading(h, 0) - reading(-h, 0)) / (2 * h),
@@ -232,7 +236,7 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
     rows, _, _ = run(p, 300.0)
     stuck = np.where(rows[:, C["contact"]] == 0)[0]
     assert len(stuck) >= 5
-    obs = O.InversionObserver(p)
+    obs = INV.InversionObserver(p)
     lo_hi = []
     for i in stuck:
         r = rows[i]
@@ -242,7 +246,7 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
         obs.alpha = r[C["alpha"]]
         e = obs.update(exact)
         assert e.contact == 0 and abs(e.alpha - r[C["alpha"]]) < 1e-12
-        assert abs(O.stick_force(e.alpha, obs.par)) <= NU
+        assert abs(INV.stick_force(e.alpha, obs.par)) <= NU
         # an accelerometer error that the stuck wheel cannot explain: the estimate is moved
         # to the edge |f| = nu of the stick layer, and the error stays within the layer
         bad = Reading(t, gyro, (a0, a1 + 0.05), r[C["encoder_angle"]], 0.0)
@@ -250,9 +254,9 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
         obs.alpha = r[C["alpha"]]
         e = obs.update(bad)
         assert e.valid and e.status is E.Why.CLIPPED and e.reason.startswith("stuck: clipped")
-        assert abs(abs(O.stick_force(e.alpha, obs.par)) - NU) < 1e-9
-        st_, unclipped = O.nearest_root(0, 0, r[C["alpha"]], obs.par)
-        assert st_ == O.OK and abs(O.stick_force(unclipped, obs.par)) > NU
+        assert abs(abs(INV.stick_force(e.alpha, obs.par)) - NU) < 1e-9
+        st_, unclipped = INV.nearest_root(0, 0, r[C["alpha"]], obs.par)
+        assert st_ == INV.OK and abs(INV.stick_force(unclipped, obs.par)) > NU
         lo_hi.append((abs(e.alpha - r[C["alpha"]]), abs(unclipped - r[C["alpha"]])))
     clipped, unclipped = np.array(lo_hi).T
     # beta'' = 0 alone turns the error into ~ rho * 0.05 / alpha'': the bound keeps it small
@@ -275,7 +279,8 @@ def test_small_angle_formulas_are_the_first_order_series_of_the_model():
     bdd = b2 - add * sp.sin(al) / rh
     e1 = add - (ga * sp.sin(al) - (sp.cos(al) * bdd + sp.sin(al) * b1 ** 2 * eps ** 2) * rh
                 - 2 * rh * u / ze)
-    e2 = (ze + 2) * rh * bdd - (-(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh - nu * sg)
+    e2 = ((ze + 2) * rh * bdd
+          - (-(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh - nu * sg))
     lin = [sp.series(e, eps, 0, 2).removeO().coeff(eps, 1) for e in (e1, e2)]
     sol = sp.solve(lin, [Al, U], dict=True)[0]
     ours_alpha, ours_u = SA.small_angle(D + ga, B2, sg, ze, rh, N, ga)
@@ -327,7 +332,7 @@ def test_small_angle_refuses_the_body_accelerometer():
     assert e.value.name == "observer.method"
 
 
-# -- the integral, the seam, rejections -------------------------------------------------------------
+# -- the integral, the seam, rejections -----------------------------------------------------------
 
 @pytest.mark.parametrize("integral", ["trapezoid", "formula"])
 def test_observer_integral_matches_the_controllers(integral):
@@ -339,8 +344,9 @@ def test_observer_integral_matches_the_controllers(integral):
 
 def test_make_observer_dispatches_on_the_parameter():
     assert isinstance(E.make_observer(params()), E.ExactObserver)          # the default
-    assert isinstance(E.make_observer(params("observer.method=inversion")), O.InversionObserver)
-    assert isinstance(E.make_observer(params("observer.method=small_angle")), SA.SmallAngleObserver)
+    assert isinstance(E.make_observer(params("observer.method=inversion")), INV.InversionObserver)
+    assert isinstance(E.make_observer(params("observer.method=small_angle")),
+                      SA.SmallAngleObserver)
     assert isinstance(E.make_observer(params("observer.method=ukf")), E.UKFObserver)
     assert isinstance(E.make_observer(params("observer.method=ekf")), E.EKFObserver)
     with pytest.raises(P.ParameterError):
@@ -348,7 +354,7 @@ def test_make_observer_dispatches_on_the_parameter():
 
 
 def test_bad_readings_are_rejected_with_a_reason_and_counted():
-    obs = O.InversionObserver(params("observer.method=inversion"))
+    obs = INV.InversionObserver(params("observer.method=inversion"))
     good = Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5)
     assert obs.update(good).valid
     W = E.Why
@@ -371,7 +377,8 @@ def test_bad_readings_are_rejected_with_a_reason_and_counted():
 def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, method):
     if method == "small_angle" and definition == "body":
         return
-    obs = E.make_observer(params(f"observer.method={method}", f"sensors.accel_definition={definition}"))
+    obs = E.make_observer(params(f"observer.method={method}",
+                                 f"sensors.accel_definition={definition}"))
     g, a0, a1, b, bd = vals
     e = obs.update(Reading(1.0, g, (a0, a1), b, bd))
     if e.valid:
@@ -387,7 +394,8 @@ def test_wip_simulate_runs_the_ukf_on_datasheet_sensors(tmp_path):
     import sys
     exe = os.path.join(os.path.dirname(sys.executable), "wip-simulate")
     out = tmp_path / "u.csv"
-    r = subprocess.run([exe, "--config", CONFIG, "--duration", "20", "--set", "observer.method=ukf",
+    r = subprocess.run([exe, "--config", CONFIG, "--duration", "20",
+                        "--set", "observer.method=ukf",
                         "--set", "sensors.model=datasheet", "--out", str(out)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -410,11 +418,11 @@ def test_section_4_error_formulas_corrected_vs_printed():
     and the sign flip of the encoder rate on soft ground moves alpha by 2 nu rho^2/(zeta gamma).
     The printed coefficients of section 4 are not these."""
     p = params("model=hard_horizontal", "observer.method=inversion")
-    obs = O.InversionObserver(p)
+    obs = INV.InversionObserver(p)
     al, u = 1e-4, 1e-4
     par = obs.par
-    par[O.B1] = 0.2
-    add, bdd = O.accelerations(1, al, u, par)
+    par[INV.B1] = 0.2
+    add, bdd = INV.accelerations(1, al, u, par)
     a2, b2 = accel_reading(0, al, 0.0, 0.2, add, bdd, 0.0, 0.0, RHO, GAMMA, 0.0)
 
     def invert(a2_, b2_, b1=0.2, o=obs):
@@ -437,17 +445,20 @@ def test_section_4_error_formulas_corrected_vs_printed():
     assert db2 == pytest.approx(RHO * (1 + (ZETA + 2) * RHO ** 2 / ZETA) / GAMMA, rel=1e-3)
     assert du_a2 == pytest.approx(RHO * ZETA / 2, rel=1e-3)
     assert du_b2 == pytest.approx(RHO ** 2 * (ZETA + 2) / 2, rel=1e-3)
-    # printed (gamma = 1): alpha + (rho^2+1) zeta / D delta2 - ((zeta+2) rho^2 + zeta) rho / D delta5,
-    # u - (zeta^2 + 2 zeta) rho / (2D) delta2 - (zeta^2 + 2 zeta) rho^2 / (2D) delta5, D = (zeta+2) rho^2
+    # printed (gamma = 1):
+    #   alpha + (rho^2+1) zeta / D delta2 - ((zeta+2) rho^2 + zeta) rho / D delta5,
+    #   u - (zeta^2 + 2 zeta) rho / (2D) delta2 - (zeta^2 + 2 zeta) rho^2 / (2D) delta5,
+    #   D = (zeta+2) rho^2
     D = (ZETA + 2) * RHO ** 2
     printed = {"da2": (RHO ** 2 + 1) * ZETA / D, "db2": -((ZETA + 2) * RHO ** 2 + ZETA) * RHO / D,
-               "du_a2": -(ZETA ** 2 + 2 * ZETA) * RHO / (2 * D), "du_b2": -(ZETA ** 2 + 2 * ZETA) * RHO ** 2 / (2 * D)}
+               "du_a2": -(ZETA ** 2 + 2 * ZETA) * RHO / (2 * D),
+               "du_b2": -(ZETA ** 2 + 2 * ZETA) * RHO ** 2 / (2 * D)}
     for name, got in (("da2", da2), ("db2", db2), ("du_a2", du_a2), ("du_b2", du_b2)):
         assert abs(got - printed[name]) > 0.1 * abs(got), name
     # soft ground: a wrong encoder sign moves the exact estimate by 2 nu rho^2/(zeta gamma) (to
     # first order); the printed error formula for alpha has no such term
     ps = params("observer.method=inversion", "model=no_beta_dot_sq")
-    soft = O.InversionObserver(ps)
+    soft = INV.InversionObserver(ps)
     a_pos = invert(a2, b2, 0.2, soft)[0]
     a_neg = invert(a2, b2, -0.2, soft)[0]
     assert a_pos - a_neg == pytest.approx(2 * NU * RHO ** 2 / (ZETA * GAMMA), rel=1e-2)

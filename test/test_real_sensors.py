@@ -12,7 +12,7 @@ import time
 import pytest
 
 from ros_util import CONFIG, ROOT, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
-from test_ros_realtime import probe  # noqa: F401  (fixture)
+from ros_util import probe  # noqa: F401  (fixture)
 
 pytestmark = needs_netns
 PY = sys.executable
@@ -22,7 +22,8 @@ DRIVERS = (("gyro", 200, 0.0004, 0.0001, "/robot/imu"),
            ("accel", 100, 0.0007, 0.0002, "/robot/accel"),
            ("encoder", 50, 0.0011, 0.0002, "/robot/joint_states"))
 OBSERVER_REMAPS = ("wip/imu:=/robot/imu", "wip/accel:=/robot/accel",
-                   "wip/paper_accel:=/robot/paper_accel", "wip/wheel/joint_states:=/robot/joint_states")
+                   "wip/paper_accel:=/robot/paper_accel",
+                   "wip/wheel/joint_states:=/robot/joint_states")
 PLANT_REMAPS = ("wip/imu:=/sim/imu", "wip/paper_accel:=/sim/paper_accel",
                 "wip/wheel/joint_states:=/sim/wheel")
 SETUPS = {"ukf": ("observer.method:=ukf", "sensors.model:=datasheet",
@@ -30,7 +31,7 @@ SETUPS = {"ukf": ("observer.method:=ukf", "sensors.model:=datasheet",
           "inversion": ("observer.method:=inversion",)}     # the paper's sensors (file default)
 
 
-def node(procs, module, env, params, remaps=()):
+def node(procs, module, env, params, remaps=()):  # noqa: F811
     argv = [PY, "-m", module, "--ros-args", "--params-file", CONFIG]
     for p in params:
         argv += ["-p", p]
@@ -39,7 +40,7 @@ def node(procs, module, env, params, remaps=()):
     return procs.start(argv, env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def driver(procs, env, kind, rate, offset, jitter, topic, seed=0):
+def driver(procs, env, kind, rate, offset, jitter, topic, seed=0):  # noqa: F811
     return procs.start([PY, DRIVER, kind, str(rate), str(offset), str(jitter), topic, str(seed)],
                        env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 

@@ -17,8 +17,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ros_util import bringup, CONFIG, needs_netns, Procs, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
-from test_ros_realtime import probe  # noqa: F401  (fixture)
+from ros_util import (bringup, CONFIG, needs_netns, Procs, procs, read_trace,  # noqa: F401
+                      ros_env)                                               # (procs: fixture)
+from ros_util import probe  # noqa: F401  (fixture)
 
 from sensor_msgs.msg import JointState
 from wip_core import params as P
@@ -26,7 +27,6 @@ from wip_ros import convert as M
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 PY = sys.executable
-
 
 
 # -- 1. property tests: conversions and the observer node's pipeline, no DDS ---------------------
@@ -106,7 +106,7 @@ def test_observer_node_pipeline_never_raises_nor_publishes_nan(method, readings)
 
 
 # -- 1. bad input on every subscriber, over DDS --------------------------------------------------
-def start_node(procs, module, env, *params, config=CONFIG):
+def start_node(procs, module, env, *params, config=CONFIG):  # noqa: F811
     argv = [PY, "-m", module, "--ros-args", "--params-file", config]
     for p in params:
         argv += ["-p", p]
@@ -298,8 +298,8 @@ TALL = ("ros.mode:=realtime", "wheel_radius:=10.0", "ros.sensor_rate_hz:=50.0",
 
 
 @needs_netns
-def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(procs, probe,  # noqa: F811
-                                                                           tmp_path):
+def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
+        procs, probe, tmp_path):  # noqa: F811
     from std_msgs.msg import Float64MultiArray
     from wip_ros.contract import BEST_EFFORT
     env = ros_env()
@@ -351,8 +351,8 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(procs
 
 
 @needs_netns
-def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroes(procs, probe,  # noqa: F811
-                                                                                  tmp_path):
+def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroes(
+        procs, probe, tmp_path):  # noqa: F811
     """Lockstep: without commands the plant times each period out (ros.command_timeout),
     holds the last torque while the plant clock since the last command is within
     ros.torque_zero_after (0.5 s = 22 periods of 22.58 ms), then zeroes it."""
@@ -391,7 +391,8 @@ def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroe
 
 # -- 3. a fall ends the run cleanly, on /diagnostics and in the summary -------------------------
 @needs_netns
-def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, probe, tmp_path):  # noqa: F811
+def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(
+        procs, probe, tmp_path):  # noqa: F811
     from diagnostic_msgs.msg import DiagnosticArray
     env = ros_env()
     node, ex = probe(env)
@@ -439,7 +440,7 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(procs, p
 # -- 4. message loss ------------------------------------------------------------------------------
 @needs_netns
 @pytest.mark.parametrize("method", ["ukf", "inversion"])
-def test_sensor_loss_degrades_gracefully(procs, tmp_path, method):
+def test_sensor_loss_degrades_gracefully(procs, tmp_path, method):  # noqa: F811
     """30 % of the sensor messages dropped, each topic on its own: the UKF fuses whatever came
     and forecasts through a period that lost everything (invalid only when nothing came for
     observer.fusion.max_age), the inversion uses a value one period old and is invalid when a

@@ -15,13 +15,12 @@ import pytest
 from rosbags.rosbag2 import Reader
 
 from ros_util import needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
-from test_ros_realtime import probe  # noqa: F401  (fixture)
+from ros_util import probe  # noqa: F401  (fixture)
 
 PY = sys.executable
 FLUSH = 0.2          # --flush-period of the recorder [s]
 RATE = 200.0         # messages per second per topic
 pytestmark = needs_netns
-
 
 
 def read_indices(bag):
@@ -40,8 +39,8 @@ def read_indices(bag):
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 @pytest.mark.parametrize("fault", ["ctrl-c", "sigkill"])
-def test_recording_survives_a_fault_while_messages_arrive(procs, probe, tmp_path, storage,  # noqa: F811
-                                                          fault):
+def test_recording_survives_a_fault_while_messages_arrive(
+        procs, probe, tmp_path, storage, fault):  # noqa: F811
     from sensor_msgs.msg import Imu, JointState
     from wip_ros.contract import RELIABLE
     env = ros_env()

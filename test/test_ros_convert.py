@@ -30,7 +30,8 @@ def test_imu_message_follows_rep_145_and_the_frame_convention():
     assert m.orientation_covariance[0] == -1.0                 # orientation not measured
     assert m.angular_velocity.y == 0.3                         # alpha' about +y
     assert (m.linear_acceleration.z, m.linear_acceleration.x) == (9.8, -0.2)
-    assert m.linear_acceleration_covariance[8] == 2e-3 and m.linear_acceleration_covariance[0] == 3e-3
+    assert (m.linear_acceleration_covariance[8] == 2e-3
+            and m.linear_acceleration_covariance[0] == 3e-3)
     assert M.parse_imu(m, "imu_link", 35.0, 157.0) == (0.3, (9.8, -0.2))
     no_acc = M.imu_msg(1.0, "imu_link", 0.3, None, 1e-4, None)
     assert no_acc.linear_acceleration_covariance[0] == -1.0
@@ -131,7 +132,8 @@ def test_over_topics_is_what_the_messages_carry(paper):
         si = wire.reading_to_si(r, units)
         m = M.imu_msg(si["t"], "imu_link", si["gyro"], si["accel"], 0.0, (0.0, 0.0))
         gyro, acc = M.parse_imu(m, "imu_link", 1e9, 1e9)
-        back = wire.reading_fields_from_si({"gyro": gyro, "accel": acc, "encoder_angle": r.encoder_angle,
+        back = wire.reading_fields_from_si({"gyro": gyro, "accel": acc,
+                                            "encoder_angle": r.encoder_angle,
                                             "encoder_velocity": si["encoder_velocity"]}, units)
         ot = wire.over_topics(r, units)
         assert (back["gyro"], back["accel"]) == (ot.gyro, ot.accel)

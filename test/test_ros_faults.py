@@ -6,16 +6,13 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 from ros_util import CONFIG, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
-from test_ros_realtime import probe  # noqa: F401  (fixture)
+from ros_util import probe  # noqa: F401  (fixture)
 
 pytestmark = needs_netns
 
 
-
-def start_node(procs, module, env, *params):
+def start_node(procs, module, env, *params):  # noqa: F811
     argv = [sys.executable, "-m", module, "--ros-args", "--params-file", CONFIG]
     for p in params:
         argv += ["-p", p]
@@ -104,7 +101,7 @@ def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             est.publish(M.named_msg(time.time(), {"alpha": alpha, "alpha_dot": 0.0,
-                                                 "valid": 1.0}))
+                                                  "valid": 1.0}))
             spin_for(ex, period)
 
     feed(0.5)

@@ -1,14 +1,14 @@
 """Lockstep over real DDS: three processes, the headless trajectory bit for bit."""
 import pytest
 
-from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
+from ros_util import (bringup, CONFIG, needs_netns, procs, read_trace,  # noqa: F401
+                      ros_env)                                          # (procs: fixture)
 from wip_core import params as P
 from wip_core import simulate, wire
 from wip_core.estimation import make_observer
 from wip_ros.scheduling import CHAIN_RANK
 
 pytestmark = needs_netns
-
 
 
 def headless_rows(p, duration, through_topics):
@@ -29,7 +29,7 @@ def headless_rows(p, duration, through_topics):
             for r in simulate.closed_loop(p, duration, observer=obs).rows]
 
 
-def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path):
+def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path):  # noqa: F811
     """Paper parameters, exact observer (the file's default): the torques (and the whole state)
     of the node suite are wip-simulate's, compared as repr strings."""
     trace = tmp_path / "trace.csv"
@@ -49,7 +49,7 @@ def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path)
 
 
 @pytest.mark.parametrize("method", ["inversion", "ukf"])
-def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):
+def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):  # noqa: F811
     """An observer on the sensor topics: the loop equals closed_loop fed the readings the SI
     topics carry (wip_core.wire.over_topics), bit for bit -- including the UKF, whose
     forecast needs the previous period's command before the next reading."""
@@ -65,7 +65,7 @@ def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):
     assert ros == headless_rows(p, dur, through_topics=True)
 
 
-def test_bringup_records_every_message_of_a_lockstep_run(procs, tmp_path):
+def test_bringup_records_every_message_of_a_lockstep_run(procs, tmp_path):  # noqa: F811
     """--record DIR: wip-record subscribes first and the plant waits for it, so the bag holds
     every period's message, with the values the trace has."""
     from pathlib import Path
@@ -89,7 +89,8 @@ def test_bringup_records_every_message_of_a_lockstep_run(procs, tmp_path):
     assert alphas == [r[2] for r in read_trace(trace)]
 
 
-def test_slip_is_flagged_on_the_estimate_and_in_the_observer_diagnostics(procs, tmp_path):
+def test_slip_is_flagged_on_the_estimate_and_in_the_observer_diagnostics(
+        procs, tmp_path):  # noqa: F811
     """Encoder slip injected on [5, 7): the UKF's detector flags one episode of about the
     20 slipping samples; the counters reach the node's summary (its diagnostics' keys)."""
     code, s, out = bringup(procs, ros_env(), [
@@ -103,7 +104,7 @@ def test_slip_is_flagged_on_the_estimate_and_in_the_observer_diagnostics(procs, 
     assert s["plant"]["fallen"] is False
 
 
-def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
+def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):  # noqa: F811
     """ros.cpu and ros.realtime_priority change how fast the loop runs, not what it computes:
     every node reports the scheduling it got, and the trajectory is closed_loop's bit for bit."""
     trace = tmp_path / "trace.csv"
@@ -117,12 +118,13 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):
     for role in ("plant", "observer", "pid"):
         got = s[role]["scheduling"]
         assert got["cpu"] == 0, (role, got)
-        assert got["realtime_priority"] == 5 + CHAIN_RANK[role] or "ros.realtime_priority" in got["refused"]
+        assert (got["realtime_priority"] == 5 + CHAIN_RANK[role]
+                or "ros.realtime_priority" in got["refused"])
     p = P.load(CONFIG, ["observer.method=inversion"])
     assert read_trace(trace) == headless_rows(p, dur, through_topics=True)
 
 
-def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
+def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):  # noqa: F811
     """sensors.timing = drivers (200 / 100 / 50 Hz, stamp offsets and jitter) in lockstep:
     the same seed gives the same trajectory, and it is the headless loop's to rounding: the
     stamps cross the topics as whole nanoseconds (about 1e-9 in the torque). Quantized
@@ -152,7 +154,7 @@ def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):
     assert max(abs(float(r[6]) - x[6]) for r, x in zip(traces[0], ref)) < 1e-7
 
 
-def test_a_parameter_file_with_integer_literals_runs_the_loop(procs, tmp_path):
+def test_a_parameter_file_with_integer_literals_runs_the_loop(procs, tmp_path):  # noqa: F811
     """Hand-written YAML writes whole floats as integers (zeta: 10, duration: 20): every node
     takes them as the floats they are, and the run is the one of the file with 10.0, 20.0."""
     import re

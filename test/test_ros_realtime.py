@@ -1,5 +1,4 @@
 """Realtime mode, topic remapping and runtime parameters over real DDS (private netns)."""
-import os
 import signal
 import subprocess
 import sys
@@ -7,36 +6,13 @@ import time
 
 import pytest
 
-from ros_util import bringup, CONFIG, needs_netns, procs, read_trace, ros_env  # noqa: F401 (procs: fixture)
+from ros_util import (bringup, CONFIG, needs_netns, probe, procs, read_trace,  # noqa: F401
+                      ros_env)                                     # (probe, procs: fixtures)
 
 pytestmark = needs_netns
 
 
-
-@pytest.fixture
-def probe():
-    """An rclpy node in this process, on its own context (domain set per test)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    made = []
-
-    def make(env):
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-        node = rclpy.create_node("test_probe", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        made.append((ctx, node))
-        return node, ex
-
-    yield make
-    for ctx, node in made:
-        node.destroy_node()
-        ctx.try_shutdown()
-
-
-def test_realtime_paper_run_stays_upright(procs, tmp_path):
+def test_realtime_paper_run_stays_upright(procs, tmp_path):  # noqa: F811
     """Wall-clock timers, 1 kHz sensors (rounded to 23 samples per 22.58 ms period)."""
     trace = tmp_path / "trace.csv"
     code, s, out = bringup(procs, ros_env(), ["--mode", "realtime", "--duration", "22",
@@ -55,7 +31,7 @@ def test_realtime_paper_run_stays_upright(procs, tmp_path):
     assert s["observer"]["lifecycle_state"] == "inactive"
 
 
-def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):
+def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):  # noqa: F811
     """--remap wip/imu:=/real/imu (passed to every node as -r): the sensor observer runs on
     the remapped names and nothing is published on the defaults."""
     from sensor_msgs.msg import Imu, JointState
@@ -121,7 +97,7 @@ def _get(node, ex, name):
     return parameter_value_to_python(fut.result().values[0])
 
 
-def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_path):
+def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_path):  # noqa: F811
     """On a lockstep run that lasts until Ctrl-C (which the test then sends: a clean stop with
     a summary), ros2-param-style calls on /wip_pid change k1 and are refused bad values."""
     env = ros_env()

@@ -24,7 +24,8 @@ def random_samples(n, seed=7, dt=0.1, rate_scale=1.0):
     out = []
     for k in range(n):
         a = rng.uniform(-0.3, 0.3, size=7)
-        out.append(TrueSample(k * dt, 0.0, a[0], rate_scale * a[1], 50 * a[2], a[3], a[4], a[5], a[6], 1, 0.0))
+        out.append(TrueSample(k * dt, 0.0, a[0], rate_scale * a[1], 50 * a[2], a[3], a[4], a[5],
+                              a[6], 1, 0.0))
     return out
 
 
@@ -130,7 +131,8 @@ def test_gyro_saturates_at_full_scale_with_a_flag():
     r = sens.read(sample(alpha_dot=1.2 * fs))
     assert "gyro" in r.saturated and math.degrees(r.gyro / T) == pytest.approx(top)
     r = sens.read(sample(alpha_dot=-1.2 * fs, t=0.1))
-    assert "gyro" in r.saturated and math.degrees(r.gyro / T) == pytest.approx(-2 ** 15 * sens.g_lsb)
+    assert "gyro" in r.saturated and math.degrees(r.gyro / T) == pytest.approx(
+        -2 ** 15 * sens.g_lsb)
     r = sens.read(sample(alpha_dot=0.99 * fs, t=0.2))
     assert not r.saturated and abs(r.gyro - 0.99 * fs) <= math.radians(sens.g_lsb) * T / 2 + 1e-15
 

@@ -50,7 +50,8 @@ def detection(traj, est, intervals):
 def slip_runs():
     out = {}
     for ratio in (0.5, 0.1):
-        p = params(f"sensors.encoder.slip_ratio={ratio}", f"sensors.encoder.slip_intervals={INTERVALS}")
+        p = params(f"sensors.encoder.slip_ratio={ratio}",
+                   f"sensors.encoder.slip_intervals={INTERVALS}")
         traj = S.truth_driven(p, 205.0)
         out[ratio] = (p, traj, {det: run(P.validate({**p, "slip.detect": det}), traj)
                                 for det in (True, False)})
@@ -93,7 +94,8 @@ def test_distrusting_the_encoder_lowers_the_error_during_slip(slip_runs, ratio, 
     for det, (obs, est) in res.items():
         a = np.array([e.alpha for e in est])
         bd = np.array([e.beta_dot for e in est])
-        out[det] = (math.sqrt(np.mean((a - a_true)[inj] ** 2)), math.sqrt(np.mean((bd - bd_true)[inj] ** 2)))
+        out[det] = (math.sqrt(np.mean((a - a_true)[inj] ** 2)),
+                    math.sqrt(np.mean((bd - bd_true)[inj] ** 2)))
     with capsys.disabled():
         print(f"\n  slip ratio {ratio}, rms during slip: alpha {out[True][0]:.2e} (test on) vs "
               f"{out[False][0]:.2e} (off) rad; beta' {out[True][1]:.2e} vs {out[False][1]:.2e}")
@@ -114,7 +116,8 @@ def test_false_alarms_without_slip_within_the_stated_rate(capsys):
         obs, est = run(P.validate({**p, "slip.false_alarm_rate": rate}), traj)
         n, k = obs.slip.tested, obs.slip.alarms
         bound = binom.ppf(0.999, n, rate)
-        hi = 1.0 if k == n else float(chi2.ppf(0.975, 2 * (k + 1)) / (2 * n))   # 95 % upper (Poisson)
+        # 95 % upper (Poisson)
+        hi = 1.0 if k == n else float(chi2.ppf(0.975, 2 * (k + 1)) / (2 * n))
         with capsys.disabled():
             print(f"\n  no slip, stated rate {rate:g}: {k} alarms in {n} tests = {k / n:.2e} "
                   f"(95 % upper confidence bound {hi:.2e}; test bound {bound:.0f} alarms); "
@@ -130,8 +133,8 @@ def test_detector_is_calibrated_on_chi_square_innovations():
     S2 = np.array([[2.0, 0.3], [0.3, 0.5]])
     L = np.linalg.cholesky(S2)
     for window in (1, 4):
-        p = {"slip.detect": True, "slip.false_alarm_rate": 0.01, "slip.window": window, "slip.hold": 0,
-             "slip.max_flagged": 0}
+        p = {"slip.detect": True, "slip.false_alarm_rate": 0.01, "slip.window": window,
+             "slip.hold": 0, "slip.max_flagged": 0}
         d = SlipDetector(p, 2)
         assert d.threshold == pytest.approx(chi2.isf(0.01, 2 * window))
         n = 40000
@@ -213,5 +216,6 @@ def test_wip_simulate_writes_the_flag_and_wip_plot_shades_it(tmp_path):
     # the shaded interval: orange-tinted pixels exist only when slip is shaded
     import matplotlib.image as mpimg
     img = mpimg.imread(png_dir / "s_alpha.png")[..., :3]
-    tint = (img[..., 0] > 0.95) & (img[..., 1] > 0.80) & (img[..., 1] < 0.95) & (img[..., 2] < 0.85)
+    tint = ((img[..., 0] > 0.95) & (img[..., 1] > 0.80) & (img[..., 1] < 0.95)
+            & (img[..., 2] < 0.85))
     assert tint.sum() > 5000      # the 4 of 40 time units shaded: ~2e4 pixels

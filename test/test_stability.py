@@ -126,7 +126,7 @@ def predicted_alpha(lp, p, n):
 
 
 @pytest.mark.parametrize("model, contact, n", [("hard_horizontal", "rolling", 300),
-                                                ("paper", "stuck", 100)])
+                                               ("paper", "stuck", 100)])
 def test_discrete_map_follows_the_simulated_loop_step_by_step(model, contact, n):
     # Tiny alpha: the loop is linear; a misplaced delay or integral step would show at once.
     p = P.validate({"model": model, **OFF_UPRIGHT, "initial.alpha": 1e-8})

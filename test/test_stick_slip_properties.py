@@ -17,7 +17,6 @@ def test_mode_and_beta_dot_agree_whatever_the_torque(us, beta_dot, nu, model):
     p = P.validate({"model": model, "nu": nu, "initial.beta_dot": beta_dot,
                     "initial.alpha": 0.01, "fall_limit": math.pi})
     pl = Plant(p)
-    t_prev = 0.0
     for u in us:
         pl.advance(u)
         y = pl.y

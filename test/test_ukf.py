@@ -97,7 +97,8 @@ def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
 def test_ukf_with_the_inversion_as_measurement(datasheet_runs):
     p, traj = datasheet_runs["paper"]
     inv, _, _ = score(P.validate({**p, "observer.method": "inversion"}), traj)
-    ukf, rej, _ = score(P.validate({**p, "observer.method": "ukf", "observer.ukf.measure": "inversion",
+    ukf, rej, _ = score(P.validate({**p, "observer.method": "ukf",
+                                    "observer.ukf.measure": "inversion",
                                     "observer.ukf.use_command": False}), traj)
     assert rej == 0 and ukf < 0.2 * inv
 
@@ -109,7 +110,8 @@ def test_ukf_in_the_loop_keeps_the_pendulum_up_and_fills_the_columns():
     c = {n: i for i, n in enumerate(S.COLUMNS)}
     assert not res.fallen
     assert np.all(rows[:, c["obs_valid"]] == 1)
-    for name in ("alpha_obs", "alpha_dot_obs", "u_obs", "A_est", "beta_obs", "beta_dot_obs", "alpha_std"):
+    for name in ("alpha_obs", "alpha_dot_obs", "u_obs", "A_est", "beta_obs", "beta_dot_obs",
+                 "alpha_std"):
         assert np.all(np.isfinite(rows[:, c[name]])), name
     assert np.sqrt(np.mean((rows[:, c["alpha_obs"]] - rows[:, c["alpha"]]) ** 2)) < 1e-3
 
@@ -126,7 +128,8 @@ def test_a_bad_reading_is_bridged_by_the_forecast():
     assert e.valid and e.status is Why.FORECAST and e.reason == "forecast: non-finite reading"
     assert abs(e.alpha - s.alpha) < 1e-3
     cov = e.covariance
-    assert cov.shape == (5, 5) and np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > -1e-15)
+    assert (cov.shape == (5, 5) and np.allclose(cov, cov.T)
+            and np.all(np.linalg.eigvalsh(cov) > -1e-15))
     # an old reading is refused outright
     e = obs.update(traj[5][1])
     assert not e.valid and e.status is Why.OUT_OF_ORDER and e.reason == "out of order"
@@ -135,7 +138,8 @@ def test_a_bad_reading_is_bridged_by_the_forecast():
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
 
-UKF_PARAMS = {m: params("observer.method=ukf", f"observer.ukf.measure={m}") for m in ("raw", "inversion")}
+UKF_PARAMS = {m: params("observer.method=ukf", f"observer.ukf.measure={m}")
+              for m in ("raw", "inversion")}
 
 
 @settings(max_examples=40, deadline=None)

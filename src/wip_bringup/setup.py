@@ -22,7 +22,8 @@ setup(
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="Bring-up of the WIP closed loop over DDS: wip-bringup console script and a launch file.",
+    description="Bring-up of the WIP closed loop over DDS: wip-bringup console script and a "
+                "launch file.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "wip_observer_node"
@@ -16,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="Observer node: pairs IMU and encoder readings, rejects bad ones, runs the wip_core observer and publishes the estimate.",
+    description="Observer node: pairs IMU and encoder readings, rejects bad ones, runs the "
+                "wip_core observer and publishes the estimate.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "wip_pid_node"
@@ -16,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="PID node: the paper's discrete PID on the estimate, publishing the effort command at the control period, with a watchdog.",
+    description="PID node: the paper's discrete PID on the estimate, publishing the effort "
+                "command at the control period, with a watchdog.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "wip_ros"
@@ -16,11 +14,12 @@ setup(
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="Shared ROS 2 helpers of the WIP suite: topic contract, message conversions, parameter descriptors from wip_core.params.SPECS, diagnostics.",
+    description="Shared ROS 2 helpers of the WIP suite: topic contract, message conversions, "
+                "parameter descriptors from wip_core.params.SPECS, diagnostics.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+
         ],
     },
 )

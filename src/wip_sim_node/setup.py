@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "wip_sim_node"
@@ -16,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="Plant node: the soft-surface WIP simulated by wip_core, publishing IMU, wheel encoder, true state and /clock, applying the effort command.",
+    description="Plant node: the soft-surface WIP simulated by wip_core, publishing IMU, wheel "
+                "encoder, true state and /clock, applying the effort command.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

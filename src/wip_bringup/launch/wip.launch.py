@@ -1,4 +1,4 @@
-"""The closed loop for a full ROS 2 install:
+"""The closed loop for a full ROS 2 install.
 
     ros2 launch wip_bringup wip.launch.py mode:=lockstep duration:=100 observer:=ukf
 

@@ -78,8 +78,9 @@ class Manager:
         """None once every node's lifecycle services are up, else what is missing."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            missing = [r for r in self.names if not (self.change[r].service_is_ready()
-                                                    and self.get[r].service_is_ready())]
+            missing = [r for r in self.names
+                       if not (self.change[r].service_is_ready()
+                               and self.get[r].service_is_ready())]
             if not missing:
                 return None
             dead = alive()
@@ -112,7 +113,7 @@ class Manager:
 
 
 def node_names(remaps: list) -> dict:
-    """The nodes' fully qualified names, with a namespace given by --remap __ns:=/robot."""
+    """Return the nodes' fully qualified names, with a namespace given by --remap __ns:=/robot."""
     ns = ""
     for r in remaps:
         a, _, b = r.partition(":=")
@@ -130,7 +131,7 @@ def default_config() -> str | None:
 
 
 def ros_value(v) -> str:
-    """A -p value in the ROS command-line (YAML) syntax."""
+    """Format a -p value in the ROS command-line (YAML) syntax."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -228,8 +229,10 @@ class Child:
 
 def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: float
              ) -> str | None:
-    """Configure the three nodes, then activate the PID, the observer and the plant. None, or
-    why the loop could not be brought up."""
+    """Configure the three nodes, then activate the PID, the observer and the plant.
+
+    Return None, or why the loop could not be brought up.
+    """
     def dead():
         gone = [f"{c.role} exited ({c.proc.returncode})" for c in children
                 if c.proc.poll() is not None]
@@ -275,8 +278,8 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
                      f"{ob['invalid_estimates']} instants without an estimate="
                      f"{ob.get('instants_without_estimate', 0)}")
         if ob.get("dropped"):
-            lines.append("  injected loss: dropped " + " ".join(f"{k}={v}" for k, v in
-                                                            ob["dropped"].items()))
+            lines.append("  injected loss: dropped "
+                         + " ".join(f"{k}={v}" for k, v in ob["dropped"].items()))
         fu = ob.get("fusion") or {}
         for topic in sorted({k.rsplit(".", 1)[0] for k in fu if k.endswith(".received")}):
             lines.append(f"  {topic}: measures {fu[topic + '.measures']}: received="

@@ -15,6 +15,9 @@ mean time is dt * sum n/2^n = 2 dt. Here that is measured, not assumed:
   sum(lengths)/sum(counts) with its cluster (delta-method) standard error, which is what
   the Monte Carlo uses.
 
+What the mean dwell is instead (the deterministic crossing for relative errors, the kicked
+stick-slip walk for additive ones): wip_core.dwell_law and docs/analysis.md.
+
 No ROS, no plotting: pure numpy/scipy.
 """
 from __future__ import annotations
@@ -79,6 +82,7 @@ def geometric_pmf(n, p: float = 0.5) -> np.ndarray:
 @dataclass(frozen=True)
 class DwellStats:
     """Mean time per visit with a confidence interval, against the paper's 2 dt."""
+
     dt: float
     n_visits: int
     mean_samples: float          # nan if no visits
@@ -110,7 +114,7 @@ class DwellStats:
         return lo <= PAPER_MEAN_SAMPLES <= hi
 
     def verdict(self) -> str:
-        """The plain statement for a table or a report."""
+        """State the verdict in words, for a table or a report."""
         a = self.agrees
         if a is None:
             return (f"cannot test 2 dt: only {self.n_visits} complete visit(s) to the layer")
@@ -170,7 +174,8 @@ def summarize_clusters(sums, counts, dt: float, conf: float = 0.95) -> DwellStat
                       extra={"se_samples": se})
 
 
-def analyze_series(beta_dot, dt: float, width: float, conf: float = 0.95) -> tuple[DwellStats, np.ndarray]:
+def analyze_series(beta_dot, dt: float, width: float, conf: float = 0.95
+                   ) -> tuple[DwellStats, np.ndarray]:
     """Dwell statistics of one sampled beta' series; returns (stats, visit lengths)."""
     lengths = visit_lengths(in_layer(beta_dot, width))
     return summarize(lengths, dt, conf), lengths

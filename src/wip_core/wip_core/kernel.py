@@ -13,7 +13,8 @@ import numpy as np
 
 try:
     from numba import njit
-except ImportError:  # pragma: no cover - numba is a hard dependency; this keeps the code importable
+except ImportError:  # pragma: no cover
+    # numba is a hard dependency; this keeps the code importable
     def njit(*args, **kwargs):
         if args and callable(args[0]):
             return args[0]
@@ -60,7 +61,8 @@ def slip_accel(model, alpha, a, b, u, sigma, zeta, rho, nu, gamma, z):
                + 0.5 * zeta * a * a * math.sin(2.0 * (e - alpha))
                - 2.0 * (math.cos(e - alpha) / rho + (1.0 + 2.0 / zeta) * rho) * u
                ) / (math.sin(e - alpha) ** 2 * zeta + 2.0)
-        bdd = (-gamma * math.sin(z) - (add * c - a * a * s) * zeta + 2.0 * u / rho) / ((zeta + 2.0) * rho)
+        bdd = ((-gamma * math.sin(z) - (add * c - a * a * s) * zeta + 2.0 * u / rho)
+               / ((zeta + 2.0) * rho))
         return add, bdd
     # Linear system  alpha'' + rho c beta'' = r1,  zeta c alpha'' + (zeta+2) rho beta'' = r2.
     r1 = gamma * math.sin(alpha) - 2.0 * rho * u / zeta
@@ -75,7 +77,7 @@ def slip_accel(model, alpha, a, b, u, sigma, zeta, rho, nu, gamma, z):
 
 @njit(cache=True)
 def stick_accel_and_force(alpha, a, u, zeta, rho, gamma, z):
-    """alpha'' with the wheel held (beta'' = 0) and the force f the contact must supply."""
+    """Return alpha'' with the wheel held (beta'' = 0) and the force f the contact must supply."""
     s = math.sin(alpha - z)
     c = math.cos(alpha - z)
     add = gamma * math.sin(alpha) - 2.0 * rho * u / zeta
@@ -101,14 +103,15 @@ def rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
     Scalars rather than work arrays: this is the hot loop of every simulation.
     """
     y0, y1, y2, y3, y4 = y[0], y[1], y[2], y[3], y[4]
-    a0, a1, a2, a3, a4 = deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    a0, a1, a2, a3, a4 = deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind,
+                               zpar)
     h2 = 0.5 * hs
-    b0, b1, b2, b3, b4 = deriv(y0 + h2 * a0, y1 + h2 * a1, y2 + h2 * a2, y3 + h2 * a3, y4 + h2 * a4,
-                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
-    c0, c1, c2, c3, c4 = deriv(y0 + h2 * b0, y1 + h2 * b1, y2 + h2 * b2, y3 + h2 * b3, y4 + h2 * b4,
-                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
-    d0, d1, d2, d3, d4 = deriv(y0 + hs * c0, y1 + hs * c1, y2 + hs * c2, y3 + hs * c3, y4 + hs * c4,
-                               mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    b0, b1, b2, b3, b4 = deriv(y0 + h2 * a0, y1 + h2 * a1, y2 + h2 * a2, y3 + h2 * a3,
+                               y4 + h2 * a4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    c0, c1, c2, c3, c4 = deriv(y0 + h2 * b0, y1 + h2 * b1, y2 + h2 * b2, y3 + h2 * b3,
+                               y4 + h2 * b4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    d0, d1, d2, d3, d4 = deriv(y0 + hs * c0, y1 + hs * c1, y2 + hs * c2, y3 + hs * c3,
+                               y4 + hs * c4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
     h6 = hs / 6.0
     out[0] = y0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
     out[1] = y1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
@@ -139,7 +142,10 @@ def mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar):
 
 @njit(cache=True)
 def event_fn(y, kind, m, u, zeta, rho, nu, gamma, zkind, zpar):
-    """kind 0: m*beta' (slip ends where it reaches 0); kind 1: |f| - nu (breakaway at 0)."""
+    """Return the event function of the given kind.
+
+    kind 0: m*beta' (slip ends where it reaches 0); kind 1: |f| - nu (breakaway at 0).
+    """
     if kind == 0:
         return m * y[4]
     return abs(stuck_force(y, u, zeta, rho, gamma, zkind, zpar)) - nu
@@ -296,7 +302,8 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
 
 
 @njit(cache=True)
-def advance(y, mode, t0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, work, counts, elog):
+def advance(y, mode, t0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, work, counts,
+            elog):
     """One control period dt from t0 with torque u held (zero-order hold), nsub RK4 substeps."""
     hs = dt / nsub
     for k in range(nsub):
@@ -315,7 +322,7 @@ def initial_mode(y, u, zeta, rho, nu, gamma, zkind, zpar):
 @njit(cache=True)
 def run_exact_pid(y, n_periods, dt, nsub, k1, k2, k3, umax, model, zeta, rho, nu, gamma,
                   zkind, zpar, out_states, out_u, out_mode, counts, elog):
-    """Closed loop with the noise-free state: u_i = k1 alpha_i + k2 alpha'_i + k3 A_i.
+    """Run the closed loop with the noise-free state: u_i = k1 alpha_i + k2 alpha'_i + k3 A_i.
 
     A_i is the controller's trapezoidal integral of the sampled alpha (starting at y[0]).
     Rows of out_states hold the state at t_i (row n_periods: the final state).
@@ -337,8 +344,8 @@ def run_exact_pid(y, n_periods, dt, nsub, k1, k2, k3, umax, model, zeta, rho, nu
             out_states[i, j] = y[j]
         out_u[i] = u
         out_mode[i] = mode
-        mode = advance(y, mode, i * dt, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, work,
-                       counts, elog)
+        mode = advance(y, mode, i * dt, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar,
+                       work, counts, elog)
     for j in range(5):
         out_states[n_periods, j] = y[j]
     out_mode[n_periods] = mode

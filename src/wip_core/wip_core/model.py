@@ -1,4 +1,7 @@
-"""The plant: the WIP state advanced by the compiled stick-slip kernel, one control period at a time."""
+"""The plant: the WIP state advanced by the compiled stick-slip kernel.
+
+The state advances one control period at a time.
+"""
 from __future__ import annotations
 
 import math
@@ -19,7 +22,8 @@ def surface_arrays(p: dict) -> tuple[int, np.ndarray]:
         return kernel.Z_CONSTANT, np.array([p["surface.z0"]], dtype=float)
     if kind == "sinusoid":
         return kernel.Z_SINUSOID, np.array([p["surface.z0"], p["surface.amplitude"],
-                                            p["surface.wavenumber"], p["surface.phase"]], dtype=float)
+                                            p["surface.wavenumber"], p["surface.phase"]],
+                                           dtype=float)
     b, z = p["surface.breaks"], p["surface.values"]
     return kernel.Z_PIECEWISE, np.array([len(z), *b, *z], dtype=float)
 
@@ -27,6 +31,7 @@ def surface_arrays(p: dict) -> tuple[int, np.ndarray]:
 @dataclass(frozen=True)
 class TrueSample:
     """The plant's state at t with the torque u that is being held (what sensors see)."""
+
     t: float
     A: float
     alpha: float
@@ -38,6 +43,10 @@ class TrueSample:
     u: float
     contact: int
     z: float
+
+
+# The state's names as /wip/true_state and the CSVs carry them (t is the stamp).
+TRUE_STATE_NAMES = tuple(f for f in TrueSample.__dataclass_fields__ if f != "t")
 
 
 class Plant:
@@ -75,7 +84,8 @@ class Plant:
         """(alpha'', beta'') now, under the held torque and the current contact mode."""
         a, b = self.y[1], self.y[2]
         if self.mode == 0 and self.nu > 0.0:
-            add, _ = kernel.stick_accel_and_force(a, b, self.u, self.zeta, self.rho, self.gamma, self.z())
+            add, _ = kernel.stick_accel_and_force(a, b, self.u, self.zeta, self.rho, self.gamma,
+                                                  self.z())
             return float(add), 0.0
         add, bdd = kernel.slip_accel(self.model, a, b, self.y[4], self.u, float(self.mode),
                                      self.zeta, self.rho, self.nu, self.gamma, self.z())
@@ -88,8 +98,11 @@ class Plant:
                           add, bdd, self.u, self.mode, self.z())
 
     def advance(self, u: float, stops=()) -> list[TrueSample]:
-        """Hold torque u for one control period; returns the samples at ``stops``, increasing
-        model times strictly inside the period (sensor instants; none: one integration)."""
+        """Hold torque u for one control period; return the samples at ``stops``.
+
+        ``stops`` are increasing model times strictly inside the period (sensor instants; none:
+        one integration).
+        """
         if not math.isfinite(u):
             raise ValueError(f"torque u = {u!r} is not finite")
         self.u = float(u)
@@ -123,12 +136,12 @@ class Plant:
 
 
 def a_plus(p: dict) -> float:
-    """A+ of the alpha = 0 particular solution (model notes, section 2)."""
+    """Return A+ of the alpha = 0 particular solution (model notes, section 2)."""
     z, r, nu = p["zeta"], p["rho"], p["nu"]
     return z * nu * r / (2.0 * p["k3"] * (z + (z + 2.0) * r * r))
 
 
 def branch_beta_ddot(p: dict, sign: int) -> float:
-    """beta'' on the alpha = 0 branch: -sgn(beta') nu rho / ((zeta+2) rho^2 + zeta)."""
+    """Return beta'' on the alpha = 0 branch: -sgn(beta') nu rho / ((zeta+2) rho^2 + zeta)."""
     z, r, nu = p["zeta"], p["rho"], p["nu"]
     return -sign * nu * r / ((z + 2.0) * r * r + z)

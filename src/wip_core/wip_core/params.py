@@ -100,6 +100,8 @@ def driver_timing(name: str, rate: float, what: str) -> list[Spec]:
              "sample instant [s] (a driver's stamping latency or clock error)", -1.0, 1.0),
         Spec(k + "stamp_jitter_s", float, 0.0, f"drivers timing: {what} stamps carry a further "
              "error uniform in (-jitter, jitter) [s], below half a sample interval", 0.0, 1.0)]
+
+
 SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("model", str, "paper", "equations of motion: 'paper' = section 2 as printed "
          "(with the rho sin(alpha-z) beta'^2 term), 'no_beta_dot_sq' = without it, "
@@ -137,49 +139,49 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("initial.beta_dot", float, 0.5, "initial beta'", -G, G),
     Spec("seed", int, 0, "random seed of the sensor noise", 0, 2**63 - 1),
     Spec("sensors.model", str, "paper_relative",
-           "sensor noise model: 'ideal' (exact), 'paper_relative' / 'paper_additive' (uniform "
-           "errors of bound sensors.error_bound, as in the paper), 'datasheet' (MPU-6000 gyro, "
-           "MMA7361L accelerometer with ADC, incremental encoder)", choices=SENSOR_MODELS),
+         "sensor noise model: 'ideal' (exact), 'paper_relative' / 'paper_additive' (uniform "
+         "errors of bound sensors.error_bound, as in the paper), 'datasheet' (MPU-6000 gyro, "
+         "MMA7361L accelerometer with ADC, incremental encoder)", choices=SENSOR_MODELS),
     Spec("sensors.accel_definition", str, "paper",
-           "what the accelerometer reports: 'paper' = (y''/l, x''/r) of the paper's section 3, "
-           "'body' = specific force in the pendulum frame at sensors.mount_distance [g]",
-           choices=ACCEL_DEFINITIONS),
+         "what the accelerometer reports: 'paper' = (y''/l, x''/r) of the paper's section 3, "
+         "'body' = specific force in the pendulum frame at sensors.mount_distance [g]",
+         choices=ACCEL_DEFINITIONS),
     Spec("sensors.mount_distance", float, 0.5,
-           "accelerometer distance from the axle along the pendulum, in units of l (1 = bob)",
-           0.0, 2.0),
+         "accelerometer distance from the axle along the pendulum, in units of l (1 = bob)",
+         0.0, 2.0),
     Spec("sensors.error_bound", float, 0.003,
-           "paper models: errors uniform in (-b, b), relative or additive (paper: 0.003, 0.02, 0.05)",
-           0.0, 1.0),
+         "paper models: errors uniform in (-b, b), relative or additive "
+         "(paper: 0.003, 0.02, 0.05)", 0.0, 1.0),
     Spec("sensors.gyro.full_scale_dps", float, 500.0,
-           "datasheet gyro full-scale range [deg/s]: 250, 500, 1000 or 2000", 250.0, 2000.0),
+         "datasheet gyro full-scale range [deg/s]: 250, 500, 1000 or 2000", 250.0, 2000.0),
     Spec("sensors.gyro.noise_density", float, 0.005,
-           "datasheet gyro rate-noise density [deg/s/sqrt(Hz)] (MPU-6000: 0.005)", 0.0, 10.0),
+         "datasheet gyro rate-noise density [deg/s/sqrt(Hz)] (MPU-6000: 0.005)", 0.0, 10.0),
     Spec("sensors.gyro.bandwidth_hz", float, 42.0,
-           "datasheet gyro noise-equivalent bandwidth [Hz] (MPU-6000 DLPF_CFG=3: 42)", 0.0, 1e5,
-           low_open=True),
+         "datasheet gyro noise-equivalent bandwidth [Hz] (MPU-6000 DLPF_CFG=3: 42)", 0.0, 1e5,
+         low_open=True),
     Spec("sensors.gyro.bias_dps", float, 0.0,
-           "datasheet gyro zero-rate offset left after calibration [deg/s] (uncalibrated "
-           "MPU-6000: up to +-20)", -100.0, 100.0),
+         "datasheet gyro zero-rate offset left after calibration [deg/s] (uncalibrated "
+         "MPU-6000: up to +-20)", -100.0, 100.0),
     Spec("sensors.gyro.bits", int, 16, "datasheet gyro ADC word length", 4, 32),
     Spec("sensors.accel.range_g", float, 1.5,
-           "datasheet accelerometer range [g]: 1.5 (800 mV/g) or 6 (206 mV/g)", 1.5, 6.0),
+         "datasheet accelerometer range [g]: 1.5 (800 mV/g) or 6 (206 mV/g)", 1.5, 6.0),
     Spec("sensors.accel.noise_density_ug", float, 350.0,
-           "datasheet accelerometer noise density [ug/sqrt(Hz)] (MMA7361L: 350)", 0.0, 1e5),
+         "datasheet accelerometer noise density [ug/sqrt(Hz)] (MMA7361L: 350)", 0.0, 1e5),
     Spec("sensors.accel.bandwidth_hz", float, 400.0,
-           "datasheet accelerometer noise-equivalent bandwidth [Hz] (MMA7361L XY: 400)",
-           0.0, 1e5, low_open=True),
+         "datasheet accelerometer noise-equivalent bandwidth [Hz] (MMA7361L XY: 400)",
+         0.0, 1e5, low_open=True),
     Spec("sensors.accel.offset_g", float, 0.0,
-           "datasheet accelerometer zero-g offset left after calibration [g]", -1.0, 1.0),
+         "datasheet accelerometer zero-g offset left after calibration [g]", -1.0, 1.0),
     Spec("sensors.accel.adc_bits", int, 12, "ADC word length reading the analog outputs", 4, 24),
     Spec("sensors.accel.adc_vref", float, 3.3,
-           "ADC reference = accelerometer supply [V] (0 g at vref/2)", 2.2, 3.6),
+         "ADC reference = accelerometer supply [V] (0 g at vref/2)", 2.2, 3.6),
     Spec("sensors.encoder.cpr", int, 4096,
-           "datasheet encoder counts per wheel revolution (after quadrature)", 1, 2**31 - 1),
+         "datasheet encoder counts per wheel revolution (after quadrature)", 1, 2**31 - 1),
     Spec("sensors.encoder.slip_ratio", float, 0.0,
-           "during slip intervals the counted rotation is (1 + slip_ratio) times the true one",
-           -1.0, 100.0),
+         "during slip intervals the counted rotation is (1 + slip_ratio) times the true one",
+         -1.0, 100.0),
     Spec("sensors.encoder.slip_intervals", list, [],
-           "times [t0, t1, t2, t3, ...]: the encoder slips on [t0, t1), [t2, t3), ..."),
+         "times [t0, t1, t2, t3, ...]: the encoder slips on [t0, t1), [t2, t3), ..."),
     # --- sensor timing (docs/fusion.md): when each sensor is read and how it is stamped ---
     Spec("sensors.timing", str, "synchronous",
          "'synchronous' = every sensor read at once (at each control instant headless and in "
@@ -257,7 +259,8 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("observer.ekf.fd_step", float, 1e-6,
          "EKF: relative central-difference step of the Jacobians (step = fd_step (1 + |x_i|))",
          0.0, 1.0, low_open=True),
-    Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0, low_open=True),
+    Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0,
+         low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
     # --- ROS node suite (issue 4): read by the nodes and wip-bringup, ignored headless ---
     Spec("ros.mode", str, "realtime", "'realtime' = wall-clock timers, a late command is held "
@@ -332,8 +335,11 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def read_yaml(path: str, option: str):
-    """The YAML document in path; a file that cannot be read or parsed is a ParameterError of
-    option naming the file and, for bad YAML, the problem and where (one line)."""
+    """Return the YAML document in path.
+
+    A file that cannot be read or parsed is a ParameterError of option naming the file and, for
+    bad YAML, the problem and where (one line).
+    """
     try:
         with open(path, encoding="utf-8") as fh:
             return yaml.safe_load(fh)
@@ -386,7 +392,8 @@ def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
     if out["surface.kind"] == "piecewise":
         b, z = out["surface.breaks"], out["surface.values"]
         if len(z) != len(b) + 1:
-            raise ParameterError("surface.values", z, f"len(surface.breaks)+1 = {len(b) + 1} values")
+            raise ParameterError("surface.values", z,
+                                 f"len(surface.breaks)+1 = {len(b) + 1} values")
         if any(b2 <= b1 for b1, b2 in zip(b, b[1:])):
             raise ParameterError("surface.breaks", b, "strictly increasing values")
         if any(abs(v) > 1.5 for v in z):

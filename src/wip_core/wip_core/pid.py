@@ -23,8 +23,11 @@ class DiscretePID:
         return cls(p["k1"], p["k2"], p["k3"], p["dt"], p["initial.A"], p["torque_limit"])
 
     def restart(self) -> None:
-        """After a pause (a deactivated controller): A is kept, the trapezoid starts anew, since
-        the alpha of the last update is not the one next to the coming one."""
+        """Restart after a pause (a deactivated controller): A is kept, the trapezoid starts anew.
+
+        The trapezoid starts anew since the alpha of the last update is not the one next to the
+        coming one.
+        """
         self._alpha_prev = None
 
     def update(self, alpha: float, alpha_dot: float) -> float:

@@ -82,7 +82,8 @@ def _shade(ax, t, mask):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="wip-plot", description=__doc__)
     ap.add_argument("csv", help="CSV written by wip-simulate")
-    ap.add_argument("--out-dir", default=None, help="folder for the PNGs (default: beside the CSV)")
+    ap.add_argument("--out-dir", default=None,
+                    help="folder for the PNGs (default: beside the CSV)")
     args = ap.parse_args(argv)
     try:
         files = plot(args.csv, args.out_dir or os.path.dirname(os.path.abspath(args.csv)))

@@ -8,9 +8,9 @@ Units (all dimensionless, like the kernel; see docs/observer.md):
 
   - ``paper``: (a2, b2) = (y''/l, x''/r) with the paper's (section 3) kinematics
     x'' = r beta'' cos z + l alpha'' sin alpha,  y'' = r beta'' sin z + l alpha'' cos alpha + g,
-    so a2 = rho beta'' sin z + alpha'' cos alpha + gamma,  b2 = beta'' cos z + alpha'' sin alpha / rho
-    (in units of 1/T^2). This is the paper's definition, kept to reproduce the paper; it is
-    not what a real accelerometer measures.
+    so a2 = rho beta'' sin z + alpha'' cos alpha + gamma,
+    b2 = beta'' cos z + alpha'' sin alpha / rho (in units of 1/T^2). This is the paper's
+    definition, kept to reproduce the paper; it is not what a real accelerometer measures.
   - ``body``: the specific force (acceleration of the mount point minus gravity) in the
     pendulum's body frame, in units of g: component 0 along the pendulum axis (towards the
     bob; +1 when upright at rest), component 1 normal to it, towards +x when upright
@@ -58,8 +58,11 @@ CHANNELS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity",
 
 @dataclass(frozen=True)
 class Reading:
-    """One sample of the sensors (units in the module docstring); a channel a sensor did not
-    read on this sample (drivers timing) is NaN."""
+    """One sample of the sensors (units in the module docstring).
+
+    A channel a sensor did not read on this sample (drivers timing) is NaN.
+    """
+
     t: float
     gyro: float
     accel: tuple                     # the two channels of sensors.accel_definition
@@ -85,7 +88,7 @@ def surface_dz(beta, zkind, zpar):
 
 @njit(cache=True)
 def accel_affine(defn, alpha, a, b, z, zb, rho, gamma, d):
-    """The accelerometer reading is K + M (alpha'', beta''); returns K0, K1, M00, M01, M10, M11.
+    """Return K0, K1, M00, M01, M10, M11 of the accelerometer reading K + M (alpha'', beta'').
 
     defn 0 = 'paper', 1 = 'body' (see the module docstring).
     """
@@ -110,8 +113,8 @@ def accel_code(p: dict) -> int:
 
 def time_unit_s(p: dict) -> float:
     """T in seconds: sqrt(l / (gamma g)) with l = wheel_radius / rho (sqrt(l/g) for gamma = 1)."""
-    l = p["wheel_radius"] / p["rho"]
-    return math.sqrt(l / (p["gamma"] * p["g"]))
+    length = p["wheel_radius"] / p["rho"]
+    return math.sqrt(length / (p["gamma"] * p["g"]))
 
 
 def _slip_intervals(p: dict) -> list[tuple[float, float]]:
@@ -155,14 +158,16 @@ class SensorSuite:
             fs = p["sensors.gyro.full_scale_dps"]
             if fs not in GYRO_FULL_SCALES_DPS:
                 raise P.ParameterError("sensors.gyro.full_scale_dps", fs,
-                                       "one of " + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
+                                       "one of "
+                                       + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
             rg = p["sensors.accel.range_g"]
             if rg not in ACCEL_RANGES_G:
                 raise P.ParameterError("sensors.accel.range_g", rg, "1.5 or 6")
             bits = p["sensors.gyro.bits"]
             self.g_lsb = 2.0 * fs / 2 ** bits                       # deg/s per code
             self.g_codes = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
-            self.g_sigma = p["sensors.gyro.noise_density"] * math.sqrt(p["sensors.gyro.bandwidth_hz"])
+            self.g_sigma = (p["sensors.gyro.noise_density"]
+                            * math.sqrt(p["sensors.gyro.bandwidth_hz"]))
             self.g_bias = p["sensors.gyro.bias_dps"]
             self.a_range = rg
             self.a_sens = ACCEL_RANGES_G[rg]                         # V/g
@@ -198,7 +203,7 @@ class SensorSuite:
         return any(a <= t < b for a, b in self.slips)
 
     def _count(self, s: TrueSample) -> tuple[float, float]:
-        """(counted angle, counted rate): the encoder follows the wheel, except while slipping."""
+        """Count (angle, rate): the encoder follows the wheel, except while slipping."""
         k = 1.0 + self.slip_ratio if self.slip_ratio and self.slipping(s.t) else 1.0
         if self._counted is None:
             self._counted = s.beta
@@ -209,8 +214,10 @@ class SensorSuite:
 
     # -- one sample ---------------------------------------------------------------------------
     def read(self, s: TrueSample, sensor: str | None = None) -> Reading:
-        """All sensors at once (sensor None), or one driver of SENSORS with its own noise
-        stream (drivers timing: the other channels are NaN)."""
+        """Read all sensors at once (sensor None), or one driver of SENSORS.
+
+        A driver reads with its own noise stream (drivers timing: the other channels are NaN).
+        """
         if sensor is None:
             rng, chans = self.rng, SENSORS
         else:
@@ -254,13 +261,13 @@ class SensorSuite:
         return r
 
     def true_specific_force(self, s: TrueSample) -> tuple[float, float]:
-        """The body-frame specific force at the mount point [g] (what an IMU reads)."""
+        """Return the body-frame specific force at the mount point [g] (what an IMU reads)."""
         zb = surface_dz(s.beta, self.zkind, self.zpar)
         return accel_reading(1, s.alpha, s.alpha_dot, s.beta_dot, s.alpha_ddot, s.beta_ddot,
                              s.z, zb, self.rho, self.gamma, self.d)
 
     def _axes_g(self, acc) -> tuple[float, float]:
-        """The two sensitive axes in g: paper (y'', x''), body (along, normal)."""
+        """Return the two sensitive axes in g: paper (y'', x''), body (along, normal)."""
         if self.defn == 0:
             return acc[0] / self.gamma, self.rho * acc[1] / self.gamma
         return acc[0], acc[1]
@@ -271,7 +278,7 @@ class SensorSuite:
         return ax[0], ax[1]
 
     def _adc(self, axes_g, n, sat: list, mark: bool) -> list:
-        """The analog accelerometer (clipped at its range) sampled by the ADC, in g."""
+        """Sample the analog accelerometer (clipped at its range) by the ADC, in g."""
         out = []
         for k, a_g in enumerate(axes_g):
             a = a_g + self.a_offset + self.a_sigma * n[1 + k]
@@ -301,7 +308,8 @@ class SensorSuite:
         q = vel = math.nan
         if enc_on:
             # Encoder: counts of the counted angle; rate by differencing.
-            q = math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb if math.isfinite(angle) else math.nan
+            q = (math.floor(angle / self.enc_lsb + 0.5) * self.enc_lsb if math.isfinite(angle)
+                 else math.nan)
             if self._q_prev is None or s.t <= self._t_prev:
                 vel = math.nan
             else:
@@ -330,14 +338,16 @@ class SensorSuite:
             vals = (r.gyro, a0, r.accel[1], r.encoder_angle, r.encoder_velocity,
                     *r.specific_force)
             # v = x (1 + e): var = x^2 b^2/3, with x ~ v to first order in b.
-            return {c: (0.0 if not math.isfinite(v) else v * v * b2) for c, v in zip(CHANNELS, vals)}
+            return {c: (0.0 if not math.isfinite(v) else v * v * b2)
+                    for c, v in zip(CHANNELS, vals)}
         T = self.T
         g_var = (self.g_sigma ** 2 + self.g_lsb ** 2 / 12.0) * (math.radians(1.0) * T) ** 2
         a_var_g = self.a_sigma ** 2 + (self.v_lsb / self.a_sens) ** 2 / 12.0
         scale = (self.gamma, self.gamma / self.rho) if self.defn == 0 else (1.0, 1.0)
         q_var = self.enc_lsb ** 2 / 12.0
         dt = dt or self.p["dt"]
-        return {"gyro": g_var, "accel_0": a_var_g * scale[0] ** 2, "accel_1": a_var_g * scale[1] ** 2,
+        return {"gyro": g_var, "accel_0": a_var_g * scale[0] ** 2,
+                "accel_1": a_var_g * scale[1] ** 2,
                 "encoder_angle": q_var, "encoder_velocity": 2.0 * q_var / dt ** 2,
                 "specific_force_0": a_var_g, "specific_force_1": a_var_g}
 

@@ -38,7 +38,7 @@ class Result:
 
 
 def truth_driven(p: dict, duration: float) -> list:
-    """The loop closed on the true state, with what the sensors read at each sample.
+    """Close the loop on the true state, with what the sensors read at each sample.
 
     One (TrueSample, Reading, commanded u, encoder slipping) tuple per period: every
     estimator can be scored on the same samples (one in the loop would change the
@@ -53,6 +53,15 @@ def truth_driven(p: dict, duration: float) -> list:
         out.append((s, r, u, bool(sensors.slip_ratio) and sensors.slipping(s.t)))
         plant.advance(u)
     return out
+
+
+def warm_up(p: dict) -> None:
+    """Run the loop of p (plant, sensors, estimator) for two periods on throwaway instances.
+
+    That way its numba code compiles (or loads from the cache) now, not in a node's first
+    periods.
+    """
+    closed_loop(dict(p, **{"sensors.timing": "synchronous"}), 2 * p["dt"])
 
 
 def closed_loop(p: dict, duration: float, observer: Observer | None = None,
@@ -137,7 +146,7 @@ def format_row(row) -> str:
 
 
 def write_csv(path: str, rows) -> None:
-    """Writes the rows under COLUMNS, creating the file's folder."""
+    """Write the rows under COLUMNS, creating the file's folder."""
     folder = os.path.dirname(path)
     if folder:
         os.makedirs(folder, exist_ok=True)

@@ -83,7 +83,7 @@ class SlipDetector:
         self.last_statistic = math.nan
 
     def untested(self) -> Decision:
-        """A sample without an encoder correction: nothing to test, the hold does not run."""
+        """Skip a sample without an encoder correction: nothing to test, the hold does not run."""
         self.skipped += 1
         return Decision(False, False, math.nan, "")
 

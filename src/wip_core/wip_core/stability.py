@@ -68,9 +68,12 @@ SMALL_ANGLE = 0.25
 
 @dataclass(frozen=True)
 class LinearPlant:
-    """alpha'' ~ F (alpha, alpha') + G (u - u0) in one contact mode; f_grad: for the stuck
-    wheel, d f / d(alpha, alpha', u) of the force the contact must supply (None otherwise),
-    f0 that force at the equilibrium."""
+    """The linearised plant in one contact mode: alpha'' ~ F (alpha, alpha') + G (u - u0).
+
+    f_grad: for the stuck wheel, d f / d(alpha, alpha', u) of the force the contact must supply
+    (None otherwise), f0 that force at the equilibrium.
+    """
+
     name: str
     F: np.ndarray
     G: np.ndarray
@@ -150,7 +153,7 @@ def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float,
 
 
 def linear_plants(p: dict) -> tuple[LinearPlant, ...]:
-    """The continuous linearisations of the model of p (cached per model parameters)."""
+    """Return the continuous linearisations of the model of p (cached per model parameters)."""
     return _linear_plants(*_model_key(p))
 
 
@@ -179,8 +182,10 @@ def pid_rows(k1: float, k2: float, k3: float, dt: float) -> tuple[np.ndarray, np
 
 def closed_loop_matrix(lp: LinearPlant, k1: float, k2: float, k3: float, dt: float
                        ) -> np.ndarray:
-    """The period map of the deviations from the equilibrium, over (alpha_i, alpha'_i,
-    A_{i-1}, alpha_{i-1}); over (alpha_i, alpha'_i) when k3 = 0."""
+    """Return the period map of the deviations from the equilibrium.
+
+    Over (alpha_i, alpha'_i, A_{i-1}, alpha_{i-1}); over (alpha_i, alpha'_i) when k3 = 0.
+    """
     Ad, Bd = discrete_plant(lp, dt)
     if k3 == 0.0:
         return Ad + np.outer(Bd, [k1, k2])
@@ -195,8 +200,10 @@ def closed_loop_matrix(lp: LinearPlant, k1: float, k2: float, k3: float, dt: flo
 
 def stick_layer(lp: LinearPlant, M: np.ndarray, nu: float, k1: float, k2: float, k3: float,
                 dt: float) -> float:
-    """|alpha| at which the stuck loop's dominant motion needs more than nu from the contact
-    (the wheel breaks away there); inf when that motion asks no force."""
+    """Return |alpha| where the stuck loop's dominant motion needs more than nu from the contact.
+
+    The wheel breaks away there; inf when that motion asks no force.
+    """
     w, v = np.linalg.eig(M)
     vec = v[:, int(np.argmax(np.abs(w)))]
     u = vec[:2] @ [k1, k2] if M.shape[0] == 2 else pid_rows(k1, k2, k3, dt)[1] @ vec
@@ -211,7 +218,7 @@ def spectral_radius(M: np.ndarray) -> float:
 
 def check_gains(p: dict, k1: float | None = None, k2: float | None = None,
                 k3: float | None = None, dt: float | None = None) -> GainCheck:
-    """The gains (default: those of p) checked against the model of p (a validated dict)."""
+    """Check the gains (default: those of p) against the model of p (a validated dict)."""
     k1 = float(p["k1"] if k1 is None else k1)
     k2 = float(p["k2"] if k2 is None else k2)
     k3 = float(p["k3"] if k3 is None else k3)
@@ -230,8 +237,8 @@ def check_gains(p: dict, k1: float | None = None, k2: float | None = None,
         layer = stick_layer(lp, M, p["nu"], k1, k2, k3, dt)
         if layer > SMALL_ANGLE:
             governing.append(lp.name)
-            notes.append(f"{LABELS[lp.name]} {r:.4f}: breaks away only at |alpha| ~ {layer:.3g} rad, "
-                         f"beyond the small-angle range {SMALL_ANGLE:g} rad")
+            notes.append(f"{LABELS[lp.name]} {r:.4f}: breaks away only at |alpha| ~ "
+                         f"{layer:.3g} rad, beyond the small-angle range {SMALL_ANGLE:g} rad")
         else:
             notes.append(f"{LABELS[lp.name]} {r:.4f}: breaks away at |alpha| ~ {layer:.3g} rad "
                          "and rolls")
@@ -245,6 +252,6 @@ def check_gains(p: dict, k1: float | None = None, k2: float | None = None,
         reason = (f"closed loop stable at upright: spectral radius {radius:.4f} ({LABELS[worst]}) "
                   f"< 1, margin {1.0 - radius:.4f}{tail}")
     else:
-        reason = (f"closed loop unstable at upright: spectral radius {radius:.4f} ({LABELS[worst]}) "
-                  f">= 1{tail}")
+        reason = (f"closed loop unstable at upright: spectral radius {radius:.4f} "
+                  f"({LABELS[worst]}) >= 1{tail}")
     return GainCheck(radius, radii, tuple(governing), stable, 1.0 - radius, reason)

@@ -56,8 +56,10 @@ class Schedule:
         return self.last_index(sensor, k * self.dt) + 1
 
     def period(self, k: int) -> list[Sample]:
-        """The samples of period k; a sample at the period's end carries t = k dt exactly.
-        Asked once per period, in order (the jitter streams advance)."""
+        """Return the samples of period k; a sample at the period's end carries t = k dt exactly.
+
+        Asked once per period, in order (the jitter streams advance).
+        """
         if self.synchronous:
             t = k * self.dt
             return [Sample(t, t, s) for s in SENSORS]
@@ -81,9 +83,11 @@ class Schedule:
 
 
 class Sampler:
-    """Reads the drivers of a Schedule while a Plant advances: the plant node and the
-    headless loop share it. ``read(sample, sensor)`` reads one driver (SensorSuite.read, or
-    the plant node's path to SI)."""
+    """Reads the drivers of a Schedule while a Plant advances.
+
+    The plant node and the headless loop share it. ``read(sample, sensor)`` reads one driver
+    (SensorSuite.read, or the plant node's path to SI).
+    """
 
     def __init__(self, schedule: Schedule, plant, read):
         self.plant = plant
@@ -99,7 +103,7 @@ class Sampler:
             k += 1
 
     def until(self, t_end: float, inclusive: bool) -> list[Sample]:
-        """Takes the samples with t < t_end (or <= t_end: inclusive) off the schedule."""
+        """Take the samples with t < t_end (or <= t_end: inclusive) off the schedule."""
         out = []
         tol = EPS * max(1.0, abs(t_end))
         while True:

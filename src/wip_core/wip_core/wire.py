@@ -24,6 +24,40 @@ class Rejected(ValueError):
         self.detail = detail
 
 
+# A value within this fraction of a sensor's full scale is at its rail: saturated. Over the
+# topics that is how a saturated reading shows (sensor_msgs/Imu has no flag for it).
+SATURATION_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class SiSample:
+    """One sensor sample as the topics carry it (SI, REP 103), with the sensor model's
+    saturation flags. None: not measured by this sample's sensor (sensor None: a synchronous
+    reading of every sensor; else 'gyro', 'accel' or 'encoder')."""
+    sensor: str | None
+    gyro: float | None = None                  # [rad/s]
+    var_gyro: float = 0.0
+    force: tuple | None = None                 # specific force (along, normal) [m/s^2]
+    var_force: tuple = (0.0, 0.0)
+    paper: tuple | None = None                 # the paper's (y'', x'') [m/s^2]
+    var_paper: tuple = (0.0, 0.0)
+    encoder_angle: float | None = None         # [rad]
+    encoder_velocity: float = math.nan         # [rad/s]; NaN: counts only
+    saturated: tuple = ()                      # channels at their range ('gyro', 'accel_0', ...)
+
+
+def saturated_channels(gyro, accel, max_rate: float, max_accel: float) -> tuple:
+    """The channels of a received gyro rate / acceleration pair at their sensor's full scale
+    (ros.max_rate, ros.max_accel), named as the sensor model names them."""
+    out = []
+    if gyro is not None and abs(gyro) >= max_rate * (1.0 - SATURATION_TOL):
+        out.append("gyro")
+    for k, a in enumerate(accel or ()):
+        if abs(a) >= max_accel * (1.0 - SATURATION_TOL):
+            out.append(f"accel_{k}")
+    return tuple(out)
+
+
 def check_stamp(stamp_ns: int, now_ns: int, future_ns: int, what: str) -> None:
     """Raise Rejected('future_stamp') for a stamp later than now + future_ns (now 0: a clock
     not running yet, e.g. sim time before the first /clock)."""

@@ -12,26 +12,24 @@ wip_core.fusion.FusionFrontEnd, one estimate per control instant:
 
 Stamps (ns) become model time by whole control periods plus the remainder, so a stamp at a
 control instant is k dt exactly, as in the headless loop.
+
+Injected loss (ros.sensor_drop_rate, docs/reliability.md): each arriving, valid sensor message
+is dropped with that probability, one numpy PCG64 stream per role seeded by (seed, role), so
+the interleaving of the callbacks cannot change which are dropped and a lockstep run is
+reproducible.
 """
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from wip_core import simulate, wire
+from wip_core.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
 from wip_core.fusion import ControlClock, FusionFrontEnd, Measurement
-from wip_core.model import TrueSample
+from wip_core.model import TRUE_STATE_NAMES, TrueSample
 from wip_core.timing import Schedule
-
-TRUE_FIELDS = ("A", "alpha", "alpha_dot", "beta", "beta_dot", "alpha_ddot", "beta_ddot",
-               "u", "contact", "z")
-
-
-class Rejected(ValueError):
-    def __init__(self, kind: str, detail: str):
-        super().__init__(f"{kind}: {detail}")
-        self.kind, self.detail = kind, detail
-
 
 class Bridge:
     def __init__(self, p: dict, topics: dict):
@@ -39,7 +37,7 @@ class Bridge:
         'wheel'), as the front end reports them."""
         self.p = p
         self.units = wire.Units.from_params(p)
-        warm_up(p)
+        simulate.warm_up(p)
         self.obs = make_observer(p)
         self.uses_true_state = self.obs.needs_truth
         self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
@@ -59,6 +57,17 @@ class Bridge:
         self.expected = self._expected()
         self.commands = 0
         self.latest = 0.0                   # lockstep: the newest stamp, the front end's now
+        self.drop_rate = p["ros.sensor_drop_rate"]
+        self._drop_rng = {r: np.random.default_rng([p["seed"], 0x5EED, i])
+                          for i, r in enumerate(topics)}
+        self.dropped = {r: 0 for r in topics}
+
+    def drop(self, role: str) -> bool:
+        """Whether this message of role is lost (injected loss)."""
+        if self.drop_rate <= 0.0 or self._drop_rng[role].random() >= self.drop_rate:
+            return False
+        self.dropped[role] += 1
+        return True
 
     def describe(self) -> str:
         src = "the true state" if self.uses_true_state else "the sensor topics"
@@ -96,8 +105,9 @@ class Bridge:
         return {role: stream for role, stream in streams.items() if role in self.topics}
 
     def sensor(self, role: str, ns: int, now_ns: int, gyro=None, accel=None, angle=None,
-               rate=math.nan) -> str:
-        """One sensor message's values (SI; None: not measured); '' or why it was not taken."""
+               rate=math.nan, saturated: tuple = ()) -> str:
+        """One sensor message's values (SI; None: not measured) and the channels at their full
+        scale (wire.saturated_channels); '' or why it was not taken."""
         self.arrived[role] += 1
         nan = math.nan
         u = self.units
@@ -107,7 +117,8 @@ class Bridge:
             sa = u.accel_scales
             acc = (accel[0] / sa[0], accel[1] / sa[1])
         a = angle if angle is not None else nan
-        m = Measurement(self.topics[role], self.model_time(ns), g, acc, a, u.rate_from_si(rate))
+        m = Measurement(self.topics[role], self.model_time(ns), g, acc, a, u.rate_from_si(rate),
+                        saturated)
         if self.lockstep:
             self.latest = max(self.latest, m.stamp)
         if not m.quantities():
@@ -174,18 +185,12 @@ class Bridge:
         return level, message, values
 
     def update_true(self, values: dict):
-        missing = [k for k in TRUE_FIELDS if k not in values]
+        missing = [k for k in TRUE_STATE_NAMES if k not in values]
         if missing:
             raise Rejected("bad_length", f"true state lacks {missing}")
-        kw = {k: values[k] for k in TRUE_FIELDS}
+        kw = {k: values[k] for k in TRUE_STATE_NAMES}
         kw["contact"] = int(kw["contact"])
         return self.obs.update(TrueSample(t=math.nan, **kw))
-
-
-def warm_up(p: dict) -> None:
-    """Run the estimator on a throwaway instance: its numba code compiles (or loads from the
-    cache) now, before the node subscribes, not during the first control periods."""
-    simulate.closed_loop(dict(p, **{"sensors.timing": "synchronous"}), 2 * p["dt"])
 
 
 def make_bridge(p: dict, topics: dict) -> Bridge:

@@ -12,9 +12,7 @@ wip/true_state instead.
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
 beyond the sensor range (ros.max_*), stamps later than now + ros.future_tolerance, a wrong
 frame_id or wheel joint name, JointState arrays of mismatched length; the front end adds
-out-of-order and late stamps per topic. Injected loss (ros.sensor_drop_rate,
-docs/reliability.md): each arriving, valid sensor message is dropped with that probability
-(numpy PCG64 seeded by (seed, topic), so a lockstep run is reproducible).
+out-of-order and late stamps per topic. Injected loss (ros.sensor_drop_rate): core_bridge.
 
 Managed (wip_ros.managed): inactive, it reads nothing and publishes no estimate, and its status
 is the one it had when deactivated; each activation after the first starts a fresh estimator
@@ -25,8 +23,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelWithCovarianceStamped
 from rclpy.clock import Clock, ClockType
@@ -34,6 +30,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
+from wip_core.wire import check_stamp, saturated_channels
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
@@ -64,12 +61,6 @@ class ObserverNode(ManagedNode):
         self.invalid = 0
         self.unestimated = 0        # realtime control instants with no estimate (starved)
         self.slip_now = False       # the newest estimate says the encoder is slipping
-        self.drop_rate = p["ros.sensor_drop_rate"]
-        # One stream per topic: the interleaving of the callbacks cannot change which
-        # messages are dropped.
-        self._drop_rng = {k: np.random.default_rng([p["seed"], 0x5EED, i])
-                          for i, k in enumerate(ROLES)}
-        self.dropped = {k: 0 for k in ROLES}
         self._level = None
         self._rejected_mark = 0     # rejections counted up to the last periodic status
         self._frozen = None         # the status when last deactivated
@@ -139,9 +130,10 @@ class ObserverNode(ManagedNode):
 
     # -- sensor messages ---------------------------------------------------------------------
     def on_imu(self, role: str, msg: Imu) -> None:
-        self.take(role, msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"],
-                                                  self.p["ros.max_rate"], self.p["ros.max_accel"]),
-                  lambda v: {"gyro": v[0], "accel": v[1]})
+        rate, accel = self.p["ros.max_rate"], self.p["ros.max_accel"]
+        self.take(role, msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"], rate, accel),
+                  lambda v: {"gyro": v[0], "accel": v[1],
+                             "saturated": saturated_channels(v[0], v[1], rate, accel)})
 
     def on_paper_accel(self, msg: AccelWithCovarianceStamped) -> None:
         self.take("paper_accel", msg, lambda: M.parse_paper_accel(msg, self.p["ros.max_accel"]),
@@ -158,14 +150,12 @@ class ObserverNode(ManagedNode):
         now = self._now_ns()
         try:
             values = fields(parse())
-            if ns > now + self.future_ns:
-                raise M.Rejected("future_stamp", f"{role} stamp {ns * 1e-9:.6f} s is "
-                                 f"{(ns - now) * 1e-9:.3g} s in the future")
+            check_stamp(ns, now, self.future_ns, role)
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             self.bridge.refused(role, now)
             return
-        if self.drop(role):
+        if self.bridge.drop(role):
             self.bridge.refused(role, now)
         else:
             why = self.bridge.sensor(role, ns, now, **values)
@@ -174,12 +164,6 @@ class ObserverNode(ManagedNode):
             if why == "out_of_order":
                 self.rejects.reject(why, f"{self.bridge.topics[role]} stamp {ns * 1e-9:.9f} s")
         self.estimate_due(now)
-
-    def drop(self, role: str) -> bool:
-        if self.drop_rate <= 0.0 or self._drop_rng[role].random() >= self.drop_rate:
-            return False
-        self.dropped[role] += 1
-        return True
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -236,7 +220,7 @@ class ObserverNode(ManagedNode):
             ns = M.stamp_ns(msg.header.stamp)
             values = M.parse_named(msg)
             est = self.bridge.update_true(values)
-        except (M.Rejected, B.Rejected) as e:
+        except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         self.publish(ns, est)
@@ -245,10 +229,10 @@ class ObserverNode(ManagedNode):
         self.updates += 1
         if not est.valid:
             self.invalid += 1
-            self.rejects.reject("invalid_estimate", getattr(est, "reason", "") or "invalid")
-        self.slip_now = bool(getattr(est, "slip", False))
+            self.rejects.reject("invalid_estimate", est.reason or "invalid")
+        self.slip_now = est.slip
         self.pub_est.publish(M.named_msg(ns * 1e-9, M.estimate_values(est), self._est_msg))
-        cov = getattr(est, "covariance", None)
+        cov = est.covariance
         if cov is not None:
             names = self.bridge.state_names(len(cov))
             msg = M.covariance_msg(names, cov)
@@ -260,7 +244,8 @@ class ObserverNode(ManagedNode):
         out = {"updates": self.updates, "invalid_estimates": self.invalid,
                "instants_without_estimate": self.unestimated,
                "rejected": self.rejects.total, "rejected_by_kind": dict(self.rejects.counts),
-               "dropped": {self.bridge.topics[k]: v for k, v in self.dropped.items() if v},
+               "dropped": {self.bridge.topics[k]: v for k, v in self.bridge.dropped.items()
+                           if v},
                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
                **self.bridge.slip_diagnostics()}
         status = self.status_now() if self._frozen is None else self._frozen
@@ -279,19 +264,15 @@ class ObserverNode(ManagedNode):
         """(level, message, values): the front end's level (starvation), WARN also when
         messages were rejected or the encoder slips since the last periodic status."""
         st = self.summary()
-        flat = {k: v for k, v in st.items() if k not in ("rejected_by_kind", "fusion", "dropped")}
-        flat.update({f"rejected.{k}": v for k, v in st["rejected_by_kind"].items()})
-        flat.update({f"dropped.{k}": v for k, v in st["dropped"].items()})
+        flat = M.flat_values({**st, "lifecycle_state": self.state})
         recent = st["rejected"] - self._rejected_mark
         if "fusion" in st:
-            flat.update(st["fusion"])
             level, message = st["level"], st["status"]
         else:
             level, message = M.OK, f"{st['updates']} updates"
         if level == M.OK and (recent or self.slip_now):
             level = M.WARN
             message += f", {recent} rejected" if recent else ", encoder slipping"
-        flat["lifecycle_state"] = self.state
         if self.state != "active":
             message = f"{self.state} (lifecycle)" + (
                 f"; when deactivated: {message}" if self._frozen is not None else "")

@@ -1,5 +1,7 @@
-"""Which estimates the PID uses, and when it must command zero: ROS-free, so the policy is
-tested without DDS (test/test_pid_guard.py); wip_pid_node.pid_node only unpacks and packs.
+"""Which estimates the PID uses, and when it must command zero.
+
+The policy is ROS-free, so it is tested without DDS (test/test_pid_guard.py);
+wip_pid_node.pid_node only unpacks and packs.
 
 * An estimate is rejected (wip_core.wire.Rejected, with the counter's kind) when it lacks
   'valid', is valid without alpha/alpha_dot, has |alpha| > pi or |alpha'| beyond the gyro range,
@@ -29,15 +31,18 @@ class EstimateGuard:
         self.restart()
 
     def restart(self) -> None:
-        """A fresh start (activation): no estimate used yet."""
+        """Start afresh (activation): no estimate used yet."""
         self.stale = False
         self._last_used_ns = None
         self._last_rx = None       # clock ns of the newest estimate used
         self._t_first = None
 
     def take(self, stamp_ns: int, values: dict, now_ns: int) -> bool | None:
-        """The estimate's validity if it is to be used now, None if skipped (too soon after
-        the last one); raises Rejected. now_ns: the clock the watchdog reads."""
+        """Return the estimate's validity if it is to be used now, None if skipped.
+
+        It is skipped when too soon after the last one; raises Rejected. now_ns: the clock the
+        watchdog reads.
+        """
         if "valid" not in values:
             raise Rejected("bad_length", "estimate without 'valid'")
         valid = values["valid"] != 0.0

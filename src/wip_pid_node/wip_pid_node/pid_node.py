@@ -70,8 +70,10 @@ class PidNode(ManagedNode):
         on_update(self, self.p, self.apply, self.check_gains)
 
     def check_gains(self, p: dict):
-        """The linearised loop of p's gains (wip_core.stability); ParameterError if unstable
-        and not allowed."""
+        """Check the linearised loop of p's gains (wip_core.stability).
+
+        ParameterError if unstable and not allowed.
+        """
         g = check_gains(p)
         if not g.stable:
             if not p["allow_unstable_gains"]:
@@ -107,9 +109,12 @@ class PidNode(ManagedNode):
         self.pub_cmd = None
 
     def start_watchdog(self) -> None:
-        """Checked twice per ros.watchdog_timeout on the node clock (sim time in lockstep): a
-        stale estimate is answered within 1.5 timeouts, and a lockstep period does not pay a
-        timer callback of its own (at 0.1 s the check comes every fifth period)."""
+        """Start the watchdog, checked twice per ros.watchdog_timeout on the node clock.
+
+        The node clock is sim time in lockstep. A stale estimate is answered within 1.5
+        timeouts, and a lockstep period does not pay a timer callback of its own (at 0.1 s the
+        check comes every fifth period).
+        """
         if self._watchdog is not None:
             self.destroy_timer(self._watchdog)
         self._watchdog = self.create_timer(self.p["ros.watchdog_timeout"] / 2.0, self.watchdog)

@@ -1,1 +1,5 @@
-"""Shared ROS 2 helpers of the WIP suite: topic contract, message conversions, parameter descriptors from wip_core.params.SPECS, diagnostics."""
+"""Shared ROS 2 helpers of the WIP suite.
+
+Topic contract, message conversions, parameter descriptors from wip_core.params.SPECS,
+diagnostics.
+"""

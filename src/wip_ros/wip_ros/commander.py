@@ -17,10 +17,13 @@ from collections import Counter
 from dataclasses import dataclass
 
 OK, WARN, ERROR = 0, 1, 2
+# What the graph calls an endpoint whose node it has not discovered yet (for a moment after a
+# participant appears): not yet known to be the controller or another node.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 def qualify(name: str, namespace: str) -> str:
-    """A node name as the graph reports it: /namespace/name ('' stays '')."""
+    """Return a node name as the graph reports it: /namespace/name ('' stays '')."""
     if not name or name.startswith("/"):
         return name
     return namespace.rstrip("/") + "/" + name
@@ -38,8 +41,10 @@ class CommandGuard:
         self.controller = controller          # fully qualified; '' = every publisher is taken
         self.others: dict[str, Endpoint] = {}  # gid -> a publisher that is not the controller
         self.controller_present = False
+        self.unidentified = False             # a contract publisher whose node is not known yet
         self.refused: Counter = Counter()     # samples of other publishers, by their names
-        self.not_controller = 0               # samples taken while only others offered the contract
+        # samples taken while only others offered the contract
+        self.not_controller = 0
         self._seen = self._taken = self._counted = 0   # since the monitor matched everyone
 
     @property
@@ -47,9 +52,10 @@ class CommandGuard:
         return not self.controller
 
     def endpoints(self, found: list[Endpoint]) -> tuple[list[Endpoint], list[Endpoint]]:
-        """The command topic's publishers now: (those that appeared, those that went)."""
+        """Return the command topic's publishers now: (those that appeared, those that went)."""
         self.controller_present = any(e.node == self.controller for e in found)
-        now = {e.gid: e for e in found if e.node != self.controller}
+        self.unidentified = any(UNKNOWN_NODE in e.node and e.contract for e in found)
+        now = {e.gid: e for e in found if e.node != self.controller and UNKNOWN_NODE not in e.node}
         if self.open:
             now = {}
         came = [e for g, e in now.items() if g not in self.others]
@@ -63,21 +69,27 @@ class CommandGuard:
         return bool(self.others)
 
     def accept(self) -> bool:
-        """A sample on the bound subscription: taken unless the controller is absent (then
-        whoever offered the contract is not the controller)."""
-        if not self.open and not self.controller_present:
+        """Take or refuse a sample on the bound subscription.
+
+        It is taken unless the controller is absent (then whoever offered the contract is not
+        the controller).
+        """
+        if not self.open and not (self.controller_present or self.unidentified):
             self.not_controller += 1
             return False
         self._taken += 1
         return True
 
     def seen(self) -> None:
-        """A sample on the monitor subscription."""
+        """Count a sample on the monitor subscription."""
         self._seen += 1
 
     def settle(self, monitor_matched: bool) -> None:
-        """Count the samples refused since the last call. Until the monitor is matched with
-        every publisher the two counts do not cover the same samples: they restart."""
+        """Count the samples refused since the last call.
+
+        Until the monitor is matched with every publisher the two counts do not cover the same
+        samples: they restart.
+        """
         if not (self.watching and monitor_matched):
             self._seen = self._taken = self._counted = 0
             return
@@ -105,6 +117,6 @@ class CommandGuard:
                 parts.append(f"{e.node} offers the command contract (is it another controller? "
                              f"its commands cannot be told apart from {self.controller}'s)")
             else:
-                parts.append(f"{e.node} publishes commands (refused: "
-                             f"{sum(v for k, v in self.refused.items() if e.node in k.split(','))})")
+                refused = sum(v for k, v in self.refused.items() if e.node in k.split(","))
+                parts.append(f"{e.node} publishes commands (refused: {refused})")
         return ERROR, "other command publisher: " + "; ".join(parts), values

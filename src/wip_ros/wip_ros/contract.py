@@ -13,6 +13,8 @@ from rclpy.duration import Duration
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 
+from wip_core import model
+
 IMU = "wip/imu"                  # gyro (and, from a combined IMU, the specific force)
 ACCEL = "wip/accel"              # an accelerometer of its own (drivers timing)
 PAPER_ACCEL = "wip/paper_accel"  # the paper's (x'', y''): not what any sensor reads
@@ -43,8 +45,7 @@ SUMMARY_PREFIX = "WIP_SUMMARY "
 # quantity, value in position[]) in the model's units, the very numbers and names of
 # wip-simulate's CSV, so bags and CSVs compare directly and the dimensionless PID gains apply
 # bit-exactly (an SI round trip x*s/s changes the last bit of ~10% of values).
-TRUE_STATE_NAMES = ("A", "alpha", "alpha_dot", "beta", "beta_dot", "alpha_ddot", "beta_ddot",
-                    "u", "contact", "z")
+TRUE_STATE_NAMES = model.TRUE_STATE_NAMES
 ESTIMATE_NAMES = ("alpha", "alpha_dot", "A", "u", "beta", "beta_dot", "valid", "slip")
 
 # Every subscriber is BEST_EFFORT in realtime: that matches both a sensor-data (REP 2003)
@@ -95,6 +96,9 @@ def command_sub_qos(mode: str, bound: bool) -> QoSProfile:
 
 
 def offers_command_contract(qos) -> bool:
-    """True if a publisher offering qos (a graph endpoint's profile) matches a bound reader."""
+    """Return True if a publisher offering qos matches a bound reader.
+
+    qos is a graph endpoint's profile.
+    """
     ns = qos.deadline.nanoseconds
     return 0 < ns <= COMMAND_DEADLINE.nanoseconds

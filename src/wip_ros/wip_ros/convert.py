@@ -180,12 +180,10 @@ def true_state_values(s) -> dict:
     return {n: getattr(s, n) for n in C.TRUE_STATE_NAMES}
 
 
-def estimate_values(est, beta=None, beta_dot=None) -> dict:
-    return {"alpha": est.alpha, "alpha_dot": est.alpha_dot, "A": getattr(est, "A", None),
-            "u": est.u, "beta": getattr(est, "beta", beta),
-            "beta_dot": getattr(est, "beta_dot", beta_dot),
-            "valid": 1.0 if est.valid else 0.0,
-            "slip": 1.0 if getattr(est, "slip", False) else 0.0}
+def estimate_values(est) -> dict:
+    return {"alpha": est.alpha, "alpha_dot": est.alpha_dot, "A": est.A, "u": est.u,
+            "beta": est.beta, "beta_dot": est.beta_dot, "valid": 1.0 if est.valid else 0.0,
+            "slip": 1.0 if est.slip else 0.0}
 
 
 def covariance_msg(names: list, cov) -> Float64MultiArray:

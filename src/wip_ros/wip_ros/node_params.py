@@ -53,8 +53,11 @@ def declare_all(node, mutable: Iterable[str] = ()) -> dict:
 
 
 def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
-    """A parameter file or -p override wrote a float parameter as an integer literal (k1: 2,
-    duration:=20): declared as that float. Any other type stays refused, naming it."""
+    """Declare a float parameter written as an integer literal as that float.
+
+    A parameter file or -p override may write a float parameter as an integer literal (k1: 2,
+    duration:=20). Any other type stays refused, naming it.
+    """
     probe = node.declare_parameter(name, None, ParameterDescriptor(dynamic_typing=True))
     value = probe.value
     node.undeclare_parameter(name)
@@ -101,8 +104,11 @@ def check_command_line(argv) -> None:
 
 
 def check_params_files(argv) -> None:
-    """Each ``--params-file FILE`` must be readable YAML: rcl's own parser would stop
-    rclpy.init with a traceback that does not say which file or where."""
+    """Check that each ``--params-file FILE`` is readable YAML.
+
+    rcl's own parser would stop rclpy.init with a traceback that does not say which file or
+    where.
+    """
     argv = list(argv or [])
     for i, a in enumerate(argv[:-1]):
         if a == "--params-file":
@@ -111,10 +117,13 @@ def check_params_files(argv) -> None:
 
 def on_update(node, current: dict, apply: Callable[[dict], None],
               check: Callable[[dict], None] | None = None):
-    """Register a set-parameters callback: each new value is checked with Spec.check, then
-    the whole set with validate (relations such as h <= dt) and ``check(merged)`` (the node's
-    own, raising ParameterError); a bad one is refused with the reason and the old value kept.
-    ``apply(changed)`` receives the accepted changes."""
+    """Register a set-parameters callback.
+
+    Each new value is checked with Spec.check, then the whole set with validate (relations such
+    as h <= dt) and ``check(merged)`` (the node's own, raising ParameterError); a bad one is
+    refused with the reason and the old value kept. ``apply(changed)`` receives the accepted
+    changes.
+    """
 
     def cb(params: list) -> SetParametersResult:
         changed = {}

@@ -17,15 +17,16 @@ from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
 
-
 def print_summary(node_name: str, summary: dict) -> None:
     """One machine-readable line on stdout, parsed by wip-bringup."""
     print(SUMMARY_PREFIX + json.dumps({"node": node_name, **summary}, default=float), flush=True)
 
 
 class Usage:
-    """CPU seconds of this process from its first data message to the end of the run, so the
-    figure is the steady loop's, without start-up (imports, JIT)."""
+    """CPU seconds of this process from its first data message to the end of the run.
+
+    So the figure is the steady loop's, without start-up (imports, JIT).
+    """
 
     def __init__(self):
         self._c0 = self._w0 = None
@@ -71,9 +72,11 @@ class Throttled:
 
 
 def wall_or_node_clock_ns(node):
-    """A now() in ns for the node's clock: time.time_ns while the node is not on sim time
-    (rclpy's Clock.now() builds two Python objects per call, ~35 us here, paid on every
-    message), else the node clock's."""
+    """Return a now() in ns for the node's clock.
+
+    time.time_ns while the node is not on sim time (rclpy's Clock.now() builds two Python
+    objects per call, ~35 us here, paid on every message), else the node clock's.
+    """
     if not node.get_parameter("use_sim_time").value:
         return time.time_ns
     clock = node.get_clock()
@@ -81,8 +84,11 @@ def wall_or_node_clock_ns(node):
 
 
 def make_executor(kind: str | None = None):
-    """rclpy's C++ EventsExecutor (Jazzy, experimental) cuts the per-callback cost several-fold;
-    WIP_EXECUTOR=single selects the classic SingleThreadedExecutor."""
+    """Make the executor: by default rclpy's C++ EventsExecutor (Jazzy, experimental).
+
+    It cuts the per-callback cost several-fold; WIP_EXECUTOR=single selects the classic
+    SingleThreadedExecutor.
+    """
     if (kind or os.environ.get("WIP_EXECUTOR", "events")) == "events":
         try:
             from rclpy.experimental import EventsExecutor
@@ -93,8 +99,11 @@ def make_executor(kind: str | None = None):
 
 
 def run(make_node, name: str, argv=None) -> int:
-    """rclpy.init, build the node (ParameterError -> exit 2 naming the parameter), spin until
-    Ctrl-C / SIGTERM / node.done, print the node's summary, shut down."""
+    """Run a node: rclpy.init, build it, spin, print its summary, shut down.
+
+    Building the node can fail with ParameterError -> exit 2 naming the parameter; it spins
+    until Ctrl-C / SIGTERM / node.done.
+    """
     argv = argv if argv is not None else sys.argv
     try:
         check_params_files(argv)

@@ -26,10 +26,12 @@ CHAIN_RANK = {"plant": 0, "observer": 1, "pid": 2}
 
 
 def apply(p: dict, role: str | None = None) -> dict:
-    """Pin and prioritise this process as p asks; role (CHAIN_RANK) raises the priority by
-    the node's place in the loop. Returns what took effect, for the summary:
-    {"cpu": int, "realtime_priority": int, "refused": str}. An impossible request (a CPU
-    this machine lacks) raises ParameterError."""
+    """Pin and prioritise this process as p asks.
+
+    role (CHAIN_RANK) raises the priority by the node's place in the loop. Returns what took
+    effect, for the summary: {"cpu": int, "realtime_priority": int, "refused": str}. An
+    impossible request (a CPU this machine lacks) raises ParameterError.
+    """
     out = {"cpu": -1, "realtime_priority": 0, "refused": ""}
     cpu, prio = p["ros.cpu"], p["ros.realtime_priority"]
     if prio > 0:

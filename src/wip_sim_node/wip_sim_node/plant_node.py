@@ -28,7 +28,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
-from wip_core import wire
+from wip_core import simulate, wire
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.commander import CommandGuard, Endpoint, qualify
@@ -36,7 +36,7 @@ from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all
 from wip_ros.runtime import Throttled, Usage, run
 
-from .runner import PlantRunner, fall_message, warm_up
+from .runner import PlantRunner, fall_message
 
 GRAPH_PERIOD_S = 0.2           # how often the command topic's publishers are checked
 
@@ -54,7 +54,7 @@ class PlantNode(ManagedNode):
             # hands the GIL to the woken loop thread promptly.
             self.executor_kind = "single"
             sys.setswitchinterval(2e-4)
-        warm_up(p)
+        simulate.warm_up(p)
         self.units = wire.Units.from_params(p)
         self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
         self.drivers = p["sensors.timing"] == "drivers"
@@ -254,24 +254,23 @@ class PlantNode(ManagedNode):
     def warn(self, message: str) -> None:
         self.get_logger().warning(message)
 
-    def reading(self, r: dict, t_s: float) -> None:
-        """One reading as its messages (a topic nobody subscribes to is not built)."""
-        sensor = r["sensor"]
-        if "gyro" in r or (sensor is None and "force" in r):
+    def reading(self, r, t_s: float) -> None:
+        """One wip_core.wire.SiSample as its messages (a topic nobody subscribes to is not
+        built). Synchronous: the gyro with the specific force on wip/imu."""
+        if r.gyro is not None or (r.sensor is None and r.force is not None):
             if self.pub_imu.get_subscription_count():
-                force = r.get("force") if sensor is None else None
-                self.pub_imu.publish(M.imu_msg(t_s, self.frame, r.get("gyro"), force,
-                                               r.get("var_gyro", 0.0),
-                                               r.get("var_force", (0.0, 0.0)), self._imu_msg))
-        if "force" in r and sensor == "accel" and self.pub_accel.get_subscription_count():
-            self.pub_accel.publish(M.imu_msg(t_s, self.frame, None, r["force"], 0.0,
-                                             r["var_force"], self._accel_msg))
-        if "paper" in r and self.pub_paper.get_subscription_count():
-            self.pub_paper.publish(M.paper_accel_msg(t_s, r["paper"], r["var_paper"],
+                force = r.force if r.sensor is None else None
+                self.pub_imu.publish(M.imu_msg(t_s, self.frame, r.gyro, force, r.var_gyro,
+                                               r.var_force, self._imu_msg))
+        if r.sensor == "accel" and self.pub_accel.get_subscription_count():
+            self.pub_accel.publish(M.imu_msg(t_s, self.frame, None, r.force, 0.0, r.var_force,
+                                             self._accel_msg))
+        if r.paper is not None and self.pub_paper.get_subscription_count():
+            self.pub_paper.publish(M.paper_accel_msg(t_s, r.paper, r.var_paper,
                                                      self._paper_msg))
-        if "encoder_angle" in r and self.pub_wheel.get_subscription_count():
-            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r["encoder_angle"],
-                                               r["encoder_velocity"], self._wheel_msg))
+        if r.encoder_angle is not None and self.pub_wheel.get_subscription_count():
+            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r.encoder_angle,
+                                               r.encoder_velocity, self._wheel_msg))
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:

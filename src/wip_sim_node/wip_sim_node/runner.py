@@ -25,6 +25,7 @@ import time
 from typing import Protocol
 
 from wip_core import wire
+from wip_core.wire import SiSample
 from wip_core.model import Plant, TrueSample
 from wip_core.simulate import format_row
 from wip_core.timing import Sampler, Schedule
@@ -36,7 +37,7 @@ TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "conta
 
 
 class Outputs(Protocol):
-    def reading(self, r: dict, stamp_s: float) -> None: ...        # one SensorPath reading
+    def reading(self, r: SiSample, stamp_s: float) -> None: ...    # one sensor sample
     def true_state(self, s: TrueSample, stamp_s: float) -> None: ...  # the period's true state
     def clock_tick(self, t_s: float) -> None: ...                  # lockstep: /clock
     def end(self) -> None: ...                                     # the run is over
@@ -48,13 +49,6 @@ def sample_count(p: dict, mode: str) -> int:
     if mode != "realtime":
         return 1
     return max(1, round(p["dt"] * wire.Units.from_params(p).T * p["ros.sensor_rate_hz"]))
-
-
-def warm_up(p: dict) -> None:
-    """Compile (or load from numba's cache) before a loop starts, not in its first period."""
-    plant = Plant(p)
-    SensorPath(p, p["dt"]).read(plant.sample())
-    plant.advance(0.0)
 
 
 class PlantRunner:
@@ -253,7 +247,7 @@ class PlantRunner:
             return [(s.t * self.T, self.sensors.read(s))]
         return [(smp.stamp * self.T, r) for smp, r in self.sampler.at(s)]
 
-    def _reading(self, r: dict, stamp_s: float) -> None:
+    def _reading(self, r: SiSample, stamp_s: float) -> None:
         self.out.reading(r, stamp_s)
         self.samples += 1
 

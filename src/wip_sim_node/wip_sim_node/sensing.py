@@ -22,25 +22,24 @@ class SensorPath:
         # A driver-timed incremental encoder gives counts: the observer differences them.
         self.counts_only = p["sensors.timing"] == "drivers" and p["sensors.model"] == "datasheet"
 
-    def read(self, s, sensor: str | None = None) -> dict:
-        """SI values and variances of one sample: all sensors (None) or one driver's."""
+    def read(self, s, sensor: str | None = None) -> wire.SiSample:
+        """One sample in SI with its variances: all sensors (None) or one driver's."""
         u = self.units
         r = self.suite.read(s, sensor)
         si = wire.reading_to_si(r, u)
         v = self.suite.variances(r, self.sample_dt)
-        out = {"sensor": sensor}
+        out = {}
         if sensor in (None, "gyro"):
-            out["gyro"] = si["gyro"]
-            out["var_gyro"] = v["gyro"] / u.T ** 2
+            out.update(gyro=si["gyro"], var_gyro=v["gyro"] / u.T ** 2)
         if sensor in (None, "accel"):
             g2 = u.g ** 2
-            out["force"] = si["specific_force"]
-            out["var_force"] = (v["specific_force_0"] * g2, v["specific_force_1"] * g2)
+            out.update(force=si["specific_force"],
+                       var_force=(v["specific_force_0"] * g2, v["specific_force_1"] * g2))
             if self.paper:
                 sa = u.accel_scales
-                out["paper"] = si["accel"]
-                out["var_paper"] = (v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2)
+                out.update(paper=si["accel"],
+                           var_paper=(v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2))
         if sensor in (None, "encoder"):
-            out["encoder_angle"] = si["encoder_angle"]
-            out["encoder_velocity"] = math.nan if self.counts_only else si["encoder_velocity"]
-        return out
+            out.update(encoder_angle=si["encoder_angle"],
+                       encoder_velocity=math.nan if self.counts_only else si["encoder_velocity"])
+        return wire.SiSample(sensor, saturated=tuple(r.saturated), **out)

@@ -11,7 +11,11 @@ Output (to --out-dir):
                      against the paper's geometric(1/2);
 * a table on stdout: per width w and per source (true beta', observed beta'), the visits,
   mean time per visit with a Student-t confidence interval (visits taken as independent),
-  and whether it agrees with the paper's 2 dt (wip_core.dwell).
+  and whether it agrees with the paper's 2 dt (wip_core.dwell);
+* beside it the dwell-time law's prediction for the run (wip_core.dwell_law: the parameters
+  of --config / --set, which should be the run's, with the run's dt and length): predicted
+  mean time with the law's CI, P(n = 1..3), the mechanism, and whether the run's figure
+  agrees (inside its CI or within 10 %). --no-law leaves it out.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import sys
 import numpy as np
 
 from wip_core import dwell as D
+from wip_core import dwell_law as LAW
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
@@ -72,8 +77,10 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
         # Estimates are published per sample the observer used: align them on the truth's
         # time axis (NaN where the observer published nothing).
         idx = np.searchsorted(out["t"], te)
-        ok = (idx < out["t"].size) & (np.abs(out["t"][np.minimum(idx, out["t"].size - 1)] - te) < 1e-6)
-        for src, dst in (("alpha", "alpha_obs"), ("beta_dot", "beta_dot_obs"), ("beta", "beta_obs")):
+        near = np.abs(out["t"][np.minimum(idx, out["t"].size - 1)] - te) < 1e-6
+        ok = (idx < out["t"].size) & near
+        for src, dst in (("alpha", "alpha_obs"), ("beta_dot", "beta_dot_obs"),
+                         ("beta", "beta_obs")):
             if src in est:
                 a = np.full(out["t"].size, np.nan)
                 a[idx[ok]] = est[src][ok]
@@ -99,6 +106,28 @@ def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
                          "agrees": st.agrees, "verdict": st.verdict(),
                          "lengths": lengths.tolist()})
     return rows
+
+
+LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per wip-analyze call
+
+
+def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
+    """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
+    from wip_core import params as P
+    from wip_core.simulate import load_params
+    try:
+        p = load_params(args)
+        p = P.validate({**p, "dt": dt, "h": min(p["h"], dt)})
+        duration = float(d["t"][-1] - d["t"][0])
+        # at most LAW_BUDGET trajectory-periods (about a second): long runs get fewer
+        n_traj = max(20, min(args.law_trajectories, int(LAW_BUDGET * dt / max(duration, dt))))
+        preds = LAW.predict(p, widths, duration, trajectories=n_traj)
+    except (P.ParameterError, ValueError) as e:
+        return {}, f"no prediction ({e})"
+    note = (f"prediction for {p['sensors.model']} b = {p['sensors.error_bound']:g}, observer "
+            f"{p['observer.method']}, dt = {dt:g}, T = {duration:g} from --config/--set "
+            f"({n_traj} reduced-model trajectories); it assumes the run used these parameters")
+    return {(pr.width, pr.source): pr for pr in preds}, note
 
 
 def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[str]:
@@ -176,9 +205,15 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=None,
                     help="sample period (default: the median spacing of the samples)")
     ap.add_argument("--conf", type=float, default=0.95)
-    ap.add_argument("--out-dir", default=None, help="folder for the PNGs (default: beside the input)")
+    ap.add_argument("--out-dir", default=None,
+                    help="folder for the PNGs (default: beside the input)")
     ap.add_argument("--json", default=None, help="also write the table as JSON here")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--no-law", action="store_true",
+                    help="leave out the dwell-time law's prediction")
+    ap.add_argument("--law-trajectories", type=int, default=400,
+                    help="trajectories of the law's reduced model (fewer for long runs: "
+                         "at most 2e6 trajectory-periods)")
     args = ap.parse_args(argv)
     try:
         widths = [float(w) for w in args.widths.split(",") if w.strip()]
@@ -200,6 +235,9 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError, P.ParameterError) as e:
         print(f"wip-analyze: {e}", file=sys.stderr)
         return 2
+    law, law_note = {}, ""
+    if not args.no_law:
+        law, law_note = law_for_run(args, d, dt, widths)
     print(f"wip-analyze: {args.input}: {d['t'].size} samples, dt = {dt:.6g}, "
           f"paper's mean dwell 2 dt = {2 * dt:.6g}")
     print("| w | beta' | visits | mean dwell | CI | 2 dt? |")
@@ -210,6 +248,29 @@ def main(argv=None) -> int:
               f"{r['ci_low']:.4g}..{r['ci_high']:.4g} | {ag} |")
     for r in rows:
         print(f"  w={r['width']:g} {r['source']}: {r['verdict']}")
+    if law_note:
+        print(f"  law: {law_note}")
+    if law:
+        print("dwell-time law (wip_core.dwell_law) beside the run:")
+        print("| w | beta' | measured mean dwell | law | law CI | law P(1..3) | mechanism | "
+              "law agrees? |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            pr = law.get((r["width"], r["source"]))
+            if pr is None:
+                continue
+            st = D.summarize(r["lengths"], dt, args.conf)
+            a = {True: "yes", False: "no", None: "untestable"}[pr.agrees(st)]
+            r["law"] = {"mean_time": pr.mean_time, "ci_time": list(pr.ci_time),
+                        "pmf": list(pr.pmf), "regime": pr.regime, "agrees": a,
+                        "verdict": pr.verdict(st)}
+            pmf = "/".join(f"{v:.2f}" for v in pr.pmf[:3])
+            print(f"| {r['width']:g} | {r['source']} | {r['mean_time']:.4g} | "
+                  f"{pr.mean_time:.4g} | {pr.ci_time[0]:.4g}..{pr.ci_time[1]:.4g} | {pmf} | "
+                  f"{pr.regime} | {a} |")
+        for r in rows:
+            if "law" in r:
+                print(f"  w={r['width']:g} {r['source']}: {r['law']['verdict']}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump({"dt": dt, "rows": [{k: v for k, v in r.items()} for r in rows]}, fh)

@@ -27,7 +27,8 @@ from io import BytesIO, StringIO
 from pathlib import Path
 
 import yaml
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2 import storage_mcap as _mcap
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
@@ -58,7 +59,7 @@ class UnknownType(LookupError):
 
 
 def ensure_type(msgtype: str):
-    """The typestore, with msgtype ('pkg/msg/Name') registered in it if it was missing."""
+    """Return the typestore, with msgtype ('pkg/msg/Name') registered in it if it was missing."""
     ts = typestore()
     if msgtype in ts.fielddefs:
         return ts
@@ -75,7 +76,7 @@ def ensure_type(msgtype: str):
 
 
 def import_msg_class(msgtype: str):
-    """The rclpy message class of 'pkg/msg/Name'."""
+    """Import the rclpy message class of 'pkg/msg/Name'."""
     parts = msgtype.split("/")
     if len(parts) != 3 or parts[1] != "msg":
         raise UnknownType(f"{msgtype!r} is not a 'pkg/msg/Name' message type")
@@ -100,15 +101,22 @@ def _duration_from_time(t: QosTime):
 
 
 def qos_to_rosbags(q) -> Qos:
-    """rclpy QoSProfile -> rosbags Qos (enum values map by name)."""
+    """Convert an rclpy QoSProfile to a rosbags Qos (enum values map by name)."""
     return Qos(
-        history=QosHistory[q.history.name] if q.history.name in QosHistory.__members__ else QosHistory.UNKNOWN,
+        history=(QosHistory[q.history.name] if q.history.name in QosHistory.__members__
+                 else QosHistory.UNKNOWN),
         depth=int(q.depth),
-        reliability=QosReliability[q.reliability.name] if q.reliability.name in QosReliability.__members__ else QosReliability.UNKNOWN,
-        durability=QosDurability[q.durability.name] if q.durability.name in QosDurability.__members__ else QosDurability.UNKNOWN,
+        reliability=(QosReliability[q.reliability.name]
+                     if q.reliability.name in QosReliability.__members__
+                     else QosReliability.UNKNOWN),
+        durability=(QosDurability[q.durability.name]
+                    if q.durability.name in QosDurability.__members__
+                    else QosDurability.UNKNOWN),
         deadline=_time_from_duration(q.deadline),
         lifespan=_time_from_duration(q.lifespan),
-        liveliness=QosLiveliness[q.liveliness.name] if q.liveliness.name in QosLiveliness.__members__ else QosLiveliness.UNKNOWN,
+        liveliness=(QosLiveliness[q.liveliness.name]
+                    if q.liveliness.name in QosLiveliness.__members__
+                    else QosLiveliness.UNKNOWN),
         liveliness_lease_duration=_time_from_duration(q.liveliness_lease_duration),
         avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions),
     )
@@ -169,7 +177,7 @@ def dump_qos(profiles) -> str:
 
 
 def _yaml_with_distro(text: str) -> str:
-    """rosbags' serialized metadata (YAML) with ros_distro set to ROS_DISTRO."""
+    """Return rosbags' serialized metadata (YAML) with ros_distro set to ROS_DISTRO."""
     y = YAML(typ="safe")
     y.default_flow_style = False
     data = y.load(text)
@@ -195,7 +203,7 @@ class _McapStorage(_mcap.McapWriter):
         _mcap.write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
     def close(self, version: int, metadata: str) -> None:
-        """rosbags 0.11's McapWriter.close, but for the 'rosbag2' metadata record.
+        """Close as rosbags 0.11's McapWriter.close does, but for the 'rosbag2' metadata record.
 
         rosbags puts only serialized_metadata (with ros_distro "rosbags") in it. This record
         holds ROS_DISTRO (the key rosbag2's MCAP plugin has written since Iron, rosbag2 0.22
@@ -355,9 +363,10 @@ class CrashSafeWriter:
 
 
 def stamp_reader(msgtype: str):
-    """A function CDR bytes -> stamp [ns] if msgtype starts with a Header or a Time, else None.
+    """Return a function CDR bytes -> stamp [ns] if msgtype starts with a Header or a Time.
 
-    Both put int32 sec, uint32 nanosec right after the 4-byte CDR encapsulation header.
+    Otherwise return None. Both put int32 sec, uint32 nanosec right after the 4-byte CDR
+    encapsulation header.
     """
     import struct
     try:

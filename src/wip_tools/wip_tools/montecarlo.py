@@ -1,4 +1,4 @@
-"""wip-montecarlo: dwell time near the upright position over a grid of noise model x level x dt x w.
+"""wip-montecarlo: dwell time near the upright over a grid of noise model x level x dt x w.
 
 For every setting (sensor noise model sensors.model, its bound sensors.error_bound, dt) it
 runs --trajectories independent noisy closed-loop trajectories (wip_tools.mc_engine: the
@@ -7,6 +7,12 @@ parameter file's initial state, and for every layer width w measures the visits 
 |beta'| < w of the true beta' and of the measured one. The mean time per visit, with a
 cluster confidence interval over trajectories (wip_core.dwell.summarize_clusters), is set
 against the paper's 2 dt, and each row of the CSV says in plain words whether it agrees.
+
+Beside every measured row stands the dwell-time law's prediction (wip_core.dwell_law,
+docs/analysis.md): predicted_mean_time with the law's own CI, predicted P(n = 1..5) next to
+the measured ones, the closed form of the regime, the mechanism, and a one-line verdict
+(law_agrees: the prediction inside the measured 95 % CI or within 10 % of the measured
+mean). dwell_law.png plots predicted against measured over the whole grid. --no-law skips it.
 
 Backends: 'local' (default; numba threads on this machine) or 'dask' (chunks of
 trajectories as tasks on a dask.distributed cluster, --scheduler ADDRESS, or a local
@@ -26,19 +32,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from wip_core import dwell as D
+from wip_core import dwell_law as LAW
 from wip_core import params as P
 
 from .mc_engine import OBSERVERS, SENSOR_MODELS, BatchResult, check_supported, simulate_batch
 
 ALIASES = {"relative": "paper_relative", "additive": "paper_additive"}
+PMF_COLUMNS = tuple(f"{w}_P{n}" for w in ("measured", "predicted")
+                    for n in range(1, LAW.PMF_N + 1))
 CSV_COLUMNS = ("observer", "noise", "level", "dt", "width", "source", "trajectories", "periods",
                "fallen", "rejected", "visits", "mean_samples", "mean_time", "ci_low",
-               "ci_high", "paper_2dt", "ratio_to_2dt", "agrees", "verdict")
+               "ci_high", "paper_2dt", "ratio_to_2dt", "agrees", "verdict",
+               "predicted_mean_time", "predicted_ci_low", "predicted_ci_high",
+               "closed_form_time", "law_regime", "law_agrees", "law_verdict") + PMF_COLUMNS
 
 
 @dataclass(frozen=True)
 class Cell:
     """One simulated setting; the widths are evaluated on the same trajectories."""
+
     index: int
     noise: str
     level: float
@@ -57,7 +69,7 @@ class Chunk:
 
 
 def run_chunk(ch: Chunk) -> tuple[int, int, BatchResult]:
-    """A task: top-level and picklable, so any backend can ship it."""
+    """Run one task: top-level and picklable, so any backend can ship it."""
     return ch.cell.index, ch.pos, simulate_batch(ch.params, ch.n_periods,
                                                  np.array(ch.seeds, dtype=np.int64), ch.widths,
                                                  ch.lmax)
@@ -112,8 +124,8 @@ def make_chunks(p: dict, cells, duration: float, n_traj: int, widths, chunk: int
         n_periods = int(round(duration / cell.dt))
         seeds = seeds_for(base_seed, cell, n_traj)
         for k in range(0, n_traj, chunk):
-            chunks.append(Chunk(cell, k // chunk, pc, n_periods, tuple(int(s) for s in seeds[k:k + chunk]),
-                                tuple(widths), lmax))
+            chunks.append(Chunk(cell, k // chunk, pc, n_periods,
+                                tuple(int(s) for s in seeds[k:k + chunk]), tuple(widths), lmax))
     return chunks
 
 
@@ -177,23 +189,84 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
     results = {}
     for c in cells:
         # A distributed backend finishes chunks in any order: put trajectories back in order.
-        results[c.index] = BatchResult.concat([r for _, r in sorted(parts[c.index], key=lambda x: x[0])])
+        ordered = sorted(parts[c.index], key=lambda x: x[0])
+        results[c.index] = BatchResult.concat([r for _, r in ordered])
     periods = sum(int(r.info[:, 0].sum()) for r in results.values())
     return cells, results, seconds, periods
 
 
-def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "") -> list[dict]:
+def cell_params(p: dict, cell: Cell) -> dict:
+    """Return the validated parameters of one cell (what make_chunks simulates)."""
+    pc = dict(p)
+    pc["dt"] = cell.dt
+    if pc["h"] > cell.dt:
+        pc["h"] = cell.dt
+    pc["sensors.model"] = cell.noise
+    pc["sensors.error_bound"] = cell.level
+    return P.validate(pc)
+
+
+def law_predictions(p: dict, cells, widths, duration: float, trajectories: int = 600,
+                    seed: int = 16, lmax: int = 200, conf: float = 0.95) -> dict:
+    """Return {(cell index, width, source): dwell_law.Prediction}.
+
+    A cell the law does not cover maps to the ParameterError's text.
+    """
+    out = {}
+    for c in cells:
+        try:
+            preds = LAW.predict(cell_params(p, c), widths, duration, trajectories, seed,
+                                lmax, conf)
+        except P.ParameterError as e:
+            for w in widths:
+                for source in ("true", "observed"):
+                    out[(c.index, float(w), source)] = str(e)
+            continue
+        for pr in preds:
+            out[(c.index, pr.width, pr.source)] = pr
+    return out
+
+
+def _pmf(hist, k: int) -> list[float]:
+    h = hist[:, k, 1:].sum(0).astype(float)
+    tot = h.sum()
+    return [float(v) for v in (h[:LAW.PMF_N] / tot if tot else np.full(LAW.PMF_N, np.nan))]
+
+
+def _law_columns(pr, st: D.DwellStats, measured_pmf) -> dict:
+    d = {f"measured_P{n + 1}": measured_pmf[n] for n in range(LAW.PMF_N)}
+    if pr is None or isinstance(pr, str):
+        d.update({"predicted_mean_time": math.nan, "predicted_ci_low": math.nan,
+                  "predicted_ci_high": math.nan, "closed_form_time": math.nan,
+                  "law_regime": "", "law_agrees": "untestable",
+                  "law_verdict": pr or "law not computed (--no-law)"})
+        d.update({f"predicted_P{n + 1}": math.nan for n in range(LAW.PMF_N)})
+        return d
+    a = pr.agrees(st)
+    d.update({"predicted_mean_time": pr.mean_time, "predicted_ci_low": pr.ci_time[0],
+              "predicted_ci_high": pr.ci_time[1], "closed_form_time": pr.closed_form_time,
+              "law_regime": pr.regime,
+              "law_agrees": {True: "yes", False: "no", None: "untestable"}[a],
+              "law_verdict": pr.verdict(st)})
+    d.update({f"predicted_P{n + 1}": pr.pmf[n] for n in range(LAW.PMF_N)})
+    return d
+
+
+def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "",
+               law: dict | None = None) -> list[dict]:
     rows = []
+    law = law or {}
     for c in cells:
         r = results[c.index]
         n_traj = r.info.shape[0]
         for k, w in enumerate(widths):
-            for source, sums, cnts in (("true", r.sums_true, r.counts_true),
-                                       ("observed", r.sums_obs, r.counts_obs)):
+            for source, sums, cnts, hist in (("true", r.sums_true, r.counts_true, r.hist_true),
+                                             ("observed", r.sums_obs, r.counts_obs, r.hist_obs)):
                 st = D.summarize_clusters(sums[:, k], cnts[:, k], c.dt, conf)
                 lo, hi = st.ci_time
                 rows.append({
-                    "observer": observer, "noise": c.noise, "level": c.level, "dt": c.dt, "width": w,
+                    "observer": observer, "noise": c.noise, "level": c.level, "dt": c.dt,
+                    "width": w,
                     "source": source, "trajectories": n_traj,
                     "periods": int(r.info[:, 0].max()),
                     "fallen": int(r.info[:, 1].sum()), "rejected": int(r.info[:, 2].sum()),
@@ -202,7 +275,8 @@ def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "") -
                     "paper_2dt": st.paper_time,
                     "ratio_to_2dt": st.mean_samples / D.PAPER_MEAN_SAMPLES,
                     "agrees": {True: "yes", False: "no", None: "untestable"}[st.agrees],
-                    "verdict": st.verdict()})
+                    "verdict": st.verdict(),
+                    **_law_columns(law.get((c.index, float(w), source)), st, _pmf(hist, k))})
     return rows
 
 
@@ -215,8 +289,9 @@ def write_table(path: str, rows) -> None:
 
 
 def markdown_table(rows, source: str = "true") -> str:
-    head = ("| noise | level | dt | w | visits | mean dwell | 95% CI | / 2dt | fallen | 2 dt? |\n"
-            "|---|---|---|---|---|---|---|---|---|---|")
+    head = ("| noise | level | dt | w | visits | mean dwell | 95% CI | / 2dt | fallen | 2 dt? "
+            "| law | law? |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         if r["source"] != source:
@@ -224,7 +299,8 @@ def markdown_table(rows, source: str = "true") -> str:
         lines.append(
             f"| {r['noise']} | {r['level']:g} | {r['dt']:g} | {r['width']:g} | {r['visits']} | "
             f"{r['mean_time']:.4g} | {r['ci_low']:.4g}..{r['ci_high']:.4g} | "
-            f"{r['ratio_to_2dt']:.3g} | {r['fallen']}/{r['trajectories']} | {r['agrees']} |")
+            f"{r['ratio_to_2dt']:.3g} | {r['fallen']}/{r['trajectories']} | {r['agrees']} | "
+            f"{r['predicted_mean_time']:.4g} | {r['law_agrees']} |")
     return "\n".join(lines)
 
 
@@ -291,7 +367,63 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     written.append(out)
+    if any(math.isfinite(r["predicted_mean_time"]) for r in rows):
+        written.append(plot_law(rows, out_dir))
     return written
+
+
+def plot_law(rows, out_dir: str) -> str:
+    """Plot predicted (the law, with its CI) against measured (95 % CI) mean dwell time.
+
+    Every row of the grid, both sources; the +-10 % band of the agreement test shaded.
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5), squeeze=False)
+    for ax, source in zip(axes[0], ("true", "observed")):
+        sel = [r for r in rows if r["source"] == source and r["visits"] > 1
+               and math.isfinite(r["predicted_mean_time"]) and r["mean_time"] > 0]
+        if not sel:
+            ax.set_visible(False)
+            continue
+        for noise in sorted({r["noise"] for r in sel}):
+            for ok, mk in (("yes", "o"), ("no", "x"), ("untestable", "^")):
+                sub = [r for r in sel if r["noise"] == noise and r["law_agrees"] == ok]
+                if not sub:
+                    continue
+                x = np.array([r["mean_time"] for r in sub])
+                y = np.array([r["predicted_mean_time"] for r in sub])
+                xerr = np.vstack([x - [r["ci_low"] for r in sub],
+                                  [r["ci_high"] for r in sub] - x]).clip(0)
+                yerr = np.vstack([y - [r["predicted_ci_low"] for r in sub],
+                                  [r["predicted_ci_high"] for r in sub] - y]).clip(0)
+                xerr = np.where(np.isfinite(xerr), xerr, 0.0)
+                yerr = np.where(np.isfinite(yerr), yerr, 0.0)
+                ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt=mk, ms=4, capsize=1.5, lw=0.7,
+                            label=f"{noise}: law {'agrees' if ok == 'yes' else ok}")
+        xs = [r["mean_time"] for r in sel] + [r["predicted_mean_time"] for r in sel]
+        lim = [min(xs) / 1.5, max(xs) * 1.5]
+        ax.fill_between(lim, [v / 1.1 for v in lim], [v * 1.1 for v in lim], color="0.88",
+                        lw=0, label="within 10 %")
+        ax.plot(lim, lim, "k-", lw=0.7)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlim(lim)
+        ax.set_ylim(lim)
+        ax.set_xlabel("measured mean dwell time per visit (95 % CI)")
+        ax.set_ylabel("predicted by the dwell-time law")
+        n_ok = sum(r["law_agrees"] == "yes" for r in sel)
+        n_t = sum(r["law_agrees"] in ("yes", "no") for r in sel)
+        ax.set_title(f"{source} beta': law agrees in {n_ok}/{n_t} rows")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    out = os.path.join(out_dir, "dwell_law.png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -333,6 +465,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, help="dask scheduler address (backend dask)")
     ap.add_argument("--out-dir", default="out/montecarlo", help="folder for the CSV and PNGs")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--no-law", action="store_true",
+                    help="leave out the dwell-time law's prediction (wip_core.dwell_law)")
+    ap.add_argument("--law-trajectories", type=int, default=None,
+                    help="trajectories of the law's reduced model per setting (default: 4 x "
+                         "--trajectories, at least 200; its own CI is in the CSV)")
+    ap.add_argument("--law-seed", type=int, default=16, help="seed of the law's reduced model")
     args = ap.parse_args(argv)
     try:
         args.set.append(f"observer.method={args.observer}")
@@ -345,6 +483,11 @@ def main(argv=None) -> int:
             raise P.ParameterError("--widths", args.widths, "values > 0")
         if not 0 < args.conf < 1:
             raise P.ParameterError("--conf", args.conf, "a value in (0, 1)")
+        if args.law_trajectories is None:
+            args.law_trajectories = max(200, 4 * args.trajectories)
+        if not args.no_law and args.law_trajectories < 2:
+            raise P.ParameterError("--law-trajectories", args.law_trajectories,
+                                   "an integer >= 2")
         try:
             os.makedirs(args.out_dir, exist_ok=True)
         except OSError as e:
@@ -356,12 +499,25 @@ def main(argv=None) -> int:
     except (P.ParameterError, ValueError, RuntimeError) as e:
         print(f"wip-montecarlo: {e}", file=sys.stderr)
         return 2
-    rows = table_rows(cells, results, widths, args.conf, p["observer.method"])
+    law = None
+    if not args.no_law:
+        t0 = time.perf_counter()
+        law = law_predictions(p, cells, widths, args.duration, args.law_trajectories,
+                              args.law_seed, args.lmax, args.conf)
+        print(f"wip-montecarlo: dwell-time law for {len(cells)} settings in "
+              f"{time.perf_counter() - t0:.1f} s ({args.law_trajectories} reduced-model "
+              "trajectories each)")
+    rows = table_rows(cells, results, widths, args.conf, p["observer.method"], law)
     path = os.path.join(args.out_dir, "montecarlo.csv")
     write_table(path, rows)
     print(f"wip-montecarlo: {len(cells)} settings x {args.trajectories} trajectories, "
           f"{periods} trajectory-periods in {seconds:.1f} s ({periods / seconds:.3g} /s)")
     print(markdown_table(rows, "true"))
+    if law is not None:
+        for source in ("true", "observed"):
+            t = [r for r in rows if r["source"] == source and r["law_agrees"] in ("yes", "no")]
+            ok = sum(r["law_agrees"] == "yes" for r in t)
+            print(f"  law ({source} beta'): agrees in {ok}/{len(t)} testable rows")
     print(f"  wrote {path}")
     if not args.no_plots:
         for f in plot(cells, results, rows, widths, args.out_dir, args.lmax):

@@ -1,4 +1,6 @@
-"""wip-play: replay a rosbag2 bag's topics (MCAP or sqlite3), e.g. recorded sensors into the observer.
+"""wip-play: replay a rosbag2 bag's topics (MCAP or sqlite3).
+
+For example, recorded sensors into the observer.
 
 Publishes the stored CDR bytes unchanged (raw), in the bag's time order, spaced as
 recorded divided by --rate, each topic with the QoS its recorded publishers offered
@@ -42,11 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                     help="replay only these topics (bag names, before remapping)")
     ap.add_argument("--remap", nargs="+", default=[], metavar="OLD:=NEW")
-    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor (0: as fast as possible)")
+    ap.add_argument("--rate", type=float, default=1.0,
+                    help="playback speed factor (0: as fast as possible)")
     ap.add_argument("--clock", type=float, default=0.0, metavar="HZ",
                     help="publish /clock with the bag time at this rate (0: no clock)")
     ap.add_argument("--reliable", action="store_true",
-                    help="offer reliable QoS on every topic (lossless replay into reliable subscribers)")
+                    help="offer reliable QoS on every topic (lossless replay into reliable "
+                         "subscribers)")
     ap.add_argument("--keep-all", action="store_true", help="KEEP_ALL publisher history")
     ap.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
                     help="wait until every replayed topic has N subscribers")
@@ -93,7 +97,8 @@ def main(argv=None) -> int:
         return 2
 
     conns = [c for c in reader.connections if args.topics is None or c.topic in args.topics]
-    missing = (set(args.topics or ()) | set(args.step_topics or ())) - {c.topic for c in reader.connections}
+    missing = ((set(args.topics or ()) | set(args.step_topics or ()))
+               - {c.topic for c in reader.connections})
     if missing:
         print(f"wip-play: not in the bag: {sorted(missing)}", file=sys.stderr)
         reader.close()
@@ -126,12 +131,14 @@ def main(argv=None) -> int:
             pubs[c.id] = node.create_publisher(import_msg_class(c.msgtype), name, qos)
             counts[name] = 0
             node.get_logger().info(f"{c.topic} -> {name} [{c.msgtype}] "
-                                   f"reliability={qos.reliability.name} durability={qos.durability.name}")
+                                   f"reliability={qos.reliability.name} "
+                                   f"durability={qos.durability.name}")
         clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock > 0 else None
         replies = {"n": 0}
         step = set(args.step_topics or ())
         if not step <= {c.topic for c in conns}:
-            print(f"wip-play: --step-topics {sorted(step)} must be replayed topics", file=sys.stderr)
+            print(f"wip-play: --step-topics {sorted(step)} must be replayed topics",
+                  file=sys.stderr)
             return 2
         executor = None
         if args.step_reply:
@@ -157,8 +164,8 @@ def main(argv=None) -> int:
 
         if args.wait_subscribers > 0:
             t_end = time.monotonic() + args.wait_timeout
-            while any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values()) or (
-                    executor is not None and node.count_publishers(args.step_reply) < 1):
+            while (any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values())
+                   or (executor is not None and node.count_publishers(args.step_reply) < 1)):
                 if time.monotonic() > t_end or stop["reason"]:
                     print("wip-play: subscribers did not appear in time", file=sys.stderr)
                     return 1

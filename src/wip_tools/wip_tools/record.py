@@ -204,7 +204,7 @@ class Recorder:
             f"durability={qos.durability.name} history={qos.history.name}")
 
     def add_connection(self, topic: str, infos) -> None:
-        """The bag's connection, with the QoS the publishers infos (endpoint infos) offer."""
+        """Add the bag's connection, with the QoS the publishers infos (endpoint infos) offer."""
         from .bagio import qos_to_rosbags
         for i in infos:
             if i.topic_type != self.types[topic]:
@@ -218,7 +218,8 @@ class Recorder:
             self.node.get_logger().error(
                 f"{topic}: a best-effort publisher cannot reach this reliable subscription "
                 "(declared before discovery with --lockstep); its messages are not recorded")
-        self.bag.add_topic(topic, self.types[topic], [qos_to_rosbags(i.qos_profile) for i in infos])
+        self.bag.add_topic(topic, self.types[topic],
+                           [qos_to_rosbags(i.qos_profile) for i in infos])
         self.node.get_logger().info(
             f"{topic}: bag connection with the profiles of {len(infos)} publisher(s)")
 
@@ -250,7 +251,8 @@ class Recorder:
         clock = self.node.get_clock()
 
         def cb(data: bytes) -> None:
-            if self.bag.closed or (self.args.max_messages and self.total >= self.args.max_messages):
+            if self.bag.closed or (self.args.max_messages
+                                   and self.total >= self.args.max_messages):
                 return
             now = clock.now().nanoseconds
             if topic not in self.bag.connections:
@@ -314,7 +316,8 @@ def main(argv=None) -> int:
                 rec.stop_reason = f"{args.duration:g} s"
         # Drain what DDS has delivered already, then close.
         t_drain = time.monotonic() + 0.3
-        while time.monotonic() < t_drain and (not args.max_messages or rec.total < args.max_messages):
+        while time.monotonic() < t_drain and (not args.max_messages
+                                              or rec.total < args.max_messages):
             executor.spin_once(timeout_sec=0.02)
     finally:
         if rec.bag is not None:
@@ -325,7 +328,8 @@ def main(argv=None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     print(rec.summary(), flush=True)
-    print(f"wip-record: stopped ({rec.stop_reason}); bag closed, metadata.yaml written", flush=True)
+    print(f"wip-record: stopped ({rec.stop_reason}); bag closed, metadata.yaml written",
+          flush=True)
     return 0
 
 

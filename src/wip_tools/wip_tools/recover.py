@@ -16,7 +16,6 @@ QoS profiles) to --output (default: <bag>.recovered). The damaged bag is left as
 from __future__ import annotations
 
 import argparse
-import io
 import sqlite3
 import struct
 import sys
@@ -24,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x02, 0x0F
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = (0x03, 0x04, 0x05, 0x06,
+                                                                       0x02, 0x0F)
 
 
 @dataclass
@@ -151,7 +151,8 @@ def salvage_sqlite3(path: Path) -> Salvage:
         defs = {}
         try:
             for t, enc, data in con.execute(
-                    "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"):
+                    "SELECT topic_type, encoding, encoded_message_definition "
+                    "FROM message_definitions"):
                 defs[t] = data
         except sqlite3.OperationalError:
             sal.notes.append("no message_definitions table (old schema)")

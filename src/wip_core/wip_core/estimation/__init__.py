@@ -30,7 +30,7 @@ READING_OBSERVERS = {"inversion": InversionObserver, "small_angle": SmallAngleOb
 
 
 def make_observer(p: dict) -> Observer:
-    """The observer of observer.method."""
+    """Return the observer of observer.method."""
     m = p["observer.method"]
     if m == "exact":
         return ExactObserver()
@@ -40,5 +40,6 @@ def make_observer(p: dict) -> Observer:
 
 
 __all__ = ["COVARIANCE_ORDER", "EKFObserver", "Estimate", "ExactObserver", "Fused",
-           "InversionObserver", "KalmanObserver", "Observer", "READING_OBSERVERS", "ReadingObserver",
-           "Reason", "SmallAngleObserver", "UKFObserver", "Why", "make_observer"]
+           "InversionObserver", "KalmanObserver", "Observer", "READING_OBSERVERS",
+           "ReadingObserver", "Reason", "SmallAngleObserver", "UKFObserver", "Why",
+           "make_observer"]

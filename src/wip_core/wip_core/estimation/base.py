@@ -1,5 +1,8 @@
-"""What every observer of sensor readings shares: the reading checks, the seed of the next
-root search, the contact hypothesis and the observer's integral A."""
+"""What every observer of sensor readings shares.
+
+The reading checks, the seed of the next root search, the contact hypothesis and the observer's
+integral A.
+"""
 from __future__ import annotations
 
 import math
@@ -46,7 +49,7 @@ class ReadingObserver:
         self.beta_dot = p["initial.beta_dot"]
 
     def command(self, u: float) -> None:
-        """An instant's inversion does not forecast: the command is not needed."""
+        """Ignore the command: an instant's inversion does not forecast."""
 
     def check(self, r: Reading) -> Reason | None:
         """Why r cannot be inverted, or None."""
@@ -58,7 +61,8 @@ class ReadingObserver:
         vals = (r.t, r.gyro, r.accel[0], r.accel[1], r.encoder_angle)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
             return Reason.of(Why.NON_FINITE)
-        if not (isinstance(r.encoder_velocity, (int, float)) and math.isfinite(r.encoder_velocity)):
+        if not (isinstance(r.encoder_velocity, (int, float))
+                and math.isfinite(r.encoder_velocity)):
             return Reason.of(Why.NO_RATE)
         if r.saturated:
             return Reason(Why.SATURATED, "saturated: " + ",".join(r.saturated))
@@ -67,13 +71,13 @@ class ReadingObserver:
         return None
 
     def seed(self, r: Reading) -> float:
-        """The previous alpha advanced to r.t by the trapezoid of the gyro."""
+        """Return the previous alpha advanced to r.t by the trapezoid of the gyro."""
         if self.t is None:
             return self.alpha
         return self.alpha + 0.5 * (r.t - self.t) * (self.alpha_dot + r.gyro)
 
     def reject(self, r: Reading, reason: Reason) -> Estimate:
-        """The last estimate, invalid, with why."""
+        """Return the last estimate, invalid, with why."""
         self.rejected += 1
         return Estimate(self.alpha, self.alpha_dot, self.u, self.A, False, beta=self.beta,
                         beta_dot=self.beta_dot, reason=reason.text, status=reason.why)
@@ -105,8 +109,11 @@ class ReadingObserver:
                         status=Why.OK if note is None else note.why)
 
     def hypothesis(self, r: Reading) -> int:
-        """The contact hypothesis of r: 0 stuck (wheel at rest on soft ground), else the
-        friction sign sgn(beta') (1 when frictionless: the sign does not enter)."""
+        """Return the contact hypothesis of r.
+
+        0 stuck (wheel at rest on soft ground), else the friction sign sgn(beta') (1 when
+        frictionless: the sign does not enter).
+        """
         if self.nu <= 0.0:
             return 1
         b1 = r.encoder_velocity

@@ -1,17 +1,16 @@
-"""observer.method = 'ekf': the extended Kalman filter over the same state and measurement
-model as the UKF (the baseline).
+"""observer.method = 'ekf': the extended Kalman filter (the baseline).
 
-The same process noise, corrections (observer.ukf.measure), command handling and slip test
-as the UKF (kalman.KalmanObserver); only the way the uncertainty is carried differs. The mean
-goes through the compiled stick-slip forecast (kernel.advance, located stops and breakaways)
-and the covariance through its Jacobian F, taken by central differences at the mean with
-steps observer.ekf.fd_step (1 + |x_i|), all 2n + 1 points in one compiled call; the
-measurement Jacobian likewise. This is the classical EKF: on hard ground (smooth dynamics)
-it is as good as the UKF; on soft ground the friction term -nu sgn(beta') and the stuck mode
-make the model non-differentiable at beta' = 0, where a linearization at the mean is blind
-to the other side (a stuck mean has dbeta'/dbeta' = 0; a mean within a step of beta' = 0
-differences across the friction jump). The paper's remark; benchmarks/compare_filters.py
-measures it.
+It runs over the same state and measurement model as the UKF, with the same process noise,
+corrections (observer.ukf.measure), command handling and slip test (kalman.KalmanObserver);
+only the way the uncertainty is carried differs. The mean goes through the compiled stick-slip
+forecast (kernel.advance, located stops and breakaways) and the covariance through its
+Jacobian F, taken by central differences at the mean with steps observer.ekf.fd_step
+(1 + |x_i|), all 2n + 1 points in one compiled call; the measurement Jacobian likewise. This
+is the classical EKF: on hard ground (smooth dynamics) it is as good as the UKF; on soft
+ground the friction term -nu sgn(beta') and the stuck mode make the model non-differentiable
+at beta' = 0, where a linearization at the mean is blind to the other side (a stuck mean has
+dbeta'/dbeta' = 0; a mean within a step of beta' = 0 differences across the friction jump).
+The paper's remark; benchmarks/compare_filters.py measures it.
 """
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""What an observer gives the controller (Estimate), why (Why, Reason), and the interface every
-observer has (Observer)."""
+"""What an observer gives the controller, and why.
+
+The estimate (Estimate), why (Why, Reason), and the interface every observer has (Observer).
+"""
 from __future__ import annotations
 
 import enum
@@ -49,7 +51,7 @@ class Reason:
 
     @classmethod
     def of(cls, why: Why) -> "Reason":
-        """The reason in the enum's own words."""
+        """Return the reason in the enum's own words."""
         return cls(why, why.value)
 
 
@@ -66,6 +68,7 @@ class Estimate:
     encoder on this sample; slip_statistic: the slip test's windowed encoder NIS (NaN when
     not tested).
     """
+
     alpha: float
     alpha_dot: float
     u: float

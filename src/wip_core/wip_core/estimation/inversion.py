@@ -1,4 +1,4 @@
-"""observer.method = 'inversion': one sample of readings inverted into (alpha, alpha', u, A, beta, beta').
+"""observer.method = 'inversion': readings inverted into (alpha, alpha', u, A, beta, beta').
 
 The paper's section 3 (corrected, docs/model-notes.md section 3; docs/observer.md):
 at a sample the gyro gives alpha', the encoder beta and beta', and the accelerometer two
@@ -98,15 +98,19 @@ def torque_of(hyp, alpha, par):
 
 @njit(cache=True)
 def stick_force(alpha, par):
-    """f of the stuck wheel at alpha with the torque that best explains the reading."""
+    """Return f of the stuck wheel at alpha with the torque that best explains the reading."""
     u = torque_of(0, alpha, par)
-    add, f = kernel.stick_accel_and_force(alpha, par[A1], u, par[ZETA], par[RHO], par[GAMMA], par[Z])
+    add, f = kernel.stick_accel_and_force(alpha, par[A1], u, par[ZETA], par[RHO], par[GAMMA],
+                                          par[Z])
     return f
 
 
 @njit(cache=True)
 def residual(kind, hyp, alpha, par):
-    """kind 0: the trigonometric equation g(alpha); kind 1: stick force f(alpha) - target."""
+    """Return the residual of the given kind.
+
+    kind 0: the trigonometric equation g(alpha); kind 1: stick force f(alpha) - target.
+    """
     if kind == 0:
         p0, p1, q0, q1 = pq(hyp, alpha, par)
         return p0 * q1 - p1 * q0
@@ -116,8 +120,8 @@ def residual(kind, hyp, alpha, par):
 @njit(cache=True)
 def slope(kind, hyp, alpha, par):
     """Central difference of residual: locates a tangent (double) root as its minimum."""
-    return (residual(kind, hyp, alpha + DSLOPE, par) - residual(kind, hyp, alpha - DSLOPE, par)) / (
-        2.0 * DSLOPE)
+    return (residual(kind, hyp, alpha + DSLOPE, par)
+            - residual(kind, hyp, alpha - DSLOPE, par)) / (2.0 * DSLOPE)
 
 
 @njit(cache=True)
@@ -152,10 +156,11 @@ def _refine(kind, hyp, lo, glo, hi, ghi, par, deriv=False):
 
 @njit(cache=True)
 def nearest_root(kind, hyp, seed, par):
-    """(status, root): the root of residual nearest to seed, searched in (-ALPHA_LIMIT, ALPHA_LIMIT).
+    """Return (status, root): the root of residual nearest to seed.
 
-    The bracket grows geometrically from H0 on both sides; the first side(s) where the sign
-    changes are refined and the nearer root is returned.
+    The root is searched in (-ALPHA_LIMIT, ALPHA_LIMIT). The bracket grows geometrically from
+    H0 on both sides; the first side(s) where the sign changes are refined and the nearer root
+    is returned.
     """
     g0 = residual(kind, hyp, seed, par)
     if g0 == 0.0:
@@ -228,10 +233,10 @@ def accelerations(hyp, alpha, u, par):
 # -- what the paper printed (kept to pin its typos in the tests) --------------------------------
 
 def printed_corollary_residual(alpha, a1, a2, b1, b2, zeta, rho, gamma):
-    """The corollary's trigonometric equation for hard horizontal ground, LHS - RHS, as printed.
+    """Return the corollary's trigonometric equation (hard horizontal ground), LHS - RHS.
 
-    It rests on the inverted-kinematics typo (-g sin z for -g cos z) and does not recover
-    alpha (test_observer.py shows it); the corrected form is g(alpha) above.
+    As printed, it rests on the inverted-kinematics typo (-g sin z for -g cos z) and does not
+    recover alpha (test_observer.py shows it); the corrected form is g(alpha) above.
     """
     s, c = math.sin(alpha), math.cos(alpha)
     lhs = (rho ** 2 * s * (2 * gamma * zeta - 2 * a2 * zeta + 4 * gamma - 4 * a2)
@@ -246,8 +251,11 @@ def printed_corollary_residual(alpha, a1, a2, b1, b2, zeta, rho, gamma):
 
 @dataclass(frozen=True)
 class Solution:
-    """The inversion of one reading: alpha and the held torque u under contact hypothesis
-    ``contact`` (-1/+1 slipping, 0 stuck or frictionless); note: CLIPPED or BREAKAWAY, or None."""
+    """The inversion of one reading.
+
+    alpha and the held torque u under contact hypothesis ``contact`` (-1/+1 slipping, 0 stuck or
+    frictionless); note: CLIPPED or BREAKAWAY, or None.
+    """
 
     alpha: float
     u: float
@@ -291,7 +299,7 @@ class InversionObserver(ReadingObserver):
         par[ZB] = surface_dz(r.encoder_angle, self.zkind, self.zpar)
 
     def solve(self, r: Reading) -> Solution | Reason:
-        """The inversion of r, or why there is none (NO_ROOT, NO_BOUND)."""
+        """Return the inversion of r, or why there is none (NO_ROOT, NO_BOUND)."""
         self.load(r)
         par = self.par
         hyp = self.hypothesis(r)

@@ -91,7 +91,7 @@ def state_accel(x, model, zeta, rho, nu, gamma, zkind, zpar):
 
 @njit(cache=True)
 def measure_points(sig, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, out):
-    """The raw readings each state (row) implies: gyro, accelerometer, angle (, rate)."""
+    """Compute the raw readings each state (row) implies: gyro, accelerometer, angle (, rate)."""
     for i in range(sig.shape[0]):
         x = sig[i]
         add, bdd, z = state_accel(x, model, zeta, rho, nu, gamma, zkind, zpar)
@@ -117,8 +117,10 @@ class Fused:
 
 
 class KalmanObserver(ReadingObserver, abc.ABC):
-    """The shared filter: command handling, measurement builders, slip gate, restart, and
-    the sequential predict_to / fuse / estimate_at the fusion front end calls.
+    """The shared filter of the Kalman observers.
+
+    It does the command handling, measurement builders, slip gate, restart, and the sequential
+    predict_to / fuse / estimate_at the fusion front end calls.
 
     One correction with measurement z, covariance R, its prediction zp and innovation
     covariance S (predicted_measurement), over the channels `keep` the slip gate lets through:
@@ -156,7 +158,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
     # -- the filter-specific steps ---------------------------------------------------------------
     @abc.abstractmethod
     def new_filter(self) -> None:
-        """The filter's own state after a reset (x and P are set by reset())."""
+        """Set up the filter's own state after a reset (x and P are set by reset())."""
 
     @abc.abstractmethod
     def forecast(self, dt: float) -> None:
@@ -164,18 +166,22 @@ class KalmanObserver(ReadingObserver, abc.ABC):
 
     @abc.abstractmethod
     def predicted_measurement(self, z, R):
-        """(zp, S, aux): the prior's predicted measurement, its covariance with R, and what
-        correct() reuses."""
+        """Return (zp, S, aux) of the prior.
+
+        The prior's predicted measurement, its covariance with R, and what correct() reuses.
+        """
 
     @abc.abstractmethod
     def increment_prediction(self, R):
-        """(mean, cov) of the forecast wheel increment over the last period (and of the
-        measured rate when there is one), the two counted angles' noise included; None
-        before the first forecast."""
+        """Return (mean, cov) of the forecast wheel increment over the last period.
+
+        Also of the measured rate when there is one; the two counted angles' noise is included.
+        None before the first forecast.
+        """
 
     @abc.abstractmethod
     def correct(self, z, R, keep, aux) -> None:
-        """The correction with channels keep of (z, R)."""
+        """Apply the correction with channels keep of (z, R)."""
 
     def covariance_repairs(self) -> int:
         """Covariances repaired (eigenvalues clipped) instead of a restart."""
@@ -207,13 +213,16 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return {"filter_restarts": self.failures, "covariance_repairs": self.covariance_repairs()}
 
     def rebase_encoder(self) -> None:
-        """The encoder was silent: take its next count as it is (an offset, as after a slip)
-        and reopen the wheel rate's variance, rather than read the gap's drift as motion."""
+        """Re-base the wheel on the encoder's next count, after the encoder was silent.
+
+        Take its next count as it is (an offset, as after a slip) and reopen the wheel rate's
+        variance, rather than read the gap's drift as motion.
+        """
         self.rebase_pending = True
         self.prev_counted = None
 
     def command(self, u: float) -> None:
-        """The torque held from the last reading on (called by the loop after each update)."""
+        """Set the torque held from the last reading on (called by the loop after each update)."""
         if self.use_command and math.isfinite(u):
             self.u_cmd = float(u)
 
@@ -227,7 +236,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return out
 
     def measure_raw(self, states, out) -> None:
-        """The raw readings (out, rows) each state (row) implies."""
+        """Write the raw readings (out, rows) each state (row) implies."""
         measure_points(states, self.rate_channel, self.defn, self.d, self.model, self.zeta,
                        self.rho, self.nu, self.gamma, self.zkind, self.zpar, out)
 
@@ -257,8 +266,10 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return np.array(z), np.diag(np.maximum(var, VAR_FLOOR))
 
     def inversion_measurement(self, r: Reading):
-        """(alpha, alpha', beta, u) and their covariance from the reading variances, or None
-        when the reading has no inversion."""
+        """Return (alpha, alpha', beta, u) and their covariance from the reading variances.
+
+        None when the reading has no inversion.
+        """
         inv = self.inv
         sol = inv.solve(r)
         if isinstance(sol, Reason):
@@ -271,8 +282,9 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         J[1, 0] = 1.0
         J[2, 3] = 1.0
         base = inv.par.copy()
-        for k, (idx, var) in enumerate(((A1, v["gyro"]), (ACC0, v["accel_0"]), (ACC1, v["accel_1"]),
-                                        (None, v["encoder_angle"]), (B1, v["encoder_velocity"]))):
+        for k, (idx, var) in enumerate(((A1, v["gyro"]), (ACC0, v["accel_0"]),
+                                        (ACC1, v["accel_1"]), (None, v["encoder_angle"]),
+                                        (B1, v["encoder_velocity"]))):
             if idx is None or var <= 0.0:
                 continue
             h = max(1e-7, 1e-3 * math.sqrt(var))
@@ -293,8 +305,11 @@ class KalmanObserver(ReadingObserver, abc.ABC):
 
     # -- the slip gate ---------------------------------------------------------------------------
     def increment_covariance(self, cov, R):
-        """cov of the forecast increment (and rate) plus the process noise over the period and
-        the two counted angles' (and the rate's) measurement noise."""
+        """Add the process and measurement noise to cov of the forecast increment (and rate).
+
+        The process noise is over the period; the measurement noise is the two counted angles'
+        (and the rate's).
+        """
         Q = self.Q
         cov[0, 0] += Q[IB, IB] + 2.0 * R[self.angle_idx, self.angle_idx]
         if len(self.enc_idx) == 2:
@@ -343,8 +358,10 @@ class KalmanObserver(ReadingObserver, abc.ABC):
 
     # -- one synchronous reading -----------------------------------------------------------------
     def update(self, r: Reading) -> Estimate:
-        """One synchronous reading: fuse it at r.t, then the estimate at r.t. A reading that
-        cannot correct (after the first) is bridged by the forecast."""
+        """Fuse one synchronous reading at r.t, then return the estimate at r.t.
+
+        A reading that cannot correct (after the first) is bridged by the forecast.
+        """
         why = self.check(r)
         if why is not None and (why.why is Why.OUT_OF_ORDER
                                 or (self.t is None and why.why is not Why.NO_RATE)):
@@ -390,7 +407,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
             return Fused(failure=failed) if failed is not None else Fused(note, dec)
 
     def restart(self, e) -> Reason:
-        """A covariance beyond repair: restart from the last estimate; the reason."""
+        """Restart from the last estimate after a covariance beyond repair; return the reason."""
         self.failures += 1
         self.x = np.array([self.alpha, self.alpha_dot, self.u,
                            self.beta if math.isfinite(self.beta) else 0.0,
@@ -452,8 +469,10 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return note, dec
 
     def estimate_at(self, t: float, fused: Fused | None = None) -> Estimate:
-        """The estimate at t (the filter forecast to t), with what the last fuse() noted; the
-        integral A steps to t."""
+        """Return the estimate at t (the filter forecast to t), with what the last fuse() noted.
+
+        The integral A steps to t.
+        """
         self.predict_to(t)
         nan = math.nan
         at = Reading(t, nan, (nan, nan), nan, nan)

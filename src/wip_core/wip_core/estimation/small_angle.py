@@ -1,6 +1,9 @@
-"""observer.method = 'small_angle': the corrected first-order formulas (paper accelerometer,
-horizontal ground); docs/observer.md, docs/model-notes.md section 3. The paper's printed
-formula is kept to pin its error in the tests."""
+"""observer.method = 'small_angle': the corrected first-order formulas.
+
+They are for the paper accelerometer on horizontal ground; docs/observer.md,
+docs/model-notes.md section 3. The paper's printed formula is kept to pin its error in the
+tests.
+"""
 from __future__ import annotations
 
 import math
@@ -14,7 +17,10 @@ CLIPPED = Reason.of(Why.CLIPPED)
 
 
 def printed_small_angle(a2, b2, zeta, rho, gamma):
-    """The paper's printed small-angle (alpha, u) for hard horizontal ground (wrong; see notes)."""
+    """Return the paper's printed small-angle (alpha, u) for hard horizontal ground.
+
+    The printed formula is wrong; see notes.
+    """
     den = ((rho ** 2 + 1) * gamma - 1) * zeta + 2 * rho ** 2 * gamma
     alpha = -((rho ** 2 + 1) * zeta * a2 + ((rho ** 3 + rho) * zeta + 2 * rho ** 3) * b2) / den
     u = -((rho * zeta ** 2 + 2 * rho * gamma * zeta) * a2
@@ -23,7 +29,9 @@ def printed_small_angle(a2, b2, zeta, rho, gamma):
 
 
 def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
-    """Corrected small-angle (alpha, u) with the wheel moving (sigma = sgn beta', 0 on hard ground).
+    """Return the corrected small-angle (alpha, u) with the wheel moving.
+
+    With sigma = sgn beta' (0 on hard ground):
 
     alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
     u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
@@ -36,7 +44,7 @@ def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
 
 
 def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
-    """The stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
+    """Return the stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
     d = a2 - gamma
     mid = (1 + rho ** 2) * d / gamma
     half = nu * rho ** 2 / (zeta * gamma)
@@ -48,7 +56,8 @@ class SmallAngleObserver(ReadingObserver):
 
     Wheel moving (or frictionless), d = a2 - gamma, sigma = sgn beta' (0 on hard ground):
 
-        alpha = [(1 + rho^2) d + rho (1 + (zeta + 2) rho^2 / zeta) b2 + nu rho^2 sigma / zeta] / gamma
+        alpha = [(1 + rho^2) d + rho (1 + (zeta + 2) rho^2 / zeta) b2
+                 + nu rho^2 sigma / zeta] / gamma
         u     = (rho / 2) [zeta d + (zeta + 2) rho b2 + nu sigma]
 
     Wheel stuck (beta'' = 0): tan alpha = rho b2 / d, bounded by the stick layer
@@ -62,7 +71,8 @@ class SmallAngleObserver(ReadingObserver):
                                    "'inversion' or 'ukf' with sensors.accel_definition = "
                                    f"'{p['sensors.accel_definition']}' (the small-angle formulas "
                                    "are for the paper's accelerometer)")
-        if p["model"] == "hard_inclined" or p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
+        if (p["model"] == "hard_inclined" or p["surface.kind"] != "constant"
+                or p["surface.z0"] != 0.0):
             raise P.ParameterError("observer.method", "small_angle",
                                    "'inversion' or 'ukf' on inclined ground (the small-angle "
                                    "formulas are for z = 0)")
