@@ -2,7 +2,7 @@
 
 Runs, side by side in one invocation, on one core:
   1. kernel.run_exact_pid compiled by numba (the whole closed loop in machine code);
-  2. wip-simulate's loop (simulate.closed_loop: Python per period, compiled advance);
+  2. wip-simulate's loop (loop.closed_loop: Python per period, compiled advance);
   3. the same kernel source run by the interpreter (NUMBA_DISABLE_JIT=1, in a child process,
      since numba's switch is process-wide): the straightforward pure-Python loop.
 Prints substeps/s of each and the ratios. Usage: python benchmarks/bench_kernel.py [--periods N]
@@ -39,7 +39,7 @@ def kernel_rate(periods: int, repeat: int) -> float:
 
 def simulate_rate(periods: int, repeat: int) -> float:
     from wip_core import params as P
-    from wip_core.simulate import closed_loop
+    from wip_core.loop import closed_loop
     p = P.validate({})
     nsub = round(p["dt"] / p["h"])
     best = float("inf")

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from wip_core import params as P
-from wip_core import simulate as S
+from wip_core import loop as S
 from wip_core.estimation import make_observer
 from wip_core.sensors import make_sensors, time_unit_s
 
@@ -86,7 +86,7 @@ IN_LOOP = [("paper_relative", 0.003, "paper", m) for m in ("inversion", "small_a
 def in_loop(duration):
     """Report whether the loop survives when the estimate drives the PID, seed 0.
 
-    The loop is simulate.closed_loop.
+    The loop is loop.closed_loop.
     """
     cols = {n: i for i, n in enumerate(S.COLUMNS)}
     print(f"\nin the loop, {duration:g} time units, seed 0")

@@ -125,7 +125,7 @@ def main() -> int:
         os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
                            *sys.argv])
     from wip_core import params as P
-    from wip_core import simulate
+    from wip_core import loop
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
     p = P.load(CONFIG)
@@ -177,9 +177,9 @@ def main() -> int:
     for method, tuning in runs:
         q = P.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
-        simulate.closed_loop(q, 2 * p["dt"])                 # compile outside the timing
+        loop.closed_loop(q, 2 * p["dt"])                 # compile outside the timing
         t0 = time.perf_counter()
-        res = simulate.closed_loop(q, dur)
+        res = loop.closed_loop(q, dur)
         head = len(res.rows) / (time.perf_counter() - t0)
         c0 = cpu_ticks()
         s = bringup(["--mode", "lockstep", "--duration", repr(dur), *sets(method, tuning)],

@@ -1,4 +1,4 @@
-"""How much sensor-message loss the closed loop survives (issue 6, docs/reliability.md).
+"""How much sensor-message loss the closed loop survives (docs/reliability.md).
 
 Lockstep runs of the node suite over DDS (wip-bringup, each run in its own private network
 namespace and ROS domain) at the paper's parameters (config/wip.yaml), with

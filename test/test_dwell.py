@@ -18,7 +18,8 @@ def test_visit_lengths_exact_and_censoring():
 
 
 def test_in_layer_is_strict_and_rejects_bad_input():
-    assert D.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist() == [False, True, True, True, False]
+    assert (D.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist()
+            == [False, True, True, True, False])
     with pytest.raises(ValueError, match="width"):
         D.in_layer([0.0], 0.0)
     with pytest.raises(ValueError, match="non-finite"):
@@ -99,7 +100,7 @@ def test_no_visits_cannot_be_tested():
 # --- wip-analyze on a CSV and on a bag ------------------------------------------------------
 
 def _write_csv(path, t, beta_dot, beta_dot_obs):
-    from wip_core.simulate import COLUMNS
+    from wip_core.loop import COLUMNS
     with open(path, "w") as fh:
         fh.write(",".join(COLUMNS) + "\n")
         for i in range(t.size):
@@ -134,8 +135,8 @@ def test_analyze_csv_recovers_geometric_half(tmp_path, capsys):
 def test_analyze_reads_a_bag_of_the_node_suite(tmp_path, capsys):
     """/wip/true_state and /wip/estimate as the nodes publish them (named arrays, SI stamps)."""
     from rosbags.typesys.stores.ros2_jazzy import (builtin_interfaces__msg__Time as Time,
-                                                    sensor_msgs__msg__JointState as JS,
-                                                    std_msgs__msg__Header as Header)
+                                                   sensor_msgs__msg__JointState as JS,
+                                                   std_msgs__msg__Header as Header)
     from wip_core import params as P
     from wip_tools import analyze as A
     from wip_tools.bagio import CrashSafeWriter, typestore

@@ -355,7 +355,7 @@ def test_montecarlo_csv_has_the_law_beside_every_row(tmp_path):
 
 
 def test_analyze_prints_the_law_beside_a_run(tmp_path, capsys):
-    from wip_core import simulate as S
+    from wip_core import loop as S
     from wip_tools import analyze as A
     sets = NEAR + ["observer.method=inversion", "sensors.model=paper_additive",
                    "sensors.error_bound=0.003"]

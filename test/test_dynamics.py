@@ -6,7 +6,7 @@ import pytest
 
 from wip_core import kernel, params as P
 from wip_core.model import Plant, a_plus, branch_beta_ddot
-from wip_core.simulate import closed_loop
+from wip_core.loop import closed_loop
 
 
 def first_integral(p, y, u):

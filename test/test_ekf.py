@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wip_core import params as P
-from wip_core import simulate as S
+from wip_core import loop as S, simulate
 from wip_core.estimation import EKFObserver, make_observer
 from wip_core.sensors import Reading
 from conftest import CONFIG
@@ -97,8 +97,8 @@ def test_ekf_in_the_loop_and_from_wip_simulate(tmp_path):
     c = {n: i for i, n in enumerate(S.COLUMNS)}
     assert not res.fallen and np.all(rows[:, c["obs_valid"]] == 1)
     assert np.sqrt(np.mean((rows[10:, c["alpha_obs"]] - rows[10:, c["alpha"]]) ** 2)) < 1e-3
-    assert S.main(["--config", CONFIG, "--duration", "5", "--set", "observer.method=ekf",
-                   "--out", str(tmp_path / "e.csv")]) == 0
+    assert simulate.main(["--config", CONFIG, "--duration", "5", "--set", "observer.method=ekf",
+                          "--out", str(tmp_path / "e.csv")]) == 0
 
 
 EKF_PARAMS = P.load(CONFIG, ["observer.method=ekf"])

@@ -4,11 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
-from wip_core import params as P, simulate
+from wip_core import loop, params as P
 from wip_core.estimation import Estimate, Fused, KalmanObserver, Why
-from wip_core.fusion import ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement
+from wip_core.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement,
+                             measurements)
 from wip_core.sensors import make_sensors, time_unit_s
 from wip_core.timing import Schedule
 
@@ -83,6 +84,7 @@ def kalman_front_end(*over):
 
 # -- instant-inverting methods: the newest values, each within its age ---------------------------
 @settings(max_examples=40, deadline=None)
+@example(rates=(23.0, 23.0, 698.77), phases=(0.0, 0.0, 0.2266), latency=0.0)
 @given(rates=st.tuples(*[st.floats(20.0, 1000.0)] * 3),
        phases=st.tuples(*[st.floats(0.0, 1.0)] * 3),
        latency=st.floats(0.0, 0.0015))
@@ -126,7 +128,10 @@ def test_aligned_values_are_the_newest_stamped_up_to_the_instant(rates, phases, 
             continue
         r = obs.readings[-1]
         assert r.t == t_k and r.gyro == newest[IMU] and r.accel == (newest[ACC], -newest[ACC])
-        assert r.encoder_angle == pytest.approx(t_k, abs=1e-12) and r.encoder_velocity == 1.0
+        # A stamp within the front end's tolerance of the instant is taken as at it (ns
+        # rounding of a synchronous reading), not carried: the angle is then off by that much.
+        assert r.encoder_angle == pytest.approx(t_k, abs=fe.tol + 1e-12)
+        assert r.encoder_velocity == 1.0
 
 
 def test_a_synchronous_reading_reaches_the_observer_unchanged(paper):
@@ -139,7 +144,7 @@ def test_a_synchronous_reading_reaches_the_observer_unchanged(paper):
     from wip_core.model import Plant
     s = Plant(p).sample()
     x = r.read(s)
-    for m in simulate.measurements(x, None, s.t + 1e-12):
+    for m in measurements(x, None, s.t + 1e-12):
         fe.add(m, s.t)
     fe.estimate(s.t)
     got = obs.readings[-1]
@@ -387,9 +392,9 @@ def test_headless_drivers_run_is_deterministic_and_stays_up():
             "sensors.timing=drivers", "sensors.gyro.stamp_offset_s=0.0004",
             "sensors.accel.stamp_offset_s=0.0007", "sensors.encoder.stamp_offset_s=0.0011",
             "sensors.gyro.stamp_jitter_s=0.0001", "sensors.encoder.stamp_jitter_s=0.0002"]
-    a = simulate.closed_loop(params(*over), 60.0)
-    b = simulate.closed_loop(params(*over), 60.0)
-    c = simulate.closed_loop(params(*over, "seed=1"), 60.0)
+    a = loop.closed_loop(params(*over), 60.0)
+    b = loop.closed_loop(params(*over), 60.0)
+    c = loop.closed_loop(params(*over, "seed=1"), 60.0)
     assert repr(a.rows) == repr(b.rows) and repr(a.rows) != repr(c.rows)
     r = np.array(a.rows)
     # t = 0: every first sample is stamped after the instant, so there is no estimate yet
@@ -404,7 +409,7 @@ def test_the_robot_parameter_file_runs_the_ukf_on_three_drivers():
     p = P.load(os.path.join(os.path.dirname(CONFIG), "robot.yaml"))
     assert (p["observer.method"], p["sensors.accel_definition"], p["sensors.timing"]) == (
         "ukf", "body", "drivers")
-    res = simulate.closed_loop(p, 50.0)
+    res = loop.closed_loop(p, 50.0)
     r = np.array(res.rows)
     assert not res.fallen and np.mean(r[:, 15]) > 0.99
     assert np.sqrt(np.mean((r[1:, 8] - r[1:, 2]) ** 2)) < 2e-4
@@ -414,7 +419,7 @@ def test_the_exact_seam_runs_with_driver_timing():
     """observer.method = exact reads the true state; the drivers are still read (the CSV's
     reading columns) and the plant integrates to their instants, as the plant node does."""
     p = params("sensors.timing=drivers", "sensors.model=datasheet")
-    res = simulate.closed_loop(p, 20.0)
+    res = loop.closed_loop(p, 20.0)
     r = np.array(res.rows)
     assert not res.fallen and len(r) == 201 and np.all(r[:, 15] == 1)
-    assert np.all(np.isfinite(r[1:, simulate.COLUMNS.index("gyro")]))
+    assert np.all(np.isfinite(r[1:, loop.COLUMNS.index("gyro")]))

@@ -8,7 +8,7 @@ import pytest
 
 from wip_core import dwell as D
 from wip_core import params as P
-from wip_core import simulate as S
+from wip_core import loop as S
 from wip_core.sensors import SensorSuite
 from wip_tools import mc_engine as E
 from wip_tools import montecarlo as MC

@@ -10,7 +10,7 @@ from hypothesis import example, given, settings, strategies as st
 
 from wip_core import estimation as E
 from wip_core import params as P
-from wip_core import simulate as S
+from wip_core import loop as S
 from wip_core.estimation import inversion as INV
 from wip_core.estimation import small_angle as SA
 from wip_core.sensors import Reading, accel_reading

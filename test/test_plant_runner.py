@@ -5,7 +5,7 @@ import threading
 
 from wip_core import params as P
 from wip_core.pid import DiscretePID
-from wip_core.simulate import closed_loop
+from wip_core.loop import closed_loop
 from wip_sim_node.runner import PlantRunner
 
 from conftest import CONFIG

@@ -4,7 +4,7 @@ import pytest
 from ros_util import (bringup, CONFIG, needs_netns, procs, read_trace,  # noqa: F401
                       ros_env)                                          # (procs: fixture)
 from wip_core import params as P
-from wip_core import simulate, wire
+from wip_core import loop, wire
 from wip_core.estimation import make_observer
 from wip_ros.scheduling import CHAIN_RANK
 
@@ -25,8 +25,8 @@ def headless_rows(p, duration, through_topics):
             def update(self, r):
                 return inner.update(wire.over_topics(r, units))
         obs = OverTopics()
-    return [simulate.format_row(r[:8]).split(",")
-            for r in simulate.closed_loop(p, duration, observer=obs).rows]
+    return [loop.format_row(r[:8]).split(",")
+            for r in loop.closed_loop(p, duration, observer=obs).rows]
 
 
 def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path):  # noqa: F811
@@ -148,7 +148,7 @@ def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):  # noqa:
         assert fu["/wip/wheel/joint_states.late"] == 0
         traces.append(read_trace(trace))
     assert traces[0] == traces[1]
-    ref = simulate.closed_loop(P.load(CONFIG, over), 20.0).rows
+    ref = loop.closed_loop(P.load(CONFIG, over), 20.0).rows
     assert len(ref) == len(traces[0]) == 201
     assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-7
     assert max(abs(float(r[6]) - x[6]) for r, x in zip(traces[0], ref)) < 1e-7

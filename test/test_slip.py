@@ -1,4 +1,4 @@
-"""Encoder slip (issue 7): the UKF's encoder-innovation test finds injected slip, keeps its
+"""Encoder slip: the UKF's encoder-innovation test finds injected slip, keeps its
 stated false-alarm rate without slip, and leaving the encoder out while flagged lowers the
 estimate error; wip-simulate writes the flag and wip-plot shades it."""
 import csv
@@ -12,7 +12,7 @@ import pytest
 from scipy.stats import binom, chi2
 
 from wip_core import params as P
-from wip_core import simulate as S
+from wip_core import loop as S
 from wip_core.estimation import Why, make_observer
 from wip_core.slip import SlipDetector
 from conftest import CONFIG

@@ -8,7 +8,8 @@ from scipy.optimize import brentq
 
 from wip_core import kernel, params as P, stability as S
 from wip_core.model import a_plus
-from wip_core.simulate import closed_loop, main
+from wip_core.loop import closed_loop
+from wip_core.simulate import main
 
 # Noise-free runs from slightly off upright, the wheel at rest and A = 0.
 OFF_UPRIGHT = {"initial.alpha": 0.01, "initial.alpha_dot": 0.0, "initial.beta_dot": 0.0,

@@ -25,6 +25,7 @@ import threading
 import time
 
 from wip_core import params as P
+from wip_core.cli import default_config
 from wip_core.stability import check_gains
 from wip_ros import contract as C
 from wip_ros.contract import SUMMARY_PREFIX
@@ -120,14 +121,6 @@ def node_names(remaps: list) -> dict:
         if a == "__ns":
             ns = "/" + b.strip("/") if b.strip("/") else ""
     return {role: f"{ns}/wip_{role}" for role, _ in NODES}
-
-
-def default_config() -> str | None:
-    for base in (os.getcwd(),):
-        path = os.path.join(base, "config", "wip.yaml")
-        if os.path.exists(path):
-            return path
-    return None
 
 
 def ros_value(v) -> str:

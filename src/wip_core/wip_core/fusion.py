@@ -1,5 +1,7 @@
-"""The observer's front end: sensor messages at their own stamps -> one estimate per control
-instant. No ROS import: the observer node, wip-simulate and the tests call the same class.
+"""The observer's front end: sensor messages at their own stamps -> one estimate per instant.
+
+One estimate per control instant. No ROS import: the observer node, wip-simulate and the tests
+call the same class.
 
 Inputs are Measurements, each from one topic at its own stamp, carrying whichever of the
 quantities its topic measures (NaN: not measured there): the gyro rate, the accelerometer's
@@ -88,8 +90,10 @@ class TopicState:
 
 
 class FusionFrontEnd:
-    """Feeds ``observer`` (wip_core.estimation.make_observer's, not the exact one) from
-    per-topic measurements."""
+    """Front end feeding ``observer`` from per-topic measurements.
+
+    ``observer`` is wip_core.estimation.make_observer's, not the exact one.
+    """
 
     def __init__(self, p: dict, observer: ReadingObserver):
         self.p = p
@@ -126,15 +130,17 @@ class FusionFrontEnd:
         return self.topics.setdefault(name, TopicState())
 
     def refused(self, topic: str, now: float) -> None:
-        """The node refused a message of topic (bad values): it counts, it is not usable."""
+        """Count a message of topic the node refused for bad values: counted, not usable."""
         ts = self.topic(topic)
         ts.rejected += 1
         ts.received += 1
         self._arrived(ts, now)
 
     def ignored(self, topic: str) -> None:
-        """A message carrying nothing this observer uses (e.g. the specific force when the
-        observer reads the paper's accelerometer): counted, not a starving topic."""
+        """Count a message carrying nothing this observer uses: counted, not a starving topic.
+
+        E.g. the specific force when the observer reads the paper's accelerometer.
+        """
         ts = self.topic(topic)
         ts.received += 1
 
@@ -187,7 +193,8 @@ class FusionFrontEnd:
             if "gyro" in qs:
                 self._keep("gyro", stamp, m.gyro, ts, tuple(c for c in sat if c == "gyro"))
             if "accel" in qs:
-                self._keep("accel", stamp, m.accel, ts, tuple(c for c in sat if c.startswith("accel")))
+                self._keep("accel", stamp, m.accel, ts,
+                           tuple(c for c in sat if c.startswith("accel")))
             if "encoder" in qs:
                 self._keep("angle", stamp, m.angle, ts, ())
                 if math.isfinite(m.rate):
@@ -203,7 +210,7 @@ class FusionFrontEnd:
         h.append((stamp, value, ts, sat))
 
     def command(self, u: float, t: float) -> None:
-        """The torque commanded at t (held from t on: the Kalman forecasts use it)."""
+        """Take the torque commanded at t (held from t on: the Kalman forecasts use it)."""
         if self.sequential:
             self.commands.append((t, u))
         else:
@@ -219,7 +226,7 @@ class FusionFrontEnd:
         return bool(live) and all(ts.last >= t_k - self.tol for ts in live)
 
     def estimate(self, t_k: float) -> Estimate:
-        """The one estimate of control instant t_k (increasing from call to call)."""
+        """Return the one estimate of control instant t_k (increasing from call to call)."""
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
         self.invalid_run = 0 if est.valid else self.invalid_run + 1
@@ -288,7 +295,7 @@ class FusionFrontEnd:
         return self.obs.update(r)
 
     def _rate(self, angle_item, lim: float) -> float:
-        """The driver's rate stamped with the angle, else counted angles over a window."""
+        """Return the driver's rate stamped with the angle, else counted angles over a window."""
         stamp, angle = angle_item[0], angle_item[1]
         r = newest(self.hist["rate"], lim)
         if r is not None and r[0] == stamp:
@@ -312,7 +319,8 @@ class FusionFrontEnd:
         problems = []
         for q in QUANTITIES:
             src = [n for n, ts in self.topics.items() if q in ts.quantities]
-            usable = [self.topics[n].last_usable for n in src if self.topics[n].last_usable is not None]
+            usable = [self.topics[n].last_usable for n in src
+                      if self.topics[n].last_usable is not None]
             if not usable or now - max(usable) > self.stale_timeout:
                 problems.append(f"no usable {q}")
         for n, ts in self.topics.items():
@@ -344,7 +352,6 @@ class FusionFrontEnd:
             return WARN, ", ".join(problems), values
         return OK, f"{self.estimates} estimates", values
 
-
     def _unusable(self, now: float) -> tuple[int, int]:
         """(received, refused + late + out of order) over the last full stale_timeout window."""
         received = sum(ts.received for ts in self.topics.values())
@@ -363,8 +370,11 @@ TOPIC = {"gyro": "wip/imu", "accel": "wip/accel", "encoder": "wip/wheel/joint_st
 
 def measurements(r: Reading, sensor: str | None, stamp: float, counts_only: bool = False
                  ) -> list[Measurement]:
-    """The messages a sensor reading becomes: sensor None = a synchronous reading (gyro and
-    accelerometer in one IMU message); counts_only: the encoder gives no rate."""
+    """Return the messages a sensor reading becomes.
+
+    sensor None = a synchronous reading (gyro and accelerometer in one IMU message);
+    counts_only: the encoder gives no rate.
+    """
     rate = math.nan if counts_only else r.encoder_velocity
     wheel = Measurement(TOPIC["encoder"], stamp, angle=r.encoder_angle, rate=rate)
     if sensor is None:
@@ -407,7 +417,8 @@ class ControlClock:
 
     due(now) gives the instant to estimate now, if any: the next instant once the front end
     is ready for it (every live topic past it, or max_wait after it). After a gap of more than
-    a period the clock skips to the newest instant instead of catching up (``skipped``)."""
+    a period the clock skips to the newest instant instead of catching up (``skipped``).
+    """
 
     def __init__(self, dt: float, max_wait: float):
         self.dt = dt

@@ -242,7 +242,7 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
          low_open=True),
     Spec("observer.ukf.merwe_alpha", float, 1.0,
          "spread of the Merwe scaled sigma points (beta = 2, kappa = 0)", 0.0, 1.0, low_open=True),
-    # --- wheel slip detection (issue 7, docs/slip.md): UKF and EKF only ---
+    # --- wheel slip detection (docs/slip.md): UKF and EKF only ---
     Spec("slip.detect", bool, True,
          "UKF/EKF: test the encoder innovation for wheel slip and, while flagged, leave the "
          "encoder out of the correction"),
@@ -262,7 +262,7 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0,
          low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
-    # --- ROS node suite (issue 4): read by the nodes and wip-bringup, ignored headless ---
+    # --- ROS node suite (docs/ros.md): read by the nodes and wip-bringup, ignored headless ---
     Spec("ros.mode", str, "realtime", "'realtime' = wall-clock timers, a late command is held "
          "and counted; 'lockstep' = simulated time on /clock, one control period per command",
          choices=("realtime", "lockstep")),

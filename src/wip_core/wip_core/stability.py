@@ -18,7 +18,7 @@ What is linearised (docs/model.md, "Stability check of the gains"):
   held by the soft surface (beta'' = 0, alpha'' = gamma sin(alpha) - 2 rho u / zeta), where
   the model has friction (nu > 0, not the hard models) and the surface can hold the wheel at
   upright (|gamma sin z| <= nu).
-* The loop's timing is that of ``simulate.closed_loop`` and ``kernel.run_exact_pid``: the
+* The loop's timing is that of ``loop.closed_loop`` and ``kernel.run_exact_pid``: the
   command computed from the sample at t_i is held over [t_i, t_{i+1}) (zero-order hold, no
   delay); the PID updates A_i = A_{i-1} + dt (alpha_{i-1} + alpha_i) / 2 and then
   u_i = k1 alpha_i + k2 alpha'_i + k3 A_i. The discrete state is the PID's own,

@@ -31,9 +31,12 @@ SATURATION_TOL = 1e-3
 
 @dataclass(frozen=True)
 class SiSample:
-    """One sensor sample as the topics carry it (SI, REP 103), with the sensor model's
-    saturation flags. None: not measured by this sample's sensor (sensor None: a synchronous
-    reading of every sensor; else 'gyro', 'accel' or 'encoder')."""
+    """One sensor sample as the topics carry it (SI, REP 103), with saturation flags.
+
+    The saturation flags are the sensor model's. None: not measured by this sample's sensor
+    (sensor None: a synchronous reading of every sensor; else 'gyro', 'accel' or 'encoder').
+    """
+
     sensor: str | None
     gyro: float | None = None                  # [rad/s]
     var_gyro: float = 0.0
@@ -47,8 +50,11 @@ class SiSample:
 
 
 def saturated_channels(gyro, accel, max_rate: float, max_accel: float) -> tuple:
-    """The channels of a received gyro rate / acceleration pair at their sensor's full scale
-    (ros.max_rate, ros.max_accel), named as the sensor model names them."""
+    """Return the channels of a received gyro rate / acceleration pair at full scale.
+
+    Full scale is their sensor's (ros.max_rate, ros.max_accel); the channels are named as the
+    sensor model names them.
+    """
     out = []
     if gyro is not None and abs(gyro) >= max_rate * (1.0 - SATURATION_TOL):
         out.append("gyro")
@@ -59,8 +65,10 @@ def saturated_channels(gyro, accel, max_rate: float, max_accel: float) -> tuple:
 
 
 def check_stamp(stamp_ns: int, now_ns: int, future_ns: int, what: str) -> None:
-    """Raise Rejected('future_stamp') for a stamp later than now + future_ns (now 0: a clock
-    not running yet, e.g. sim time before the first /clock)."""
+    """Raise Rejected('future_stamp') for a stamp later than now + future_ns.
+
+    now 0: a clock not running yet, e.g. sim time before the first /clock.
+    """
     if now_ns and stamp_ns > now_ns + future_ns:
         raise Rejected("future_stamp", f"{what} stamp {stamp_ns * 1e-9:.6f} s is "
                        f"{(stamp_ns - now_ns) * 1e-9:.3g} s in the future")
@@ -113,8 +121,11 @@ class Units:
 
 
 def reading_to_si(r, units: Units) -> dict:
-    """The SI values a plant node publishes for Reading r: accel as the Reading's 2 channels
-    (the configured definition's), specific_force (what an IMU reads) in m/s^2."""
+    """Return the SI values a plant node publishes for Reading r.
+
+    accel as the Reading's 2 channels (the configured definition's), specific_force (what an
+    IMU reads) in m/s^2.
+    """
     sa = units.accel_scales
     return {"t": units.time_to_si(r.t), "gyro": units.rate_to_si(r.gyro),
             "accel": (r.accel[0] * sa[0], r.accel[1] * sa[1]),
@@ -124,7 +135,10 @@ def reading_to_si(r, units: Units) -> dict:
 
 
 def reading_fields_from_si(si: dict, units: Units) -> dict:
-    """The Reading fields (gyro, accel, encoder_angle, encoder_velocity) an observer rebuilds."""
+    """Return the Reading fields an observer rebuilds.
+
+    The fields: gyro, accel, encoder_angle, encoder_velocity.
+    """
     sa = units.accel_scales
     return {"gyro": units.rate_from_si(si["gyro"]),
             "accel": (si["accel"][0] / sa[0], si["accel"][1] / sa[1]),
@@ -133,5 +147,5 @@ def reading_fields_from_si(si: dict, units: Units) -> dict:
 
 
 def over_topics(r, units: Units):
-    """Reading r as the observer node sees it after the SI topics (same t, same flags)."""
+    """Return Reading r as the observer node sees it after the SI topics (same t, same flags)."""
     return replace(r, **reading_fields_from_si(reading_to_si(r, units), units))

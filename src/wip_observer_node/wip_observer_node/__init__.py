@@ -1,1 +1,1 @@
-"""Observer node: pairs IMU and encoder readings, rejects bad ones, runs the wip_core observer and publishes the estimate."""
+"""Observer node: fuses the sensor topics and publishes one estimate per control period."""

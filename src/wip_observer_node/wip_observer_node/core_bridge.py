@@ -24,20 +24,24 @@ import math
 
 import numpy as np
 
-from wip_core import simulate, wire
+from wip_core import loop, wire
 from wip_core.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
 from wip_core.fusion import ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TRUE_STATE_NAMES, TrueSample
 from wip_core.timing import Schedule
 
+
 class Bridge:
     def __init__(self, p: dict, topics: dict):
-        """topics: the node's input topic names by role ('imu', 'accel', 'paper_accel',
-        'wheel'), as the front end reports them."""
+        """Set up the bridge from params p and the node's input topics.
+
+        topics: the node's input topic names by role ('imu', 'accel', 'paper_accel',
+        'wheel'), as the front end reports them.
+        """
         self.p = p
         self.units = wire.Units.from_params(p)
-        simulate.warm_up(p)
+        loop.warm_up(p)
         self.obs = make_observer(p)
         self.uses_true_state = self.obs.needs_truth
         self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
@@ -74,7 +78,7 @@ class Bridge:
         return f"{self.p['observer.method']} ({type(self.obs).__name__}) on {src}"
 
     def slip_diagnostics(self) -> dict:
-        """The slip detector's counters (UKF/EKF with the command known), else nothing."""
+        """Return the slip detector's counters (UKF/EKF with the command known), else nothing."""
         return self.obs.slip.diagnostics() if isinstance(self.obs, KalmanObserver) else {}
 
     @staticmethod
@@ -90,13 +94,15 @@ class Bridge:
         return q * self.dt + rem / self.period_ns * self.dt
 
     def stamp_ns(self, t: float) -> int:
-        """The ns stamp of model time t (a control instant: the plant's own rounding)."""
+        """Return the ns stamp of model time t (a control instant: the plant's own rounding)."""
         return (self.first_ns or 0) + int(round(t * self.T * 1e9))
 
     # -- inputs ---------------------------------------------------------------------------------
     def _expected(self) -> dict:
-        """Lockstep: role -> the sensor stream whose messages gate an instant (a combined IMU
-        message is counted once, as the gyro's)."""
+        """Return, for lockstep, role -> the sensor stream whose messages gate an instant.
+
+        A combined IMU message is counted once, as the gyro's.
+        """
         streams = {"imu": "gyro", "wheel": "encoder"}
         if self.paper:
             streams["paper_accel"] = "accel"
@@ -106,8 +112,11 @@ class Bridge:
 
     def sensor(self, role: str, ns: int, now_ns: int, gyro=None, accel=None, angle=None,
                rate=math.nan, saturated: tuple = ()) -> str:
-        """One sensor message's values (SI; None: not measured) and the channels at their full
-        scale (wire.saturated_channels); '' or why it was not taken."""
+        """Take one sensor message's values; return '' or why it was not taken.
+
+        The values are SI (None: not measured), with the channels at their full scale
+        (wire.saturated_channels).
+        """
         self.arrived[role] += 1
         nan = math.nan
         u = self.units
@@ -127,18 +136,18 @@ class Bridge:
         return self.fe.add(m, self.now(now_ns))
 
     def refused(self, role: str, now_ns: int) -> None:
-        """A message refused for its values (or dropped): it arrived, it is not usable."""
+        """Count a message refused for its values (or dropped): it arrived, it is not usable."""
         self.arrived[role] += 1
         self.fe.refused(self.topics[role], self.now(now_ns))
 
     def now(self, now_ns: int) -> float:
-        """The front end's clock: sim time in lockstep (the newest stamp), else the node's."""
+        """Return the front end's clock: sim time in lockstep (newest stamp), else the node's."""
         if self.lockstep:
             return self.latest
         return self.model_time(now_ns) if self.first_ns is not None else 0.0
 
     def command(self, u: float, now_ns: int) -> None:
-        """The PID's torque, held from the instant it answers (lockstep) or from now."""
+        """Take the PID's torque, held from the instant it answers (lockstep) or from now."""
         self.commands += 1
         if self.fe is None:
             return
@@ -147,7 +156,7 @@ class Bridge:
 
     # -- estimates ------------------------------------------------------------------------------
     def due(self, now_ns: int) -> list:
-        """The control instants (model time) to estimate now, in order."""
+        """Return the control instants (model time) to estimate now, in order."""
         if self.fe is None:
             return []
         out = []
@@ -176,8 +185,8 @@ class Bridge:
         return self.fe.estimate(t)
 
     def status(self, now_ns: int):
-        level, message, values = self.fe.status(self.now(now_ns) if not self.lockstep
-                                                 else self.k * self.dt)
+        now = self.k * self.dt if self.lockstep else self.now(now_ns)
+        level, message, values = self.fe.status(now)
         if not self.lockstep:
             values["control_instants_skipped"] = self.clock.skipped
         if isinstance(self.obs, KalmanObserver):

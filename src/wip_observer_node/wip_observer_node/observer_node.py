@@ -1,5 +1,6 @@
-"""wip-observer: the sensor topics -> one state estimate per control period (thin wrapper
-around wip_core: the fusion front end, the observer of observer.method).
+"""wip-observer: the sensor topics -> one state estimate per control period.
+
+A thin wrapper around wip_core: the fusion front end, the observer of observer.method.
 
 Inputs (REP 145: a field whose covariance[0] is -1 is not measured on that topic; each
 quantity is taken from whichever topic measures it, so a combined IMU and separate drivers
@@ -196,8 +197,10 @@ class ObserverNode(ManagedNode):
             self.start_control_timer(now)
 
     def start_control_timer(self, now: int) -> None:
-        """Realtime: a check once per period, max_wait after each control instant, so an
-        instant whose topics are late is still estimated (ControlClock.due)."""
+        """Start the realtime check: once per period, max_wait after each control instant.
+
+        So an instant whose topics are late is still estimated (ControlClock.due).
+        """
         b = self.bridge
         phase = (now - b.first_ns) % b.period_ns
         wait = int(self.p["observer.fusion.max_wait"] * 1e9) + 100_000
@@ -255,14 +258,17 @@ class ObserverNode(ManagedNode):
         return out
 
     def status_now(self):
-        """The front end's (level, message, values), while active; None for the exact seam."""
+        """Return the front end's (level, message, values) when active; None for the exact seam."""
         if self.bridge.fe is None:
             return None
         return self.bridge.status(self._now_ns())
 
     def diagnostics(self):
-        """(level, message, values): the front end's level (starvation), WARN also when
-        messages were rejected or the encoder slips since the last periodic status."""
+        """Return (level, message, values): the front end's level (starvation).
+
+        WARN also when messages were rejected or the encoder slips since the last periodic
+        status.
+        """
         st = self.summary()
         flat = M.flat_values({**st, "lifecycle_state": self.state})
         recent = st["rejected"] - self._rejected_mark
@@ -288,7 +294,7 @@ class ObserverNode(ManagedNode):
                                                 message, flat))
 
     def check_level(self) -> None:
-        """A change of level goes out at once, not at the next diagnostics period."""
+        """Publish a change of level at once, not at the next diagnostics period."""
         if self.diagnostics()[0] != self._level:
             self.publish_diagnostics(periodic=False)
 

@@ -3,7 +3,7 @@
 Which estimates are used, the one-per-period rule, the rejections and the watchdog are
 wip_pid_node.guard's (ROS-free); this node unpacks the estimate, calls it and the PID, and
 packs the command. An invalid estimate holds the last command and leaves the integral alone
-(as wip_core.simulate.closed_loop does); the watchdog runs on the node clock (sim time in
+(as wip_core.loop.closed_loop does); the watchdog runs on the node clock (sim time in
 lockstep). Gains k1, k2, k3, torque_limit, allow_unstable_gains and ros.watchdog_timeout change
 at runtime (ros2 param set), each checked against its Spec; a refused value keeps the old one.
 Gains whose linearised closed loop is unstable (wip_core.stability) are refused, at start-up

@@ -42,9 +42,12 @@ def _finite(*vals) -> bool:
 # -- IMU ----------------------------------------------------------------------------------------
 def imu_msg(t_s: float, frame: str, gyro: float | None, force: tuple | None, var_gyro: float,
             var_force: tuple, m: Imu | None = None) -> Imu:
-    """REP 145: gyro (None: not measured) = alpha' about +y [rad/s]; force (None: not
-    measured) = the specific force (along the pendulum -> z, normal -> x) [m/s^2]; a field not
-    measured has covariance[0] = -1. Orientation is never measured."""
+    """Build an Imu message (REP 145) from the gyro and the specific force.
+
+    gyro (None: not measured) = alpha' about +y [rad/s]; force (None: not measured) = the
+    specific force (along the pendulum -> z, normal -> x) [m/s^2]; a field not measured has
+    covariance[0] = -1. Orientation is never measured.
+    """
     # Reusing m (publish serializes at once) saves building the nine-element arrays each time.
     m = m if m is not None else Imu()
     m.header.stamp = stamp(t_s)
@@ -74,8 +77,11 @@ def imu_msg(t_s: float, frame: str, gyro: float | None, force: tuple | None, var
 
 def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float
               ) -> tuple[float | None, tuple | None]:
-    """(gyro rad/s or None, (force z, force x) m/s^2 or None): None where the covariance says
-    not measured (REP 145); Rejected when it measures nothing or a value is bad."""
+    """Return (gyro rad/s or None, (force z, force x) m/s^2 or None).
+
+    None where the covariance says not measured (REP 145); Rejected when it measures nothing
+    or a value is bad.
+    """
     if m.header.frame_id != frame:
         raise Rejected("wrong_frame", f"IMU frame_id {m.header.frame_id!r}, expected {frame!r}")
     has_gyro = m.angular_velocity_covariance[0] != -1.0
@@ -101,8 +107,11 @@ def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float
 
 def paper_accel_msg(t_s: float, accel: tuple, var: tuple,
                     m: AccelWithCovarianceStamped | None = None) -> AccelWithCovarianceStamped:
-    """The paper's accelerometer (x'', y'') [m/s^2] in world axes (x forward, z up; y'' holds
-    +g at rest): linear.z = y'' (channel 0), linear.x = x'' (channel 1). Not an IMU reading."""
+    """Build the message of the paper's accelerometer (x'', y'') [m/s^2] in world axes.
+
+    World axes: x forward, z up; y'' holds +g at rest. linear.z = y'' (channel 0),
+    linear.x = x'' (channel 1). Not an IMU reading.
+    """
     m = m if m is not None else AccelWithCovarianceStamped()
     m.header.stamp = stamp(t_s)
     m.header.frame_id = C.PAPER_FRAME
@@ -157,8 +166,10 @@ def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, 
 
 # -- named arrays: true state, estimate ---------------------------------------------------------
 def named_msg(t_s: float, values: dict, m: JointState | None = None) -> JointState:
-    """A JointState used as a named array: one 'joint' per quantity, the value in position[].
-    m: a message to refill (publish serializes at once, so one per publisher will do)."""
+    """Build a JointState used as a named array: one 'joint' per quantity, value in position[].
+
+    m: a message to refill (publish serializes at once, so one per publisher will do).
+    """
     m = m if m is not None else JointState()
     m.header.stamp = stamp(t_s)
     items = [(k, float(v)) for k, v in values.items() if v is not None and math.isfinite(v)]
@@ -214,9 +225,11 @@ def parse_command(m: Float64MultiArray) -> float:
 
 # -- diagnostics --------------------------------------------------------------------------------
 def flat_values(summary: dict) -> dict:
-    """A node's summary as diagnostics key/values: nested dicts as dotted keys ("fall": {"t":
-    ...} -> "fall.t"), "<x>_by_kind" counts as "<x>.<kind>", and the front end's "fusion"
-    values, already dotted by topic, as they are."""
+    """Return a node's summary as diagnostics key/values.
+
+    Nested dicts as dotted keys ("fall": {"t": ...} -> "fall.t"), "<x>_by_kind" counts as
+    "<x>.<kind>", and the front end's "fusion" values, already dotted by topic, as they are.
+    """
     out = {}
     for k, v in summary.items():
         if not isinstance(v, dict):

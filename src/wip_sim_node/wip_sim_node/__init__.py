@@ -1,1 +1,1 @@
-"""Plant node: the soft-surface WIP simulated by wip_core, publishing IMU, wheel encoder, true state and /clock, applying the effort command."""
+"""Plant node: the simulated WIP publishing its sensors and true state, taking the torque."""

@@ -1,5 +1,7 @@
-"""wip-plant: the simulated WIP as a ROS 2 node over wip_sim_node.runner.PlantRunner (the
-stepping, the torque hold, the deadline and zeroing policy, the fall and the trace, ROS-free).
+"""wip-plant: the simulated WIP as a ROS 2 node over wip_sim_node.runner.PlantRunner.
+
+The runner (ROS-free) does the stepping, the torque hold, the deadline and zeroing policy, the
+fall and the trace.
 
 This node turns the runner's readings into messages: 'synchronous' sensors publish the gyro
 with the specific force on wip/imu; 'drivers' publish wip/imu (gyro only), wip/accel
@@ -28,7 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
-from wip_core import simulate, wire
+from wip_core import loop, wire
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.commander import CommandGuard, Endpoint, qualify
@@ -54,7 +56,7 @@ class PlantNode(ManagedNode):
             # hands the GIL to the woken loop thread promptly.
             self.executor_kind = "single"
             sys.setswitchinterval(2e-4)
-        simulate.warm_up(p)
+        loop.warm_up(p)
         self.units = wire.Units.from_params(p)
         self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
         self.drivers = p["sensors.timing"] == "drivers"
@@ -189,7 +191,8 @@ class PlantNode(ManagedNode):
             return False
         if min(p.get_subscription_count() for p in self.sensor_pubs()) < rec + (not exact):
             return False
-        if rec and self.pub_clock is not None and self.pub_clock.get_subscription_count() < rec + 1:
+        clock = self.pub_clock
+        if rec and clock is not None and clock.get_subscription_count() < rec + 1:
             return False
         self.check_graph()
         if not (self.guard.open or self.guard.controller_present):
@@ -255,8 +258,11 @@ class PlantNode(ManagedNode):
         self.get_logger().warning(message)
 
     def reading(self, r, t_s: float) -> None:
-        """One wip_core.wire.SiSample as its messages (a topic nobody subscribes to is not
-        built). Synchronous: the gyro with the specific force on wip/imu."""
+        """Publish one wip_core.wire.SiSample as its messages.
+
+        A topic nobody subscribes to is not built. Synchronous: the gyro with the specific
+        force on wip/imu.
+        """
         if r.gyro is not None or (r.sensor is None and r.force is not None):
             if self.pub_imu.get_subscription_count():
                 force = r.force if r.sensor is None else None
@@ -308,9 +314,11 @@ class PlantNode(ManagedNode):
             self.end_run()
 
     def end_run(self) -> None:
-        """The run is over: deactivate (a manager sees it on transition_event and stops the
-        observer and the PID before their watchdogs take the silence for a fault), then
-        see the last messages delivered."""
+        """End the run: deactivate, then see the last messages delivered.
+
+        A manager sees the deactivation on transition_event and stops the observer and the PID
+        before their watchdogs take the silence for a fault.
+        """
         if self.state == "active":
             self.trigger_deactivate()
         self.publish_diagnostics()

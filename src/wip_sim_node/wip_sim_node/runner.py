@@ -1,7 +1,9 @@
-"""The simulated plant as the plant node runs it: stepping, the torque hold, the command
-deadline and zeroing policy, the fall, the end of the run and the trace. No ROS import: the
-node gives it an Outputs (message building and publishing) and feeds it the commands and the
-lockstep timeouts; test/test_plant_runner.py runs it alone.
+"""The simulated plant as the plant node runs it.
+
+Stepping, the torque hold, the command deadline and zeroing policy, the fall, the end of the
+run and the trace. No ROS import: the node gives it an Outputs (message building and
+publishing) and feeds it the commands and the lockstep timeouts; test/test_plant_runner.py runs
+it alone.
 
 realtime: ``realtime_loop`` paces itself on the wall clock in steps of one sensor sample
 (1/ros.sensor_rate_hz, rounded to a whole number per control period) and holds the newest
@@ -10,7 +12,7 @@ is a deadline miss, and after ros.torque_zero_after without any command the torq
 lockstep: one sample per control period; the period is advanced once its command arrived
 (``command``) or the node's timer called ``timeout`` (the last command is held, counted, and
 zeroed once ros.torque_zero_after of plant time has passed without a command). The lockstep
-sequence is that of wip_core.simulate.closed_loop, so the trajectory is the headless one, bit
+sequence is that of wip_core.loop.closed_loop, so the trajectory is the headless one, bit
 for bit.
 
 Sensors (sensors.timing): 'synchronous' reads every sensor at each step (lockstep: at each
@@ -27,7 +29,7 @@ from typing import Protocol
 from wip_core import wire
 from wip_core.wire import SiSample
 from wip_core.model import Plant, TrueSample
-from wip_core.simulate import format_row
+from wip_core.loop import format_row
 from wip_core.timing import Sampler, Schedule
 
 from .sensing import SensorPath
@@ -98,7 +100,7 @@ class PlantRunner:
 
     # -- commands ------------------------------------------------------------------------------
     def command(self, u: float) -> None:
-        """A command (model units) the node accepted."""
+        """Take a command, in model units, that the node accepted."""
         self.commands += 1
         self._cmd_u = u
         self._cmd_time = self._clock()
@@ -119,8 +121,11 @@ class PlantRunner:
             self.waiting = True
 
     def timeout(self) -> bool:
-        """The period's command did not come in time: hold the last one (zero it once
-        ros.torque_zero_after of plant time has passed without one). False if not waiting."""
+        """Handle a period whose command did not come in time: hold the last one.
+
+        Zero it once ros.torque_zero_after of plant time has passed without one. False if not
+        waiting.
+        """
         if not self.waiting or self.over:
             return False
         self.waiting = False
@@ -159,11 +164,14 @@ class PlantRunner:
 
     # -- realtime ------------------------------------------------------------------------------
     def realtime_loop(self, stop: threading.Event) -> None:
-        """Sample i is computed (state, readings) right after sample i-1 is advanced, so at its
+        """Run the realtime loop, paced on the wall clock.
+
+        Sample i is computed (state, readings) right after sample i-1 is advanced, so at its
         instant only the publish is left; before a period's first sample the last
         SPIN_BEFORE_PERIOD_S are spun rather than slept (a sleep here overshoots by 0.15 ms
         typically, 0.9 ms at p99), since that sample is the one the control loop answers. A
-        paused loop (stop set) resumes from its sample, stamped from the wall time it resumes."""
+        paused loop (stop set) resumes from its sample, stamped from the wall time it resumes.
+        """
         clock = self._clock
         dts = self.sample_s
         i = self._rt_i
@@ -242,7 +250,7 @@ class PlantRunner:
         return [(smp.stamp * self.T, r) for smp, r in self.sampler.advance(u, t_end)]
 
     def read_at(self, s) -> list:
-        """The readings at sample s: all sensors (synchronous) or the drivers due at s.t."""
+        """Return the readings at sample s: all sensors (synchronous) or the drivers due at s.t."""
         if self.sampler is None:
             return [(s.t * self.T, self.sensors.read(s))]
         return [(smp.stamp * self.T, r) for smp, r in self.sampler.at(s)]
@@ -285,4 +293,3 @@ class PlantRunner:
 def fall_message(fall: dict) -> str:
     return (f"|alpha| = {abs(fall['alpha']):.3g} rad > fall_limit {fall['fall_limit']} at "
             f"t = {fall['t']:g}")
-

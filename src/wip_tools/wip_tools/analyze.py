@@ -114,7 +114,7 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
     from wip_core import params as P
-    from wip_core.simulate import load_params
+    from wip_core.cli import load_params
     try:
         p = load_params(args)
         p = P.validate({**p, "dt": dt, "h": min(p["h"], dt)})
@@ -194,7 +194,7 @@ def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[str]:
 
 def main(argv=None) -> int:
     from wip_core import params as P
-    from wip_core.simulate import common_args
+    from wip_core.cli import common_args
 
     ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
         if not 0 < args.conf < 1:
             raise ValueError("--conf must be in (0, 1)")
         if os.path.isdir(args.input):
-            from wip_core.simulate import load_params
+            from wip_core.cli import load_params
             d = load_bag(args.input, load_params(args))
         else:
             d = load_csv(args.input)

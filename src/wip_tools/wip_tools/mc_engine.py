@@ -1,6 +1,6 @@
 """Compiled Monte Carlo engine: many noisy closed-loop trajectories in parallel (numba prange).
 
-One trajectory is exactly wip_core.simulate.closed_loop's loop — Plant -> SensorSuite.read
+One trajectory is exactly wip_core.loop.closed_loop's loop — Plant -> SensorSuite.read
 -> observer.update -> DiscretePID, torque held one period by wip_core.kernel.advance — with
 the core's own compiled functions called from one compiled loop:
 
@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from wip_core import kernel
-from wip_core.estimation import inversion as O
+from wip_core.estimation import inversion as INV
 from wip_core.sensors import accel_reading, surface_dz
 
 SENSOR_IDEAL = 0
@@ -86,12 +86,12 @@ def invert(r, seed, nu, stick_threshold, zkind, zpar, par):
     for k in range(5):
         if not math.isfinite(r[k]):
             return False, math.nan
-    par[O.A1] = r[0]
-    par[O.ACC0] = r[1]
-    par[O.ACC1] = r[2]
-    par[O.B1] = r[4]
-    par[O.Z] = kernel.surface_z(r[3], zkind, zpar)
-    par[O.ZB] = surface_dz(r[3], zkind, zpar)
+    par[INV.A1] = r[0]
+    par[INV.ACC0] = r[1]
+    par[INV.ACC1] = r[2]
+    par[INV.B1] = r[4]
+    par[INV.Z] = kernel.surface_z(r[3], zkind, zpar)
+    par[INV.ZB] = surface_dz(r[3], zkind, zpar)
     if nu <= 0.0:
         hyp = 1
     elif abs(r[4]) <= stick_threshold:
@@ -99,32 +99,32 @@ def invert(r, seed, nu, stick_threshold, zkind, zpar, par):
     else:
         hyp = 1 if r[4] > 0.0 else -1
     if hyp != 0:
-        st, alpha = O.nearest_root(0, hyp, seed, par)
-        if st != O.OK:
+        st, alpha = INV.nearest_root(0, hyp, seed, par)
+        if st != INV.OK:
             return False, math.nan
-        u = O.torque_of(hyp, alpha, par)
+        u = INV.torque_of(hyp, alpha, par)
         return math.isfinite(u), alpha
-    st, alpha = O.nearest_root(0, 0, seed, par)
-    if st != O.OK:
+    st, alpha = INV.nearest_root(0, 0, seed, par)
+    if st != INV.OK:
         return False, math.nan
-    f = O.stick_force(alpha, par)
+    f = INV.stick_force(alpha, par)
     if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
-        return math.isfinite(O.torque_of(0, alpha, par)), alpha
+        return math.isfinite(INV.torque_of(0, alpha, par)), alpha
     # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
     # whichever is nearer the seed (first of equals), as InversionObserver.solve.
     best = math.nan
     best_u = math.nan
-    par[O.TARGET] = math.copysign(nu, f)
-    st, ab = O.nearest_root(1, 0, alpha, par)
-    if st == O.OK:
+    par[INV.TARGET] = math.copysign(nu, f)
+    st, ab = INV.nearest_root(1, 0, alpha, par)
+    if st == INV.OK:
         best = ab
-        best_u = O.torque_of(0, ab, par)
+        best_u = INV.torque_of(0, ab, par)
     for sigma in (1, -1):
-        st, a_s = O.nearest_root(0, sigma, seed, par)
-        if st == O.OK:
-            u_s = O.torque_of(sigma, a_s, par)
-            _add, f_s = kernel.stick_accel_and_force(a_s, par[O.A1], u_s, par[O.ZETA], par[O.RHO],
-                                                     par[O.GAMMA], par[O.Z])
+        st, a_s = INV.nearest_root(0, sigma, seed, par)
+        if st == INV.OK:
+            u_s = INV.torque_of(sigma, a_s, par)
+            _add, f_s = kernel.stick_accel_and_force(a_s, par[INV.A1], u_s, par[INV.ZETA],
+                                                     par[INV.RHO], par[INV.GAMMA], par[INV.Z])
             if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
                 best = a_s
                 best_u = u_s
@@ -180,14 +180,14 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
     counts = np.zeros(4, np.int64)
     elog = np.zeros((64, 2))
     r = np.empty(5)
-    par = np.zeros(O.NPAR)
-    par[O.DEFN] = defn
-    par[O.MODEL] = model
-    par[O.ZETA] = zeta
-    par[O.RHO] = rho
-    par[O.NU] = nu
-    par[O.GAMMA] = gamma
-    par[O.DMOUNT] = dmount
+    par = np.zeros(INV.NPAR)
+    par[INV.DEFN] = defn
+    par[INV.MODEL] = model
+    par[INV.ZETA] = zeta
+    par[INV.RHO] = rho
+    par[INV.NU] = nu
+    par[INV.GAMMA] = gamma
+    par[INV.DMOUNT] = dmount
     u_held = 0.0
     mode = kernel.initial_mode(y, u_held, zeta, rho, nu, gamma, zkind, zpar)
     counted = y[3]

@@ -437,7 +437,7 @@ def _floats(text: str, name: str) -> list[float]:
 
 
 def main(argv=None) -> int:
-    from wip_core.simulate import common_args, load_params
+    from wip_core.cli import common_args, load_params
 
     ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

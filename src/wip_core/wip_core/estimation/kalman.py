@@ -11,7 +11,7 @@ held over it, and the torque
     Q[a, a] = q^2 dt^4 / 4,  Q[a, a'] = q^2 dt^3 / 2,  Q[a', a'] = q^2 dt^2   (a = alpha, beta)
     Q[u, u] = VAR_FLOOR with the commanded torque known, else torque_noise^2 dt / dt_ctrl
 
-When the loop says which torque it commands (``command(u)``; simulate.closed_loop, the
+When the loop says which torque it commands (``command(u)``; loop.closed_loop, the
 fusion front end) the forecast holds that torque (x[u] = u, its variance VAR_FLOOR); otherwise
 u is a random walk.
 
