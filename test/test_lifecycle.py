@@ -107,8 +107,10 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
     time.sleep(1.0)
     pub = node.create_publisher(Float64MultiArray, "/wip/effort_controller/commands", 10)
     t0 = time.monotonic()
+    sent = 0
     while time.monotonic() - t0 < 7.0:            # [0.3] at 100 Hz toppled it within 7 s
         pub.publish(Float64MultiArray(data=[0.3]))
+        sent += 1
         ex.spin_once(timeout_sec=0.01)
     errors = [st for t, st in plant_diag if t > t0 and st.level == b"\x02"]
     assert errors and "/teleop publishes commands" in errors[-1].message, \
@@ -122,8 +124,9 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
     pl = s["plant"]
     assert not pl["fallen"], out
     refused = pl["command"].get("command.refused./teleop", 0)
-    assert 300 < refused <= 700, pl["command"]     # ~100 Hz for 7 s, once the monitor matched
-    # The teleop's ~700 did not get in (the PID's start-up zeros are not in its own count).
+    # Counted from the moment the monitor matched the teleop (discovery takes a while).
+    assert 0.4 * sent < refused <= sent, (sent, pl["command"])
+    # The teleop's commands did not get in (the PID's start-up zeros are not in its count).
     assert pl["commands"] < s["pid"]["commands"] + 50, (pl["commands"], s["pid"]["commands"])
 
 
