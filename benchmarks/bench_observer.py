@@ -75,9 +75,12 @@ def table(base, traj, repeat, title):
         print(f"  {name:24s} {rate:12.0f} {rate / ref:12.2f} {rms:14.3e} {rej:9d}")
 
 
-IN_LOOP = [("paper_relative", 0.003, "paper", m) for m in ("inversion", "small_angle", "ukf")] + [
-    ("paper_relative", 0.02, "paper", "inversion"), ("paper_relative", 0.05, "paper", "inversion"),
-    ("paper_relative", 0.05, "paper", "ukf"), ("paper_additive", 0.003, "paper", "inversion"),
+# paper_relative (the caption's channels) and, for comparison, paper_relative_all (every
+# channel, the same draws on the caption's).
+IN_LOOP = [(rel, b, "paper", m) for rel in ("paper_relative", "paper_relative_all")
+           for b, m in ((0.003, "inversion"), (0.003, "small_angle"), (0.003, "ukf"),
+                        (0.02, "inversion"), (0.05, "inversion"), (0.05, "ukf"))] + [
+    ("paper_additive", 0.003, "paper", "inversion"),
     ("datasheet", None, "paper", "inversion"), ("datasheet", None, "paper", "small_angle"),
     ("datasheet", None, "paper", "ukf"), ("datasheet", None, "body", "inversion"),
     ("datasheet", None, "body", "ukf")]

@@ -55,12 +55,13 @@
       recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
       sensor_drop_rate: 0.0   # observer drops this fraction of sensor messages (injected loss)
       autostart: true         # configure + activate at start-up (wip-bringup manages instead)
+      markers_hz: 0.0         # plant: MarkerArrays on wip/markers per s of plant time (0 = off)
       controller: wip_pid     # plant: the only node whose commands drive the wheel ("" = any)
       cpu: -1                 # pin every thread of each node to this CPU (-1 = no pinning)
       realtime_priority: 0    # SCHED_FIFO priority of each node's threads (0 = normal)
     # --- sensors and observer (docs/observer.md) ---
     sensors:
-      model: paper_relative   # ideal | paper_relative | paper_additive | datasheet
+      model: paper_relative   # ideal | paper_relative (caption: a2, gyro, rate) | paper_relative_all | paper_additive | datasheet
       accel_definition: paper # paper = (y''/l, x''/r) of the paper | body = specific force [g]
       mount_distance: 0.5     # accelerometer distance from the axle [units of l]
       error_bound: 0.003      # paper models: uniform errors in (-b, b)

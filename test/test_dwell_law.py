@@ -278,6 +278,31 @@ def test_kick_distribution_is_the_linear_loops():
     assert kk.force_sd == pytest.approx(2 * p["rho"] * kk.sd / p["dt"])
 
 
+def test_reduced_model_relative_errors_are_the_cores_channels():
+    """The law's paper_relative (the caption) scales a2, the gyro and the rate and leaves
+    b2 = x''/r exact: with a2 - gamma = 0 its estimate is the noise-free one (no_beta_dot_sq:
+    the measured rate enters only through its sign). Its paper_relative_all scales b2 too;
+    the two draw the same gyro and rate errors."""
+    from numba import njit
+    observe = L.observe
+
+    @njit
+    def seeded(seed, y, add, bdd, kind, bound, cf, rho, out):
+        np.random.seed(seed)
+        observe(y, add, bdd, kind, bound, False, cf, rho, out)
+
+    p = P.load(CONFIG, ["observer.method=inversion", "model=no_beta_dot_sq"])
+    cf = L.coefficient_vector(p)
+    kinds = [L.SENSOR_KINDS[m] for m in ("ideal", "paper_relative", "paper_relative_all")]
+    y = np.array([0.0, 0.01, 0.3])
+    for seed in range(20):
+        ideal, cap, every = (np.empty(3) for _ in kinds)
+        for kind, out in zip(kinds, (ideal, cap, every)):
+            seeded(seed, y, 0.0, 0.02, kind, 0.05, cf, p["rho"], out)
+        assert cap[0] == ideal[0] != every[0]
+        assert cap[1] == every[1] != ideal[1] and cap[2] == every[2] != ideal[2]
+
+
 def test_reduced_model_noise_free_is_the_engines_crossing():
     from wip_tools import mc_engine as E
     widths = [0.005, 0.01, 0.02, 0.05, 0.1]

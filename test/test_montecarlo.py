@@ -44,11 +44,14 @@ def test_noise_free_engine_is_closed_loop():
 
 @pytest.mark.parametrize("sets", [
     ["sensors.model=paper_relative", "sensors.error_bound=0.05"],
+    ["sensors.model=paper_relative_all", "sensors.error_bound=0.05"],
     ["sensors.model=paper_additive", "sensors.error_bound=0.003"],
     ["sensors.model=paper_additive", "sensors.error_bound=0.02"],   # with rejections
     ["sensors.model=ideal"],
     ["sensors.model=paper_relative", "sensors.error_bound=0.02", "sensors.accel_definition=body",
      "model=no_beta_dot_sq"],
+    ["sensors.model=paper_relative_all", "sensors.error_bound=0.02",
+     "sensors.accel_definition=body", "model=no_beta_dot_sq"],
 ])
 def test_engine_is_closed_loop_with_core_sensors_and_observer_draw_for_draw(monkeypatch, sets):
     p = P.load(CONFIG, NEAR + ["observer.method=inversion"] + sets)

@@ -57,13 +57,22 @@ def assert_declared(e, var):
 
 
 @pytest.mark.parametrize("definition", ["paper", "body"])
-@pytest.mark.parametrize("model, bound", [("paper_relative", 0.02), ("paper_additive", 0.05)])
+@pytest.mark.parametrize("model, bound", [("paper_relative", 0.02), ("paper_relative_all", 0.02),
+                                          ("paper_additive", 0.05)])
 def test_paper_noise_models_have_the_declared_bias_and_variance(model, bound, definition):
     p = params(f"sensors.model={model}", f"sensors.error_bound={bound}",
                f"sensors.accel_definition={definition}")
     e, var = errors(p, random_samples(N))
+    exact = set()
     for k, ch in enumerate(CHANNELS):
-        assert_declared(e[:, k], var[:, k])
+        if np.all(var[:, k] == 0.0):
+            exact.add(ch)              # a channel the model leaves alone: declared and exact
+            assert np.all(e[:, k] == 0.0), ch
+        else:
+            assert_declared(e[:, k], var[:, k])
+    # the caption's model leaves b2 = x''/r (paper definition) and the counted angle exact
+    want = {"encoder_angle"} | ({"accel_1"} if definition == "paper" else set())
+    assert exact == (want if model == "paper_relative" else set())
     if model == "paper_additive":
         # uniform in (-b, b): the extremes approach the bound and never pass it
         assert np.all(np.abs(e) < bound) and np.abs(e).max() > 0.99 * bound
@@ -255,7 +264,7 @@ def test_the_specific_force_is_what_an_imu_reads_whatever_the_definition(model):
         assert abs(z.mean()) < 0.15 and 0.5 < np.mean(z * z) < 1.5
 
 
-@pytest.mark.parametrize("model", ["datasheet", "paper_additive"])
+@pytest.mark.parametrize("model", ["datasheet", "paper_additive", "paper_relative"])
 def test_each_driver_draws_from_its_own_stream(model):
     """drivers timing: the accelerometer's noise does not depend on how often the gyro was
     read in between; a driver's read leaves the other channels NaN."""
@@ -267,3 +276,65 @@ def test_each_driver_draws_from_its_own_stream(model):
             assert math.isfinite(g.gyro) and math.isnan(g.accel[0]) and math.isnan(g.encoder_angle)
         ra, rb = a.read(s, "accel"), b.read(s, "accel")
         assert ra.accel == rb.accel and math.isnan(ra.gyro) and math.isnan(ra.encoder_angle)
+
+
+READING_COLUMNS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity")
+
+
+def loop_columns(*sets, duration=60.0):
+    """closed_loop's rows as named columns (exact observer: the sensors do not steer the loop)."""
+    from wip_core import loop as S
+    rows = np.array(S.closed_loop(params("observer.method=exact", *sets), duration).rows)
+    return {c: rows[:, k] for k, c in enumerate(S.COLUMNS)}
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_paper_relative_perturbs_exactly_the_captions_channels(seed):
+    """The paper's caption perturbs the measured alpha'', alpha' and beta' only.
+
+    Same seed, exact observer: an ideal and a paper_relative run differ in exactly the gyro,
+    a2 = accel_0 (its motion part a2 - gamma) and the encoder rate, each by a relative error
+    in (-b, b); b2 = x''/r (accel_1) and the counted angle stay exact. paper_relative_all
+    perturbs every channel, with the same draws on the caption's channels (bit for bit).
+    """
+    b = 0.02
+    common = (f"seed={seed}", f"sensors.error_bound={b}", "sensors.accel_definition=paper")
+    ideal = loop_columns("sensors.model=ideal", *common)
+    cap = loop_columns("sensors.model=paper_relative", *common)
+    every = loop_columns("sensors.model=paper_relative_all", *common)
+    gamma = params()["gamma"]
+    for c in ideal:
+        if c not in READING_COLUMNS:        # the trajectory and the estimates: identical
+            np.testing.assert_array_equal(cap[c], ideal[c], err_msg=c)
+            np.testing.assert_array_equal(every[c], ideal[c], err_msg=c)
+    for c in ("accel_1", "encoder_angle"):  # not in the caption: exact
+        np.testing.assert_array_equal(cap[c], ideal[c], err_msg=c)
+        nz = ideal[c] != 0.0                # (beta = 0 at t = 0: no relative error there)
+        assert nz.sum() > 0.9 * nz.size and np.all(every[c][nz] != ideal[c][nz]), c
+    for c in ("gyro", "accel_0", "encoder_velocity"):
+        x = ideal[c] - (gamma if c == "accel_0" else 0.0)       # the value the error scales
+        y = cap[c] - (gamma if c == "accel_0" else 0.0)
+        nz = x != 0.0
+        assert nz.sum() > 0.9 * x.size, c
+        np.testing.assert_array_equal(y[~nz], x[~nz], err_msg=c)    # relative: 0 stays 0
+        rel = y[nz] / x[nz] - 1.0
+        assert np.all(rel != 0.0) and np.all(np.abs(rel) < b * (1 + 1e-9)), c
+        assert np.abs(rel).max() > 0.9 * b, c
+        np.testing.assert_array_equal(every[c], cap[c], err_msg=c)  # the same draws
+
+
+def test_relative_models_share_their_draws_with_driver_timing():
+    """drivers timing: each driver's stream draws the same errors for both relative models."""
+    a = make_sensors(params("sensors.model=paper_relative", "sensors.error_bound=0.05"))
+    b = make_sensors(params("sensors.model=paper_relative_all", "sensors.error_bound=0.05"))
+    exact = make_sensors(params("sensors.model=ideal"))
+    for s in random_samples(200):
+        for sensor in ("gyro", "accel", "encoder"):
+            ra, rb, rx = a.read(s, sensor), b.read(s, sensor), exact.read(s, sensor)
+            if sensor == "gyro":
+                assert ra.gyro == rb.gyro != rx.gyro
+            elif sensor == "accel":
+                assert ra.accel[0] == rb.accel[0] and ra.accel[1] == rx.accel[1] != rb.accel[1]
+            else:
+                assert ra.encoder_velocity == rb.encoder_velocity != rx.encoder_velocity
+                assert ra.encoder_angle == rx.encoder_angle != rb.encoder_angle

@@ -3,7 +3,7 @@
 <package format="3">
   <name>wip_tools</name>
   <version>0.1.0</version>
-  <description>Recording (rosbag2, MCAP/sqlite3), replay, dwell-time analysis and Monte Carlo of the wheeled-inverted-pendulum suite.</description>
+  <description>Recording (rosbag2, MCAP/sqlite3), replay, dwell-time analysis, animation and Monte Carlo of the wheeled-inverted-pendulum suite.</description>
   <maintainer email="wip@example.com">WIP maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 

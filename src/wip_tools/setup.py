@@ -10,11 +10,12 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "matplotlib", "numba", "rosbags"],
+    install_requires=["setuptools", "numpy", "scipy", "matplotlib", "pillow", "numba",
+                      "rosbags"],
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
-    description="Recording, replay, dwell analysis and Monte Carlo for the WIP suite",
+    description="Recording, replay, dwell analysis, animation and Monte Carlo of WIP runs",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
@@ -22,6 +23,7 @@ setup(
             "wip-play = wip_tools.play:main",
             "wip-bag-recover = wip_tools.recover:main",
             "wip-analyze = wip_tools.analyze:main",
+            "wip-animate = wip_tools.animate:main",
             "wip-montecarlo = wip_tools.montecarlo:main",
         ],
     },

@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy import stats as _st
 
 PAPER_MEAN_SAMPLES = 2.0   # sum_{n>=1} n / 2^n
@@ -179,3 +180,26 @@ def analyze_series(beta_dot, dt: float, width: float, conf: float = 0.95
     """Dwell statistics of one sampled beta' series; returns (stats, visit lengths)."""
     lengths = visit_lengths(in_layer(beta_dot, width))
     return summarize(lengths, dt, conf), lengths
+
+
+@njit(cache=True)
+def dwell_update(x, i, widths, run, cens, sums, cnts, hist, lmax):
+    """Count sample i's |x| against each layer width, in a compiled loop.
+
+    A run of samples inside width k is a visit; run, cens, sums, cnts and hist are that
+    width's open run, whether it started at sample 0 (censored: not counted), the summed and
+    counted visit lengths, and their histogram up to lmax.
+    """
+    for k in range(widths.shape[0]):
+        if abs(x) < widths[k]:
+            if run[k] == 0 and i == 0:
+                cens[k] = True
+            run[k] += 1
+        elif run[k] > 0:
+            if not cens[k]:
+                n = run[k]
+                sums[k] += n
+                cnts[k] += 1
+                hist[k, min(n, lmax)] += 1
+            run[k] = 0
+            cens[k] = False

@@ -51,10 +51,13 @@ from numba import njit, prange
 from scipy import stats as _st
 
 from . import dwell as D
+from .dwell import dwell_update
 from . import kernel
 from .model import MODEL_CODES, a_plus, branch_beta_ddot
 
-SENSOR_KINDS = {"ideal": 0, "paper_relative": 1, "paper_additive": 2}
+# 1: the caption's channels (a2, gyro, encoder rate); 3: every channel (b2 and the angle too).
+SENSOR_KINDS = {"ideal": 0, "paper_relative": 1, "paper_additive": 2, "paper_relative_all": 3}
+RELATIVE = ("paper_relative", "paper_relative_all")
 AGREE_REL = 0.10          # the issue's tolerance: within 10 % of the measured mean ...
 FD = 1e-6                 # central-difference step of the linearisation
 
@@ -333,8 +336,9 @@ def sample_accel(y, mode, u_held, cf):
 def observe(y, add, bdd, kind, bound, exact, cf, rho, out):
     """Read the sensors with the paper errors and invert the readings, linearised.
 
-    out = (alpha_hat, gyro, measured rate). kind 0 ideal, 1 relative, 2 additive: five draws
-    per sample as the core's sensors (gyro, a2, b2, encoder angle, encoder rate). Contact
+    out = (alpha_hat, gyro, measured rate). kind 0 ideal, 1 relative on the caption's
+    channels (b2 exact), 2 additive, 3 relative on every channel: five draws per sample as the
+    core's sensors (gyro, a2, b2, encoder angle, encoder rate; drawn if unused). Contact
     hypothesis: the sign of the measured rate, stuck when |rate| <= observer.stick_threshold.
     Slipping: alpha_hat solves the first-order equations of that contact mode for (alpha, u)
     at the measured rate (d = a2 - gamma = alpha'', b2 = beta''). Stuck (beta'' = 0): the
@@ -353,12 +357,13 @@ def observe(y, add, bdd, kind, bound, exact, cf, rho, out):
         e2 = np.random.uniform(-bound, bound)
         np.random.uniform(-bound, bound)        # the encoder angle (unused on level ground)
         e4 = np.random.uniform(-bound, bound)
-        if kind == 1:
+        if kind == 1 or kind == 3:
             g *= 1.0 + e0
             d *= 1.0 + e1
             d2 *= 1.0 + e1
-            b2 *= 1.0 + e2
-            b22 *= 1.0 + e2
+            if kind == 3:
+                b2 *= 1.0 + e2
+                b22 *= 1.0 + e2
             rate *= 1.0 + e4
         else:
             g += e0
@@ -388,23 +393,6 @@ def observe(y, add, bdd, kind, bound, exact, cf, rho, out):
     ba += cf[C_BB] * r2
     den = cf[C_BU] * lr - cf[C_AU] * ba
     out[0] = (cf[C_BU] * (d - cf[C_AN] * h) - cf[C_AU] * (b2 - cf[C_BN] * h)) / den
-
-
-@njit(cache=True)
-def _dwell_update(x, i, widths, run, cens, sums, cnts, hist, lmax):
-    for k in range(widths.shape[0]):
-        if abs(x) < widths[k]:
-            if run[k] == 0 and i == 0:
-                cens[k] = True
-            run[k] += 1
-        elif run[k] > 0:
-            if not cens[k]:
-                n = run[k]
-                sums[k] += n
-                cnts[k] += 1
-                hist[k, min(n, lmax)] += 1
-            run[k] = 0
-            cens[k] = False
 
 
 @njit(cache=True)
@@ -442,8 +430,8 @@ def reduced_trajectory(y0, A0, n_periods, dt, nsub, cf, rho, kind, bound, exact,
         u = cf[C_K1] * obs[0] + cf[C_K2] * obs[1] + cf[C_K3] * a_ctrl
         if cf[C_UMAX] > 0.0:
             u = min(max(u, -cf[C_UMAX]), cf[C_UMAX])
-        _dwell_update(y[2], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
-        _dwell_update(obs[2], i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
+        dwell_update(y[2], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
+        dwell_update(obs[2], i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
         if not (abs(y[0]) <= cf[C_FALL]) or not (math.isfinite(y[1]) and math.isfinite(y[2])):
             fallen = 1
             break
@@ -840,7 +828,7 @@ def regime(p: dict, w: float, source: str, kk: Kicks | None = None) -> str:
     if kind != "paper_additive" or p["observer.method"] == "exact":
         if source == "true":
             return "deterministic crossing"
-        return "deterministic crossing, measured edge" if kind == "paper_relative" else \
+        return "deterministic crossing, measured edge" if kind in RELATIVE else \
             "deterministic crossing"
     kk = kk or kicks(p)
     if source == "observed":

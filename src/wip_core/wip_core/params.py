@@ -13,7 +13,7 @@ import yaml
 
 MODELS = ("paper", "no_beta_dot_sq", "hard_inclined", "hard_horizontal")
 SURFACES = ("constant", "sinusoid", "piecewise")
-SENSOR_MODELS = ("ideal", "paper_relative", "paper_additive", "datasheet")
+SENSOR_MODELS = ("ideal", "paper_relative", "paper_relative_all", "paper_additive", "datasheet")
 ACCEL_DEFINITIONS = ("paper", "body")
 OBSERVER_METHODS = ("exact", "inversion", "small_angle", "ukf", "ekf")
 INTEGRALS = ("trapezoid", "formula")
@@ -139,9 +139,12 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("initial.beta_dot", float, 0.5, "initial beta'", -G, G),
     Spec("seed", int, 0, "random seed of the sensor noise", 0, 2**63 - 1),
     Spec("sensors.model", str, "paper_relative",
-         "sensor noise model: 'ideal' (exact), 'paper_relative' / 'paper_additive' (uniform "
-         "errors of bound sensors.error_bound, as in the paper), 'datasheet' (MPU-6000 gyro, "
-         "MMA7361L accelerometer with ADC, incremental encoder)", choices=SENSOR_MODELS),
+         "sensor noise model: 'ideal' (exact), 'paper_relative' (the paper's figure caption: "
+         "uniform relative errors of bound sensors.error_bound on the measured alpha'' (a2), "
+         "alpha' and beta' only), 'paper_relative_all' (the same draws on every channel: also "
+         "b2 = x''/r and the counted angle), 'paper_additive' (uniform additive errors on "
+         "every channel), 'datasheet' (MPU-6000 gyro, MMA7361L accelerometer with ADC, "
+         "incremental encoder)", choices=SENSOR_MODELS),
     Spec("sensors.accel_definition", str, "paper",
          "what the accelerometer reports: 'paper' = (y''/l, x''/r) of the paper's section 3, "
          "'body' = specific force in the pendulum frame at sensors.mount_distance [g]",
@@ -309,6 +312,11 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.autostart", bool, True, "configure and activate the node at start-up (a "
          "managed node left to itself); wip-bringup and the launch file set it false and drive "
          "the lifecycle transitions through the lifecycle_msgs services"),
+    Spec("ros.markers_hz", float, 0.0, "plant: publish the robot as a "
+         "visualization_msgs/MarkerArray on wip/markers (and its wheel frame on "
+         "wip/markers/wheel_frame) this many times per second of plant time (lockstep: "
+         "simulated time, so a bag is deterministic), only while subscribed; 0 = off",
+         0.0, 1000.0),
     Spec("ros.controller", str, "wip_pid", "plant: the node whose commands drive the wheel "
          "(name, or /namespace/name); commands of any other publisher are refused and "
          "reported. Empty: every publisher is taken (your own controller, ros2 topic pub)"),

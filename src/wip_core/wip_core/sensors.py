@@ -25,10 +25,21 @@ Units (all dimensionless, like the kernel; see docs/observer.md):
   counted angle by the datasheet model (the first reading then has no rate: NaN).
 
 Sensor models (parameter ``sensors.model``): ``ideal`` (exact values), ``paper_relative``
-(uniform relative errors in (-b, b), b = ``sensors.error_bound``, as in the paper's
-figures), ``paper_additive`` (uniform additive errors in (-b, b)), ``datasheet`` (an
+(uniform relative errors in (-b, b), b = ``sensors.error_bound``, on the channels the
+paper's figure caption names: the measured alpha'' (through a2), alpha' (gyro) and beta'
+(encoder rate); b2 = x''/r and the counted angle stay exact), ``paper_relative_all`` (the
+same errors on every channel: b2 and the counted angle too; kept for comparison),
+``paper_additive`` (uniform additive errors in (-b, b) on every channel), ``datasheet`` (an
 MPU-6000-like rate gyro, an MMA7361L-like analog accelerometer behind an ADC, and an
 incremental encoder). Every model draws from numpy's PCG64 seeded with ``seed``.
+
+The paper models draw one error per channel read, in the order gyro, accel_0, accel_1,
+encoder angle, encoder rate, whether the model uses it or not: ``paper_relative`` draws the
+errors of b2 and of the counted angle and discards them, so for one seed its gyro, a2 and
+encoder-rate errors are those of ``paper_relative_all`` draw for draw (a clean comparison of
+the two). With the body-frame accelerometer (not the paper's definition, the caption names
+none of its channels) both relative models scale the whole specific force (a scale-factor
+error on both components); they differ there only in the counted angle.
 """
 from __future__ import annotations
 
@@ -70,12 +81,14 @@ class Reading:
     encoder_velocity: float          # NaN when not available (first differenced sample)
     saturated: tuple = ()            # names of channels that hit their range this sample
     # What an IMU reads whatever the definition: the body-frame specific force at the mount
-    # point in g (along, normal), with the same errors as accel (accel itself for 'body').
+    # point in g (along, normal), with the errors the model gives the 'body' reading (accel
+    # itself for 'body').
     specific_force: tuple = (math.nan, math.nan)
 
 
 SENSORS = ("gyro", "accel", "encoder")   # the drivers of sensors.timing = 'drivers'
 NAN2 = (math.nan, math.nan)
+RELATIVE_MODELS = ("paper_relative", "paper_relative_all")
 
 
 @njit(cache=True)
@@ -231,21 +244,25 @@ class SensorSuite:
         if m == "ideal":
             r = Reading(s.t, s.alpha_dot if gyro_on else math.nan, acc, angle, rate,
                         specific_force=sf)
-        elif m in ("paper_relative", "paper_additive"):
-            # One draw per channel read (all five at once for a synchronous reading).
+        elif m in RELATIVE_MODELS or m == "paper_additive":
+            # One draw per channel read (all five at once for a synchronous reading), used
+            # or not: the two relative models share their draws (module docstring).
             e = np.zeros(5)
             idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on, enc_on, enc_on)) if c]
             e[idx] = rng.uniform(-self.bound, self.bound, size=len(idx))
-            if m == "paper_relative":
-                # The figures perturb alpha'' and alpha': the motion part of a2 is scaled,
-                # gravity (a known constant) is not. The body-frame force is scaled whole
-                # (a scale-factor error).
+            if m in RELATIVE_MODELS:
+                # The caption perturbs alpha'', alpha' and beta': the motion part of a2 is
+                # scaled, gravity (a known constant) is not; b2 = x''/r and the counted angle
+                # only in paper_relative_all. The body-frame force is scaled whole (a
+                # scale-factor error) by both.
+                every = m == "paper_relative_all"
                 if self.defn == 0:
                     a0 = self.gamma + (acc[0] - self.gamma) * (1.0 + e[1])
                 else:
                     a0 = acc[0] * (1.0 + e[1])
+                a1 = acc[1] * (1.0 + e[2]) if every or self.defn != 0 else acc[1]
                 r = Reading(s.t, s.alpha_dot * (1.0 + e[0]) if gyro_on else math.nan,
-                            (a0, acc[1] * (1.0 + e[2])), angle * (1.0 + e[3]),
+                            (a0, a1), angle * (1.0 + e[3]) if every else angle,
                             rate * (1.0 + e[4]),
                             specific_force=(sf[0] * (1.0 + e[1]), sf[1] * (1.0 + e[2])))
             else:
@@ -330,12 +347,14 @@ class SensorSuite:
         b2 = self.bound ** 2 / 3.0                      # variance of U(-b, b)
         if m == "paper_additive":
             return {c: b2 for c in CHANNELS}
-        if m == "paper_relative":
+        if m in RELATIVE_MODELS:
             r = reading or self._last
             if r is None:
                 raise ValueError("relative errors: variances() needs a reading")
+            every = m == "paper_relative_all"
             a0 = r.accel[0] - self.gamma if self.defn == 0 else r.accel[0]
-            vals = (r.gyro, a0, r.accel[1], r.encoder_angle, r.encoder_velocity,
+            a1 = r.accel[1] if every or self.defn != 0 else 0.0     # b2 exact: no error
+            vals = (r.gyro, a0, a1, r.encoder_angle if every else 0.0, r.encoder_velocity,
                     *r.specific_force)
             # v = x (1 + e): var = x^2 b^2/3, with x ~ v to first order in b.
             return {c: (0.0 if not math.isfinite(v) else v * v * b2)

@@ -26,6 +26,12 @@ ESTIMATE_COVARIANCE = "wip/estimate/covariance"
 TRUE_STATE = "wip/true_state"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
+# Visualisation (ros.markers_hz > 0): the robot as visualization_msgs/MarkerArray in
+# MARKER_FRAME, and WHEEL_FRAME (the wheel centre, world axes) for a 3D view to follow.
+MARKERS = "wip/markers"
+MARKERS_WHEEL_FRAME = "wip/markers/wheel_frame"
+MARKER_FRAME = "world"
+WHEEL_FRAME = "wip_wheel"
 
 # Every topic the suite publishes, with its type (what wip-bringup --record subscribes to
 # before the run starts).
@@ -37,7 +43,9 @@ SUITE_TOPICS = ((IMU, "sensor_msgs/msg/Imu"), (ACCEL, "sensor_msgs/msg/Imu"),
                 (ESTIMATE_COVARIANCE, "std_msgs/msg/Float64MultiArray"),
                 (TRUE_STATE, "sensor_msgs/msg/JointState"),
                 (CLOCK, "rosgraph_msgs/msg/Clock"),
-                (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"))
+                (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
+                (MARKERS, "visualization_msgs/msg/MarkerArray"),
+                (MARKERS_WHEEL_FRAME, "geometry_msgs/msg/TransformStamped"))
 # Each node's last line on stdout: this prefix and its summary as JSON (read by wip-bringup).
 SUMMARY_PREFIX = "WIP_SUMMARY "
 

@@ -8,7 +8,8 @@ with the specific force on wip/imu; 'drivers' publish wip/imu (gyro only), wip/a
 (specific force only) and wip/wheel/joint_states, each at its driver's instants; with
 sensors.accel_definition 'paper' the paper's channels also go out, on wip/paper_accel. It
 publishes /clock in lockstep, takes the commands of ros.controller only (wip_ros.commander),
-and runs the realtime loop in a thread of its own.
+and runs the realtime loop in a thread of its own. With ros.markers_hz > 0 it draws the robot
+for Foxglove / RViz (RobotMarkers below, geometry from wip_sim_node.markers).
 
 Managed (wip_ros.managed): activation starts the run once the observer and the PID are
 connected; deactivation pauses it (the physics stops with the sensors) and activation resumes
@@ -17,18 +18,20 @@ it. At the end of the run (duration, or a fall) the plant deactivates itself, so
 """
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import AccelWithCovarianceStamped
+from geometry_msgs.msg import AccelWithCovarianceStamped, Point, TransformStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import ColorRGBA, Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from wip_core import loop, wire
 from wip_ros import contract as C
@@ -38,6 +41,7 @@ from wip_ros.managed import ManagedNode
 from wip_ros.node_params import declare_all
 from wip_ros.runtime import Throttled, Usage, run
 
+from .markers import SURFACE_POINTS, WHEEL_WIDTH, MarkerSchedule, RobotShape
 from .runner import PlantRunner, fall_message
 
 GRAPH_PERIOD_S = 0.2           # how often the command topic's publishers are checked
@@ -93,6 +97,14 @@ class PlantNode(ManagedNode):
         self.pub_true = pub(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
         self.pub_clock = (pub(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
                           if self.mode == "lockstep" else None)
+        self.pub_markers = self.pub_wheel_frame = None
+        if p["ros.markers_hz"] > 0.0:
+            self.pub_markers = pub(MarkerArray, C.MARKERS, C.pub_qos(self.mode))
+            self.pub_wheel_frame = pub(TransformStamped, C.MARKERS_WHEEL_FRAME,
+                                       C.pub_qos(self.mode))
+            self.shape = RobotShape(p)
+            self.marker_schedule = MarkerSchedule(p["ros.markers_hz"])
+            self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
         # One message per publisher, refilled (publish serializes at once).
         self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
         self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
@@ -138,7 +150,7 @@ class PlantNode(ManagedNode):
         self.get_logger().info("paused (deactivated)")
 
     def cleanup(self) -> None:
-        for pub in self.sensor_pubs() + [self.pub_true, self.pub_clock]:
+        for pub in self.sensor_pubs() + [self.pub_true, self.pub_clock] + self.marker_pubs():
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
         for sub in (self.sub_cmd, self._monitor):
@@ -194,6 +206,8 @@ class PlantNode(ManagedNode):
         clock = self.pub_clock
         if rec and clock is not None and clock.get_subscription_count() < rec + 1:
             return False
+        if rec and any(p.get_subscription_count() < rec for p in self.marker_pubs()):
+            return False
         self.check_graph()
         if not (self.guard.open or self.guard.controller_present):
             return False
@@ -246,9 +260,22 @@ class PlantNode(ManagedNode):
         pubs = [self.pub_imu, self.pub_wheel, self.pub_accel, self.pub_paper]
         return [p for p in pubs if p is not None]
 
+    def marker_pubs(self) -> list:
+        return [p for p in (self.pub_markers, self.pub_wheel_frame) if p is not None]
+
     def true_state(self, s, t_s: float) -> None:
         if self.pub_true.get_subscription_count():
             self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s), self._true_msg))
+        # Markers on plant time (s.t), stamped as the true state they draw.
+        if self.pub_markers is not None and self.marker_schedule.due(s.t * self.runner.T):
+            mk, fr = (self.pub_markers.get_subscription_count(),
+                      self.pub_wheel_frame.get_subscription_count())
+            if mk or fr:
+                g = self.shape.geometry(s, s.t * self.runner.T)
+                if mk:
+                    self.pub_markers.publish(self.marker_msgs.array(g, t_s))
+                if fr:
+                    self.pub_wheel_frame.publish(self.marker_msgs.wheel_frame(g, t_s))
 
     def clock_tick(self, t_s: float) -> None:
         self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
@@ -326,7 +353,8 @@ class PlantNode(ManagedNode):
         # reader before the process goes: a recorder that is behind could otherwise lose them
         # with the writer.
         end = time.monotonic() + 2.0
-        for pub in (self.pub_true, self.pub_imu, self.pub_wheel, self.pub_clock, self.pub_diag):
+        for pub in (self.pub_true, self.pub_imu, self.pub_wheel, self.pub_clock, self.pub_diag,
+                    *self.marker_pubs()):
             if pub is None:
                 continue
             try:
@@ -391,6 +419,97 @@ class PlantNode(ManagedNode):
                                                     flat))
         except Exception:  # the context may already be shut down at the very end
             pass
+
+
+# -- markers -------------------------------------------------------------------------------------
+def _rgba(r: float, g: float, b: float, a: float = 1.0) -> ColorRGBA:
+    return ColorRGBA(r=r, g=g, b=b, a=a)
+
+
+class RobotMarkers:
+    """The robot as a visualization_msgs/MarkerArray, from a markers.RobotGeometry.
+
+    Namespace "wip", frame "world" (contract.MARKER_FRAME, REP 103: x forward, z up, the wheel
+    axle along y), action ADD, lifetime 0 (until replaced), frame_locked false; the same six
+    ids every time, so each array replaces the last:
+
+    0 wheel: CYLINDER at the wheel centre, its axis along y (rotated 90 deg about x),
+      diameter 2 r, width markers.WHEEL_WIDTH r;
+    1 rod: LINE_LIST from the centre to the bob (length l);
+    2 bob: SPHERE at the pendulum's tip;
+    3 surface: LINE_STRIP, the contact path SURFACE_HALF_SPAN l either side of the wheel;
+    4 spoke: LINE_LIST from the centre to the rim point that was on top at beta = 0 (shows
+      beta), on the wheel's -y face;
+    5 label: TEXT_VIEW_FACING above the bob: t, u, beta' and the contact mode.
+
+    wheel_frame() is the matching geometry_msgs/TransformStamped world -> wip_wheel (the
+    wheel centre, world axes), for a 3D view to follow. The messages are refilled in place
+    (publish serializes at once).
+    """
+
+    NS = "wip"
+    WHEEL, ROD, BOB, SURFACE, SPOKE, LABEL = range(6)
+
+    def __init__(self, r: float, rod: float):
+        self.r, self.rod = r, rod
+        w = WHEEL_WIDTH * r
+        self.face_y = -(0.5 * w + 0.01 * r)
+        spec = ((Marker.CYLINDER, (2 * r, 2 * r, w), _rgba(0.25, 0.25, 0.28)),
+                (Marker.LINE_LIST, (0.03 * rod, 0.0, 0.0), _rgba(0.65, 0.65, 0.7)),
+                (Marker.SPHERE, (0.16 * rod,) * 3, _rgba(0.85, 0.2, 0.15)),
+                (Marker.LINE_STRIP, (0.08 * r, 0.0, 0.0), _rgba(0.55, 0.4, 0.25)),
+                (Marker.LINE_LIST, (0.08 * r, 0.0, 0.0), _rgba(1.0, 0.75, 0.1)),
+                (Marker.TEXT_VIEW_FACING, (0.0, 0.0, 0.1 * rod), _rgba(0.1, 0.45, 0.9)))
+        self.msg = MarkerArray()
+        for i, (kind, scale, color) in enumerate(spec):
+            m = Marker()
+            m.header.frame_id = C.MARKER_FRAME
+            m.ns, m.id, m.type, m.action = self.NS, i, kind, Marker.ADD
+            m.scale.x, m.scale.y, m.scale.z = scale
+            m.color = color
+            m.frame_locked = False
+            m.pose.orientation.w = 1.0
+            self.msg.markers.append(m)
+        # The cylinder's axis (its z) along the axle: 90 deg about x.
+        q = self.msg.markers[self.WHEEL].pose.orientation
+        q.x = q.w = math.sqrt(0.5)
+        self.msg.markers[self.ROD].points = [Point(), Point()]
+        self.msg.markers[self.SPOKE].points = [Point(), Point()]
+        self.msg.markers[self.SURFACE].points = [Point() for _ in range(SURFACE_POINTS)]
+        self.frame = TransformStamped()
+        self.frame.header.frame_id = C.MARKER_FRAME
+        self.frame.child_frame_id = C.WHEEL_FRAME
+        self.frame.transform.rotation.w = 1.0
+
+    def array(self, g, t_s: float) -> MarkerArray:
+        st = M.stamp(t_s)
+        mk = self.msg.markers
+        for m in mk:
+            m.header.stamp = st
+        (cx, cz), (tx, tz), (sx, sz) = g.centre, g.tip, g.spoke
+        p = mk[self.WHEEL].pose.position
+        p.x, p.z = cx, cz
+        a, b = mk[self.ROD].points
+        a.x, a.z, b.x, b.z = cx, cz, tx, tz
+        p = mk[self.BOB].pose.position
+        p.x, p.z = tx, tz
+        for pt, (x, z) in zip(mk[self.SURFACE].points, g.surface):
+            pt.x, pt.z = x, z
+        a, b = mk[self.SPOKE].points
+        a.x, a.z, b.x, b.z = cx, cz, sx, sz
+        a.y = b.y = self.face_y
+        p = mk[self.LABEL].pose.position
+        p.x, p.z = tx, tz + 0.3 * self.rod
+        contact = {0: "stuck", 1: "rolling +", -1: "rolling -"}.get(g.contact, str(g.contact))
+        mk[self.LABEL].text = (f"t = {g.t:.1f} ({g.t_s:.2f} s)\nu = {g.u:+.5f}\n"
+                               f"beta' = {g.beta_dot:+.5f} {contact}")
+        return self.msg
+
+    def wheel_frame(self, g, t_s: float) -> TransformStamped:
+        f = self.frame
+        f.header.stamp = M.stamp(t_s)
+        f.transform.translation.x, f.transform.translation.z = g.centre
+        return f
 
 
 def main(argv=None) -> int:

@@ -4,11 +4,16 @@ Input: a wip-simulate CSV, or a rosbag2 bag (MCAP or sqlite3) of the node suite 
 /wip/true_state and, if recorded, /wip/estimate (both named arrays in the model's units,
 stamped in SI seconds; time is converted back with T = sqrt(l/g) from --config).
 
-Output (to --out-dir):
-* <stem>_alpha.png   alpha(t), true and observed;
-* <stem>_phase.png   the (beta, beta') loop, true and observed;
-* <stem>_dwell.png   distribution of the samples per visit to |beta'| < w (narrowest w),
-                     against the paper's geometric(1/2);
+Output (to --out-dir; <stem>: the CSV's name without .csv, or the bag folder's name), each
+figure as .png (viewing) and .svg (papers), drawn by wip_core.plot as wip-plot draws them,
+every file printed with a one-line caption:
+* <stem>_paper       the paper's two panels side by side: alpha(t) and the (beta, beta')
+                     loop, observed (dashed) against true (solid), stops and reversals marked;
+* <stem>_alpha       alpha(t) alone;
+* <stem>_phase       the (beta, beta') loop alone, the layer |beta'| < w (narrowest w) shaded;
+* <stem>_error       observed minus true, alpha and beta' (when an estimate was recorded);
+* <stem>_dwell       samples per visit to |beta'| < w (narrowest w), true and observed bars
+                     against the paper's geometric(1/2), the log axis on the data's range;
 * a table on stdout: per width w and per source (true beta', observed beta'), the visits,
   mean time per visit with a Student-t confidence interval (visits taken as independent),
   and whether it agrees with the paper's 2 dt (wip_core.dwell);
@@ -32,55 +37,74 @@ from wip_core import dwell_law as LAW
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
-    from wip_core.plot import read_csv
-    d = read_csv(path)
-    out = {"t": d["t"], "alpha": d["alpha"], "beta": d["beta"], "beta_dot": d["beta_dot"]}
-    if "alpha_obs" in d:
-        out["alpha_obs"] = d["alpha_obs"]
-    for name in ("beta_dot_obs", "encoder_velocity"):
-        if name in d and np.any(np.isfinite(d[name])):
-            out["beta_dot_obs"] = d[name]
-            break
-    if "beta_obs" in d and np.any(np.isfinite(d["beta_obs"])):
-        out["beta_obs"] = d["beta_obs"]
-    return out
+    from wip_core.plot import load_series
+    return load_series(path)
+
+
+def time_unit(p: dict) -> float:
+    """Return the model's time unit in seconds: sqrt(l / (gamma g)), l = wheel_radius / rho."""
+    return math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
+
+
+TRUE_STATE = "/wip/true_state"
+ESTIMATE = "/wip/estimate"
+COMMAND = "/wip/effort_controller/commands"
 
 
 def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
+    """Read the series of load_csv from a bag: /wip/true_state, /wip/estimate if recorded.
+
+    Every named value of the true state is kept (u, contact, z, ...); without u in it the
+    torque is the last /wip/effort_controller/commands logged before each true state. The
+    estimate gives alpha_obs, beta_obs, beta_dot_obs and obs_valid on the truth's samples.
+    """
     from rosbags.rosbag2 import Reader
 
     from .bagio import typestore
 
     ts = typestore()
-    T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
-    series: dict[str, dict[str, list]] = {"/wip/true_state": {}, "/wip/estimate": {}}
-    stamps: dict[str, list] = {"/wip/true_state": [], "/wip/estimate": []}
+    T = time_unit(p)
+    series: dict[str, dict[str, list]] = {TRUE_STATE: {}, ESTIMATE: {}}
+    stamps: dict[str, list] = {TRUE_STATE: [], ESTIMATE: []}
+    logged: dict[str, list] = {TRUE_STATE: [], COMMAND: []}
+    commands: list[float] = []
     with Reader(path) as r:
-        conns = [c for c in r.connections if c.topic in series]
-        if not any(c.topic == "/wip/true_state" for c in conns):
+        conns = [c for c in r.connections if c.topic in series or c.topic == COMMAND]
+        if not any(c.topic == TRUE_STATE for c in conns):
             raise ValueError(f"{path}: no /wip/true_state in the bag (record it: wip-record "
                              "records every /wip topic by default)")
-        for c, _t, data in r.messages(connections=conns):
+        for c, t_log, data in r.messages(connections=conns):
             m = ts.deserialize_cdr(data, c.msgtype)
+            if c.topic == COMMAND:
+                if len(m.data):
+                    logged[COMMAND].append(t_log)
+                    commands.append(float(m.data[0]))
+                continue
+            if c.topic == TRUE_STATE:
+                logged[TRUE_STATE].append(t_log)
             st = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
             stamps[c.topic].append(st / T)
             for name, v in zip(m.name, m.position):
                 series[c.topic].setdefault(name, []).append(float(v))
-    tr = {k: np.array(v) for k, v in series["/wip/true_state"].items()}
-    out = {"t": np.array(stamps["/wip/true_state"]), "alpha": tr["alpha"], "beta": tr["beta"],
-           "beta_dot": tr["beta_dot"]}
-    if "contact" in tr:
-        out["contact"] = tr["contact"]
-    est = {k: np.array(v) for k, v in series["/wip/estimate"].items()}
+    tr = {k: np.array(v) for k, v in series[TRUE_STATE].items()}
+    for need in ("alpha", "beta", "beta_dot"):
+        if need not in tr:
+            raise ValueError(f"{path}: /wip/true_state has no '{need}'")
+    out = {"t": np.array(stamps[TRUE_STATE]), **tr}
+    if "u" not in out and commands:
+        k = np.searchsorted(np.array(logged[COMMAND]), np.array(logged[TRUE_STATE]),
+                            side="right") - 1
+        out["u"] = np.where(k >= 0, np.array(commands)[np.maximum(k, 0)], 0.0)
+    est = {k: np.array(v) for k, v in series[ESTIMATE].items()}
     if est:
-        te = np.array(stamps["/wip/estimate"])
+        te = np.array(stamps[ESTIMATE])
         # Estimates are published per sample the observer used: align them on the truth's
         # time axis (NaN where the observer published nothing).
         idx = np.searchsorted(out["t"], te)
         near = np.abs(out["t"][np.minimum(idx, out["t"].size - 1)] - te) < 1e-6
         ok = (idx < out["t"].size) & near
         for src, dst in (("alpha", "alpha_obs"), ("beta_dot", "beta_dot_obs"),
-                         ("beta", "beta_obs")):
+                         ("beta", "beta_obs"), ("valid", "obs_valid")):
             if src in est:
                 a = np.full(out["t"].size, np.nan)
                 a[idx[ok]] = est[src][ok]
@@ -130,66 +154,13 @@ def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     return {(pr.width, pr.source): pr for pr in preds}, note
 
 
-def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]]:
+    """Write wip-plot's figures (wip_core.plot) and the dwell histogram; (path, caption)s."""
+    from wip_core import plot as F
 
-    os.makedirs(out_dir, exist_ok=True)
-    written = []
-    fig, ax = plt.subplots(figsize=(8, 4))
-    if "alpha_obs" in d:
-        ax.plot(d["t"], d["alpha_obs"], lw=0.6, color="0.1", label="1: alpha observed")
-    ax.plot(d["t"], d["alpha"], lw=1.0, color="tab:orange", label="2: alpha true")
-    ax.set_xlabel("t  [sqrt(l/g)]")
-    ax.set_ylabel("alpha  [rad]")
-    ax.set_title("pendulum angle: true vs observed")
-    ax.legend(loc="upper right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    written.append(os.path.join(out_dir, f"{stem}_alpha.png"))
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(6, 5))
-    if "beta_dot_obs" in d:
-        b = d.get("beta_obs", d["beta"])
-        ax.plot(b, d["beta_dot_obs"], lw=1.2, color="0.1", label="observed")
-    ax.plot(d["beta"], d["beta_dot"], lw=0.5, color="w" if "beta_dot_obs" in d else "0.2",
-            label="true")
-    ax.axhspan(-widths[0], widths[0], color="tab:red", alpha=0.15, lw=0,
-               label=f"layer |beta'| < {widths[0]:g}")
-    ax.set_facecolor("0.85" if "beta_dot_obs" in d else "w")
-    ax.set_xlabel("beta  [rad]")
-    ax.set_ylabel("beta'  [1/sqrt(l/g)]")
-    ax.set_title("(beta, beta') hysteresis loop")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    written.append(os.path.join(out_dir, f"{stem}_phase.png"))
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    nmax = 1
-    for r in rows:
-        if r["width"] != widths[0] or not r["lengths"]:
-            continue
-        n, pmf = D.length_pmf(r["lengths"])
-        nmax = max(nmax, int(n.max()))
-        ax.step(n, pmf, where="mid", label=f"{r['source']} beta' ({r['visits']} visits)")
-    n = np.arange(1, max(nmax, 10) + 1)
-    ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2): paper, mean 2 dt")
-    ax.set_yscale("log")
-    ax.set_xlabel(f"samples per visit to |beta'| < {widths[0]:g}")
-    ax.set_ylabel("P(n)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    written.append(os.path.join(out_dir, f"{stem}_dwell.png"))
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-    return written
+    figs = F.figures(d, layer=widths[0])
+    figs.append(("dwell", *F.dwell_figure(rows, widths[0])))
+    return F.save(figs, stem, out_dir)
 
 
 def main(argv=None) -> int:
@@ -277,8 +248,8 @@ def main(argv=None) -> int:
     if not args.no_plots:
         out_dir = args.out_dir or os.path.dirname(os.path.abspath(args.input.rstrip("/")))
         stem = os.path.splitext(os.path.basename(args.input.rstrip("/")))[0]
-        for f in plot(d, rows, stem, out_dir, widths):
-            print(f"  wrote {f}")
+        for f, caption in plot(d, rows, stem, out_dir, widths):
+            print(f"  wrote {f}: {caption}")
     return 0
 
 

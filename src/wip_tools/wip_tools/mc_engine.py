@@ -4,9 +4,11 @@ One trajectory is exactly wip_core.loop.closed_loop's loop — Plant -> SensorSu
 -> observer.update -> DiscretePID, torque held one period by wip_core.kernel.advance — with
 the core's own compiled functions called from one compiled loop:
 
-* sensors: wip_core.sensors' models 'ideal', 'paper_relative', 'paper_additive' (errors
+* sensors: wip_core.sensors' models 'ideal', 'paper_relative' (the caption's channels:
+  a2, gyro, encoder rate), 'paper_relative_all' (every channel), 'paper_additive' (errors
   uniform in (-b, b), b = sensors.error_bound; five draws per sample in the order gyro,
-  accel_0, accel_1, encoder angle, encoder rate), either accelerometer definition
+  accel_0, accel_1, encoder angle, encoder rate, drawn whether used or not, as the core
+  draws them), either accelerometer definition
   (sensors.accel_definition: the paper's (y''/l, x''/r) or the body-frame specific force),
   channel values from sensors.accel_reading; the counted encoder angle accumulated as
   SensorSuite does. Not compiled here: 'datasheet' and encoder slip intervals.
@@ -36,14 +38,16 @@ import numpy as np
 from numba import njit, prange
 
 from wip_core import kernel
+from wip_core.dwell import dwell_update
 from wip_core.estimation import inversion as INV
 from wip_core.sensors import accel_reading, surface_dz
 
 SENSOR_IDEAL = 0
-SENSOR_RELATIVE = 1
+SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
 SENSOR_ADDITIVE = 2
+SENSOR_RELATIVE_ALL = 3      # every channel
 SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
-                 "paper_additive": SENSOR_ADDITIVE}
+                 "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}
 OBSERVER_EXACT = 0
 OBSERVER_INVERSION = 1
 OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION}
@@ -63,14 +67,15 @@ def read_sensors(y, add, bdd, counted, kind, bound, defn, rho, gamma, dmount, zk
     e2 = np.random.uniform(-bound, bound)
     e3 = np.random.uniform(-bound, bound)
     e4 = np.random.uniform(-bound, bound)
-    if kind == SENSOR_RELATIVE:
+    if kind == SENSOR_RELATIVE or kind == SENSOR_RELATIVE_ALL:
+        every = kind == SENSOR_RELATIVE_ALL
         if defn == 0:
             out[1] = gamma + (acc0 - gamma) * (1.0 + e1)
         else:
             out[1] = acc0 * (1.0 + e1)
         out[0] = y[2] * (1.0 + e0)
-        out[2] = acc1 * (1.0 + e2)
-        out[3] = counted * (1.0 + e3)
+        out[2] = acc1 * (1.0 + e2) if every or defn != 0 else acc1
+        out[3] = counted * (1.0 + e3) if every else counted
         out[4] = y[4] * (1.0 + e4)
     else:
         out[0] = y[2] + e0
@@ -141,23 +146,6 @@ def sample_accelerations(y, mode, u, model, zeta, rho, nu, gamma, zkind, zpar):
         add, _f = kernel.stick_accel_and_force(y[1], y[2], u, zeta, rho, gamma, z)
         return add, 0.0
     return kernel.slip_accel(model, y[1], y[2], y[4], u, float(mode), zeta, rho, nu, gamma, z)
-
-
-@njit(cache=True)
-def _dwell_update(x, i, widths, run, cens, sums, cnts, hist, lmax):
-    for k in range(widths.shape[0]):
-        if abs(x) < widths[k]:
-            if run[k] == 0 and i == 0:
-                cens[k] = True
-            run[k] += 1
-        elif run[k] > 0:
-            if not cens[k]:
-                n = run[k]
-                sums[k] += n
-                cnts[k] += 1
-                hist[k, min(n, lmax)] += 1
-            run[k] = 0
-            cens[k] = False
 
 
 @njit(cache=True)
@@ -233,8 +221,8 @@ def trajectory(y, n_periods, dt, nsub, k1, k2, k3, umax, fall_limit, A0,
             u = k1 * alpha_hat + k2 * alpha_dot_hat + k3 * a_ctrl
             if umax > 0.0:
                 u = min(max(u, -umax), umax)
-        _dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
-        _dwell_update(r[4], i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
+        dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
+        dwell_update(r[4], i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
         if not (abs(y[1]) <= fall_limit) or not (math.isfinite(y[0]) and math.isfinite(y[2])
                                                  and math.isfinite(y[3]) and math.isfinite(y[4])):
             fallen = 1
@@ -310,7 +298,8 @@ def check_supported(p: dict) -> None:
     if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
         raise ParameterError("sensors.encoder.slip_intervals", p["sensors.encoder.slip_intervals"],
                              "[] in the Monte Carlo (encoder slip is not compiled)")
-    if p["sensors.model"] == "paper_relative" and p["sensors.error_bound"] >= 1.0:
+    if p["sensors.model"] in ("paper_relative", "paper_relative_all") and \
+            p["sensors.error_bound"] >= 1.0:
         raise ParameterError("sensors.error_bound", p["sensors.error_bound"],
                              "< 1 for relative errors")
 

@@ -37,7 +37,8 @@ from wip_core import params as P
 
 from .mc_engine import OBSERVERS, SENSOR_MODELS, BatchResult, check_supported, simulate_batch
 
-ALIASES = {"relative": "paper_relative", "additive": "paper_additive"}
+ALIASES = {"relative": "paper_relative", "relative_all": "paper_relative_all",
+           "additive": "paper_additive"}
 PMF_COLUMNS = tuple(f"{w}_P{n}" for w in ("measured", "predicted")
                     for n in range(1, LAW.PMF_N + 1))
 CSV_COLUMNS = ("observer", "noise", "level", "dt", "width", "source", "trajectories", "periods",
@@ -444,8 +445,8 @@ def main(argv=None) -> int:
     common_args(ap)
     ap.add_argument("--noise", default="paper_relative,paper_additive",
                     help="sensor models (sensors.model), comma-separated: "
-                         f"{', '.join(SENSOR_MODELS)}; 'relative'/'additive' are short for "
-                         "paper_relative/paper_additive")
+                         f"{', '.join(SENSOR_MODELS)}; 'relative'/'relative_all'/'additive' "
+                         "are short for paper_relative/paper_relative_all/paper_additive")
     ap.add_argument("--levels", default="0.003,0.02,0.05",
                     help="error bounds b (sensors.error_bound): errors uniform in (-b, b)")
     ap.add_argument("--observer", default="inversion", choices=sorted(OBSERVERS),
