@@ -114,13 +114,7 @@ def make_chunks(p: dict, cells, duration: float, n_traj: int, widths, chunk: int
                 base_seed: int, lmax: int) -> list[Chunk]:
     chunks = []
     for cell in cells:
-        pc = dict(p)
-        pc["dt"] = cell.dt
-        if pc["h"] > cell.dt:
-            pc["h"] = cell.dt
-        pc["sensors.model"] = cell.noise
-        pc["sensors.error_bound"] = cell.level
-        pc = P.validate(pc)
+        pc = cell_params(p, cell)
         check_supported(pc)
         n_periods = int(round(duration / cell.dt))
         seeds = seeds_for(base_seed, cell, n_traj)
