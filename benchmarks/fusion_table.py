@@ -35,7 +35,7 @@ import numpy as np
 
 from wip_core import params as P
 from wip_core import loop as S
-from wip_core.sensors import time_unit_s
+from wip_core.params import time_unit_s
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "wip.yaml")
 

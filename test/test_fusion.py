@@ -10,7 +10,8 @@ from wip_core import loop, params as P
 from wip_core.estimation import Estimate, Fused, KalmanObserver, Why
 from wip_core.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement,
                              measurements)
-from wip_core.sensors import make_sensors, time_unit_s
+from wip_core.params import time_unit_s
+from wip_core.sensors import make_sensors
 from wip_core.timing import Schedule
 
 from conftest import CONFIG

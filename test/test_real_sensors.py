@@ -12,7 +12,7 @@ import time
 import pytest
 
 from ros_util import CONFIG, ROOT, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
-from ros_util import probe  # noqa: F401  (fixture)
+from ros_util import probe, spin_until  # noqa: F401  (probe: fixture)
 
 pytestmark = needs_netns
 PY = sys.executable
@@ -43,6 +43,17 @@ def node(procs, module, env, params, remaps=()):  # noqa: F811
 def driver(procs, env, kind, rate, offset, jitter, topic, seed=0):  # noqa: F811
     return procs.start([PY, DRIVER, kind, str(rate), str(offset), str(jitter), topic, str(seed)],
                        env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def lifecycle(node, ex, name, label):
+    """Make one lifecycle transition of node name through its change_state service."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    cli = node.create_client(ChangeState, f"{name}/change_state")
+    spin_until(ex, cli.service_is_ready, 60, f"{name}/change_state")
+    fut = cli.call_async(ChangeState.Request(transition=Transition(label=label)))
+    spin_until(ex, fut.done, 30, f"{name} {label}")
+    assert fut.result().success, f"{name}: {label} failed"
 
 
 def summary(pr, sig=signal.SIGINT):
@@ -76,23 +87,24 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
     obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
     pid = node(procs, "wip_pid_node.pid_node", env, params)
-    # A robot's drivers run before its controller starts: the plant (the robot) starts once
-    # every driver publishes and, where the observer reads its inputs before the loop runs
-    # (a filter fed the command subscribes once the PID is there), they reach it.
+    # A robot is held until its controller runs: the plant (the robot) is configured, so the
+    # PID's command is matched and the chain subscribes down to the observer's driver topics,
+    # and activated (lifecycle_msgs, as a manager would) once the observer reads every driver.
     wired = [d[4] for d in DRIVERS] + (["/robot/paper_accel"] if setup == "inversion" else [])
-    early = setup == "ukf"
+    # 500 Hz of plant samples for the drivers to take theirs from (at most 2 ms old): the
+    # 2-core machine runs seven processes here.
+    plant = node(procs, "wip_sim_node.plant_node", env,
+                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=500.0",
+                  "ros.autostart:=false"), PLANT_REMAPS)
+    lifecycle(n, ex, "/wip_plant", "configure")
     t_end = time.monotonic() + 60
-    while not all(n.count_publishers(t) and (n.count_subscribers(t) or not early)
-                  for t in wired):
+    while not all(n.count_publishers(t) and n.count_subscribers(t) for t in wired):
         assert time.monotonic() < t_end, "the observer did not subscribe to the drivers"
         ex.spin_once(timeout_sec=0.05)
     t_end = time.monotonic() + 0.5
     while time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.05)
-    # 500 Hz of plant samples for the drivers to take theirs from (at most 2 ms old): the
-    # 2-core machine runs seven processes here.
-    plant = node(procs, "wip_sim_node.plant_node", env,
-                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=500.0"), PLANT_REMAPS)
+    lifecycle(n, ex, "/wip_plant", "activate")
     stopped_at = restarted_at = None
     t_end = time.monotonic() + 120
     started = None

@@ -8,7 +8,8 @@ import pytest
 
 from wip_core import params as P
 from wip_core.model import TrueSample
-from wip_core.sensors import CHANNELS, make_sensors, time_unit_s
+from wip_core.params import time_unit_s
+from wip_core.sensors import CHANNELS, make_sensors
 from conftest import CONFIG
 
 N = 20000

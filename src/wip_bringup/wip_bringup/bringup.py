@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shutil
 import signal
@@ -245,7 +244,7 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
 
 def format_summary(p: dict, s: dict, wall: float) -> str:
     pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
-    T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
+    T = P.time_unit_s(p)
     lines = []
     if pl:
         lines.append(f"wip-bringup: mode={pl['mode']} periods={pl['periods']} "

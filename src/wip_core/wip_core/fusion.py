@@ -42,7 +42,8 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 from .estimation import Estimate, KalmanObserver, ReadingObserver, Reason, Why
-from .sensors import Reading, time_unit_s
+from .params import time_unit_s
+from .sensors import Reading
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel
+from . import params as P
 
 MODEL_CODES = {"paper": kernel.PAPER, "no_beta_dot_sq": kernel.NO_BETA_DOT_SQ,
                "hard_inclined": kernel.HARD_INCLINED, "hard_horizontal": kernel.HARD_HORIZONTAL}
@@ -55,12 +56,12 @@ class Plant:
     def __init__(self, p: dict):
         self.p = p
         self.model = MODEL_CODES[p["model"]]
-        hard = p["model"] in ("hard_inclined", "hard_horizontal")
+        hard = P.is_hard(p["model"])
         self.nu = 0.0 if hard else p["nu"]
         self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
         self.zkind, self.zpar = surface_arrays(p)
         self.dt = p["dt"]
-        self.nsub = max(1, math.ceil(p["dt"] / p["h"] - 1e-9))
+        self.nsub = P.substeps(p["dt"], p["h"])
         self.y = np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
                            p["initial.beta"], p["initial.beta_dot"]], dtype=float)
         self.t = 0.0
@@ -116,7 +117,7 @@ class Plant:
         for stop in (*stops, end):
             if stops:
                 span = stop - self.t
-                nsub = max(1, math.ceil(span / self.p["h"] - 1e-9))
+                nsub = P.substeps(span, self.p["h"])
             else:
                 span, nsub = self.dt, self.nsub
             self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, span, nsub,

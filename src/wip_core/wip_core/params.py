@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 MODELS = ("paper", "no_beta_dot_sq", "hard_inclined", "hard_horizontal")
+HARD_MODELS = ("hard_inclined", "hard_horizontal")   # the reduced equations: no friction
 SURFACES = ("constant", "sinusoid", "piecewise")
 SENSOR_MODELS = ("ideal", "paper_relative", "paper_relative_all", "paper_additive", "datasheet")
 ACCEL_DEFINITIONS = ("paper", "body")
@@ -327,6 +328,23 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
 ]}
 
 
+# -- quantities derived from the parameters, defined once ------------------------------------
+def time_unit_s(p) -> float:
+    """Return the model's time unit T in seconds: sqrt(l / (gamma g)), l = wheel_radius / rho."""
+    length = p["wheel_radius"] / p["rho"]
+    return math.sqrt(length / (p["gamma"] * p["g"]))
+
+
+def substeps(span: float, h: float) -> int:
+    """Return the RK4 steps of at most h that cover span (the step used is span / steps)."""
+    return max(1, math.ceil(span / h - 1e-9))
+
+
+def is_hard(model: str) -> bool:
+    """Return whether model is one of the hard-ground (frictionless) reduced models."""
+    return model in HARD_MODELS
+
+
 def defaults() -> dict[str, Any]:
     return {n: (list(s.default) if s.type is list else s.default) for n, s in SPECS.items()}
 
@@ -406,7 +424,7 @@ def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
             raise ParameterError("surface.breaks", b, "strictly increasing values")
         if any(abs(v) > 1.5 for v in z):
             raise ParameterError("surface.values", z, "inclinations in [-1.5, 1.5] rad")
-    if out["model"] in ("hard_inclined", "hard_horizontal") and out["surface.kind"] != "constant":
+    if out["model"] in HARD_MODELS and out["surface.kind"] != "constant":
         raise ParameterError("surface.kind", out["surface.kind"],
                              f"'constant' for model '{out['model']}'")
     if out["model"] == "hard_horizontal" and out["surface.z0"] != 0.0:

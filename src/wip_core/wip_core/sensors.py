@@ -124,12 +124,6 @@ def accel_code(p: dict) -> int:
     return ACCEL_DEFINITIONS.index(p["sensors.accel_definition"])
 
 
-def time_unit_s(p: dict) -> float:
-    """T in seconds: sqrt(l / (gamma g)) with l = wheel_radius / rho (sqrt(l/g) for gamma = 1)."""
-    length = p["wheel_radius"] / p["rho"]
-    return math.sqrt(length / (p["gamma"] * p["g"]))
-
-
 def _slip_intervals(p: dict) -> list[tuple[float, float]]:
     v = p["sensors.encoder.slip_intervals"]
     if len(v) % 2 or any(b <= a for a, b in zip(v[::2], v[1::2])):
@@ -164,7 +158,7 @@ class SensorSuite:
         self.d = p["sensors.mount_distance"]
         self.zkind, self.zpar = surface_arrays(p)
         self.bound = p["sensors.error_bound"]
-        self.T = time_unit_s(p)
+        self.T = P.time_unit_s(p)
         self.slips = _slip_intervals(p)
         self.slip_ratio = p["sensors.encoder.slip_ratio"]
         if self.model == "datasheet":

@@ -55,6 +55,7 @@ import numpy as np
 import scipy.linalg
 
 from . import kernel
+from . import params as P
 from .model import MODEL_CODES, surface_arrays
 
 LABELS = {"rolling": "rolling wheel", "rolling forward": "wheel rolling forward",
@@ -121,7 +122,7 @@ def _model_key(p: dict) -> tuple:
 def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float, z: float
                    ) -> tuple[LinearPlant, ...]:
     code = MODEL_CODES[model]
-    hard = model in ("hard_inclined", "hard_horizontal")
+    hard = P.is_hard(model)
     nu = 0.0 if hard else nu
     plants = []
     sigmas = (1.0, -1.0) if nu > 0.0 else (0.0,)

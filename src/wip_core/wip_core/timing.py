@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sensors import SENSORS, time_unit_s
+from .params import time_unit_s
+from .sensors import SENSORS
 
 EPS = 1e-9      # relative: a sample within this of a control instant is at it
 

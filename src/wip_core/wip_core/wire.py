@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from .params import time_unit_s
+
 
 class Rejected(ValueError):
     """Input that must not reach the core; ``kind`` is the counter it goes to."""
@@ -88,7 +90,7 @@ class Units:
     @classmethod
     def from_params(cls, p: dict) -> "Units":
         length = p["wheel_radius"] / p["rho"]
-        T = math.sqrt(length / (p["gamma"] * p["g"]))
+        T = time_unit_s(p)
         return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
                    p["ros.torque_scale"], p["sensors.accel_definition"] == "body", p["rho"])
 

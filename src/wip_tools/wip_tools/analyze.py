@@ -33,17 +33,13 @@ import sys
 import numpy as np
 
 from wip_core import dwell as D
+from wip_core import params as P
 from wip_core import dwell_law as LAW
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
     from wip_core.plot import load_series
     return load_series(path)
-
-
-def time_unit(p: dict) -> float:
-    """Return the model's time unit in seconds: sqrt(l / (gamma g)), l = wheel_radius / rho."""
-    return math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
 
 
 TRUE_STATE = "/wip/true_state"
@@ -63,7 +59,7 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
     from .bagio import typestore
 
     ts = typestore()
-    T = time_unit(p)
+    T = P.time_unit_s(p)
     series: dict[str, dict[str, list]] = {TRUE_STATE: {}, ESTIMATE: {}}
     stamps: dict[str, list] = {TRUE_STATE: [], ESTIMATE: []}
     logged: dict[str, list] = {TRUE_STATE: [], COMMAND: []}
@@ -137,7 +133,6 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
-    from wip_core import params as P
     from wip_core.cli import load_params
     try:
         p = load_params(args)
@@ -164,7 +159,6 @@ def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]
 
 
 def main(argv=None) -> int:
-    from wip_core import params as P
     from wip_core.cli import common_args
 
     ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__,

@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-from .analyze import time_unit
+from wip_core import params as P
 
 DEFAULT_FRAMES = 200        # frames when neither --every nor --frames is given
 RULER = 0.05                # [m] of path between the dots on the ground
@@ -119,7 +119,7 @@ class Scene:
         self.d, self.p = d, p
         self.r = r = p["wheel_radius"]
         self.length = r / p["rho"]
-        self.T = time_unit(p)
+        self.T = P.time_unit_s(p)
         self.half_w = self.length + 2.5 * r
         self.below, self.above = 2.5 * r, self.length + 2.0 * r
         b = d["beta"][idx]
@@ -262,7 +262,6 @@ def render(scene: Scene, idx, gif: str, fps: float, mp4: str | None = None) -> i
 
 
 def main(argv=None) -> int:
-    from wip_core import params as P
     from wip_core.cli import common_args, load_params
 
     ap = argparse.ArgumentParser(prog="wip-animate", description=__doc__,

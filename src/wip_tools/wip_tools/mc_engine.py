@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit, prange
 
 from wip_core import kernel
+from wip_core import params as P
 from wip_core.dwell import dwell_update
 from wip_core.estimation import inversion as INV
 from wip_core.sensors import accel_reading, surface_dz
@@ -317,7 +318,7 @@ def simulate_batch(p: dict, n_periods: int, seeds, widths, lmax: int = 200) -> B
     if widths.ndim != 1 or widths.size == 0 or not np.all(np.isfinite(widths) & (widths > 0)):
         raise ValueError(f"layer widths {widths!r}: allowed finite values > 0")
     zkind, zpar = surface_arrays(p)
-    nsub = max(1, math.ceil(p["dt"] / p["h"] - 1e-9))
+    nsub = P.substeps(p["dt"], p["h"])
     y0 = np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
                    p["initial.beta"], p["initial.beta_dot"]], dtype=float)
     res = BatchResult(seeds.size, widths.size, lmax)

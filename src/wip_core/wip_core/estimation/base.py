@@ -26,7 +26,7 @@ class ReadingObserver:
 
     def __init__(self, p: dict):
         self.p = p
-        self.hard = p["model"] in ("hard_inclined", "hard_horizontal")
+        self.hard = P.is_hard(p["model"])
         self.nu = 0.0 if self.hard else p["nu"]
         self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
         self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernel
+from .. import params as P
 from ..model import MODEL_CODES
 from ..sensors import Reading, SensorSuite, accel_reading, surface_dz
 from ..slip import Decision, SlipDetector
@@ -230,7 +231,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
     def propagate(self, states, dt: float):
         """Each state (row) through dt of the stick-slip kernel, its torque held."""
         out = np.empty_like(states)
-        nsub = max(1, math.ceil(dt / self.h - 1e-9))
+        nsub = P.substeps(dt, self.h)
         forecast_points(states, dt, nsub, self.model, self.zeta, self.rho, self.nu, self.gamma,
                         self.zkind, self.zpar, out)
         return out
