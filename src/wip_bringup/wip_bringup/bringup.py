@@ -59,7 +59,7 @@ class Manager:
                        for r, n in names.items()}
         self.get = {r: self.node.create_client(GetState, f"{n}/get_state")
                     for r, n in names.items()}
-        self.ChangeState, self.GetState = ChangeState, GetState
+        self.ChangeState = ChangeState
         self.plant_ended = False
         self.node.create_subscription(TransitionEvent, f"{names['plant']}/transition_event",
                                       self._on_plant_transition, 10)
@@ -99,13 +99,6 @@ class Manager:
         while not fut.done() and time.monotonic() < end:
             self.spin(0.05)
         return bool(fut.done() and fut.result().success)
-
-    def state(self, role: str, timeout: float = 5.0) -> str:
-        fut = self.get[role].call_async(self.GetState.Request())
-        end = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < end:
-            self.spin(0.05)
-        return fut.result().current_state.label if fut.done() else "unknown"
 
     def close(self) -> None:
         self.node.destroy_node()

@@ -183,7 +183,8 @@ class PlantNode(ManagedNode):
             self._monitor = None
         self.guard.settle(self._monitor is not None
                           and self._monitor.get_publisher_count() >= len(found))
-        if self.guard.status()[0] != (self._level or 0) and self.guard.status()[0] == M.ERROR:
+        # A new other publisher goes out at once, not at the next diagnostics period.
+        if self.guard.status()[0] == M.ERROR and self._level != M.ERROR:
             self.publish_diagnostics()
 
     def on_monitored(self, msg) -> None:
