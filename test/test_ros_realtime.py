@@ -75,26 +75,39 @@ def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):  # noqa: F811
     assert s["plant"]["fallen"] is False
 
 
+def _call(node, ex, srv_type, service, request, what):
+    """Call a service, asking again where no answer came.
+
+    Fast DDS drops a response whose client reply reader the server has not matched yet
+    (wait_for_service only sees the request side), which a loaded start-up makes likely;
+    the parameter calls here are idempotent, so a repeat is safe.
+    """
+    cli = node.create_client(srv_type, service)
+    assert cli.wait_for_service(timeout_sec=30)
+    for _ in range(4):
+        fut = cli.call_async(request)
+        ex.spin_until_future_complete(fut, timeout_sec=10)
+        if fut.done():
+            node.destroy_client(cli)
+            return fut.result()
+        cli.remove_pending_request(fut)
+    raise AssertionError(f"no answer {what}")
+
+
 def _set(node, ex, name, value):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    cli = node.create_client(SetParameters, "/wip_pid/set_parameters")
-    assert cli.wait_for_service(timeout_sec=20)
-    fut = cli.call_async(SetParameters.Request(parameters=[Parameter(name, value=value)
-                                                           .to_parameter_msg()]))
-    ex.spin_until_future_complete(fut, timeout_sec=10)
-    assert fut.done(), f"no answer setting {name}"
-    return fut.result().results[0]
+    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    return _call(node, ex, SetParameters, "/wip_pid/set_parameters", req,
+                 f"setting {name}").results[0]
 
 
 def _get(node, ex, name):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    cli = node.create_client(GetParameters, "/wip_pid/get_parameters")
-    assert cli.wait_for_service(timeout_sec=20)
-    fut = cli.call_async(GetParameters.Request(names=[name]))
-    ex.spin_until_future_complete(fut, timeout_sec=10)
-    return parameter_value_to_python(fut.result().values[0])
+    res = _call(node, ex, GetParameters, "/wip_pid/get_parameters",
+                GetParameters.Request(names=[name]), f"getting {name}")
+    return parameter_value_to_python(res.values[0])
 
 
 def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_path):  # noqa: F811

@@ -41,6 +41,10 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
 SIM_TIME_ROLES = ("pid",)
 
 
+GOAL_STATE = {"configure": "inactive", "activate": "active", "deactivate": "inactive",
+              "cleanup": "unconfigured", "shutdown": "finalized"}
+
+
 class Manager:
     """The lifecycle client of the three nodes (rclpy, in this process)."""
 
@@ -89,16 +93,48 @@ class Manager:
             self.spin(0.05)
         return "no lifecycle services from " + ", ".join(self.names[r] for r in missing)
 
-    def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0):
-        from lifecycle_msgs.msg import Transition
-        req = self.ChangeState.Request(transition=Transition(label=label))
-        fut = self.change[role].call_async(req)
-        if not wait:
-            return None
-        end = time.monotonic() + timeout
+    def _call(self, client, req, seconds: float):
+        fut = client.call_async(req)
+        end = time.monotonic() + seconds
         while not fut.done() and time.monotonic() < end:
             self.spin(0.05)
-        return bool(fut.done() and fut.result().success)
+        if not fut.done():
+            client.remove_pending_request(fut)
+            return None
+        return fut.result()
+
+    def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0):
+        """Ask role's node for a transition; with wait, True once it is in the goal state.
+
+        Fast DDS drops a response whose reply reader the server has not matched yet, so a
+        request left unanswered is followed by get_state, and sent again if the node is not
+        in the goal state.
+        """
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import GetState
+        req = self.ChangeState.Request(transition=Transition(label=label))
+        if not wait:
+            self.change[role].call_async(req)
+            return None
+        end = time.monotonic() + timeout
+        send = True
+        while time.monotonic() < end:
+            if send:
+                res = self._call(self.change[role], req, min(5.0, end - time.monotonic()))
+                if res is not None and res.success:
+                    return True
+            state = self._call(self.get[role], GetState.Request(), 2.0)
+            label_now = state.current_state.label if state is not None else ""
+            if label_now == GOAL_STATE[label]:
+                return True
+            if label_now.endswith("ing"):           # still in the transition: wait for it
+                send = False
+                self.spin(0.1)
+                continue
+            if res is not None:                     # answered, refused, not in the goal state
+                return False
+            send = True
+        return False
 
     def close(self) -> None:
         self.node.destroy_node()
