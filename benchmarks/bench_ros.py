@@ -124,11 +124,11 @@ def main() -> int:
     if os.environ.get("WIP_IN_NETNS") != "1":
         os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
                            *sys.argv])
-    from wip_core import params as P
     from wip_core import loop
+    from wip_ros import ros_params as RP
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
-    p = P.load(CONFIG)
+    p = RP.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
     load = os.getloadavg()
     print(f"bench_ros: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} "
@@ -175,7 +175,7 @@ def main() -> int:
               f"PID watchdog trips {pid['watchdog_trips']}")
         print(f"    {steal(c0, c1, cpus(tuning))}")
     for method, tuning in runs:
-        q = P.load(CONFIG, [f"observer.method={method}"])
+        q = RP.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
         loop.closed_loop(q, 2 * p["dt"])                 # compile outside the timing
         t0 = time.perf_counter()

@@ -365,8 +365,9 @@ def test_lockstep_gate_counts_each_topics_messages_of_the_period():
     """Lockstep, drivers at 200 / 100 / 50 Hz: instant k is estimated only when every input
     topic delivered its messages of periods 0..k (a refused one counts too)."""
     from wip_observer_node.core_bridge import Bridge
-    p = params("observer.method=inversion", "ros.mode=lockstep", "sensors.timing=drivers",
-               "sensors.accel_definition=body")
+    from wip_ros import ros_params as RP
+    p = RP.load(CONFIG, ["observer.method=inversion", "ros.mode=lockstep",
+                         "sensors.timing=drivers", "sensors.accel_definition=body"])
     topics = {"imu": IMU, "accel": ACC, "paper_accel": "wip/paper_accel", "wheel": WHEEL}
     b = Bridge(p, topics)
     sched = Schedule(p)

@@ -15,7 +15,7 @@ import pytest
 
 from ros_util import CONFIG, ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
 from wip_core import kernel
-from wip_core import params as P
+from wip_ros import ros_params as RP
 from wip_core.model import TRUE_STATE_NAMES, TrueSample, surface_arrays
 from wip_ros import contract as C
 from wip_sim_node.markers import (SURFACE_HALF_SPAN, SURFACE_POINTS, MarkerSchedule,
@@ -32,7 +32,7 @@ def sample(alpha=0.0, beta=0.0, **kw):
 
 
 def params(**over):
-    return P.load(CONFIG, [f"{k}={v}" for k, v in over.items()])
+    return RP.load(CONFIG, [f"{k}={v}" for k, v in over.items()])
 
 
 # --- geometry -----------------------------------------------------------------------------

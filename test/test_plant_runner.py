@@ -3,7 +3,7 @@ zeroing policies, the realtime pacing and the end of the run, without DDS."""
 import math
 import threading
 
-from wip_core import params as P
+from wip_ros import ros_params as RP
 from wip_core.pid import DiscretePID
 from wip_core.loop import closed_loop
 from wip_sim_node.runner import PlantRunner
@@ -35,7 +35,7 @@ class Out:
 
 
 def params(*over):
-    return P.load(CONFIG, ["ros.mode=lockstep", *over])
+    return RP.load(CONFIG, ["ros.mode=lockstep", *over])
 
 
 def test_lockstep_is_the_headless_loop_bit_for_bit():
@@ -114,7 +114,7 @@ def controlled(p, clock, out, until=math.inf):
 
 
 def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
-    p = P.load(CONFIG, ["ros.mode=realtime", "ros.duration=5", "ros.torque_zero_after=0.1"])
+    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5", "ros.torque_zero_after=0.1"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out, until=4.05)   # periods 0..40 answered
     assert runner.n_sub == 23                      # 1 kHz rounded per 22.58 ms period
@@ -131,7 +131,7 @@ def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
 
 
 def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
-    p = P.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
+    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out)
     stop = threading.Event()

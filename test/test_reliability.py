@@ -22,7 +22,7 @@ from ros_util import (bringup, CONFIG, needs_netns, Procs, procs, read_trace,  #
 from ros_util import probe  # noqa: F401  (fixture)
 
 from sensor_msgs.msg import JointState
-from wip_core import params as P
+from wip_ros import ros_params as RP
 from wip_ros import convert as M
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -54,7 +54,7 @@ def bridge(method):
     """The observer node's bridge to the core (no ROS), fresh for each example."""
     from wip_observer_node import core_bridge as B
     if method not in _params:
-        _params[method] = P.load(CONFIG, [f"observer.method={method}", "ros.mode=lockstep"])
+        _params[method] = RP.load(CONFIG, [f"observer.method={method}", "ros.mode=lockstep"])
     return B.make_bridge(_params[method], TOPICS)
 
 

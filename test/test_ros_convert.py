@@ -8,13 +8,22 @@ from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType
 from sensor_msgs.msg import Imu, JointState
 
+from conftest import CONFIG
 from wip_core import params as P
 from wip_core import wire
 from wip_core.model import Plant
 from wip_core.sensors import make_sensors
 from wip_ros import contract as C
 from wip_ros import convert as M
+from wip_ros import ros_params as RP
 from wip_ros.node_params import check_command_line, descriptor
+
+
+@pytest.fixture
+def paper():
+    """Return the paper's parameters with the ROS layer's, from the project's parameter file."""
+    return RP.load(CONFIG)
+
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
@@ -142,14 +151,15 @@ def test_over_topics_is_what_the_messages_carry(paper):
 
 
 def test_descriptors_carry_type_range_and_description():
-    d = descriptor(P.SPECS["k1"], read_only=False)
+    d = descriptor(RP.SPECS["k1"], read_only=False)
     assert d.type == ParameterType.PARAMETER_DOUBLE and not d.read_only
     assert d.floating_point_range[0].from_value == -1e6 and "alpha" in d.description
-    s = descriptor(P.SPECS["seed"], read_only=True)
+    s = descriptor(RP.SPECS["seed"], read_only=True)
     assert s.type == ParameterType.PARAMETER_INTEGER and s.integer_range and s.read_only
-    c = descriptor(P.SPECS["ros.mode"], read_only=True)
+    c = descriptor(RP.SPECS["ros.mode"], read_only=True)
     assert "lockstep" in c.additional_constraints
-    assert descriptor(P.SPECS["surface.breaks"], True).type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    assert (descriptor(RP.SPECS["surface.breaks"], True).type
+            == ParameterType.PARAMETER_DOUBLE_ARRAY)
 
 
 @pytest.mark.parametrize("arg, name", [("k1:=fast", "k1"), ("dt:=0", "dt"),

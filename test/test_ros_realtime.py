@@ -134,6 +134,12 @@ def test_gain_changes_at_runtime_and_bad_values_are_refused(procs, probe, tmp_pa
     frozen = _set(node, ex, "zeta", 5.0)
     assert not frozen.successful                              # model parameters are read-only
     assert _get(node, ex, "k1") == 2.0 and _get(node, ex, "k2") == 0.2
+    from rcl_interfaces.srv import ListParameters
+    names = set(_call(node, ex, ListParameters, "/wip_pid/list_parameters",
+                      ListParameters.Request(), "listing").result.names)
+    # ros2 param list /wip_pid: the PID's groups (wip_ros.ros_params.NODE_GROUPS) only.
+    assert {"k1", "dt", "model", "initial.A", "ros.watchdog_timeout"} <= names
+    assert not any(n.startswith(("sensors.", "observer.", "slip.")) for n in names)
     # Ctrl-C only once the loop runs (lockstep publishes /clock), however slow the start-up.
     from rosgraph_msgs.msg import Clock as ClockMsg
     ticks = []

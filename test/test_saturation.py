@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from wip_core import params as P, wire
+from wip_core import wire
+from wip_ros import ros_params as RP
 from wip_core.estimation import Why
 from wip_core.model import Plant
 from wip_observer_node.core_bridge import Bridge
@@ -25,7 +26,7 @@ def test_full_scale_values_are_the_saturated_channels():
 
 
 def test_a_gyro_at_its_rail_is_flagged_by_the_plant_and_again_by_the_observer():
-    p = P.load(ROBOT, ["ros.mode=lockstep", "sensors.timing=synchronous"])
+    p = RP.load(ROBOT, ["ros.mode=lockstep", "sensors.timing=synchronous"])
     plant = Plant(p)
     s = dataclasses.replace(plant.sample(), alpha_dot=20.0 * wire.Units.from_params(p).T)
     sample = SensorPath(p, p["dt"]).read(s)                 # 20 rad/s: beyond 500 deg/s
@@ -37,8 +38,8 @@ def test_a_gyro_at_its_rail_is_flagged_by_the_plant_and_again_by_the_observer():
 
 
 def test_the_observer_rejects_a_reading_saturated_on_the_wire():
-    p = P.load(ROBOT, ["ros.mode=lockstep", "observer.method=inversion",
-                       "sensors.timing=synchronous", "sensors.accel_definition=body"])
+    p = RP.load(ROBOT, ["ros.mode=lockstep", "observer.method=inversion",
+                        "sensors.timing=synchronous", "sensors.accel_definition=body"])
     b = Bridge(p, TOPICS)
     units = b.units
     g = 9.80665

@@ -8,17 +8,17 @@ import sys
 import pytest
 
 from wip_core import params as P
+from wip_ros import ros_params as RP
 
 CHILD = r"""
 import json, os, sys, threading
 from wip_core import params as P
-from wip_ros import scheduling
+from wip_ros import ros_params as RP, scheduling
 started = threading.Event(); stop = threading.Event()
 def worker():          # a thread that exists before apply(), as Fast DDS's do
     started.set(); stop.wait()
 t = threading.Thread(target=worker); t.start(); started.wait()
-p = P.validate({**P.defaults(), "ros.cpu": int(sys.argv[1]),
-                "ros.realtime_priority": int(sys.argv[2])})
+p = RP.validate({"ros.cpu": int(sys.argv[1]), "ros.realtime_priority": int(sys.argv[2])})
 try:
     got = scheduling.apply(p, sys.argv[3] if len(sys.argv) > 3 else None)
 except P.ParameterError as e:
@@ -81,4 +81,4 @@ def test_each_node_of_the_loop_runs_above_the_node_feeding_it():
                                         ("ros.realtime_priority", -1)])
 def test_out_of_range_scheduling_parameters_are_refused(name, value):
     with pytest.raises(P.ParameterError, match=name):
-        P.validate({**P.defaults(), name: value})
+        RP.validate({name: value})

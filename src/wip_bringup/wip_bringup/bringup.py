@@ -24,6 +24,7 @@ import threading
 import time
 
 from wip_core import params as P
+from wip_ros import ros_params as RP
 from wip_core.cli import default_config
 from wip_core.stability import check_gains
 from wip_ros import contract as C
@@ -359,7 +360,7 @@ def main(argv=None) -> int:
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
     try:
-        p = P.load(config, overrides)
+        p = RP.load(config, overrides)
         for r in args.remap:
             if ":=" not in r:
                 raise P.ParameterError("--remap", r, "FROM:=TO")

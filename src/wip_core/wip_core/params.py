@@ -1,12 +1,19 @@
-"""Every parameter of the suite, declared once: type, default, description and bounds.
+"""Every parameter of the core, declared once: type, default, description and bounds.
 
 The ROS nodes build their ParameterDescriptors from SPECS and the headless tools read the
 same ``config/wip.yaml`` (``ros__parameters`` form), so a name means the same everywhere.
+The ROS layer's own ros.* parameters are declared in wip_ros.ros_params; here they are
+foreign names, passed over.
+
+Each name belongs to one group (GROUPS: model, control, initial, sensors, observer), and
+``typed(values)`` gives a validated set as nested frozen dataclasses, ``cfg.observer.ukf
+.accel_noise``, with the derived quantities (T, substeps, hard) computed once.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
+from functools import cached_property
 from typing import Any
 
 import yaml
@@ -266,65 +273,6 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("wheel_radius", float, 0.1, "r [m], for SI topics (l = r/rho)", 0.0, 100.0,
          low_open=True),
     Spec("g", float, 9.80665, "gravity [m/s^2], for SI topics", 0.0, 1000.0, low_open=True),
-    # --- ROS node suite (docs/ros.md): read by the nodes and wip-bringup, ignored headless ---
-    Spec("ros.mode", str, "realtime", "'realtime' = wall-clock timers, a late command is held "
-         "and counted; 'lockstep' = simulated time on /clock, one control period per command",
-         choices=("realtime", "lockstep")),
-    Spec("ros.duration", float, 0.0, "model time to run (units of sqrt(l/g), as wip-simulate "
-         "--duration); 0 = until stopped", 0.0, 1e9),
-    Spec("ros.sensor_rate_hz", float, 1000.0, "realtime plant step rate [Hz], rounded to a "
-         "whole number of steps per control period: the sensor rate with sensors.timing "
-         "'synchronous' (lockstep: one sample per period)",
-         0.0, 100000.0, low_open=True),
-    Spec("ros.command_timeout", float, 1.0, "lockstep: wall seconds to wait for a period's "
-         "command before holding the last one (counted as a timeout)", 0.0, 3600.0, low_open=True),
-    Spec("ros.torque_zero_after", float, 0.5, "plant: seconds (plant clock) without any command "
-         "after which the held torque is set to zero", 0.0, 3600.0, low_open=True),
-    Spec("ros.watchdog_timeout", float, 0.1, "PID: seconds after the newest estimate beyond "
-         "which it commands zero torque", 0.0, 3600.0, low_open=True),
-    Spec("ros.startup_timeout", float, 30.0, "plant: wall seconds to wait for the observer and "
-         "PID to connect before starting", 0.0, 3600.0, low_open=True),
-    Spec("ros.torque_scale", float, 1.0, "command topic [N m] per model torque unit u; exact "
-         "lockstep equality with wip-simulate needs a power of two", 0.0, G, low_open=True),
-    Spec("ros.imu_frame", str, "imu_link", "frame_id the IMU messages must carry"),
-    Spec("ros.wheel_joint", str, "wheel_joint", "joint name of the wheel encoder and command"),
-    Spec("ros.future_tolerance", float, 0.5, "observer: stamps later than now + this [s] are "
-         "rejected", 0.0, 3600.0),
-    Spec("ros.max_rate", float, 34.9, "observer: |gyro| above this [rad/s] is rejected "
-         "(2000 deg/s full scale)", 0.0, G, low_open=True),
-    Spec("ros.max_accel", float, 156.9, "observer: |specific force| component above this "
-         "[m/s^2] is rejected (16 g)", 0.0, G, low_open=True),
-    Spec("ros.max_wheel_velocity", float, 1000.0, "observer: |encoder velocity| above this "
-         "[rad/s] is rejected", 0.0, G, low_open=True),
-    Spec("ros.diagnostics_period", float, 1.0, "wall seconds between /diagnostics messages",
-         0.0, 3600.0, low_open=True),
-    Spec("ros.trace_csv", str, "", "plant: if set, write one row per control period "
-         "(wip-simulate's t..contact columns) to this file"),
-    Spec("ros.recorders", int, 0, "subscribers besides the loop's own nodes (recorders) that "
-         "every published topic must have before the run starts (plant, observer and PID "
-         "wait for them)", 0, 100),
-    Spec("ros.cpu", int, -1, "CPU every thread of the node is pinned to (-1 = the scheduler "
-         "chooses); the lockstep chain runs one node at a time, and on a VM waking a thread "
-         "on another, idle CPU costs more than the node's own work (docs/ros.md)", -1, 4095),
-    Spec("ros.realtime_priority", int, 0, "SCHED_FIFO priority of every thread of the plant "
-         "(1-96; 0 = normal scheduling); the observer runs one above, the PID two above, so "
-         "each preempts the node that sends it a message. Needs root or CAP_SYS_NICE, refused "
-         "with a warning otherwise", 0, 96),
-    Spec("ros.autostart", bool, True, "configure and activate the node at start-up (a "
-         "managed node left to itself); wip-bringup and the launch file set it false and drive "
-         "the lifecycle transitions through the lifecycle_msgs services"),
-    Spec("ros.markers_hz", float, 0.0, "plant: publish the robot as a "
-         "visualization_msgs/MarkerArray on wip/markers (and its wheel frame on "
-         "wip/markers/wheel_frame) this many times per second of plant time (lockstep: "
-         "simulated time, so a bag is deterministic), only while subscribed; 0 = off",
-         0.0, 1000.0),
-    Spec("ros.controller", str, "wip_pid", "plant: the node whose commands drive the wheel "
-         "(name, or /namespace/name); commands of any other publisher are refused and "
-         "reported. Empty: every publisher is taken (your own controller, ros2 topic pub)"),
-    Spec("ros.sensor_drop_rate", float, 0.0, "observer: fraction of IMU and encoder messages "
-         "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
-         "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",
-         0.0, 1.0),
 ]}
 
 
@@ -345,8 +293,9 @@ def is_hard(model: str) -> bool:
     return model in HARD_MODELS
 
 
-def defaults() -> dict[str, Any]:
-    return {n: (list(s.default) if s.type is list else s.default) for n, s in SPECS.items()}
+def defaults(specs: dict | None = None) -> dict[str, Any]:
+    return {n: (list(s.default) if s.type is list else s.default)
+            for n, s in (SPECS if specs is None else specs).items()}
 
 
 def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -400,16 +349,22 @@ def parse_override(text: str) -> tuple[str, Any]:
     return name.strip(), yaml.safe_load(raw)
 
 
-def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
+FOREIGN = ("ros.",)    # the ROS layer's names (wip_ros.ros_params): passed over here
+
+
+def validate(values: dict[str, Any], strict: bool = True, specs: dict | None = None,
+             foreign: tuple = FOREIGN) -> dict[str, Any]:
     """Complete values with defaults, check each and their relations; raise on the first error.
 
-    strict: unknown names are an error (a typo must not be silently ignored).
+    strict: unknown names are an error (a typo must not be silently ignored), except those
+    under a foreign prefix (another layer's, checked there). specs: the table (SPECS).
     """
-    out = defaults()
+    specs = SPECS if specs is None else specs
+    out = defaults(specs)
     for name, v in values.items():
-        spec = SPECS.get(name)
+        spec = specs.get(name)
         if spec is None:
-            if strict:
+            if strict and not name.startswith(foreign):
                 raise ParameterError(name, v, "a declared parameter (see config/wip.yaml)")
             continue
         out[name] = spec.check(v)
@@ -439,10 +394,136 @@ def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
     return out
 
 
-def load(path: str | None = None, overrides: list[str] | tuple = (), strict: bool = True
-         ) -> dict[str, Any]:
+def load(path: str | None = None, overrides: list[str] | tuple = (), strict: bool = True,
+         specs: dict | None = None, foreign: tuple = FOREIGN) -> dict[str, Any]:
     values = load_yaml(path) if path else {}
     for text in overrides:
         name, v = parse_override(text)
         values[name] = v
-    return validate(values, strict=strict)
+    return validate(values, strict, specs, foreign)
+
+
+# -- groups and typed access -------------------------------------------------------------------
+_MODEL = ("model", "zeta", "rho", "nu", "gamma", "fall_limit", "wheel_radius", "g")
+_CONTROL = ("k1", "k2", "k3", "allow_unstable_gains", "dt", "h", "torque_limit")
+
+
+def group_of(name: str) -> str:
+    """Return the group of a parameter name: what a node declares together.
+
+    model (the equations, the surface, the SI scales), control (the PID and its period),
+    initial, sensors (with the noise seed), observer (with slip detection), or a foreign
+    layer's first name part (ros).
+    """
+    head = name.split(".", 1)[0]
+    if name in _MODEL or head == "surface":
+        return "model"
+    if name in _CONTROL:
+        return "control"
+    if name == "seed":
+        return "sensors"
+    if head == "slip":
+        return "observer"
+    return head
+
+
+GROUPS: dict[str, tuple] = {}
+for _n in SPECS:
+    GROUPS.setdefault(group_of(_n), ())
+    GROUPS[group_of(_n)] += (_n,)
+
+
+class _Group:
+    """What every generated group class has: dotted-name lookup and the flat dict back."""
+
+    def __getitem__(self, dotted: str):
+        v = self
+        for part in dotted.split("."):
+            if not isinstance(v, _Group):
+                raise KeyError(dotted)
+            try:
+                v = getattr(v, part)
+            except AttributeError:
+                raise KeyError(dotted) from None
+        if isinstance(v, _Group):
+            raise KeyError(dotted)
+        return v
+
+    def flat(self, prefix: str = "") -> dict[str, Any]:
+        out = {}
+        for k, v in vars(self).items():
+            if k in _DERIVED:
+                continue
+            if isinstance(v, _Group):
+                out.update(v.flat(f"{prefix}{k}."))
+            else:
+                out[prefix + k] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+class _Root(_Group):
+    """The derived quantities, computed once from the groups that hold them."""
+
+    @cached_property
+    def T(self) -> float:                       # noqa: N802 (the paper's symbol)
+        return time_unit_s(self)
+
+    @cached_property
+    def substeps(self) -> int:
+        return substeps(self["dt"], self["h"])
+
+    @cached_property
+    def hard(self) -> bool:
+        return is_hard(self["model"])
+
+
+_DERIVED = ("T", "substeps", "hard")
+_CLASSES: dict[tuple, type] = {}
+
+
+def _tree(names) -> dict:
+    tree: dict = {}
+    for n in names:
+        *path, leaf = n.split(".")
+        d = tree
+        for part in path:
+            d = d.setdefault(part, {})
+        d[leaf] = n
+    return tree
+
+
+def _build(cls_name: str, tree: dict, values: dict, specs: dict, root: bool):
+    key = (cls_name, tuple(sorted(_leaves(tree))))
+    cls = _CLASSES.get(key)
+    if cls is None:
+        fields = [(k, object if isinstance(v, dict) else specs[v].type) for k, v in tree.items()]
+        cls = make_dataclass(cls_name, fields, bases=(_Root if root else _Group,), frozen=True)
+        _CLASSES[key] = cls
+    args = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            args[k] = _build(cls_name + k.title().replace("_", ""), v, values, specs, False)
+        else:
+            x = values[v]
+            args[k] = tuple(x) if isinstance(x, list) else x    # frozen all the way down
+    return cls(**args)
+
+
+def _leaves(tree: dict):
+    for v in tree.values():
+        if isinstance(v, dict):
+            yield from _leaves(v)
+        else:
+            yield v
+
+
+def typed(values: dict[str, Any], specs: dict | None = None, name: str = "Params"):
+    """Return validated values (dotted names) as nested frozen dataclasses.
+
+    Only the names given are there (a node's declared groups): cfg.sensors.gyro.rate_hz,
+    cfg.k1, and cfg["observer.ukf.accel_noise"] for the dotted name; lists become tuples.
+    cfg.flat() gives the dict back. The derived T (time unit [s]), substeps (RK4 steps per
+    control period) and hard (a reduced model) are computed at first use, once.
+    """
+    specs = SPECS if specs is None else specs
+    return _build(name, _tree(values), values, specs, True)

@@ -84,15 +84,24 @@ class Units:
     gamma: float
     T: float              # model time unit [s]
     torque_scale: float   # [N m] per model torque unit
-    body_accel: bool      # accelerometer reads body-frame specific force in g (else the paper's)
+    # The accelerometer reads the body-frame specific force in g (True) or the paper's
+    # channels (False); None for units built without the sensors (the PID's).
+    body_accel: bool | None
     rho: float
 
     @classmethod
-    def from_params(cls, p: dict) -> "Units":
+    def from_params(cls, p: dict, torque_scale: float | None = None) -> "Units":
+        """Units of p: the model group, the sensors' accel_definition where p has it.
+
+        torque_scale: the command topic's N m per model unit; by default p's ros.torque_scale
+        (the ROS layer's parameter).
+        """
         length = p["wheel_radius"] / p["rho"]
         T = time_unit_s(p)
+        defn = p.get("sensors.accel_definition")
         return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
-                   p["ros.torque_scale"], p["sensors.accel_definition"] == "body", p["rho"])
+                   p["ros.torque_scale"] if torque_scale is None else torque_scale,
+                   None if defn is None else defn == "body", p["rho"])
 
     @property
     def accel_scales(self) -> tuple[float, float]:
@@ -101,6 +110,9 @@ class Units:
         body: both in g. paper: (a2, b2) = (y''/l, x''/r) in 1/T^2, so y'' = a2 l/T^2 and
         x'' = b2 r/T^2.
         """
+        if self.body_accel is None:
+            raise ValueError("units built without sensors.accel_definition convert no "
+                             "accelerometer reading")
         if self.body_accel:
             return self.g, self.g
         return self.length / self.T ** 2, self.wheel_radius / self.T ** 2

@@ -32,10 +32,12 @@ from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
 from wip_core.wire import check_stamp, saturated_channels
+from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
-from wip_ros.node_params import declare_all
+from wip_ros import ros_params as RP
+from wip_ros.node_params import declare
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 from . import core_bridge as B
@@ -49,11 +51,12 @@ class ObserverNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_observer")
-        p = self.p = declare_all(self)
-        self.mode = p["ros.mode"]
+        p = self.p = declare(self, self.role)
+        cfg = self.cfg = typed(p, RP.SPECS)
+        self.mode = cfg.ros.mode
         self.names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
         self.bridge = B.make_bridge(p, self.names)
-        self.future_ns = int(round(p["ros.future_tolerance"] * 1e9))
+        self.future_ns = int(round(cfg.ros.future_tolerance * 1e9))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
         self._now_ns = wall_or_node_clock_ns(self)
@@ -69,7 +72,7 @@ class ObserverNode(ManagedNode):
         self._subs = []
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+        self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
         self.create_timer(STATUS_PERIOD_S, self.check_level, clock=self._steady)
         self.get_logger().info(f"observer: {self.bridge.describe()}")
@@ -86,7 +89,7 @@ class ObserverNode(ManagedNode):
         if self.bridge.takes_command:
             self.sub_cmd = self.create_subscription(
                 Float64MultiArray, C.COMMAND, self.on_command,
-                C.command_sub_qos(self.mode, bool(self.p["ros.controller"])))
+                C.command_sub_qos(self.mode, bool(self.cfg.ros.controller)))
         # The plant starts once its sensor topics are matched. Subscribing to them only after
         # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
         # us, means the plant cannot start while a link of the loop is still unmatched.
@@ -117,12 +120,12 @@ class ObserverNode(ManagedNode):
         self._subs = [sub(Imu, C.IMU, lambda m: self.on_imu("imu", m), sq),
                       sub(Imu, C.ACCEL, lambda m: self.on_imu("accel", m), sq),
                       sub(JointState, C.WHEEL, self.on_wheel, sq)]
-        if self.p["sensors.accel_definition"] == "paper":
+        if self.cfg.sensors.accel_definition == "paper":
             self._subs.append(sub(AccelWithCovarianceStamped, C.PAPER_ACCEL,
                                   self.on_paper_accel, sq))
 
     def subscribe_when_matched(self) -> None:
-        if self.pub_est.get_subscription_count() < 1 + self.p["ros.recorders"]:
+        if self.pub_est.get_subscription_count() < 1 + self.cfg.ros.recorders:
             return
         if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
             return
@@ -131,18 +134,18 @@ class ObserverNode(ManagedNode):
 
     # -- sensor messages ---------------------------------------------------------------------
     def on_imu(self, role: str, msg: Imu) -> None:
-        rate, accel = self.p["ros.max_rate"], self.p["ros.max_accel"]
-        self.take(role, msg, lambda: M.parse_imu(msg, self.p["ros.imu_frame"], rate, accel),
+        rate, accel = self.cfg.ros.max_rate, self.cfg.ros.max_accel
+        self.take(role, msg, lambda: M.parse_imu(msg, self.cfg.ros.imu_frame, rate, accel),
                   lambda v: {"gyro": v[0], "accel": v[1],
                              "saturated": saturated_channels(v[0], v[1], rate, accel)})
 
     def on_paper_accel(self, msg: AccelWithCovarianceStamped) -> None:
-        self.take("paper_accel", msg, lambda: M.parse_paper_accel(msg, self.p["ros.max_accel"]),
+        self.take("paper_accel", msg, lambda: M.parse_paper_accel(msg, self.cfg.ros.max_accel),
                   lambda v: {"accel": v})
 
     def on_wheel(self, msg: JointState) -> None:
-        self.take("wheel", msg, lambda: M.parse_wheel(msg, self.p["ros.wheel_joint"],
-                                                      self.p["ros.max_wheel_velocity"]),
+        self.take("wheel", msg, lambda: M.parse_wheel(msg, self.cfg.ros.wheel_joint,
+                                                      self.cfg.ros.max_wheel_velocity),
                   lambda v: {"angle": v[0], "rate": v[1]})
 
     def take(self, role: str, msg, parse, fields) -> None:
@@ -203,7 +206,7 @@ class ObserverNode(ManagedNode):
         """
         b = self.bridge
         phase = (now - b.first_ns) % b.period_ns
-        wait = int(self.p["observer.fusion.max_wait"] * 1e9) + 100_000
+        wait = int(self.cfg.observer.fusion.max_wait * 1e9) + 100_000
         first = (wait - phase) % b.period_ns or b.period_ns
         steady = self._steady
 

@@ -29,10 +29,12 @@ from wip_core import wire
 from wip_core import params as P
 from wip_core.pid import DiscretePID
 from wip_core.stability import check_gains
+from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
-from wip_ros.node_params import declare_all, on_update
+from wip_ros import ros_params as RP
+from wip_ros.node_params import declare, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 from .guard import EstimateGuard
@@ -45,13 +47,14 @@ class PidNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_pid")
-        p = self.p = declare_all(self, MUTABLE)
-        self.mode = p["ros.mode"]
+        p = self.p = declare(self, self.role, MUTABLE)
+        cfg = self.cfg = typed(p, RP.SPECS)
+        self.mode = cfg.ros.mode
         self.units = wire.Units.from_params(p)
-        self.guard = EstimateGuard(int(round(p["dt"] * self.units.T * 1e9)),
-                                   int(round(p["ros.future_tolerance"] * 1e9)),
-                                   p["ros.max_rate"] * self.units.T,   # rad/s -> model units
-                                   p["ros.watchdog_timeout"])
+        self.guard = EstimateGuard(int(round(cfg.dt * self.units.T * 1e9)),
+                                   int(round(cfg.ros.future_tolerance * 1e9)),
+                                   cfg.ros.max_rate * self.units.T,   # rad/s -> model units
+                                   cfg.ros.watchdog_timeout)
         self.gains = self.check_gains(p)
         self.pid = DiscretePID.from_params(p)
         self.rejects = Throttled(self.get_logger())
@@ -65,7 +68,7 @@ class PidNode(ManagedNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self._now_ns = wall_or_node_clock_ns(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+        self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
         on_update(self, self.p, self.apply, self.check_gains)
 
@@ -117,10 +120,10 @@ class PidNode(ManagedNode):
         """
         if self._watchdog is not None:
             self.destroy_timer(self._watchdog)
-        self._watchdog = self.create_timer(self.p["ros.watchdog_timeout"] / 2.0, self.watchdog)
+        self._watchdog = self.create_timer(self.cfg.ros.watchdog_timeout / 2.0, self.watchdog)
 
     def subscribe_when_matched(self) -> None:
-        if self.pub_cmd.get_subscription_count() < 1 + self.p["ros.recorders"]:
+        if self.pub_cmd.get_subscription_count() < 1 + self.cfg.ros.recorders:
             return
         self._gate.cancel()
         self._sub = self.create_subscription(JointState, C.ESTIMATE, self.on_estimate,
@@ -130,6 +133,7 @@ class PidNode(ManagedNode):
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
+        self.cfg = typed(self.p, RP.SPECS)
         self.gains = check_gains(self.p)
         if "ros.watchdog_timeout" in changed:
             self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9
@@ -167,7 +171,7 @@ class PidNode(ManagedNode):
         if trip:
             self.get_logger().warning(
                 "estimate stale for more than "
-                f"{self.p['ros.watchdog_timeout']} s: commanding zero torque")
+                f"{self.cfg.ros.watchdog_timeout} s: commanding zero torque")
         if zero:
             self.pub_cmd.publish(M.command_msg(0.0))
 

@@ -1,4 +1,4 @@
-"""ROS parameters from wip_core.params.SPECS: one declaration, descriptors, validated updates."""
+"""ROS parameters from the one table (wip_ros.ros_params.SPECS): descriptors, validated updates."""
 from __future__ import annotations
 
 from typing import Callable, Iterable
@@ -9,6 +9,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from wip_core import params as P
+
+from . import ros_params as RP
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
@@ -30,14 +32,18 @@ def descriptor(spec: P.Spec, read_only: bool) -> ParameterDescriptor:
     return d
 
 
-def declare_all(node, mutable: Iterable[str] = ()) -> dict:
-    """Declare every SPECS parameter on node; return the validated dict or raise ParameterError.
+def declare(node, role: str, mutable: Iterable[str] = ()) -> dict:
+    """Declare the parameters of role's groups (ros_params.NODE_GROUPS) on node.
 
-    Parameters not in ``mutable`` are read-only: the model cannot change under a running plant.
+    Return them validated (only those: a core function given the dict reads no default it
+    did not declare), or raise ParameterError. Parameters not in ``mutable`` are read-only:
+    the model cannot change under a running plant.
     """
     mutable = set(mutable)
+    names = RP.node_names(role)
     values = {}
-    for name, spec in P.SPECS.items():
+    for name in names:
+        spec = RP.SPECS[name]
         default = _UNSET.get(spec.type, spec.default)
         desc = descriptor(spec, name not in mutable)
         try:
@@ -49,7 +55,8 @@ def declare_all(node, mutable: Iterable[str] = ()) -> dict:
         v = par.value
         values[name] = [] if (v is None and spec.type is list) else v
     node.add_pre_set_parameters_callback(_integers_as_floats)
-    return P.validate(values)
+    checked = RP.validate(values)
+    return {n: checked[n] for n in names}
 
 
 def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
@@ -73,7 +80,7 @@ def _integers_as_floats(params: list) -> list:
     """ros2 param set / set_parameters: an integer for a float parameter is that float."""
     out = []
     for par in params:
-        spec = P.SPECS.get(par.name)
+        spec = RP.SPECS.get(par.name)
         if (spec is not None and spec.type is float and par.type_ == Parameter.Type.INTEGER):
             par = Parameter(par.name, Parameter.Type.DOUBLE, float(par.value))
         out.append(par)
@@ -92,7 +99,7 @@ def check_command_line(argv) -> None:
             continue
         name, raw = argv[i + 1].split(":=", 1)
         name = name.split(":")[-1]            # node-prefixed form: wip_pid:k1:=2.0
-        spec = P.SPECS.get(name)
+        spec = RP.SPECS.get(name)
         if spec is None:
             continue
         import yaml
@@ -128,7 +135,7 @@ def on_update(node, current: dict, apply: Callable[[dict], None],
     def cb(params: list) -> SetParametersResult:
         changed = {}
         for par in params:
-            spec = P.SPECS.get(par.name)
+            spec = RP.SPECS.get(par.name)
             if spec is None:
                 continue
             try:
@@ -137,7 +144,7 @@ def on_update(node, current: dict, apply: Callable[[dict], None],
                 node.get_logger().warning(f"refused: {e}")
                 return SetParametersResult(successful=False, reason=str(e))
         try:
-            merged = P.validate({**current, **changed})
+            merged = RP.validate({**current, **changed})
             if check is not None and changed:
                 check(merged)
         except P.ParameterError as e:

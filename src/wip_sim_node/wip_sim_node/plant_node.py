@@ -34,11 +34,13 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from wip_core import loop, wire
+from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.commander import CommandGuard, Endpoint, qualify
 from wip_ros.managed import ManagedNode
-from wip_ros.node_params import declare_all
+from wip_ros import ros_params as RP
+from wip_ros.node_params import declare
 from wip_ros.runtime import Throttled, Usage, run
 
 from .markers import SURFACE_POINTS, WHEEL_WIDTH, MarkerSchedule, RobotShape
@@ -52,24 +54,25 @@ class PlantNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_plant")
-        p = self.p = declare_all(self)
-        self.mode = p["ros.mode"]
+        p = self.p = declare(self, self.role)
+        cfg = self.cfg = typed(p, RP.SPECS)
+        self.mode = cfg.ros.mode
         if self.mode == "realtime":
             # The sample loop runs in its own thread; the C++ events executor keeps the GIL
             # while it waits, the classic one releases it in rcl_wait. A short switch interval
             # hands the GIL to the woken loop thread promptly.
             self.executor_kind = "single"
             sys.setswitchinterval(2e-4)
-        loop.warm_up(p)
+        loop.warm_up({**p, "observer.method": "exact"})   # the plant's own code only
         self.units = wire.Units.from_params(p)
-        self.frame, self.joint = p["ros.imu_frame"], p["ros.wheel_joint"]
-        self.drivers = p["sensors.timing"] == "drivers"
-        self.guard = CommandGuard(qualify(p["ros.controller"], self.get_namespace()))
+        self.frame, self.joint = cfg.ros.imu_frame, cfg.ros.wheel_joint
+        self.drivers = cfg.sensors.timing == "drivers"
+        self.guard = CommandGuard(qualify(cfg.ros.controller, self.get_namespace()))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["ros.diagnostics_period"], self.publish_diagnostics,
+        self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
         self._level = None
         self.runner = None
@@ -86,24 +89,24 @@ class PlantNode(ManagedNode):
                      else None)
 
     def configure(self) -> None:
-        p = self.p
+        p, cfg = self.p, self.cfg
         sq = C.sensor_pub_qos(self.mode)
         pub = self.create_lifecycle_publisher
         self.pub_imu = pub(Imu, C.IMU, sq)
         self.pub_accel = pub(Imu, C.ACCEL, sq) if self.drivers else None
         self.pub_paper = (pub(AccelWithCovarianceStamped, C.PAPER_ACCEL, sq)
-                          if p["sensors.accel_definition"] == "paper" else None)
+                          if cfg.sensors.accel_definition == "paper" else None)
         self.pub_wheel = pub(JointState, C.WHEEL, sq)
         self.pub_true = pub(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
         self.pub_clock = (pub(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
                           if self.mode == "lockstep" else None)
         self.pub_markers = self.pub_wheel_frame = None
-        if p["ros.markers_hz"] > 0.0:
+        if cfg.ros.markers_hz > 0.0:
             self.pub_markers = pub(MarkerArray, C.MARKERS, C.pub_qos(self.mode))
             self.pub_wheel_frame = pub(TransformStamped, C.MARKERS_WHEEL_FRAME,
                                        C.pub_qos(self.mode))
             self.shape = RobotShape(p)
-            self.marker_schedule = MarkerSchedule(p["ros.markers_hz"])
+            self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
         # One message per publisher, refilled (publish serializes at once).
         self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
@@ -119,7 +122,7 @@ class PlantNode(ManagedNode):
         self.get_logger().info(
             f"mode={self.mode} period={r.period_s * 1e3:.3f} ms "
             f"samples/period={r.n_sub} (sensor rate {1.0 / r.sample_s:.1f} Hz) "
-            f"T={r.T:.6g} s sensors={p['sensors.model']} torque from "
+            f"T={r.T:.6g} s sensors={cfg.sensors.model} torque from "
             f"{self.guard.controller or 'any publisher'}")
 
     def activate(self) -> None:
@@ -197,8 +200,8 @@ class PlantNode(ManagedNode):
 
     # -- start-up: wait until the observer and the PID are connected --------------------------
     def peers_ready(self) -> bool:
-        rec = self.p["ros.recorders"]
-        exact = self.p["observer.method"] == "exact"
+        rec = self.cfg.ros.recorders
+        exact = self.cfg.observer.method == "exact"
         # The observer reads the true state (exact) or the sensors; recorders read everything.
         if self.pub_true.get_subscription_count() < rec + exact:
             return False
@@ -227,11 +230,11 @@ class PlantNode(ManagedNode):
             # Endpoint matching trails graph discovery a little.
             time.sleep(0.3)
             self.start()
-        elif time.monotonic() - self._startup_t0 > self.p["ros.startup_timeout"]:
+        elif time.monotonic() - self._startup_t0 > self.cfg.ros.startup_timeout:
             self.destroy_timer(self._startup)
             self._startup = None
             self.get_logger().error("observer/PID not connected after "
-                                    f"{self.p['ros.startup_timeout']} s; giving up")
+                                    f"{self.cfg.ros.startup_timeout} s; giving up")
             self.startup_failed = True
             self.done = True
 
@@ -240,7 +243,7 @@ class PlantNode(ManagedNode):
         self.usage.active()
         self.get_logger().info("peers connected; running")
         if self.mode == "lockstep":
-            self._timeout_timer = self.create_timer(self.p["ros.command_timeout"],
+            self._timeout_timer = self.create_timer(self.cfg.ros.command_timeout,
                                                     self.on_timeout, clock=self._steady)
             self.runner.lockstep_start()
         else:
@@ -315,7 +318,7 @@ class PlantNode(ManagedNode):
         try:
             tau = M.parse_command(msg)
             u = self.units.torque_from_si(tau)
-            lim = self.p["torque_limit"]
+            lim = self.cfg.torque_limit
             if lim > 0.0 and abs(u) > lim * (1.0 + 1e-12):
                 # The PID clips to torque_limit: more is not a command of this loop.
                 raise M.Rejected("out_of_range", f"effort {tau:g} N m beyond torque_limit "
