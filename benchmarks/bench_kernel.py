@@ -1,20 +1,53 @@
-"""RK4 substeps per second: the compiled kernel vs the same model as a plain Python loop.
+"""The headless loop's speed, side by side in one run, all at the same duration (default T = 5000).
 
-Runs, side by side in one invocation, on one core:
-  1. kernel.run_exact_pid compiled by numba (the whole closed loop in machine code);
-  2. wip-simulate's loop (loop.closed_loop: Python per period, compiled advance);
-  3. the same kernel source run by the interpreter (NUMBA_DISABLE_JIT=1, in a child process,
-     since numba's switch is process-wide): the straightforward pure-Python loop.
-Prints substeps/s of each and the ratios. Usage: python benchmarks/bench_kernel.py [--periods N]
+Time units per second (dimensionless model time simulated per wall second) of:
+  1. wip-simulate end to end, in process (wip_core.simulate.main: parameters, gain check, the
+     compiled loop wip_core.fastloop, the CSV, the summary), and split into the loop and the
+     CSV; also as a command (wall time, with the interpreter's start, the imports and numba's
+     cache load);
+  2. the general path wip-simulate ran before (loop.closed_loop + loop.write_csv);
+  3. the plain-Python loop: fastloop's same source run by the interpreter
+     (NUMBA_DISABLE_JIT=1, in a child process, since numba's switch is process-wide);
+  4. a C loop of the same model (benchmarks/c/wip_loop.c, built here with the system C
+     compiler, -O2), alone and with its CSV;
+for two loops: noise-free (observer.method exact, sensors.model ideal) and the paper's
+observed loop (observer.method inversion, sensors.model paper_relative, errors in
+(-0.003, 0.003)). Also RK4 substeps/s of the compiled kernel (kernel.run_exact_pid).
+Each timing is the best of --repeat runs. Usage: python benchmarks/bench_kernel.py [--duration T]
 """
 import argparse
+import contextlib
+import io
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+CONFIG = os.path.join(ROOT, "config", "wip.yaml")
+LOOPS = {"noise-free": ["observer.method=exact", "sensors.model=ideal"],
+         "observed": ["observer.method=inversion", "sensors.model=paper_relative",
+                      "sensors.error_bound=0.003"]}
+C_PARAMS = ("zeta", "rho", "nu", "gamma", "k1", "k2", "k3", "dt", "h", "fall_limit")
+
+
+def best(fn, repeat: int) -> float:
+    out = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out = min(out, time.perf_counter() - t0)
+    return out
+
+
+def set_args(sets) -> list:
+    return [a for s in sets for a in ("--set", s)]
 
 
 def kernel_rate(periods: int, repeat: int) -> float:
@@ -22,57 +55,138 @@ def kernel_rate(periods: int, repeat: int) -> float:
     from wip_core.model import Plant
     p = P.validate({})
     pl = Plant(p)
-    best = float("inf")
-    for _ in range(repeat):
-        states = np.zeros((periods + 1, 5))
-        us = np.zeros(periods)
-        modes = np.zeros(periods + 1, dtype=np.int64)
-        counts = np.zeros(4, dtype=np.int64)
-        elog = np.zeros((64, 2))
-        t0 = time.perf_counter()
+
+    def once():
         kernel.run_exact_pid(pl.y.copy(), periods, p["dt"], pl.nsub, p["k1"], p["k2"], p["k3"],
                              p["torque_limit"], pl.model, pl.zeta, pl.rho, pl.nu, pl.gamma,
-                             pl.zkind, pl.zpar, states, us, modes, counts, elog)
-        best = min(best, time.perf_counter() - t0)
-    return periods * pl.nsub / best
+                             pl.zkind, pl.zpar, np.zeros((periods + 1, 5)), np.zeros(periods),
+                             np.zeros(periods + 1, dtype=np.int64), np.zeros(4, dtype=np.int64),
+                             np.zeros((64, 2)))
+    once()
+    return periods * pl.nsub / best(once, repeat)
 
 
-def simulate_rate(periods: int, repeat: int) -> float:
+def python_loops(duration: float, repeat: int, tmp: str) -> dict:
+    """Seconds of each Python-side measurement, per loop."""
+    from wip_core import fastloop as F, loop as S, params as P, simulate
+    out = {}
+    for name, sets in LOOPS.items():
+        p = P.load(CONFIG, sets)
+        F.simulate(p, 1.0)                   # compile, or load numba's cache
+        csv = os.path.join(tmp, f"{name}.csv")
+        argv = ["--config", CONFIG, "--duration", str(duration), "--out", csv, *set_args(sets)]
+
+        def main():
+            with contextlib.redirect_stdout(io.StringIO()):
+                simulate.main(argv)
+        r = {"end_to_end": best(main, repeat)}
+        res = F.simulate(p, duration)
+        r["loop"] = best(lambda: F.simulate(p, duration), repeat)
+        r["csv"] = best(lambda: S.write_table(csv, res.table, F.INT_COLUMNS), repeat)
+        cmd = [os.path.join(os.path.dirname(sys.executable), "wip-simulate"), *argv]
+        r["command"] = best(lambda: subprocess.run(cmd, capture_output=True, check=False),
+                            repeat)
+        ref = os.path.join(tmp, f"{name}-general.csv")
+
+        def general():
+            S.write_csv(ref, S.closed_loop(p, duration).rows)
+        r["general"] = best(general, 1)
+        with open(csv, "rb") as a, open(ref, "rb") as b:
+            r["same_bytes"] = a.read() == b.read()
+        out[name] = r
+    return out
+
+
+def plain_python(duration: float) -> float:
+    """Seconds of fastloop's source, interpreted whole, for the noise-free loop."""
+    code = ("import json, sys, time\nfrom wip_core import fastloop as F, params as P\n"
+            f"p = P.load({CONFIG!r}, {LOOPS['noise-free']!r})\n"
+            "t0 = time.perf_counter()\n"
+            f"F.simulate(p, {duration!r})\n"
+            "print(json.dumps(time.perf_counter() - t0))\n")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def c_loops(duration: float, repeat: int, tmp: str) -> dict | None:
     from wip_core import params as P
-    from wip_core.loop import closed_loop
-    p = P.validate({})
-    nsub = round(p["dt"] / p["h"])
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        closed_loop(p, periods * p["dt"])
-        best = min(best, time.perf_counter() - t0)
-    return periods * nsub / best
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None
+    exe = os.path.join(tmp, "wip_loop")
+    subprocess.run([cc, "-O2", "-std=c11", "-o", exe, os.path.join(HERE, "c", "wip_loop.c"),
+                    "-lm"], check=True)
+    out = {}
+    for name, sets in LOOPS.items():
+        p = P.load(CONFIG, sets)
+        args = [f"{k}={p[k]!r}" for k in C_PARAMS] + [
+            f"z0={p['surface.z0']!r}", f"error_bound={p['sensors.error_bound']!r}",
+            *(f"{k}={p['initial.' + k]!r}" for k in ("A", "alpha", "alpha_dot", "beta",
+                                                     "beta_dot"))]
+        mode = "noise_free" if name == "noise-free" else "observed"
+        runs = []
+        for _ in range(repeat):
+            csv = os.path.join(tmp, f"c-{name}.csv")
+            r = subprocess.run([exe, mode, str(duration), csv, *args], capture_output=True,
+                               text=True, check=True)
+            runs.append(json.loads(r.stdout))
+        out[name] = {"loop": min(r["loop_s"] for r in runs),
+                     "with_csv": min(r["loop_s"] + r["csv_s"] for r in runs),
+                     "csv": os.path.join(tmp, f"c-{name}.csv")}
+    return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--periods", type=int, default=20000)
-    ap.add_argument("--python-periods", type=int, default=500)
-    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--duration", type=float, default=5000.0)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    if args.child:
-        print(json.dumps({"rate": kernel_rate(args.python_periods, 1)}))
-        return
-    kernel_rate(10, 1)  # compile (or load the cache) outside the timing
-    simulate_rate(10, 1)
-    compiled = kernel_rate(args.periods, 3)
-    sim = simulate_rate(args.periods // 4, 2)
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    out = subprocess.run([sys.executable, __file__, "--child", "--python-periods",
-                          str(args.python_periods)], env=env, capture_output=True, text=True,
-                         check=True)
-    pure = json.loads(out.stdout.strip().splitlines()[-1])["rate"]
-    print(f"compiled kernel (run_exact_pid, numba):  {compiled:12.0f} substeps/s")
-    print(f"wip-simulate loop (closed_loop):          {sim:12.0f} substeps/s")
-    print(f"pure-Python loop (same source, no JIT):   {pure:12.0f} substeps/s")
-    print(f"ratio compiled / pure Python:             {compiled / pure:12.1f} x")
-    print(f"ratio wip-simulate / pure Python:         {sim / pure:12.1f} x")
+    T = args.duration
+    with tempfile.TemporaryDirectory() as tmp:
+        py = python_loops(T, args.repeat, tmp)
+        c = c_loops(T, args.repeat, tmp)
+        if c is not None:
+            with open(c["noise-free"]["csv"], "rb") as a, \
+                    open(os.path.join(tmp, "noise-free.csv"), "rb") as b:
+                c_same = a.read() == b.read()
+        pure = plain_python(T)
+        substeps = kernel_rate(int(round(T / 0.1)), args.repeat)
+
+    def rate(seconds):
+        return T / seconds
+
+    print(f"T = {T:g} time units; time units per second (best of {args.repeat}); "
+          f"compiled kernel {substeps:.3g} RK4 substeps/s")
+    print(f"{'':44s}{'noise-free':>14s}{'observed':>14s}")
+
+    def line(label, f):
+        print(f"{label:44s}" + "".join(f"{f(n):14.4g}" for n in LOOPS))
+    line("wip-simulate end to end (in process)", lambda n: rate(py[n]["end_to_end"]))
+    line("  its compiled loop (fastloop.simulate)", lambda n: rate(py[n]["loop"]))
+    line("  its CSV (write_table)", lambda n: rate(py[n]["csv"]))
+    line("wip-simulate as a command (wall)", lambda n: rate(py[n]["command"]))
+    line("general path (closed_loop + write_csv)", lambda n: rate(py[n]["general"]))
+    print(f"{'plain-Python loop (fastloop, no JIT)':44s}{rate(pure):14.4g}{'-':>14s}")
+    if c is not None:
+        line("C loop (wip_loop.c, -O2)", lambda n: rate(c[n]["loop"]))
+        line("C loop with its CSV", lambda n: rate(c[n]["with_csv"]))
+    print("same bytes, compiled vs general path: "
+          + ", ".join(f"{n} {'yes' if py[n]['same_bytes'] else 'NO'}" for n in LOOPS)
+          + (f"; C noise-free CSV = wip-simulate's: {'yes' if c_same else 'no'}" if c else ""))
+    e2e = py["noise-free"]["end_to_end"]
+    print(f"ratio wip-simulate end to end / plain-Python loop (noise-free): {pure / e2e:8.1f} x"
+          "   (target >= 20)")
+    if c is not None:
+        for n, target in (("noise-free", 1.5), ("observed", 3.0)):
+            print(f"{n}: wip-simulate end to end / C loop alone: "
+                  f"{py[n]['end_to_end'] / c[n]['loop']:6.2f} x slower; / C with CSV: "
+                  f"{py[n]['end_to_end'] / c[n]['with_csv']:6.2f} x; compiled loop alone / C "
+                  f"loop alone: {py[n]['loop'] / c[n]['loop']:6.2f} x   (target <= {target})")
+    gen = py["noise-free"]["general"]
+    print(f"ratio wip-simulate end to end / general path (noise-free): {gen / e2e:8.1f} x; "
+          f"observed: {py['observed']['general'] / py['observed']['end_to_end']:8.1f} x")
 
 
 if __name__ == "__main__":

@@ -5,10 +5,11 @@ import argparse
 import math
 import sys
 
+from . import fastloop
 from . import params as P
 from .cli import common_args, load_params
 from .estimation import KalmanObserver, make_observer
-from .loop import COLUMNS, closed_loop, write_csv
+from .loop import COLUMNS, closed_loop, write_csv, write_table
 from .sensors import make_sensors
 from .stability import check_gains
 
@@ -33,33 +34,46 @@ def main(argv=None) -> int:
     if not gains.stable:
         # wip-simulate runs experiments: it warns, whatever allow_unstable_gains says.
         print(f"wip-simulate: warning: {gains.reason}", file=sys.stderr)
-    res = closed_loop(p, args.duration, observer=observer)
+    # The compiled loop where it covers p (the same rows, bit for bit), else the general one.
+    res = fastloop.simulate(p, args.duration)
+    if res is None:
+        res = closed_loop(p, args.duration, observer=observer)
+
+    def col(j: int) -> list:
+        if isinstance(res, fastloop.TableResult):
+            return res.table[:, j].tolist()
+        return [r[j] for r in res.rows]
+
     try:
-        write_csv(args.out, res.rows)
+        if isinstance(res, fastloop.TableResult):
+            write_table(args.out, res.table, fastloop.INT_COLUMNS)
+        else:
+            write_csv(args.out, res.rows)
     except OSError as e:
         print(f"wip-simulate: cannot write {args.out}: {e.strerror}", file=sys.stderr)
         return 2
+    n_rows = len(col(0))
     pl = res.plant
     y = pl.y
     print(f"wip-simulate: model={p['model']} periods={pl.periods} t={pl.t:g} "
           f"fallen={'yes' if res.fallen else 'no'} "
-          f"max|alpha|={max(abs(r[2]) for r in res.rows):.4g} rad")
+          f"max|alpha|={max(abs(a) for a in col(2)):.4g} rad")
     print(f"  final: A={y[0]:.6g} alpha={y[1]:.6g} alpha'={y[2]:.6g} beta={y[3]:.6g} "
           f"beta'={y[4]:.6g} contact={pl.mode}")
     print(f"  events: wheel stops={pl.counts[0]} breakaways={pl.counts[1]} "
           f"chattering-guard steps={pl.counts[2]}")
     if p["observer.method"] != "exact":
-        err = [r[8] - r[2] for r in res.rows if r[15]]
+        err = [o - a for o, a, v in zip(col(8), col(2), col(15)) if v]
         rms = math.sqrt(sum(e * e for e in err) / len(err)) if err else math.nan
         print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
-              f"{p['sensors.accel_definition']} rejected={len(res.rows) - len(err)} "
+              f"{p['sensors.accel_definition']} rejected={n_rows - len(err)} "
               f"rms(alpha_obs - alpha)={rms:.3g} rad")
         det = observer.slip if isinstance(observer, KalmanObserver) else None
         if det is not None and det.enabled:
-            inj = sum(r[COLUMNS.index("slip_injected")] for r in res.rows)
+            inj = sum(col(COLUMNS.index("slip_injected")))
             print(f"  slip: flagged {det.flagged} samples in {det.episodes} episodes "
                   f"({det.alarms} alarms, threshold {det.threshold:.3g}); injected {inj} samples")
-    print(f"  wrote {args.out} ({len(res.rows)} rows)")
+    print(f"  wrote {args.out} ({n_rows} rows)")
     return 1 if res.fallen else 0
 
 

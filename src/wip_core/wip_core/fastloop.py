@@ -1,0 +1,471 @@
+"""The headless closed loop compiled whole: plant, sensors, observer, integral and PID.
+
+``run`` is closed_loop's synchronous loop (wip_core.loop) in one numba function, for what it
+covers (``uncovered`` says what it does not):
+
+* plant: every model and surface, the stick-slip kernel (kernel.advance), torque held one
+  period, the fall test of Plant.fallen;
+* sensors (sensors.timing 'synchronous'): 'ideal', 'paper_relative', 'paper_relative_all',
+  'paper_additive', either accelerometer definition, the counted encoder angle with encoder
+  slip intervals, as SensorSuite.read;
+* observer: 'exact' (the true state), 'inversion' (InversionObserver: the same compiled
+  root search, the stick-layer clipping and breakaway branches) or 'small_angle'
+  (SmallAngleObserver's formulas), the observer's integral A ('trapezoid' or 'formula'),
+  a rejected estimate holding the last torque;
+* the PID (DiscretePID): the trapezoid integral of the estimated alpha, the torque limit.
+
+The noise is either handed over pre-drawn (``noise``: row k holds sample k's five draws in
+the order gyro, accel_0, accel_1, encoder angle, encoder rate; wip-simulate fills it from
+numpy's PCG64 Generator seeded with 'seed', as SensorSuite draws) or drawn inside from
+numba's MT19937 seeded with ``seed`` (the Monte Carlo engine, one stream per trajectory).
+
+``run.py_func`` (or NUMBA_DISABLE_JIT=1) is the same loop run by the interpreter.
+test_fastloop.py checks the rows against closed_loop's bit for bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernel
+from . import params as P
+from .dwell import dwell_update
+from .estimation import inversion as INV
+from .loop import COLUMNS
+from .model import MODEL_CODES, Plant, surface_arrays
+from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = kernel.njit
+
+SENSOR_IDEAL = 0
+SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
+SENSOR_ADDITIVE = 2
+SENSOR_RELATIVE_ALL = 3      # every channel
+SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
+                 "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}
+OBSERVER_EXACT = 0
+OBSERVER_INVERSION = 1
+OBSERVER_SMALL_ANGLE = 2
+OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION,
+             "small_angle": OBSERVER_SMALL_ANGLE}
+RNG_GIVEN, RNG_MT19937 = 0, 1
+
+# The float settings vector.
+(DT, K1, K2, K3, UMAX, FALL, ZETA, RHO, NU, GAMMA, BOUND, DMOUNT, SLIP_RATIO, STICK, RHO2,
+ A0, ALPHA0, ALPHA_DOT0, BETA0, BETA_DOT0) = range(20)
+NFLOAT = 20
+# The integer settings vector.
+NSUB, MODEL, ZKIND, SENSOR, DEFN, OBSERVER, FORMULA, STRICT, RNG = range(9)
+NINT = 9
+# info: rows written, periods advanced, fallen, rejected estimates, status, wheel stops,
+# breakaways, chattering-guard steps, contact-mode changes, the final contact mode.
+(I_ROWS, I_PERIODS, I_FALLEN, I_REJECTED, I_STATUS, I_STOPS, I_BREAKAWAYS, I_GUARD, I_EVENTS,
+ I_MODE) = range(10)
+NINFO = 10
+# status: the loop ran to its end (or the fall); or, with STRICT, it stopped at a sample
+# closed_loop treats otherwise (a non-finite reading reaches the fusion front end, which then
+# holds older values; a non-finite PID input or torque raises there).
+OK, UNCOVERED = 0, 1
+NCOL = len(COLUMNS)
+INT_COLUMNS = tuple(COLUMNS.index(c) for c in ("contact", "obs_valid", "slip", "slip_injected"))
+
+
+@njit(cache=True)
+def invert(hyp, seed, nu, par):
+    """InversionObserver.solve on the loaded par: (ok, alpha, held torque u).
+
+    ok is False where the observer rejects (no root, no bound, u not finite).
+    """
+    if hyp != 0:
+        st, alpha = INV.nearest_root(0, hyp, seed, par)
+        if st != INV.OK:
+            return False, math.nan, math.nan
+        u = INV.torque_of(hyp, alpha, par)
+        return math.isfinite(u), alpha, u
+    st, alpha = INV.nearest_root(0, 0, seed, par)
+    if st != INV.OK:
+        return False, math.nan, math.nan
+    f = INV.stick_force(alpha, par)
+    if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
+        u = INV.torque_of(0, alpha, par)
+        return math.isfinite(u), alpha, u
+    # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
+    # whichever is nearer the seed, the first of equals (as min() in solve).
+    best = math.nan
+    best_u = math.nan
+    par[INV.TARGET] = math.copysign(nu, f)
+    st, ab = INV.nearest_root(1, 0, alpha, par)
+    if st == INV.OK:
+        best = ab
+        best_u = INV.torque_of(0, ab, par)
+    for sigma in (1, -1):
+        st, a_s = INV.nearest_root(0, sigma, seed, par)
+        if st == INV.OK:
+            u_s = INV.torque_of(sigma, a_s, par)
+            _add, f_s = kernel.stick_accel_and_force(a_s, par[INV.A1], u_s, par[INV.ZETA],
+                                                     par[INV.RHO], par[INV.GAMMA], par[INV.Z])
+            if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
+                best = a_s
+                best_u = u_s
+    if math.isnan(best):
+        return False, math.nan, math.nan
+    return math.isfinite(best_u), best, best_u
+
+
+@njit(cache=True)
+def small_angle(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
+    """SmallAngleObserver.update's formulas: (ok, alpha, held torque u).
+
+    The operations are those of estimation.small_angle, in its order; rho2 is rho ** 2 as
+    Python computes it (a power need not round as a product does).
+    """
+    if hyp != 0:
+        sigma = hyp if nu > 0 else 0
+        d = a2 - gamma
+        alpha = ((1 + rho2) * d + rho * (1 + (zeta + 2) * rho2 / zeta) * b2
+                 + nu * rho2 * sigma / zeta) / gamma
+        u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
+        return math.isfinite(alpha) and math.isfinite(u), alpha, u
+    d = a2 - gamma
+    mid = (1 + rho2) * d / gamma
+    half = nu * rho2 / (zeta * gamma)
+    lo = mid - half
+    hi = mid + half
+    alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
+    if alpha < lo:
+        alpha = lo
+    elif alpha > hi:
+        alpha = hi
+    u = zeta * (gamma * alpha - d) / (2 * rho)
+    return math.isfinite(alpha) and math.isfinite(u), alpha, u
+
+
+@njit(cache=True)
+def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cnts_t, hist_t,
+        sums_o, cnts_o, hist_o, rows, events, info):
+    """Run the closed loop from state y (advanced in place) for n_periods periods.
+
+    fp, ip: the settings vectors (fastloop.settings); zpar: the surface; slips: (m, 2)
+    encoder slip intervals; noise: (n_periods + 1, 5) pre-drawn errors (ip[RNG] =
+    RNG_GIVEN) or unused. Outputs, each skipped when empty: rows (n_periods + 1, COLUMNS),
+    events (the contact-mode changes (t, new mode), as Plant.events; info[I_EVENTS] counts
+    them all), and the dwell visits of |beta'| and of the encoder rate per layer width (as
+    dwell.dwell_update). info: see I_*.
+    """
+    dt, k1, k2, k3, umax, fall = fp[DT], fp[K1], fp[K2], fp[K3], fp[UMAX], fp[FALL]
+    zeta, rho, nu, gamma = fp[ZETA], fp[RHO], fp[NU], fp[GAMMA]
+    bound, dmount, slip_ratio, stick, rho2 = (fp[BOUND], fp[DMOUNT], fp[SLIP_RATIO], fp[STICK],
+                                              fp[RHO2])
+    nsub, model, zkind, skind, defn = ip[NSUB], ip[MODEL], ip[ZKIND], ip[SENSOR], ip[DEFN]
+    okind, formula, strict = ip[OBSERVER], ip[FORMULA] != 0, ip[STRICT] != 0
+    drawn = ip[RNG] == RNG_MT19937
+    if drawn:
+        np.random.seed(seed)
+    record = rows.shape[0] > 0
+    cap = events.shape[0]
+    nw = widths.shape[0]
+    run_t = np.zeros(nw, np.int64)
+    run_o = np.zeros(nw, np.int64)
+    cens_t = np.zeros(nw, np.bool_)
+    cens_o = np.zeros(nw, np.bool_)
+    work = np.empty((2, 5))
+    counts = np.zeros(4, np.int64)
+    elog = np.zeros((64, 2))
+    par = np.zeros(INV.NPAR)
+    par[INV.DEFN] = defn
+    par[INV.MODEL] = model
+    par[INV.ZETA] = zeta
+    par[INV.RHO] = rho
+    par[INV.NU] = nu
+    par[INV.GAMMA] = gamma
+    par[INV.DMOUNT] = dmount
+    u_held = 0.0                     # Plant.u: no torque before the first command
+    mode = kernel.initial_mode(y, u_held, zeta, rho, nu, gamma, zkind, zpar)
+    counted = 0.0
+    beta_prev = 0.0
+    # the observer's last accepted estimate (ReadingObserver)
+    o_have = False
+    o_t = 0.0
+    o_alpha, o_alpha_dot, o_A, o_u = fp[ALPHA0], fp[ALPHA_DOT0], fp[A0], 0.0
+    o_beta, o_beta_dot = fp[BETA0], fp[BETA_DOT0]
+    # DiscretePID
+    a_ctrl = fp[A0]
+    alpha_prev = 0.0
+    have_prev = False
+    rejected = 0
+    fallen = 0
+    status = OK
+    periods = 0
+    nrows = 0
+    nev = 0
+    for i in range(n_periods + 1):
+        t = i * dt
+        # Plant.sample
+        z = kernel.surface_z(y[3], zkind, zpar)
+        if mode == 0 and nu > 0.0:
+            add, _f = kernel.stick_accel_and_force(y[1], y[2], u_held, zeta, rho, gamma, z)
+            bdd = 0.0
+        else:
+            add, bdd = kernel.slip_accel(model, y[1], y[2], y[4], u_held, float(mode), zeta,
+                                         rho, nu, gamma, z)
+        # SensorSuite.read
+        zb = surface_dz(y[3], zkind, zpar)
+        acc0, acc1 = accel_reading(defn, y[1], y[2], y[4], add, bdd, z, zb, rho, gamma, dmount)
+        slipping = False
+        if slip_ratio != 0.0:
+            for q in range(slips.shape[0]):
+                if slips[q, 0] <= t < slips[q, 1]:
+                    slipping = True
+                    break
+        kf = 1.0 + slip_ratio if slipping else 1.0
+        if i == 0:
+            counted = y[3]
+        else:
+            counted += kf * (y[3] - beta_prev)
+        beta_prev = y[3]
+        rate = kf * y[4]
+        gyro, a0, a1, angle, b1 = y[2], acc0, acc1, counted, rate
+        if skind != SENSOR_IDEAL:
+            if drawn:
+                e0 = np.random.uniform(-bound, bound)
+                e1 = np.random.uniform(-bound, bound)
+                e2 = np.random.uniform(-bound, bound)
+                e3 = np.random.uniform(-bound, bound)
+                e4 = np.random.uniform(-bound, bound)
+            else:
+                e0, e1, e2, e3, e4 = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3],
+                                      noise[i, 4])
+            if skind == SENSOR_ADDITIVE:
+                gyro, a0, a1, angle, b1 = y[2] + e0, acc0 + e1, acc1 + e2, counted + e3, rate + e4
+            else:
+                every = skind == SENSOR_RELATIVE_ALL
+                gyro = y[2] * (1.0 + e0)
+                if defn == 0:
+                    a0 = gamma + (acc0 - gamma) * (1.0 + e1)
+                else:
+                    a0 = acc0 * (1.0 + e1)
+                if every or defn != 0:
+                    a1 = acc1 * (1.0 + e2)
+                if every:
+                    angle = counted * (1.0 + e3)
+                b1 = rate * (1.0 + e4)
+        # the observer
+        valid = True
+        if okind == OBSERVER_EXACT:
+            e_alpha, e_alpha_dot, e_u, e_A = y[1], y[2], u_held, y[0]
+            e_beta, e_beta_dot = y[3], y[4]
+        else:
+            if not (math.isfinite(gyro) and math.isfinite(a0) and math.isfinite(a1)
+                    and math.isfinite(angle) and math.isfinite(b1)):
+                if strict:
+                    status = UNCOVERED
+                    break
+                valid = False
+            else:
+                if nu <= 0.0:
+                    hyp = 1
+                elif abs(b1) <= stick:
+                    hyp = 0
+                else:
+                    hyp = 1 if b1 > 0.0 else -1
+                seed_alpha = o_alpha
+                if o_have:
+                    seed_alpha = o_alpha + 0.5 * (t - o_t) * (o_alpha_dot + gyro)
+                if okind == OBSERVER_INVERSION:
+                    par[INV.A1] = gyro
+                    par[INV.ACC0] = a0
+                    par[INV.ACC1] = a1
+                    par[INV.B1] = b1
+                    par[INV.Z] = kernel.surface_z(angle, zkind, zpar)
+                    par[INV.ZB] = surface_dz(angle, zkind, zpar)
+                    valid, alpha_hat, u_hat = invert(hyp, seed_alpha, nu, par)
+                else:
+                    valid, alpha_hat, u_hat = small_angle(hyp, a0, a1, zeta, rho, rho2, nu,
+                                                          gamma)
+                if valid:
+                    # ReadingObserver.accept
+                    if not o_have:
+                        A_new = o_A
+                    else:
+                        step = 0.5 * (t - o_t) * (o_alpha + alpha_hat)
+                        if formula:
+                            A_new = (u_hat - k1 * o_alpha - k2 * o_alpha_dot) / k3 + step
+                        else:
+                            A_new = o_A + step
+                    o_have = True
+                    o_t, o_alpha, o_alpha_dot, o_A, o_u = t, alpha_hat, gyro, A_new, u_hat
+                    o_beta, o_beta_dot = angle, b1
+            e_alpha, e_alpha_dot, e_u, e_A, e_beta, e_beta_dot = (o_alpha, o_alpha_dot, o_u,
+                                                                  o_A, o_beta, o_beta_dot)
+        # DiscretePID; a rejected estimate holds the last torque
+        if valid:
+            if strict and not (math.isfinite(e_alpha) and math.isfinite(e_alpha_dot)):
+                status = UNCOVERED
+                break
+            if have_prev:
+                a_ctrl += 0.5 * dt * (alpha_prev + e_alpha)
+            alpha_prev = e_alpha
+            have_prev = True
+            u = k1 * e_alpha + k2 * e_alpha_dot + k3 * a_ctrl
+            if umax > 0.0:
+                u = min(max(u, -umax), umax)
+        else:
+            rejected += 1
+            u = u_held
+        if record:
+            r = rows[i]
+            r[0], r[1], r[2], r[3], r[4], r[5] = t, y[0], y[1], y[2], y[3], y[4]
+            r[6], r[7], r[8], r[9], r[10], r[11] = u, mode, e_alpha, e_alpha_dot, a_ctrl, e_u
+            r[12], r[13], r[14], r[15], r[16], r[17] = (e_A, e_beta, e_beta_dot,
+                                                        1.0 if valid else 0.0, math.nan, u_held)
+            r[18], r[19], r[20], r[21], r[22] = gyro, a0, a1, angle, b1
+            r[23], r[24], r[25] = 0.0, math.nan, 1.0 if slipping else 0.0
+        nrows = i + 1
+        dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
+        dwell_update(b1, i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
+        if not (abs(y[1]) <= fall) or not (math.isfinite(y[0]) and math.isfinite(y[2])
+                                           and math.isfinite(y[3]) and math.isfinite(y[4])):
+            fallen = 1
+            break
+        if i == n_periods:
+            break
+        if strict and not math.isfinite(u):
+            status = UNCOVERED
+            break
+        # Plant.advance
+        if i == 0 and y[4] == 0.0 and nu > 0.0:
+            mode = kernel.mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+        counts[3] = 0
+        mode = kernel.advance(y, mode, t, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar,
+                              work, counts, elog)
+        k = min(counts[3], 64)
+        for j in range(k):
+            if nev + j < cap:
+                events[nev + j, 0] = elog[j, 0]
+                events[nev + j, 1] = elog[j, 1]
+        nev += k
+        u_held = u
+        periods += 1
+    info[I_ROWS] = nrows
+    info[I_PERIODS] = periods
+    info[I_FALLEN] = fallen
+    info[I_REJECTED] = rejected
+    info[I_STATUS] = status
+    info[I_STOPS] = counts[0]
+    info[I_BREAKAWAYS] = counts[1]
+    info[I_GUARD] = counts[2]
+    info[I_EVENTS] = nev
+    info[I_MODE] = mode
+
+
+# -- the Python side ----------------------------------------------------------------------------
+
+def uncovered(p: dict) -> str | None:
+    """Return why the compiled loop does not run p (closed_loop does), or None."""
+    if p["sensors.timing"] != "synchronous":
+        return "sensors.timing = 'drivers'"
+    if p["sensors.model"] not in SENSOR_MODELS:
+        return f"sensors.model = {p['sensors.model']!r}"
+    if p["observer.method"] not in OBSERVERS:
+        return f"observer.method = {p['observer.method']!r}"
+    return None
+
+
+def settings(p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Return run's (fp, ip, zpar, slips) for the validated parameters p."""
+    zkind, zpar = surface_arrays(p)
+    fp = np.zeros(NFLOAT)
+    fp[DT], fp[K1], fp[K2], fp[K3] = p["dt"], p["k1"], p["k2"], p["k3"]
+    fp[UMAX], fp[FALL] = p["torque_limit"], p["fall_limit"]
+    fp[ZETA], fp[RHO], fp[GAMMA] = p["zeta"], p["rho"], p["gamma"]
+    fp[NU] = 0.0 if P.is_hard(p["model"]) else p["nu"]
+    fp[BOUND], fp[DMOUNT] = p["sensors.error_bound"], p["sensors.mount_distance"]
+    fp[SLIP_RATIO], fp[STICK] = p["sensors.encoder.slip_ratio"], p["observer.stick_threshold"]
+    fp[RHO2] = p["rho"] ** 2
+    fp[A0], fp[ALPHA0], fp[ALPHA_DOT0] = p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"]
+    fp[BETA0], fp[BETA_DOT0] = p["initial.beta"], p["initial.beta_dot"]
+    ip = np.zeros(NINT, np.int64)
+    ip[NSUB] = P.substeps(p["dt"], p["h"])
+    ip[MODEL], ip[ZKIND] = MODEL_CODES[p["model"]], zkind
+    ip[SENSOR], ip[DEFN] = SENSOR_MODELS[p["sensors.model"]], accel_code(p)
+    ip[OBSERVER] = OBSERVERS[p["observer.method"]]
+    ip[FORMULA] = p["observer.integral"] == "formula"
+    slips = np.array(_slip_intervals(p), dtype=float).reshape(-1, 2)
+    return fp, ip, zpar, slips
+
+
+def initial_state(p: dict) -> np.ndarray:
+    return np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
+                     p["initial.beta"], p["initial.beta_dot"]], dtype=float)
+
+
+NO_WIDTHS = np.zeros(0)
+NO_COUNTS = np.zeros(0, np.int64)
+NO_HIST = np.zeros((0, 1), np.int64)
+
+
+class TableResult:
+    """closed_loop's Result as arrays: table (rows x COLUMNS, floats), plant, fallen."""
+
+    def __init__(self, table: np.ndarray, plant: Plant, fallen: bool, rejected: int):
+        self.table = table
+        self.plant = plant
+        self.fallen = fallen
+        self.rejected = rejected
+
+    @property
+    def rows(self) -> list[tuple]:
+        """Return the rows as closed_loop gives them (ints in the integer columns)."""
+        cols = [self.table[:, j].tolist() for j in range(self.table.shape[1])]
+        for j in INT_COLUMNS:
+            cols[j] = [int(v) for v in cols[j]]
+        return list(zip(*cols))
+
+
+def simulate(p: dict, duration: float, jit: bool = True) -> TableResult | None:
+    """closed_loop(p, duration) compiled (jit False: run's Python source).
+
+    None where this run leaves what the compiled loop covers (``uncovered``, and the STRICT
+    stops): closed_loop is then the path.
+    """
+    if uncovered(p) is not None:
+        return None
+    fp, ip, zpar, slips = settings(p)
+    ip[STRICT] = 1
+    ip[RNG] = RNG_GIVEN
+    n = int(round(duration / p["dt"]))
+    if ip[SENSOR] == SENSOR_IDEAL:
+        noise = np.zeros((0, 5))
+    else:
+        # SensorSuite draws five errors per synchronous reading from this Generator, in order.
+        rng = np.random.default_rng(p["seed"])
+        b = p["sensors.error_bound"]
+        noise = rng.uniform(-b, b, size=(n + 1, 5))
+    fn = run if jit else getattr(run, "py_func", run)
+    cap = 64
+    while True:
+        y = initial_state(p)
+        table = np.empty((n + 1, len(COLUMNS)))
+        events = np.empty((cap, 2))
+        info = np.zeros(NINFO, np.int64)
+        fn(y, n, fp, ip, zpar, slips, noise, 0, NO_WIDTHS, 0, NO_COUNTS, NO_COUNTS, NO_HIST,
+           NO_COUNTS, NO_COUNTS, NO_HIST, table, events, info)
+        if info[I_STATUS] != OK:
+            return None
+        if info[I_EVENTS] <= cap:
+            break
+        cap = int(info[I_EVENTS])      # rare: run again with room for every event
+    plant = Plant(p)
+    plant.y[:] = y
+    plant.periods = int(info[I_PERIODS])
+    plant.t = plant.periods * plant.dt
+    plant.mode = int(info[I_MODE])
+    rows = int(info[I_ROWS])
+    plant.u = float(table[rows - 1, COLUMNS.index("u_held")])
+    plant.counts[:3] = info[I_STOPS:I_GUARD + 1]
+    plant.events = [(float(t), int(m)) for t, m in events[:int(info[I_EVENTS])]]
+    return TableResult(table[:rows], plant, bool(info[I_FALLEN]), int(info[I_REJECTED]))

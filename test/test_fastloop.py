@@ -1,0 +1,154 @@
+"""The compiled closed loop (wip_core.fastloop) is closed_loop bit for bit where it runs."""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from wip_core import fastloop as F
+from wip_core import loop as S
+from wip_core import params as P
+from wip_core import simulate
+
+from conftest import CONFIG, ROOT
+
+NEAR = ["initial.beta_dot=0.05"]      # the wheel reaches rest near t = 50
+CASES = [
+    ([], 150.0),                                                   # exact, paper_relative
+    (["sensors.model=ideal"], 100.0),
+    (["observer.method=inversion"], 150.0),
+    (["observer.method=small_angle", "seed=4"], 150.0),
+    # the stick layer: breakaways, clipped estimates, rejections (no root)
+    (["observer.method=inversion", "sensors.model=paper_additive", "sensors.error_bound=0.01",
+      "observer.stick_threshold=0.03"] + NEAR, 120.0),
+    (["observer.method=small_angle", "sensors.model=paper_additive",
+      "observer.stick_threshold=0.03", "observer.integral=formula"] + NEAR, 120.0),
+    (["observer.method=inversion", "sensors.model=paper_relative_all",
+      "sensors.error_bound=0.02", "sensors.accel_definition=body", "model=no_beta_dot_sq",
+      "seed=2"], 100.0),
+    (["observer.method=inversion", "observer.integral=formula", "sensors.error_bound=0.02"],
+     100.0),
+    (["observer.method=inversion", "model=hard_horizontal"], 100.0),
+    (["model=hard_inclined", "surface.z0=0.05", "sensors.model=paper_additive"], 100.0),
+    (["observer.method=inversion", "surface.kind=sinusoid", "surface.amplitude=0.02",
+      "surface.wavenumber=0.5"], 100.0),
+    (["observer.method=inversion", "surface.kind=piecewise", "surface.breaks=[5.0]",
+      "surface.values=[0.0, 0.03]"], 100.0),
+    (["observer.method=inversion", "sensors.encoder.slip_ratio=0.1",
+      "sensors.encoder.slip_intervals=[10.0, 20.0, 30.0, 31.0]"], 60.0),
+    (["torque_limit=0.05", "sensors.model=paper_additive", "dt=0.05", "seed=3"], 60.0),
+    (["observer.method=inversion", "k1=-1.7", "sensors.model=paper_additive"], 100.0),  # falls
+    (["k1=-1.7"], 100.0),                                                                # falls
+    (["observer.method=inversion", "sensors.model=ideal", "observer.stick_threshold=0.03"]
+     + NEAR, 120.0),
+]
+
+
+def text(rows) -> list[str]:
+    return [S.format_row(r) for r in rows]
+
+
+def same_plant(a, b) -> None:
+    assert a.y.tobytes() == b.y.tobytes()
+    assert (a.periods, a.t, a.mode, a.u) == (b.periods, b.t, b.mode, b.u)
+    assert list(a.counts[:3]) == list(b.counts[:3])
+    assert a.events == b.events
+
+
+@pytest.mark.parametrize("sets, duration", CASES)
+def test_compiled_loop_is_closed_loop_bit_for_bit(sets, duration):
+    p = P.load(CONFIG, sets)
+    assert F.uncovered(p) is None
+    fast = F.simulate(p, duration)
+    ref = S.closed_loop(p, duration)
+    assert fast is not None
+    assert fast.fallen == ref.fallen
+    assert text(fast.rows) == text(ref.rows)
+    same_plant(fast.plant, ref.plant)
+    assert [isinstance(v, int) for v in fast.rows[0]] == [isinstance(v, int) for v in ref.rows[0]]
+
+
+def test_the_python_source_gives_the_compiled_rows():
+    for sets, duration in (CASES[4], CASES[5], CASES[12]):
+        p = P.load(CONFIG, sets)
+        a, b = F.simulate(p, duration), F.simulate(p, duration, jit=False)
+        assert a.table.tobytes() == b.table.tobytes()
+        same_plant(a.plant, b.plant)
+
+
+CHILD = """
+import json, sys
+from wip_core import fastloop as F, params as P
+p = P.load(sys.argv[1], json.loads(sys.argv[2]))
+r = F.simulate(p, float(sys.argv[3]))
+sys.stdout.write(r.table.tobytes().hex())
+"""
+
+
+@pytest.mark.parametrize("case", [0, 4, 5])
+def test_run_interpreted_whole_gives_the_compiled_rows(case):
+    """NUMBA_DISABLE_JIT=1: every function of the loop run by the interpreter."""
+    sets, _ = CASES[case]
+    duration = 8.0
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", CHILD, CONFIG, json.dumps(sets), str(duration)],
+                         env=env, capture_output=True, text=True, timeout=300, check=True)
+    compiled = F.simulate(P.load(CONFIG, sets), duration)
+    assert bytes.fromhex(out.stdout) == compiled.table.tobytes()
+
+
+@pytest.mark.parametrize("sets", [["observer.method=ukf"], ["observer.method=ekf"],
+                                  ["sensors.timing=drivers", "observer.method=inversion"],
+                                  ["sensors.model=datasheet", "observer.method=inversion"]])
+def test_what_it_does_not_cover_is_left_to_closed_loop(sets):
+    p = P.load(CONFIG, sets)
+    assert F.uncovered(p) is not None
+    assert F.simulate(p, 1.0) is None
+
+
+def test_a_reading_the_front_end_would_hold_stops_it():
+    """Diverging: a non-finite reading, which the fusion front end replaces by older values."""
+    p = P.load(CONFIG, ["observer.method=small_angle", "sensors.model=paper_additive",
+                        "sensors.error_bound=0.2", "seed=4"])
+    assert F.uncovered(p) is None
+    assert F.simulate(p, 30.0) is None
+    ref = S.closed_loop(p, 30.0)
+    assert ref.fallen and not all(math.isfinite(v) for v in ref.rows[-1][18:23])
+
+
+def test_table_and_rows_are_written_as_format_row_writes_them(tmp_path):
+    p = P.load(CONFIG, CASES[4][0])
+    res = F.simulate(p, 60.0)
+    t = res.table.copy()
+    t[3, 2], t[4, 2], t[5, 3], t[6, 4], t[7, 5] = -0.0, math.inf, -math.inf, math.nan, 1e16
+    t[8, 6] = -np.nan
+    t[:, S.COLUMNS.index("slip_statistic")] = 0.5
+    rows = F.TableResult(t, res.plant, False, 0).rows
+    expect = ",".join(S.COLUMNS) + "\n" + "".join(S.format_row(r) + "\n" for r in rows)
+    S.write_table(str(tmp_path / "a.csv"), t, F.INT_COLUMNS)
+    S.write_csv(str(tmp_path / "b.csv"), rows)
+    assert (tmp_path / "a.csv").read_text() == expect
+    assert (tmp_path / "b.csv").read_text() == expect
+    S.write_csv(str(tmp_path / "c.csv"), [])
+    assert (tmp_path / "c.csv").read_text() == ",".join(S.COLUMNS) + "\n"
+
+
+@pytest.mark.parametrize("sets", [["observer.method=inversion", "seed=5"],
+                                  ["observer.method=ukf"]])
+def test_wip_simulate_writes_closed_loops_bytes(tmp_path, capsys, sets):
+    args = ["--config", CONFIG, "--duration", "30", "--out", str(tmp_path / "a.csv")]
+    for s in sets:
+        args += ["--set", s]
+    assert simulate.main(args) == 0
+    ref = S.closed_loop(P.load(CONFIG, sets), 30.0)
+    S.write_csv(str(tmp_path / "b.csv"), [tuple(r) for r in ref.rows])
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_the_monte_carlo_engine_runs_this_loop():
+    src = open(os.path.join(ROOT, "src", "wip_tools", "wip_tools", "mc_engine.py")).read()
+    assert "F.run(" in src and "def read_sensors" not in src and "def invert" not in src
