@@ -140,11 +140,15 @@ def run_dask(chunks, progress: Progress, scheduler: str | None):
     if scheduler:
         client = Client(scheduler)
     else:
-        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False)
+        # In-process, no dashboard: nothing listens on a network address.
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                               dashboard_address=None)
         client = Client(cluster)
     try:
         futures = client.map(run_chunk, chunks, pure=False)
-        for fut in as_completed(futures):
+        # This client's loop: as_completed would otherwise take the caller's current client's
+        # (one opened with `with Client(...)`), and results then arrive seconds late.
+        for fut in as_completed(futures, loop=client.loop):
             yield fut.result()
             progress.update(1)
     finally:
