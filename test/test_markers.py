@@ -130,7 +130,7 @@ def test_schedule_counts_plant_time(hz, duration_s):
 def test_marker_array_layout():
     from visualization_msgs.msg import Marker
 
-    from wip_sim_node.plant_node import RobotMarkers
+    from wip_sim_node.marker_msgs import RobotMarkers
     p = params()
     shape = RobotShape(p)
     g = shape.geometry(sample(alpha=0.2, beta=5.0, u=-0.0123), 1.25)

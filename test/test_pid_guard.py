@@ -63,3 +63,20 @@ def test_restart_forgets_the_last_estimate():
     g.restart()
     assert g.take(90 * MS, est(), 90 * MS) is True          # an earlier stamp after a restart
     assert math.isclose(g.timeout_ns, 0.1e9)
+
+
+def test_the_control_status_warns_on_staleness_rejections_and_allowed_unstable_gains():
+    from types import SimpleNamespace
+    from wip_core.wire import OK, WARN
+    from wip_pid_node.guard import control_status
+    stable = SimpleNamespace(stable=True, margin=0.0036, reason="")
+    unstable = SimpleNamespace(stable=False, margin=-0.2, reason="spectral radius 1.2 > 1")
+    st = {"commands": 7, "stale": False, "rejected": 0}
+    assert control_status(st, stable, "active") == (OK, "7 commands, stability margin 0.0036")
+    assert control_status({**st, "rejected": 1}, stable, "active")[0] == WARN
+    assert control_status({**st, "stale": True}, stable, "active") == (
+        WARN, "estimate stale: zero torque, stability margin 0.0036")
+    assert control_status({**st, "stale": True}, stable, "inactive") == (
+        OK, "inactive (lifecycle): no commands, stability margin 0.0036")
+    level, msg = control_status(st, unstable, "inactive")
+    assert level == WARN and msg.endswith("spectral radius 1.2 > 1 (allow_unstable_gains)")

@@ -1,5 +1,6 @@
 """The plant node's ROS-free runner (wip_sim_node.runner): the lockstep sequence, the hold and
 zeroing policies, the realtime pacing and the end of the run, without DDS."""
+import dataclasses
 import math
 import threading
 
@@ -145,3 +146,61 @@ def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
     stamps = [t for t, _ in out.readings]
     assert stamps[100] - stamps[99] > 9.9         # the pause, then steps again
     assert runner.over and runner.stats()["periods"] == 50 and len(out.readings) == 50 * 23 + 1
+
+
+def test_the_run_waits_for_every_peer_and_says_which_is_missing():
+    """status.waiting_for, the plant's start-up rule, on graph counts alone."""
+    from wip_sim_node.status import Peers, waiting_for
+    ready = Peers(true_state=0, sensors=1, clock=1, controller=True, command_publishers=1,
+                  command_subscribers=1, estimate_publishers=1, estimate_subscribers=1)
+    assert waiting_for(ready, recorders=0, exact=False) is None
+    assert "sensor" in waiting_for(dataclasses.replace(ready, sensors=0), 0, False)
+    assert "true_state" in waiting_for(ready, 0, exact=True)         # exact: the true state
+    assert waiting_for(dataclasses.replace(ready, true_state=1, sensors=0), 0, True) is None
+    assert "PID" in waiting_for(dataclasses.replace(ready, command_publishers=0), 0, False)
+    assert "ros.controller" in waiting_for(dataclasses.replace(ready, controller=False), 0,
+                                           False)
+    assert "estimate" in waiting_for(dataclasses.replace(ready, estimate_subscribers=0), 0,
+                                     False)
+    # One recorder: every topic needs one more reader, markers and /clock included.
+    one = dataclasses.replace(ready, true_state=1, sensors=2, clock=2, markers=(1, 1),
+                              command_subscribers=2, estimate_subscribers=2)
+    assert waiting_for(one, 1, False) is None
+    assert "clock" in waiting_for(dataclasses.replace(one, clock=1), 1, False)
+    assert "markers" in waiting_for(dataclasses.replace(one, markers=(1, 0)), 1, False)
+    assert "recorder" in waiting_for(dataclasses.replace(one, command_subscribers=1), 1, False)
+
+
+def test_the_run_clock_leaves_out_the_pauses():
+    from wip_sim_node.status import RunClock
+    now = [10.0]
+    rc = RunClock(clock=lambda: now[0])
+    assert rc.wall_s() == 0.0 and not rc.running
+    rc.start()
+    now[0] = 12.0
+    rc.pause()
+    now[0] = 15.0
+    rc.resume()
+    now[0] = 16.0
+    rc.finish()
+    now[0] = 99.0
+    r = rc.rates(samples=600, periods=60)
+    assert r["wall_s"] == 6.0 and r["paused_s"] == 3.0 and not rc.running
+    assert r["sensor_rate_hz"] == 100.0 and r["periods_per_s"] == 10.0 and r["started"]
+
+
+def test_the_loop_status_ranks_a_fall_misses_and_the_commander():
+    from wip_core.wire import ERROR, OK, WARN
+    from wip_sim_node.status import loop_status
+    st = {"fallen": False, "fall": None, "deadline_misses": 0, "timeouts": 0, "zeroed": 0,
+          "periods": 5}
+    assert loop_status(None, (OK, ""), "unconfigured", False) == (
+        OK, "unconfigured (lifecycle): not configured")
+    assert loop_status(st, (OK, ""), "active", False) == (OK, "5 periods, 0 misses, 0 timeouts")
+    level, msg = loop_status({**st, "timeouts": 2}, (WARN, "another commander"), "active", False)
+    assert level == WARN and msg.endswith("; another commander")
+    level, msg = loop_status(st, (ERROR, "another commander"), "active", False)
+    assert (level, msg) == (ERROR, "another commander")
+    fall = {"alpha": 1.3, "fall_limit": 1.2, "t": 4.0}
+    level, msg = loop_status({**st, "fallen": True, "fall": fall}, (OK, ""), "inactive", True)
+    assert level == ERROR and msg.startswith("fallen: |alpha| = 1.3") and "lifecycle" not in msg

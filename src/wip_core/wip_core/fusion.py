@@ -44,12 +44,12 @@ from dataclasses import dataclass, field, replace
 from .estimation import Estimate, KalmanObserver, ReadingObserver, Reason, Why
 from .params import time_unit_s
 from .sensors import Reading
+from .wire import ERROR, OK, WARN
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")
 HISTORY = 512       # values kept per quantity (the encoder window at 1 kHz needs 100)
 TOL_S = 1e-6        # stamps this close to a control instant [s] are at it (ns rounding)
-OK, WARN, ERROR = 0, 1, 2
 
 
 @dataclass(frozen=True)

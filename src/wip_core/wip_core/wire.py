@@ -17,6 +17,10 @@ from dataclasses import dataclass, replace
 from .params import time_unit_s
 
 
+# diagnostic_msgs/DiagnosticStatus levels, as every status of the suite reports them.
+OK, WARN, ERROR = 0, 1, 2
+
+
 class Rejected(ValueError):
     """Input that must not reach the core; ``kind`` is the counter it goes to."""
 

@@ -12,12 +12,14 @@ wip_pid_node.pid_node only unpacks and packs.
   torque; the first time is counted as a trip (and logged by the node), until estimates
   return. Before the first estimate it commands zero too, counted from the first time the
   clock runs, and that is no trip (start-up, or an observer that never came).
+
+``control_status`` is the level and message of the PID's /diagnostics.
 """
 from __future__ import annotations
 
 import math
 
-from wip_core.wire import Rejected, check_stamp
+from wip_core.wire import OK, WARN, Rejected, check_stamp
 
 
 class EstimateGuard:
@@ -81,3 +83,21 @@ class EstimateGuard:
             self.stale = True
             self.watchdog_trips += 1
         return True, trip
+
+
+def control_status(st: dict, gains, lifecycle: str) -> tuple[int, str]:
+    """Return the level and message of the PID's /diagnostics.
+
+    st: the node's summary (commands, stale, rejected); gains: its wip_core.stability check.
+    Active, a stale estimate or a rejection is WARN; unstable gains (allowed) are WARN in
+    every state; the message ends with the stability margin, or the reason it is unstable.
+    """
+    active = lifecycle == "active"
+    level = WARN if active and (st["stale"] or st["rejected"]) else OK
+    if not gains.stable:
+        level = WARN
+    message = (f"{lifecycle} (lifecycle): no commands" if not active else
+               "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands")
+    message += (f", stability margin {gains.margin:.4g}" if gains.stable else
+                f"; {gains.reason} (allow_unstable_gains)")
+    return level, message

@@ -37,7 +37,7 @@ from wip_ros import ros_params as RP
 from wip_ros.node_params import declare, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
-from .guard import EstimateGuard
+from .guard import EstimateGuard, control_status
 
 MUTABLE = ("k1", "k2", "k3", "torque_limit", "allow_unstable_gains", "ros.watchdog_timeout")
 
@@ -191,15 +191,8 @@ class PidNode(ManagedNode):
 
     def publish_diagnostics(self) -> None:
         st = self.summary()
-        active = self.state == "active"
-        level = M.WARN if active and (st["stale"] or st["rejected"]) else M.OK
-        if not self.gains.stable:
-            level = M.WARN
+        level, message = control_status(st, self.gains, self.state)
         flat = M.flat_values({**st, "lifecycle_state": self.state})
-        message = (f"{self.state} (lifecycle): no commands" if not active else
-                   "estimate stale: zero torque" if st["stale"] else f"{st['commands']} commands")
-        message += (f", stability margin {self.gains.margin:.4g}" if self.gains.stable else
-                    f"; {self.gains.reason} (allow_unstable_gains)")
         self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_pid: control", level,
                                                 message, flat))
 

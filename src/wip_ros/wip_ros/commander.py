@@ -16,7 +16,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
-OK, WARN, ERROR = 0, 1, 2
+from wip_core.wire import ERROR, OK, WARN  # noqa: F401 (the levels it reports)
+
 # What the graph calls an endpoint whose node it has not discovered yet (for a moment after a
 # participant appears): not yet known to be the controller or another node.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"

@@ -15,7 +15,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from wip_core.wire import Rejected  # noqa: F401 (the parsers' error, for the nodes)
+from wip_core.wire import ERROR, OK, Rejected, WARN  # noqa: F401 (for the nodes)
 
 from . import contract as C
 
@@ -250,6 +250,3 @@ def diagnostics_msg(t_s: float, name: str, level: int, message: str, values: dic
     a.header.stamp = stamp(t_s)
     a.status = [st]
     return a
-
-
-OK, WARN, ERROR = 0, 1, 2

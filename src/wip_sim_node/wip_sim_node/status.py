@@ -1,0 +1,126 @@
+"""What the plant node decides from graph counts and clocks; no ROS import.
+
+``waiting_for`` is the start-up rule (the run starts once the observer, the PID and every
+recorder are connected), ``RunClock`` the run's wall time without its pauses, and
+``loop_status`` the level and message of the plant's /diagnostics.
+test/test_plant_runner.py checks them alone.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from wip_core.wire import ERROR, OK, WARN
+
+from .runner import fall_message
+
+
+@dataclass(frozen=True)
+class Peers:
+    """Subscription and publisher counts the plant reads off the graph."""
+
+    true_state: int                 # subscriptions of wip/true_state
+    sensors: int                    # the fewest subscriptions of a sensor topic
+    clock: int | None               # lockstep: subscriptions of /clock (None: realtime)
+    markers: tuple = ()             # subscriptions of each marker topic
+    controller: bool = True         # the commander rule is met (open, or ros.controller seen)
+    command_publishers: int = 0     # publishers matched with the plant's command subscription
+    command_subscribers: int = 0    # subscriptions of the command topic (the plant's included)
+    estimate_publishers: int = 0
+    estimate_subscribers: int = 0
+
+
+def waiting_for(peers: Peers, recorders: int, exact: bool) -> str | None:
+    """Return None once the run can start, else the first thing it still waits for.
+
+    The observer reads the true state (exact) or the sensors; each of the ``recorders``
+    reads every topic. The command publisher must be matched, not just discovered: the PID's
+    first command must not go to an endpoint that has not matched the plant's yet.
+    """
+    if peers.true_state < recorders + exact:
+        return "the observer's wip/true_state subscription" if exact else "a recorder"
+    if peers.sensors < recorders + (not exact):
+        return "the observer's sensor subscriptions"
+    if recorders and peers.clock is not None and peers.clock < recorders + 1:
+        return "a recorder of /clock"
+    if recorders and any(n < recorders for n in peers.markers):
+        return "a recorder of the markers"
+    if not peers.controller:
+        return "the controller named by ros.controller"
+    if peers.command_publishers < 1:
+        return "a command publisher (the PID)"
+    if peers.command_subscribers < 1 + recorders:
+        return "a recorder of the command"
+    if peers.estimate_publishers < 1:
+        return "the observer's estimate"
+    if peers.estimate_subscribers < 1 + recorders:
+        return "the PID's estimate subscription"
+    return None
+
+
+@dataclass
+class RunClock:
+    """The run's wall time [s] from its start to its end, the time deactivated left out."""
+
+    clock: object = time.monotonic
+    started: float | None = None
+    finished: float | None = None
+    paused_s: float = 0.0
+    _paused_at: float | None = field(default=None, repr=False)
+
+    def start(self) -> None:
+        self.started = self.clock()
+
+    def pause(self) -> None:
+        self._paused_at = self.clock()
+
+    def resume(self) -> None:
+        if self._paused_at is not None:
+            self.paused_s += self.clock() - self._paused_at
+            self._paused_at = None
+
+    def finish(self) -> None:
+        if self.finished is None:
+            self.finished = self.clock()
+
+    @property
+    def running(self) -> bool:
+        return self.started is not None and self.finished is None
+
+    def wall_s(self) -> float:
+        if self.started is None:
+            return 0.0
+        return (self.finished if self.finished is not None else self.clock()) - self.started
+
+    def rates(self, samples: int, periods: int) -> dict:
+        wall = self.wall_s()
+        return {"wall_s": wall, "sensor_rate_hz": samples / wall if wall > 0 else 0.0,
+                "periods_per_s": periods / wall if wall > 0 else 0.0,
+                "started": self.started is not None, "paused_s": self.paused_s}
+
+
+def loop_status(st: dict | None, command: tuple, lifecycle: str, finished: bool
+                ) -> tuple[int, str]:
+    """Return the level and message of the plant's /diagnostics.
+
+    st: the runner's stats (None: not configured); command: the commander's (level,
+    message). A fall is ERROR; deadline misses, timeouts or a zeroed torque WARN; a worse
+    commander status takes the message, a milder one is appended. Outside the active state,
+    before the end, the message says which state.
+    """
+    if st is None:
+        level, msg = OK, "not configured"
+    elif st["fallen"]:
+        level, msg = ERROR, "fallen: " + fall_message(st["fall"])
+    else:
+        level = WARN if st["deadline_misses"] or st["timeouts"] or st["zeroed"] else OK
+        msg = (f"{st['periods']} periods, {st['deadline_misses']} misses, "
+               f"{st['timeouts']} timeouts")
+    c_level, c_msg = command
+    if c_level > level:
+        level, msg = c_level, c_msg
+    elif c_level:
+        msg += "; " + c_msg
+    if lifecycle != "active" and not finished:
+        msg = f"{lifecycle} (lifecycle): {msg}"
+    return level, msg
