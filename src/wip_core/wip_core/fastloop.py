@@ -32,6 +32,7 @@ from . import kernel
 from . import params as P
 from .dwell import dwell_update
 from .estimation import inversion as INV
+from .estimation import small_angle as SA
 from .loop import COLUMNS
 from .model import MODEL_CODES, Plant, surface_arrays
 from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
@@ -118,29 +119,11 @@ def invert(hyp, seed, nu, par):
 
 @njit(cache=True)
 def small_angle(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
-    """SmallAngleObserver.update's formulas: (ok, alpha, held torque u).
-
-    The operations are those of estimation.small_angle, in its order; rho2 is rho ** 2 as
-    Python computes it (a power need not round as a product does).
-    """
+    """SmallAngleObserver.update's estimate: (ok, alpha, held torque u)."""
     if hyp != 0:
-        sigma = hyp if nu > 0 else 0
-        d = a2 - gamma
-        alpha = ((1 + rho2) * d + rho * (1 + (zeta + 2) * rho2 / zeta) * b2
-                 + nu * rho2 * sigma / zeta) / gamma
-        u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
-        return math.isfinite(alpha) and math.isfinite(u), alpha, u
-    d = a2 - gamma
-    mid = (1 + rho2) * d / gamma
-    half = nu * rho2 / (zeta * gamma)
-    lo = mid - half
-    hi = mid + half
-    alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
-    if alpha < lo:
-        alpha = lo
-    elif alpha > hi:
-        alpha = hi
-    u = zeta * (gamma * alpha - d) / (2 * rho)
+        alpha, u = SA.moving_wheel(a2, b2, hyp if nu > 0 else 0, zeta, rho, rho2, nu, gamma)
+    else:
+        alpha, u, _clipped = SA.stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma)
     return math.isfinite(alpha) and math.isfinite(u), alpha, u
 
 

@@ -8,10 +8,16 @@ from __future__ import annotations
 
 import math
 
+from .. import kernel
 from .. import params as P
 from ..sensors import Reading
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = kernel.njit
 
 CLIPPED = Reason.of(Why.CLIPPED)
 
@@ -28,19 +34,55 @@ def printed_small_angle(a2, b2, zeta, rho, gamma):
     return alpha, u
 
 
-def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
+@njit(cache=True)
+def moving_wheel(a2, b2, sigma, zeta, rho, rho2, nu, gamma):
     """Return the corrected small-angle (alpha, u) with the wheel moving.
 
-    With sigma = sgn beta' (0 on hard ground):
+    With sigma = sgn beta' (0 on hard ground) and rho2 = rho ** 2:
 
     alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
     u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
+
+    Compiled, so that wip_core.fastloop's loop calls these very operations.
     """
     d = a2 - gamma
-    alpha = ((1 + rho ** 2) * d + rho * (1 + (zeta + 2) * rho ** 2 / zeta) * b2
-             + nu * rho ** 2 * sigma / zeta) / gamma
+    alpha = ((1 + rho2) * d + rho * (1 + (zeta + 2) * rho2 / zeta) * b2
+             + nu * rho2 * sigma / zeta) / gamma
     u = 0.5 * rho * (zeta * d + (zeta + 2) * rho * b2 + nu * sigma)
     return alpha, u
+
+
+@njit(cache=True)
+def stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma):
+    """Return (alpha, u, clipped) with the wheel stuck (beta'' = 0).
+
+    beta'' = 0 makes b2 = alpha'' sin(alpha)/rho: tan alpha = rho b2 / d to second order,
+    bounded by the stick layer (1 + rho^2) d / gamma -+ nu rho^2 / (zeta gamma) (clipped:
+    it was outside, or not a number), and u = zeta (gamma alpha - d) / (2 rho).
+    """
+    d = a2 - gamma
+    mid = (1 + rho2) * d / gamma
+    half = nu * rho2 / (zeta * gamma)
+    lo = mid - half
+    hi = mid + half
+    alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
+    clipped = not (lo <= alpha <= hi)
+    if alpha < lo:
+        alpha = lo
+    elif alpha > hi:
+        alpha = hi
+    u = zeta * (gamma * alpha - d) / (2 * rho)
+    return alpha, u, clipped
+
+
+def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
+    """Return the corrected small-angle (alpha, u) with the wheel moving.
+
+    moving_wheel's source run by the interpreter, so that it also takes sympy symbols (the
+    tests derive the formula and compare).
+    """
+    return getattr(moving_wheel, "py_func", moving_wheel)(a2, b2, sigma, zeta, rho, rho ** 2,
+                                                          nu, gamma)
 
 
 def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
@@ -85,22 +127,14 @@ class SmallAngleObserver(ReadingObserver):
         a2, b2 = r.accel
         hyp = self.hypothesis(r)
         z, rho, nu, g = self.zeta, self.rho, self.nu, self.gamma
+        note = None
         if hyp != 0:
             sigma = hyp if nu > 0 else 0
-            alpha, u = small_angle(a2, b2, sigma, z, rho, nu, g)
-            if not (math.isfinite(alpha) and math.isfinite(u)):
-                return self.reject(r, Reason.of(Why.BEYOND_LINEARIZATION))
-            return self.accept(r, alpha, u, sigma)
-        lo, hi = small_angle_stick_bounds(a2, z, rho, nu, g)
-        d = a2 - g
-        # beta'' = 0 makes b2 = alpha'' sin(alpha)/rho: tan alpha = rho b2 / d, to second
-        # order; the stick inequality bounds it to [lo, hi].
-        alpha = math.atan(rho * b2 / d) if d != 0.0 else 0.5 * (lo + hi)
-        note = None
-        if not lo <= alpha <= hi:
-            alpha = min(max(alpha, lo), hi)
-            note = CLIPPED
-        u = z * (g * alpha - d) / (2 * rho)
+            alpha, u = moving_wheel(a2, b2, sigma, z, rho, rho ** 2, nu, g)
+        else:
+            sigma = 0
+            alpha, u, clipped = stuck_wheel(a2, b2, z, rho, rho ** 2, nu, g)
+            note = CLIPPED if clipped else None
         if not (math.isfinite(alpha) and math.isfinite(u)):
             return self.reject(r, Reason.of(Why.BEYOND_LINEARIZATION))
-        return self.accept(r, alpha, u, 0, note)
+        return self.accept(r, alpha, u, sigma, note)
