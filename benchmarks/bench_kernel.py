@@ -14,6 +14,12 @@ for two loops: noise-free (observer.method exact, sensors.model ideal) and the p
 observed loop (observer.method inversion, sensors.model paper_relative, errors in
 (-0.003, 0.003)). Also RK4 substeps/s of the compiled kernel (kernel.run_exact_pid).
 Each timing is the best of --repeat runs. Usage: python benchmarks/bench_kernel.py [--duration T]
+
+Also the loops the compiled one does not cover, the Kalman filters (observer.method ukf and
+ekf, sensors.model paper_relative and datasheet), which run in Python (loop.closed_loop) at
+--kalman-duration (default 500; 0 skips them): time units/s and control periods/s, and where a
+period's time goes (each filter step's own time, without what it calls that is listed too;
+wrapping the steps costs a few per cent of its own).
 """
 import argparse
 import contextlib
@@ -138,10 +144,112 @@ def c_loops(duration: float, repeat: int, tmp: str) -> dict | None:
     return out
 
 
+KALMAN = {"ukf paper_relative": ["observer.method=ukf", "sensors.model=paper_relative"],
+          "ukf datasheet": ["observer.method=ukf", "sensors.model=datasheet"],
+          "ekf paper_relative": ["observer.method=ekf", "sensors.model=paper_relative"],
+          "ekf datasheet": ["observer.method=ekf", "sensors.model=datasheet"]}
+
+
+def kalman_steps():
+    """(owner, attribute, label) of the filter steps timed in a period's split."""
+    from wip_core.estimation import ekf, ukf
+    U, E = ukf.UKFObserver, ekf.EKFObserver
+    steps = [(ukf._Points, "sigma_points", "sigma points (Cholesky)"),
+             (ukf, "unscented_transform", "unscented transform (filterpy)")]
+    for cls in (U, E):
+        steps += [(cls, "propagate", "propagation (compiled kernel)"),
+                  (cls, "measure_raw", "measurement model (compiled)"),
+                  (cls, "forecast", "forecast, the rest (EKF: Jacobian, F P F^T)"),
+                  (cls, "predicted_measurement", "predicted measurement, the rest"),
+                  (cls, "correct", "correction (gain, update), the rest"),
+                  (cls, "slip_test", "slip test"),
+                  (cls, "increment_prediction", "slip test"),
+                  (cls, "raw_measurement", "readings and R"),
+                  (cls, "inversion_measurement", "readings and R"),
+                  (cls, "fuse", "filter bookkeeping (fuse, predict_to, estimate_at)"),
+                  (cls, "estimate_at", "filter bookkeeping (fuse, predict_to, estimate_at)")]
+    return steps
+
+
+def kalman_split(p, duration: float) -> dict:
+    """Seconds per step (its own time) of one closed_loop run, and 'total'."""
+    from wip_core import loop as S
+    acc = {}
+    stack = []
+
+    def timed(fn, label):
+        def wrapper(*a, **k):
+            stack.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                el = time.perf_counter() - t0
+                acc[label] = acc.get(label, 0.0) + el - stack.pop()
+                if stack:
+                    stack[-1] += el
+        return wrapper
+    saved = []
+    for owner, name, label in kalman_steps():
+        # None: inherited, so deleting the wrapper restores it.
+        saved.append((owner, name, vars(owner).get(name)))
+        setattr(owner, name, timed(getattr(owner, name), label))
+    try:
+        t0 = time.perf_counter()
+        S.closed_loop(p, duration)
+        acc["total"] = time.perf_counter() - t0
+    finally:
+        for owner, name, old in reversed(saved):
+            if old is None:
+                delattr(owner, name)
+            else:
+                setattr(owner, name, old)
+    return acc
+
+
+def kalman_loops(duration: float, repeat: int) -> dict:
+    from wip_core import loop as S, params as P
+    out = {}
+    for name, sets in KALMAN.items():
+        p = P.load(CONFIG, sets)
+        S.closed_loop(p, 2 * p["dt"])                # compile, or load numba's cache
+        periods = int(round(duration / p["dt"])) + 1
+        sec = best(lambda: S.closed_loop(p, duration), repeat)
+        out[name] = {"seconds": sec, "periods": periods, "split": kalman_split(p, duration)}
+    return out
+
+
+def print_kalman(k: dict, duration: float, repeat: int) -> None:
+    names = list(k)
+    print(f"\nKalman filters in Python (loop.closed_loop), T = {duration:g} "
+          f"(best of {repeat}; the split from one more run)")
+    print(f"{'':52s}" + "".join(f"{n:>20s}" for n in names))
+    print(f"{'time units/s':52s}" + "".join(f"{duration / k[n]['seconds']:20.4g}" for n in names))
+    print(f"{'control periods/s':52s}"
+          + "".join(f"{k[n]['periods'] / k[n]['seconds']:20.4g}" for n in names))
+    print(f"{'us per period':52s}"
+          + "".join(f"{1e6 * k[n]['seconds'] / k[n]['periods']:20.1f}" for n in names))
+    labels = []
+    for _, _, label in kalman_steps():
+        if label not in labels:
+            labels.append(label)
+    print("split of a period, % of the run (us per period):")
+    for label in labels + ["outside the filter (fusion, sensors, plant, PID)"]:
+        cells = []
+        for n in names:
+            sp = k[n]["split"]
+            own = (sp["total"] - sum(v for key, v in sp.items() if key != "total")
+                   if label.startswith("outside") else sp.get(label, 0.0))
+            cells.append(f"{100 * own / sp['total']:5.1f} % ({1e6 * own / k[n]['periods']:5.0f})"
+                         if own else "-")
+        print(f"  {label:50s}" + "".join(f"{c:>20s}" for c in cells))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=5000.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--kalman-duration", type=float, default=500.0)
     args = ap.parse_args()
     T = args.duration
     with tempfile.TemporaryDirectory() as tmp:
@@ -153,6 +261,8 @@ def main():
                 c_same = a.read() == b.read()
         pure = plain_python(T)
         substeps = kernel_rate(int(round(T / 0.1)), args.repeat)
+    kal = (kalman_loops(args.kalman_duration, min(args.repeat, 2))
+           if args.kalman_duration > 0 else None)
 
     def rate(seconds):
         return T / seconds
@@ -187,6 +297,8 @@ def main():
     gen = py["noise-free"]["general"]
     print(f"ratio wip-simulate end to end / general path (noise-free): {gen / e2e:8.1f} x; "
           f"observed: {py['observed']['general'] / py['observed']['end_to_end']:8.1f} x")
+    if kal is not None:
+        print_kalman(kal, args.kalman_duration, min(args.repeat, 2))
 
 
 if __name__ == "__main__":

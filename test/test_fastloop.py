@@ -125,6 +125,9 @@ def test_table_and_rows_are_written_as_format_row_writes_them(tmp_path):
     t = res.table.copy()
     t[3, 2], t[4, 2], t[5, 3], t[6, 4], t[7, 5] = -0.0, math.inf, -math.inf, math.nan, 1e16
     t[8, 6] = -np.nan
+    t[9:18, 2] = [5e-324, -2.2250738585072014e-308, 1.7976931348623157e308, 1e-05, 0.0001,
+                  9999999999999998.0, 1e22, 123456789012345680.0, 0.30000000000000004]
+    t[9:12, S.COLUMNS.index("contact")] = [-3.0, 2.0 ** 53, -(2.0 ** 62)]
     t[:, S.COLUMNS.index("slip_statistic")] = 0.5
     rows = F.TableResult(t, res.plant, False, 0).rows
     expect = ",".join(S.COLUMNS) + "\n" + "".join(S.format_row(r) + "\n" for r in rows)
@@ -134,6 +137,61 @@ def test_table_and_rows_are_written_as_format_row_writes_them(tmp_path):
     assert (tmp_path / "b.csv").read_text() == expect
     S.write_csv(str(tmp_path / "c.csv"), [])
     assert (tmp_path / "c.csv").read_text() == ",".join(S.COLUMNS) + "\n"
+
+
+def edge_values() -> list[float]:
+    """Values where repr's layout or Ryu's rarer branches decide the text."""
+    out = [0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e-05, 1e-4, 1e+16, 1e15,
+           9999999999999998.0, 1234567890123456.8, 5e-324, 2.225073858507201e-308,
+           2.2250738585072014e-308, 1.7976931348623157e308, 0.1, 0.30000000000000004,
+           1e22, 1e23, 2.0 ** 53 + 2, 123456789012345675000.0, 9.999999999999999e-05]
+    for v in [2.0 ** k for k in range(-1074, 1024, 7)] + [float(f"1e{k}") for k in
+                                                          range(-323, 309)]:
+        out += [v, -v, float(np.nextafter(v, math.inf)), float(np.nextafter(v, -math.inf))]
+    out += [k / 2.0 ** j for k in range(-40, 41) for j in range(0, 60, 3)]
+    out += [float(k) for k in range(-2000, 2000, 7)]
+    return out
+
+
+def test_the_compiled_repr_is_repr(tmp_path):
+    """write_table's float text against repr: random bits, scaled, short and edge values."""
+    rng = np.random.default_rng(7)
+    ncol, rows = len(S.COLUMNS), 4000
+    k = ncol * rows
+    short = [float(f"{int(rng.integers(1, 10 ** int(d)))}e{int(e)}")
+             for d, e in zip(rng.integers(1, 18, k), rng.integers(-340, 310, k))]
+    edge = edge_values()
+    sets = [rng.integers(0, 2 ** 64, size=k, dtype=np.uint64).view(np.float64),
+            rng.standard_normal(k) * 10.0 ** rng.integers(-25, 25, k),
+            np.array(short) * rng.choice([-1.0, 1.0], k),
+            np.array(edge + [0.5] * (-len(edge) % ncol))]
+    for values in sets:
+        t = np.asarray(values, float).reshape(-1, ncol)
+        S.write_table(str(tmp_path / "a.csv"), t)
+        lines = (tmp_path / "a.csv").read_text().split("\n")
+        assert lines[1:-1] == [",".join(map(repr, r)) for r in t.tolist()]
+        assert lines[-1] == ""
+
+
+WRITE_CHILD = """
+import sys
+import numpy as np
+from wip_core import loop as S
+S.write_table(sys.argv[1], np.load(sys.argv[2]), (7, 15))
+"""
+
+
+def test_write_table_without_the_compiler_writes_the_same_bytes(tmp_path):
+    """NUMBA_DISABLE_JIT=1: repr writes the table."""
+    edge = edge_values()[:26 * 40]
+    t = np.array(edge + [1.0] * (-len(edge) % 26)).reshape(-1, 26)
+    t[:, [7, 15]] = np.arange(2 * len(t)).reshape(-1, 2) - 30
+    np.save(tmp_path / "t.npy", t)
+    S.write_table(str(tmp_path / "a.csv"), t, (7, 15))
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    subprocess.run([sys.executable, "-c", WRITE_CHILD, str(tmp_path / "b.csv"),
+                    str(tmp_path / "t.npy")], env=env, timeout=300, check=True)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
 
 
 @pytest.mark.parametrize("sets", [["observer.method=inversion", "seed=5"],

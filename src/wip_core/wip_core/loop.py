@@ -6,13 +6,10 @@ sequence is the same, so a run over DDS gives the same trajectory bit for bit.
 """
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 from dataclasses import dataclass
 
-import numpy as np
-
+from . import csvtext
 from .estimation import Observer, make_observer
 from .fusion import FusionFrontEnd, measurements
 from .model import Plant
@@ -145,63 +142,15 @@ def channel_values(r: Reading, sensor: str) -> dict:
 
 
 def format_row(row) -> str:
-    return ",".join(str(v) if isinstance(v, int) else repr(float(v)) for v in row)
-
-
-def _format_column(values) -> list[str]:
-    """format_row's text of one column's values (a list)."""
-    if all(type(v) is float for v in values):
-        return list(map(float.__repr__, values))
-    return [str(v) if isinstance(v, int) else repr(float(v)) for v in values]
-
-
-def _write_columns(path: str, columns: list[list[str]]) -> None:
-    folder = os.path.dirname(path)
-    if folder:
-        os.makedirs(folder, exist_ok=True)
-    with open(path, "w", encoding="utf-8", newline="\n") as fh:
-        fh.write(",".join(COLUMNS) + "\n")
-        rows = list(map(",".join, zip(*columns)))
-        for k in range(0, len(rows), CHUNK_ROWS):
-            fh.write("\n".join(rows[k:k + CHUNK_ROWS]) + "\n")
-
-
-CHUNK_ROWS = 16384       # rows joined per write: bounded memory, few system calls
+    """One row's CSV text: str of an int, repr of a float (csvtext)."""
+    return csvtext.format_row(row)
 
 
 def write_csv(path: str, rows) -> None:
     """Write the rows under COLUMNS, creating the file's folder."""
-    rows = list(rows)
-    if not rows:
-        _write_columns(path, [[] for _ in COLUMNS])
-        return
-    _write_columns(path, [_format_column(list(c)) for c in zip(*rows)])
+    csvtext.write_rows(path, COLUMNS, rows)
 
 
 def write_table(path: str, table, int_columns=()) -> None:
-    """Write a float array (rows x COLUMNS) as write_csv writes the same rows.
-
-    The columns int_columns hold integers (written as str(int), the others as repr(float)).
-    A column whose bits equal an earlier one's, or that is constant, is formatted once.
-    """
-    table = np.ascontiguousarray(table, dtype=float)
-    n = table.shape[0]
-    done: dict[tuple, list[tuple[np.ndarray, list[str]]]] = {}
-    columns = []
-    for j in range(table.shape[1]):
-        bits = np.ascontiguousarray(table[:, j]).view(np.int64)
-        key = (j in int_columns, hashlib.blake2b(bits, digest_size=16).digest())
-        same = [text for b, text in done.get(key, ()) if np.array_equal(b, bits)]
-        if same:
-            columns.append(same[0])
-            continue
-        col = table[:, j]
-        if j in int_columns:
-            text = list(map(str, col.astype(np.int64).tolist()))
-        elif n and np.all(bits == bits[0]):
-            text = [repr(float(col[0]))] * n
-        else:
-            text = list(map(float.__repr__, col.tolist()))
-        done.setdefault(key, []).append((bits, text))
-        columns.append(text)
-    _write_columns(path, columns)
+    """Write a float array (rows x COLUMNS) as write_csv writes the same rows."""
+    csvtext.write_table(path, COLUMNS, table, int_columns)
