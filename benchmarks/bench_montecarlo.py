@@ -32,6 +32,8 @@ import time
 import numba
 import numpy as np
 
+from wip_core import params as P
+
 LOOPBACK = "127.0.0.1"
 START_TIMEOUT = 60.0
 
@@ -169,6 +171,23 @@ def dask_rates(p, args, n, widths, print_row):
     return rates
 
 
+def c_per_core(engine_substeps: float, p: dict, repeat: int, duration: float = 5000.0) -> None:
+    """Print the engine's RK4 substeps/s on one core against the C loop's (bench_kernel)."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import bench_kernel
+    with tempfile.TemporaryDirectory() as tmp:
+        c = bench_kernel.c_loops(duration, repeat, tmp)
+    if c is None:
+        print("  C loop: no C compiler, not measured")
+        return
+    steps = round(duration / p["dt"]) * P.substeps(p["dt"], p["h"])
+    for name in ("observed", "noise-free"):
+        rate = steps / c[name]["loop"]
+        print(f"  C loop ({name}, benchmarks/c/wip_loop.c -O2, T = {duration:g}): "
+              f"{rate:10.4g} RK4 substeps/s; engine per core / C: {engine_substeps / rate:5.2f}"
+              f"x (C is {rate / engine_substeps:4.2f}x faster; target: at most 3x)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -184,7 +203,6 @@ def main():
     ap.add_argument("--no-dask", action="store_true", help="leave out the Dask backend")
     args = ap.parse_args()
 
-    from wip_core import params as P
     from wip_core.estimation import ExactObserver
     from wip_core.loop import closed_loop
     from wip_tools.mc_engine import simulate_batch
@@ -252,6 +270,7 @@ def main():
         print_row(f"{th} thread(s)", th, rt, rates[1])
     if threads_all < 2:
         print("    2 threads: not measured (NUMBA_NUM_THREADS = 1)")
+    c_per_core(rates[1] * nsub, p, args.repeat)
     if not args.no_dask:
         drates = dask_rates(p, args, n, widths, print_row)
         for cores, rt in drates.items():
