@@ -21,13 +21,14 @@ reproducible.
 from __future__ import annotations
 
 import math
+from math import isfinite
 
 import numpy as np
 
 from wip_core import loop, wire
 from wip_core.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
-from wip_core.fusion import ControlClock, FusionFrontEnd, Measurement
+from wip_core.fusion import NAN2, ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TRUE_STATE_NAMES, TrueSample
 from wip_core.timing import Schedule
 
@@ -65,6 +66,8 @@ class Bridge:
         self._drop_rng = {r: np.random.default_rng([p["seed"], 0x5EED, i])
                           for i, r in enumerate(topics)}
         self.dropped = {r: 0 for r in topics}
+        self._sa = None                     # units.accel_scales, once asked for
+        self._now_ns, self._now = None, 0.0     # the newest now() conversion
 
     def drop(self, role: str) -> bool:
         """Whether this message of role is lost (injected loss)."""
@@ -121,19 +124,25 @@ class Bridge:
         nan = math.nan
         u = self.units
         g = u.rate_from_si(gyro) if gyro is not None else nan
-        acc = (nan, nan)
+        acc = NAN2
         if accel is not None and (role == "paper_accel") == self.paper:
-            sa = u.accel_scales
+            sa = self._accel_scales()
             acc = (accel[0] / sa[0], accel[1] / sa[1])
         a = angle if angle is not None else nan
         m = Measurement(self.topics[role], self.model_time(ns), g, acc, a, u.rate_from_si(rate),
                         saturated)
         if self.lockstep:
             self.latest = max(self.latest, m.stamp)
-        if not m.quantities():
+        # Measurement.quantities() empty, without building its tuple (the front end does).
+        if not (isfinite(g) or isfinite(a) or (isfinite(acc[0]) and isfinite(acc[1]))):
             self.fe.ignored(m.topic)
             return "not_used"
         return self.fe.add(m, self.now(now_ns))
+
+    def _accel_scales(self) -> tuple:
+        if self._sa is None:
+            self._sa = self.units.accel_scales
+        return self._sa
 
     def refused(self, role: str, now_ns: int) -> None:
         """Count a message refused for its values (or dropped): it arrived, it is not usable."""
@@ -144,7 +153,13 @@ class Bridge:
         """Return the front end's clock: sim time in lockstep (newest stamp), else the node's."""
         if self.lockstep:
             return self.latest
-        return self.model_time(now_ns) if self.first_ns is not None else 0.0
+        if self.first_ns is None:
+            return 0.0
+        # A message's callback asks for its now twice (the front end, then the due instants);
+        # first_ns never changes once set, so the last conversion stands.
+        if now_ns != self._now_ns:
+            self._now_ns, self._now = now_ns, self.model_time(now_ns)
+        return self._now
 
     def command(self, u: float, now_ns: int) -> None:
         """Take the PID's torque, held from the instant it answers (lockstep) or from now."""
@@ -170,8 +185,13 @@ class Bridge:
         if self.first_ns is None:
             return out
         now = self.now(now_ns)
-        self.clock.start(0.0)
-        while (t := self.clock.due(self.fe, now)) is not None:
+        clock = self.clock
+        clock.start(0.0)
+        # Most messages fall between two instants: ControlClock.due's first test (nothing is
+        # due before the next instant, and nothing skipped), without the call.
+        if now < clock.t0 + clock.k * clock.dt - self.fe.tol:
+            return out
+        while (t := clock.due(self.fe, now)) is not None:
             out.append(t)
         return out
 

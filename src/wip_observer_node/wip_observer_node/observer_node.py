@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelWithCovarianceStamped
@@ -48,6 +49,7 @@ STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (publishe
 
 class ObserverNode(ManagedNode):
     role = "observer"
+    ends_itself = False         # only a signal or shutdown ends it (wip_ros.runtime.spin)
 
     def __init__(self):
         super().__init__("wip_observer")
@@ -57,6 +59,10 @@ class ObserverNode(ManagedNode):
         self.names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
         self.bridge = B.make_bridge(p, self.names)
         self.future_ns = int(round(cfg.ros.future_tolerance * 1e9))
+        # The parameters are read-only: the limits each message is checked against, read once.
+        r = cfg.ros
+        self._imu_limits = (r.imu_frame, r.max_rate, r.max_accel)
+        self._wheel_limits = (r.wheel_joint, r.max_wheel_velocity)
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
         self._now_ns = wall_or_node_clock_ns(self)
@@ -117,8 +123,8 @@ class ObserverNode(ManagedNode):
             # two callbacks.
             self._subs = [sub(JointState, C.TRUE_STATE, self.on_true, sq)]
             return
-        self._subs = [sub(Imu, C.IMU, lambda m: self.on_imu("imu", m), sq),
-                      sub(Imu, C.ACCEL, lambda m: self.on_imu("accel", m), sq),
+        self._subs = [sub(Imu, C.IMU, partial(self.on_imu, "imu"), sq),
+                      sub(Imu, C.ACCEL, partial(self.on_imu, "accel"), sq),
                       sub(JointState, C.WHEEL, self.on_wheel, sq)]
         if self.cfg.sensors.accel_definition == "paper":
             self._subs.append(sub(AccelWithCovarianceStamped, C.PAPER_ACCEL,
@@ -133,40 +139,63 @@ class ObserverNode(ManagedNode):
         self.subscribe_inputs(C.sub_qos(self.mode))
 
     # -- sensor messages ---------------------------------------------------------------------
+    # Each runs per message at the sensor rate (a few kHz in all): the values go to the bridge
+    # as they are, without an intermediate dict or closure.
     def on_imu(self, role: str, msg: Imu) -> None:
-        rate, accel = self.cfg.ros.max_rate, self.cfg.ros.max_accel
-        self.take(role, msg, lambda: M.parse_imu(msg, self.cfg.ros.imu_frame, rate, accel),
-                  lambda v: {"gyro": v[0], "accel": v[1],
-                             "saturated": saturated_channels(v[0], v[1], rate, accel)})
+        self.usage.active()
+        now = self._now_ns()
+        frame, max_rate, max_accel = self._imu_limits
+        try:
+            gyro, accel = M.parse_imu(msg, frame, max_rate, max_accel)
+            ns = self._stamp_ns(msg, now, role)
+        except M.Rejected as e:
+            self._refused(role, now, e)
+            return
+        self._sensor(role, ns, now, gyro, accel, None, math.nan,
+                     saturated_channels(gyro, accel, max_rate, max_accel))
 
     def on_paper_accel(self, msg: AccelWithCovarianceStamped) -> None:
-        self.take("paper_accel", msg, lambda: M.parse_paper_accel(msg, self.cfg.ros.max_accel),
-                  lambda v: {"accel": v})
-
-    def on_wheel(self, msg: JointState) -> None:
-        self.take("wheel", msg, lambda: M.parse_wheel(msg, self.cfg.ros.wheel_joint,
-                                                      self.cfg.ros.max_wheel_velocity),
-                  lambda v: {"angle": v[0], "rate": v[1]})
-
-    def take(self, role: str, msg, parse, fields) -> None:
         self.usage.active()
-        ns = M.stamp_ns(msg.header.stamp)
         now = self._now_ns()
         try:
-            values = fields(parse())
-            check_stamp(ns, now, self.future_ns, role)
+            accel = M.parse_paper_accel(msg, self._imu_limits[2])
+            ns = self._stamp_ns(msg, now, "paper_accel")
         except M.Rejected as e:
-            self.rejects.reject(e.kind, e.detail)
-            self.bridge.refused(role, now)
+            self._refused("paper_accel", now, e)
             return
-        if self.bridge.drop(role):
-            self.bridge.refused(role, now)
+        self._sensor("paper_accel", ns, now, None, accel, None, math.nan, ())
+
+    def on_wheel(self, msg: JointState) -> None:
+        self.usage.active()
+        now = self._now_ns()
+        try:
+            angle, rate = M.parse_wheel(msg, *self._wheel_limits)
+            ns = self._stamp_ns(msg, now, "wheel")
+        except M.Rejected as e:
+            self._refused("wheel", now, e)
+            return
+        self._sensor("wheel", ns, now, None, None, angle, rate, ())
+
+    def _stamp_ns(self, msg, now: int, role: str) -> int:
+        ns = M.stamp_ns(msg.header.stamp)
+        check_stamp(ns, now, self.future_ns, role)
+        return ns
+
+    def _refused(self, role: str, now: int, e: M.Rejected) -> None:
+        self.rejects.reject(e.kind, e.detail)
+        self.bridge.refused(role, now)
+
+    def _sensor(self, role: str, ns: int, now: int, gyro, accel, angle, rate,
+                saturated: tuple) -> None:
+        b = self.bridge
+        if b.drop(role):
+            b.refused(role, now)
         else:
-            why = self.bridge.sensor(role, ns, now, **values)
+            why = b.sensor(role, ns, now, gyro, accel, angle, rate, saturated)
             # A late message is normal on a robot (counted per topic by the front end); a
             # stamp going back is not.
             if why == "out_of_order":
-                self.rejects.reject(why, f"{self.bridge.topics[role]} stamp {ns * 1e-9:.9f} s")
+                self.rejects.reject(why, f"{b.topics[role]} stamp {ns * 1e-9:.9f} s")
         self.estimate_due(now)
 
     def on_command(self, msg: Float64MultiArray) -> None:

@@ -7,6 +7,7 @@ alpha > 0 is a positive rotation about +y, so the gyro rate alpha' is angular_ve
 from __future__ import annotations
 
 import math
+from math import isfinite
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -82,25 +83,30 @@ def parse_imu(m: Imu, frame: str, max_rate: float, max_accel: float
     None where the covariance says not measured (REP 145); Rejected when it measures nothing
     or a value is bad.
     """
-    if m.header.frame_id != frame:
-        raise Rejected("wrong_frame", f"IMU frame_id {m.header.frame_id!r}, expected {frame!r}")
+    # Called per message at the sensor rate: each field is read once (every message attribute
+    # is a Python property) and the checks are inline, not a generator.
+    got = m.header.frame_id
+    if got != frame:
+        raise Rejected("wrong_frame", f"IMU frame_id {got!r}, expected {frame!r}")
     has_gyro = m.angular_velocity_covariance[0] != -1.0
     has_acc = m.linear_acceleration_covariance[0] != -1.0
     if not (has_gyro or has_acc):
         raise Rejected("not_measured", "IMU message with neither angular velocity nor "
                        "linear acceleration (both covariance[0] = -1)")
-    w = m.angular_velocity.y
+    av = m.angular_velocity
+    w = av.y
     if has_gyro:
-        if not _finite(w, m.angular_velocity.x, m.angular_velocity.z):
+        if not (isfinite(w) and isfinite(av.x) and isfinite(av.z)):
             raise Rejected("not_finite", "IMU angular velocity NaN or Inf")
         if abs(w) > max_rate:
             raise Rejected("out_of_range", f"gyro {w:g} rad/s beyond {max_rate:g}")
     if not has_acc:
         return w, None
-    a0, a1 = m.linear_acceleration.z, m.linear_acceleration.x
-    if not _finite(a0, a1, m.linear_acceleration.y):
+    la = m.linear_acceleration
+    a0, a1, ay = la.z, la.x, la.y
+    if not (isfinite(a0) and isfinite(a1) and isfinite(ay)):
         raise Rejected("not_finite", "IMU linear acceleration NaN or Inf")
-    if abs(a0) > max_accel or abs(a1) > max_accel or abs(m.linear_acceleration.y) > max_accel:
+    if abs(a0) > max_accel or abs(a1) > max_accel or abs(ay) > max_accel:
         raise Rejected("out_of_range", f"accel ({a1:g}, {a0:g}) m/s^2 beyond {max_accel:g}")
     return (w if has_gyro else None), (a0, a1)
 
@@ -121,16 +127,18 @@ def paper_accel_msg(t_s: float, accel: tuple, var: tuple,
 
 
 def parse_paper_accel(m: AccelWithCovarianceStamped, max_accel: float) -> tuple:
-    if m.header.frame_id != C.PAPER_FRAME:
-        raise Rejected("wrong_frame", f"paper accelerometer frame_id {m.header.frame_id!r}, "
+    got = m.header.frame_id
+    if got != C.PAPER_FRAME:
+        raise Rejected("wrong_frame", f"paper accelerometer frame_id {got!r}, "
                        f"expected {C.PAPER_FRAME!r}")
     lin = m.accel.accel.linear
-    if not _finite(lin.x, lin.y, lin.z):
+    x, y, z = lin.x, lin.y, lin.z
+    if not (isfinite(x) and isfinite(y) and isfinite(z)):
         raise Rejected("not_finite", "paper accelerometer NaN or Inf")
-    if max(abs(lin.x), abs(lin.z)) > max_accel:
-        raise Rejected("out_of_range", f"paper accel ({lin.x:g}, {lin.z:g}) m/s^2 beyond "
+    if max(abs(x), abs(z)) > max_accel:
+        raise Rejected("out_of_range", f"paper accel ({x:g}, {z:g}) m/s^2 beyond "
                        f"{max_accel:g}")
-    return lin.z, lin.x
+    return z, x
 
 
 # -- wheel encoder ------------------------------------------------------------------------------
@@ -147,17 +155,18 @@ def wheel_msg(t_s: float, joint: str, angle: float, velocity: float,
 
 def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, float]:
     """(angle rad, velocity rad/s, NaN when the driver gives none) or Rejected."""
-    n = len(m.name)
-    if len(m.position) != n or len(m.velocity) not in (0, n) or len(m.effort) not in (0, n):
-        raise Rejected("bad_length", f"JointState arrays {n}/{len(m.position)}/"
-                       f"{len(m.velocity)}/{len(m.effort)} (name/position/velocity/effort)")
+    names, position, velocity = m.name, m.position, m.velocity
+    n, nv = len(names), len(velocity)
+    if len(position) != n or nv not in (0, n) or len(m.effort) not in (0, n):
+        raise Rejected("bad_length", f"JointState arrays {n}/{len(position)}/"
+                       f"{nv}/{len(m.effort)} (name/position/velocity/effort)")
     try:
-        i = list(m.name).index(joint)
+        i = list(names).index(joint)
     except ValueError:
-        raise Rejected("wrong_frame", f"no joint {joint!r} in {list(m.name)!r}") from None
-    angle = m.position[i]
-    vel = m.velocity[i] if len(m.velocity) else math.nan
-    if not math.isfinite(angle) or (len(m.velocity) and not math.isfinite(vel)):
+        raise Rejected("wrong_frame", f"no joint {joint!r} in {list(names)!r}") from None
+    angle = position[i]
+    vel = velocity[i] if nv else math.nan
+    if not isfinite(angle) or (nv and not isfinite(vel)):
         raise Rejected("not_finite", "encoder value NaN or Inf")
     if abs(vel) > max_velocity:
         raise Rejected("out_of_range", f"encoder velocity {vel:g} rad/s beyond {max_velocity:g}")

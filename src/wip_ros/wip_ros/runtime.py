@@ -8,7 +8,8 @@ import time
 from collections import Counter
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.task import Future
 
 from wip_core import params as P
 
@@ -98,6 +99,27 @@ def make_executor(kind: str | None = None):
     return SingleThreadedExecutor()
 
 
+SPIN_SLICE_S = 0.1   # the longest the spin loop goes without looking at rclpy.ok() / node.done
+
+
+def spin(ex, node) -> None:
+    """Run node's callbacks until Ctrl-C / SIGTERM / shutdown, or node.done.
+
+    The EventsExecutor's spin_once returns after one callback, and the Python loop around it
+    with its GIL round trip costs about what a 1 kHz topic's callback itself does. A node that
+    never sets done itself (``ends_itself`` False) spins in slices of SPIN_SLICE_S, the
+    callbacks run back to back in C++; a signal still ends the slice at once (the executor's
+    own handler). Any other node, or the classic executor, is checked after each callback.
+    """
+    if getattr(node, "ends_itself", True) or isinstance(ex, Executor):
+        while rclpy.ok() and not node.done:
+            ex.spin_once(timeout_sec=SPIN_SLICE_S)
+        return
+    while rclpy.ok() and not node.done:
+        # A fresh future per slice: each call adds a done callback to the one it is given.
+        ex.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE_S)
+
+
 def run(make_node, name: str, argv=None) -> int:
     """Run a node: rclpy.init, build it, spin, print its summary, shut down.
 
@@ -140,8 +162,7 @@ def run(make_node, name: str, argv=None) -> int:
             prof = cProfile.Profile()
             prof.enable()
         try:
-            while rclpy.ok() and not node.done:
-                ex.spin_once(timeout_sec=0.1)
+            spin(ex, node)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         if prof is not None:
