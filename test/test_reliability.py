@@ -328,7 +328,6 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
     wait_for(ex, lambda: len(nonzero(t_back)) >= 5, 90, "control to resume")
     assert plant.poll() is None
 
-    last = got[-1][1]
     os.killpg(pid.pid, signal.SIGKILL)                       # PID gone
     pid.wait(10)
     spin_for(ex, 3.5)                                        # > torque_zero_after + periods
@@ -337,14 +336,16 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
     rows = read_trace(trace)
     u = [float(r[6]) for r in rows]
     # The tail: the last command held for ~torque_zero_after (1.5 s = 6.6 periods), then zero.
+    # The last command is the trace's: the PID may send one more after the probe's last
+    # sample and before the kill.
     k = len(u)
     while k and u[k - 1] == 0.0:
         k -= 1
     held = k
-    while held and u[held - 1] == last:
+    while held and u[held - 1] == u[k - 1]:
         held -= 1
     assert len(u) - k >= 3, u[-20:]
-    assert 3 <= k - held <= 10 and last != 0.0, (last, u[-20:])
+    assert 3 <= k - held <= 10 and u[k - 1] != 0.0, u[-20:]
     # The plant says whether the pendulum fell, and the trace agrees.
     fell = max(abs(float(r[2])) for r in rows) > 1.2
     assert s["fallen"] is fell and (s["fall"] is None) is (not fell)

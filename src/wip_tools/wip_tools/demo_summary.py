@@ -24,6 +24,7 @@ import numpy as np
 
 from wip_core import params as P
 from wip_core.cli import default_config
+from wip_ros import ros_params as RP
 
 NOISE_WORDS = {"paper_relative": "relative errors", "paper_relative_all": "relative errors "
                "(every channel)", "paper_additive": "additive errors", "ideal": "no errors"}
@@ -197,7 +198,7 @@ def main(argv=None) -> int:
                     help="the run's parameter overrides (as given to wip-bringup)")
     args = ap.parse_args(argv)
     try:
-        p = P.load(args.config or default_config(), args.set)
+        p = RP.load(args.config or default_config(), args.set)   # with the run's ros.*
     except P.ParameterError as e:
         print(f"demo_summary: {e}", file=sys.stderr)
         return 2
