@@ -94,17 +94,13 @@ class Units:
     rho: float
 
     @classmethod
-    def from_params(cls, p: dict, torque_scale: float | None = None) -> "Units":
-        """Units of p: the model group, the sensors' accel_definition where p has it.
-
-        torque_scale: the command topic's N m per model unit; by default p's ros.torque_scale
-        (the ROS layer's parameter).
-        """
+    def from_params(cls, p: dict) -> "Units":
+        """Units of p: the model group, ros.torque_scale, sensors.accel_definition if p has it."""
         length = p["wheel_radius"] / p["rho"]
         T = time_unit_s(p)
         defn = p.get("sensors.accel_definition")
         return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
-                   p["ros.torque_scale"] if torque_scale is None else torque_scale,
+                   p["ros.torque_scale"],
                    None if defn is None else defn == "body", p["rho"])
 
     @property

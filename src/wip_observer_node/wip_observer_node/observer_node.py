@@ -33,7 +33,6 @@ from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
 from wip_core.wire import check_stamp, saturated_channels
-from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
@@ -54,7 +53,7 @@ class ObserverNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_observer")
         p = self.p = declare(self, self.role)
-        cfg = self.cfg = typed(p, RP.SPECS)
+        cfg = self.cfg = RP.typed(p)
         self.mode = cfg.ros.mode
         self.names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
         self.bridge = B.make_bridge(p, self.names)

@@ -29,7 +29,6 @@ from wip_core import wire
 from wip_core import params as P
 from wip_core.pid import DiscretePID
 from wip_core.stability import check_gains
-from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
@@ -48,7 +47,7 @@ class PidNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_pid")
         p = self.p = declare(self, self.role, MUTABLE)
-        cfg = self.cfg = typed(p, RP.SPECS)
+        cfg = self.cfg = RP.typed(p)
         self.mode = cfg.ros.mode
         self.units = wire.Units.from_params(p)
         self.guard = EstimateGuard(int(round(cfg.dt * self.units.T * 1e9)),
@@ -133,7 +132,7 @@ class PidNode(ManagedNode):
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
-        self.cfg = typed(self.p, RP.SPECS)
+        self.cfg = RP.typed(self.p)
         self.gains = check_gains(self.p)
         if "ros.watchdog_timeout" in changed:
             self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9

@@ -111,3 +111,8 @@ def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
 def load(path: str | None = None, overrides=(), strict: bool = True) -> dict[str, Any]:
     """wip_core.params.load over both tables."""
     return P.load(path, overrides, strict, SPECS, foreign=())
+
+
+def typed(values: dict[str, Any]):
+    """wip_core.params.typed over both tables: a node's parameters as frozen groups."""
+    return P.typed(values, SPECS)

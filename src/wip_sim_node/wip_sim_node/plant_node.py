@@ -33,7 +33,6 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from wip_core import loop, wire
-from wip_core.params import typed
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.command_graph import CommandWatch
@@ -55,7 +54,7 @@ class PlantNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_plant")
         p = self.p = declare(self, self.role)
-        cfg = self.cfg = typed(p, RP.SPECS)
+        cfg = self.cfg = RP.typed(p)
         self.mode = cfg.ros.mode
         if self.mode == "realtime":
             # The sample loop runs in its own thread; the C++ events executor keeps the GIL
