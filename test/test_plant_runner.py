@@ -131,6 +131,21 @@ def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
     assert all(math.isclose(d, runner.sample_s, rel_tol=1e-6) for d in steps)
 
 
+def test_a_realtime_fall_between_periods_is_in_the_trace(tmp_path):
+    trace = tmp_path / "trace.csv"
+    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=1000", f"ros.trace_csv={trace}"])
+    clock, out = FakeClock(), Out()
+    runner = controlled(p, clock, out, until=-1.0)    # never answered: it falls
+    runner.realtime_loop(threading.Event())
+    runner.close()
+    assert runner.fallen and out.ended == 1
+    rows = [[float(x) for x in line.split(",")] for line in trace.read_text().splitlines()[1:]]
+    periods = [r for r in rows if abs(r[0] / p["dt"] - round(r[0] / p["dt"])) < 1e-9]
+    assert len(rows) == len(periods) + 1          # the fall fell between two periods' rows
+    assert max(abs(r[2]) for r in periods) <= p["fall_limit"] < abs(rows[-1][2])
+    assert rows[-1][0] == runner.fall_at["t"] and rows[-1][2] == runner.fall_at["alpha"]
+
+
 def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
     p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
     clock, out = FakeClock(), Out()

@@ -45,7 +45,7 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.diagnostics_period", float, 1.0, "wall seconds between /diagnostics messages",
          0.0, 3600.0, low_open=True),
     Spec("ros.trace_csv", str, "", "plant: if set, write one row per control period "
-         "(wip-simulate's t..contact columns) to this file"),
+         "(wip-simulate's t..contact columns), and one at a fall, to this file"),
     Spec("ros.recorders", int, 0, "subscribers besides the loop's own nodes (recorders) that "
          "every published topic must have before the run starts (plant, observer and PID "
          "wait for them)", 0, 100),

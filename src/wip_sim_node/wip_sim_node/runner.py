@@ -230,7 +230,8 @@ class PlantRunner:
                     self.out.warn(f"no command for {self.zero_after} s: zero torque")
             else:
                 zeroing = False
-            if boundary:
+            # A fall between period boundaries gets its own row, so the trace shows it.
+            if boundary or self.plant.fallen():
                 self.trace(s, u)
             if self.plant.fallen() or (self.periods >= 0 and i >= self.periods * self.n_sub):
                 self._ended(s)
