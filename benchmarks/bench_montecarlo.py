@@ -192,7 +192,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trajectories", type=int, default=256,
-                    help="engine trajectories (with 32, a run of ~0.1 s, the threads' start and the last trajectories' imbalance cost ~25 %% of the 2-core speed-up)")
+                    help="engine trajectories (32 run for ~0.1 s: the threads' start and "
+                    "the last trajectories' imbalance then cost ~25 %% of the 2-core speed-up)")
     ap.add_argument("--loop-trajectories", type=int, default=2,
                     help="trajectories for the (slow) closed_loop baseline")
     ap.add_argument("--duration", type=float, default=200.0)

@@ -26,8 +26,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 from scipy import stats as _st
+
+from .jit import njit
 
 PAPER_MEAN_SAMPLES = 2.0   # sum_{n>=1} n / 2^n
 

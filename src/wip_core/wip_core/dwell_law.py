@@ -47,11 +47,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from numba import njit, prange
 from scipy import stats as _st
 
 from . import dwell as D
 from .dwell import dwell_update
+from .jit import njit, prange
 from . import kernel
 from .model import MODEL_CODES, a_plus, branch_beta_ddot
 

@@ -37,10 +37,7 @@ from .loop import COLUMNS
 from .model import MODEL_CODES, Plant, surface_arrays
 from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = kernel.njit
+from .jit import njit
 
 SENSOR_IDEAL = 0
 SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)

@@ -11,14 +11,7 @@ import math
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    # numba is a hard dependency; this keeps the code importable
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
+from .jit import njit
 
 # Model codes (names in wip_core.params.MODELS).
 PAPER = 0              # section 2 as printed, with the rho*sin(alpha-z)*beta'^2 term
@@ -106,25 +99,41 @@ def rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
     Scalars rather than work arrays: this is the hot loop of every simulation.
     """
     y0, y1, y2, y3, y4 = y[0], y[1], y[2], y[3], y[4]
-    a0, a1, a2, a3, a4 = deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind,
-                               zpar)
     h2 = 0.5 * hs
-    b0, b1, b2, b3, b4 = deriv(y0 + h2 * a0, y1 + h2 * a1, y2 + h2 * a2, y3 + h2 * a3,
-                               y4 + h2 * a4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
-    c0, c1, c2, c3, c4 = deriv(y0 + h2 * b0, y1 + h2 * b1, y2 + h2 * b2, y3 + h2 * b3,
-                               y4 + h2 * b4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
-    d0, d1, d2, d3, d4 = deriv(y0 + hs * c0, y1 + hs * c1, y2 + hs * c2, y3 + hs * c3,
-                               y4 + hs * c4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar)
+    # The four stages in a loop, so that the derivative is compiled (inlined) once.
+    x0, x1, x2, x3, x4 = y0, y1, y2, y3, y4
+    s0 = s1 = s2 = s3 = s4 = 0.0
+    for stage in range(4):
+        k0, k1, k2, k3, k4 = deriv(x0, x1, x2, x3, x4, mode, u, model, zeta, rho, nu, gamma,
+                                   zkind, zpar)
+        if stage == 0:
+            s0, s1, s2, s3, s4 = k0, k1, k2, k3, k4
+        elif stage == 3:
+            s0, s1, s2, s3, s4 = s0 + k0, s1 + k1, s2 + k2, s3 + k3, s4 + k4
+        else:
+            s0, s1, s2, s3, s4 = (s0 + 2.0 * k0, s1 + 2.0 * k1, s2 + 2.0 * k2, s3 + 2.0 * k3,
+                                  s4 + 2.0 * k4)
+        c = hs if stage == 2 else h2
+        x0, x1, x2, x3, x4 = y0 + c * k0, y1 + c * k1, y2 + c * k2, y3 + c * k3, y4 + c * k4
     h6 = hs / 6.0
-    out[0] = y0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-    out[1] = y1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-    out[2] = y2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+    out[0] = y0 + h6 * s0
+    out[1] = y1 + h6 * s1
+    out[2] = y2 + h6 * s2
     if mode == 0 and nu > 0.0:
         out[3] = y3
         out[4] = 0.0
     else:
-        out[3] = y3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        out[4] = y4 + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        out[3] = y3 + h6 * s3
+        out[4] = y4 + h6 * s4
+
+
+@njit(cache=True)
+def rk4_cold(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out):
+    """Call rk4, for the rare steps (event location, breakaway, the chattering guard).
+
+    Each inlined copy of rk4 costs seconds of compile time.
+    """
+    rk4(y, hs, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
 
 
 @njit(cache=True)
@@ -165,7 +174,7 @@ def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind,
         theta = (lo * ghi - hi * glo) / (ghi - glo)
         if not (lo < theta < hi):
             theta = 0.5 * (lo + hi)
-        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+        rk4_cold(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
         g = event_fn(out, kind, m, u, zeta, rho, nu, gamma, zkind, zpar)
         if g == 0.0 or hi - lo < ROOT_TOL * (1.0 + hi):
             break
@@ -184,7 +193,7 @@ def locate(y0, lo, glo, hi, ghi, kind, m, u, model, zeta, rho, nu, gamma, zkind,
     # Take the side past the event so that the new mode starts consistently.
     if g != 0.0 and (g > 0.0) == before and theta < hi:
         theta = hi
-        rk4(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+        rk4_cold(y0, theta, m, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
     return theta
 
 
@@ -262,7 +271,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
             found = False
             for _k in range(40):
                 t *= 0.5
-                rk4(y0, t, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+                rk4_cold(y0, t, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
                 if mode * out[4] > 0.0:
                     found = True
                     break
@@ -273,7 +282,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 mode = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
                 if mode != 0:
                     # Breakaway keeps being demanded but reverses at once: hold for this step.
-                    rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+                    rk4_cold(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
                     for j in range(5):
                         y[j] = out[j]
                     return 0
@@ -296,7 +305,7 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
             return mode
     # Chattering guard: more events than MAX_EVENTS_PER_STEP in one step; finish the step.
     counts[2] += 1
-    rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+    rk4_cold(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
     for j in range(5):
         y[j] = out[j]
     if mode == 0:
@@ -310,7 +319,8 @@ def advance(y, mode, t0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, 
     """One control period dt from t0 with torque u held (zero-order hold), nsub RK4 substeps.
 
     A constant surface goes to a compiled copy of the substeps that has z0 as a constant of the
-    derivative (surface_z with a float zpar): the same operations, about 10 % faster.
+    derivative (surface_z with a float zpar): the same operations, about 25 % faster with rk4
+    inlined into step.
     """
     if zkind == Z_CONSTANT:
         return substeps(y, mode, t0, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar[0],

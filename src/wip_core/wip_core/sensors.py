@@ -52,10 +52,7 @@ from . import kernel
 from . import params as P
 from .model import TrueSample, surface_arrays
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = kernel.njit
+from .jit import njit
 
 SENSOR_MODELS = P.SENSOR_MODELS
 ACCEL_DEFINITIONS = P.ACCEL_DEFINITIONS

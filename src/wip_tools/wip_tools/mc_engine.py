@@ -26,7 +26,7 @@ seed and checks the two draw for draw.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from wip_core.jit import njit, prange
 
 from wip_core import fastloop as F
 

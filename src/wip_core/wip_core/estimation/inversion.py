@@ -42,10 +42,7 @@ from ..sensors import Reading, accel_affine, accel_code, surface_dz
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = kernel.njit
+from ..jit import njit
 
 # Layout of the float parameter vector handed to the compiled functions.
 DEFN, MODEL, ZETA, RHO, NU, GAMMA, DMOUNT, A1, ACC0, ACC1, B1, Z, ZB, TARGET = range(14)

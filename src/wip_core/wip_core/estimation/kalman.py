@@ -50,10 +50,7 @@ from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 from .inversion import A1, ACC0, ACC1, B1, InversionObserver, nearest_root, torque_of
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = kernel.njit
+from ..jit import njit
 
 IA, IAD, IU, IB, IBD = range(5)
 VAR_FLOOR = 1e-14   # keeps R positive definite for exact ('ideal') channels

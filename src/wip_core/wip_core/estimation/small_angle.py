@@ -8,16 +8,12 @@ from __future__ import annotations
 
 import math
 
-from .. import kernel
 from .. import params as P
 from ..sensors import Reading
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = kernel.njit
+from ..jit import njit
 
 CLIPPED = Reason.of(Why.CLIPPED)
 
