@@ -13,7 +13,9 @@ Time units per second (dimensionless model time simulated per wall second) of:
 for two loops: noise-free (observer.method exact, sensors.model ideal) and the paper's
 observed loop (observer.method inversion, sensors.model paper_relative, errors in
 (-0.003, 0.003)). Also RK4 substeps/s of the compiled kernel (kernel.run_exact_pid).
-Each timing is the best of --repeat runs. Usage: python benchmarks/bench_kernel.py [--duration T]
+Each timing is the best of --repeat runs; the ratio of the compiled loop to C is also taken from
+--pairs runs of the two alternately, since the host's load comes in bursts.
+Usage: python benchmarks/bench_kernel.py [--duration T]
 
 Also the loops the compiled one does not cover, the Kalman filters (observer.method ukf and
 ekf, sensors.model paper_relative and datasheet), which run in Python (loop.closed_loop) at
@@ -140,7 +142,26 @@ def c_loops(duration: float, repeat: int, tmp: str) -> dict | None:
             runs.append(json.loads(r.stdout))
         out[name] = {"loop": min(r["loop_s"] for r in runs),
                      "with_csv": min(r["loop_s"] + r["csv_s"] for r in runs),
-                     "csv": os.path.join(tmp, f"c-{name}.csv")}
+                     "csv": os.path.join(tmp, f"c-{name}.csv"),
+                     "cmd": [exe, mode, str(duration), csv, *args]}
+    return out
+
+
+def paired(duration: float, c: dict, rounds: int) -> dict:
+    """Best seconds of the compiled loop and of the C loop run alternately, per loop.
+
+    The host's load comes in bursts of seconds; alternating puts both sides under the same.
+    """
+    from wip_core import fastloop as F, params as P
+    out = {}
+    for name, sets in LOOPS.items():
+        p = P.load(CONFIG, sets)
+        py, cl = [], []
+        for _ in range(rounds):
+            py.append(best(lambda: F.simulate(p, duration), 1))
+            r = subprocess.run(c[name]["cmd"], capture_output=True, text=True, check=True)
+            cl.append(json.loads(r.stdout)["loop_s"])
+        out[name] = (min(py), min(cl))
     return out
 
 
@@ -250,6 +271,8 @@ def main():
     ap.add_argument("--duration", type=float, default=5000.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--kalman-duration", type=float, default=500.0)
+    ap.add_argument("--pairs", type=int, default=7,
+                    help="alternating runs of the compiled loop and the C loop for their ratio")
     args = ap.parse_args()
     T = args.duration
     with tempfile.TemporaryDirectory() as tmp:
@@ -259,6 +282,7 @@ def main():
             with open(c["noise-free"]["csv"], "rb") as a, \
                     open(os.path.join(tmp, "noise-free.csv"), "rb") as b:
                 c_same = a.read() == b.read()
+        pair = paired(T, c, args.pairs) if c is not None else None
         pure = plain_python(T)
         substeps = kernel_rate(int(round(T / 0.1)), args.repeat)
     kal = (kalman_loops(args.kalman_duration, min(args.repeat, 2))
@@ -293,7 +317,8 @@ def main():
             print(f"{n}: wip-simulate end to end / C loop alone: "
                   f"{py[n]['end_to_end'] / c[n]['loop']:6.2f} x slower; / C with CSV: "
                   f"{py[n]['end_to_end'] / c[n]['with_csv']:6.2f} x; compiled loop alone / C "
-                  f"loop alone: {py[n]['loop'] / c[n]['loop']:6.2f} x   (target <= {target})")
+                  f"loop alone: {py[n]['loop'] / c[n]['loop']:6.2f} x, run alternately (best "
+                  f"of {args.pairs} each): {pair[n][0] / pair[n][1]:6.2f} x   (target <= {target})")
     gen = py["noise-free"]["general"]
     print(f"ratio wip-simulate end to end / general path (noise-free): {gen / e2e:8.1f} x; "
           f"observed: {py['observed']['general'] / py['observed']['end_to_end']:8.1f} x")
