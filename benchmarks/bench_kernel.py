@@ -318,7 +318,8 @@ def main():
                   f"{py[n]['end_to_end'] / c[n]['loop']:6.2f} x slower; / C with CSV: "
                   f"{py[n]['end_to_end'] / c[n]['with_csv']:6.2f} x; compiled loop alone / C "
                   f"loop alone: {py[n]['loop'] / c[n]['loop']:6.2f} x, run alternately (best "
-                  f"of {args.pairs} each): {pair[n][0] / pair[n][1]:6.2f} x   (target <= {target})")
+                  f"of {args.pairs} each): {pair[n][0] / pair[n][1]:6.2f} x   "
+                  f"(target <= {target})")
     gen = py["noise-free"]["general"]
     print(f"ratio wip-simulate end to end / general path (noise-free): {gen / e2e:8.1f} x; "
           f"observed: {py['observed']['general'] / py['observed']['end_to_end']:8.1f} x")
