@@ -4,6 +4,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import numba
 
@@ -31,6 +32,18 @@ def test_the_key_changes_with_any_core_source_and_only_then(tmp_path):
     assert own and d == str(root / "__pycache__" / (jit.PREFIX + k1))
     d, own = jit.cache_dir(str(root), environ={"NUMBA_CACHE_DIR": str(tmp_path / "c")})
     assert not own and d == str(tmp_path / "c" / "wip_core" / (jit.PREFIX + k1))
+
+
+def test_only_the_trees_old_caches_are_pruned(tmp_path):
+    keep = tmp_path / (jit.PREFIX + "now")
+    names = [jit.PREFIX + "old", jit.PREFIX + "recent", "other-old"]
+    for d in [keep, *(tmp_path / n for n in names)]:
+        d.mkdir()
+    for n in (jit.PREFIX + "old", "other-old"):
+        t = time.time() - jit.STALE_AFTER_S - 60
+        os.utime(tmp_path / n, (t, t))
+    jit.prune(str(tmp_path), str(keep))
+    assert sorted(os.listdir(tmp_path)) == sorted([keep.name, jit.PREFIX + "recent", "other-old"])
 
 
 def test_numba_caches_the_core_there():

@@ -1,20 +1,21 @@
 """The core's numba decorators (njit, prange), caching in a directory keyed by all core sources.
 
 numba checks a cached function against the stamp of its own file only. The compiled loops
-call across files (fastloop.run inlines kernel.advance, the Monte Carlo engine runs
-fastloop.run), so after an edit of kernel.py alone numba would load fastloop.run compiled with
-the old kernel, and wip-simulate would run the old model without a word. The cache therefore
+call across files (fastloop.run is compiled with kernel.advance in it, the Monte Carlo engine
+with fastloop.run), so after an edit of kernel.py alone numba would load fastloop.run compiled
+with the old kernel, and wip-simulate would run the old model without a word. The cache therefore
 lives in a directory named after the stamps (mtime, size) of all of wip_core's sources, as numba
 stamps one: any edit gives a fresh directory and a full compile.
 
 The base is $NUMBA_CACHE_DIR if set, else the package's __pycache__ if writable (older
-directories there are removed), else $XDG_CACHE_HOME/wip_core (~/.cache/wip_core).
+directories there are removed after an hour), else $XDG_CACHE_HOME/wip_core (~/.cache/wip_core).
 """
 from __future__ import annotations
 
 import hashlib
 import os
 import shutil
+import time
 
 try:
     import numba
@@ -31,6 +32,7 @@ except ImportError:  # pragma: no cover
 
 PACKAGE = os.path.dirname(os.path.abspath(__file__))
 PREFIX = "numba-"
+STALE_AFTER_S = 3600.0
 
 
 def source_key(root: str = PACKAGE) -> str:
@@ -66,16 +68,28 @@ def cache_dir(root: str = PACKAGE, environ=os.environ) -> tuple[str, bool]:
     return os.path.join(xdg, "wip_core", name), False
 
 
+def prune(base: str, keep: str) -> None:
+    """Remove the other numba-* directories in base created over STALE_AFTER_S ago.
+
+    numba writes when it compiles, near a process's start, so an hour-old directory is no
+    longer being written by a process that started before the sources changed.
+    """
+    for name in os.listdir(base):
+        path = os.path.join(base, name)
+        try:
+            age = time.time() - os.stat(path).st_mtime
+        except OSError:
+            continue
+        if name.startswith(PREFIX) and path != keep and age > STALE_AFTER_S:
+            shutil.rmtree(path, ignore_errors=True)
+
+
 def use_source_keyed_cache() -> str:
     """Point numba's cache at cache_dir() (before any core function is decorated); return it."""
     d, own = cache_dir()
     numba.config.CACHE_DIR = d
     if own:
-        # Earlier sources' caches in this tree only take room: one tree, one current source.
-        base = os.path.dirname(d)
-        for old in os.listdir(base):
-            if old.startswith(PREFIX) and os.path.join(base, old) != d:
-                shutil.rmtree(os.path.join(base, old), ignore_errors=True)
+        prune(os.path.dirname(d), d)    # the tree's own earlier sources' caches only take room
     return d
 
 
