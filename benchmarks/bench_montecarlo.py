@@ -15,7 +15,7 @@ corrected inversion observer (observer.method = inversion):
      HTTP server on loopback) and stops at the end.
 Scaling is given as speed-up (rate / 1-core rate), parallel efficiency (rate / (cores x
 1-core rate)) and the cost per trajectory-period as RK4 substeps per second per core. Each
-rate is the best of --repeat timings. These are measured figures, not assertions: other jobs
+rate is the best of --repeat timings (the engine's thread counts take turns). These are measured figures, not assertions: other jobs
 on the machine lower them, the multi-core ones most.
 Usage: python benchmarks/bench_montecarlo.py [--trajectories N] [--duration T] [--no-dask]
 """
@@ -198,7 +198,7 @@ def main():
                     help="trajectories for the (slow) closed_loop baseline")
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--level", type=float, default=0.02)
-    ap.add_argument("--repeat", type=int, default=3,
+    ap.add_argument("--repeat", type=int, default=5,
                     help="timings per engine / Dask figure; the best is reported")
     ap.add_argument("--dask-chunk", type=int, default=0,
                     help="trajectories per Dask task (default: --trajectories / 8)")
@@ -235,10 +235,14 @@ def main():
         return int(r.info[:, 0].sum())
 
     threads_all = numba.config.NUMBA_NUM_THREADS
-    rates = {}
-    for th in sorted({1, min(2, threads_all), threads_all}):
-        numba.set_num_threads(th)
-        rates[th] = best_rate(engine, args.repeat)
+    counts = sorted({1, min(2, threads_all), threads_all})
+    rates = dict.fromkeys(counts, 0.0)
+    # The thread counts take turns, so that a burst of other load on the host (they come and
+    # go within seconds here) lowers each of them rather than one.
+    for _ in range(args.repeat):
+        for th in counts:
+            numba.set_num_threads(th)
+            rates[th] = max(rates[th], best_rate(engine, 1))
     numba.set_num_threads(threads_all)
 
     print(f"bench_montecarlo: load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
