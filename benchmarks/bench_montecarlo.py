@@ -15,8 +15,9 @@ corrected inversion observer (observer.method = inversion):
      HTTP server on loopback) and stops at the end.
 Scaling is given as speed-up (rate / 1-core rate), parallel efficiency (rate / (cores x
 1-core rate)) and the cost per trajectory-period as RK4 substeps per second per core. Each
-rate is the best of --repeat timings (the engine's thread counts take turns). These are measured figures, not assertions: other jobs
-on the machine lower them, the multi-core ones most.
+rate is the best of --repeat timings (the engine's thread counts take turns). These are
+measured figures, not assertions: other jobs on the machine lower them, the multi-core ones
+most.
 Usage: python benchmarks/bench_montecarlo.py [--trajectories N] [--duration T] [--no-dask]
 """
 import argparse
