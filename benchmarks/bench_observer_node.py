@@ -25,7 +25,7 @@ import sys
 import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_ros import CONFIG, ROOT, bringup, cpu_ticks, steal  # noqa: E402
+from bench_ros import CONFIG, ROOT, bringup, cpu_ticks, netns_dds_env, steal  # noqa: E402
 
 
 def export_tree(rev: str, into: str) -> str:
@@ -50,9 +50,8 @@ def main() -> int:
                     help="further parameter overrides for every run")
     ap.add_argument("--profile", metavar="DIR", help="dump cProfile files (per node, path)")
     args = ap.parse_args()
-    if os.environ.get("WIP_IN_NETNS") != "1":
-        os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
-                           *sys.argv])
+    base_env = netns_dds_env()
+    base_env.pop("WIP_PROFILE", None)
     from wip_ros import ros_params as RP
     p = RP.load(CONFIG, [f"observer.method={args.method}", *args.set])
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
@@ -60,9 +59,6 @@ def main() -> int:
     for name in paths:
         if name not in ("base", "tree"):
             raise SystemExit(f"bench_observer_node: unknown path {name!r} (base or tree)")
-    base_env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                    ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
-    base_env.pop("WIP_PROFILE", None)
     load = os.getloadavg()
     print(f"bench_observer_node: {os.cpu_count()} CPUs, load average {load[0]:.2f} "
           f"{load[1]:.2f} {load[2]:.2f} at start; observer.method={args.method}, sensor rate "

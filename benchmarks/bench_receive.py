@@ -34,7 +34,9 @@ import subprocess
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_ros import netns_dds_env  # noqa: E402
+
 VARIANTS = ("events", "single", "waitset", "waitset_raw", "period", "period_raw",
             "period_rosbags")
 TOPICS = ("wip/imu", "wip/paper_accel", "wip/wheel/joint_states")
@@ -168,11 +170,7 @@ def main() -> int:
     if args.receive is not None:
         print(json.dumps(receive(args.receive, args.seconds, args.period_ms * 1e-3)))
         return 0
-    if os.environ.get("WIP_IN_NETNS") != "1":
-        os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
-                           *sys.argv])
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
+    env = netns_dds_env()
     variants = args.variants.split(",")
     for v in variants:
         if v not in VARIANTS:

@@ -29,6 +29,18 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 
 
+def netns_dds_env() -> dict:
+    """Re-execute this script in a private network namespace unless in one; return its DDS env.
+
+    The environment keeps discovery on loopback, in a ROS domain of this run's own.
+    """
+    if os.environ.get("WIP_IN_NETNS") != "1":
+        os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
+                           *sys.argv])
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
+
+
 def bringup(args: list, env: dict, timeout: float) -> dict:
     with tempfile.TemporaryDirectory() as d:
         js = os.path.join(d, "s.json")
@@ -121,13 +133,9 @@ def main() -> int:
     ap.add_argument("--tunings", default="default,cpu,cpu+fifo",
                     help="scheduling settings to run (comma-separated; see above)")
     args = ap.parse_args()
-    if os.environ.get("WIP_IN_NETNS") != "1":
-        os.execvp("bash", ["bash", os.path.join(ROOT, "scripts", "in-netns.sh"), sys.executable,
-                           *sys.argv])
+    env = netns_dds_env()
     from wip_core import loop
     from wip_ros import ros_params as RP
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
     p = RP.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
     load = os.getloadavg()
