@@ -39,7 +39,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from .estimation import Estimate, KalmanObserver, ReadingObserver, Reason, Why
 from .params import time_unit_s
@@ -52,8 +53,8 @@ HISTORY = 512       # values kept per quantity (the encoder window at 1 kHz need
 TOL_S = 1e-6        # stamps this close to a control instant [s] are at it (ns rounding)
 
 
-@dataclass(frozen=True)
-class Measurement:
+class Measurement(NamedTuple):
+    # A tuple, not a dataclass: the observer node builds one per message at a few kHz.
     topic: str
     stamp: float
     gyro: float = math.nan
@@ -128,7 +129,10 @@ class FusionFrontEnd:
 
     # -- input ----------------------------------------------------------------------------------
     def topic(self, name: str) -> TopicState:
-        return self.topics.setdefault(name, TopicState())
+        ts = self.topics.get(name)
+        if ts is None:
+            ts = self.topics[name] = TopicState()
+        return ts
 
     def refused(self, topic: str, now: float) -> None:
         """Count a message of topic the node refused for bad values: counted, not usable."""
@@ -169,7 +173,7 @@ class FusionFrontEnd:
         ts.last = stamp
         ts.lag = now - stamp
         if ts.shift:
-            m = replace(m, stamp=stamp)
+            m = m._replace(stamp=stamp)
         if self.sequential:
             if stamp < self.fused_until - self.tol:
                 ts.late += 1

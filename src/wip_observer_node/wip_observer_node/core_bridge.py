@@ -28,7 +28,7 @@ import numpy as np
 from wip_core import loop, wire
 from wip_core.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
-from wip_core.fusion import NAN2, ControlClock, FusionFrontEnd, Measurement
+from wip_core.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TRUE_STATE_NAMES, TrueSample
 from wip_core.timing import Schedule
 
@@ -68,6 +68,8 @@ class Bridge:
         self.dropped = {r: 0 for r in topics}
         self._sa = None                     # units.accel_scales, once asked for
         self._now_ns, self._now = None, 0.0     # the newest now() conversion
+        # realtime: before this arrival time (ns) no instant can be due (due() returns []).
+        self.due_from_ns = 0
 
     def drop(self, role: str) -> bool:
         """Whether this message of role is lost (injected loss)."""
@@ -99,6 +101,15 @@ class Bridge:
     def stamp_ns(self, t: float) -> int:
         """Return the ns stamp of model time t (a control instant: the plant's own rounding)."""
         return (self.first_ns or 0) + int(round(t * self.T * 1e9))
+
+    def next_instant_ns(self) -> int | None:
+        """Return the time (ns) of the next realtime control instant to estimate.
+
+        On the stamps' clock as model_time reads it; None before the first message.
+        """
+        if self.first_ns is None:
+            return None
+        return self.first_ns + self.clock.k * self.period_ns
 
     # -- inputs ---------------------------------------------------------------------------------
     def _expected(self) -> dict:
@@ -193,6 +204,8 @@ class Bridge:
             return out
         while (t := clock.due(self.fe, now)) is not None:
             out.append(t)
+        # Twice the front end's tolerance early: a bound, due() makes the exact test.
+        self.due_from_ns = self.next_instant_ns() - 2 * int(TOL_S * 1e9)
         return out
 
     def _lockstep_ready(self, k: int) -> bool:

@@ -32,6 +32,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
+from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
 from wip_core.wire import check_stamp, saturated_channels
 from wip_ros import contract as C
 from wip_ros import convert as M
@@ -39,10 +40,13 @@ from wip_ros.managed import ManagedNode
 from wip_ros import ros_params as RP
 from wip_ros.node_params import declare
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
+from wip_ros.sensor_queues import SensorQueues
 
 from . import core_bridge as B
 
-ROLES = {"imu": C.IMU, "accel": C.ACCEL, "paper_accel": C.PAPER_ACCEL, "wheel": C.WHEEL}
+INPUTS = {"imu": (Imu, C.IMU), "accel": (Imu, C.ACCEL),
+          "paper_accel": (AccelWithCovarianceStamped, C.PAPER_ACCEL),
+          "wheel": (JointState, C.WHEEL)}
 STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (published on a change)
 
 
@@ -55,7 +59,7 @@ class ObserverNode(ManagedNode):
         p = self.p = declare(self, self.role)
         cfg = self.cfg = RP.typed(p)
         self.mode = cfg.ros.mode
-        self.names = {r: self.resolve_topic_name(t) for r, t in ROLES.items()}
+        self.names = {r: self.resolve_topic_name(t) for r, (_, t) in INPUTS.items()}
         self.bridge = B.make_bridge(p, self.names)
         self.future_ns = int(round(cfg.ros.future_tolerance * 1e9))
         # The parameters are read-only: the limits each message is checked against, read once.
@@ -73,8 +77,18 @@ class ObserverNode(ManagedNode):
         self._level = None
         self._rejected_mark = 0     # rejections counted up to the last periodic status
         self._frozen = None         # the status when last deactivated
-        self.pub_est = self.pub_cov = self.sub_cmd = self._gate = self._control_timer = None
+        self.pub_est = self.pub_cov = self.sub_cmd = self._gate = None
+        self._phase_timers = []           # realtime: the timers in the control instants' phase
         self._subs = []
+        # Realtime on the wall clock, the sensor topics are read once per control instant
+        # (ros.sensor_read); lockstep waits on each message, and sim time has no arrival stamps.
+        self.reads_per_period = (cfg.ros.sensor_read == "period" and self.mode == "realtime"
+                                 and not self.get_parameter("use_sim_time").value)
+        self.queues = self.period_read = None
+        self._phased = False        # the realtime timer keeps the control instants' phase
+        self._fallbacks_kept = 0
+        self._parse = {"imu": self._parse_imu, "accel": self._parse_imu,
+                       "paper_accel": self._parse_paper_accel, "wheel": self._parse_wheel}
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
@@ -102,12 +116,17 @@ class ObserverNode(ManagedNode):
 
     def deactivate(self) -> None:
         self._frozen = self.status_now()
-        for t in (self._gate, self._control_timer):
+        for t in [self._gate, *self._phase_timers]:
             if t is not None:
                 self.destroy_timer(t)
         for sub in self._subs + ([self.sub_cmd] if self.sub_cmd is not None else []):
             self.destroy_subscription(sub)
-        self._gate = self._control_timer = self.sub_cmd = None
+        if self.queues is not None:
+            self._fallbacks_kept = self.queues.fallbacks
+            self.queues.destroy()
+        self._gate = self.sub_cmd = self.queues = None
+        self._phase_timers = []
+        self._phased = False
         self._subs = []
 
     def cleanup(self) -> None:
@@ -122,12 +141,23 @@ class ObserverNode(ManagedNode):
             # two callbacks.
             self._subs = [sub(JointState, C.TRUE_STATE, self.on_true, sq)]
             return
-        self._subs = [sub(Imu, C.IMU, partial(self.on_imu, "imu"), sq),
-                      sub(Imu, C.ACCEL, partial(self.on_imu, "accel"), sq),
-                      sub(JointState, C.WHEEL, self.on_wheel, sq)]
+        roles = ["imu", "accel", "wheel"]
         if self.cfg.sensors.accel_definition == "paper":
-            self._subs.append(sub(AccelWithCovarianceStamped, C.PAPER_ACCEL,
-                                  self.on_paper_accel, sq))
+            roles.append("paper_accel")
+        if not self.reads_per_period:
+            self._subs = [sub(INPUTS[r][0], INPUTS[r][1], partial(self.on_message, r), sq)
+                          for r in roles]
+            return
+        r = self.cfg.ros
+        self.queues = SensorQueues(self, {role: INPUTS[role] for role in roles}, sq,
+                                   r.sensor_queue_depth)
+        self.period_read = PeriodRead(self.bridge.period_ns,
+                                      int(round(self.cfg.observer.fusion.max_wait * 1e9)),
+                                      r.sensor_queue_depth)
+        # Unphased until the first message anchors the control instants (start_control_timer).
+        poll = self.create_timer(self.bridge.period_ns * 1e-9, self.read_sensors,
+                                 clock=self._steady)
+        self._phase_timers = [poll]
 
     def subscribe_when_matched(self) -> None:
         if self.pub_est.get_subscription_count() < 1 + self.cfg.ros.recorders:
@@ -138,64 +168,79 @@ class ObserverNode(ManagedNode):
         self.subscribe_inputs(C.sub_qos(self.mode))
 
     # -- sensor messages ---------------------------------------------------------------------
-    # Each runs per message at the sensor rate (a few kHz in all): the values go to the bridge
-    # as they are, without an intermediate dict or closure.
-    def on_imu(self, role: str, msg: Imu) -> None:
-        self.usage.active()
+    # take_sensor() runs per message at the sensor rate (a few kHz in all): the values go to the
+    # bridge as they are, without an intermediate dict or closure.
+    def on_message(self, role: str, msg) -> None:
         now = self._now_ns()
-        frame, max_rate, max_accel = self._imu_limits
-        try:
-            gyro, accel = M.parse_imu(msg, frame, max_rate, max_accel)
-            ns = self._stamp_ns(msg, now, role)
-        except M.Rejected as e:
-            self._refused(role, now, e)
-            return
-        self._sensor(role, ns, now, gyro, accel, None, math.nan,
-                     saturated_channels(gyro, accel, max_rate, max_accel))
+        self.take_sensor(role, msg, now)
+        self.estimate_due(now)
 
-    def on_paper_accel(self, msg: AccelWithCovarianceStamped) -> None:
+    def read_sensors(self) -> None:
+        """Read the queued sensor messages at a control instant, then wait for its own.
+
+        wip_core.period_read says how long; each message is handled at its arrival time.
+        """
+        b, q, pr = self.bridge, self.queues, self.period_read
+        while True:
+            self.read_queued()
+            now = self._now_ns()
+            self.estimate_due(now)
+            wait = pr.wait_ns(b.next_instant_ns(), now)
+            if not wait:
+                break
+            q.wait(wait)
+        if not self._phased and b.first_ns is not None:
+            self.start_control_timer(now)
+
+    def read_backlog(self) -> None:
+        self.read_queued()
+        self.estimate_due(self._now_ns())
+
+    def read_queued(self) -> None:
+        b, pr, take = self.bridge, self.period_read, self.take_sensor
+        for now, role, msg in pr.merged(self.queues.take()):
+            take(role, msg, now)
+            if now >= b.due_from_ns:
+                self.estimate_due(now)
+        for role in pr.last_full:
+            self.rejects.reject("sensor_queue_full", f"{self.names[role]}: "
+                                f"{pr.depth} messages in one read, older ones may be lost "
+                                "(ros.sensor_queue_depth)")
+
+    def take_sensor(self, role: str, msg, now: int) -> None:
+        """Take one sensor message of role that arrived at now (ns)."""
         self.usage.active()
-        now = self._now_ns()
         try:
-            accel = M.parse_paper_accel(msg, self._imu_limits[2])
-            ns = self._stamp_ns(msg, now, "paper_accel")
+            if isinstance(msg, Exception):        # SensorQueues could not build it
+                raise M.Rejected("malformed", f"{self.names[role]}: {msg!r}")
+            gyro, accel, angle, rate, saturated = self._parse[role](msg)
+            ns = M.stamp_ns(msg.header.stamp)
+            check_stamp(ns, now, self.future_ns, role)
         except M.Rejected as e:
-            self._refused("paper_accel", now, e)
+            self.rejects.reject(e.kind, e.detail)
+            self.bridge.refused(role, now)
             return
-        self._sensor("paper_accel", ns, now, None, accel, None, math.nan, ())
-
-    def on_wheel(self, msg: JointState) -> None:
-        self.usage.active()
-        now = self._now_ns()
-        try:
-            angle, rate = M.parse_wheel(msg, *self._wheel_limits)
-            ns = self._stamp_ns(msg, now, "wheel")
-        except M.Rejected as e:
-            self._refused("wheel", now, e)
-            return
-        self._sensor("wheel", ns, now, None, None, angle, rate, ())
-
-    def _stamp_ns(self, msg, now: int, role: str) -> int:
-        ns = M.stamp_ns(msg.header.stamp)
-        check_stamp(ns, now, self.future_ns, role)
-        return ns
-
-    def _refused(self, role: str, now: int, e: M.Rejected) -> None:
-        self.rejects.reject(e.kind, e.detail)
-        self.bridge.refused(role, now)
-
-    def _sensor(self, role: str, ns: int, now: int, gyro, accel, angle, rate,
-                saturated: tuple) -> None:
         b = self.bridge
         if b.drop(role):
             b.refused(role, now)
-        else:
-            why = b.sensor(role, ns, now, gyro, accel, angle, rate, saturated)
-            # A late message is normal on a robot (counted per topic by the front end); a
-            # stamp going back is not.
-            if why == "out_of_order":
-                self.rejects.reject(why, f"{b.topics[role]} stamp {ns * 1e-9:.9f} s")
-        self.estimate_due(now)
+            return
+        why = b.sensor(role, ns, now, gyro, accel, angle, rate, saturated)
+        # A late message is normal on a robot (counted per topic by the front end); a stamp
+        # going back is not.
+        if why == "out_of_order":
+            self.rejects.reject(why, f"{b.topics[role]} stamp {ns * 1e-9:.9f} s")
+
+    def _parse_imu(self, msg) -> tuple:
+        frame, max_rate, max_accel = self._imu_limits
+        gyro, accel = M.parse_imu(msg, frame, max_rate, max_accel)
+        return gyro, accel, None, math.nan, saturated_channels(gyro, accel, max_rate, max_accel)
+
+    def _parse_paper_accel(self, msg) -> tuple:
+        return None, M.parse_paper_accel(msg, self._imu_limits[2]), None, math.nan, ()
+
+    def _parse_wheel(self, msg) -> tuple:
+        angle, rate = M.parse_wheel(msg, *self._wheel_limits)
+        return None, None, angle, rate, ()
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -204,6 +249,8 @@ class ObserverNode(ManagedNode):
             self.rejects.reject(e.kind, e.detail)
             return
         now = self._now_ns()
+        if self.queues is not None:
+            self.read_queued()      # what arrived before the command is taken before it
         self.bridge.command(u, now)
         self.estimate_due(now)
 
@@ -223,30 +270,45 @@ class ObserverNode(ManagedNode):
                 self.unestimated += 1
                 continue
             self.publish(self.bridge.stamp_ns(t), est)
-        if self._control_timer is None and self.mode == "realtime" and \
+        if not self._phased and self.queues is None and self.mode == "realtime" and \
                 self.bridge.first_ns is not None:
             self.start_control_timer(now)
 
     def start_control_timer(self, now: int) -> None:
-        """Start the realtime check: once per period, max_wait after each control instant.
+        """Start the realtime timers: once per period each, in the control instants' phase.
 
-        So an instant whose topics are late is still estimated (ControlClock.due).
+        Read per period: a read of the backlog period_read.pre_read_ns before each instant
+        (so that little is left to take at the instant) and the read at the instant.
+        Otherwise a check max_wait after each instant. So an instant whose topics are late is
+        still estimated (ControlClock.due).
         """
         b = self.bridge
-        phase = (now - b.first_ns) % b.period_ns
-        wait = int(self.cfg.observer.fusion.max_wait * 1e9) + 100_000
-        first = (wait - phase) % b.period_ns or b.period_ns
-        steady = self._steady
+        self._phased = True
+        for t in self._phase_timers:
+            self.destroy_timer(t)
+        self._phase_timers = []
+        if self.queues is not None:
+            self._phased_timer(b.first_ns - self.period_read.pre_read_ns, now,
+                               self.read_backlog)
+            self._phased_timer(b.first_ns, now, self.read_sensors)
+        else:
+            def check():
+                self.estimate_due(self._now_ns())
+            wait = int(self.cfg.observer.fusion.max_wait * 1e9) + MARGIN_NS
+            self._phased_timer(b.first_ns + wait, now, check)
 
-        def periodic():
-            self.estimate_due(self._now_ns())
+    def _phased_timer(self, at_ns: int, now: int, callback) -> None:
+        """Call callback once per control period from the next at_ns + k period on."""
+        period_s, steady = self.bridge.period_ns * 1e-9, self._steady
+        i = len(self._phase_timers)
 
         def once():
-            self.destroy_timer(self._control_timer)
-            self._control_timer = self.create_timer(b.period_ns * 1e-9, periodic, clock=steady)
-            periodic()
+            self.destroy_timer(self._phase_timers[i])
+            self._phase_timers[i] = self.create_timer(period_s, callback, clock=steady)
+            callback()
 
-        self._control_timer = self.create_timer(first * 1e-9, once, clock=steady)
+        first = delay_to_phase(at_ns, now, self.bridge.period_ns)
+        self._phase_timers.append(self.create_timer(first * 1e-9, once, clock=steady))
 
     def on_true(self, msg: JointState) -> None:
         self.usage.active()
@@ -281,12 +343,19 @@ class ObserverNode(ManagedNode):
                "dropped": {self.bridge.topics[k]: v for k, v in self.bridge.dropped.items()
                            if v},
                "method": self.bridge.describe(), "slip_flagged_now": int(self.slip_now),
+               "sensor_read": "period" if self.reads_per_period else "message",
                **self.bridge.slip_diagnostics()}
+        if self.period_read is not None:
+            out.update(self.period_read.diagnostics(self.names))
+            out["sensor_messages_built_by_rclpy"] = self._fallbacks()
         status = self.status_now() if self._frozen is None else self._frozen
         if status is not None:
             level, message, values = status
             out.update({"level": level, "status": message, "fusion": values})
         return out
+
+    def _fallbacks(self) -> int:
+        return self.queues.fallbacks if self.queues is not None else self._fallbacks_kept
 
     def status_now(self):
         """Return the front end's (level, message, values) when active; None for the exact seam."""

@@ -164,8 +164,8 @@ def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, 
         i = list(names).index(joint)
     except ValueError:
         raise Rejected("wrong_frame", f"no joint {joint!r} in {list(names)!r}") from None
-    angle = position[i]
-    vel = velocity[i] if nv else math.nan
+    angle = float(position[i])        # a numpy scalar in a message rosbags built
+    vel = float(velocity[i]) if nv else math.nan
     if not isfinite(angle) or (nv and not isfinite(vel)):
         raise Rejected("not_finite", "encoder value NaN or Inf")
     if abs(vel) > max_velocity:

@@ -71,6 +71,15 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
          "dropped on arrival (injected loss, seeded by seed; each topic its own stream); a "
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",
          0.0, 1.0),
+    Spec("ros.sensor_read", str, "period", "observer, realtime on the wall clock: 'period' = the "
+         "sensor topics queue between control instants and are read once per instant, each "
+         "message at its own arrival time (wip_core.period_read); 'message' = each message "
+         "is taken as it arrives (always so in lockstep and on sim time)",
+         choices=("period", "message")),
+    Spec("ros.sensor_queue_depth", int, 100, "observer, ros.sensor_read 'period': messages "
+         "kept per sensor topic between two reads; more than the messages of one control "
+         "period (a full queue is counted as sensor_queue_full: older ones may be lost)",
+         1, 10000),
 ]}
 
 SPECS: dict[str, Spec] = {**P.SPECS, **ROS_SPECS}
@@ -90,7 +99,8 @@ NODE_GROUPS: dict[str, tuple] = {
     "observer": ("model", "control", "initial", "sensors", "observer", *_COMMON,
                  "ros.future_tolerance", "ros.max_rate", "ros.max_accel",
                  "ros.max_wheel_velocity", "ros.imu_frame", "ros.wheel_joint",
-                 "ros.controller", "ros.sensor_drop_rate"),
+                 "ros.controller", "ros.sensor_drop_rate", "ros.sensor_read",
+                 "ros.sensor_queue_depth"),
     # The PID checks its gains on the linearised plant (wip_core.stability).
     "pid": ("model", "control", "initial", *_COMMON, "ros.future_tolerance", "ros.max_rate",
             "ros.watchdog_timeout"),

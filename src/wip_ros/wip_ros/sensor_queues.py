@@ -1,0 +1,107 @@
+"""Sensor subscriptions the node reads itself, once per control period (wip_core.period_read).
+
+They are the node's own rcl subscriptions (remapped and matched as any other, listed by
+``ros2 node info``), kept out of the executor so that no message wakes the node: a wait set of
+their own is waited on only while a control instant waits for its messages. Each message is
+taken as its serialized bytes with its DDS reception stamp, and built by rosbags' generated
+CDR deserializer, a third of the cost of rclpy's Python message (benchmarks/bench_receive.py);
+a message rosbags refuses is built by rclpy's typesupport instead (counted).
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from rosbags.typesys import Stores, get_typestore
+
+_TYPESTORE = None
+
+
+def typestore():
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def type_name(msg_type) -> str:
+    """Return 'pkg/msg/Name' of an rclpy message class."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+class SensorQueues:
+    """The subscriptions of roles {role: (message type, topic)} with qos at depth messages."""
+
+    def __init__(self, node, topics: dict, qos: QoSProfile, depth: int):
+        q = QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
+                       durability=qos.durability)
+        self._node = node
+        self._subs = []          # (role, rcl subscription, message type, type name)
+        self.fallbacks = 0       # messages built by rclpy because rosbags refused them
+        for role, (msg_type, topic) in topics.items():
+            msg_type.__class__.__import_type_support__()
+            with node.handle:
+                h = _rclpy.Subscription(node.handle, msg_type, topic, q.get_c_qos_profile())
+            self._subs.append((role, h, msg_type, type_name(msg_type)))
+        self._ws = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+        store = self._store = typestore()
+        for *_, name in self._subs:
+            # rosbags generates a type's deserializer at its first use, taking longer than a
+            # control period: before the first message, not at it.
+            store.get_msgdef(name)
+        self._deserialize = store.deserialize_cdr
+
+    def names(self) -> dict:
+        """Return role -> the resolved topic name."""
+        return {role: h.get_topic_name() for role, h, *_ in self._subs}
+
+    def publisher_count(self, role: str) -> int:
+        for r, h, *_ in self._subs:
+            if r == role:
+                return h.get_publisher_count()
+        raise KeyError(role)
+
+    def take(self) -> dict:
+        """Return role -> [(reception stamp ns, message)] of everything queued, oldest first.
+
+        A message neither deserializer can build is returned as the exception it raised.
+        """
+        out = {}
+        build = self._deserialize
+        for role, h, msg_type, name in self._subs:
+            got = []
+            while (taken := h.take_message(msg_type, True)) is not None:
+                raw, info = taken
+                try:
+                    msg = build(raw, name)
+                except Exception:
+                    msg = self._rclpy_message(raw, msg_type)
+                # 0 where the middleware gives no reception stamp: taken now, then.
+                got.append((info["received_timestamp"] or time.time_ns(), msg))
+            if got:
+                out[role] = got
+        return out
+
+    def _rclpy_message(self, raw: bytes, msg_type):
+        try:
+            msg = deserialize_message(raw, msg_type)
+        except Exception as e:   # noqa: BLE001 (any failure is the message's, reported)
+            return e
+        self.fallbacks += 1
+        return msg
+
+    def wait(self, timeout_ns: int) -> None:
+        """Return once a message is queued on any topic, or after timeout_ns."""
+        ws = self._ws
+        ws.clear_entities()
+        for _role, h, *_ in self._subs:
+            ws.add_subscription(h)
+        ws.wait(timeout_ns)
+
+    def destroy(self) -> None:
+        for _role, h, *_ in self._subs:
+            h.destroy_when_not_in_use()
+        self._ws.destroy_when_not_in_use()
+        self._subs = []
