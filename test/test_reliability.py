@@ -290,10 +290,12 @@ def test_bringup_refuses_a_bad_parameter_file_before_starting_anything(tmp_path)
 
 
 # -- 3. faults: the observer killed and restarted, the PID killed (realtime) --------------------
-# A tall robot (wheel_radius 10 m: T = 2.26 s, a 226 ms control period) so that restarting a
-# node on a loaded machine (seconds) is short against the pendulum's time constant; the
+# A tall robot (wheel_radius 40 m: T = 4.52 s, a 452 ms control period) so that restarting a
+# node on a loaded machine (5 s here: imports, warm-up, discovery) is short against the
+# pendulum's time constant: the lean it gathers meanwhile at zero torque stays small enough
+# to be caught (at 10 m it reached 0.8 rad and the robot fell in one run of four). The
 # dynamics in model units are the paper's.
-TALL = ("ros.mode:=realtime", "wheel_radius:=10.0", "ros.sensor_rate_hz:=50.0",
+TALL = ("ros.mode:=realtime", "wheel_radius:=40.0", "ros.sensor_rate_hz:=50.0",
         "ros.watchdog_timeout:=0.6", "ros.torque_zero_after:=1.5", "observer.method:=inversion")
 
 
@@ -330,12 +332,12 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
 
     os.killpg(pid.pid, signal.SIGKILL)                       # PID gone
     pid.wait(10)
-    spin_for(ex, 3.5)                                        # > torque_zero_after + periods
+    spin_for(ex, 4.0)                                  # > torque_zero_after + 4 periods
     s, _ = stop_and_summary(plant)
-    assert s["zeroed"] >= 1 and s["deadline_misses"] >= 10
+    assert s["zeroed"] >= 1 and s["deadline_misses"] >= 6        # 4 s without the PID: ~8
     rows = read_trace(trace)
     u = [float(r[6]) for r in rows]
-    # The tail: the last command held for ~torque_zero_after (1.5 s = 6.6 periods), then zero.
+    # The tail: the last command held for ~torque_zero_after (1.5 s = 3.3 periods), then zero.
     # The last command is the trace's: the PID may send one more after the probe's last
     # sample and before the kill.
     k = len(u)
