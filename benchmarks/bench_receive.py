@@ -16,13 +16,19 @@ the steady window) and the cost per message:
   period_raw    the same, serialized bytes only
   period_rosbags  period_raw, then each message built by rosbags' generated CDR deserializer
                 (rosbags.typesys, Jazzy store) instead of rclpy's typesupport
+  observer_period   the observer node itself (wip-observer, observer.method inversion,
+                realtime) reading the topics once per control instant (ros.sensor_read
+                'period'): the receive above plus its own work, its estimates included
+  observer_message  the same node taking each message as it arrives ('message')
 
 The difference between a variant and its _raw twin is what building Python messages costs;
-between waitset and period, what a wake-up per arrival costs.
+between waitset and period, what a wake-up per arrival costs; between observer_period and
+period_rosbags, what the observer's own work costs. The messages are valid for the observer
+(its frames, REP 145 covariances, stamps of now), and the publisher reads its estimates.
 
 Runs inside a private network namespace (re-executes itself under scripts/in-netns.sh).
     .venv/bin/python benchmarks/bench_receive.py [--seconds 8] [--rate 1000]
-        [--variants events,single,waitset,waitset_raw,period,period_raw]
+        [--variants period_raw,period_rosbags,observer_period,observer_message]
 """
 from __future__ import annotations
 
@@ -30,15 +36,16 @@ import argparse
 import json
 import os
 import resource
+import signal
 import subprocess
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_ros import netns_dds_env  # noqa: E402
+from bench_ros import CONFIG, netns_dds_env  # noqa: E402
 
 VARIANTS = ("events", "single", "waitset", "waitset_raw", "period", "period_raw",
-            "period_rosbags")
+            "period_rosbags", "observer_period", "observer_message")
 TOPICS = ("wip/imu", "wip/paper_accel", "wip/wheel/joint_states")
 DEPTH = 64
 
@@ -50,21 +57,19 @@ def types():
 
 
 def publish(seconds: float, rate: float) -> None:
+    import math
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
+    from wip_ros import convert as M
+    from wip_ros.contract import RELIABLE
     rclpy.init()
     node = rclpy.create_node("bench_receive_publisher")
     Imu, Accel, JointState = types()
     pubs = [node.create_publisher(t, n, qos_profile_sensor_data)
             for t, n in zip((Imu, Accel, JointState), TOPICS)]
-    imu = Imu()
-    imu.header.frame_id = "imu_link"
-    imu.orientation_covariance[0] = -1.0
-    imu.linear_acceleration_covariance[0] = -1.0
-    acc = Accel()
-    acc.header.frame_id = "imu_link"
-    wheel = JointState(name=["wheel_joint"], position=[0.0], velocity=[0.0])
-    msgs = (imu, acc, wheel)
+    # The observer reads its inputs once its estimate has a reader.
+    node.create_subscription(JointState, "wip/estimate", lambda _m: None, RELIABLE)
+    imu, acc, wheel = Imu(), Accel(), JointState()
     t0 = time.monotonic()
     k = 0
     while time.monotonic() - t0 < seconds:
@@ -72,11 +77,12 @@ def publish(seconds: float, rate: float) -> None:
         lag = t0 + k / rate - time.monotonic()
         if lag > 0:
             time.sleep(lag)
-        stamp = node.get_clock().now().to_msg()
-        imu.header.stamp = acc.header.stamp = wheel.header.stamp = stamp
-        imu.angular_velocity.x = acc.accel.accel.linear.x = wheel.position[0] = k * 1e-3
-        for p, m in zip(pubs, msgs):
-            p.publish(m)
+        t, x = time.time(), k / rate
+        pubs[0].publish(M.imu_msg(t, "imu_link", 0.01 * math.cos(x), (9.8, 0.1), 1e-6,
+                                  (1e-4, 1e-4), imu))
+        pubs[1].publish(M.paper_accel_msg(t, (9.8 * (1.0 + 0.02 * math.sin(x)), 0.05),
+                                          (1e-4, 1e-4), acc))
+        pubs[2].publish(M.wheel_msg(t, "wheel_joint", 0.5 * x, 0.5, wheel))
     node.destroy_node()
     rclpy.shutdown()
 
@@ -143,15 +149,36 @@ def receive(variant: str, seconds: float, period_s: float) -> dict:
     deadline = time.monotonic() + 30.0
     while n[0] == 0 and time.monotonic() < deadline:
         once(0.1)
-    c0, w0, n0 = cpu_s(), time.monotonic(), n[0]
+    c0, w0, n0, t0 = cpu_s(), time.monotonic(), n[0], time.thread_time()
     while time.monotonic() - w0 < seconds:
         once(0.2)
-    c1, w1 = cpu_s(), time.monotonic()
+    c1, w1, t1 = cpu_s(), time.monotonic(), time.thread_time()
     m = n[0] - n0
     node.destroy_node()
     rclpy.shutdown()
     return {"variant": variant, "cpu_percent": 100.0 * (c1 - c0) / (w1 - w0), "messages": m,
-            "us_per_message": 1e6 * (c1 - c0) / max(m, 1), "wall_s": w1 - w0}
+            "us_per_message": 1e6 * (c1 - c0) / max(m, 1), "wall_s": w1 - w0,
+            "main_percent": 100.0 * (t1 - t0) / (w1 - w0)}
+
+
+def observer(variant: str, seconds: float, env: dict) -> dict:
+    """Run wip-observer for seconds of messages; return its own figures (its summary)."""
+    read = variant.split("_", 1)[1]
+    pr = subprocess.Popen([sys.executable, "-m", "wip_observer_node.observer_node", "--ros-args",
+                           "--params-file", CONFIG, "-p", "observer.method:=inversion",
+                           "-p", f"ros.sensor_read:={read}"], env=env, text=True,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(seconds)
+    pr.send_signal(signal.SIGINT)
+    out, err = pr.communicate(timeout=60)
+    line = [x for x in out.splitlines() if x.startswith("WIP_SUMMARY ")]
+    if not line:
+        raise SystemExit(f"bench_receive: wip-observer gave no summary:\n{err[-3000:]}")
+    s = json.loads(line[-1][len("WIP_SUMMARY "):])
+    m = sum(v for k, v in s["fusion"].items() if k.endswith(".received"))
+    return {"variant": variant, "cpu_percent": s["cpu_percent"], "messages": m,
+            "us_per_message": 1e6 * s["cpu_run_s"] / max(m, 1), "wall_s": s["wall_run_s"],
+            "estimates": s["updates"]}
 
 
 def main() -> int:
@@ -183,6 +210,18 @@ def main() -> int:
     common = ["--seconds", str(args.seconds), "--rate", str(args.rate), "--period-ms",
               str(args.period_ms)]
     for v in variants:
+        if v.startswith("observer"):
+            # Started first: it waits (compiled warm-up) and subscribes once it is read.
+            pub = subprocess.Popen([sys.executable, me, *common, "--publish",
+                                    str(args.seconds + 12.0)], env=env)
+            try:
+                r = observer(v, args.seconds + 10.0, env)
+            finally:
+                pub.wait(args.seconds + 30)
+            print(f"  {v:15s} {r['cpu_percent']:5.1f} % of a core, {r['us_per_message']:6.1f} us "
+                  f"per message, {r['messages'] / r['wall_s']:7.1f} messages/s received, "
+                  f"{r['estimates'] / r['wall_s']:.1f} estimates/s", flush=True)
+            continue
         pub = subprocess.Popen([sys.executable, me, *common, "--publish",
                                 str(args.seconds + 10.0)], env=env)
         try:
@@ -194,7 +233,8 @@ def main() -> int:
             raise SystemExit(f"bench_receive: {v} failed:\n{out.stderr}")
         r = json.loads(out.stdout.strip().splitlines()[-1])
         print(f"  {v:15s} {r['cpu_percent']:5.1f} % of a core, {r['us_per_message']:6.1f} us "
-              f"per message, {r['messages'] / r['wall_s']:7.1f} messages/s received", flush=True)
+              f"per message, {r['messages'] / r['wall_s']:7.1f} messages/s received; "
+              f"{r['main_percent']:.1f} % in the thread that takes them", flush=True)
     load = os.getloadavg()
     print(f"  load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end")
     return 0

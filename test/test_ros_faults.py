@@ -115,3 +115,52 @@ def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
     assert got[-1][1] != 0.0                            # resumed
     s = stop_and_summary(pid)
     assert s["watchdog_trips"] >= 1 and s["stale"] is False
+
+
+def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa: F811
+    """Realtime, ros.sensor_read 'period' (the default): a queue too short for a period's
+    messages is counted as possibly lossy, a message rosbags cannot build is built by rclpy,
+    one neither can build is rejected as malformed, and the estimates keep coming."""
+    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, JointState
+    from wip_ros import convert as M
+    from wip_ros.contract import RELIABLE
+    env = ros_env()
+    node, ex = probe(env)
+    obs = start_node(procs, "wip_observer_node.observer_node", env,
+                     "observer.method:=inversion", "sensors.accel_definition:=body",
+                     "ros.sensor_queue_depth:=3")
+    imu = node.create_publisher(Imu, "/wip/imu", qos_profile_sensor_data)
+    wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", qos_profile_sensor_data)
+    estimates = []
+    node.create_subscription(JointState, "/wip/estimate", estimates.append, RELIABLE)
+    wait_matched(ex, [imu, wheel])
+    sent = 0
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end:        # about 400 Hz: some 9 messages per topic a period
+        t = time.time()
+        imu.publish(M.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
+        wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.0))
+        sent += 1
+        ex.spin_once(timeout_sec=0.0)
+        time.sleep(0.002)
+    # rclpy's serialize_message pads a JointState so that rosbags refuses it; the other is
+    # not CDR at all. Sent apart, so that the short queues keep them.
+    spin_for(ex, 0.1)
+    wheel.publish(serialize_message(M.wheel_msg(time.time(), "wheel_joint", 0.1, 0.0)))
+    spin_for(ex, 0.1)
+    imu.publish(b"\x00\x01\x00\x00" + b"\xff" * 10)
+    sent += 1
+    spin_for(ex, 0.5)
+    s = stop_and_summary(obs)
+    kinds = s["rejected_by_kind"]
+    fusion = s["fusion"]
+    assert s["sensor_read"] == "period"
+    assert kinds.get("sensor_queue_full", 0) >= 5 and s["/wip/imu.queue_full"] >= 5, s
+    assert kinds.get("malformed") == 1 and s["sensor_messages_built_by_rclpy"] == 1, s
+    received = fusion["/wip/imu.received"] + fusion["/wip/wheel/joint_states.received"]
+    assert s["sensor_messages_read"] == received < 2 * sent + 1   # the queues dropped some
+    # One estimate per control period (22.6 ms), each after a read at its instant.
+    assert 50 <= s["updates"] <= 100 and len(estimates) >= s["updates"] - 5, s
+    assert s["sensor_reads"] >= s["updates"]

@@ -1,0 +1,200 @@
+"""The period read (wip_core.period_read) without ROS: its schedule, and that reading the
+sensor topics once per control instant gives the observer exactly the estimates that taking
+each message on arrival gives, for drivers of their own rates, stamp offsets, lags beyond
+max_wait and messages out of order."""
+import heapq
+import math
+import os
+import random
+
+import pytest
+from hypothesis import given, strategies as st
+
+from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
+from wip_ros import ros_params as RP
+from wip_observer_node.core_bridge import Bridge
+
+CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                      "config", "wip.yaml")
+TOPICS = {"imu": "/robot/imu", "accel": "/robot/accel", "wheel": "/robot/joint_states"}
+P_NS = 22_580_000
+
+
+def test_wait_only_near_the_instant_until_max_wait_after_it():
+    pr = PeriodRead(P_NS, 2_000_000, 10)
+    t_k = 10 * P_NS
+    assert pr.wait_ns(None, t_k) == 0                         # no anchor yet: nothing to wait for
+    assert pr.wait_ns(t_k, t_k - P_NS // 2 - 1) == 0          # woken early: the next wake-up waits
+    assert pr.wait_ns(t_k, t_k - 1000) == 2_000_000 + MARGIN_NS + 1000
+    assert pr.wait_ns(t_k, t_k + 2_000_000) == MARGIN_NS
+    assert pr.wait_ns(t_k, t_k + 2_000_000 + MARGIN_NS) == 0  # past max_wait: estimate as is
+    with pytest.raises(ValueError):
+        PeriodRead(0, 0, 1)
+    with pytest.raises(ValueError):
+        PeriodRead(P_NS, 0, 0)
+
+
+@given(st.integers(-10**12, 10**12), st.integers(-10**12, 10**12), st.integers(1, 10**9))
+def test_delay_to_phase_lands_on_the_phase(at, now, period):
+    d = delay_to_phase(at, now, period)
+    assert 0 < d <= period and (now + d - at) % period == 0
+
+
+def test_merged_is_in_arrival_order_and_counts_full_queues():
+    pr = PeriodRead(P_NS, 0, 3)
+    got = pr.merged({"imu": [(5, "i5"), (9, "i9"), (12, "i12")], "wheel": [(5, "w5"), (7, "w7")]})
+    assert [m for _, _, m in got] == ["i5", "w5", "w7", "i9", "i12"]
+    assert [r for _, r, _ in got] == ["imu", "wheel", "wheel", "imu", "imu"]
+    assert pr.last_full == ["imu"] and pr.full == {"imu": 1}
+    pr.merged({"wheel": [(20, "w20")]})
+    assert pr.last_full == [] and pr.reads == 2 and pr.messages == 6
+    assert pr.diagnostics({"imu": "/robot/imu"}) == {
+        "sensor_reads": 2, "sensor_messages_read": 6, "/robot/imu.queue_full": 1}
+
+
+def driver_stream(seed: int, seconds: float):
+    """Return [(arrival ns, role, stamp ns, gyro, accel, angle, rate)] of three drivers.
+
+    Gyro 200 Hz, accelerometer 100 Hz, encoder 50 Hz (no rate: counted angles), each with its
+    own phase and stamp offset; arrival lags of 0.1-1.5 ms, one in 10 of 3-12 ms (beyond
+    max_wait), and one in 50 gyro messages sent twice, the copy after a later one (out of
+    order).
+    """
+    rng = random.Random(seed)
+    t0 = 1_800_000_000 * 10**9
+    out = []
+    for role, rate, phase, offset in (("imu", 200, 0.0013, 0.0004), ("accel", 100, 0.0041, 0.0007),
+                                      ("wheel", 50, 0.0077, 0.0011)):
+        n = int(seconds * rate)
+        for i in range(n):
+            t = phase + i / rate
+            stamp = t0 + int(round((t + offset + rng.uniform(-1e-4, 1e-4)) * 1e9))
+            lag = rng.uniform(1e-4, 1.5e-3) if rng.random() > 0.1 else rng.uniform(3e-3, 12e-3)
+            arrival = stamp + int(lag * 1e9)
+            gyro = accel = angle = None
+            rate_v = math.nan
+            if role == "imu":
+                gyro = 0.05 * math.sin(2.0 * t)
+            elif role == "accel":
+                accel = (9.8 + 0.1 * math.cos(t), 0.2 * math.sin(t))
+            else:
+                angle = round(3.0 * t / (2 * math.pi / 4096)) * (2 * math.pi / 4096)
+            out.append((arrival, role, stamp, gyro, accel, angle, rate_v))
+            if role == "imu" and rng.random() < 0.02:
+                out.append((arrival + 6_000_000, role, stamp, gyro, accel, angle, rate_v))
+    out.sort(key=lambda e: e[0])
+    return out
+
+
+def bridge(method: str) -> Bridge:
+    p = RP.load(CONFIG, [f"observer.method={method}", "sensors.accel_definition=body",
+                         "sensors.model=datasheet", "ros.mode=realtime"])
+    return Bridge(p, TOPICS)
+
+
+def values(est) -> tuple:
+    return (est.alpha, est.alpha_dot, est.u, est.A, est.valid, est.status, est.beta,
+            est.beta_dot)
+
+
+def on_arrival(b: Bridge, stream, commands) -> list:
+    """Each message taken as it arrives; a check max_wait + margin after each instant."""
+    out = []
+    wait = int(b.p["observer.fusion.max_wait"] * 1e9) + MARGIN_NS
+    events = [(a, 0, i) for i, (a, *_rest) in enumerate(stream)]
+    events += [(t, 1, u) for t, u in commands]
+    heapq.heapify(events)
+    checks = False
+    while events:
+        now, kind, x = heapq.heappop(events)
+        if kind == 0:
+            _a, role, stamp, g, acc, ang, rate = stream[x]
+            b.sensor(role, stamp, now, g, acc, ang, rate)
+        elif kind == 1:
+            b.command(x, now)
+        out += [(t, values(b.estimate(t))) for t in b.due(now)]
+        if not checks and b.first_ns is not None:
+            checks = True
+            end = stream[-1][0]
+            for k in range(0, (end - b.first_ns) // b.period_ns + 2):
+                heapq.heappush(events, (b.first_ns + k * b.period_ns + wait, 2, None))
+    return out
+
+
+def per_period(b: Bridge, stream, commands) -> list:
+    """The observer node's read loop (ObserverNode.read_sensors), with simulated wake-ups."""
+    out = []
+    pr = PeriodRead(b.period_ns, int(b.p["observer.fusion.max_wait"] * 1e9), 10**6)
+    pos = [0]
+    cmds = list(commands)
+
+    def estimate_due(now):
+        out.extend((t, values(b.estimate(t))) for t in b.due(now))
+
+    def read_queued(now):
+        batch = {}
+        while pos[0] < len(stream) and stream[pos[0]][0] <= now:
+            e = stream[pos[0]]
+            batch.setdefault(e[1], []).append((e[0], e))
+            pos[0] += 1
+        for a, role, e in pr.merged(batch):
+            b.sensor(role, e[2], a, *e[3:])
+            if a >= b.due_from_ns:
+                estimate_due(a)
+
+    def until(now):
+        """Commands arrive through the executor: the queues are read before each."""
+        while cmds and cmds[0][0] <= now:
+            t, u = cmds.pop(0)
+            read_queued(t)
+            b.command(u, t)
+            estimate_due(t)
+
+    def read_sensors(now):
+        while True:
+            until(now)
+            read_queued(now)
+            estimate_due(now)
+            w = pr.wait_ns(b.next_instant_ns(), now)
+            if not w:
+                return
+            nxt = stream[pos[0]][0] if pos[0] < len(stream) else math.inf
+            now = min(now + w, max(nxt, now))
+
+    # Unphased until the first message, then a pre-read and a read per control instant.
+    now = stream[0][0] - 1000
+    while b.first_ns is None:
+        now += b.period_ns
+        read_sensors(now)
+    k = (now - b.first_ns) // b.period_ns + 1
+    while pos[0] < len(stream):
+        t_k = b.first_ns + k * b.period_ns
+        until(t_k - pr.pre_read_ns)
+        read_queued(t_k - pr.pre_read_ns)
+        estimate_due(t_k - pr.pre_read_ns)
+        read_sensors(t_k)
+        k += 1
+    return out
+
+
+@pytest.mark.parametrize("method", ["inversion", "ukf"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_reading_per_period_gives_the_estimates_of_reading_on_arrival(method, seed):
+    stream = driver_stream(seed, 3.0)
+    rng = random.Random(seed)
+    # The PID's torque, about 1.5 ms after each instant (the UKF forecasts with it).
+    t0 = stream[0][2]
+    commands = [(t0 + k * P_NS + 1_500_000 + rng.randrange(500_000), 0.01 * k)
+                for k in range(1, 130)]
+    a, b = bridge(method), bridge(method)
+    ref = on_arrival(a, stream, commands)
+    got = per_period(b, stream, commands)
+    assert len(ref) > 120
+    assert got == ref
+    # The stream exercised the front end's policies, the same way on both paths.
+    fa, fb = a.fe.status(a.now(stream[-1][0])), b.fe.status(b.now(stream[-1][0]))
+    assert fa[2] == fb[2]
+    assert sum(v for k, v in fa[2].items() if k.endswith(".out_of_order")) > 0
+    if method == "ukf":
+        assert sum(v for k, v in fa[2].items() if k.endswith(".late")) > 0
+    assert a.clock.skipped == b.clock.skipped
