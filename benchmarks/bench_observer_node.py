@@ -28,14 +28,15 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_ros import CONFIG, ROOT, bringup, cpu_ticks, netns_dds_env, steal  # noqa: E402
 
 
-def export_tree(rev: str, into: str) -> str:
-    """Return PYTHONPATH entries for the suite's packages at git revision rev."""
-    tar = subprocess.run(["git", "archive", rev, "src"], cwd=ROOT, check=True,
+def export_tree(rev: str, into: str) -> tuple[str, str]:
+    """Return (PYTHONPATH entries, parameter file) of the suite at git revision rev."""
+    tar = subprocess.run(["git", "archive", rev, "src", "config"], cwd=ROOT, check=True,
                          capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", into], input=tar, check=True)
     src = os.path.join(into, "src")
-    return os.pathsep.join(os.path.join(src, d) for d in sorted(os.listdir(src))
-                           if os.path.isdir(os.path.join(src, d)))
+    return (os.pathsep.join(os.path.join(src, d) for d in sorted(os.listdir(src))
+                            if os.path.isdir(os.path.join(src, d))),
+            os.path.join(into, "config", "wip.yaml"))
 
 
 def main() -> int:
@@ -67,11 +68,11 @@ def main() -> int:
     sets = [a for kv in [f"observer.method={args.method}", *args.set] for a in ("--set", kv)]
     results = {name: [] for name in paths}
     with tempfile.TemporaryDirectory() as tmp:
-        envs = {}
+        envs, configs = {}, {"tree": CONFIG}
         for name in paths:
             env = dict(base_env)
             if name == "base":
-                pp = export_tree(args.base, tmp)
+                pp, configs["base"] = export_tree(args.base, tmp)
                 env["PYTHONPATH"] = os.pathsep.join(
                     [pp] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
             envs[name] = env
@@ -85,7 +86,7 @@ def main() -> int:
                 la = os.getloadavg()[0]
                 c0 = cpu_ticks()
                 s = bringup(["--mode", "realtime", "--duration", repr(args.seconds / T), *sets],
-                            env, args.seconds + 120)
+                            env, args.seconds + 120, configs[name])
                 c1 = cpu_ticks()
                 pl, ob = s["plant"], s["observer"]
                 cpus = {k: s[k].get("cpu_percent", math.nan) for k in ("plant", "observer", "pid")}

@@ -41,10 +41,10 @@ def netns_dds_env() -> dict:
                 ROS_DOMAIN_ID=str(os.getpid() % 200 + 10))
 
 
-def bringup(args: list, env: dict, timeout: float) -> dict:
+def bringup(args: list, env: dict, timeout: float, config: str = CONFIG) -> dict:
     with tempfile.TemporaryDirectory() as d:
         js = os.path.join(d, "s.json")
-        r = subprocess.run([sys.executable, "-m", "wip_bringup.bringup", "--config", CONFIG,
+        r = subprocess.run([sys.executable, "-m", "wip_bringup.bringup", "--config", config,
                             "--quiet", "--json", js, *args], env=env, cwd=ROOT,
                            capture_output=True, text=True, timeout=timeout)
         if not os.path.exists(js):

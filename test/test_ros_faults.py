@@ -164,3 +164,58 @@ def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa
     # One estimate per control period (22.6 ms), each after a read at its instant.
     assert 50 <= s["updates"] <= 100 and len(estimates) >= s["updates"] - 5, s
     assert s["sensor_reads"] >= s["updates"]
+
+
+def test_observer_read_per_period_is_in_the_graph_and_survives_reactivation(
+        procs, probe):  # noqa: F811
+    """The period read's subscriptions are the node's own (what `ros2 node info` lists); a
+    deactivation drops them and an activation makes fresh ones that read again."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu, JointState
+    from wip_ros import convert as M
+    from wip_ros.contract import RELIABLE
+    env = ros_env()
+    node, ex = probe(env)
+    obs = start_node(procs, "wip_observer_node.observer_node", env,
+                     "observer.method:=inversion", "sensors.accel_definition:=body")
+    imu = node.create_publisher(Imu, "/wip/imu", qos_profile_sensor_data)
+    wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", qos_profile_sensor_data)
+    node.create_subscription(JointState, "/wip/estimate", lambda m: None, RELIABLE)
+    wait_matched(ex, [imu, wheel])
+    subs = dict(node.get_subscriber_names_and_types_by_node("wip_observer", "/"))
+    assert subs.get("/wip/imu") == ["sensor_msgs/msg/Imu"], subs
+    assert subs.get("/wip/wheel/joint_states") == ["sensor_msgs/msg/JointState"], subs
+    cli = node.create_client(ChangeState, "/wip_observer/change_state")
+
+    def change(label):
+        assert cli.wait_for_service(timeout_sec=30)
+        fut = cli.call_async(ChangeState.Request(transition=Transition(label=label)))
+        end = time.monotonic() + 30
+        while not fut.done():
+            assert time.monotonic() < end, label
+            ex.spin_once(timeout_sec=0.05)
+        assert fut.result().success, label
+
+    def feed(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            t = time.time()
+            imu.publish(M.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
+            wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.0))
+            ex.spin_once(timeout_sec=0.0)
+            time.sleep(0.004)
+
+    feed(1.0)
+    change("deactivate")
+    feed(0.5)                              # not read: inactive
+    change("activate")
+    wait_matched(ex, [imu, wheel])
+    feed(1.0)
+    s = stop_and_summary(obs)
+    assert s["activations"] == 2 and s["sensor_read"] == "period", s
+    assert s["rejected"] == 0, s["rejected_by_kind"]
+    # The second activation's estimator (a fresh one) made about a period's worth per 22.6 ms.
+    assert 25 <= s["fusion"]["estimates"] <= 50, s["fusion"]
+    assert s["updates"] >= 60, s

@@ -3,15 +3,18 @@
 Taking each message as it arrives costs the node a wake-up and the build of a Python message
 per message, several times its own work on it (docs/measurements.md). Read per period instead,
 the messages queue in DDS between control instants (the newest ``ros.sensor_queue_depth`` per
-topic) and the node, woken at control instant t_k:
+topic), and the node is woken twice per control period:
 
-1. takes what queued on every topic and handles it in order of arrival, each message with its
-   own arrival time (the DDS reception stamp), so the fusion front end decides late, out of
-   order and ready exactly as it would have taking the messages one by one;
-2. while t_k is not estimated, waits for further arrivals, at most until t_k + max_wait (then
-   the front end estimates t_k with what it has, ControlClock.due): the estimate goes out when
-   it would have on arrival, and between instants nothing wakes the node;
-3. is woken again at t_{k+1}.
+1. ``pre_read_ns`` before control instant t_k, to take the backlog, so that little is left to
+   take at t_k, where the estimate waits for it;
+2. at t_k, to take what queued since, and, while t_k is not estimated, to wait for further
+   arrivals, at most until t_k + max_wait (then the front end estimates t_k with what it has,
+   ControlClock.due): the estimate goes out when it would have on arrival, and between the
+   two wake-ups nothing wakes the node.
+
+Each read handles the messages in order of arrival, each with its own arrival time (the DDS
+reception stamp), so the fusion front end decides late, out of order and ready exactly as it
+would have taking the messages one by one (test/test_period_read.py).
 
 A topic that gives a whole queue in one read may have lost messages to it (DDS drops the
 oldest): counted per topic (``full``).

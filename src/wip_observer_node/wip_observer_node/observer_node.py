@@ -8,12 +8,16 @@ both work with no parameter change): wip/imu and wip/accel (sensor_msgs/Imu: the
 the specific force), wip/paper_accel (the paper's accelerometer, used when
 sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rate if given).
 Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
-wip/true_state instead.
+wip/true_state instead. In realtime on the wall clock the sensor topics are read once per
+control instant (ros.sensor_read 'period': wip_ros.sensor_queues on the schedule of
+wip_core.period_read), each message at its DDS reception stamp; else the executor hands each
+message over as it arrives.
 
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
 beyond the sensor range (ros.max_*), stamps later than now + ros.future_tolerance, a wrong
 frame_id or wheel joint name, JointState arrays of mismatched length; the front end adds
-out-of-order and late stamps per topic. Injected loss (ros.sensor_drop_rate): core_bridge.
+out-of-order and late stamps per topic; the period read adds messages neither rosbags nor
+rclpy can build (malformed) and full queues. Injected loss (ros.sensor_drop_rate): core_bridge.
 
 Managed (wip_ros.managed): inactive, it reads nothing and publishes no estimate, and its status
 is the one it had when deactivated; each activation after the first starts a fresh estimator
@@ -86,7 +90,7 @@ class ObserverNode(ManagedNode):
                                  and not self.get_parameter("use_sim_time").value)
         self.queues = self.period_read = None
         self._phased = False        # the realtime timer keeps the control instants' phase
-        self._fallbacks_kept = 0
+        self._built_by_rclpy = 0     # the last period read's (SensorQueues.fallbacks)
         self._parse = {"imu": self._parse_imu, "accel": self._parse_imu,
                        "paper_accel": self._parse_paper_accel, "wheel": self._parse_wheel}
         self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
@@ -122,7 +126,7 @@ class ObserverNode(ManagedNode):
         for sub in self._subs + ([self.sub_cmd] if self.sub_cmd is not None else []):
             self.destroy_subscription(sub)
         if self.queues is not None:
-            self._fallbacks_kept = self.queues.fallbacks
+            self._built_by_rclpy = self.queues.fallbacks
             self.queues.destroy()
         self._gate = self.sub_cmd = self.queues = None
         self._phase_timers = []
@@ -347,15 +351,13 @@ class ObserverNode(ManagedNode):
                **self.bridge.slip_diagnostics()}
         if self.period_read is not None:
             out.update(self.period_read.diagnostics(self.names))
-            out["sensor_messages_built_by_rclpy"] = self._fallbacks()
+            out["sensor_messages_built_by_rclpy"] = (self.queues.fallbacks if self.queues
+                                                     else self._built_by_rclpy)
         status = self.status_now() if self._frozen is None else self._frozen
         if status is not None:
             level, message, values = status
             out.update({"level": level, "status": message, "fusion": values})
         return out
-
-    def _fallbacks(self) -> int:
-        return self.queues.fallbacks if self.queues is not None else self._fallbacks_kept
 
     def status_now(self):
         """Return the front end's (level, message, values) when active; None for the exact seam."""
