@@ -117,41 +117,54 @@ def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
     assert s["watchdog_trips"] >= 1 and s["stale"] is False
 
 
-def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa: F811
-    """Realtime, ros.sensor_read 'period' (the default): a queue too short for a period's
-    messages is counted as possibly lossy, a message rosbags cannot build is built by rclpy,
-    one neither can build is rejected as malformed, and the estimates keep coming."""
+def fed_observer(procs, probe, *params, on_estimate=lambda m: None):  # noqa: F811
+    """Start a realtime inversion observer on this test's IMU and encoder publishers (sensor
+    QoS, as drivers publish); return (observer process, node, executor, imu, wheel)."""
     from rclpy.qos import qos_profile_sensor_data
-    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, JointState
-    from wip_ros import convert as M
     from wip_ros.contract import RELIABLE
     env = ros_env()
     node, ex = probe(env)
     obs = start_node(procs, "wip_observer_node.observer_node", env,
-                     "observer.method:=inversion", "sensors.accel_definition:=body",
-                     "ros.sensor_queue_depth:=3")
+                     "observer.method:=inversion", "sensors.accel_definition:=body", *params)
     imu = node.create_publisher(Imu, "/wip/imu", qos_profile_sensor_data)
     wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", qos_profile_sensor_data)
-    estimates = []
-    node.create_subscription(JointState, "/wip/estimate", estimates.append, RELIABLE)
+    node.create_subscription(JointState, "/wip/estimate", on_estimate, RELIABLE)
     wait_matched(ex, [imu, wheel])
+    return obs, node, ex, imu, wheel
+
+
+def feed_upright(ex, imu, wheel, seconds, pause=0.002) -> int:
+    """Publish an upright robot's IMU and encoder messages, stamped now; return how many."""
+    from wip_ros import convert as M
     sent = 0
-    t_end = time.monotonic() + 2.0
-    while time.monotonic() < t_end:        # about 400 Hz: some 9 messages per topic a period
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
         t = time.time()
         imu.publish(M.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
         wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.0))
         sent += 1
         ex.spin_once(timeout_sec=0.0)
-        time.sleep(0.002)
+        time.sleep(pause)
+    return sent
+
+
+def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa: F811
+    """Realtime, ros.sensor_read 'period' (the default): a queue too short for a period's
+    messages is counted as possibly lossy, a message rosbags cannot build is built by rclpy,
+    one neither can build is rejected as malformed, and the estimates keep coming."""
+    from rclpy.serialization import serialize_message
+    from wip_ros import convert as M
+    estimates = []
+    obs, node, ex, imu, wheel = fed_observer(procs, probe, "ros.sensor_queue_depth:=3",
+                                             on_estimate=estimates.append)
+    sent = feed_upright(ex, imu, wheel, 2.0)     # about 400 Hz: 9 messages per topic a period
     # rclpy's serialize_message pads a JointState so that rosbags refuses it; the other is
     # not CDR at all. Sent apart, so that the short queues keep them.
     spin_for(ex, 0.1)
     wheel.publish(serialize_message(M.wheel_msg(time.time(), "wheel_joint", 0.1, 0.0)))
     spin_for(ex, 0.1)
     imu.publish(b"\x00\x01\x00\x00" + b"\xff" * 10)
-    sent += 1
     spin_for(ex, 0.5)
     s = stop_and_summary(obs)
     kinds = s["rejected_by_kind"]
@@ -160,7 +173,7 @@ def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa
     assert kinds.get("sensor_queue_full", 0) >= 5 and s["/wip/imu.queue_full"] >= 5, s
     assert kinds.get("malformed") == 1 and s["sensor_messages_built_by_rclpy"] == 1, s
     received = fusion["/wip/imu.received"] + fusion["/wip/wheel/joint_states.received"]
-    assert s["sensor_messages_read"] == received < 2 * sent + 1   # the queues dropped some
+    assert s["sensor_messages_read"] == received < 2 * sent + 2   # the queues dropped some
     # One estimate per control period (22.6 ms), each after a read at its instant.
     assert 50 <= s["updates"] <= 100 and len(estimates) >= s["updates"] - 5, s
     assert s["sensor_reads"] >= s["updates"]
@@ -172,18 +185,7 @@ def test_observer_read_per_period_is_in_the_graph_and_survives_reactivation(
     deactivation drops them and an activation makes fresh ones that read again."""
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
-    from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import Imu, JointState
-    from wip_ros import convert as M
-    from wip_ros.contract import RELIABLE
-    env = ros_env()
-    node, ex = probe(env)
-    obs = start_node(procs, "wip_observer_node.observer_node", env,
-                     "observer.method:=inversion", "sensors.accel_definition:=body")
-    imu = node.create_publisher(Imu, "/wip/imu", qos_profile_sensor_data)
-    wheel = node.create_publisher(JointState, "/wip/wheel/joint_states", qos_profile_sensor_data)
-    node.create_subscription(JointState, "/wip/estimate", lambda m: None, RELIABLE)
-    wait_matched(ex, [imu, wheel])
+    obs, node, ex, imu, wheel = fed_observer(procs, probe)
     subs = dict(node.get_subscriber_names_and_types_by_node("wip_observer", "/"))
     assert subs.get("/wip/imu") == ["sensor_msgs/msg/Imu"], subs
     assert subs.get("/wip/wheel/joint_states") == ["sensor_msgs/msg/JointState"], subs
@@ -198,21 +200,12 @@ def test_observer_read_per_period_is_in_the_graph_and_survives_reactivation(
             ex.spin_once(timeout_sec=0.05)
         assert fut.result().success, label
 
-    def feed(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            t = time.time()
-            imu.publish(M.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
-            wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.0))
-            ex.spin_once(timeout_sec=0.0)
-            time.sleep(0.004)
-
-    feed(1.0)
+    feed_upright(ex, imu, wheel, 1.0, pause=0.004)
     change("deactivate")
-    feed(0.5)                              # not read: inactive
+    feed_upright(ex, imu, wheel, 0.5, pause=0.004)        # not read: inactive
     change("activate")
     wait_matched(ex, [imu, wheel])
-    feed(1.0)
+    feed_upright(ex, imu, wheel, 1.0, pause=0.004)
     s = stop_and_summary(obs)
     assert s["activations"] == 2 and s["sensor_read"] == "period", s
     assert s["rejected"] == 0, s["rejected_by_kind"]

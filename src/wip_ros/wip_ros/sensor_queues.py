@@ -16,15 +16,6 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 
-_TYPESTORE = None
-
-
-def typestore():
-    global _TYPESTORE
-    if _TYPESTORE is None:
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-    return _TYPESTORE
-
 
 def type_name(msg_type) -> str:
     """Return 'pkg/msg/Name' of an rclpy message class."""
@@ -46,7 +37,7 @@ class SensorQueues:
                 h = _rclpy.Subscription(node.handle, msg_type, topic, q.get_c_qos_profile())
             self._subs.append((role, h, msg_type, type_name(msg_type)))
         self._ws = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
-        store = self._store = typestore()
+        store = get_typestore(Stores.ROS2_JAZZY)
         for *_, name in self._subs:
             # rosbags generates a type's deserializer at its first use, taking longer than a
             # control period: before the first message, not at it.
