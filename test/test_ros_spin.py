@@ -18,6 +18,9 @@ from rclpy.executors import SingleThreadedExecutor
 from wip_ros import runtime
 
 kind, ends_itself = sys.argv[1], sys.argv[2] == "1"
+# Slices far longer than a loaded machine's scheduling delays, so that a signal ending the
+# slice at once is told apart from one waiting for the rest of it.
+runtime.SPIN_SLICE_S = 2.0
 rclpy.init()
 node = rclpy.create_node("spin_probe")
 node.done = False
@@ -90,7 +93,7 @@ def test_a_node_that_never_ends_itself_spins_in_slices_and_a_signal_ends_them_at
     out = probe("events", False)
     assert out["ticks"] >= 20
     assert out["calls"]["spin_once"] == 0 and out["calls"]["spin_until_future_complete"] >= 1
-    assert out["return_s"] < 0.05          # not the rest of the slice
+    assert out["return_s"] < 1.0           # not the rest of the 2 s slice (1.9 s)
 
 
 @needs_netns
