@@ -28,7 +28,6 @@ class SensorQueues:
     def __init__(self, node, topics: dict, qos: QoSProfile, depth: int):
         q = QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
                        durability=qos.durability)
-        self._node = node
         self._subs = []          # (role, rcl subscription, message type, type name)
         self.fallbacks = 0       # messages built by rclpy because rosbags refused them
         for role, (msg_type, topic) in topics.items():
@@ -43,16 +42,6 @@ class SensorQueues:
             # control period: before the first message, not at it.
             store.get_msgdef(name)
         self._deserialize = store.deserialize_cdr
-
-    def names(self) -> dict:
-        """Return role -> the resolved topic name."""
-        return {role: h.get_topic_name() for role, h, *_ in self._subs}
-
-    def publisher_count(self, role: str) -> int:
-        for r, h, *_ in self._subs:
-            if r == role:
-                return h.get_publisher_count()
-        raise KeyError(role)
 
     def take(self) -> dict:
         """Return role -> [(reception stamp ns, message)] of everything queued, oldest first.
