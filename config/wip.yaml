@@ -54,7 +54,7 @@
       trace_csv: ""           # plant: per-period CSV (wip-simulate's t..contact columns)
       recorders: 0            # plant waits for this many extra subscribers (wip-bringup --record)
       sensor_drop_rate: 0.0   # observer drops this fraction of sensor messages (injected loss)
-      sensor_read: period     # realtime observer: period (read once per control instant) | message
+      sensor_read: period     # realtime observer: period (read twice per control period) | message
       sensor_queue_depth: 100 # observer, period read: messages kept per sensor topic between reads
       autostart: true         # configure + activate at start-up (wip-bringup manages instead)
       markers_hz: 0.0         # plant: MarkerArrays on wip/markers per s of plant time (0 = off)

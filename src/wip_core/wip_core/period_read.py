@@ -1,4 +1,4 @@
-"""When the realtime observer reads its sensor topics: once per control instant. No ROS import.
+"""When the realtime observer reads its sensor topics: twice per control period. No ROS import.
 
 Taking each message as it arrives costs the node a wake-up and the build of a Python message
 per message, several times its own work on it (docs/measurements.md). Read per period instead,

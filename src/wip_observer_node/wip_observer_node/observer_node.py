@@ -8,10 +8,10 @@ both work with no parameter change): wip/imu and wip/accel (sensor_msgs/Imu: the
 the specific force), wip/paper_accel (the paper's accelerometer, used when
 sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rate if given).
 Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
-wip/true_state instead. In realtime on the wall clock the sensor topics are read once per
-control instant (ros.sensor_read 'period': wip_ros.sensor_queues on the schedule of
-wip_core.period_read), each message at its DDS reception stamp; else the executor hands each
-message over as it arrives.
+wip/true_state instead. In realtime on the wall clock the sensor topics are read twice per
+control period, before each instant and at it (ros.sensor_read 'period': wip_ros.sensor_queues
+on the schedule of wip_core.period_read), each message at its DDS reception stamp; else the
+executor hands each message over as it arrives.
 
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
 beyond the sensor range (ros.max_*), stamps later than now + ros.future_tolerance, a wrong
@@ -84,7 +84,7 @@ class ObserverNode(ManagedNode):
         self.pub_est = self.pub_cov = self.sub_cmd = self._gate = None
         self._phase_timers = []           # realtime: the timers in the control instants' phase
         self._subs = []
-        # Realtime on the wall clock, the sensor topics are read once per control instant
+        # Realtime on the wall clock, the sensor topics are read per control period
         # (ros.sensor_read); lockstep waits on each message, and sim time has no arrival stamps.
         self.reads_per_period = (cfg.ros.sensor_read == "period" and self.mode == "realtime"
                                  and not self.get_parameter("use_sim_time").value)

@@ -72,9 +72,10 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",
          0.0, 1.0),
     Spec("ros.sensor_read", str, "period", "observer, realtime on the wall clock: 'period' = the "
-         "sensor topics queue between control instants and are read once per instant, each "
-         "message at its own arrival time (wip_core.period_read); 'message' = each message "
-         "is taken as it arrives (always so in lockstep and on sim time)",
+         "sensor topics queue between control instants and are read twice per control period "
+         "(before each instant and at it), each message at its own arrival time "
+         "(wip_core.period_read); 'message' = each message is taken as it arrives (always so "
+         "in lockstep and on sim time)",
          choices=("period", "message")),
     Spec("ros.sensor_queue_depth", int, 100, "observer, ros.sensor_read 'period': messages "
          "kept per sensor topic between two reads; more than the messages of one control "
