@@ -171,10 +171,11 @@ def observer(variant: str, seconds: float, env: dict) -> dict:
     time.sleep(seconds)
     pr.send_signal(signal.SIGINT)
     out, err = pr.communicate(timeout=60)
-    line = [x for x in out.splitlines() if x.startswith("WIP_SUMMARY ")]
+    from wip_ros.contract import SUMMARY_PREFIX
+    line = [x for x in out.splitlines() if x.startswith(SUMMARY_PREFIX)]
     if not line:
         raise SystemExit(f"bench_receive: wip-observer gave no summary:\n{err[-3000:]}")
-    s = json.loads(line[-1][len("WIP_SUMMARY "):])
+    s = json.loads(line[-1][len(SUMMARY_PREFIX):])
     m = sum(v for k, v in s["fusion"].items() if k.endswith(".received"))
     return {"variant": variant, "cpu_percent": s["cpu_percent"], "messages": m,
             "us_per_message": 1e6 * s["cpu_run_s"] / max(m, 1), "wall_s": s["wall_run_s"],
