@@ -1,15 +1,20 @@
 #!/usr/bin/env bash
 # Creates .venv and installs requirements.txt and the packages under src/ (editable), once:
-# a stamp file makes later calls return at once until requirements or a setup.py change.
+# a stamp file skips the install until requirements or a setup.py change. Then wip-compile
+# fills numba's cache with the compiled core (about two minutes the first time and after an
+# edit of wip_core; a second when the cache is complete), so that no node compiles at start.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 venv="$root/.venv"
 stamp="$venv/.installed"
 inputs=("$root/requirements.txt" "$root"/src/*/setup.py)
+fresh=0
 if [ -f "$stamp" ]; then
   fresh=1
   for f in "${inputs[@]}"; do [ "$f" -nt "$stamp" ] && fresh=0; done
-  [ "$fresh" = 1 ] && exit 0
+fi
+if [ "$fresh" = 1 ]; then
+  cd "$root" && exec "$venv/bin/wip-compile" --quiet
 fi
 echo "ensure-venv: installing into $venv (first run takes about a minute; log: $venv/install.log)" >&2
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
@@ -29,3 +34,4 @@ for pkg in "$root"/src/*/; do
 done
 "$venv/bin/python" -c "import numpy, scipy, sympy, matplotlib, numba, filterpy, yaml, pytest, hypothesis, rosbags, mcap, mcap_ros2, rclpy, sensor_msgs, wip_core"
 touch "$stamp"
+cd "$root" && exec "$venv/bin/wip-compile" --quiet

@@ -25,6 +25,7 @@ setup(
             "wip-analyze = wip_tools.analyze:main",
             "wip-animate = wip_tools.animate:main",
             "wip-montecarlo = wip_tools.montecarlo:main",
+            "wip-compile = wip_tools.compile:main",
         ],
     },
 )

@@ -104,12 +104,15 @@ class Manager:
             return None
         return fut.result()
 
-    def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0):
+    def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0,
+                   heard=None):
         """Ask role's node for a transition; with wait, True once it is in the goal state.
 
         Fast DDS drops a response whose reply reader the server has not matched yet, so a
         request left unanswered is followed by get_state, and sent again if the node is not
-        in the goal state.
+        in the goal state. The timeout measures silence: heard() is when the node last wrote
+        a line (a node compiling its core on a cold cache says so every few seconds, and its
+        executor answers nothing until it is done).
         """
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import GetState
@@ -118,23 +121,25 @@ class Manager:
             self.change[role].call_async(req)
             return None
         end = time.monotonic() + timeout
-        send = True
-        while time.monotonic() < end:
+        send, res = True, None
+        while time.monotonic() < max(end, (heard() + timeout) if heard else end):
             if send:
-                res = self._call(self.change[role], req, min(5.0, end - time.monotonic()))
+                res = self._call(self.change[role], req, 5.0)
                 if res is not None and res.success:
                     return True
+                send = False
             state = self._call(self.get[role], GetState.Request(), 2.0)
-            label_now = state.current_state.label if state is not None else ""
+            if state is None:       # busy in a callback (compiling): the request is queued
+                continue
+            label_now = state.current_state.label
             if label_now == GOAL_STATE[label]:
                 return True
             if label_now.endswith("ing"):           # still in the transition: wait for it
-                send = False
                 self.spin(0.1)
                 continue
             if res is not None:                     # answered, refused, not in the goal state
                 return False
-            send = True
+            send = True                             # the request was lost: send it again
         return False
 
     def close(self) -> None:
@@ -216,18 +221,30 @@ def recorder_argv(out: str, storage: str, remaps: list, mode: str) -> list:
 
 
 class Child:
+    """A node or the recorder: its stdout parsed (summary) and echoed, its stderr passed on."""
+
     def __init__(self, role: str, argv: list, env: dict, echo: bool):
         self.role = role
         self.summary = None
         self.ready = threading.Event()
-        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, text=True,
-                                     start_new_session=True)
+        self.heard = time.monotonic()      # when it last wrote a line (its sign of life)
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
         self.echo = echo
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
+        self.err_reader = threading.Thread(target=self._read_err, daemon=True)
+        self.err_reader.start()
+
+    def _read_err(self) -> None:
+        for line in self.proc.stderr:
+            self.heard = time.monotonic()
+            sys.stderr.write(line)
+            sys.stderr.flush()
 
     def _read(self) -> None:
         for line in self.proc.stdout:
+            self.heard = time.monotonic()
             if line.startswith("wip-record: recording to"):
                 self.ready.set()
             if line.startswith(SUMMARY_PREFIX):
@@ -247,6 +264,7 @@ class Child:
             self.proc.kill()
             self.proc.wait(5)
         self.reader.join(2)
+        self.err_reader.join(2)
 
 
 def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: float
@@ -263,12 +281,15 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
     why = manager.wait_services(dead, timeout)
     if why:
         return why
-    for role in ("plant", "observer", "pid"):
-        if not manager.transition(role, "configure"):
-            return f"{manager.names[role]}: configure failed (see its log)"
-    for role in ("pid", "observer", "plant"):
-        if not manager.transition(role, "activate"):
-            return f"{manager.names[role]}: activate failed (see its log)"
+    child = {c.role: c for c in children}
+    for label, order in (("configure", ("plant", "observer", "pid")),
+                         ("activate", ("pid", "observer", "plant"))):
+        for role in order:
+            if not manager.transition(role, label, timeout=timeout,
+                                      heard=lambda c=child[role]: c.heard):
+                gone = dead()
+                return (f"{manager.names[role]}: {label} failed"
+                        + (f" ({gone})" if gone else " (see its log)"))
     return None
 
 

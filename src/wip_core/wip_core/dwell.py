@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats as _st
 
 from .jit import njit
 
@@ -127,6 +126,12 @@ class DwellStats:
         return ("AGREES with 2 dt: " if a else "DISAGREES with 2 dt: ") + s
 
 
+def _t_quantile(conf: float, dof: int) -> float:
+    """Student's t quantile of a two-sided conf interval (scipy.stats, imported when asked)."""
+    from scipy import stats
+    return float(stats.t.ppf(0.5 + conf / 2.0, dof))
+
+
 def _check_dt(dt: float) -> None:
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt = {dt!r} must be a finite number > 0")
@@ -143,7 +148,7 @@ def summarize(lengths, dt: float, conf: float = 0.95) -> DwellStats:
     if n < 2:
         return DwellStats(dt, n, mean, (float("nan"), float("nan")), conf, "iid")
     sd = float(x.std(ddof=1))
-    half = float(_st.t.ppf(0.5 + conf / 2.0, n - 1)) * sd / math.sqrt(n)
+    half = _t_quantile(conf, n - 1) * sd / math.sqrt(n)
     return DwellStats(dt, n, mean, (mean - half, mean + half), conf, "iid", 1, sd)
 
 
@@ -171,7 +176,7 @@ def summarize_clusters(sums, counts, dt: float, conf: float = 0.95) -> DwellStat
     nbar = total / J
     resid = S - r * N
     se = math.sqrt(float(np.sum(resid ** 2)) / (J * (J - 1))) / nbar
-    half = float(_st.t.ppf(0.5 + conf / 2.0, J - 1)) * se
+    half = _t_quantile(conf, J - 1) * se
     return DwellStats(dt, int(total), r, (r - half, r + half), conf, "cluster", J,
                       extra={"se_samples": se})
 

@@ -19,16 +19,11 @@ import time
 
 try:
     import numba
-    from numba import njit, prange
+    from numba import prange
 except ImportError:  # pragma: no cover
     # numba is a hard dependency; this keeps the code importable
     numba = None
     prange = range
-
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
 
 PACKAGE = os.path.dirname(os.path.abspath(__file__))
 PREFIX = "numba-"
@@ -91,6 +86,28 @@ def use_source_keyed_cache() -> str:
     if own:
         prune(os.path.dirname(d), d)    # the tree's own earlier sources' caches only take room
     return d
+
+
+DISPATCHERS: list = []     # every function compiled through njit, for cache_misses()
+
+
+def njit(*args, **kwargs):
+    """numba.njit, remembering the dispatcher (as a decorator with or without arguments)."""
+    if numba is None:  # pragma: no cover
+        return args[0] if args and callable(args[0]) else (lambda f: f)
+    if args and callable(args[0]):
+        return njit(**kwargs)(args[0])
+
+    def decorate(f):
+        d = numba.njit(*args, **kwargs)(f)
+        DISPATCHERS.append(d)
+        return d
+    return decorate
+
+
+def cache_misses() -> int:
+    """How many signatures this process compiled instead of loading them from the cache."""
+    return sum(sum(d.stats.cache_misses.values()) for d in DISPATCHERS)
 
 
 if numba is not None:

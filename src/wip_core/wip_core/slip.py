@@ -38,7 +38,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 # The slip.* parameters are declared in params.py (a parameter file validates without
 # importing this module).
@@ -63,6 +62,7 @@ class SlipDetector:
         self.hold = int(p["slip.hold"])
         self.max_flagged = int(p["slip.max_flagged"])
         self.dof = int(dof)
+        from scipy.stats import chi2    # 0.7 s to import: only where a Kalman filter runs
         # thresholds for a partly filled window (start-up, after an alarm): n samples, n m dof
         self.thresholds = [math.nan] + [float(chi2.isf(self.rate, n * self.dof))
                                         for n in range(1, self.window + 1)]

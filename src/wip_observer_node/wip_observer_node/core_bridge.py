@@ -25,7 +25,7 @@ from math import isfinite
 
 import numpy as np
 
-from wip_core import loop, wire
+from wip_core import wire
 from wip_core.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
 from wip_core.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
@@ -42,7 +42,6 @@ class Bridge:
         """
         self.p = p
         self.units = wire.Units.from_params(p)
-        loop.warm_up(p)
         self.obs = make_observer(p)
         self.uses_true_state = self.obs.needs_truth
         self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)

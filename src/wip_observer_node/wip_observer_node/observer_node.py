@@ -37,6 +37,7 @@ from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
 from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
+from wip_core.precompile import warm
 from wip_core.wire import check_stamp, saturated_channels
 from wip_ros import contract as C
 from wip_ros import convert as M
@@ -101,6 +102,7 @@ class ObserverNode(ManagedNode):
         self.get_logger().info(f"observer: {self.bridge.describe()}")
 
     def configure(self) -> None:
+        warm(self.p, " for the observer", self.get_logger().info)
         q = C.pub_qos(self.mode)
         self.pub_est = self.create_lifecycle_publisher(JointState, C.ESTIMATE, q)
         self.pub_cov = self.create_lifecycle_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE, q)

@@ -29,7 +29,9 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.watchdog_timeout", float, 0.1, "PID: seconds after the newest estimate beyond "
          "which it commands zero torque", 0.0, 3600.0, low_open=True),
     Spec("ros.startup_timeout", float, 30.0, "plant: wall seconds to wait for the observer and "
-         "PID to connect before starting", 0.0, 3600.0, low_open=True),
+         "PID to connect before starting; wip-bringup: seconds a node may stay silent in a "
+         "lifecycle transition (one compiling its core says so every few seconds)", 0.0,
+         3600.0, low_open=True),
     Spec("ros.torque_scale", float, 1.0, "command topic [N m] per model torque unit u; exact "
          "lockstep equality with wip-simulate needs a power of two", 0.0, G, low_open=True),
     Spec("ros.imu_frame", str, "imu_link", "frame_id the IMU messages must carry"),

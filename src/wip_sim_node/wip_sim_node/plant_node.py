@@ -32,7 +32,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from wip_core import loop, wire
+from wip_core import wire
+from wip_core.precompile import warm
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.command_graph import CommandWatch
@@ -62,7 +63,6 @@ class PlantNode(ManagedNode):
             # hands the GIL to the woken loop thread promptly.
             self.executor_kind = "single"
             sys.setswitchinterval(2e-4)
-        loop.warm_up({**p, "observer.method": "exact"})   # the plant's own code only
         self.units = wire.Units.from_params(p)
         self.frame, self.joint = cfg.ros.imu_frame, cfg.ros.wheel_joint
         self.drivers = cfg.sensors.timing == "drivers"
@@ -86,6 +86,7 @@ class PlantNode(ManagedNode):
 
     def configure(self) -> None:
         p, cfg = self.p, self.cfg
+        warm({**p, "observer.method": "exact"}, " for the plant", self.get_logger().info)
         sq = C.sensor_pub_qos(self.mode)
         pub = self.create_lifecycle_publisher
         self.pub_imu = pub(Imu, C.IMU, sq)

@@ -23,10 +23,14 @@ from .exact import ExactObserver
 from .inversion import InversionObserver
 from .kalman import Fused, KalmanObserver
 from .small_angle import SmallAngleObserver
-from .ukf import UKFObserver
 
-READING_OBSERVERS = {"inversion": InversionObserver, "small_angle": SmallAngleObserver,
-                     "ukf": UKFObserver, "ekf": EKFObserver}
+
+def __getattr__(name: str):
+    # The UKF is built on filterpy, which imports scipy.stats (0.7 s): only when it is used.
+    if name == "UKFObserver":
+        from .ukf import UKFObserver
+        return UKFObserver
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_observer(p: dict) -> Observer:
@@ -34,12 +38,15 @@ def make_observer(p: dict) -> Observer:
     m = p["observer.method"]
     if m == "exact":
         return ExactObserver()
-    if m not in READING_OBSERVERS:
+    if m == "ukf":
+        return __getattr__("UKFObserver")(p)
+    classes = {"inversion": InversionObserver, "small_angle": SmallAngleObserver,
+               "ekf": EKFObserver}
+    if m not in classes:
         raise P.ParameterError("observer.method", m, ", ".join(map(repr, P.OBSERVER_METHODS)))
-    return READING_OBSERVERS[m](p)
+    return classes[m](p)
 
 
 __all__ = ["COVARIANCE_ORDER", "EKFObserver", "Estimate", "ExactObserver", "Fused",
-           "InversionObserver", "KalmanObserver", "Observer", "READING_OBSERVERS",
-           "ReadingObserver", "Reason", "SmallAngleObserver", "UKFObserver", "Why",
-           "make_observer"]
+           "InversionObserver", "KalmanObserver", "Observer", "ReadingObserver", "Reason",
+           "SmallAngleObserver", "UKFObserver", "Why", "make_observer"]

@@ -1,0 +1,85 @@
+"""Filling numba's cache: once at set-up (wip-compile), and what a node does when it is cold.
+
+Compiling the core takes about a minute on two cores; loading it from the cache takes a
+second or two. `wip-compile` (wip_tools.compile, run by scripts/ensure-venv.sh and after
+`colcon build`) compiles every configuration the suite ships. A node loads its part of the
+core when it is configured (warm), so that its first control periods run compiled code; if
+the cache is cold it compiles then, saying so every few seconds, which is what tells a
+lifecycle manager (wip-bringup) that it is busy rather than hung.
+
+Processes that fill one cache at once take turns (an flock on the cache's base directory):
+the second finds the first one's work and loads it. numba writes each cache file by atomic
+rename, but a function's index is read, extended and written whole, so two processes compiling
+the same function at once could each drop the other's entry.
+"""
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import threading
+import time
+
+from . import jit
+
+SAY_AFTER_S = 2.0       # a cache load takes well under this; past it the core is compiling
+EVERY_S = 5.0           # how often a compiling process says it still is
+COLD_START = ("compiling the core's numba code{what} (a first start after install or after "
+              "wip_core changed: about a minute on two cores; `wip-compile` does it ahead)")
+
+
+@contextlib.contextmanager
+def cache_lock():
+    """Hold the cache's lock (the base directory's .lock file) for the block."""
+    base = os.path.dirname(jit.CACHE_DIR)
+    os.makedirs(base, exist_ok=True)
+    with open(os.path.join(base, ".lock"), "a+b") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+class Heartbeat:
+    """Say what a slow block does: once after SAY_AFTER_S, then every EVERY_S, then its end."""
+
+    def __init__(self, say, first: str, after: float = SAY_AFTER_S, every: float = EVERY_S):
+        self.say, self.first, self.after, self.every = say, first, after, every
+        self.spoke = False
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self.t0 = time.monotonic()
+
+    def _run(self) -> None:
+        if self._done.wait(self.after):
+            return
+        self.spoke = True
+        self.say(self.first)
+        while not self._done.wait(self.every):
+            self.say(f"still compiling ({time.monotonic() - self.t0:.0f} s)")
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
+        if self.spoke and exc[0] is None:
+            self.say(f"compiled in {time.monotonic() - self.t0:.0f} s (cached from now on)")
+        return False
+
+
+def warm(p: dict, what: str = "", say=None) -> float:
+    """Compile or load the loop of p (wip_core.loop.warm_up) into this process; its seconds.
+
+    say(text) hears of a cold cache (after SAY_AFTER_S, then every EVERY_S); what names the
+    part in that message (e.g. " for the plant").
+    """
+    from .loop import warm_up
+    t0 = time.monotonic()
+    with Heartbeat(say or (lambda text: None), COLD_START.format(what=what)):
+        with cache_lock():
+            warm_up(p)
+    return time.monotonic() - t0

@@ -1,0 +1,77 @@
+"""The first run on a fresh machine: nodes that find numba's cache cold start anyway.
+
+Whatever ran before, this test starts from an empty NUMBA_CACHE_DIR, so no earlier test can
+have warmed what it checks. The cache lock and the heartbeat are tested without DDS too.
+"""
+import os
+import subprocess
+import sys
+import time
+
+from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
+from wip_core import precompile
+
+
+@needs_netns
+def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path):  # noqa: F811
+    env = ros_env()
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    # The plant and the observer compile into the one empty cache at once (in turns); the
+    # bring-up waits for them: its 20 s of allowed silence is shorter than the compile.
+    code, s, out = bringup(procs, env, ["--mode", "lockstep", "--duration", "20",
+                                        "--set", "observer.method=inversion",
+                                        "--set", "ros.startup_timeout=20"], 900, tmp_path)
+    assert code == 0, out[-3000:]
+    assert s["plant"]["periods"] == 200 and not s["plant"]["fallen"]
+    assert s["observer"]["updates"] == 201
+    for node in ("wip_plant", "wip_observer"):
+        assert f"[{node}]: compiling the core's numba code for the " in out, out[-3000:]
+    assert "still compiling" in out and "compiled in" in out
+    assert "No transition matching" not in out          # one request per transition
+    # What they wrote is whole: a third process loads both loops without compiling.
+    probe = ("from wip_core import jit, loop, params as P\n"
+             "for m in ('exact', 'inversion'):\n"
+             "    loop.warm_up(dict(P.defaults(), **{'observer.method': m}))\n"
+             "print(jit.cache_misses())\n")
+    r = subprocess.run([sys.executable, "-c", probe], env=env, cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip() == "0", r.stdout + r.stderr
+
+
+def test_cache_lock_makes_processes_take_turns(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    hold = ("import sys, time\nfrom wip_core.precompile import cache_lock\n"
+            "with cache_lock():\n    print('in', flush=True)\n    time.sleep(1.5)\n")
+    first = subprocess.Popen([sys.executable, "-c", hold], env=env, stdout=subprocess.PIPE,
+                             text=True)
+    assert first.stdout.readline().strip() == "in"
+    t0 = time.monotonic()
+    second = subprocess.run([sys.executable, "-c", hold], env=env, capture_output=True,
+                            text=True, timeout=60)
+    waited = time.monotonic() - t0
+    first.wait(30)
+    assert second.returncode == 0 and second.stdout.strip() == "in"
+    assert waited >= 1.5 + 0.5, waited     # it waited for the first, then held the lock itself
+
+
+def test_heartbeat_speaks_only_when_slow():
+    said = []
+    with precompile.Heartbeat(said.append, "compiling", after=0.2, every=0.2):
+        pass
+    assert said == []
+    with precompile.Heartbeat(said.append, "compiling", after=0.1, every=0.2):
+        time.sleep(0.75)
+    assert said[0] == "compiling" and said[-1].startswith("compiled in")
+    assert 2 <= sum(s.startswith("still compiling") for s in said) <= 4
+
+
+def test_heartbeat_says_nothing_more_after_a_failure():
+    said = []
+    hb = precompile.Heartbeat(said.append, "compiling", after=0.05, every=10)
+    try:
+        with hb:
+            time.sleep(0.2)
+            raise RuntimeError("broken")
+    except RuntimeError:
+        pass
+    assert said == ["compiling"] and not hb._thread.is_alive()
