@@ -1,10 +1,10 @@
-"""Issue 14, item 1: ./run-demo.sh and its closing summary.
+"""./run-demo.sh and its closing summary.
 
 The full demo (t = 0..2500, both reversals, a 40-trajectory Monte Carlo) takes about two
 minutes and is not run here. What is: the summary's reading of stops and reversals and of
-the Monte Carlo's verdicts (no ROS), and the whole script end to end on a short run
-(WIP_DEMO_DURATION and the Monte Carlo's size from the environment; inside the private
-network namespace, ./run-tests.sh test/test_demo.py).
+the Monte Carlo's verdicts (no ROS), and the whole script end to end on a short run from a
+cold compile cache (WIP_DEMO_DURATION and the Monte Carlo's size from the environment; inside
+the private network namespace, ./run-tests.sh test/test_demo.py).
 """
 import csv
 import os
@@ -52,11 +52,14 @@ def test_monte_carlo_verdicts_in_words():
 def test_the_demo_runs_end_to_end_on_a_short_run(tmp_path):
     out = tmp_path / "demo"
     env = ros_env()
+    # From a cold compile cache, whatever ran before: the set-up step (wip-compile) fills it.
     env.update(WIP_DEMO_OUT=str(out), WIP_DEMO_DURATION="30", WIP_DEMO_MC_TRAJECTORIES="4",
-               WIP_DEMO_MC_DURATION="60")
+               WIP_DEMO_MC_DURATION="60", NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     r = subprocess.run(["bash", os.path.join(ROOT, "run-demo.sh")], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=240)
+                       capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    assert "wip-compile: done" in r.stderr + r.stdout
+    assert "compiling the core's numba code" not in r.stdout + r.stderr   # no node compiled
     log = (out / "demo.log").read_text()
     summary = (out / "summary.txt").read_text()
     assert summary.strip() in log.replace("\r", "")

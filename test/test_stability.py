@@ -248,3 +248,22 @@ def test_wip_simulate_warns_about_unstable_gains_only(tmp_path, capsys):
     radius = S.check_gains(P.validate({"k1": 1.1})).radius
     assert len(err) == 1 and err[0].startswith("wip-simulate: warning: closed loop unstable")
     assert f"{radius:.4f}" in err[0]
+
+
+def test_expm_equals_scipy_to_rounding():
+    import numpy as np
+    import scipy.linalg
+    from wip_core.stability import expm
+    rng = np.random.default_rng(7)
+    # normwise relative error: 1e-14 where the loop's matrices are (F dt ~ 0.1-1), and the
+    # squarings' growth beyond
+    for scale, tol in ((1e-6, 1e-14), (0.01, 1e-14), (0.3, 1e-14), (1.0, 5e-14), (5.0, 1e-11),
+                       (40.0, 1e-10)):
+        for _ in range(20):
+            a = rng.normal(size=(3, 3)) * scale
+            ref = scipy.linalg.expm(a)
+            assert np.abs(expm(a) - ref).max() <= tol * np.abs(ref).max()
+    # nilpotent (a defective matrix: no eigenbasis) and zero
+    n = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    assert np.allclose(expm(n), [[1, 1, 0.5], [0, 1, 1], [0, 0, 1]], rtol=0, atol=1e-15)
+    assert np.array_equal(expm(np.zeros((3, 3))), np.eye(3))

@@ -52,7 +52,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import scipy.linalg
 
 from . import kernel
 from . import params as P
@@ -165,8 +164,29 @@ def _discrete(F_bytes: bytes, G_bytes: bytes, dt: float) -> tuple[np.ndarray, np
     aug = np.zeros((3, 3))
     aug[:2, :2] = F
     aug[:2, 2] = G
-    E = scipy.linalg.expm(aug * dt)
+    E = expm(aug * dt)
     return E[:2, :2], E[:2, 2]
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """The matrix exponential of a small matrix: Taylor series, scaled and squared.
+
+    Scaled to a norm below 1/2, 20 terms leave a remainder under 2^-20 / 20! (1e-25), far below
+    rounding; squaring back keeps the relative error near machine precision. (scipy.linalg's
+    expm gives the same to rounding, test_stability.py, but costs a third of a second to
+    import, which every wip-simulate and bring-up would pay for a 3 x 3 matrix.)
+    """
+    norm = float(np.abs(a).sum(axis=0).max())
+    s = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    x = a / 2.0 ** s
+    term = np.eye(a.shape[0])
+    e = term.copy()
+    for k in range(1, 21):
+        term = term @ x / k
+        e = e + term
+    for _ in range(s):
+        e = e @ e
+    return e
 
 
 def discrete_plant(lp: LinearPlant, dt: float) -> tuple[np.ndarray, np.ndarray]:
