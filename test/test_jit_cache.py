@@ -55,25 +55,37 @@ def test_numba_caches_the_core_there():
 
 
 def test_an_edited_callee_reaches_its_cached_caller(tmp_path):
-    """fastloop.run compiled and cached, then kernel.py edited: the next run uses the edit."""
+    """A cached caller in one file, its inlined callee in kernel.py edited: the edit is used.
+
+    kalman.state_accel inlines kernel.slip_accel as fastloop.run inlines the kernel (numba
+    alone would load state_accel as compiled against the old kernel.py); it compiles in
+    seconds where fastloop.run takes a minute.
+    """
     root = tmp_path / "src"
     shutil.copytree(os.path.dirname(jit.__file__), root / "wip_core",
                     ignore=shutil.ignore_patterns("__pycache__"))
     code = ("import sys; sys.path.insert(0, sys.argv[1])\n"
-            "from wip_core import params as P, fastloop\n"
-            f"p = P.load({CONFIG!r}, ['observer.method=exact', 'sensors.model=ideal'])\n"
-            "print(repr(fastloop.simulate(p, 2.0).rows[-1][2]))\n")
+            "import numpy as np\n"
+            "from wip_core import params as P\n"
+            "from wip_core.model import MODEL_CODES, surface_arrays\n"
+            "from wip_core.estimation.kalman import state_accel\n"
+            f"p = P.load({CONFIG!r})\n"
+            "x = np.array([0.1, 0.2, 0.05, 0.0, 3.0])   # alpha, alpha', u, beta, beta'\n"
+            "add, bdd, z = state_accel(x, MODEL_CODES[p['model']], p['zeta'], p['rho'], "
+            "p['nu'], p['gamma'], *surface_arrays(p))\n"
+            "print(repr(add), repr(bdd))\n")
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
 
-    def alpha_end():
+    def accel():
         out = subprocess.run([sys.executable, "-c", code, str(root)], env=env, check=True,
                              capture_output=True, text=True, timeout=600).stdout
-        return float(out.split()[-1])
-    before = alpha_end()
+        return out.split()[-2:]
+    before = accel()
+    assert before == accel()                # loaded from the cache: the same
     kernel = root / "wip_core" / "kernel.py"
     src = kernel.read_text()
-    # gamma (g/l scale of gravity) 1 % larger in the slipping equations: another trajectory.
+    # gamma (g/l scale of gravity) 1 % larger in the slipping equations: other accelerations.
     edited = src.replace("r1 = gamma * math.sin(alpha)", "r1 = 1.01 * gamma * math.sin(alpha)")
     assert edited != src
     kernel.write_text(edited)
-    assert alpha_end() != before
+    assert accel() != before
