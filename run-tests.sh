@@ -5,7 +5,12 @@ root=$(cd "$(dirname "$0")" && pwd)
 cd "$root"
 bash scripts/ensure-venv.sh
 source scripts/dds-env.sh
-# Arguments go to pytest; without a test path among them the whole test/ folder runs.
-paths=(test)
-for a in "$@"; do [[ "$a" != -* && -e "$a" ]] && paths=(); done
-exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q "${paths[@]}" "$@"
+# Arguments go to pytest. With a test path among them, those tests run one at a time; without,
+# the whole test/ folder runs: the tests marked serial (wall-clock timing, test/conftest.py)
+# alone, after the others, which run two at a time, each worker in a private network namespace.
+for a in "$@"; do
+  if [[ "$a" != -* && -e "$a" ]]; then
+    exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q "$@"
+  fi
+done
+exec bash scripts/in-netns.sh bash "$root/scripts/suite.sh" "$@"

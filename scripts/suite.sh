@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The whole suite (run by ./run-tests.sh inside its network namespace): the tests that are not
+# marked serial two at a time (pytest-xdist), then the serial ones alone. Exit 0 only if both
+# passed; the wall time of each part and of the whole is printed.
+set -uo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+py="$root/.venv/bin/python"
+# -p no:rerunfailures: that plugin (a colcon dependency) serves its xdist socket on the
+# controller's loopback, which the workers' own namespaces cannot reach.
+t0=$SECONDS
+"$py" -m pytest -q -n 2 --dist worksteal -p no:rerunfailures -m "not serial" test "$@"
+rc1=$?
+t1=$SECONDS
+"$py" -m pytest -q -m serial test "$@"
+rc2=$?
+echo "suite: parallel part $((t1 - t0)) s (exit $rc1), serial part $((SECONDS - t1)) s (exit $rc2), whole $((SECONDS - t0)) s"
+# 5 = nothing collected (a -k or -m that selects only one part's tests)
+if [ "$rc1" = 5 ] && [ "$rc2" = 5 ]; then exit 5; fi
+[[ "$rc1" =~ ^(0|5)$ ]] && [[ "$rc2" =~ ^(0|5)$ ]]
