@@ -107,7 +107,8 @@ def test_from_a_bag_with_the_torque_from_the_command_topic(tmp_path, capsys):
                                                    std_msgs__msg__Float64MultiArray as F64,
                                                    std_msgs__msg__Header as Header,
                                                    std_msgs__msg__MultiArrayLayout as Layout)
-    from wip_tools.bagio import CrashSafeWriter, typestore
+    from wip_tools.bagio import typestore
+    from wip_tools.bagwrite import CrashSafeWriter
     p = P.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])
     ts = typestore()

@@ -143,14 +143,14 @@ def test_writer_stores_rosbag2_jazzy_metadata_and_recovery_keeps_it(tmp_path, st
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu
 
-    from wip_tools import bagio, recover
+    from wip_tools import bagio, bagwrite, recover
     profiles = _rb_profiles()
     want = [("keep_last", 3, "reliable", "transient_local", (1, 25), (0, 0), "system_default",
              (0, 0), False),
             ("keep_last", 5, "best_effort", "volatile", (0, 0), (0, 0), "system_default",
              (0, 0), False)]
     for bag, close in ((tmp_path / "closed", True), (tmp_path / "killed", False)):
-        w = bagio.CrashSafeWriter(bag, storage)
+        w = bagwrite.CrashSafeWriter(bag, storage)
         w.add_topic("/wip/imu", "sensor_msgs/msg/Imu", profiles)
         for i in range(5):
             m = Imu()

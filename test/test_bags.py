@@ -202,7 +202,7 @@ import os, sys
 from rclpy.serialization import serialize_message
 sys.path.insert(0, sys.argv[3])
 import bag_publisher as bp
-from wip_tools.bagio import CrashSafeWriter
+from wip_tools.bagwrite import CrashSafeWriter
 w = CrashSafeWriter(sys.argv[1], sys.argv[2])
 w.add_topic("/wip/imu", "sensor_msgs/msg/Imu")
 w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
@@ -240,7 +240,7 @@ def test_recover_cli_refuses_what_it_cannot_use(tmp_path, capsys):
     assert recover.main([str(tmp_path / "nope")]) == 2
     (tmp_path / "empty").mkdir()
     assert recover.main([str(tmp_path / "empty")]) == 1
-    assert "expected one .mcap or .db3" in capsys.readouterr().err
+    assert "expected .mcap or .db3 files" in capsys.readouterr().err
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "bad.mcap").write_bytes(b"not an mcap")

@@ -139,7 +139,8 @@ def test_analyze_reads_a_bag_of_the_node_suite(tmp_path, capsys):
                                                    std_msgs__msg__Header as Header)
     from wip_core import params as P
     from wip_tools import analyze as A
-    from wip_tools.bagio import CrashSafeWriter, typestore
+    from wip_tools.bagio import typestore
+    from wip_tools.bagwrite import CrashSafeWriter
     from conftest import CONFIG
     p = P.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])

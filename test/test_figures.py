@@ -197,7 +197,8 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
                                                    std_msgs__msg__Header as Header)
     from wip_core.model import TRUE_STATE_NAMES
     from wip_tools import analyze as A
-    from wip_tools.bagio import CrashSafeWriter, typestore
+    from wip_tools.bagio import typestore
+    from wip_tools.bagwrite import CrashSafeWriter
 
     p, rows, _, _ = run
     rows = rows[:700]                    # both stops and the reversal

@@ -5,33 +5,21 @@
 * QoS profiles are converted between rclpy and rosbags, so the offered profiles of the
   publishers go into metadata.yaml / the MCAP channel metadata, and the player offers them
   back.
-* The bag is what rosbag2 (Jazzy, metadata version 9) writes, where rosbags 0.11 differs:
-  ``ros_distro: jazzy`` (rosbags writes "rosbags"), in metadata.yaml, in the serialized
-  metadata inside the storage and, for MCAP, as ``ROS_DISTRO`` of the ``rosbag2`` metadata
-  record; the offered profiles in the storage (MCAP channel metadata, sqlite3 topics table)
-  as rosbag2 dumps them (its key order, enum names in lower case), and the MCAP channel
-  metadata also carries ``topic_type_hash``. ``Rosbag2Writer`` below does this.
-* ``CrashSafeWriter`` wraps rosbags.rosbag2.Writer and makes what is on disk readable after
-  a hard kill at every ``flush``: it closes the MCAP writer's pending chunk and flushes the
-  file, or commits the sqlite3 transaction. rosbags keeps the whole pending MCAP chunk
-  (up to 1 MiB) in memory and the whole sqlite3 bag in one transaction until close, so
-  without this a killed recorder loses everything since the last chunk (MCAP) or
-  everything at all (sqlite3). Those two storage internals are private to rosbags 0.11;
-  ``flush`` checks for them and says so if a rosbags upgrade removes them.
+* The bag is what rosbag2 (Jazzy, metadata version 9) writes, where rosbags 0.11
+  differs: ``ros_distro: jazzy`` (rosbags writes "rosbags") by ``yaml_with_distro``, the
+  offered profiles as rosbag2 dumps them (``dump_qos``: its key order, enum names in lower
+  case). The writer (files, split, compression, crash safety) is wip_tools.bagwrite.
 """
 from __future__ import annotations
 
 import importlib
-import os
-from io import BytesIO, StringIO
+from io import StringIO
 from pathlib import Path
 
 import yaml
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2 import storage_mcap as _mcap
-from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from rosbags.rosbag2 import StoragePlugin
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 from ruamel.yaml import YAML
 
@@ -176,7 +164,7 @@ def dump_qos(profiles) -> str:
     } for q in profiles], sort_keys=False, default_flow_style=False).strip()
 
 
-def _yaml_with_distro(text: str) -> str:
+def yaml_with_distro(text: str) -> str:
     """Return rosbags' serialized metadata (YAML) with ros_distro set to ROS_DISTRO."""
     y = YAML(typ="safe")
     y.default_flow_style = False
@@ -186,180 +174,6 @@ def _yaml_with_distro(text: str) -> str:
     out = StringIO()
     y.dump(data, out)
     return out.getvalue()
-
-
-class _McapStorage(_mcap.McapWriter):
-    """rosbags' MCAP writer with the channel and bag metadata rosbag2 writes."""
-
-    def add_connection(self, connection, offered_qos_profiles: str) -> None:
-        meta = BytesIO()
-        for key, value in (("offered_qos_profiles", dump_qos(connection.ext.offered_qos_profiles)),
-                           ("topic_type_hash", connection.digest)):
-            _mcap.write_string(meta, key)
-            _mcap.write_string(meta, value)
-        self.channels.append(_mcap.Channel(connection.id, connection.msgtype, connection.topic,
-                                           connection.ext.serialization_format, meta.getvalue()))
-        self.channel_stats[connection.id] = 0
-        _mcap.write_channel(self.chunk.bio, self.channels[-1], self.schemas)
-
-    def close(self, version: int, metadata: str) -> None:
-        """Close as rosbags 0.11's McapWriter.close does, but for the 'rosbag2' metadata record.
-
-        rosbags puts only serialized_metadata (with ros_distro "rosbags") in it. This record
-        holds ROS_DISTRO (the key rosbag2's MCAP plugin has written since Iron, rosbag2 0.22
-        / 0.24) and serialized_metadata (added in rosbag2 0.25, i.e. Jazzy), with ros_distro
-        jazzy. The rest (data end, summary, summary offsets, footer) is rosbags' layout.
-        """
-        w = _mcap
-        if self.chunk.bio.tell():
-            self.close_chunk()
-
-        metadata_start = self.bio.tell()
-        rec = BytesIO()
-        w.write_string(rec, "rosbag2")
-        sub = BytesIO()
-        for key, value in (("ROS_DISTRO", ROS_DISTRO),
-                           ("serialized_metadata", _yaml_with_distro(metadata).strip())):
-            w.write_string(sub, key)
-            w.write_string(sub, value)
-        w.write_uint32(rec, sub.tell())
-        rec.write(sub.getbuffer())
-        w.write_record(self.bio, 0x0C, rec)
-        metadata_end = self.bio.tell()
-
-        rec = BytesIO()
-        w.write_uint32(rec, 0)
-        w.write_record(self.bio, 0x0F, rec)                  # data end
-
-        schema_start = self.bio.tell()
-        for schema in self.schemas:
-            w.write_schema(self.bio, schema)
-        channel_start = self.bio.tell()
-        for channel in self.channels:
-            w.write_channel(self.bio, channel, self.schemas)
-        chunk_start = self.bio.tell()
-        for chunk in self.chunks:
-            w.write_record(self.bio, 0x08, chunk)             # chunk indexes
-
-        metadata_index_start = self.bio.tell()
-        rec = BytesIO()
-        w.write_uint64(rec, metadata_start)
-        w.write_uint64(rec, metadata_end - metadata_start)
-        w.write_string(rec, "rosbag2")
-        w.write_record(self.bio, 0x0D, rec)
-
-        statistics_start = self.bio.tell()
-        rec = BytesIO()
-        w.write_uint64(rec, sum(self.channel_stats.values()))
-        w.write_uint16(rec, len(self.schemas))
-        w.write_uint32(rec, len(self.channels))
-        w.write_uint32(rec, 0)                                # attachments
-        w.write_uint32(rec, 1)                                # metadata records
-        w.write_uint32(rec, len(self.chunks))
-        w.write_uint64(rec, self.message_start_time)
-        w.write_uint64(rec, self.message_end_time)
-        w.write_uint32(rec, len(self.channel_stats) * 10)
-        for cid, count in sorted(self.channel_stats.items()):
-            w.write_uint16(rec, cid)
-            w.write_uint64(rec, count)
-        w.write_record(self.bio, 0x0B, rec)
-
-        summary_offset_start = self.bio.tell()
-        for opcode, start, end in ((0x03, schema_start, channel_start),
-                                   (0x04, channel_start, chunk_start),
-                                   (0x08, chunk_start, metadata_index_start),
-                                   (0x0D, metadata_index_start, statistics_start),
-                                   (0x0B, statistics_start, summary_offset_start)):
-            if start != end or opcode in (0x0D, 0x0B):
-                rec = BytesIO()
-                rec.write(bytes([opcode]))
-                w.write_uint64(rec, start)
-                w.write_uint64(rec, end - start)
-                w.write_record(self.bio, 0x0E, rec)
-
-        rec = BytesIO()
-        w.write_uint64(rec, schema_start)
-        w.write_uint64(rec, summary_offset_start)
-        w.write_uint32(rec, 0)
-        w.write_record(self.bio, 0x02, rec)                   # footer
-        self.bio.write(b"\x89MCAP0\r\n")                     # magic
-        self.bio.close()
-
-
-class _Sqlite3Storage(Sqlite3Writer):
-    """rosbags' sqlite3 writer with ros_distro and the offered profiles as rosbag2 writes them."""
-
-    def __init__(self, path, compression):
-        super().__init__(path, compression)
-        self.cursor.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
-
-    def add_connection(self, connection, offered_qos_profiles: str) -> None:
-        super().add_connection(connection, dump_qos(connection.ext.offered_qos_profiles))
-
-    def close(self, version: int, metadata: str) -> None:
-        super().close(version, _yaml_with_distro(metadata).strip())
-
-
-class Rosbag2Writer(Writer):
-    """rosbags' rosbag2 writer, writing the bag as rosbag2 Jazzy does (see the module doc)."""
-
-    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _Sqlite3Storage, StoragePlugin.MCAP: _McapStorage}
-
-    def close(self) -> None:
-        super().close()
-        text = _yaml_with_distro(self.metapath.read_text("utf8"))
-        tmp = self.metapath.with_suffix(".yaml.tmp")
-        tmp.write_text(text, "utf8")
-        tmp.replace(self.metapath)
-
-
-class CrashSafeWriter:
-    """rosbags Writer that can be made durable (readable after a hard kill) at any time."""
-
-    def __init__(self, path: str | os.PathLike, storage: str = "mcap"):
-        if storage not in STORAGES:
-            raise ValueError(f"storage {storage!r}: allowed {sorted(STORAGES)}")
-        self.storage = storage
-        self.path = Path(path)
-        self.writer = Rosbag2Writer(self.path, version=Writer.VERSION_LATEST,
-                                    storage_plugin=STORAGES[storage])
-        self.writer.open()
-        self.connections: dict[str, object] = {}
-        self.counts: dict[str, int] = {}
-        self.closed = False
-
-    def add_topic(self, topic: str, msgtype: str, offered_qos=()) -> None:
-        ts = ensure_type(msgtype)
-        self.connections[topic] = self.writer.add_connection(
-            topic, msgtype, typestore=ts, offered_qos_profiles=list(offered_qos))
-        self.counts[topic] = 0
-
-    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        self.writer.write(self.connections[topic], int(timestamp_ns), data)
-        self.counts[topic] += 1
-
-    def flush(self) -> None:
-        st = self.writer.storage
-        if st is None:
-            return
-        if self.storage == "mcap":
-            if not (hasattr(st, "close_chunk") and hasattr(st, "chunk") and hasattr(st, "bio")):
-                raise RuntimeError("rosbags' MCAP writer changed: cannot flush chunks "
-                                   "(crash safety of wip-record needs rosbags 0.11)")
-            if st.chunk.bio.tell():
-                st.close_chunk()
-            st.bio.flush()
-            os.fsync(st.bio.fileno())
-        else:
-            if not hasattr(st, "conn"):
-                raise RuntimeError("rosbags' sqlite3 writer changed: cannot commit "
-                                   "(crash safety of wip-record needs rosbags 0.11)")
-            st.conn.commit()
-
-    def close(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self.writer.close()
 
 
 def stamp_reader(msgtype: str):

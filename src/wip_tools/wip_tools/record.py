@@ -26,6 +26,17 @@ kill (SIGKILL, power loss) leaves the storage file without metadata.yaml; every
 --flush-period seconds the storage is made durable, so at most that much is lost, and
 `wip-bag-recover BAG` rebuilds a complete bag from what is there.
 
+Long runs: --max-bag-size BYTES and --max-bag-duration S split the bag into files
+<bag>_0.mcap, <bag>_1.mcap, ... (as ros2 bag record); metadata.yaml lists them all and
+readers take the folder as one bag. MCAP chunks are zstd-compressed (--chunk-compression
+none: not compressed).
+
+A failed write (disk full, I/O error, the bag removed) is noticed at the write or flush that
+fails: the recorder logs one line naming the bag and the cause, publishes ERROR on
+/diagnostics, drops its subscriptions (a lockstep loop no longer waits for it), closes what
+it has as a valid bag (metadata.yaml for what is on disk; the chunk in flight is lost) and
+exits with status 1.
+
 Timestamps: the receive time on the recorder's clock (system time, or /clock with
 --use-sim-time), as ros2 bag record stores them.
 """
@@ -68,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds between topic discovery passes")
     ap.add_argument("--flush-period", type=float, default=0.5,
                     help="seconds between making the storage durable (crash safety)")
+    ap.add_argument("--max-bag-size", type=int, default=0, metavar="BYTES",
+                    help="start a new file of the bag when this size is reached (0: one file)")
+    ap.add_argument("--max-bag-duration", type=float, default=0.0, metavar="S",
+                    help="start a new file of the bag after this many seconds of messages "
+                         "(0: one file)")
+    ap.add_argument("--chunk-compression", default="zstd", choices=("zstd", "none"),
+                    help="MCAP chunk compression (sqlite3 is not compressed)")
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many wall seconds (0: until Ctrl-C/SIGTERM)")
     ap.add_argument("--max-messages", type=int, default=0,
@@ -103,6 +121,7 @@ class Recorder:
         # CDR) and the publishers last seen, declared at close if no message came.
         self.pending: dict[str, list[tuple[int, bytes]]] = {}
         self.last_offers: dict[str, list] = {}
+        self.failure = None                       # the bagwrite.WriteFailed that stopped us
 
     # -- topic selection ----------------------------------------------------------------
     def wanted(self, topic: str) -> bool:
@@ -118,16 +137,51 @@ class Recorder:
         return re.search(a.include, topic) is not None
 
     def start(self, node) -> None:
-        from .bagio import CrashSafeWriter
+        from .bagwrite import CrashSafeWriter
+        a = self.args
         self.node = node
-        self.bag = CrashSafeWriter(self.args.output, self.args.storage)
+        self.bag = CrashSafeWriter(a.output, a.storage, a.chunk_compression, a.max_bag_size,
+                                   a.max_bag_duration)
         for topic, msgtype in self.declared.items():
             self.subscribe(topic, msgtype, [])
         self.discover()
-        node.create_timer(self.args.discovery_period, self.discover)
-        node.create_timer(self.args.flush_period, self.bag.flush)
+        self.timers = [node.create_timer(a.discovery_period, self.discover),
+                       node.create_timer(a.flush_period, self.flush)]
+
+    def flush(self) -> None:
+        from .bagwrite import WriteFailed
+        try:
+            self.bag.flush()
+        except WriteFailed as e:
+            self.fault(e)
+
+    def fault(self, e) -> None:
+        """A write failed: say so once, stop gating the loop and stop writing."""
+        if self.failure is not None:
+            return
+        self.failure = e
+        self.stop_reason = "write failed"
+        # First the subscriptions: a reliable reader that no longer takes its messages
+        # would hold up every KEEP_ALL publisher of a lockstep loop.
+        for topic in list(self.subs):
+            self.node.destroy_subscription(self.subs.pop(topic))
+        for t in self.timers:
+            t.cancel()
+        self.node.get_logger().error(f"recording to {self.args.output} failed: {e.cause}; "
+                                     "recording stopped")
+        from .record_status import publish_failure
+        publish_failure(self.node, self.args.output, e.cause)
 
     def discover(self) -> None:
+        from .bagwrite import WriteFailed
+        if self.failure is not None:
+            return
+        try:
+            self._discover()
+        except WriteFailed as e:
+            self.fault(e)
+
+    def _discover(self) -> None:
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.refused or not self.wanted(topic):
                 continue
@@ -167,16 +221,23 @@ class Recorder:
             self.node.get_logger().warning(
                 f"{topic}: no publisher in the ROS graph (a plain DDS writer?); recorded "
                 "without offered QoS profiles")
-        self.add_connection(topic, infos)
-        waiting = self.pending.pop(topic, [])
-        if topic in self.bag.connections:
-            for ts, data in waiting:
-                self.bag.write(topic, ts, data)
+        from .bagwrite import WriteFailed
+        try:
+            self.add_connection(topic, infos)
+            waiting = self.pending.pop(topic, [])
+            if topic in self.bag.connections:
+                for ts, data in waiting:
+                    self.bag.write(topic, ts, data)
+        except WriteFailed as e:
+            self.fault(e)
+            return
         elif waiting:
             self.total -= len(waiting)         # refused (type mismatch): not recorded
 
     def finish(self) -> None:
         """Before the bag closes: connections for the topics still without one."""
+        if self.failure is not None:
+            return
         for topic in list(self.subs):
             if topic not in self.bag.connections and topic not in self.refused:
                 try:
@@ -248,11 +309,12 @@ class Recorder:
         self.node.get_logger().error(f"not recording {topic}: {why}")
 
     def _callback(self, topic: str):
+        from .bagwrite import WriteFailed
         clock = self.node.get_clock()
 
         def cb(data: bytes) -> None:
-            if self.bag.closed or (self.args.max_messages
-                                   and self.total >= self.args.max_messages):
+            if self.bag.closed or self.failure is not None or (
+                    self.args.max_messages and self.total >= self.args.max_messages):
                 return
             now = clock.now().nanoseconds
             if topic not in self.bag.connections:
@@ -262,7 +324,11 @@ class Recorder:
                 self.total += 1
                 self.try_connect(topic, at_close=False)
             else:
-                self.bag.write(topic, now, data)
+                try:
+                    self.bag.write(topic, now, data)
+                except WriteFailed as e:
+                    self.fault(e)
+                    return
                 self.total += 1
             if self.args.max_messages and self.total >= self.args.max_messages:
                 self.stop_reason = f"{self.total} messages"
@@ -282,6 +348,11 @@ def main(argv=None) -> int:
     for name in ("discovery_period", "flush_period"):
         if not getattr(args, name) > 0:
             print(f"wip-record: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
+            return 2
+    for name in ("max_bag_size", "max_bag_duration"):
+        if not getattr(args, name) >= 0:
+            print(f"wip-record: --{name.replace('_', '-')} must be >= 0 (0: no split)",
+                  file=sys.stderr)
             return 2
     if args.output is None:
         args.output = time.strftime("wip_bag_%Y%m%d-%H%M%S")
@@ -306,8 +377,13 @@ def main(argv=None) -> int:
         Parameter("use_sim_time", value=bool(args.use_sim_time))])
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    from .bagwrite import WriteFailed
     try:
-        rec.start(node)
+        try:
+            rec.start(node)
+        except WriteFailed as e:
+            print(f"wip-record: cannot record to {args.output}: {e.cause}", file=sys.stderr)
+            return 1
         print(f"wip-record: recording to {args.output} ({args.storage})", flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else None
         while rec.stop_reason is None:
@@ -316,22 +392,37 @@ def main(argv=None) -> int:
                 rec.stop_reason = f"{args.duration:g} s"
         # Drain what DDS has delivered already, then close.
         t_drain = time.monotonic() + 0.3
-        while time.monotonic() < t_drain and (not args.max_messages
-                                              or rec.total < args.max_messages):
+        while rec.failure is None and time.monotonic() < t_drain and (
+                not args.max_messages or rec.total < args.max_messages):
             executor.spin_once(timeout_sec=0.02)
-    finally:
         if rec.bag is not None:
             rec.finish()
-            rec.bag.close()
+            try:
+                rec.bag.close()
+            except WriteFailed as e:
+                rec.fault(e)
+    finally:
+        if rec.bag is not None and not rec.bag.closed:
+            try:
+                rec.bag.close()
+            except WriteFailed as e:
+                rec.failure = rec.failure or e
         executor.shutdown()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     print(rec.summary(), flush=True)
+    if rec.failure is not None:
+        from .record_status import failure_lines, held_until
+        try:
+            held = held_until(args.output)
+        except Exception:  # noqa: BLE001 - a bag that cannot be read back is said so
+            held = None
+        print("\n".join(failure_lines(args.output, rec.failure.cause, held)), flush=True)
+        return 1
     print(f"wip-record: stopped ({rec.stop_reason}); bag closed, metadata.yaml written",
           flush=True)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -8,7 +8,8 @@ What a hard-killed wip-record (SIGKILL, power loss) leaves in the bag folder:
   (sqlite rolls a torn transaction back when the file is next opened), without the
   metadata row and without metadata.yaml.
 
-This command reads what is there — MCAP by a record-by-record scan that stops at the
+A split bag (<bag>_0.mcap, <bag>_1.mcap, ...) is read file by file in their order; the
+last one is the one that can be torn. This command reads what is there — MCAP by a record-by-record scan that stops at the
 first incomplete record; sqlite3 by its tables — and writes a new, complete bag (storage
 file with summary/index, metadata.yaml with counts, times, type hashes and the offered
 QoS profiles) to --output (default: <bag>.recovered). The damaged bag is left as it was.
@@ -16,6 +17,7 @@ QoS profiles) to --output (default: <bag>.recovered). The damaged bag is left as
 from __future__ import annotations
 
 import argparse
+import re
 import sqlite3
 import struct
 import sys
@@ -168,23 +170,48 @@ def salvage_sqlite3(path: Path) -> Salvage:
     return sal
 
 
-def find_storage(bag: Path) -> tuple[str, Path]:
-    mcaps = sorted(bag.glob("*.mcap"))
-    dbs = sorted(bag.glob("*.db3"))
-    if len(mcaps) + len(dbs) != 1:
-        raise ValueError(f"{bag}: expected one .mcap or .db3 file, found "
+def _file_index(path: Path) -> tuple:
+    """Sort key of a bag's files: rosbag2 numbers them <bag>_0, <bag>_1, ..."""
+    m = re.search(r"_(\d+)$", path.stem)
+    return (int(m.group(1)) if m else -1, path.name)
+
+
+def find_storage(bag: Path) -> tuple[str, list[Path]]:
+    """The storage of bag and its files in their order (a split bag has several)."""
+    mcaps = sorted(bag.glob("*.mcap"), key=_file_index)
+    dbs = sorted(bag.glob("*.db3"), key=_file_index)
+    if bool(mcaps) == bool(dbs):
+        raise ValueError(f"{bag}: expected .mcap or .db3 files (one storage), found "
                          f"{[p.name for p in mcaps + dbs]}")
-    return ("mcap", mcaps[0]) if mcaps else ("sqlite3", dbs[0])
+    return ("mcap", mcaps) if mcaps else ("sqlite3", dbs)
+
+
+def salvage_files(kind: str, paths: list[Path]) -> Salvage:
+    """Salvage each file of a (split) bag and merge them, topics by name."""
+    sal = Salvage(kind)
+    by_name: dict[str, int] = {}
+    for path in paths:
+        part = salvage_mcap(path) if kind == "mcap" else salvage_sqlite3(path)
+        ids = {}
+        for tid, t in part.topics.items():
+            if t.name not in by_name:
+                by_name[t.name] = len(by_name) + 1
+                sal.topics[by_name[t.name]] = t
+            ids[tid] = by_name[t.name]
+        sal.messages.extend((ids[tid], ts, data) for tid, ts, data in part.messages)
+        sal.notes.extend(part.notes)
+    return sal
 
 
 def recover(bag: Path, out: Path, storage: str | None = None) -> tuple[Salvage, dict[str, int]]:
     """Salvage bag and write the complete bag out; returns (salvage, per-topic counts)."""
     from rosbags.rosbag2.metadata import parse_qos
 
-    from .bagio import CrashSafeWriter, ensure_type, typestore
+    from .bagio import ensure_type, typestore
+    from .bagwrite import CrashSafeWriter
 
-    kind, path = find_storage(bag)
-    sal = salvage_mcap(path) if kind == "mcap" else salvage_sqlite3(path)
+    kind, paths = find_storage(bag)
+    sal = salvage_files(kind, paths)
     w = CrashSafeWriter(out, storage or kind)
     ids = {}
     try:
