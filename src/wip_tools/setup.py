@@ -22,6 +22,7 @@ setup(
             "wip-record = wip_tools.record:main",
             "wip-play = wip_tools.play:main",
             "wip-bag-recover = wip_tools.recover:main",
+            "wip-bag-info = wip_tools.baginfo:main",
             "wip-analyze = wip_tools.analyze:main",
             "wip-animate = wip_tools.animate:main",
             "wip-montecarlo = wip_tools.montecarlo:main",

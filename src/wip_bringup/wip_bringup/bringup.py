@@ -203,8 +203,12 @@ def reexec_in_netns(argv: list) -> None:
     os.execvp("unshare", cmd)
 
 
-def recorder_argv(out: str, storage: str, remaps: list, mode: str) -> list:
-    """wip-record (wip_tools) on every suite topic, remapped names included."""
+def recorder_argv(out: str, storage: str, remaps: list, mode: str, split=()) -> list:
+    """wip-record (wip_tools) on every suite topic, remapped names included.
+
+    split: further wip-record options (--max-bag-size, --max-bag-duration,
+    --chunk-compression), passed on as given.
+    """
     ren = {}
     for r in remaps:
         a, b = r.split(":=", 1)
@@ -212,7 +216,29 @@ def recorder_argv(out: str, storage: str, remaps: list, mode: str) -> list:
     topics = [f"{ren.get(t, t)}:{ty}" for t, ty in SUITE_TOPICS]
     argv = [sys.executable, "-m", "wip_tools.record", "-o", out, "-s", storage,
             "--topics", *topics]
-    return argv + (["--lockstep"] if mode == "lockstep" else [])
+    return argv + (["--lockstep"] if mode == "lockstep" else []) + list(split)
+
+
+def recording_line(rec: dict | None, code: int | None, bag: str, lockstep: bool,
+                   T: float) -> str | None:
+    """The summary's line on a failed recording (None if it did not fail)."""
+    if not rec or "failed" not in rec:
+        if code in (0, None):
+            return None
+        return (f"  recording: FAILED: wip-record exited with status {code}; see its log "
+                f"above ({bag})")
+    if rec.get("until_stamp_s") is not None and lockstep:
+        until = (f"up to t = {rec['until_stamp_s'] / T:.6g} ({rec['until_stamp_s']:.3f} s "
+                 f"simulated, {rec['until_topic']} stamp)")
+    elif rec.get("until_receive_s"):
+        until = "up to " + time.strftime("%Y-%m-%d %H:%M:%S UTC",
+                                         time.gmtime(rec["until_receive_s"]))
+    else:
+        until = "nothing (no message kept)" if "messages" in rec else "an unknown time " \
+            "(it could not be read back)"
+    n = f", {rec['messages']} messages" if "messages" in rec else ""
+    return (f"  recording: FAILED: {rec['bag']}: {rec['failed']}; the bag holds the run "
+            f"{until}{n}; the loop went on without it")
 
 
 class Child:
@@ -343,6 +369,12 @@ def main(argv=None) -> int:
                          "started and subscribed before the nodes)")
     ap.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"),
                     help="bag storage for --record")
+    ap.add_argument("--max-bag-size", type=int, default=None, metavar="BYTES",
+                    help="for --record: split the bag into files of this size (wip-record)")
+    ap.add_argument("--max-bag-duration", type=float, default=None, metavar="S",
+                    help="for --record: split the bag into files of this many seconds")
+    ap.add_argument("--chunk-compression", default=None, choices=("zstd", "none"),
+                    help="for --record: MCAP chunk compression (default zstd)")
     ap.add_argument("--netns", action="store_true",
                     help="run inside a private network namespace (loopback only)")
     ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
@@ -394,8 +426,11 @@ def main(argv=None) -> int:
     try:
         manager = Manager(node_names(args.remap))
         if args.record:
+            split = [a for name in ("max_bag_size", "max_bag_duration", "chunk_compression")
+                     if getattr(args, name) is not None
+                     for a in ("--" + name.replace("_", "-"), str(getattr(args, name)))]
             recorder = Child("record", recorder_argv(args.record, args.storage, args.remap,
-                                                     mode), env, True)
+                                                     mode, split), env, True)
             while not recorder.ready.wait(0.1):
                 if recorder.proc.poll() is not None or stop.is_set():
                     raise SystemExit("wip-bringup: the recorder did not start")
@@ -424,7 +459,14 @@ def main(argv=None) -> int:
             signal.signal(s, h)
     wall = time.monotonic() - t0
     summaries = {c.role: c.summary for c in children}
+    rec_failed = None
+    if recorder is not None:
+        summaries["record"] = recorder.summary
+        rec_failed = recording_line(recorder.summary, recorder.proc.returncode, args.record,
+                                    mode == "lockstep", P.time_unit_s(p))
     print(format_summary(p, summaries, wall), flush=True)
+    if rec_failed:
+        print(rec_failed, flush=True)
     if failed:
         print(f"wip-bringup: {failed}", file=sys.stderr)
     if args.json:
@@ -435,7 +477,9 @@ def main(argv=None) -> int:
         print("wip-bringup: the loop did not run (a node failed to start or to connect; see "
               "the messages above)", file=sys.stderr)
         return 3
-    return 1 if pl["fallen"] else 0
+    if pl["fallen"]:
+        return 1
+    return 3 if rec_failed else 0
 
 
 if __name__ == "__main__":

@@ -228,11 +228,10 @@ class Recorder:
             if topic in self.bag.connections:
                 for ts, data in waiting:
                     self.bag.write(topic, ts, data)
+            elif waiting:
+                self.total -= len(waiting)     # refused (type mismatch): not recorded
         except WriteFailed as e:
             self.fault(e)
-            return
-        elif waiting:
-            self.total -= len(waiting)         # refused (type mismatch): not recorded
 
     def finish(self) -> None:
         """Before the bag closes: connections for the topics still without one."""
