@@ -143,7 +143,7 @@ def test_writer_stores_rosbag2_jazzy_metadata_and_recovery_keeps_it(tmp_path, st
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu
 
-    from wip_tools import bagio, bagwrite, recover
+    from wip_tools import bagwrite, recover
     profiles = _rb_profiles()
     want = [("keep_last", 3, "reliable", "transient_local", (1, 25), (0, 0), "system_default",
              (0, 0), False),

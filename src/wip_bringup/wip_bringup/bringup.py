@@ -221,7 +221,7 @@ def recorder_argv(out: str, storage: str, remaps: list, mode: str, split=()) -> 
 
 def recording_line(rec: dict | None, code: int | None, bag: str, lockstep: bool,
                    T: float) -> str | None:
-    """The summary's line on a failed recording (None if it did not fail)."""
+    """Return the summary's line on a failed recording (None if it did not fail)."""
     if not rec or "failed" not in rec:
         if code in (0, None):
             return None

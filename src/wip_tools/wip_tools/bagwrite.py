@@ -147,7 +147,7 @@ class McapStorage(_mcap.McapWriter):
         return self.disk_bytes / self.raw_bytes if self.raw_bytes else self.prior_ratio
 
     def size(self) -> int:
-        """The file's size once the pending chunk is written (at the compression so far)."""
+        """Return the file's size once the pending chunk is written (at the compression so far)."""
         return self.bio.tell() + int(self.chunk.bio.tell() * self.ratio())
 
     def committed(self) -> tuple[dict[int, int], int, int]:
@@ -494,7 +494,7 @@ class CrashSafeWriter:
 
     def _check_file(self) -> None:
         st = self.writer.storage
-        if st is not None and isinstance(st, McapStorage) and os.fstat(st.bio.fileno()).st_nlink == 0:
+        if isinstance(st, McapStorage) and os.fstat(st.bio.fileno()).st_nlink == 0:
             raise OSError(errno.ENOENT, "the bag file was removed")
         if not self.path.is_dir():
             raise OSError(errno.ENOENT, "the bag folder was removed")

@@ -156,7 +156,7 @@ class Recorder:
             self.fault(e)
 
     def fault(self, e) -> None:
-        """A write failed: say so once, stop gating the loop and stop writing."""
+        """Say once that a write failed; stop gating the loop and stop writing."""
         if self.failure is not None:
             return
         self.failure = e
@@ -422,6 +422,7 @@ def main(argv=None) -> int:
     print(f"wip-record: stopped ({rec.stop_reason}); bag closed, metadata.yaml written",
           flush=True)
     return 0
+
 
 if __name__ == "__main__":
     sys.exit(main())

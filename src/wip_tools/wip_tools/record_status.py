@@ -63,7 +63,7 @@ def held_until(bag: str | Path) -> dict:
 
 
 def failure_lines(bag: str, cause: str, held: dict | None) -> list[str]:
-    """The recorder's last lines after a failure: one to read, one for wip-bringup."""
+    """Return the recorder's last lines after a failure: one to read, one for wip-bringup."""
     if held is None:
         where = "the bag could not be read back"
     else:

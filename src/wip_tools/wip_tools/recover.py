@@ -9,9 +9,9 @@ What a hard-killed wip-record (SIGKILL, power loss) leaves in the bag folder:
   metadata row and without metadata.yaml.
 
 A split bag (<bag>_0.mcap, <bag>_1.mcap, ...) is read file by file in their order; the
-last one is the one that can be torn. This command reads what is there — MCAP by a record-by-record scan that stops at the
-first incomplete record; sqlite3 by its tables — and writes a new, complete bag (storage
-file with summary/index, metadata.yaml with counts, times, type hashes and the offered
+last one is the one that can be torn. This command reads what is there — MCAP by a
+record-by-record scan that stops at the first incomplete record; sqlite3 by its tables —
+and writes a new, complete bag (storage file with summary/index, metadata.yaml with counts, times, type hashes and the offered
 QoS profiles) to --output (default: <bag>.recovered). The damaged bag is left as it was.
 """
 from __future__ import annotations
@@ -177,7 +177,7 @@ def _file_index(path: Path) -> tuple:
 
 
 def find_storage(bag: Path) -> tuple[str, list[Path]]:
-    """The storage of bag and its files in their order (a split bag has several)."""
+    """Return the storage of bag and its files in their order (a split bag has several)."""
     mcaps = sorted(bag.glob("*.mcap"), key=_file_index)
     dbs = sorted(bag.glob("*.db3"), key=_file_index)
     if bool(mcaps) == bool(dbs):
