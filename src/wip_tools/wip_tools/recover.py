@@ -11,8 +11,9 @@ What a hard-killed wip-record (SIGKILL, power loss) leaves in the bag folder:
 A split bag (<bag>_0.mcap, <bag>_1.mcap, ...) is read file by file in their order; the
 last one is the one that can be torn. This command reads what is there — MCAP by a
 record-by-record scan that stops at the first incomplete record; sqlite3 by its tables —
-and writes a new, complete bag (storage file with summary/index, metadata.yaml with counts, times, type hashes and the offered
-QoS profiles) to --output (default: <bag>.recovered). The damaged bag is left as it was.
+and writes a new, complete bag (storage file with summary/index, metadata.yaml with
+counts, times, type hashes and the offered QoS profiles) to --output (default:
+<bag>.recovered). The damaged bag is left as it was.
 """
 from __future__ import annotations
 
