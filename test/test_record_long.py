@@ -13,7 +13,7 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from ros_util import CONFIG, needs_netns, ros_env
+from ros_util import CONFIG, needs_netns, probe, procs, ros_env  # noqa: F401 (fixtures)
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
@@ -206,3 +206,46 @@ def test_split_bag_reads_as_one_with_every_true_state(tmp_path):
     got, _n = true_stamps(tmp_path / "torn.recovered")
     assert got == stamps[:len(got)] and len(got) < 3001
     assert len(got) > 3001 * (len(names) - 1) / len(names) - 400
+
+
+@needs_netns
+@can_mount
+def test_recorder_on_a_full_disk_says_it_once_on_diagnostics_and_exits_1(
+        tmp_path, probe, procs):  # noqa: F811
+    """wip-record alone on 1 MB, uncompressed, while bag_publisher sends 20000 of each."""
+    import threading
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    env = ros_env()
+    node, ex = probe(env, "diag_probe")
+    seen = []
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: seen.extend(m.status), 10)
+    procs.start([PY, str(HERE / "bag_publisher.py"), "20000"], env,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    disk = str(tmp_path / "disk")
+    result = {}
+
+    def record():
+        result["r"] = on_small_disk(
+            [PY, "-m", "wip_tools.record", "-o", disk + "/bag", "--lockstep",
+             "--chunk-compression", "none", "--topics", "/wip/imu:sensor_msgs/msg/Imu",
+             "/wip/wheel/joint_states:sensor_msgs/msg/JointState",
+             "/clock:rosgraph_msgs/msg/Clock"], disk, tmp_path / "bag", env=env, size="1m")
+    t = threading.Thread(target=record)
+    t.start()
+    while t.is_alive():
+        ex.spin_once(timeout_sec=0.05)
+    for _ in range(20):
+        ex.spin_once(timeout_sec=0.05)
+    code, out = result["r"]
+    assert code == 1, out
+    failed = [ln for ln in out.splitlines() if "recording stopped" in ln]
+    assert len(failed) == 1 and f"{disk}/bag" in failed[0] and "ENOSPC" in failed[0], out
+    assert f"wip-record: FAILED: {disk}/bag: No space left on device (ENOSPC)" in out, out
+    assert "Traceback" not in out, out
+    errors = [s for s in seen if s.name == "wip_recorder: bag"]
+    assert errors and errors[0].level == b"\x02" and "ENOSPC" in errors[0].message, seen
+    with AnyReader([tmp_path / "bag"]) as r:
+        n = r.message_count
+        assert 0 < n == sum(1 for _ in r.messages())

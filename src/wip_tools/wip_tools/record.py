@@ -334,7 +334,10 @@ class Recorder:
         return cb
 
     def summary(self) -> str:
-        lines = [f"wip-record: {self.args.output} ({self.args.storage}), {self.total} messages"]
+        import resource
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        lines = [f"wip-record: {self.args.output} ({self.args.storage}), {self.total} messages, "
+                 f"cpu {ru.ru_utime + ru.ru_stime:.2f} s"]
         for topic, n in sorted(self.bag.counts.items()):
             lines.append(f"  {topic}: {n}")
         for topic, why in sorted(self.refused.items()):
