@@ -193,6 +193,12 @@ def test_split_bag_reads_as_one_with_every_true_state(tmp_path):
                         timeout=300)
     assert an.returncode == 0, an.stdout + an.stderr
 
+    play = subprocess.run([PY, "-m", "wip_tools.play", str(bag), "--rate", "0", "--topics",
+                           "/wip/true_state", "--linger", "0"], env=ros_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert play.returncode == 0 and "/wip/true_state: 3001" in play.stdout, \
+        play.stdout + play.stderr
+
     # As after a kill while writing the last file: no metadata.yaml, the last file torn.
     torn = tmp_path / "torn"
     shutil.copytree(bag, torn)
