@@ -239,12 +239,12 @@ def test_writer_death_loses_only_what_came_after_the_last_flush(tmp_path, storag
 def test_recover_cli_refuses_what_it_cannot_use(tmp_path, capsys):
     assert recover.main([str(tmp_path / "nope")]) == 2
     (tmp_path / "empty").mkdir()
-    assert recover.main([str(tmp_path / "empty")]) == 1
+    assert recover.main([str(tmp_path / "empty")]) == 2
     assert "expected one .mcap or .db3" in capsys.readouterr().err
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "bad.mcap").write_bytes(b"not an mcap")
-    assert recover.main([str(bad)]) == 1
+    assert recover.main([str(bad)]) == 2
     assert "bad magic" in capsys.readouterr().err
 
 

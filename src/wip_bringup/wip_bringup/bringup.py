@@ -25,9 +25,10 @@ import time
 
 from wip_core import params as P
 from wip_ros import ros_params as RP
-from wip_core.cli import default_config
+from wip_core.cli import EXIT_CODES, default_config, output_folder
 from wip_core.stability import check_gains
 from wip_ros import contract as C
+from wip_ros import scheduling
 from wip_ros.contract import SUMMARY_PREFIX
 
 # The suite's topics in the default namespace, as the recorder subscribes to them.
@@ -323,7 +324,7 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="wip-bringup", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-bringup", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default=None, help="parameter file (default ./config/wip.yaml)")
     ap.add_argument("--mode", choices=("realtime", "lockstep"), default=None,
@@ -364,6 +365,13 @@ def main(argv=None) -> int:
         for r in args.remap:
             if ":=" not in r:
                 raise P.ParameterError("--remap", r, "FROM:=TO")
+        scheduling.check(p)
+        if args.record and os.path.exists(args.record):
+            raise P.ParameterError("--record", args.record, "a bag folder that does not exist "
+                                   "yet (wip-record does not overwrite)")
+        for path, option in ((args.trace, "--trace"), (args.json, "--json")):
+            if path:
+                output_folder(path, "wip-bringup", option)
         gains = check_gains(p)
         if not gains.stable and not p["allow_unstable_gains"]:
             raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
@@ -398,7 +406,8 @@ def main(argv=None) -> int:
                                                      mode), env, True)
             while not recorder.ready.wait(0.1):
                 if recorder.proc.poll() is not None or stop.is_set():
-                    raise SystemExit("wip-bringup: the recorder did not start")
+                    print("wip-bringup: the recorder did not start", file=sys.stderr)
+                    raise SystemExit(3)
         for role, module in NODES:
             extra = {}
             if role == "plant" and args.trace:

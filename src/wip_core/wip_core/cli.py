@@ -3,8 +3,30 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from . import params as P
+
+# One table for every command (docs/ros.md); each --help ends with it.
+EXIT_CODES = ("exit status: 0 done; 1 the pendulum fell; 2 bad input (an argument, parameter "
+              "or file), caught before anything started; 3 a node or the recorder failed")
+
+
+def output_folder(path: str, prog: str, option: str, is_dir: bool = False) -> None:
+    """Create the folder that will hold path (is_dir: path itself) if missing, and say so.
+
+    Every tool treats a missing output folder alike (wip-simulate's first README command writes
+    into out/). A folder that cannot be created is a ParameterError of option.
+    """
+    folder = os.path.abspath(path) if is_dir else os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(folder):
+        return
+    try:
+        os.makedirs(folder)
+    except OSError as e:
+        raise P.ParameterError(option, path, f"a path whose folder can be created "
+                               f"({e.strerror})") from e
+    print(f"{prog}: created the folder {folder}", file=sys.stderr, flush=True)
 
 
 def default_config() -> str | None:

@@ -127,6 +127,10 @@ class DwellStats:
         return ("AGREES with 2 dt: " if a else "DISAGREES with 2 dt: ") + s
 
 
+# A visit lasts one sample at least: no interval of the mean reaches below it.
+MIN_VISIT = 1.0
+
+
 def _check_dt(dt: float) -> None:
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt = {dt!r} must be a finite number > 0")
@@ -144,7 +148,8 @@ def summarize(lengths, dt: float, conf: float = 0.95) -> DwellStats:
         return DwellStats(dt, n, mean, (float("nan"), float("nan")), conf, "iid")
     sd = float(x.std(ddof=1))
     half = float(_st.t.ppf(0.5 + conf / 2.0, n - 1)) * sd / math.sqrt(n)
-    return DwellStats(dt, n, mean, (mean - half, mean + half), conf, "iid", 1, sd)
+    return DwellStats(dt, n, mean, (max(mean - half, MIN_VISIT), mean + half), conf, "iid", 1,
+                      sd)
 
 
 def summarize_clusters(sums, counts, dt: float, conf: float = 0.95) -> DwellStats:
@@ -172,7 +177,7 @@ def summarize_clusters(sums, counts, dt: float, conf: float = 0.95) -> DwellStat
     resid = S - r * N
     se = math.sqrt(float(np.sum(resid ** 2)) / (J * (J - 1))) / nbar
     half = float(_st.t.ppf(0.5 + conf / 2.0, J - 1)) * se
-    return DwellStats(dt, int(total), r, (r - half, r + half), conf, "cluster", J,
+    return DwellStats(dt, int(total), r, (max(r - half, MIN_VISIT), r + half), conf, "cluster", J,
                       extra={"se_samples": se})
 
 

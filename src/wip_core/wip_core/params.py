@@ -38,6 +38,33 @@ class ParameterError(ValueError):
         self.allowed = allowed
 
 
+class UnknownParameter(ParameterError):
+    """A name no table declares (a typo): the message names the nearest declared one."""
+
+    def __init__(self, name: str, value: Any, names, where: str = ""):
+        ValueError.__init__(self, unknown_message(name, names, where))
+        self.name = name
+        self.value = value
+        self.allowed = "a declared parameter"
+
+
+def nearest(name: str, names) -> str | None:
+    """Return the declared name closest to name (difflib), or None if none is close."""
+    import difflib
+    close = difflib.get_close_matches(name, list(names), n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def unknown_message(name: str, names, where: str = "") -> str:
+    near = nearest(name, names)
+    hint = f"did you mean '{near}'?" if near else "config/wip.yaml lists every parameter"
+    return f"parameter '{name}'{where} is not a parameter of the suite: {hint}"
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
 @dataclass(frozen=True)
 class Spec:
     name: str
@@ -57,7 +84,8 @@ class Spec:
         if self.low is None and self.high is None:
             return f"any finite {self.type.__name__}"
         lo = "(" if self.low_open else "["
-        return f"a {self.type.__name__} in {lo}{self.low}, {self.high}]"
+        t = self.type.__name__
+        return f"{_article(t)} {t} in {lo}{self.low}, {self.high}]"
 
     def check(self, value: Any) -> Any:
         """Return value coerced to the declared type, or raise ParameterError."""
@@ -365,7 +393,7 @@ def validate(values: dict[str, Any], strict: bool = True, specs: dict | None = N
         spec = specs.get(name)
         if spec is None:
             if strict and not name.startswith(foreign):
-                raise ParameterError(name, v, "a declared parameter (see config/wip.yaml)")
+                raise UnknownParameter(name, v, specs)
             continue
         out[name] = spec.check(v)
     if out["h"] > out["dt"]:

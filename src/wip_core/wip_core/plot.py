@@ -22,6 +22,8 @@ import sys
 
 import numpy as np
 
+from .cli import EXIT_CODES, output_folder
+
 # High contrast on white (Okabe-Ito colours, safe for colour-blind readers).
 TRUE_COLOR = "#1a1a1a"
 OBS_COLOR = "#d55e00"
@@ -431,13 +433,15 @@ def plot(path: str, out_dir: str) -> list[tuple[str, str]]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="wip-plot", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-plot", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("csv", help="CSV written by wip-simulate")
     ap.add_argument("--out-dir", default=None,
                     help="folder for the figures (default: beside the CSV)")
     args = ap.parse_args(argv)
     try:
+        if args.out_dir:
+            output_folder(args.out_dir, "wip-plot", "--out-dir", is_dir=True)
         files = plot(args.csv, args.out_dir or os.path.dirname(os.path.abspath(args.csv)))
     except (OSError, ValueError) as e:
         print(f"wip-plot: {e}", file=sys.stderr)

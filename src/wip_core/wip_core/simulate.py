@@ -7,7 +7,7 @@ import sys
 
 from . import fastloop
 from . import params as P
-from .cli import common_args, load_params
+from .cli import EXIT_CODES, common_args, load_params, output_folder
 from .estimation import KalmanObserver, make_observer
 from .loop import COLUMNS, closed_loop, write_csv, write_table
 from .sensors import make_sensors
@@ -15,7 +15,7 @@ from .stability import check_gains
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__)
+    ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__, epilog=EXIT_CODES)
     common_args(ap)
     ap.add_argument("--duration", type=float, default=100.0, help="dimensionless time to run")
     ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed (parameter 'seed')")
@@ -27,6 +27,7 @@ def main(argv=None) -> int:
             raise P.ParameterError("--duration", args.duration, "a finite value > 0")
         observer = make_observer(p)
         make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
+        output_folder(args.out, "wip-simulate", "--out")
     except P.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2

@@ -5,7 +5,8 @@ from typing import Callable, Iterable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterNotDeclaredException)
 from rclpy.parameter import Parameter
 
 from wip_core import params as P
@@ -54,7 +55,8 @@ def declare(node, role: str, mutable: Iterable[str] = ()) -> dict:
             raise P.ParameterError(name, getattr(e, "value", "?"), spec.allowed()) from e
         v = par.value
         values[name] = [] if (v is None and spec.type is list) else v
-    node.add_pre_set_parameters_callback(_integers_as_floats)
+    node.add_pre_set_parameters_callback(lambda params: _integers_as_floats(
+        _refuse_undeclared(node, params)))
     checked = RP.validate(values)
     return {n: checked[n] for n in names}
 
@@ -74,6 +76,35 @@ def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
         return node.declare_parameter(name, float(value), desc, ignore_override=True)
     except InvalidParameterValueException as e:
         raise P.ParameterError(name, value, spec.allowed()) from e
+
+
+class NotDeclared(ParameterNotDeclaredException):
+    """rclpy's refusal of an undeclared name, with the reason a person needs.
+
+    The parameter service answers a ParameterNotDeclaredException raised on the way with its
+    message as the reason (ros2 param set prints it).
+    """
+
+    def __init__(self, message: str):
+        Exception.__init__(self, message)
+
+
+def not_declared_reason(node_name: str, name: str) -> str:
+    """Why a set of name is refused: a typo (the nearest name), or another node's parameter."""
+    if name in RP.SPECS:
+        return (f"parameter '{name}' is not one of {node_name}'s (another node of the suite "
+                f"declares it; ros2 param list {node_name})")
+    return P.unknown_message(name, list(RP.SPECS))
+
+
+def _refuse_undeclared(node, params: list) -> list:
+    """ros2 param set / set_parameters of a name the node does not declare: refused, saying why."""
+    for par in params:
+        if not node.has_parameter(par.name):
+            reason = not_declared_reason(node.get_fully_qualified_name(), par.name)
+            node.get_logger().warning(f"refused: {reason}")
+            raise NotDeclared(reason)
+    return params
 
 
 def _integers_as_floats(params: list) -> list:

@@ -13,7 +13,7 @@ from rclpy.task import Future
 
 from wip_core import params as P
 
-from . import scheduling
+from . import node_args, scheduling
 from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
@@ -127,10 +127,18 @@ def run(make_node, name: str, argv=None) -> int:
     until Ctrl-C / SIGTERM / node.done.
     """
     argv = argv if argv is not None else sys.argv
+    # All of this before rclpy.init: --help or a mistake must not start a DDS participant.
+    if node_args.wants_help(argv):
+        doc = getattr(sys.modules.get(make_node.__module__), "__doc__", None)
+        print(node_args.usage(name, getattr(make_node, "role", None), doc), flush=True)
+        return 0
     try:
+        node_args.check_user_args(name, argv)
         check_params_files(argv)
-    except P.ParameterError as e:
-        print(f"{name}: {e}", file=sys.stderr, flush=True)
+        node_args.check_names(argv)
+    except (P.ParameterError, node_args.ArgumentError) as e:
+        msg = str(e) if str(e).startswith(name) else f"{name}: {e}"
+        print(msg, file=sys.stderr, flush=True)
         return 2
     rclpy.init(args=argv)
     node = None

@@ -25,6 +25,23 @@ def _threads() -> list[int]:
 CHAIN_RANK = {"plant": 0, "observer": 1, "pid": 2}
 
 
+def check(p: dict) -> None:
+    """Raise ParameterError if ros.cpu names a CPU this process may not use.
+
+    wip-bringup calls it before it starts anything; a node calls it through apply.
+    """
+    cpu = p["ros.cpu"]
+    if cpu < 0:
+        return
+    try:
+        allowed = os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        return          # apply says why it cannot pin
+    if cpu not in allowed:
+        raise P.ParameterError("ros.cpu", cpu, "-1 or one of the CPUs this process may "
+                               f"use: {sorted(allowed)}")
+
+
 def apply(p: dict, role: str | None = None) -> dict:
     """Pin and prioritise this process as p asks.
 
@@ -39,13 +56,11 @@ def apply(p: dict, role: str | None = None) -> dict:
     refused = []
     if cpu >= 0:
         try:
-            allowed = os.sched_getaffinity(0)
+            os.sched_getaffinity(0)
         except (AttributeError, OSError) as e:
             refused.append(f"ros.cpu: {e}")
         else:
-            if cpu not in allowed:
-                raise P.ParameterError("ros.cpu", cpu, "-1 or one of the CPUs this process may "
-                                       f"use: {sorted(allowed)}")
+            check(p)
             for tid in _threads():
                 try:
                     os.sched_setaffinity(tid, {cpu})

@@ -128,6 +128,17 @@ def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
     return rows
 
 
+def too_short(d: dict, rows) -> str:
+    """Why the run answers none of the dwell questions (one line), or ''."""
+    if any(r["agrees"] is not None for r in rows):
+        return ""
+    most = max(rows, key=lambda r: r["visits"])
+    return (f"t = {d['t'][0]:g}..{d['t'][-1]:g} is too short for the dwell statistics: at most "
+            f"{most['visits']} complete visit(s) to |beta'| < {most['width']:g} ({most['source']})"
+            ", 2 are needed (with the paper's initial state the wheel first stops near t = 523)"
+            "; the dwell-time law is skipped")
+
+
 LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per wip-analyze call
 
 
@@ -159,9 +170,9 @@ def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]
 
 
 def main(argv=None) -> int:
-    from wip_core.cli import common_args
+    from wip_core.cli import EXIT_CODES, common_args
 
-    ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("input", help="wip-simulate CSV, or a bag folder")
     common_args(ap)
@@ -186,9 +197,18 @@ def main(argv=None) -> int:
             raise ValueError(f"--widths {args.widths!r}: finite values > 0")
         if not 0 < args.conf < 1:
             raise ValueError("--conf must be in (0, 1)")
+        if args.dt is not None and not (args.dt > 0 and math.isfinite(args.dt)):
+            raise P.ParameterError("--dt", args.dt, "a finite sample period > 0")
+        if args.law_trajectories < 2:
+            raise P.ParameterError("--law-trajectories", args.law_trajectories, "an integer >= 2")
+        from wip_core.cli import load_params, output_folder
+        params = load_params(args)       # a bad --config / --set is refused for a CSV too
+        for path, option, is_dir in ((args.out_dir, "--out-dir", True),
+                                     (args.json, "--json", False)):
+            if path:
+                output_folder(path, "wip-analyze", option, is_dir)
         if os.path.isdir(args.input):
-            from wip_core.cli import load_params
-            d = load_bag(args.input, load_params(args))
+            d = load_bag(args.input, params)
         else:
             d = load_csv(args.input)
         if d["t"].size < 3:
@@ -201,17 +221,20 @@ def main(argv=None) -> int:
         print(f"wip-analyze: {e}", file=sys.stderr)
         return 2
     law, law_note = {}, ""
-    if not args.no_law:
+    short = too_short(d, rows)
+    if not args.no_law and not short:
         law, law_note = law_for_run(args, d, dt, widths)
     print(f"wip-analyze: {args.input}: {d['t'].size} samples, dt = {dt:.6g}, "
           f"paper's mean dwell 2 dt = {2 * dt:.6g}")
+    if short:
+        print(f"wip-analyze: {short}")
     print("| w | beta' | visits | mean dwell | CI | 2 dt? |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         ag = {True: "yes", False: "no", None: "untestable"}[r["agrees"]]
         print(f"| {r['width']:g} | {r['source']} | {r['visits']} | {r['mean_time']:.4g} | "
               f"{r['ci_low']:.4g}..{r['ci_high']:.4g} | {ag} |")
-    for r in rows:
+    for r in rows if not short else ():
         print(f"  w={r['width']:g} {r['source']}: {r['verdict']}")
     if law_note:
         print(f"  law: {law_note}")

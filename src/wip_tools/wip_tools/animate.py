@@ -25,6 +25,7 @@ import sys
 import numpy as np
 
 from wip_core import params as P
+from wip_core.cli import EXIT_CODES
 
 DEFAULT_FRAMES = 200        # frames when neither --every nor --frames is given
 RULER = 0.05                # [m] of path between the dots on the ground
@@ -262,9 +263,9 @@ def render(scene: Scene, idx, gif: str, fps: float, mp4: str | None = None) -> i
 
 
 def main(argv=None) -> int:
-    from wip_core.cli import common_args, load_params
+    from wip_core.cli import common_args, load_params, output_folder
 
-    ap = argparse.ArgumentParser(prog="wip-animate", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-animate", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("input", help="wip-simulate CSV, or a bag folder")
     common_args(ap)
@@ -306,6 +307,7 @@ def main(argv=None) -> int:
                             d["contact"] if args.stops else None)
         src = args.input.rstrip("/")
         gif = args.out or os.path.splitext(src)[0] + ".gif"
+        output_folder(gif, "wip-animate", "--out")
         mp4 = None
         if args.mp4:
             if shutil.which("ffmpeg"):

@@ -130,6 +130,9 @@ def run_local(chunks, progress: Progress):
         progress.update(1)
 
 
+CONNECT_TIMEOUT_S = 10      # the dask scheduler must answer within this
+
+
 def run_dask(chunks, progress: Progress, scheduler: str | None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -138,7 +141,12 @@ def run_dask(chunks, progress: Progress, scheduler: str | None):
                            "pip install 'dask[distributed]'") from e
     cluster = None
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise RuntimeError(f"--scheduler {scheduler}: cannot reach the dask scheduler "
+                               f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+                               ) from None
     else:
         # In-process, no dashboard: nothing listens on a network address.
         cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
@@ -435,10 +443,15 @@ def _floats(text: str, name: str) -> list[float]:
     return vals
 
 
-def main(argv=None) -> int:
-    from wip_core.cli import common_args, load_params
+# Parameters that wip-montecarlo's own options set: a --set of one is refused, naming the option.
+OWN_OPTIONS = {"observer.method": "--observer", "sensors.model": "--noise",
+               "sensors.error_bound": "--levels", "dt": "--dt", "seed": "--seed"}
 
-    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__,
+
+def main(argv=None) -> int:
+    from wip_core.cli import EXIT_CODES, common_args, load_params, output_folder
+
+    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     common_args(ap)
     ap.add_argument("--noise", default="paper_relative,paper_additive",
@@ -472,6 +485,11 @@ def main(argv=None) -> int:
     ap.add_argument("--law-seed", type=int, default=16, help="seed of the law's reduced model")
     args = ap.parse_args(argv)
     try:
+        for text in args.set:
+            name = P.parse_override(text)[0]
+            if name in OWN_OPTIONS:
+                raise ValueError(f"--set {text}: wip-montecarlo sets {name} with "
+                                 f"{OWN_OPTIONS[name]}; give it there")
         args.set.append(f"observer.method={args.observer}")
         p = load_params(args)
         noises = [ALIASES.get(n.strip(), n.strip()) for n in args.noise.split(",") if n.strip()]
@@ -487,11 +505,7 @@ def main(argv=None) -> int:
         if not args.no_law and args.law_trajectories < 2:
             raise P.ParameterError("--law-trajectories", args.law_trajectories,
                                    "an integer >= 2")
-        try:
-            os.makedirs(args.out_dir, exist_ok=True)
-        except OSError as e:
-            raise P.ParameterError("--out-dir", args.out_dir,
-                                   f"a folder that can be created ({e.strerror})") from e
+        output_folder(args.out_dir, "wip-montecarlo", "--out-dir", is_dir=True)
         cells, results, seconds, periods = run_grid(
             p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
             args.chunk, args.lmax, args.backend, args.scheduler)

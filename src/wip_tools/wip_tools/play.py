@@ -22,7 +22,10 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import math
 import time
+
+from wip_core.cli import EXIT_CODES
 
 
 def parse_remaps(items) -> dict[str, str]:
@@ -38,7 +41,7 @@ def parse_remaps(items) -> dict[str, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wip-play", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-play", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag", help="bag folder (with metadata.yaml; see wip-bag-recover)")
     ap.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
@@ -75,10 +78,12 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         remaps = parse_remaps(args.remap)
-        if args.rate < 0:
-            raise ValueError("--rate must be >= 0")
-        if args.clock < 0:
-            raise ValueError("--clock must be >= 0")
+        for option in ("rate", "clock", "wait_timeout", "delay", "linger", "reply_timeout"):
+            v = getattr(args, option)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"--{option.replace('_', '-')} {v!r}: a finite number >= 0")
+        if args.wait_subscribers < 0:
+            raise ValueError(f"--wait-subscribers {args.wait_subscribers}: an integer >= 0")
         if bool(args.step_reply) != bool(args.step_topics):
             raise ValueError("--step-reply and --step-topics go together")
     except ValueError as e:

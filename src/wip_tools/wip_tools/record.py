@@ -32,6 +32,7 @@ Timestamps: the receive time on the recorder's clock (system time, or /clock wit
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import signal
@@ -46,7 +47,9 @@ ALWAYS_EXCLUDED = ("/rosout", "/parameter_events")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wip-record", description=__doc__,
+    from wip_core.cli import EXIT_CODES
+
+    ap = argparse.ArgumentParser(prog="wip-record", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", default=None,
                     help="bag folder to create (default: wip_bag_YYYYmmdd-HHMMSS)")
@@ -277,16 +280,62 @@ class Recorder:
         return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+def check_args(args) -> str | None:
+    """Return what is wrong with the arguments (one line), before anything starts."""
     for name in ("discovery_period", "flush_period"):
-        if not getattr(args, name) > 0:
-            print(f"wip-record: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
-            return 2
+        v = getattr(args, name)
+        if not (v > 0 and math.isfinite(v)):
+            return f"--{name.replace('_', '-')} {v!r}: a finite number of seconds > 0"
+    if not (args.duration >= 0 and math.isfinite(args.duration)):
+        return f"--duration {args.duration!r}: a finite number of seconds >= 0 (0: until Ctrl-C)"
+    if args.max_messages < 0:
+        return f"--max-messages {args.max_messages}: an integer >= 0 (0: no limit)"
+    if args.depth < 1:
+        return f"--depth {args.depth}: an integer >= 1"
+    for option in ("include", "exclude"):
+        pattern = getattr(args, option)
+        if pattern is not None:
+            try:
+                re.compile(pattern)
+            except re.error as e:
+                return f"--{option} {pattern!r} is not a regular expression: {e}"
+    from .bagio import UnknownType, ensure_type, import_msg_class
+    for item in args.topics or ():
+        name, sep, typ = item.partition(":")
+        if not name.startswith("/"):
+            return f"--topics {item!r}: a topic name starts with '/'"
+        if not sep:
+            continue
+        try:
+            import_msg_class(typ)
+        except UnknownType:
+            return f"--topics {item!r}: no message type {typ!r} (as pkg/msg/Name, e.g. " \
+                   "sensor_msgs/msg/Imu)"
+        try:
+            ensure_type(typ)
+        except UnknownType as e:
+            return f"--topics {item!r}: {e}"
+    return None
+
+
+def main(argv=None) -> int:
+    from wip_core import params as P
+    from wip_core.cli import output_folder
+
+    args = build_parser().parse_args(argv)
+    why = check_args(args)
+    if why:
+        print(f"wip-record: {why}", file=sys.stderr)
+        return 2
     if args.output is None:
         args.output = time.strftime("wip_bag_%Y%m%d-%H%M%S")
     if os.path.exists(args.output):
         print(f"wip-record: {args.output} exists already; not overwriting", file=sys.stderr)
+        return 2
+    try:
+        output_folder(args.output, "wip-record", "--output")
+    except P.ParameterError as e:
+        print(f"wip-record: {e}", file=sys.stderr)
         return 2
 
     import rclpy

@@ -22,6 +22,9 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from wip_core.cli import EXIT_CODES, output_folder
+from wip_core.params import ParameterError
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = (0x03, 0x04, 0x05, 0x06,
                                                                        0x02, 0x0F)
@@ -219,7 +222,7 @@ def recover(bag: Path, out: Path, storage: str | None = None) -> tuple[Salvage, 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="wip-bag-recover", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-bag-recover", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("bag", help="bag folder left by a killed recorder")
     ap.add_argument("-o", "--output", default=None, help="new bag folder (default: BAG.recovered)")
@@ -241,10 +244,15 @@ def main(argv=None) -> int:
         print(f"wip-bag-recover: {out} exists already; not overwriting", file=sys.stderr)
         return 2
     try:
+        output_folder(str(out), "wip-bag-recover", "--output")
+    except ParameterError as e:
+        print(f"wip-bag-recover: {e}", file=sys.stderr)
+        return 2
+    try:
         sal, counts = recover(bag, out, args.storage)
     except (ValueError, OSError, sqlite3.DatabaseError) as e:
         print(f"wip-bag-recover: {e}", file=sys.stderr)
-        return 1
+        return 2
     print(f"wip-bag-recover: {bag} ({sal.storage}) -> {out}: {len(sal.messages)} messages")
     for name, n in sorted(counts.items()):
         print(f"  {name}: {n}")
