@@ -4,6 +4,7 @@ names, --help, stray arguments, bad values; each gets one line and the documente
 started, 3 a node or the recorder failed."""
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -268,3 +269,91 @@ def test_dwell_intervals_are_clipped_to_what_can_be():
     st = D.summarize([1, 1, 1, 1, 9], 0.1)
     lo, hi = st.ci_time
     assert math.isclose(lo, 0.1) and hi > st.mean_time   # a visit lasts one sample at least
+
+
+def test_the_phase_inset_leaves_the_main_tick_labels_readable():
+    """Stops in a small part of a wide loop: the zoom inset is drawn, and neither it nor its
+    own tick labels cover a tick label of the panel it sits in."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from wip_core import plot as F
+
+    t = np.linspace(0, 200, 4001)
+    bd = 0.5 * np.cos(2 * np.pi * t / 400)
+    contact = np.sign(bd)
+    stuck = np.abs(bd) < 0.01
+    bd[stuck], contact[stuck] = 0.0, 0
+    d = {"t": t, "beta": np.cumsum(bd) * (t[1] - t[0]), "beta_dot": bd,
+         "alpha": 0.01 * np.sin(t), "contact": contact}
+    fig, _ = F.paper_figure(d)
+    FigureCanvasAgg(fig).draw()
+    r = fig.canvas.get_renderer()
+    insets = [(ax, ins) for ax in fig.axes for ins in ax.child_axes]
+    assert insets
+    for ax, ins in insets:
+        box = ins.get_tightbbox(r)
+        covered = [lab.get_text() for lab in ax.get_xticklabels() + ax.get_yticklabels()
+                   if lab.get_text() and box.overlaps(lab.get_window_extent(r))]
+        assert not covered, covered
+
+
+def test_montecarlo_curves_of_coinciding_settings_are_told_apart(tmp_path, monkeypatch):
+    """Three relative-error settings with the same ratios: each curve its own marker and
+    line style, and their points side by side."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from wip_tools import montecarlo as MC
+
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda self, *a, **k: saved.append(self))
+    cells = [MC.Cell(i, "paper_relative", lv, 0.1) for i, lv in enumerate((0.003, 0.02, 0.05))]
+    rows = [{"source": s, "dt": 0.1, "noise": c.noise, "level": c.level, "width": w,
+             "visits": 10, "mean_time": 0.4, "ci_low": 0.3, "ci_high": 0.5,
+             "predicted_mean_time": math.nan}
+            for s in ("true", "observed") for c in cells for w in (0.005, 0.01)]
+
+    class Res:
+        hist_true = np.ones((1, 1, 5))
+
+    MC.plot(cells, {c.index: Res for c in cells}, rows, [0.005], str(tmp_path), 4)
+    ratio = saved[0].axes[0]
+    curves = [c.lines[0] for c in ratio.containers if c.get_label().startswith("paper_rel")]
+    assert len(curves) == 3
+    assert len({(ln.get_marker(), ln.get_linestyle()) for ln in curves}) == 3
+    assert len({tuple(ln.get_xdata()) for ln in curves}) == 3
+    dist = [ln for ln in saved[-1].axes[0].get_lines()
+            if ln.get_label().startswith("paper_relative")]
+    assert len({(ln.get_marker(), ln.get_linestyle()) for ln in dist}) == 3
+
+
+def test_a_node_summary_at_a_terminal_is_lines_and_to_a_pipe_json(capsys):
+    from wip_ros.contract import SUMMARY_PREFIX
+    from wip_ros.runtime import print_summary
+    s = {"commands": 12, "latency_p50_ms": 0.123456, "scheduling": {"cpu": -1}}
+    print_summary("wip-pid", s, tty=True)
+    out = capsys.readouterr().out
+    assert out.splitlines()[:3] == ["wip-pid: summary", "  commands: 12",
+                                    "  latency_p50_ms: 0.1235"] and "{" not in out
+    print_summary("wip-pid", s, tty=False)
+    assert capsys.readouterr().out.startswith(SUMMARY_PREFIX + '{"node": "wip-pid"')
+
+
+def test_stop_counts_of_the_summary_and_the_plots_agree(tmp_path):
+    """The README's paper run: the summary says how many stops a control instant sees, the
+    number wip-plot marks."""
+    out = tmp_path / "paper.csv"
+    r = run("wip-simulate", "--config", CONFIG, "--duration", "2600", "--set",
+            "observer.method=inversion", "--set", "sensors.model=paper_relative", "--out",
+            str(out), timeout=900)
+    assert r.returncode == 0, r.stderr
+    p = run("wip-plot", str(out), "--out-dir", str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    marked = {re.search(r"(\d+) stops? and", ln).group(1) for ln in p.stdout.splitlines()
+              if "_paper." in ln}
+    assert len(marked) == 1, p.stdout
+    line = [ln for ln in r.stdout.splitlines() if "wheel stops=" in ln][0]
+    total = line.split("wheel stops=")[1].split()[0]
+    shown = line.split("(")[1].split()[0] if "(" in line else total
+    assert shown == marked.pop(), (line, p.stdout)

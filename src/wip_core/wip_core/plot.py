@@ -222,8 +222,11 @@ def _loop_lines(ax, d: dict, bd_obs, label: bool = True) -> None:
                 label=LABELS["loop_obs"] if label else "_observed")
 
 
-CORNERS = {"upper right": (0.6, 0.6), "upper left": (0.02, 0.6), "lower left": (0.02, 0.02),
-           "lower right": (0.6, 0.02)}        # lower-left corner of a 0.38 x 0.38 inset
+# Lower-left corner of an INSET x INSET inset. The inset's own tick labels go left of and below
+# it: from the axes' left and lower edges they keep clear of the main axes' tick labels.
+INSET = 0.36
+CORNERS = {"upper right": (0.62, 0.62), "upper left": (0.13, 0.62), "lower left": (0.13, 0.13),
+           "lower right": (0.62, 0.13)}
 
 
 def _emptiest_corners(ax, x, y) -> list[str]:
@@ -269,7 +272,7 @@ def phase_panel(ax, d: dict, ev: dict, layer: float | None = None) -> None:
     if win is None:
         return
     ins = ax.inset_axes([*CORNERS[_emptiest_corners(ax, d["beta"], d["beta_dot"])[0]],
-                         0.38, 0.38])
+                         INSET, INSET])
     if layer:
         ins.axhspan(-layer, layer, color=LAYER_COLOR, alpha=0.25, lw=0)
     ins.axhline(0.0, color="0.6", lw=0.5, zorder=1)

@@ -61,7 +61,14 @@ def main(argv=None) -> int:
           f"max|alpha|={max(abs(a) for a in col(2)):.4g} rad")
     print(f"  final: A={y[0]:.6g} alpha={y[1]:.6g} alpha'={y[2]:.6g} beta={y[3]:.6g} "
           f"beta'={y[4]:.6g} contact={pl.mode}")
-    print(f"  events: wheel stops={pl.counts[0]} breakaways={pl.counts[1]} "
+    contact = col(COLUMNS.index("contact"))
+    # wip-plot marks a stop where a control instant finds the wheel stuck; the integrator also
+    # counts those that end between two instants.
+    sampled = sum(1 for a, b in zip(contact, contact[1:]) if b == 0 and a != 0)
+    between = (f" ({sampled} at a control instant, as wip-plot marks them; "
+               f"{pl.counts[0] - sampled} shorter than a control period)"
+               if sampled < pl.counts[0] else "")
+    print(f"  events: wheel stops={pl.counts[0]}{between} breakaways={pl.counts[1]} "
           f"chattering-guard steps={pl.counts[2]}")
     if p["observer.method"] != "exact":
         err = [o - a for o, a, v in zip(col(8), col(2), col(15)) if v]

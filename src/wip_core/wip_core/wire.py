@@ -80,6 +80,23 @@ def check_stamp(stamp_ns: int, now_ns: int, future_ns: int, what: str) -> None:
                        f"{(stamp_ns - now_ns) * 1e-9:.3g} s in the future")
 
 
+OTHER_CLOCK_S = 1e6   # a stamp this far behind now (11.6 days) is on another clock
+
+
+def other_clock(stamp_ns: int, now_ns: int, what: str) -> str | None:
+    """Say why a stamp far behind now is on another clock, or None.
+
+    A lockstep recording is stamped in plant time from 0; replayed into a realtime observer,
+    every reading is ~1.7e9 s old on the wall clock and none makes an estimate.
+    """
+    if now_ns and now_ns - stamp_ns > OTHER_CLOCK_S * 1e9:
+        return (f"{what} is stamped {stamp_ns * 1e-9:.6g} s, {(now_ns - stamp_ns) * 1e-9:.3g} s "
+                "behind this node's wall clock: a lockstep recording (stamped in plant time "
+                "from 0) replayed into a realtime observer? Start it with -p ros.mode:=lockstep "
+                "(docs/recording.md)")
+    return None
+
+
 @dataclass(frozen=True)
 class Units:
     wheel_radius: float   # r [m]

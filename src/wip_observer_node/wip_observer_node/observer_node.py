@@ -37,7 +37,7 @@ from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
 from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
-from wip_core.wire import check_stamp, saturated_channels
+from wip_core.wire import check_stamp, other_clock, saturated_channels
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
@@ -77,6 +77,7 @@ class ObserverNode(ManagedNode):
         self.updates = 0
         self.invalid = 0
         self.unestimated = 0        # realtime control instants with no estimate (starved)
+        self._warned_clock = set()  # topics said to be stamped on another clock (wire.other_clock)
         self.slip_now = False       # the newest estimate says the encoder is slipping
         self._level = None
         self._rejected_mark = 0     # rejections counted up to the last periodic status
@@ -220,6 +221,11 @@ class ObserverNode(ManagedNode):
             gyro, accel, angle, rate, saturated = self._parse[role](msg)
             ns = M.stamp_ns(msg.header.stamp)
             check_stamp(ns, now, self.future_ns, role)
+            if self.mode == "realtime" and role not in self._warned_clock:
+                why = other_clock(ns, now, self.names[role])
+                if why:
+                    self._warned_clock.add(role)
+                    self.get_logger().error(why)
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             self.bridge.refused(role, now)

@@ -18,9 +18,45 @@ from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
 
-def print_summary(node_name: str, summary: dict) -> None:
-    """One machine-readable line on stdout, parsed by wip-bringup."""
+def print_summary(node_name: str, summary: dict, tty: bool | None = None) -> None:
+    """Print the summary: for a person at a terminal as lines, else one JSON line.
+
+    The JSON line (SUMMARY_PREFIX) is what wip-bringup and the benchmarks parse from a pipe.
+    """
+    tty = sys.stdout.isatty() if tty is None else tty
+    if tty:
+        print(summary_text(node_name, summary), flush=True)
+        return
     print(SUMMARY_PREFIX + json.dumps({"node": node_name, **summary}, default=float), flush=True)
+
+
+def _value_text(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={_value_text(x)}" for k, x in v.items()) or "-"
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_value_text(x) for x in v) or "-"
+    return str(v)
+
+
+def summary_text(node_name: str, summary: dict) -> str:
+    """Return the summary as 'name: value' lines (nested groups indented under their name)."""
+    lines = [f"{node_name}: summary"]
+
+    def add(d: dict, indent: str) -> None:
+        for k, v in d.items():
+            if isinstance(v, dict) and v and any(isinstance(x, (dict, list)) for x in v.values()):
+                lines.append(f"{indent}{k}:")
+                add(v, indent + "  ")
+            elif isinstance(v, dict) and len(v) > 4:
+                lines.append(f"{indent}{k}:")
+                add(v, indent + "  ")
+            else:
+                lines.append(f"{indent}{k}: {_value_text(v)}")
+
+    add(summary, "  ")
+    return "\n".join(lines)
 
 
 class Usage:

@@ -45,7 +45,7 @@ from wip_ros.runtime import Throttled, Usage, run
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
 from .runner import PlantRunner, fall_message
-from .status import Peers, RunClock, loop_status, waiting_for
+from .status import Peers, RunClock, loop_status, unmatched, waiting_for
 
 
 class PlantNode(ManagedNode):
@@ -180,6 +180,10 @@ class PlantNode(ManagedNode):
     def check_peers(self) -> None:
         missing = waiting_for(self.peers(), self.cfg.ros.recorders,
                               self.cfg.observer.method == "exact")
+        if missing is None and self.mode == "lockstep":
+            pubs = self.sensor_pubs() + [self.pub_true, self.pub_clock] + self.marker_pubs()
+            missing = unmatched((p.topic_name, self.count_subscribers(p.topic_name),
+                                 p.get_subscription_count()) for p in pubs if p is not None)
         if missing is None:
             self.destroy_timer(self._startup)
             self._startup = None
@@ -268,7 +272,12 @@ class PlantNode(ManagedNode):
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
-        if not self.guard.accept():
+        g = self.guard
+        if not (g.open or g.controller_present or g.unidentified):
+            # The graph is read every GRAPH_PERIOD_S: the controller's first command can come
+            # before the plant has looked, and is not a stranger's.
+            self.watch.check()
+        if not g.accept():
             self.rejects.reject("not_controller", f"a command offering the contract while "
                                 f"{self.guard.controller} is not on the graph")
             return

@@ -311,6 +311,21 @@ def markdown_table(rows, source: str = "true") -> str:
     return "\n".join(lines)
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINES = ("-", "--", ":", "-.")
+
+
+def _style(j: int, lw: float = 1.0) -> dict:
+    """Marker and line style of the j-th curve, so that coinciding curves stay readable."""
+    return {"marker": MARKERS[j % len(MARKERS)], "ls": LINES[j % len(LINES)], "ms": 4,
+            "lw": lw, "mfc": "none" if j % 2 else None}
+
+
+def _nudge(j: int, n: int) -> float:
+    """A factor for the j-th of n curves' x on a log axis: side by side, not on top."""
+    return 1.0 + 0.05 * (j - (n - 1) / 2.0)
+
+
 def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
@@ -320,8 +335,9 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     dts = sorted({c.dt for c in cells})
     for source in ("true", "observed"):
         fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
+        keys = sorted({(r["noise"], r["level"]) for r in rows})
         for ax, dt in zip(axes[0], dts):
-            for key in sorted({(r["noise"], r["level"]) for r in rows}):
+            for j, key in enumerate(keys):
                 sel = [r for r in rows if r["source"] == source and r["dt"] == dt
                        and (r["noise"], r["level"]) == key and r["visits"] > 0]
                 if not sel:
@@ -332,8 +348,10 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
                 hi = np.array([r["ci_high"] for r in sel]) / (2 * dt)
                 yerr = np.vstack([np.maximum(y - lo, 0), np.maximum(hi - y, 0)])
                 yerr = np.where(np.isfinite(yerr), yerr, 0.0)
-                ax.errorbar(x, y, yerr=yerr, marker="o", ms=3, capsize=2,
-                            label=f"{key[0]} {key[1]:g}")
+                # Settings whose ratios coincide (the relative errors': the ratio hardly
+                # depends on b) stay apart: each its own marker and line, nudged along x.
+                ax.errorbar(x * _nudge(j, len(keys)), y, yerr=yerr, capsize=2,
+                            **_style(j), label=f"{key[0]} {key[1]:g}")
             ax.axhline(1.0, color="k", lw=0.8, ls="--", label="paper: 2 dt")
             ax.set_xscale("log")
             ax.set_yscale("log")
@@ -352,14 +370,15 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     k = 0
     fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
     for ax, dt in zip(axes[0], dts):
-        for c in cells:
+        for j, c in enumerate(cells):
             if c.dt != dt:
                 continue
             h = results[c.index].hist_true[:, k, 1:].sum(0).astype(float)
             if h.sum() == 0:
                 continue
             n = np.arange(1, lmax + 1)
-            ax.step(n, h / h.sum(), where="mid", label=f"{c.noise} {c.level:g}")
+            ax.step(n, h / h.sum(), where="mid", markevery=(j % 3, 3),
+                    **_style(j, lw=1.2), label=f"{c.noise} {c.level:g}")
         n = np.arange(1, 31)
         ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2) (paper)")
         ax.set_yscale("log")
