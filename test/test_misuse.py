@@ -357,3 +357,27 @@ def test_stop_counts_of_the_summary_and_the_plots_agree(tmp_path):
     total = line.split("wheel stops=")[1].split()[0]
     shown = line.split("(")[1].split()[0] if "(" in line else total
     assert shown == marked.pop(), (line, p.stdout)
+
+
+def test_the_pids_own_first_commands_are_not_refused_by_the_plant(tmp_path):
+    """The three nodes started by hand (each configures and activates itself), lockstep: the
+    plant takes the PID's commands from the first one, no not_controller rejection."""
+    import json
+
+    from wip_ros.contract import SUMMARY_PREFIX
+    common = ["--params-file", CONFIG, "-p", "ros.mode:=lockstep"]
+    plant = _start("wip-plant", *common, "-p", "ros.duration:=5.0")
+    others = [_start("wip-observer", *common), _start("wip-pid", *common, "-p",
+                                                      "use_sim_time:=true")]
+    try:
+        out, err = plant.communicate(timeout=300)
+    finally:
+        for proc in others:
+            _stop(proc)
+        if plant.poll() is None:
+            out, err = _stop(plant)
+    assert plant.returncode == 0, err[-3000:]
+    line = [ln for ln in out.splitlines() if ln.startswith(SUMMARY_PREFIX)][-1]
+    s = json.loads(line[len(SUMMARY_PREFIX):])
+    assert s["started"] and s["rejected_by_kind"] == {}, (s, err[-3000:])
+    assert "not_controller" not in err, err[-3000:]

@@ -57,7 +57,8 @@ def nearest(name: str, names) -> str | None:
 
 def unknown_message(name: str, names, where: str = "") -> str:
     near = nearest(name, names)
-    hint = f"did you mean '{near}'?" if near else "config/wip.yaml lists every parameter"
+    hint = (f"did you mean '{near}'?" if near else
+            "allowed a declared parameter (config/wip.yaml lists every one)")
     return f"parameter '{name}'{where} is not a parameter of the suite: {hint}"
 
 

@@ -322,7 +322,7 @@ def _style(j: int, lw: float = 1.0) -> dict:
 
 
 def _nudge(j: int, n: int) -> float:
-    """A factor for the j-th of n curves' x on a log axis: side by side, not on top."""
+
     return 1.0 + 0.05 * (j - (n - 1) / 2.0)
 
 
