@@ -245,7 +245,7 @@ def test_recorder_on_a_full_disk_says_it_once_on_diagnostics_and_exits_1(
     for _ in range(20):
         ex.spin_once(timeout_sec=0.05)
     code, out = result["r"]
-    assert code == 1, out
+    assert code == 3, out
     failed = [ln for ln in out.splitlines() if "recording stopped" in ln]
     assert len(failed) == 1 and f"{disk}/bag" in failed[0] and "ENOSPC" in failed[0], out
     assert f"wip-record: FAILED: {disk}/bag: No space left on device (ENOSPC)" in out, out

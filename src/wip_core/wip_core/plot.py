@@ -22,6 +22,8 @@ import sys
 
 import numpy as np
 
+from .cli import EXIT_CODES, output_folder
+
 # High contrast on white (Okabe-Ito colours, safe for colour-blind readers).
 TRUE_COLOR = "#1a1a1a"
 OBS_COLOR = "#d55e00"
@@ -220,8 +222,11 @@ def _loop_lines(ax, d: dict, bd_obs, label: bool = True) -> None:
                 label=LABELS["loop_obs"] if label else "_observed")
 
 
-CORNERS = {"upper right": (0.6, 0.6), "upper left": (0.02, 0.6), "lower left": (0.02, 0.02),
-           "lower right": (0.6, 0.02)}        # lower-left corner of a 0.38 x 0.38 inset
+# Lower-left corner of an INSET x INSET inset. The inset's own tick labels go left of and below
+# it: from the axes' left and lower edges they keep clear of the main axes' tick labels.
+INSET = 0.36
+CORNERS = {"upper right": (0.62, 0.62), "upper left": (0.13, 0.62), "lower left": (0.13, 0.13),
+           "lower right": (0.62, 0.13)}
 
 
 def _emptiest_corners(ax, x, y) -> list[str]:
@@ -267,7 +272,7 @@ def phase_panel(ax, d: dict, ev: dict, layer: float | None = None) -> None:
     if win is None:
         return
     ins = ax.inset_axes([*CORNERS[_emptiest_corners(ax, d["beta"], d["beta_dot"])[0]],
-                         0.38, 0.38])
+                         INSET, INSET])
     if layer:
         ins.axhspan(-layer, layer, color=LAYER_COLOR, alpha=0.25, lw=0)
     ins.axhline(0.0, color="0.6", lw=0.5, zorder=1)
@@ -431,13 +436,15 @@ def plot(path: str, out_dir: str) -> list[tuple[str, str]]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="wip-plot", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wip-plot", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("csv", help="CSV written by wip-simulate")
     ap.add_argument("--out-dir", default=None,
                     help="folder for the figures (default: beside the CSV)")
     args = ap.parse_args(argv)
     try:
+        if args.out_dir:
+            output_folder(args.out_dir, "wip-plot", "--out-dir", is_dir=True)
         files = plot(args.csv, args.out_dir or os.path.dirname(os.path.abspath(args.csv)))
     except (OSError, ValueError) as e:
         print(f"wip-plot: {e}", file=sys.stderr)

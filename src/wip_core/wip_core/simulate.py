@@ -7,7 +7,7 @@ import sys
 
 from . import fastloop
 from . import params as P
-from .cli import common_args, load_params
+from .cli import EXIT_CODES, common_args, load_params, output_folder
 from .estimation import KalmanObserver, make_observer
 from .loop import COLUMNS, closed_loop, write_csv, write_table
 from .sensors import make_sensors
@@ -15,7 +15,7 @@ from .stability import check_gains
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__)
+    ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__, epilog=EXIT_CODES)
     common_args(ap)
     ap.add_argument("--duration", type=float, default=100.0, help="dimensionless time to run")
     ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed (parameter 'seed')")
@@ -27,6 +27,7 @@ def main(argv=None) -> int:
             raise P.ParameterError("--duration", args.duration, "a finite value > 0")
         observer = make_observer(p)
         make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
+        output_folder(args.out, "wip-simulate", "--out")
     except P.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
@@ -60,7 +61,14 @@ def main(argv=None) -> int:
           f"max|alpha|={max(abs(a) for a in col(2)):.4g} rad")
     print(f"  final: A={y[0]:.6g} alpha={y[1]:.6g} alpha'={y[2]:.6g} beta={y[3]:.6g} "
           f"beta'={y[4]:.6g} contact={pl.mode}")
-    print(f"  events: wheel stops={pl.counts[0]} breakaways={pl.counts[1]} "
+    contact = col(COLUMNS.index("contact"))
+    # wip-plot marks a stop where a control instant finds the wheel stuck; the integrator also
+    # counts those that end between two instants.
+    sampled = sum(1 for a, b in zip(contact, contact[1:]) if b == 0 and a != 0)
+    between = (f" ({sampled} at a control instant, as wip-plot marks them; "
+               f"{pl.counts[0] - sampled} shorter than a control period)"
+               if sampled < pl.counts[0] else "")
+    print(f"  events: wheel stops={pl.counts[0]}{between} breakaways={pl.counts[1]} "
           f"chattering-guard steps={pl.counts[2]}")
     if p["observer.method"] != "exact":
         err = [o - a for o, a, v in zip(col(8), col(2), col(15)) if v]

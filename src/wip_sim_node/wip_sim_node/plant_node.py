@@ -46,7 +46,7 @@ from wip_ros.runtime import Throttled, Usage, run
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
 from .runner import PlantRunner, fall_message
-from .status import Peers, RunClock, loop_status, waiting_for
+from .status import Peers, RunClock, loop_status, unmatched, waiting_for
 
 
 class PlantNode(ManagedNode):
@@ -115,6 +115,7 @@ class PlantNode(ManagedNode):
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self.on_incompatible))
         self.watch = CommandWatch(self, self.guard, self.sub_cmd.topic_name, self._steady,
                                   self.publish_diagnostics)
+        self._graph_t = 0.0         # on_command's last look at the graph (monotonic s)
         self.runner = PlantRunner(p, self.mode, self)
         r = self.runner
         self.get_logger().info(
@@ -181,6 +182,10 @@ class PlantNode(ManagedNode):
     def check_peers(self) -> None:
         missing = waiting_for(self.peers(), self.cfg.ros.recorders,
                               self.cfg.observer.method == "exact")
+        if missing is None and self.mode == "lockstep":
+            pubs = self.sensor_pubs() + [self.pub_true, self.pub_clock] + self.marker_pubs()
+            missing = unmatched((p.topic_name, self.count_subscribers(p.topic_name),
+                                 p.get_subscription_count()) for p in pubs if p is not None)
         if missing is None:
             self.destroy_timer(self._startup)
             self._startup = None
@@ -269,7 +274,15 @@ class PlantNode(ManagedNode):
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
-        if not self.guard.accept():
+        g = self.guard
+        now = time.monotonic()
+        if not (g.open or g.controller_present or g.unidentified) and now > self._graph_t:
+            # The graph is read every GRAPH_PERIOD_S: the controller's first command can come
+            # before the plant has looked, and is not a stranger's. (At most every 10 ms: a
+            # stranger's flood does not cost a graph query per message.)
+            self._graph_t = now + 0.01
+            self.watch.check()
+        if not g.accept():
             self.rejects.reject("not_controller", f"a command offering the contract while "
                                 f"{self.guard.controller} is not on the graph")
             return

@@ -130,6 +130,9 @@ def run_local(chunks, progress: Progress):
         progress.update(1)
 
 
+CONNECT_TIMEOUT_S = 10      # the dask scheduler must answer within this
+
+
 def run_dask(chunks, progress: Progress, scheduler: str | None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -138,7 +141,12 @@ def run_dask(chunks, progress: Progress, scheduler: str | None):
                            "pip install 'dask[distributed]'") from e
     cluster = None
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise RuntimeError(f"--scheduler {scheduler}: cannot reach the dask scheduler "
+                               f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+                               ) from None
     else:
         # In-process, no dashboard: nothing listens on a network address.
         cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
@@ -303,6 +311,21 @@ def markdown_table(rows, source: str = "true") -> str:
     return "\n".join(lines)
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINES = ("-", "--", ":", "-.")
+
+
+def _style(j: int, lw: float = 1.0) -> dict:
+    """Marker and line style of the j-th curve, so that coinciding curves stay readable."""
+    return {"marker": MARKERS[j % len(MARKERS)], "ls": LINES[j % len(LINES)], "ms": 4,
+            "lw": lw, "mfc": "none" if j % 2 else None}
+
+
+def _nudge(j: int, n: int) -> float:
+
+    return 1.0 + 0.05 * (j - (n - 1) / 2.0)
+
+
 def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
@@ -312,8 +335,9 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     dts = sorted({c.dt for c in cells})
     for source in ("true", "observed"):
         fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
+        keys = sorted({(r["noise"], r["level"]) for r in rows})
         for ax, dt in zip(axes[0], dts):
-            for key in sorted({(r["noise"], r["level"]) for r in rows}):
+            for j, key in enumerate(keys):
                 sel = [r for r in rows if r["source"] == source and r["dt"] == dt
                        and (r["noise"], r["level"]) == key and r["visits"] > 0]
                 if not sel:
@@ -324,8 +348,10 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
                 hi = np.array([r["ci_high"] for r in sel]) / (2 * dt)
                 yerr = np.vstack([np.maximum(y - lo, 0), np.maximum(hi - y, 0)])
                 yerr = np.where(np.isfinite(yerr), yerr, 0.0)
-                ax.errorbar(x, y, yerr=yerr, marker="o", ms=3, capsize=2,
-                            label=f"{key[0]} {key[1]:g}")
+                # Settings whose ratios coincide (the relative errors': the ratio hardly
+                # depends on b) stay apart: each its own marker and line, nudged along x.
+                ax.errorbar(x * _nudge(j, len(keys)), y, yerr=yerr, capsize=2,
+                            **_style(j), label=f"{key[0]} {key[1]:g}")
             ax.axhline(1.0, color="k", lw=0.8, ls="--", label="paper: 2 dt")
             ax.set_xscale("log")
             ax.set_yscale("log")
@@ -344,14 +370,15 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
     k = 0
     fig, axes = plt.subplots(1, len(dts), figsize=(5.5 * len(dts), 4.2), squeeze=False)
     for ax, dt in zip(axes[0], dts):
-        for c in cells:
+        for j, c in enumerate(cells):
             if c.dt != dt:
                 continue
             h = results[c.index].hist_true[:, k, 1:].sum(0).astype(float)
             if h.sum() == 0:
                 continue
             n = np.arange(1, lmax + 1)
-            ax.step(n, h / h.sum(), where="mid", label=f"{c.noise} {c.level:g}")
+            ax.step(n, h / h.sum(), where="mid", markevery=(j % 3, 3),
+                    **_style(j, lw=1.2), label=f"{c.noise} {c.level:g}")
         n = np.arange(1, 31)
         ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2) (paper)")
         ax.set_yscale("log")
@@ -435,10 +462,15 @@ def _floats(text: str, name: str) -> list[float]:
     return vals
 
 
-def main(argv=None) -> int:
-    from wip_core.cli import common_args, load_params
+# Parameters that wip-montecarlo's own options set: a --set of one is refused, naming the option.
+OWN_OPTIONS = {"observer.method": "--observer", "sensors.model": "--noise",
+               "sensors.error_bound": "--levels", "dt": "--dt", "seed": "--seed"}
 
-    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__,
+
+def main(argv=None) -> int:
+    from wip_core.cli import EXIT_CODES, common_args, load_params, output_folder
+
+    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     common_args(ap)
     ap.add_argument("--noise", default="paper_relative,paper_additive",
@@ -472,6 +504,11 @@ def main(argv=None) -> int:
     ap.add_argument("--law-seed", type=int, default=16, help="seed of the law's reduced model")
     args = ap.parse_args(argv)
     try:
+        for text in args.set:
+            name = P.parse_override(text)[0]
+            if name in OWN_OPTIONS:
+                raise ValueError(f"--set {text}: wip-montecarlo sets {name} with "
+                                 f"{OWN_OPTIONS[name]}; give it there")
         args.set.append(f"observer.method={args.observer}")
         p = load_params(args)
         noises = [ALIASES.get(n.strip(), n.strip()) for n in args.noise.split(",") if n.strip()]
@@ -487,11 +524,7 @@ def main(argv=None) -> int:
         if not args.no_law and args.law_trajectories < 2:
             raise P.ParameterError("--law-trajectories", args.law_trajectories,
                                    "an integer >= 2")
-        try:
-            os.makedirs(args.out_dir, exist_ok=True)
-        except OSError as e:
-            raise P.ParameterError("--out-dir", args.out_dir,
-                                   f"a folder that can be created ({e.strerror})") from e
+        output_folder(args.out_dir, "wip-montecarlo", "--out-dir", is_dir=True)
         cells, results, seconds, periods = run_grid(
             p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
             args.chunk, args.lmax, args.backend, args.scheduler)
