@@ -1,0 +1,289 @@
+"""wip-foxglove: the running suite live in Foxglove over its WebSocket protocol.
+
+Open Foxglove, *Open connection*, ``ws://127.0.0.1:8765`` (the default here, as the app's), then
+*Layout > Import from file...* ``docs/foxglove-layout.json``.
+
+Each ROS topic of the suite (--include, the recorder's default) is a channel with its ``ros2msg``
+schema (the full message definition, dependencies concatenated as MCAP stores them) and ``cdr``
+encoding; the bytes are those DDS delivered (a raw subscription), not re-encoded. Channels
+open and close with the ROS graph; a topic has a DDS subscription only while some client
+subscribes to its channel (best effort, so a slow client never holds a reliable publisher up).
+The nodes' parameters (--param-nodes) are Foxglove parameters named ``/wip_pid.k1``: a set goes
+through the node's own SetParameters service and validation, and a refusal reaches the
+clients as an error status message.
+
+It binds 127.0.0.1:8765. ``--host`` binds another address: the server has no authentication,
+so anyone who can reach that address sees every topic and can set the gains of a running
+robot. At most --max-clients connections are served at once (more are answered 503), a client
+flooding the server is cut off, and what clients get wrong (bad messages, disconnects
+mid-message) is counted and logged; the counts are in the summary line at exit.
+The channel bookkeeping, refcounts, limit and counters are wip_foxglove.book's (ROS-free).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+
+import foxglove
+import rclpy
+from foxglove import Channel, Schema
+from foxglove.websocket import Capability
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from wip_ros.runtime import print_summary
+
+from .book import DEFAULT_INCLUDE, ChannelBook
+from .gate import Gate
+from .param_bridge import ParamBridge
+
+DEFAULT_PARAM_NODES = r"(^|/)wip_(plant|observer|pid)$"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="wip-foxglove", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--host", default="127.0.0.1",
+                    help="address to bind (default 127.0.0.1). Any other address lets whoever "
+                         "reaches it watch every topic and set the robot's gains: there is no "
+                         "authentication")
+    ap.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0: any)")
+    ap.add_argument("--max-clients", type=int, default=4,
+                    help="connections served at once (default 4); more are refused")
+    ap.add_argument("--include", default=DEFAULT_INCLUDE, help="regex of topics served")
+    ap.add_argument("--exclude", default=None, help="regex of topics never served")
+    ap.add_argument("--param-nodes", default=DEFAULT_PARAM_NODES,
+                    help="regex of the nodes (fully qualified) whose parameters are served")
+    ap.add_argument("--param-timeout", type=float, default=2.0,
+                    help="seconds to wait for a node's parameter service")
+    ap.add_argument("--depth", type=int, default=50,
+                    help="queue depth of each (best-effort) DDS subscription")
+    ap.add_argument("--discovery-period", type=float, default=0.5,
+                    help="seconds between looks at the ROS graph")
+    ap.add_argument("--flood-bytes", type=int, default=8 << 20,
+                    help="bytes a client may send per second before it is cut off")
+    return ap
+
+
+def _fox_param(name: str, type_name: str, value) -> foxglove.Parameter:
+    if type_name == "double":
+        return foxglove.Parameter(name, value=float(value), type=foxglove.ParameterType.Float64)
+    if type_name == "double_array":
+        return foxglove.Parameter(name, value=[float(x) for x in value],
+                                  type=foxglove.ParameterType.Float64Array)
+    if type_name == "byte_array":
+        return foxglove.Parameter(name, value=bytes(value),
+                                  type=foxglove.ParameterType.ByteArray)
+    return foxglove.Parameter(name, value=value)
+
+
+class _SdkLog(logging.Handler):
+    """The SDK's log records (foxglove.*): each client event counted in the book."""
+
+    def __init__(self, node):
+        super().__init__(logging.INFO)
+        self.node = node
+
+    def emit(self, record) -> None:
+        msg = record.getMessage()
+        with self.node.lock:
+            kind = self.node.book.sdk_event(msg)
+        if kind in ("invalid_message", "reset_mid_connection", "receive_error"):
+            self.node.get_logger().warning(f"client: {msg} ({kind}: "
+                                           f"{self.node.book.counts[kind]} so far)")
+
+
+class Listener:
+    """The SDK's callbacks (its threads): subscriptions counted, parameters passed on."""
+
+    def __init__(self, node: "FoxgloveNode"):
+        self.node = node
+
+    def on_subscribe(self, client, channel) -> None:
+        self.node.client_subscription(client.id, channel.topic, True)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self.node.client_subscription(client.id, channel.topic, False)
+
+    def on_get_parameters(self, client, param_names, request_id=None):
+        values, errors = self.node.params.get(list(param_names))
+        for e in errors:     # a node starting up or gone: the app asks again
+            self.node.get_logger().info(f"parameters: {e}")
+        return [_fox_param(*v) for v in values]
+
+    def on_set_parameters(self, client, parameters, request_id=None):
+        wanted = [(p.name, p.get_value()) for p in parameters]
+        values, refusals = self.node.params.set(wanted)
+        with self.node.lock:
+            self.node.book.counts["parameter_sets"] += len(wanted)
+            self.node.book.counts["parameter_refusals"] += len(refusals)
+        for r in refusals:
+            self.node.get_logger().warning(f"parameter set refused: {r}")
+            self.node.status(r, foxglove.StatusLevel.Error)
+        for name, type_name, value in values:
+            self.node.get_logger().info(f"parameter {name} = {value!r} (from client "
+                                        f"{client.id})")
+        return [_fox_param(*v) for v in values]
+
+
+class FoxgloveNode(Node):
+    def __init__(self, opts):
+        super().__init__("wip_foxglove")
+        self.opts = opts
+        self.book = ChannelBook(opts.include, opts.exclude, opts.max_clients)
+        self.lock = threading.Lock()
+        self.channels: dict[str, Channel] = {}
+        self.subs: dict[str, object] = {}
+        self.received: dict[str, int] = {}
+        self.params = ParamBridge(self, opts.param_nodes, opts.param_timeout)
+        self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=opts.depth,
+                              reliability=ReliabilityPolicy.BEST_EFFORT,
+                              durability=DurabilityPolicy.VOLATILE)
+        # Subscriptions change in the executor's thread: the SDK's callbacks only wake it.
+        self._wake = self.create_guard_condition(self.reconcile)
+        sdk_log = logging.getLogger("foxglove")
+        sdk_log.addHandler(_SdkLog(self))
+        sdk_log.propagate = False
+        foxglove.set_log_level("INFO")
+        self.fox_context = foxglove.Context()
+        self.server = foxglove.start_server(
+            name="wip-foxglove", host="127.0.0.1", port=0, context=self.fox_context,
+            capabilities=[Capability.Parameters], server_listener=Listener(self),
+            supported_encodings=["cdr"])
+        self.gate = Gate(self.book, opts.host, opts.port, self.server.port,
+                         self.get_logger().warning, opts.flood_bytes, lock=self.lock)
+        self.port = self.gate.start()
+        self.discover()
+        self.create_timer(opts.discovery_period, self.discover)
+        self.get_logger().info(f"serving on ws://{opts.host}:{self.port} "
+                               f"(at most {opts.max_clients} clients)")
+        print(f"wip-foxglove: serving on ws://{opts.host}:{self.port}", flush=True)
+
+    def status(self, message: str, level) -> None:
+        self.server.publish_status(message, level)
+
+    # -- channels -------------------------------------------------------------------------
+    def discover(self) -> None:
+        graph = [(t, types) for t, types in self.get_topic_names_and_types()
+                 if self.count_publishers(t) > 0]
+        with self.lock:
+            opened, closed, refused = self.book.diff(graph)
+        for topic, why in refused:
+            self.get_logger().warning(f"{topic} not served: {why}")
+        for topic in closed:
+            self._close(topic)
+        for topic, msgtype in opened:
+            self._open(topic, msgtype)
+        if closed or opened:
+            self.reconcile()
+
+    def _open(self, topic: str, msgtype: str) -> None:
+        from wip_tools.bagio import UnknownType, ensure_type
+        try:
+            msgdef, _ = ensure_type(msgtype).generate_msgdef(msgtype, ros_version=2)
+        except (UnknownType, KeyError) as e:
+            with self.lock:
+                self.book.refuse(topic, str(e))
+            self.get_logger().warning(f"{topic} not served: {e}")
+            return
+        self.channels[topic] = Channel(topic, message_encoding="cdr", context=self.fox_context,
+                                       schema=Schema(name=msgtype, encoding="ros2msg",
+                                                     data=msgdef.encode()))
+
+    def _close(self, topic: str) -> None:
+        sub = self.subs.pop(topic, None)
+        if sub is not None:
+            self.destroy_subscription(sub)
+        ch = self.channels.pop(topic, None)
+        if ch is not None:
+            ch.close()
+
+    def client_subscription(self, client: int, topic: str, on: bool) -> None:
+        with self.lock:
+            changed = (self.book.subscribe if on else self.book.unsubscribe)(client, topic)
+        if changed:
+            self._wake.trigger()
+
+    def reconcile(self) -> None:
+        """A DDS subscription for each held channel, none for the others."""
+        from wip_tools.bagio import UnknownType, import_msg_class
+        with self.lock:
+            held = set(self.book.held())
+            types = {t: ch.msgtype for t, ch in self.book.channels.items()}
+        for topic in [t for t in self.subs if t not in held]:
+            self.destroy_subscription(self.subs.pop(topic))
+            self.get_logger().info(f"{topic}: no client left, DDS subscription destroyed")
+        for topic in sorted(held - set(self.subs)):
+            ch = self.channels.get(topic)
+            if ch is None:
+                continue
+            try:
+                cls = import_msg_class(types[topic])
+            except UnknownType as e:
+                self.get_logger().warning(f"{topic} not served: {e}")
+                continue
+            self.subs[topic] = self.create_subscription(cls, topic, self._forward(topic, ch),
+                                                        self.qos, raw=True)
+            self.get_logger().info(f"{topic}: subscribed for a client")
+
+    def _forward(self, topic: str, ch: Channel):
+        self.received.setdefault(topic, 0)
+        received = self.received
+
+        def cb(data: bytes) -> None:
+            received[topic] += 1
+            ch.log(data, log_time=time.time_ns())
+        return cb
+
+    def summary(self) -> dict:
+        with self.lock:
+            s = self.book.summary()
+        return {**s, "port": self.port, "dds_subscriptions": sorted(self.subs),
+                "received": dict(self.received)}
+
+    def close(self) -> None:
+        self.gate.stop()
+        self.server.stop()
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    ros_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    opts = build_parser().parse_args(ros_args)
+    if opts.max_clients < 1:
+        print("wip-foxglove: --max-clients must be at least 1", file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = FoxgloveNode(opts)
+        except OSError as e:
+            print(f"wip-foxglove: cannot listen on {opts.host}:{opts.port}: {e}",
+                  file=sys.stderr, flush=True)
+            return 2
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *a: stop.set())
+        try:
+            while not stop.is_set() and rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        print_summary("wip_foxglove", node.summary())
+        return 0
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
