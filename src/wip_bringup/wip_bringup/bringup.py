@@ -40,6 +40,8 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
 # period and inject a command). The observer needs no clock but for its future-stamp check, and
 # a /clock subscription costs each lockstep period a callback, so it stays on wall time.
 SIM_TIME_ROLES = ("pid",)
+# --foxglove: the robot drawn this often (markers cost only while subscribed).
+FOXGLOVE_MARKERS_HZ = 10.0
 
 
 GOAL_STATE = {"configure": "inactive", "activate": "active", "deactivate": "inactive",
@@ -343,6 +345,10 @@ def main(argv=None) -> int:
                          "started and subscribed before the nodes)")
     ap.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"),
                     help="bag storage for --record")
+    ap.add_argument("--foxglove", action="store_true",
+                    help="also serve the run live to Foxglove at ws://127.0.0.1:8765 "
+                         "(wip-foxglove, started once the nodes are active; turns the "
+                         "markers on at 10 Hz unless ros.markers_hz is set)")
     ap.add_argument("--netns", action="store_true",
                     help="run inside a private network namespace (loopback only)")
     ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
@@ -359,6 +365,8 @@ def main(argv=None) -> int:
         overrides.append(f"ros.duration={args.duration!r}")
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
+    if args.foxglove and not any(o.startswith("ros.markers_hz=") for o in overrides):
+        overrides.append(f"ros.markers_hz={FOXGLOVE_MARKERS_HZ!r}")
     try:
         p = RP.load(config, overrides)
         for r in args.remap:
@@ -410,6 +418,11 @@ def main(argv=None) -> int:
                                                   extra), env, not args.quiet))
         plant = children[0]
         failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
+        if failed is None and args.foxglove:
+            # Only now: a client's subscriptions are not taken for the nodes' own peers.
+            children.append(Child("foxglove", [sys.executable, "-m",
+                                               "wip_foxglove.foxglove_node"], env,
+                                  not args.quiet))
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
     finally:

@@ -199,9 +199,14 @@ class FoxgloveNode(Node):
         sub = self.subs.pop(topic, None)
         if sub is not None:
             self.destroy_subscription(sub)
+            self._count("dds_unsubscribed_topic_gone")
         ch = self.channels.pop(topic, None)
         if ch is not None:
             ch.close()
+
+    def _count(self, kind: str) -> None:
+        with self.lock:
+            self.book.counts[kind] += 1
 
     def client_subscription(self, client: int, topic: str, on: bool) -> None:
         with self.lock:
@@ -217,6 +222,7 @@ class FoxgloveNode(Node):
             types = {t: ch.msgtype for t, ch in self.book.channels.items()}
         for topic in [t for t in self.subs if t not in held]:
             self.destroy_subscription(self.subs.pop(topic))
+            self._count("dds_unsubscribed_no_client")
             self.get_logger().info(f"{topic}: no client left, DDS subscription destroyed")
         for topic in sorted(held - set(self.subs)):
             ch = self.channels.get(topic)
@@ -229,6 +235,7 @@ class FoxgloveNode(Node):
                 continue
             self.subs[topic] = self.create_subscription(cls, topic, self._forward(topic, ch),
                                                         self.qos, raw=True)
+            self._count("dds_subscribed")
             self.get_logger().info(f"{topic}: subscribed for a client")
 
     def _forward(self, topic: str, ch: Channel):
@@ -244,7 +251,7 @@ class FoxgloveNode(Node):
         with self.lock:
             s = self.book.summary()
         return {**s, "port": self.port, "dds_subscriptions": sorted(self.subs),
-                "received": dict(self.received)}
+                "received": dict(self.received), "cpu_s": time.process_time()}
 
     def close(self) -> None:
         self.gate.stop()
