@@ -11,7 +11,6 @@ coerces to the double k1 is), and a second client subscribes
 to everything, sends garbage and vanishes in the middle of a frame.
 """
 import json
-import os
 import shutil
 import subprocess
 from pathlib import Path

@@ -4,8 +4,8 @@
 ``subscribe`` / ``unsubscribe`` / ``client_gone`` count the clients holding a channel, so the
 node makes a DDS subscription on the first holder and destroys it with the last;
 ``admit`` / ``leave`` enforce the client limit (wip_foxglove.gate asks); ``sdk_event``
-classifies the Foxglove SDK's log records (bad client input, abrupt disconnects). test/test_foxglove_book.py checks it
-alone.
+classifies the Foxglove SDK's log records (bad client input, abrupt disconnects).
+test/test_foxglove_book.py checks it alone.
 """
 from __future__ import annotations
 
@@ -119,7 +119,7 @@ class ChannelBook:
         return not ch.holders
 
     def held(self) -> list[str]:
-        """The topics some client holds: those that need a DDS subscription."""
+        """Return the topics some client holds: those that need a DDS subscription."""
         return sorted(t for t, ch in self.channels.items() if ch.holders)
 
     # -- clients ---------------------------------------------------------------------------

@@ -22,7 +22,6 @@ The channel bookkeeping, refcounts, limit and counters are wip_foxglove.book's (
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import sys
 import threading
@@ -39,7 +38,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from wip_ros.runtime import print_summary
 
 from .book import DEFAULT_INCLUDE, ChannelBook
-from .gate import Gate
+from .gate import Gate, listen_to_sdk
 from .param_bridge import ParamBridge
 
 DEFAULT_PARAM_NODES = r"(^|/)wip_(plant|observer|pid)$"
@@ -80,22 +79,6 @@ def _fox_param(name: str, type_name: str, value) -> foxglove.Parameter:
         return foxglove.Parameter(name, value=bytes(value),
                                   type=foxglove.ParameterType.ByteArray)
     return foxglove.Parameter(name, value=value)
-
-
-class _SdkLog(logging.Handler):
-    """The SDK's log records (foxglove.*): each client event counted in the book."""
-
-    def __init__(self, node):
-        super().__init__(logging.INFO)
-        self.node = node
-
-    def emit(self, record) -> None:
-        msg = record.getMessage()
-        with self.node.lock:
-            kind = self.node.book.sdk_event(msg)
-        if kind in ("invalid_message", "reset_mid_connection", "receive_error"):
-            self.node.get_logger().warning(f"client: {msg} ({kind}: "
-                                           f"{self.node.book.counts[kind]} so far)")
 
 
 class Listener:
@@ -146,10 +129,7 @@ class FoxgloveNode(Node):
                               durability=DurabilityPolicy.VOLATILE)
         # Subscriptions change in the executor's thread: the SDK's callbacks only wake it.
         self._wake = self.create_guard_condition(self.reconcile)
-        sdk_log = logging.getLogger("foxglove")
-        sdk_log.addHandler(_SdkLog(self))
-        sdk_log.propagate = False
-        foxglove.set_log_level("INFO")
+        listen_to_sdk(self.book, self.lock, self.get_logger().warning)
         self.fox_context = foxglove.Context()
         self.server = foxglove.start_server(
             name="wip-foxglove", host="127.0.0.1", port=0, context=self.fox_context,
@@ -215,7 +195,7 @@ class FoxgloveNode(Node):
             self._wake.trigger()
 
     def reconcile(self) -> None:
-        """A DDS subscription for each held channel, none for the others."""
+        """Make a DDS subscription for each held channel, and keep none for the others."""
         from wip_tools.bagio import UnknownType, import_msg_class
         with self.lock:
             held = set(self.book.held())

@@ -11,6 +11,7 @@ closes its backend connection, which the SDK sees as a reset (counted from its l
 from __future__ import annotations
 
 import asyncio
+import logging
 import threading
 import time
 from typing import Callable
@@ -19,6 +20,38 @@ from .book import ChannelBook
 
 REFUSAL = (b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\n"
            b"Connection: close\r\nContent-Length: %d\r\n\r\n%s")
+
+
+# The SDK's messages that say a client misbehaved (logged as a warning, besides counted).
+_MISCONDUCT = ("invalid_message", "reset_mid_connection", "receive_error")
+
+
+class SdkLogCounter(logging.Handler):
+    """The SDK's log records (foxglove.*): each client event counted in the book."""
+
+    def __init__(self, book: ChannelBook, lock: threading.Lock, warn: Callable[[str], None]):
+        super().__init__(logging.INFO)
+        self.book, self.book_lock, self.warn = book, lock, warn
+
+    def emit(self, record) -> None:
+        msg = record.getMessage()
+        with self.book_lock:      # not self.lock: that is logging.Handler's own
+            kind = self.book.sdk_event(msg)
+            n = self.book.counts[kind] if kind else 0
+        if kind in _MISCONDUCT:
+            self.warn(f"client: {msg} ({kind}: {n} so far)")
+
+
+def listen_to_sdk(book: ChannelBook, lock: threading.Lock, warn: Callable[[str], None]
+                  ) -> SdkLogCounter:
+    """Count the SDK's client events in book, from its log (it has no other hook for them)."""
+    import foxglove
+    handler = SdkLogCounter(book, lock, warn)
+    sdk_log = logging.getLogger("foxglove")
+    sdk_log.addHandler(handler)
+    sdk_log.propagate = False
+    foxglove.set_log_level("INFO")
+    return handler
 
 
 class FloodMeter:

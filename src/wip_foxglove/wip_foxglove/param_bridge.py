@@ -181,8 +181,8 @@ class ParamBridge:
         return now, refusals
 
     def _set_on(self, target: str, items, refusals: list) -> list:
-        current = {N.split_name(n)[1]: ty for n, ty, _ in self.values(target,
-                                                                       [p for p, _ in items])}
+        declared = self.values(target, [p for p, _ in items])
+        current = {N.split_name(n)[1]: ty for n, ty, _ in declared}
         msgs = []
         for p, value in items:
             full = N.join_name(target, p)
