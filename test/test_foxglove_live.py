@@ -22,7 +22,9 @@ from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (p
 pytestmark = needs_netns
 CLIENT = Path(ROOT) / "test" / "foxglove_client"
 DURATION = 100.0          # model time: 22.6 s wall
-WANTED = {"/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics"}
+WANTED = {"/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics",
+          "/wip/estimate", "/wip/effort_controller/commands"}
+LAYOUT = Path(ROOT) / "docs" / "foxglove-layout.json"
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +98,17 @@ def test_a_foreign_client_watches_and_tunes_a_realtime_run(procs, node_client, t
               for m in bag_messages(bag, "/wip/markers/wheel_frame")}
     assert all(bag_wf[ns(f[0])] == f[3] for f in wf)
     assert any(name == "wip_plant: loop" for name, _, _ in got["diagnostics"])
+
+    # docs/foxglove-layout.json works live: its 3D topic and every plotted path are served,
+    # and each path's index is inside the arrays that arrived.
+    panels = json.loads(LAYOUT.read_text())["configById"]
+    assert set(panels["3D!wip"]["topics"]) <= set(got["received"])
+    for path in (p["value"] for k, v in panels.items() if k.startswith("Plot!")
+                 for p in v["paths"]):
+        topic, _, field = path.partition(".")
+        index = int(field.split("[")[1].rstrip("]"))
+        n = len(got["true_state"][0][2]) if topic == "/wip/true_state" else got["lengths"][topic]
+        assert got["received"][topic] > 300 and index < n, path
 
     # k1 set from the client (an integer on the wire, coerced to the double it is) reaches the
     # PID; the unstable one is refused by the PID's own check, and the client is told.

@@ -3,7 +3,8 @@
 //
 // node live_client.js URL SECONDS K1 UNSTABLE_K1 OUT_JSON
 // Connects (retrying until the server is up), subscribes to /wip/true_state, /wip/markers,
-// /wip/markers/wheel_frame and /diagnostics, decodes every message; once the state has
+// /wip/markers/wheel_frame, /diagnostics and the layout's other plotted topics (/wip/estimate,
+// /wip/effort_controller/commands), decodes every message; once the state has
 // arrived for 3 s it sets /wip_pid.k1 to K1, then to UNSTABLE_K1 (both as JavaScript numbers),
 // then opens a second, raw connection that subscribes to every channel, sends garbage and
 // vanishes in the middle of a frame. It ends when the server closes or SECONDS pass, and writes
@@ -18,10 +19,12 @@ const { MessageReader } = require("@foxglove/rosmsg2-serialization");
 
 const [url, seconds, k1, unstableK1, outPath] = [process.argv[2], Number(process.argv[3]),
   Number(process.argv[4]), Number(process.argv[5]), process.argv[6]];
-const WANTED = ["/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics"];
+const WANTED = ["/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics",
+  "/wip/estimate", "/wip/effort_controller/commands"];
 const PROTOCOLS = [FoxgloveClient.SUPPORTED_SUBPROTOCOL, "foxglove.sdk.v1"];
 const out = { connected: false, channels: {}, received: {}, first_ns: {}, last_ns: {},
-  true_state: [], markers: [], wheel_frame: [], diagnostics: [], params: {}, status: [],
+  true_state: [], markers: [], wheel_frame: [], diagnostics: [], lengths: {}, params: {},
+  status: [],
   errors: [], vanished: false };
 const started = Date.now();
 let client = null;
@@ -64,6 +67,8 @@ function onMessage(m) {
       msg.transform.translation.x]);
   } else if (s.topic === "/diagnostics") {
     for (const st of msg.status) out.diagnostics.push([st.name, st.level, st.message]);
+  } else {          // what the layout's plots index: /wip/estimate.position, commands.data
+    out.lengths[s.topic] = (msg.position || msg.data).length;
   }
 }
 
