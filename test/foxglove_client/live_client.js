@@ -25,7 +25,7 @@ const PROTOCOLS = [FoxgloveClient.SUPPORTED_SUBPROTOCOL, "foxglove.sdk.v1"];
 const out = { connected: false, channels: {}, received: {}, first_ns: {}, last_ns: {},
   true_state: [], markers: [], wheel_frame: [], diagnostics: [], lengths: {}, params: {},
   status: [],
-  errors: [], vanished: false };
+  errors: [], vanished: false, subscribed: [], unadvertised: [] };
 const started = Date.now();
 let client = null;
 let subs = {};
@@ -124,12 +124,18 @@ function connect() {
     client = new FoxgloveClient({ ws });
     client.on("serverInfo", (i) => { out.server = { name: i.name, capabilities: i.capabilities }; });
     client.on("status", (s) => out.status.push([s.level, s.message]));
+    client.on("unadvertise", (ids) => out.unadvertised.push(ids));
     client.on("advertise", (channels) => {
       for (const ch of channels) {
         out.channels[ch.topic] = [ch.schemaName, ch.encoding, ch.schemaEncoding];
         if (!WANTED.includes(ch.topic)) continue;
-        const reader = new MessageReader(parse(ch.schema, { ros2: true }));
-        subs[client.subscribe(ch.id)] = { topic: ch.topic, reader };
+        try {
+          const reader = new MessageReader(parse(ch.schema, { ros2: true }));
+          subs[client.subscribe(ch.id)] = { topic: ch.topic, reader };
+          out.subscribed.push([ch.topic, ch.id, (Date.now() - started) / 1000]);
+        } catch (e) {
+          out.errors.push(`${ch.topic}: subscribe: ${e.message}`);
+        }
       }
     });
     client.on("message", onMessage);

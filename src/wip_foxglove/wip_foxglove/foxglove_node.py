@@ -22,6 +22,7 @@ The channel bookkeeping, refcounts, limit and counters are wip_foxglove.book's (
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -32,6 +33,7 @@ import rclpy
 from foxglove import Channel, Schema
 from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -60,10 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="regex of the nodes (fully qualified) whose parameters are served")
     ap.add_argument("--param-timeout", type=float, default=2.0,
                     help="seconds to wait for a node's parameter service")
-    ap.add_argument("--depth", type=int, default=50,
+    ap.add_argument("--depth", type=int, default=200,
                     help="queue depth of each (best-effort) DDS subscription")
+    ap.add_argument("--forward-period", type=float, default=0.02,
+                    help="seconds between handing the queued messages to the clients")
     ap.add_argument("--discovery-period", type=float, default=0.5,
                     help="seconds between looks at the ROS graph")
+    ap.add_argument("--nice", type=int, default=10,
+                    help="niceness added to this process (default 10): on a busy machine the "
+                         "server yields the CPU to the control loop's nodes")
     ap.add_argument("--flood-bytes", type=int, default=8 << 20,
                     help="bytes a client may send per second before it is cut off")
     return ap
@@ -140,6 +147,7 @@ class FoxgloveNode(Node):
         self.port = self.gate.start()
         self.discover()
         self.create_timer(opts.discovery_period, self.discover)
+        self.create_timer(opts.forward_period, self.forward)
         self.get_logger().info(f"serving on ws://{opts.host}:{self.port} "
                                f"(at most {opts.max_clients} clients)")
         print(f"wip-foxglove: serving on ws://{opts.host}:{self.port}", flush=True)
@@ -178,7 +186,7 @@ class FoxgloveNode(Node):
     def _close(self, topic: str) -> None:
         sub = self.subs.pop(topic, None)
         if sub is not None:
-            self.destroy_subscription(sub)
+            sub[0].destroy_when_not_in_use()
             self._count("dds_unsubscribed_topic_gone")
         ch = self.channels.pop(topic, None)
         if ch is not None:
@@ -201,7 +209,7 @@ class FoxgloveNode(Node):
             held = set(self.book.held())
             types = {t: ch.msgtype for t, ch in self.book.channels.items()}
         for topic in [t for t in self.subs if t not in held]:
-            self.destroy_subscription(self.subs.pop(topic))
+            self.subs.pop(topic)[0].destroy_when_not_in_use()
             self._count("dds_unsubscribed_no_client")
             self.get_logger().info(f"{topic}: no client left, DDS subscription destroyed")
         for topic in sorted(held - set(self.subs)):
@@ -211,21 +219,32 @@ class FoxgloveNode(Node):
             try:
                 cls = import_msg_class(types[topic])
             except UnknownType as e:
-                self.get_logger().warning(f"{topic} not served: {e}")
+                self.get_logger().warning(f"{topic}: not served: {e}")
                 continue
-            self.subs[topic] = self.create_subscription(cls, topic, self._forward(topic, ch),
-                                                        self.qos, raw=True)
+            cls.__class__.__import_type_support__()
+            with self.handle:
+                h = _rclpy.Subscription(self.handle, cls, topic, self.qos.get_c_qos_profile())
+            self.subs[topic] = (h, cls, ch)
+            self.received.setdefault(topic, 0)
             self._count("dds_subscribed")
             self.get_logger().info(f"{topic}: subscribed for a client")
 
-    def _forward(self, topic: str, ch: Channel):
-        self.received.setdefault(topic, 0)
-        received = self.received
+    def forward(self) -> None:
+        """Hand every message queued since the last call to the clients, as DDS gave it.
 
-        def cb(data: bytes) -> None:
-            received[topic] += 1
-            ch.log(data, log_time=time.time_ns())
-        return cb
+        The subscriptions are kept out of the executor (as wip_ros.sensor_queues' are): a
+        message does not wake the node, which would cost an executor pass each (a third of a
+        core at the suite's ~550 messages/s); each is taken as its CDR bytes and logged with
+        its DDS reception stamp.
+        """
+        for topic, (h, cls, ch) in self.subs.items():
+            n = 0
+            while (taken := h.take_message(cls, True)) is not None:
+                raw, info = taken
+                ch.log(raw, log_time=info["received_timestamp"] or time.time_ns())
+                n += 1
+            if n:
+                self.received[topic] += n
 
     def summary(self) -> dict:
         with self.lock:
@@ -236,6 +255,9 @@ class FoxgloveNode(Node):
     def close(self) -> None:
         self.gate.stop()
         self.server.stop()
+        for h, _cls, _ch in self.subs.values():
+            h.destroy_when_not_in_use()
+        self.subs.clear()
 
 
 def main(argv=None) -> int:
@@ -245,6 +267,11 @@ def main(argv=None) -> int:
     if opts.max_clients < 1:
         print("wip-foxglove: --max-clients must be at least 1", file=sys.stderr)
         return 2
+    if opts.nice:
+        try:
+            os.nice(opts.nice)
+        except OSError as e:
+            print(f"wip-foxglove: --nice {opts.nice} not applied: {e}", file=sys.stderr)
     rclpy.init(args=argv)
     node = None
     try:
