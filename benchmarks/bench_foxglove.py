@@ -1,13 +1,14 @@
 """Does watching disturb the loop? Realtime 1 kHz runs without and with a Foxglove client.
 
 Each pair, in one run of this script, alternating the order: wip-bringup --mode realtime with
-ros.markers_hz = 10 (both), then the same with --foxglove and @foxglove/ws-protocol's client
-(test/foxglove_client/subscribe_all.js) subscribed to every channel, so the server forwards
+ros.markers_hz = 10 and observer.method = inversion (both), then the same with --foxglove and
+@foxglove/ws-protocol's client (test/foxglove_client/subscribe_all.js) subscribed to every
+channel, so the server forwards
 every topic of the suite (the 1 kHz sensors included) as DDS delivered it. Printed per run:
 sensor->command latency p50/p99, deadline misses, sensor rate, the server's CPU and what the
 client received; then the ratios with/without of the means over the repeats, and host steal.
 
-    .venv/bin/python benchmarks/bench_foxglove.py [--seconds 20] [--repeats 2]
+    .venv/bin/python benchmarks/bench_foxglove.py [--seconds 20] [--repeats 3] [--method M]
 Runs inside a private network namespace (re-executes itself); needs scripts/ensure-venv.sh's
 npm ci of test/foxglove_client.
 """
@@ -25,8 +26,9 @@ from bench_ros import CONFIG, ROOT, bringup, cpu, cpu_ticks, netns_dds_env, stea
 CLIENT = os.path.join(ROOT, "test", "foxglove_client", "subscribe_all.js")
 
 
-def run(watched: bool, seconds: float, T: float, env: dict) -> dict:
-    args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10"]
+def run(watched: bool, seconds: float, T: float, env: dict, method: str) -> dict:
+    args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10",
+            "--set", f"observer.method={method}"]
     client = None
     with tempfile.TemporaryDirectory() as d:
         got = os.path.join(d, "client.json")
@@ -61,7 +63,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="wall seconds per run")
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--method", default="inversion",
+                    help="observer.method of both runs (default inversion: the observer reads "
+                         "the sensor topics, so the plant publishes them in both runs; with "
+                         "exact it publishes them only for the client)")
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params as P
@@ -69,7 +75,7 @@ def main() -> int:
     results = {False: [], True: []}
     for i in range(args.repeats):
         for watched in ((False, True) if i % 2 == 0 else (True, False)):
-            s = run(watched, args.seconds, T, env)
+            s = run(watched, args.seconds, T, env, args.method)
             results[watched].append(s)
             print(line("watched" if watched else "alone", s), flush=True)
 
