@@ -26,7 +26,7 @@ from bench_ros import CONFIG, ROOT, bringup, cpu, cpu_ticks, netns_dds_env, stea
 CLIENT = os.path.join(ROOT, "test", "foxglove_client", "subscribe_all.js")
 
 
-def run(watched: bool, seconds: float, T: float, env: dict, method: str) -> dict:
+def run(watched: bool, seconds: float, T: float, env: dict, method: str, only: str) -> dict:
     args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10",
             "--set", f"observer.method={method}"]
     client = None
@@ -35,7 +35,7 @@ def run(watched: bool, seconds: float, T: float, env: dict, method: str) -> dict
         if watched:
             args.append("--foxglove")
             client = subprocess.Popen(["node", CLIENT, "ws://127.0.0.1:8765",
-                                       repr(seconds + 300), got], env=env, cwd=ROOT)
+                                       repr(seconds + 300), got, only], env=env, cwd=ROOT)
         c0 = cpu_ticks()
         s = bringup(args, env, seconds + 300)
         s["steal"] = steal(c0, cpu_ticks(), sorted(os.sched_getaffinity(0)))
@@ -68,6 +68,8 @@ def main() -> int:
                     help="observer.method of both runs (default inversion: the observer reads "
                          "the sensor topics, so the plant publishes them in both runs; with "
                          "exact it publishes them only for the client)")
+    ap.add_argument("--client-topics", default=".",
+                    help="regex of the channels the client subscribes to (default: all)")
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params as P
@@ -75,7 +77,7 @@ def main() -> int:
     results = {False: [], True: []}
     for i in range(args.repeats):
         for watched in ((False, True) if i % 2 == 0 else (True, False)):
-            s = run(watched, args.seconds, T, env, args.method)
+            s = run(watched, args.seconds, T, env, args.method, args.client_topics)
             results[watched].append(s)
             print(line("watched" if watched else "alone", s), flush=True)
 
