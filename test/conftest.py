@@ -18,7 +18,7 @@ def paper():
 # other tests' load cannot change what they measure (the others run two at a time).
 SERIAL = {"test_ros_realtime.py", "test_reliability.py", "test_lifecycle.py",
           "test_real_sensors.py", "test_ros_faults.py", "test_ros_spin.py",
-          "test_scheduling.py"}
+          "test_scheduling.py", "test_foxglove_live.py"}
 
 
 def pytest_collection_modifyitems(config, items):
