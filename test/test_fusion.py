@@ -55,13 +55,16 @@ class Kalman(Aligned):
         self.log = []
         self.t_filter = None
 
-    def predict_to(self, t):
+    u_cmd = None
+
+    def predict_to(self, t, spread=0.0):
         if self.t_filter is None or t > self.t_filter:
             self.t_filter = t
-            self.log.append(("predict", t))
+            self.log.append(("predict", t) if not spread else ("predict", t, spread))
 
-    def command(self, u):
-        self.log.append(("command", u))
+    def command(self, u, spread=0.0):
+        self.log.append(("command", u) if not spread else ("command", u, spread))
+        self.u_cmd = u
 
     def fuse(self, r):
         self.predict_to(r.t)
@@ -176,19 +179,28 @@ def test_kalman_fuses_in_stamp_order_whatever_the_arrival_order():
     assert st[f"{IMU}.used"] == 2 and st[f"{WHEEL}.late"] == 1
 
 
-def test_the_command_switches_in_at_its_own_time():
-    """Commanded at 0.105 (realtime: on arrival): the forecast runs to 0.105 with the old
-    torque, then with the new one; a lockstep command at the instant itself switches there."""
+def test_the_command_switches_in_after_the_first_sample_to_arrive_after_it():
+    """Arrived at 0.105 (realtime): the robot, running late, sent the sample stamped 0.104
+    after the command came, at 0.106, so that sample was still under the old torque and the
+    torque switches after it; over the forecasts either side of the switch it is uncertain
+    by its step (0.2). A lockstep command at the filter's own instant switches there, exact."""
     fe = kalman_front_end()
     obs = fe.obs
     fe.add(Measurement(IMU, 0.05, gyro=1.0), 0.05)
     fe.estimate(0.1)
+    fe.command(0.5, 0.1)                       # at the filter's time: at once, exact
+    assert obs.log[-1] == ("command", 0.5)
+    fe.add(Measurement(IMU, 0.102, gyro=1.0), 0.104)
     fe.command(0.3, 0.105)
-    fe.add(Measurement(IMU, 0.11, gyro=1.0), 0.11)
+    fe.add(Measurement(IMU, 0.104, gyro=1.0), 0.106)
+    fe.add(Measurement(IMU, 0.11, gyro=1.0), 0.111)
     obs.log.clear()
     fe.estimate(0.2)
-    assert obs.log == [("predict", 0.105), ("command", 0.3), ("predict", 0.11),
-                       ("fuse", 0.11, ("gyro",)), ("predict", 0.2), ("estimate", 0.2)]
+    step = pytest.approx(0.2)
+    assert obs.log == [("predict", 0.102), ("fuse", 0.102, ("gyro",)),
+                       ("predict", 0.104, step), ("fuse", 0.104, ("gyro",)),
+                       ("command", 0.3, step), ("predict", 0.11), ("fuse", 0.11, ("gyro",)),
+                       ("predict", 0.2), ("estimate", 0.2)]
 
 
 def test_order_is_checked_per_topic():

@@ -17,9 +17,11 @@ Policies (docs/fusion.md):
 * Kalman observers (UKF, EKF with observer.ukf.measure = 'raw') fuse every measurement at its
   stamp: at a control instant t_k the measurements stamped up to t_k are fused in stamp order
   (those sharing a stamp in one correction), each after a forecast to its stamp, with the
-  commanded torque switched in at its own time; the filter is then forecast to t_k. A
-  measurement stamped before one already fused is late: dropped and counted (``late``). The
-  wait before an estimate (``observer.fusion.max_wait``, ControlClock) is the reorder window.
+  commanded torque switched in at the instant it answers (lockstep), or after the first
+  measurement to arrive after it (realtime), uncertain by its step over a sample either side;
+  the filter is then forecast to t_k. A measurement stamped before one already fused is
+  late: dropped and counted (``late``). The wait before an estimate
+  (``observer.fusion.max_wait``, ControlClock) is the reorder window.
 * Methods that invert one instant (the inversion, small-angle, a UKF correcting with the
   inversion) get at t_k the newest gyro, accelerometer and encoder values stamped up to t_k,
   each at most ``observer.fusion.max_age`` old (else the estimate is invalid: ``stale``). The
@@ -115,7 +117,10 @@ class FusionFrontEnd:
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
         self.fused_until = -math.inf               # stamp of the newest fused measurement
-        self.commands: list[tuple[float, float]] = []   # (time, torque) not yet applied
+        # Commands not yet applied: [arrival, torque, the stamp they switch after (None: the
+        # next measurement to arrive tells)], and the (arrival, stamp) of the newest messages.
+        self.commands: list[list] = []
+        self.arrivals: deque = deque(maxlen=HISTORY)
         self.hist = {q: deque(maxlen=HISTORY) for q in ("gyro", "accel", "angle", "rate")}
         self.latest_stamp = {q: -math.inf for q in QUANTITIES}
         self.estimates = 0
@@ -175,6 +180,10 @@ class FusionFrontEnd:
         if ts.shift:
             m = m._replace(stamp=stamp)
         if self.sequential:
+            self.arrivals.append((now, stamp))
+            for c in self.commands:
+                if c[2] is None and now > c[0]:
+                    c[2] = stamp
             if stamp < self.fused_until - self.tol:
                 ts.late += 1
                 return "late"
@@ -215,11 +224,30 @@ class FusionFrontEnd:
         h.append((stamp, value, ts, sat))
 
     def command(self, u: float, t: float) -> None:
-        """Take the torque commanded at t (held from t on: the Kalman forecasts use it)."""
-        if self.sequential:
-            self.commands.append((t, u))
-        else:
+        """Take the torque that reached the robot at t, on the clock of the arrivals.
+
+        The Kalman forecasts hold it. Sequential: at the filter's own time (lockstep: the
+        instant it answers) it switches there; later (realtime: its arrival) it switches after
+        the first measurement to arrive after it (docs/fusion.md).
+        """
+        if not self.sequential:
             self.obs.command(u)
+            return
+        tf = self.obs.t_filter
+        if tf is None or (not self.commands and abs(t - tf) <= self.tol):
+            self.obs.command(u)
+            return
+        after = None
+        for arrival, stamp in reversed(self.arrivals):
+            if arrival <= t:
+                break
+            after = stamp
+        self.commands.append([t, u, after])
+
+    def _spread(self, u: float) -> float:
+        """Return the torque step u makes: the std of the held torque while its switch is unsure."""
+        held = self.obs.u_cmd
+        return 0.0 if held is None else abs(u - held)
 
     # -- the control instant --------------------------------------------------------------------
     def ready(self, t_k: float, now: float, max_wait: float) -> bool:
@@ -239,11 +267,25 @@ class FusionFrontEnd:
             self.last_valid = t_k
         return est
 
-    def _apply_commands(self, until: float) -> None:
-        while self.commands and self.commands[0][0] <= until:
-            t, u = self.commands.pop(0)
-            self.obs.predict_to(t)
-            self.obs.command(u)
+    def _apply_commands(self, stamp: float) -> None:
+        # A sample the robot sent before the command reached it was taken under the old torque,
+        # and so, where the robot applies torque at its sample steps (the plant's zero-order
+        # hold), was the first one it sent after: the switch is after the first measurement to
+        # arrive after the command. Arrival order, not the stamps against the clock: a robot
+        # running late sends old stamps. It may still have switched a sample earlier or later
+        # than that: over the forecasts either side of the switch the torque has the step's
+        # variance, and the samples there tell which it was.
+        while self.commands and self.commands[0][2] is not None:
+            _t, u, after = self.commands[0]
+            if after > stamp + self.tol:
+                return
+            spread = self._spread(u)
+            if after >= stamp - self.tol:
+                self.obs.predict_to(stamp, spread)     # to the switch: either torque
+                return
+            self.commands.pop(0)
+            self.obs.predict_to(after, spread)
+            self.obs.command(u, spread)
 
     def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs

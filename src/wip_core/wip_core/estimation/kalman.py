@@ -195,6 +195,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
                            p["initial.beta_dot"]])
         self.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
         self.u_cmd = None            # torque commanded at the last sample, if told
+        self.u_spread = 0.0          # the std of the torque over the next forecast (command())
         self.t_filter = None         # the time the filter state is at
         self.failed = None           # a restart since the last fuse / estimate: its reason
         self.enc_offset = 0.0        # counted angle minus wheel angle, absorbed while slipping
@@ -219,10 +220,15 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         self.rebase_pending = True
         self.prev_counted = None
 
-    def command(self, u: float) -> None:
-        """Set the torque held from the last reading on (called by the loop after each update)."""
+    def command(self, u: float, spread: float = 0.0) -> None:
+        """Set the torque held from the last reading on (called by the loop after each update).
+
+        spread: the std of the torque over the next forecast, when the robot may not have
+        switched to u where the filter does (wip_core.fusion: realtime).
+        """
         if self.use_command and math.isfinite(u):
             self.u_cmd = float(u)
+            self.u_spread = spread if math.isfinite(spread) else 0.0
 
     # -- the model -------------------------------------------------------------------------------
     def propagate(self, states, dt: float):
@@ -370,18 +376,22 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return self.estimate_at(r.t, step)
 
     # -- sequential use (wip_core.fusion): each measurement at its own stamp ---------------------
-    def predict_to(self, t: float) -> None:
-        """Forecast the filter to t (the torque in force: the last command()'s)."""
+    def predict_to(self, t: float, spread: float = 0.0) -> None:
+        """Forecast the filter to t (the torque in force: the last command()'s).
+
+        spread: the std of the held torque over this forecast (see command()).
+        """
         if self.t_filter is None:
             self.t_filter = t
             return
         if t <= self.t_filter:
             return
         if self.u_cmd is not None:
+            spread, self.u_spread = max(spread, self.u_spread), 0.0
             self.x[IU] = self.u_cmd
             self.P[IU, :] = 0.0
             self.P[:, IU] = 0.0
-            self.P[IU, IU] = VAR_FLOOR
+            self.P[IU, IU] = max(spread * spread, VAR_FLOOR)
         try:
             with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
                 self.predict(t - self.t_filter)

@@ -1,0 +1,89 @@
+"""The Kalman filters fed as in realtime, without DDS: many samples per control period, the
+command reaching the robot after the instant it answers, the robot running late.
+
+The realtime plant (wip_sim_node.runner) steps at the sensor rate, publishes each sample on
+the grid of its stamps (late when it is behind) and holds the newest command from the step
+after the first sample it publishes once the command came. The observer sees the samples and
+the command in order of arrival. Lockstep (one sample per period, the command at its instant)
+never showed this: the filters diverged in realtime within a second (issue 22).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from wip_core import params as P
+from wip_core.estimation import make_observer
+from wip_core.fusion import FusionFrontEnd, measurements
+from wip_core.model import Plant
+from wip_core.pid import DiscretePID
+from wip_core.sensors import make_sensors
+
+from conftest import CONFIG
+
+
+def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0):
+    """Run the loop as the realtime nodes do; return (fell, worst |alpha error|, estimates).
+
+    Wall clock in seconds from the first stamp. Sample i (stamp i * sample period) is sent
+    up to plant_lag_s late (uniform, in order) and arrives 0.1 ms later; an instant is
+    estimated on its sample's arrival, and its command reaches the plant and the observer
+    1.5 ms after that, each with its own uniform jitter up to jitter_s.
+    """
+    p = P.load(CONFIG, list(over))
+    T = P.time_unit_s(p)
+    n_sub = max(1, round(p["dt"] * T * rate_hz))
+    sub = p["dt"] / n_sub
+    plant = Plant(dict(p, dt=sub, h=min(p["h"], sub)))
+    sensors = make_sensors(p)
+    fe = FusionFrontEnd(p, make_observer(p))
+    pid = DiscretePID.from_params(p)
+    rng = np.random.default_rng(seed)
+    u_plant = 0.0
+    to_plant = to_observer = None          # (wall arrival s, torque)
+    sent = -math.inf
+    worst, valid = 0.0, 0
+    for i in range(int(round(seconds / T / p["dt"])) * n_sub + 1):
+        s = plant.sample()
+        t = i * sub
+        sent = max(sent + 1e-5, t * T + rng.uniform(0.0, plant_lag_s))
+        arrival = sent + 1e-4
+        if to_observer is not None and to_observer[0] < arrival:
+            fe.command(to_observer[1], to_observer[0] / T)
+            to_observer = None
+        for m in measurements(sensors.read(s), None, t):
+            fe.add(m, arrival / T)
+        if i % n_sub == 0:
+            est = fe.estimate(t)
+            u = u_plant
+            if est.valid:
+                valid += 1
+                worst = max(worst, abs(est.alpha - s.alpha))
+                u = pid.update(est.alpha, est.alpha_dot)
+            to_observer = (arrival + 0.0015 + rng.uniform(0.0, jitter_s), u)
+            to_plant = (arrival + 0.0015 + rng.uniform(0.0, jitter_s), u)
+        if to_plant is not None and to_plant[0] <= sent:     # the plant's check after a send
+            u_plant, to_plant = to_plant[1], None
+        if plant.fallen():
+            return True, worst, valid
+        plant.advance(u_plant)
+    return False, worst, valid
+
+
+@pytest.mark.parametrize("method,rate_hz,plant_lag_s,jitter_s", [
+    ("ukf", 1000.0, 0.0, 0.0),       # on time, the same arrival
+    ("ukf", 1000.0, 0.0, 0.0009),    # the two arrivals up to a sample apart
+    ("ukf", 1000.0, 0.003, 0.0),     # the plant up to 3 samples late
+    ("ukf", 200.0, 0.0, 0.004),
+    ("ekf", 1000.0, 0.003, 0.0009),
+])
+def test_a_command_arriving_between_samples_keeps_the_filter_on_the_state(
+        method, rate_hz, plant_lag_s, jitter_s):
+    """The torque switches in after the first sample to arrive after the command, and while
+    the plant may have switched a sample either side of that the torque is uncertain by the
+    step: the estimate stays on the state (it went beyond 2 rad of it)."""
+    fell, worst, valid = realtime_feed([f"observer.method={method}"], rate_hz, 2.0,
+                                       plant_lag_s, jitter_s)
+    assert not fell
+    assert valid > 80 and math.isfinite(worst)
+    assert worst < 1e-3
