@@ -245,7 +245,7 @@ class FusionFrontEnd:
         self.commands.append([t, u, after])
 
     def _spread(self, u: float) -> float:
-        """Return the torque step u makes: the std of the held torque while its switch is unsure."""
+        """Return the step u makes: the std of the held torque while its switch is unsure."""
         held = self.obs.u_cmd
         return 0.0 if held is None else abs(u - held)
 
