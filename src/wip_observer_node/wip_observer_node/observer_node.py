@@ -89,6 +89,7 @@ class ObserverNode(ManagedNode):
         self.reads_per_period = (cfg.ros.sensor_read == "period" and self.mode == "realtime"
                                  and not self.get_parameter("use_sim_time").value)
         self.queues = self.period_read = None
+        self.command_queue = None   # read per period: the command, taken with its reception stamp
         self._phased = False        # the realtime timer keeps the control instants' phase
         self._built_by_rclpy = 0     # the last period read's (SensorQueues.fallbacks)
         self._parse = {"imu": self._parse_imu, "accel": self._parse_imu,
@@ -110,9 +111,17 @@ class ObserverNode(ManagedNode):
             self.bridge = B.make_bridge(self.p, self.names)
         self._frozen = None
         if self.bridge.takes_command:
-            self.sub_cmd = self.create_subscription(
-                Float64MultiArray, C.COMMAND, self.on_command,
-                C.command_sub_qos(self.mode, bool(self.cfg.ros.controller)))
+            q = C.command_sub_qos(self.mode, bool(self.cfg.ros.controller))
+            if self.reads_per_period:
+                # Read with the sensors, in order of arrival at its DDS reception stamp: the
+                # filter switches the torque in after the first sample to arrive after it
+                # (wip_core.fusion), and a callback runs later than that on a busy machine.
+                self.command_queue = SensorQueues(
+                    self, {"command": (Float64MultiArray, C.COMMAND)}, q,
+                    self.cfg.ros.sensor_queue_depth)
+            else:
+                self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
+                                                        self.on_command, q)
         # The plant starts once its sensor topics are matched. Subscribing to them only after
         # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
         # us, means the plant cannot start while a link of the loop is still unmatched.
@@ -128,7 +137,9 @@ class ObserverNode(ManagedNode):
         if self.queues is not None:
             self._built_by_rclpy = self.queues.fallbacks
             self.queues.destroy()
-        self._gate = self.sub_cmd = self.queues = None
+        if self.command_queue is not None:
+            self.command_queue.destroy()
+        self._gate = self.sub_cmd = self.queues = self.command_queue = None
         self._phase_timers = []
         self._phased = False
         self._subs = []
@@ -168,6 +179,8 @@ class ObserverNode(ManagedNode):
             return
         if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
             return
+        if self.command_queue is not None and self.command_queue.publishers() < 1:
+            return
         self._gate.cancel()
         self.subscribe_inputs(C.sub_qos(self.mode))
 
@@ -185,6 +198,8 @@ class ObserverNode(ManagedNode):
         wip_core.period_read says how long; each message is handled at its arrival time.
         """
         b, q, pr = self.bridge, self.queues, self.period_read
+        if q is None:
+            return          # a timer that fired as the node was deactivated
         while True:
             self.read_queued()
             now = self._now_ns()
@@ -197,17 +212,25 @@ class ObserverNode(ManagedNode):
             self.start_control_timer(now)
 
     def read_backlog(self) -> None:
+        if self.queues is None:
+            return
         self.read_queued()
         self.estimate_due(self._now_ns())
 
     def read_queued(self) -> None:
         b, pr, take = self.bridge, self.period_read, self.take_sensor
-        for now, role, msg in pr.merged(self.queues.take()):
+        batches = self.queues.take()
+        if self.command_queue is not None:
+            batches.update(self.command_queue.take())
+        for now, role, msg in pr.merged(batches):
+            if role == "command":
+                self.take_command(msg, now)
+                continue
             take(role, msg, now)
             if now >= b.due_from_ns:
                 self.estimate_due(now)
         for role in pr.last_full:
-            self.rejects.reject("sensor_queue_full", f"{self.names[role]}: "
+            self.rejects.reject("sensor_queue_full", f"{self.names.get(role, C.COMMAND)}: "
                                 f"{pr.depth} messages in one read, older ones may be lost "
                                 "(ros.sensor_queue_depth)")
 
@@ -257,6 +280,15 @@ class ObserverNode(ManagedNode):
             self.read_queued()      # what arrived before the command is taken before it
         self.bridge.command(u, now)
         self.estimate_due(now)
+
+    def take_command(self, msg, now: int) -> None:
+        """Take a command read with the sensors, at its reception stamp now (ns)."""
+        try:
+            u = self.bridge.units.torque_from_si(M.parse_command(msg))
+        except M.Rejected as e:
+            self.rejects.reject(e.kind, e.detail)
+            return
+        self.bridge.command(u, now)
 
     # -- one estimate per control instant ------------------------------------------------------
     def estimate_due(self, now: int) -> None:
@@ -350,7 +382,7 @@ class ObserverNode(ManagedNode):
                "sensor_read": "period" if self.reads_per_period else "message",
                **self.bridge.slip_diagnostics()}
         if self.period_read is not None:
-            out.update(self.period_read.diagnostics(self.names))
+            out.update(self.period_read.diagnostics({**self.names, "command": C.COMMAND}))
             out["sensor_messages_built_by_rclpy"] = (self.queues.fallbacks if self.queues
                                                      else self._built_by_rclpy)
         status = self.status_now() if self._frozen is None else self._frozen

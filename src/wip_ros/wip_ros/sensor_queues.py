@@ -27,7 +27,7 @@ class SensorQueues:
 
     def __init__(self, node, topics: dict, qos: QoSProfile, depth: int):
         q = QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
-                       durability=qos.durability)
+                       durability=qos.durability, deadline=qos.deadline)
         self._subs = []          # (role, rcl subscription, message type, type name)
         self.fallbacks = 0       # messages built by rclpy because rosbags refused them
         for role, (msg_type, topic) in topics.items():
@@ -71,6 +71,10 @@ class SensorQueues:
             return e
         self.fallbacks += 1
         return msg
+
+    def publishers(self) -> int:
+        """Return the publishers matched on the fewest-matched topic."""
+        return min(h.get_publisher_count() for _role, h, *_ in self._subs)
 
     def wait(self, timeout_ns: int) -> None:
         """Return once a message is queued on any topic, or after timeout_ns."""
