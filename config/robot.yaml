@@ -21,6 +21,9 @@
     # The gains: keep false on a robot (true accepts gains whose linearised closed loop is
     # unstable; docs/model.md, "Stability check of the gains").
     allow_unstable_gains: false
+    # The motor's peak torque, in units of ros.torque_scale N m: the PID never commands more,
+    # so a diverging estimate cannot drive the wheel with more than the motor gives.
+    torque_limit: 1.0
     ros:
       mode: realtime
       imu_frame: imu_link     # frame_id of both IMU topics: z along the pendulum, y the axle

@@ -15,7 +15,7 @@
     allow_unstable_gains: false  # true: accept gains whose linearised closed loop is unstable
     dt: 0.1                 # control period
     h: 0.01                 # RK4 step (<= dt)
-    torque_limit: 0.0       # |u| limit, 0 = none
+    torque_limit: 1.0       # |u| limit (the motor's), 0 = none
     fall_limit: 1.2         # |alpha| [rad] counted as a fall
     seed: 0
     wheel_radius: 0.1       # [m]

@@ -128,7 +128,10 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("dt", float, 0.1, "control period (dimensionless time)", 0.0, 100.0, low_open=True),
     Spec("h", float, 0.01, "RK4 step, at most dt (the step used is dt/ceil(dt/h))",
          0.0, 100.0, low_open=True),
-    Spec("torque_limit", float, 0.0, "|u| saturation of the PID output; 0 = no limit", 0.0, G),
+    # 1.0: 25 times the largest torque of the default run (0.039), enough to catch 0.3 rad
+    # (0.52); a diverging estimate then spins the wheel up at a bounded rate instead of blowing
+    # the state up (test/test_torque_limit.py).
+    Spec("torque_limit", float, 1.0, "|u| saturation of the PID output; 0 = no limit", 0.0, G),
     Spec("fall_limit", float, 1.2, "|alpha| [rad] beyond which the pendulum has fallen",
          0.0, math.pi, low_open=True),
     Spec("surface.kind", str, "constant", "surface inclination z(beta): 'constant' z0, "
