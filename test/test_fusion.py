@@ -437,3 +437,52 @@ def test_the_exact_seam_runs_with_driver_timing():
     r = np.array(res.rows)
     assert not res.fallen and len(r) == 201 and np.all(r[:, 15] == 1)
     assert np.all(np.isfinite(r[1:, loop.COLUMNS.index("gyro")]))
+
+
+class Diverged(Kalman):
+    """A filter whose estimate has left the physical range: alpha at 4 rad."""
+
+    def estimate_at(self, t, fused):
+        super().estimate_at(t, fused)
+        return Estimate(4.0, 0.0, 0.0, 0.0, True)
+
+
+def test_estimates_out_of_range_warn_at_once_then_error_as_no_valid_estimate():
+    """The PID refuses |alpha| > pi: the observer says so (WARN from the first), and as they
+    go on it has made no valid estimate: ERROR after error_periods (the issue's run said OK)."""
+    p = params("observer.method=ukf")
+    fe = FusionFrontEnd(p, Diverged())
+    dt = p["dt"]
+    levels = []
+    for k in range(p["observer.fusion.error_periods"] + 5):
+        t = k * dt
+        fe.add(Measurement(IMU, t, gyro=0.0, accel=(1.0, 0.0)), t)
+        fe.add(Measurement(WHEEL, t, angle=0.0, rate=0.0), t)
+        fe.estimate(t)
+        levels.append(fe.status(t))
+    assert levels[0][0] == WARN and "1 estimates out of range" in levels[0][1]
+    assert levels[-1][0] == ERROR and "no valid estimate" in levels[-1][1]
+    assert levels[-1][2]["estimates_out_of_range"] == len(levels)
+
+
+def test_an_observer_behind_warns_with_its_backlog_and_skips_messages_older_than_a_period():
+    """Estimated more than a period late, the front end says so with the messages pending, and
+    fuses only those stamped within a period of the instant (the rest are forecast over)."""
+    p = params("observer.method=ukf")
+    dt = p["dt"]
+    fe = kalman_front_end()
+    obs = fe.obs
+    stamps = [0.01 * i for i in range(1, 31)]             # 0.01 .. 0.30
+    for s in stamps:
+        fe.add(Measurement(IMU, s, gyro=0.0), s)
+    t_k = 0.3
+    fe.late(t_k, t_k + 0.5 * dt)                          # on time: nothing to say
+    assert fe.behind == 0
+    fe.late(t_k, t_k + 2.5 * dt)
+    fe.estimate(t_k)
+    fused = [e[1] for e in obs.log if e[0] == "fuse"]
+    assert fused == [s for s in stamps if s >= t_k - dt - 1e-9]
+    assert fe.skipped_behind == len(stamps) - len(fused)
+    level, msg, values = fe.status(t_k + 2.5 * dt)
+    assert level == WARN and "behind" in msg and "30 messages pending" in msg
+    assert values["instants_behind"] == 1

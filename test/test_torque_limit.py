@@ -40,6 +40,6 @@ def test_a_diverging_observer_spins_the_wheel_up_at_a_bounded_rate_not_blowing_u
     assert max(abs(row[6]) for row in r.rows) == pytest.approx(p["torque_limit"])
     # The wheel is driven with at most the limit: its rate grows no faster than linearly.
     assert max(abs(row[5]) for row in r.rows) < 10.0 * p["torque_limit"] * 30.0
-    # Without a limit the same observer drives the integration to NaN.
-    with pytest.raises(ValueError, match="not finite"):
-        loop.closed_loop(dict(p, torque_limit=0.0), 30.0, Diverging())
+    # Without a limit the same observer's torque grows with its error until the state blows up.
+    r = loop.closed_loop(dict(p, torque_limit=0.0), 30.0, Diverging())
+    assert r.fallen and not max(abs(row[6]) for row in r.rows) < 100.0

@@ -111,6 +111,9 @@ class FusionFrontEnd:
         self.error_periods = p["observer.fusion.error_periods"]
         self.enc_counts = p["observer.fusion.encoder_counts"]
         self.enc_window = p["observer.fusion.encoder_window"] / T
+        # The range the PID accepts (wip_pid_node.guard): |alpha| <= pi, |alpha'| within the
+        # gyro's (ros.max_rate, rad/s; the core alone has no gyro range).
+        self.max_alpha_dot = p.get("ros.max_rate", math.inf) * T
         self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
         self.sequential = (isinstance(observer, KalmanObserver)
                            and p["observer.ukf.measure"] == "raw")
@@ -127,6 +130,11 @@ class FusionFrontEnd:
         self.invalid_run = 0                       # control periods in a row without a valid one
         self.stale = 0                             # estimates refused for a stale quantity
         self.rebased = 0                           # encoder returns after a gap (Kalman)
+        self.out_of_range = 0                      # valid estimates beyond the physical range
+        self.last_out_of_range = None              # instant of the newest such
+        self.behind = 0                            # instants estimated more than a period late
+        self.last_behind = None                    # (instant, lateness, messages pending)
+        self.skipped_behind = 0                    # messages skipped while behind (sequential)
         self.first_arrival = None
         self.last_valid = None                     # instant of the newest valid estimate
         self._window = (None, 0, 0)                # (start, received, unusable) at its start
@@ -262,10 +270,27 @@ class FusionFrontEnd:
         """Return the one estimate of control instant t_k (increasing from call to call)."""
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
-        self.invalid_run = 0 if est.valid else self.invalid_run + 1
-        if est.valid:
+        usable = est.valid
+        if est.valid and not (abs(est.alpha) <= math.pi
+                              and abs(est.alpha_dot) <= self.max_alpha_dot):
+            # The PID refuses it: not a valid estimate for the starvation rules either.
+            self.out_of_range += 1
+            self.last_out_of_range = t_k
+            usable = False
+        self.invalid_run = 0 if usable else self.invalid_run + 1
+        if usable:
             self.last_valid = t_k
         return est
+
+    def late(self, t_k: float, now: float) -> None:
+        """Note that instant t_k is estimated at now (the clock of the arrivals).
+
+        More than a period after it the observer is behind: the messages it has not fused are
+        its backlog.
+        """
+        if now - t_k > self.dt:
+            self.behind += 1
+            self.last_behind = (t_k, now - t_k, len(self.pending))
 
     def _apply_commands(self, stamp: float) -> None:
         # A sample the robot sent before the command reached it was taken under the old torque,
@@ -290,6 +315,12 @@ class FusionFrontEnd:
     def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs
         fused, failure = None, None
+        if self.last_behind is not None and self.last_behind[0] == t_k:
+            # Behind: the messages stamped more than a period before the instant are skipped
+            # (the filter forecasts over them), so that an instant costs at most a period's.
+            keep = [m for m in self.pending if m.stamp >= t_k - self.dt - self.tol]
+            self.skipped_behind += len(self.pending) - len(keep)
+            self.pending = keep
         while self.pending and self.pending[0].stamp <= t_k + self.tol:
             stamp = self.pending[0].stamp
             group = []
@@ -373,6 +404,14 @@ class FusionFrontEnd:
         for n, ts in self.topics.items():
             if ts.last_arrival is not None and now - ts.last_arrival > self.stale_timeout:
                 problems.append(f"{n} silent")
+        if self.last_out_of_range is not None and \
+                now - self.last_out_of_range <= self.stale_timeout:
+            problems.append(f"{self.out_of_range} estimates out of range (|alpha| > pi or "
+                            "|alpha'| beyond ros.max_rate)")
+        if self.last_behind is not None and now - self.last_behind[0] <= self.stale_timeout:
+            _t, lag, backlog = self.last_behind
+            problems.append(f"behind: an instant estimated {lag * self.T * 1e3:.3g} ms late "
+                            f"with {backlog} messages pending ({self.skipped_behind} skipped)")
         received, bad = self._unusable(now)
         if received >= 10 and 2 * bad > received:
             problems.append(f"most messages unusable ({bad} of {received} refused, late or "
@@ -384,7 +423,8 @@ class FusionFrontEnd:
             if without > self.stale_timeout:
                 problems.insert(0, f"no valid estimate for {without * self.T:.3g} s")
         values = {"estimates": self.estimates, "stale_estimates": self.stale,
-                  "encoder_rebased": self.rebased,
+                  "encoder_rebased": self.rebased, "estimates_out_of_range": self.out_of_range,
+                  "instants_behind": self.behind, "messages_skipped_behind": self.skipped_behind,
                   "periods_without_estimate": self.invalid_run}
         for n, ts in sorted(self.topics.items()):
             age = math.nan if ts.last_arrival is None else now - ts.last_arrival

@@ -89,6 +89,9 @@ def closed_loop(p: dict, duration: float, observer: Observer | None = None,
     last = {"gyro": nan, "accel": (nan, nan), "encoder": (nan, nan)}
     for k in range(n + 1):
         s = plant.sample()
+        if k and not math.isfinite(s.alpha + s.alpha_dot + s.beta + s.beta_dot):
+            fallen = True       # the state blew up in the last period: nothing to estimate
+            break
         if schedule.synchronous:
             reading = sensors.read(s)
             if fe is not None:

@@ -181,8 +181,12 @@ class Bridge:
         self.fe.command(u, t)
 
     # -- estimates ------------------------------------------------------------------------------
-    def due(self, now_ns: int) -> list:
-        """Return the control instants (model time) to estimate now, in order."""
+    def due(self, now_ns: int, wall_ns: int | None = None) -> list:
+        """Return the control instants (model time) to estimate now, in order.
+
+        wall_ns: realtime, the time it is actually (now_ns is a message's arrival when read per
+        period): an instant due more than a period before it finds the observer behind.
+        """
         if self.fe is None:
             return []
         out = []
@@ -204,6 +208,10 @@ class Bridge:
             return out
         while (t := clock.due(self.fe, now)) is not None:
             out.append(t)
+        if out and wall_ns is not None:
+            wall = self.model_time(wall_ns)
+            for t in out:
+                self.fe.late(t, wall)
         # Twice the front end's tolerance early: a bound, due() makes the exact test.
         self.due_from_ns = self.next_instant_ns() - 2 * int(TOL_S * 1e9)
         return out

@@ -292,7 +292,7 @@ class ObserverNode(ManagedNode):
 
     # -- one estimate per control instant ------------------------------------------------------
     def estimate_due(self, now: int) -> None:
-        for t in self.bridge.due(now):
+        for t in self.bridge.due(now, self._now_ns()):
             try:
                 est = self.bridge.estimate(t)
             except (ValueError, ArithmeticError) as e:   # the core refused this instant
