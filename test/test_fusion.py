@@ -55,13 +55,16 @@ class Kalman(Aligned):
         self.log = []
         self.t_filter = None
 
-    def predict_to(self, t):
+    u_cmd = None
+
+    def predict_to(self, t, spread=0.0):
         if self.t_filter is None or t > self.t_filter:
             self.t_filter = t
-            self.log.append(("predict", t))
+            self.log.append(("predict", t) if not spread else ("predict", t, spread))
 
-    def command(self, u):
-        self.log.append(("command", u))
+    def command(self, u, spread=0.0):
+        self.log.append(("command", u) if not spread else ("command", u, spread))
+        self.u_cmd = u
 
     def fuse(self, r):
         self.predict_to(r.t)
@@ -176,19 +179,28 @@ def test_kalman_fuses_in_stamp_order_whatever_the_arrival_order():
     assert st[f"{IMU}.used"] == 2 and st[f"{WHEEL}.late"] == 1
 
 
-def test_the_command_switches_in_at_its_own_time():
-    """Commanded at 0.105 (realtime: on arrival): the forecast runs to 0.105 with the old
-    torque, then with the new one; a lockstep command at the instant itself switches there."""
+def test_the_command_switches_in_after_the_first_sample_to_arrive_after_it():
+    """Arrived at 0.105 (realtime): the robot, running late, sent the sample stamped 0.104
+    after the command came, at 0.106, so that sample was still under the old torque and the
+    torque switches after it; over the forecasts either side of the switch it is uncertain
+    by its step (0.2). A lockstep command at the filter's own instant switches there, exact."""
     fe = kalman_front_end()
     obs = fe.obs
     fe.add(Measurement(IMU, 0.05, gyro=1.0), 0.05)
     fe.estimate(0.1)
+    fe.command(0.5, 0.1)                       # at the filter's time: at once, exact
+    assert obs.log[-1] == ("command", 0.5)
+    fe.add(Measurement(IMU, 0.102, gyro=1.0), 0.104)
     fe.command(0.3, 0.105)
-    fe.add(Measurement(IMU, 0.11, gyro=1.0), 0.11)
+    fe.add(Measurement(IMU, 0.104, gyro=1.0), 0.106)
+    fe.add(Measurement(IMU, 0.11, gyro=1.0), 0.111)
     obs.log.clear()
     fe.estimate(0.2)
-    assert obs.log == [("predict", 0.105), ("command", 0.3), ("predict", 0.11),
-                       ("fuse", 0.11, ("gyro",)), ("predict", 0.2), ("estimate", 0.2)]
+    step = pytest.approx(0.2)
+    assert obs.log == [("predict", 0.102), ("fuse", 0.102, ("gyro",)),
+                       ("predict", 0.104, step), ("fuse", 0.104, ("gyro",)),
+                       ("command", 0.3, step), ("predict", 0.11), ("fuse", 0.11, ("gyro",)),
+                       ("predict", 0.2), ("estimate", 0.2)]
 
 
 def test_order_is_checked_per_topic():
@@ -425,3 +437,52 @@ def test_the_exact_seam_runs_with_driver_timing():
     r = np.array(res.rows)
     assert not res.fallen and len(r) == 201 and np.all(r[:, 15] == 1)
     assert np.all(np.isfinite(r[1:, loop.COLUMNS.index("gyro")]))
+
+
+class Diverged(Kalman):
+    """A filter whose estimate has left the physical range: alpha at 4 rad."""
+
+    def estimate_at(self, t, fused):
+        super().estimate_at(t, fused)
+        return Estimate(4.0, 0.0, 0.0, 0.0, True)
+
+
+def test_estimates_out_of_range_warn_at_once_then_error_as_no_valid_estimate():
+    """The PID refuses |alpha| > pi: the observer says so (WARN from the first), and as they
+    go on it has made no valid estimate: ERROR after error_periods (the issue's run said OK)."""
+    p = params("observer.method=ukf")
+    fe = FusionFrontEnd(p, Diverged())
+    dt = p["dt"]
+    levels = []
+    for k in range(p["observer.fusion.error_periods"] + 5):
+        t = k * dt
+        fe.add(Measurement(IMU, t, gyro=0.0, accel=(1.0, 0.0)), t)
+        fe.add(Measurement(WHEEL, t, angle=0.0, rate=0.0), t)
+        fe.estimate(t)
+        levels.append(fe.status(t))
+    assert levels[0][0] == WARN and "1 estimates out of range" in levels[0][1]
+    assert levels[-1][0] == ERROR and "no valid estimate" in levels[-1][1]
+    assert levels[-1][2]["estimates_out_of_range"] == len(levels)
+
+
+def test_an_observer_behind_warns_with_its_backlog_and_skips_messages_older_than_a_period():
+    """Estimated more than a period late, the front end says so with the messages pending, and
+    fuses only those stamped within a period of the instant (the rest are forecast over)."""
+    p = params("observer.method=ukf")
+    dt = p["dt"]
+    fe = kalman_front_end()
+    obs = fe.obs
+    stamps = [0.01 * i for i in range(1, 31)]             # 0.01 .. 0.30
+    for s in stamps:
+        fe.add(Measurement(IMU, s, gyro=0.0), s)
+    t_k = 0.3
+    fe.late(t_k, t_k + 0.5 * dt)                          # on time: nothing to say
+    assert fe.behind == 0
+    fe.late(t_k, t_k + 2.5 * dt)
+    fe.estimate(t_k)
+    fused = [e[1] for e in obs.log if e[0] == "fuse"]
+    assert fused == [s for s in stamps if s >= t_k - dt - 1e-9]
+    assert fe.skipped_behind == len(stamps) - len(fused)
+    level, msg, values = fe.status(t_k + 2.5 * dt)
+    assert level == WARN and "behind" in msg and "30 messages pending" in msg
+    assert values["instants_behind"] == 1

@@ -17,9 +17,11 @@ Policies (docs/fusion.md):
 * Kalman observers (UKF, EKF with observer.ukf.measure = 'raw') fuse every measurement at its
   stamp: at a control instant t_k the measurements stamped up to t_k are fused in stamp order
   (those sharing a stamp in one correction), each after a forecast to its stamp, with the
-  commanded torque switched in at its own time; the filter is then forecast to t_k. A
-  measurement stamped before one already fused is late: dropped and counted (``late``). The
-  wait before an estimate (``observer.fusion.max_wait``, ControlClock) is the reorder window.
+  commanded torque switched in at the instant it answers (lockstep), or after the first
+  measurement to arrive after it (realtime), uncertain by its step over a sample either side;
+  the filter is then forecast to t_k. A measurement stamped before one already fused is
+  late: dropped and counted (``late``). The wait before an estimate
+  (``observer.fusion.max_wait``, ControlClock) is the reorder window.
 * Methods that invert one instant (the inversion, small-angle, a UKF correcting with the
   inversion) get at t_k the newest gyro, accelerometer and encoder values stamped up to t_k,
   each at most ``observer.fusion.max_age`` old (else the estimate is invalid: ``stale``). The
@@ -109,19 +111,30 @@ class FusionFrontEnd:
         self.error_periods = p["observer.fusion.error_periods"]
         self.enc_counts = p["observer.fusion.encoder_counts"]
         self.enc_window = p["observer.fusion.encoder_window"] / T
+        # The range the PID accepts (wip_pid_node.guard): |alpha| <= pi, |alpha'| within the
+        # gyro's (ros.max_rate, rad/s; the core alone has no gyro range).
+        self.max_alpha_dot = p.get("ros.max_rate", math.inf) * T
         self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
         self.sequential = (isinstance(observer, KalmanObserver)
                            and p["observer.ukf.measure"] == "raw")
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
         self.fused_until = -math.inf               # stamp of the newest fused measurement
-        self.commands: list[tuple[float, float]] = []   # (time, torque) not yet applied
+        # Commands not yet applied: [arrival, torque, the stamp they switch after (None: the
+        # next measurement to arrive tells)], and the (arrival, stamp) of the newest messages.
+        self.commands: list[list] = []
+        self.arrivals: deque = deque(maxlen=HISTORY)
         self.hist = {q: deque(maxlen=HISTORY) for q in ("gyro", "accel", "angle", "rate")}
         self.latest_stamp = {q: -math.inf for q in QUANTITIES}
         self.estimates = 0
         self.invalid_run = 0                       # control periods in a row without a valid one
         self.stale = 0                             # estimates refused for a stale quantity
         self.rebased = 0                           # encoder returns after a gap (Kalman)
+        self.out_of_range = 0                      # valid estimates beyond the physical range
+        self.last_out_of_range = None              # instant of the newest such
+        self.behind = 0                            # instants estimated more than a period late
+        self.last_behind = None                    # (instant, lateness, messages pending)
+        self.skipped_behind = 0                    # messages skipped while behind (sequential)
         self.first_arrival = None
         self.last_valid = None                     # instant of the newest valid estimate
         self._window = (None, 0, 0)                # (start, received, unusable) at its start
@@ -175,6 +188,10 @@ class FusionFrontEnd:
         if ts.shift:
             m = m._replace(stamp=stamp)
         if self.sequential:
+            self.arrivals.append((now, stamp))
+            for c in self.commands:
+                if c[2] is None and now > c[0]:
+                    c[2] = stamp
             if stamp < self.fused_until - self.tol:
                 ts.late += 1
                 return "late"
@@ -215,11 +232,30 @@ class FusionFrontEnd:
         h.append((stamp, value, ts, sat))
 
     def command(self, u: float, t: float) -> None:
-        """Take the torque commanded at t (held from t on: the Kalman forecasts use it)."""
-        if self.sequential:
-            self.commands.append((t, u))
-        else:
+        """Take the torque that reached the robot at t, on the clock of the arrivals.
+
+        The Kalman forecasts hold it. Sequential: at the filter's own time (lockstep: the
+        instant it answers) it switches there; later (realtime: its arrival) it switches after
+        the first measurement to arrive after it (docs/fusion.md).
+        """
+        if not self.sequential:
             self.obs.command(u)
+            return
+        tf = self.obs.t_filter
+        if tf is None or (not self.commands and abs(t - tf) <= self.tol):
+            self.obs.command(u)
+            return
+        after = None
+        for arrival, stamp in reversed(self.arrivals):
+            if arrival <= t:
+                break
+            after = stamp
+        self.commands.append([t, u, after])
+
+    def _spread(self, u: float) -> float:
+        """Return the step u makes: the std of the held torque while its switch is unsure."""
+        held = self.obs.u_cmd
+        return 0.0 if held is None else abs(u - held)
 
     # -- the control instant --------------------------------------------------------------------
     def ready(self, t_k: float, now: float, max_wait: float) -> bool:
@@ -234,20 +270,57 @@ class FusionFrontEnd:
         """Return the one estimate of control instant t_k (increasing from call to call)."""
         est = self._sequential(t_k) if self.sequential else self._aligned(t_k)
         self.estimates += 1
-        self.invalid_run = 0 if est.valid else self.invalid_run + 1
-        if est.valid:
+        usable = est.valid
+        if est.valid and not (abs(est.alpha) <= math.pi
+                              and abs(est.alpha_dot) <= self.max_alpha_dot):
+            # The PID refuses it: not a valid estimate for the starvation rules either.
+            self.out_of_range += 1
+            self.last_out_of_range = t_k
+            usable = False
+        self.invalid_run = 0 if usable else self.invalid_run + 1
+        if usable:
             self.last_valid = t_k
         return est
 
-    def _apply_commands(self, until: float) -> None:
-        while self.commands and self.commands[0][0] <= until:
-            t, u = self.commands.pop(0)
-            self.obs.predict_to(t)
-            self.obs.command(u)
+    def late(self, t_k: float, now: float) -> None:
+        """Note that instant t_k is estimated at now (the clock of the arrivals).
+
+        More than a period after it the observer is behind: the messages it has not fused are
+        its backlog.
+        """
+        if now - t_k > self.dt:
+            self.behind += 1
+            self.last_behind = (t_k, now - t_k, len(self.pending))
+
+    def _apply_commands(self, stamp: float) -> None:
+        # A sample the robot sent before the command reached it was taken under the old torque,
+        # and so, where the robot applies torque at its sample steps (the plant's zero-order
+        # hold), was the first one it sent after: the switch is after the first measurement to
+        # arrive after the command. Arrival order, not the stamps against the clock: a robot
+        # running late sends old stamps. It may still have switched a sample earlier or later
+        # than that: over the forecasts either side of the switch the torque has the step's
+        # variance, and the samples there tell which it was.
+        while self.commands and self.commands[0][2] is not None:
+            _t, u, after = self.commands[0]
+            if after > stamp + self.tol:
+                return
+            spread = self._spread(u)
+            if after >= stamp - self.tol:
+                self.obs.predict_to(stamp, spread)     # to the switch: either torque
+                return
+            self.commands.pop(0)
+            self.obs.predict_to(after, spread)
+            self.obs.command(u, spread)
 
     def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs
         fused, failure = None, None
+        if self.last_behind is not None and self.last_behind[0] == t_k:
+            # Behind: the messages stamped more than a period before the instant are skipped
+            # (the filter forecasts over them), so that an instant costs at most a period's.
+            keep = [m for m in self.pending if m.stamp >= t_k - self.dt - self.tol]
+            self.skipped_behind += len(self.pending) - len(keep)
+            self.pending = keep
         while self.pending and self.pending[0].stamp <= t_k + self.tol:
             stamp = self.pending[0].stamp
             group = []
@@ -331,6 +404,14 @@ class FusionFrontEnd:
         for n, ts in self.topics.items():
             if ts.last_arrival is not None and now - ts.last_arrival > self.stale_timeout:
                 problems.append(f"{n} silent")
+        if self.last_out_of_range is not None and \
+                now - self.last_out_of_range <= self.stale_timeout:
+            problems.append(f"{self.out_of_range} estimates out of range (|alpha| > pi or "
+                            "|alpha'| beyond ros.max_rate)")
+        if self.last_behind is not None and now - self.last_behind[0] <= self.stale_timeout:
+            _t, lag, backlog = self.last_behind
+            problems.append(f"behind: an instant estimated {lag * self.T * 1e3:.3g} ms late "
+                            f"with {backlog} messages pending ({self.skipped_behind} skipped)")
         received, bad = self._unusable(now)
         if received >= 10 and 2 * bad > received:
             problems.append(f"most messages unusable ({bad} of {received} refused, late or "
@@ -342,7 +423,8 @@ class FusionFrontEnd:
             if without > self.stale_timeout:
                 problems.insert(0, f"no valid estimate for {without * self.T:.3g} s")
         values = {"estimates": self.estimates, "stale_estimates": self.stale,
-                  "encoder_rebased": self.rebased,
+                  "encoder_rebased": self.rebased, "estimates_out_of_range": self.out_of_range,
+                  "instants_behind": self.behind, "messages_skipped_behind": self.skipped_behind,
                   "periods_without_estimate": self.invalid_run}
         for n, ts in sorted(self.topics.items()):
             age = math.nan if ts.last_arrival is None else now - ts.last_arrival
