@@ -110,9 +110,12 @@ def test_what_it_does_not_cover_is_left_to_closed_loop(sets):
 
 
 def test_a_reading_the_front_end_would_hold_stops_it():
-    """Diverging: a non-finite reading, which the fusion front end replaces by older values."""
+    """Diverging: a non-finite reading, which the fusion front end replaces by older values.
+
+    Without a torque limit: the finite default keeps this loop's readings finite.
+    """
     p = P.load(CONFIG, ["observer.method=small_angle", "sensors.model=paper_additive",
-                        "sensors.error_bound=0.2", "seed=4"])
+                        "sensors.error_bound=0.2", "seed=4", "torque_limit=0"])
     assert F.uncovered(p) is None
     assert F.simulate(p, 30.0) is None
     ref = S.closed_loop(p, 30.0)

@@ -176,6 +176,19 @@ def test_dwell_histogram_axis_shows_the_data():
     assert "no visits" in caption
 
 
+def test_dwell_histogram_bars_end_clear_of_the_axis_edges():
+    # A run's two long visits (wip-analyze of the paper run: 103 samples each, both sources):
+    # the right-hand bar of the longest visit must end visibly inside the axis.
+    rows = [{"width": 0.005, "source": s, "visits": 2, "lengths": [102, 103]}
+            for s in ("true", "observed")]
+    fig, _caption = F.dwell_figure(rows, 0.005)
+    ax = fig.axes[0]
+    x0, x1 = ax.get_xlim()
+    edges = [(b.get_x(), b.get_x() + b.get_width()) for c in ax.containers for b in c]
+    assert min(a for a, _ in edges) >= x0
+    assert max(b for _, b in edges) <= x1 - 0.01 * (x1 - x0)
+
+
 def test_wip_plot_writes_png_and_svg_each_named_with_a_caption(run, tmp_path, capsys):
     _, _, path, _ = run
     assert F.main([str(path), "--out-dir", str(tmp_path)]) == 0

@@ -199,11 +199,21 @@ def test_split_bag_reads_as_one_with_every_true_state(tmp_path):
     assert play.returncode == 0 and "/wip/true_state: 3001" in play.stdout, \
         play.stdout + play.stderr
 
-    # As after a kill while writing the last file: no metadata.yaml, the last file torn.
+    # As after a kill while writing the last file that holds true states (the split may leave
+    # a small file of other topics after it): no metadata.yaml, that file torn, none after it.
+    from mcap.reader import make_reader
+    holds = []
+    for n in names:
+        with open(bag / n, "rb") as f:
+            holds.append(any(True for _ in make_reader(f).iter_messages(
+                topics=["/wip/true_state"])))
+    k = max(i for i, h in enumerate(holds) if h)
     torn = tmp_path / "torn"
     shutil.copytree(bag, torn)
     (torn / "metadata.yaml").unlink()
-    last = torn / names[-1]
+    for n in names[k + 1:]:
+        (torn / n).unlink()
+    last = torn / names[k]
     data = last.read_bytes()
     last.write_bytes(data[:len(data) // 2])
     rec = subprocess.run([PY, "-m", "wip_tools.recover", str(torn)], capture_output=True,
@@ -211,7 +221,7 @@ def test_split_bag_reads_as_one_with_every_true_state(tmp_path):
     assert rec.returncode == 0, rec.stdout + rec.stderr
     got, _n = true_stamps(tmp_path / "torn.recovered")
     assert got == stamps[:len(got)] and len(got) < 3001
-    assert len(got) > 3001 * (len(names) - 1) / len(names) - 400
+    assert len(got) > 3001 * k / len(names) - 400
 
 
 @needs_netns

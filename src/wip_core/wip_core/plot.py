@@ -393,7 +393,9 @@ def dwell_figure(rows, width: float):
     ax.plot(n[keep], g[keep], color=REFERENCE_COLOR, ls="--", lw=1.2, marker="o", ms=3.5,
             label=LABELS["geometric"], zorder=4)
     ax.set_ylim(*ylim)
-    ax.set_xlim(0.4, nmax + 0.6 if heights else 10.6)
+    # The outermost bars whole, with a margin that stays visible on a long axis.
+    right = nmax + max(shift, default=0.0) + bar_w / 2 if heights else 10.0
+    ax.set_xlim(0.4, right + max(0.2, 0.02 * right))
     ax.set_ylabel("P(n)")
     _style(ax, "visit lengths against the paper's geometric(1/2)",
            f"samples per visit to |β'| < {width:g}")

@@ -169,7 +169,7 @@ def _discrete(F_bytes: bytes, G_bytes: bytes, dt: float) -> tuple[np.ndarray, np
 
 
 def expm(a: np.ndarray) -> np.ndarray:
-    """The matrix exponential of a small matrix: Taylor series, scaled and squared.
+    """Return the matrix exponential of a small matrix: Taylor series, scaled and squared.
 
     Scaled to a norm below 1/2, 20 terms leave a remainder under 2^-20 / 20! (1e-25), far below
     rounding; squaring back keeps the relative error near machine precision. (scipy.linalg's
