@@ -119,7 +119,9 @@ def test_a_reading_the_front_end_would_hold_stops_it():
     assert F.uncovered(p) is None
     assert F.simulate(p, 30.0) is None
     ref = S.closed_loop(p, 30.0)
-    assert ref.fallen and not all(math.isfinite(v) for v in ref.rows[-1][18:23])
+    # The general loop ends it as a fall once the plant's state blows up (no row of it).
+    assert ref.fallen and not all(math.isfinite(v) for v in ref.plant.y)
+    assert all(math.isfinite(v) for r in ref.rows for v in r[:8])
 
 
 def test_table_and_rows_are_written_as_format_row_writes_them(tmp_path):
