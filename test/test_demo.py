@@ -9,6 +9,7 @@ the private network namespace, ./run-tests.sh test/test_demo.py).
 import csv
 import os
 import subprocess
+import sys
 
 import pytest
 
@@ -60,6 +61,13 @@ def test_the_demo_runs_end_to_end_on_a_short_run(tmp_path):
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
     assert "wip-compile: done" in r.stderr + r.stdout
     assert "compiling the core's numba code" not in r.stdout + r.stderr   # no node compiled
+    # and wip-simulate finds its compiled loop and CSV writer there too
+    probe = ("import sys\nfrom wip_core import jit, simulate\n"
+             "code = simulate.main(['--duration', '1', '--out', sys.argv[1]])\n"
+             "print(code, jit.cache_misses())\n")
+    q = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "s.csv")], cwd=ROOT,
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert q.stdout.split()[-2:] == ["0", "0"], q.stdout + q.stderr
     log = (out / "demo.log").read_text()
     summary = (out / "summary.txt").read_text()
     assert summary.strip() in log.replace("\r", "")

@@ -44,12 +44,24 @@ def parts(config_files: list):
             if fastloop.uncovered(q) is None:
                 out.append((f"wip-simulate's compiled loop: {sensors}, {method}",
                             lambda q=q: fastloop.simulate(q, 2 * q["dt"])))
+    out.append(("wip-simulate's CSV writer (arrays and rows)", lambda: _write_csvs(p)))
     mc = dict(p, **{"sensors.model": "paper_relative", "observer.method": "inversion"})
     out.append(("the Monte Carlo engine",
                 lambda: mc_engine.simulate_batch(mc, 4, [1, 2], [0.02])))
     out.append(("the dwell-time law",
                 lambda: dwell_law.predict(mc, [0.02], 2.0, trajectories=2)))
     return out
+
+
+def _write_csvs(p: dict) -> None:
+    """Write a compiled loop's table and a general loop's rows as wip-simulate does."""
+    import tempfile
+    from wip_core import fastloop, loop
+    with tempfile.TemporaryDirectory() as d:
+        res = fastloop.simulate(p, 2 * p["dt"])
+        loop.write_table(os.path.join(d, "table.csv"), res.table, fastloop.INT_COLUMNS)
+        rows = loop.closed_loop(p, 2 * p["dt"]).rows
+        loop.write_csv(os.path.join(d, "rows.csv"), rows)
 
 
 def main(argv=None) -> int:
