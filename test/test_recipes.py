@@ -79,12 +79,6 @@ def recorded(tmp_path_factory):
     """The doc's two shells: wip-record -o run2 ... first, then wip-bringup in lockstep."""
     cwd = tmp_path_factory.mktemp("recipe")
     os.symlink(os.path.join(ROOT, "config"), cwd / "config")
-    # A cold numba cache compiles inside the plant's configure, beyond wip-bringup's
-    # transition timeout on a loaded machine: compile first, as the first wip-simulate does.
-    warm = subprocess.run([os.path.join(BIN, "wip-simulate"), "--duration", "1", "--out",
-                           str(cwd / "warm.csv")], cwd=cwd, capture_output=True, text=True,
-                          timeout=900)
-    assert warm.returncode == 0, warm.stderr
     rec = start(recipe("wip-record", "-o", "run2"), cwd)
     try:
         wait_line(rec, "recording to")
