@@ -77,3 +77,30 @@ def test_a_publisher_the_graph_has_not_named_yet_is_neither_refused_nor_reported
     assert g.accept() and g.status()[0] == OK and not g.watching
     g.endpoints([PID])                       # the graph caught up: it is the controller
     assert g.accept() and g.status()[0] == OK
+
+
+def test_the_controllers_first_command_before_the_graph_read_is_taken():
+    """The PID's first command can come before the plant's periodic graph read has seen the
+    PID: the guard reads the graph then, and takes it instead of refusing it."""
+    g = CommandGuard("/wip_pid")
+    looks = []
+
+    def look():
+        looks.append(1)
+        g.endpoints([PID])
+    assert g.accept(look, now=0.0) and g.not_controller == 0 and looks == [1]
+    assert g.accept(look, now=0.001) and looks == [1]     # present: no further look
+
+
+def test_a_strangers_flood_costs_one_graph_read_per_look_period():
+    from wip_ros.commander import LOOK_PERIOD_S
+    g = CommandGuard("/wip_pid")
+    looks = []
+
+    def look():
+        looks.append(1)
+        g.endpoints([OTHER_PID])
+    for i in range(100):                     # 100 samples within one look period
+        assert not g.accept(look, now=i * LOOK_PERIOD_S / 100)
+    assert looks == [1] and g.not_controller == 100
+    assert not g.accept(look, now=LOOK_PERIOD_S) and looks == [1, 1]

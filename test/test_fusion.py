@@ -180,10 +180,12 @@ def test_kalman_fuses_in_stamp_order_whatever_the_arrival_order():
 
 
 def test_the_command_switches_in_after_the_first_sample_to_arrive_after_it():
-    """Arrived at 0.105 (realtime): the robot, running late, sent the sample stamped 0.104
-    after the command came, at 0.106, so that sample was still under the old torque and the
-    torque switches after it; over the forecasts either side of the switch it is uncertain
-    by its step (0.2). A lockstep command at the filter's own instant switches there, exact."""
+    """Arrived at 0.105 (realtime): the sample stamped 0.104 arrived after the command, at
+    0.106, so the robot took it under the old torque (it sent it after the command came, or
+    it was on its way) and the torque switches after it; the sample stamped 0.11 was sent
+    after 0.105, so the robot had switched by then. Over the forecasts from the sample before
+    0.104 to 0.11 the torque is uncertain by its step (0.2). A lockstep command at the
+    filter's own instant switches there, exact."""
     fe = kalman_front_end()
     obs = fe.obs
     fe.add(Measurement(IMU, 0.05, gyro=1.0), 0.05)
@@ -199,7 +201,8 @@ def test_the_command_switches_in_after_the_first_sample_to_arrive_after_it():
     step = pytest.approx(0.2)
     assert obs.log == [("predict", 0.102), ("fuse", 0.102, ("gyro",)),
                        ("predict", 0.104, step), ("fuse", 0.104, ("gyro",)),
-                       ("command", 0.3, step), ("predict", 0.11), ("fuse", 0.11, ("gyro",)),
+                       ("command", 0.3, step), ("predict", 0.11, step),
+                       ("fuse", 0.11, ("gyro",)),
                        ("predict", 0.2), ("estimate", 0.2)]
 
 

@@ -60,6 +60,7 @@ def summary(pr, sig=signal.SIGINT):
     if pr.poll() is None:
         pr.send_signal(sig)
     out, err = pr.communicate(timeout=30)
+    print(f"--- pid {pr.pid} stderr tail:\n{err[-4000:]}")
     line = [x for x in out.splitlines() if x.startswith("WIP_SUMMARY ")]
     assert line, f"no summary:\n{out}\n{err[-3000:]}"
     return json.loads(line[-1][len("WIP_SUMMARY "):])
@@ -136,9 +137,10 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
              {k: pi.get(k) for k in ("commands", "watchdog_trips", "latency_p50_ms",
                                      "latency_p99_ms", "latency_max_ms")},
              [(round(t - (stopped_at or 0), 2), lv, m) for t, lv, m in levels])
+    print(json.dumps({"plant": pl, "observer": ob, "pid": pi, "levels": brief[3]}, default=str))
     assert pl["fallen"] is False and pl["periods"] == 1000, brief
-    assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, ob
-    assert ob["invalid_estimates"] <= 20, ob
+    assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, (brief, ob)
+    assert ob["invalid_estimates"] <= 20, (brief, ob)
     fu = ob["fusion"]
     for topic, measures in (("/robot/imu", "gyro"), ("/robot/accel", "accel"),
                             ("/robot/joint_states", "encoder")):

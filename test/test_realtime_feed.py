@@ -22,11 +22,14 @@ from wip_core.sensors import make_sensors
 from conftest import CONFIG
 
 
-def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0):
+def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
+                  sensor_lag_s=0.0):
     """Run the loop as the realtime nodes do; return (fell, worst |alpha error|, estimates).
 
     Wall clock in seconds from the first stamp. Sample i (stamp i * sample period) is sent
-    up to plant_lag_s late (uniform, in order) and arrives 0.1 ms later; an instant is
+    up to plant_lag_s late (uniform, in order) and arrives 0.1 ms later, and up to
+    sensor_lag_s more (uniform, in order: a driver process between robot and observer, or a
+    busy machine's DDS), while the commands take no such detour; an instant is
     estimated on its sample's arrival, and its command reaches the plant and the observer
     1.5 ms after that, each with its own uniform jitter up to jitter_s.
     """
@@ -41,13 +44,16 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0)
     rng = np.random.default_rng(seed)
     u_plant = 0.0
     to_plant = to_observer = None          # (wall arrival s, torque)
-    sent = -math.inf
+    sent = arrival_prev = -math.inf
     worst, valid = 0.0, 0
     for i in range(int(round(seconds / T / p["dt"])) * n_sub + 1):
         s = plant.sample()
         t = i * sub
         sent = max(sent + 1e-5, t * T + rng.uniform(0.0, plant_lag_s))
         arrival = sent + 1e-4
+        if sensor_lag_s:
+            arrival = max(arrival_prev + 1e-6, arrival + rng.uniform(0.0, sensor_lag_s))
+        arrival_prev = arrival
         if to_observer is not None and to_observer[0] < arrival:
             fe.command(to_observer[1], to_observer[0] / T)
             to_observer = None
@@ -70,20 +76,24 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0)
     return False, worst, valid
 
 
-@pytest.mark.parametrize("method,rate_hz,plant_lag_s,jitter_s", [
-    ("ukf", 1000.0, 0.0, 0.0),       # on time, the same arrival
-    ("ukf", 1000.0, 0.0, 0.0009),    # the two arrivals up to a sample apart
-    ("ukf", 1000.0, 0.003, 0.0),     # the plant up to 3 samples late
-    ("ukf", 200.0, 0.0, 0.004),
-    ("ekf", 1000.0, 0.003, 0.0009),
+@pytest.mark.parametrize("method,rate_hz,plant_lag_s,jitter_s,sensor_lag_s", [
+    ("ukf", 1000.0, 0.0, 0.0, 0.0),       # on time, the same arrival
+    ("ukf", 1000.0, 0.0, 0.0009, 0.0),    # the two arrivals up to a sample apart
+    ("ukf", 1000.0, 0.003, 0.0, 0.0),     # the plant up to 3 samples late
+    ("ukf", 200.0, 0.0, 0.004, 0.0),
+    ("ekf", 1000.0, 0.003, 0.0009, 0.0),
+    ("ukf", 1000.0, 0.0, 0.0, 0.002),    # the samples up to 2 ms behind the command
+    ("ukf", 1000.0, 0.0, 0.0, 0.02),
+    ("ekf", 1000.0, 0.002, 0.0005, 0.01),
 ])
 def test_a_command_arriving_between_samples_keeps_the_filter_on_the_state(
-        method, rate_hz, plant_lag_s, jitter_s):
-    """The torque switches in after the first sample to arrive after the command, and while
-    the plant may have switched a sample either side of that the torque is uncertain by the
-    step: the estimate stays on the state (it went beyond 2 rad of it)."""
+        method, rate_hz, plant_lag_s, jitter_s, sensor_lag_s):
+    """The torque switches in after the first sample to arrive after the command, and no
+    later than the first sample stamped after the command's arrival; between the two, and a
+    sample either side, the torque is uncertain by the step: the estimate stays on the state
+    (it went beyond 2 rad of it, and with the samples 2 ms behind the command the loop fell)."""
     fell, worst, valid = realtime_feed([f"observer.method={method}"], rate_hz, 2.0,
-                                       plant_lag_s, jitter_s)
+                                       plant_lag_s, jitter_s, sensor_lag_s=sensor_lag_s)
     assert not fell
     assert valid > 80 and math.isfinite(worst)
     assert worst < 1e-3

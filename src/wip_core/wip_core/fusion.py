@@ -123,6 +123,7 @@ class FusionFrontEnd:
         # Commands not yet applied: [arrival, torque, the stamp they switch after (None: the
         # next measurement to arrive tells)], and the (arrival, stamp) of the newest messages.
         self.commands: list[list] = []
+        self.unsure: tuple | None = None            # (until, std) of the torque just switched
         self.arrivals: deque = deque(maxlen=HISTORY)
         self.hist = {q: deque(maxlen=HISTORY) for q in ("gyro", "accel", "angle", "rate")}
         self.latest_stamp = {q: -math.inf for q in QUANTITIES}
@@ -253,9 +254,12 @@ class FusionFrontEnd:
         self.commands.append([t, u, after])
 
     def _spread(self, u: float) -> float:
-        """Return the step u makes: the std of the held torque while its switch is unsure."""
+        """Return the step u makes: the std of the held torque while its switch is unsure.
+
+        Before the first command the robot holds no torque (the filter's torque starts at 0).
+        """
         held = self.obs.u_cmd
-        return 0.0 if held is None else abs(u - held)
+        return abs(u - (0.0 if held is None else held))
 
     # -- the control instant --------------------------------------------------------------------
     def ready(self, t_k: float, now: float, max_wait: float) -> bool:
@@ -295,15 +299,18 @@ class FusionFrontEnd:
     def _apply_commands(self, stamp: float) -> None:
         # A sample the robot sent before the command reached it was taken under the old torque,
         # and so, where the robot applies torque at its sample steps (the plant's zero-order
-        # hold), was the first one it sent after: the switch is after the first measurement to
-        # arrive after the command. Arrival order, not the stamps against the clock: a robot
-        # running late sends old stamps. It may still have switched a sample earlier or later
-        # than that: over the forecasts either side of the switch the torque has the step's
-        # variance, and the samples there tell which it was.
+        # hold), was the first one it sent after. Two bounds hold whatever the delays: a sample
+        # that arrived before the command was sent before it (the switch is no earlier than
+        # the first measurement to arrive after the command), and a sample is not sent before
+        # its stamp (the switch is no later than the command's arrival on the stamps' clock).
+        # Arrival order alone is not enough: a driver process or DDS between the robot and the
+        # observer delays the samples behind the command by milliseconds. From the first bound
+        # (a sample either side) to the second, the torque has the step's variance, and the
+        # samples there tell which it was.
         while self.commands and self.commands[0][2] is not None:
-            _t, u, after = self.commands[0]
+            arrival, u, after = self.commands[0]
             if after > stamp + self.tol:
-                return
+                break
             spread = self._spread(u)
             if after >= stamp - self.tol:
                 self.obs.predict_to(stamp, spread)     # to the switch: either torque
@@ -311,6 +318,13 @@ class FusionFrontEnd:
             self.commands.pop(0)
             self.obs.predict_to(after, spread)
             self.obs.command(u, spread)
+            self.unsure = (max(after, arrival), spread)
+        if self.unsure is not None:
+            until, spread = self.unsure
+            if self.obs.t_filter is not None and self.obs.t_filter < until - self.tol:
+                self.obs.predict_to(stamp, spread)     # a forecast that starts before it
+            else:
+                self.unsure = None
 
     def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs

@@ -13,7 +13,9 @@ identity per message (Jazzy), so the counts are of samples, not of senders.
 """
 from __future__ import annotations
 
+import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from wip_core.wire import ERROR, OK, WARN  # noqa: F401 (the levels it reports)
@@ -21,6 +23,7 @@ from wip_core.wire import ERROR, OK, WARN  # noqa: F401 (the levels it reports)
 # What the graph calls an endpoint whose node it has not discovered yet (for a moment after a
 # participant appears): not yet known to be the controller or another node.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+LOOK_PERIOD_S = 0.01    # accept's graph reads, at most this often [s]
 
 
 def qualify(name: str, namespace: str) -> str:
@@ -47,10 +50,14 @@ class CommandGuard:
         # samples taken while only others offered the contract
         self.not_controller = 0
         self._seen = self._taken = self._counted = 0   # since the monitor matched everyone
+        self._look_t = -math.inf              # when accept may next read the graph
 
     @property
     def open(self) -> bool:
         return not self.controller
+
+    def _absent(self) -> bool:
+        return not (self.open or self.controller_present or self.unidentified)
 
     def endpoints(self, found: list[Endpoint]) -> tuple[list[Endpoint], list[Endpoint]]:
         """Return the command topic's publishers now: (those that appeared, those that went)."""
@@ -69,13 +76,20 @@ class CommandGuard:
         """Whether the open monitor subscription is needed (another publisher is present)."""
         return bool(self.others)
 
-    def accept(self) -> bool:
+    def accept(self, look: Callable[[], object] | None = None, now: float = 0.0) -> bool:
         """Take or refuse a sample on the bound subscription.
 
         It is taken unless the controller is absent (then whoever offered the contract is not
-        the controller).
+        the controller). The graph is read periodically, so the controller's first command can
+        come before the guard has seen it: a sample from an absent controller makes the guard
+        read the graph first (``look``, which calls :meth:`endpoints`), at most every
+        LOOK_PERIOD_S of ``now`` [s], so that a stranger's flood does not cost a graph query
+        per message.
         """
-        if not self.open and not (self.controller_present or self.unidentified):
+        if self._absent() and look is not None and now >= self._look_t:
+            self._look_t = now + LOOK_PERIOD_S
+            look()
+        if self._absent():
             self.not_controller += 1
             return False
         self._taken += 1

@@ -115,7 +115,6 @@ class PlantNode(ManagedNode):
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self.on_incompatible))
         self.watch = CommandWatch(self, self.guard, self.sub_cmd.topic_name, self._steady,
                                   self.publish_diagnostics)
-        self._graph_t = 0.0         # on_command's last look at the graph (monotonic s)
         self.runner = PlantRunner(p, self.mode, self)
         r = self.runner
         self.get_logger().info(
@@ -274,15 +273,7 @@ class PlantNode(ManagedNode):
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
-        g = self.guard
-        now = time.monotonic()
-        if not (g.open or g.controller_present or g.unidentified) and now > self._graph_t:
-            # The graph is read every GRAPH_PERIOD_S: the controller's first command can come
-            # before the plant has looked, and is not a stranger's. (At most every 10 ms: a
-            # stranger's flood does not cost a graph query per message.)
-            self._graph_t = now + 0.01
-            self.watch.check()
-        if not g.accept():
+        if not self.guard.accept(self.watch.check, time.monotonic()):
             self.rejects.reject("not_controller", f"a command offering the contract while "
                                 f"{self.guard.controller} is not on the graph")
             return
