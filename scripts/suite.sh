@@ -9,10 +9,10 @@ py="$root/.venv/bin/python"
 # -p no:rerunfailures: that plugin (a colcon dependency) serves its xdist socket on the
 # controller's loopback, which the workers' own namespaces cannot reach.
 t0=$SECONDS
-"$py" -m pytest -q -n 2 --dist worksteal -p no:rerunfailures -m "not serial" test "$@"
+"$py" -m pytest -q -n 2 --dist worksteal -p no:rerunfailures --durations=15 -m "not serial" test "$@"
 rc1=$?
 t1=$SECONDS
-"$py" -m pytest -q -m serial test "$@"
+"$py" -m pytest -q --durations=10 -m serial test "$@"
 rc2=$?
 echo "suite: parallel part $((t1 - t0)) s (exit $rc1), serial part $((SECONDS - t1)) s (exit $rc2), whole $((SECONDS - t0)) s"
 # 5 = nothing collected (a -k or -m that selects only one part's tests)

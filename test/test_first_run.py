@@ -75,3 +75,33 @@ def test_heartbeat_says_nothing_more_after_a_failure():
     except RuntimeError:
         pass
     assert said == ["compiling"] and not hb._thread.is_alive()
+
+
+HELP_IMPORTS = """
+import sys
+import importlib
+module, func, *argv = sys.argv[1:]
+try:
+    getattr(importlib.import_module(module), func)(argv)
+except SystemExit as e:
+    assert e.code in (0, None), e.code
+heavy = sorted(m for m in ("rclpy", "numba", "scipy.stats", "matplotlib", "filterpy")
+               if m in sys.modules)
+print(",".join(heavy))
+"""
+
+
+def test_help_imports_neither_rclpy_nor_numba():
+    """--help of the nodes and of the tools that simulate or analyse answers from the
+    argument parser and the parameter tables: no ROS, no compiled core, no statistics."""
+    for argv in (["wip_sim_node.cli", "main", "wip-plant", "--help"],
+                 ["wip_observer_node.cli", "main", "wip-observer", "-h"],
+                 ["wip_pid_node.cli", "main", "wip-pid", "--help"],
+                 ["wip_core.simulate", "main", "--help"],
+                 ["wip_bringup.bringup", "main", "--help"],
+                 ["wip_tools.analyze", "main", "--help"]):
+        r = subprocess.run([sys.executable, "-c", HELP_IMPORTS, *argv], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0, (argv, r.stderr[-2000:])
+        heavy = r.stdout.splitlines()[-1]
+        assert "usage:" in r.stdout and heavy == "", (argv, heavy, r.stderr[-500:])

@@ -92,10 +92,12 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     # PID's command is matched and the chain subscribes down to the observer's driver topics,
     # and activated (lifecycle_msgs, as a manager would) once the observer reads every driver.
     wired = [d[4] for d in DRIVERS] + (["/robot/paper_accel"] if setup == "inversion" else [])
-    # 500 Hz of plant samples for the drivers to take theirs from (at most 2 ms old): the
-    # 2-core machine runs seven processes here.
+    # 200 Hz of plant samples for the drivers to take theirs from (at most 5 ms old, each
+    # stamped as it was taken): the 2-core machine runs seven processes here, and at 500 Hz
+    # the plant and the drivers' callbacks took both cores (the plant then skipped a fifth of
+    # its samples), which tests the machine, not the observer.
     plant = node(procs, "wip_sim_node.plant_node", env,
-                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=500.0",
+                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=200.0",
                   "ros.autostart:=false"), PLANT_REMAPS)
     lifecycle(n, ex, "/wip_plant", "configure")
     t_end = time.monotonic() + 60
@@ -118,7 +120,11 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
             continue
         now = time.monotonic()
         if stopped_at is None and now - started > 8.0:
-            drivers["encoder"].send_signal(signal.SIGKILL)
+            # Stopped, not killed: a process killed by SIGKILL can leave Fast DDS's
+            # shared-memory transport stalled for the other readers of its peers (Fast-DDS
+            # #5469; here every driver's topic went silent at the observer within 0.5 s, in
+            # one run of three), which is the middleware's fault and not the observer's.
+            drivers["encoder"].send_signal(signal.SIGINT)
             stopped_at = now
         elif stopped_at and restarted_at is None and now - stopped_at > 2.0:
             drivers["encoder"] = driver(procs, env, *DRIVERS[2], seed=1)

@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wip-observer = wip_observer_node.observer_node:main"
+            "wip-observer = wip_observer_node.cli:main"
         ],
     },
 )

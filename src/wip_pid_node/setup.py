@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wip-pid = wip_pid_node.pid_node:main"
+            "wip-pid = wip_pid_node.cli:main"
         ],
     },
 )

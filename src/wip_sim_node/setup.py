@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wip-plant = wip_sim_node.plant_node:main"
+            "wip-plant = wip_sim_node.cli:main"
         ],
     },
 )

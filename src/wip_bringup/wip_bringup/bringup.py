@@ -26,13 +26,12 @@ import time
 from wip_core import params as P
 from wip_ros import ros_params as RP
 from wip_core.cli import EXIT_CODES, default_config, output_folder
-from wip_core.stability import check_gains
-from wip_ros import contract as C
+from wip_ros import topics
 from wip_ros import scheduling
-from wip_ros.contract import SUMMARY_PREFIX
+from wip_ros.topics import SUMMARY_PREFIX
 
 # The suite's topics in the default namespace, as the recorder subscribes to them.
-SUITE_TOPICS = tuple(("/" + t.lstrip("/"), ty) for t, ty in C.SUITE_TOPICS)
+SUITE_TOPICS = tuple(("/" + t.lstrip("/"), ty) for t, ty in topics.SUITE_TOPICS)
 NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.observer_node"),
          ("pid", "wip_pid_node.pid_node"))
 
@@ -433,6 +432,7 @@ def main(argv=None) -> int:
         for path, option in ((args.trace, "--trace"), (args.json, "--json")):
             if path:
                 output_folder(path, "wip-bringup", option)
+        from wip_core.stability import check_gains     # numba: after the arguments
         gains = check_gains(p)
         if not gains.stable and not p["allow_unstable_gains"]:
             raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),

@@ -5,13 +5,8 @@ import argparse
 import math
 import sys
 
-from . import fastloop
 from . import params as P
 from .cli import EXIT_CODES, common_args, load_params, output_folder
-from .estimation import KalmanObserver, make_observer
-from .loop import COLUMNS, closed_loop, write_csv, write_table
-from .sensors import make_sensors
-from .stability import check_gains
 
 
 def main(argv=None) -> int:
@@ -21,6 +16,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed (parameter 'seed')")
     ap.add_argument("--out", default="wip.csv", help="CSV file to write")
     args = ap.parse_args(argv)
+    # The core (numba) after the arguments: --help and a usage error need none of it.
+    from . import fastloop
+    from .estimation import KalmanObserver, make_observer
+    from .loop import COLUMNS, closed_loop, write_csv, write_table
+    from .sensors import make_sensors
+    from .stability import check_gains
     try:
         p = load_params(args)
         if not (args.duration > 0 and math.isfinite(args.duration)):

@@ -1,9 +1,6 @@
-"""The topic contract of the suite (docs/ros.md): names, joint names, QoS.
+"""The topic contract of the suite (docs/ros.md): names (wip_ros.topics), joint names, QoS.
 
 SI scale factors: wip_core.wire.Units.
-
-Topic names are relative, so ``--ros-args -r __ns:=/robot`` or ``-r wip/imu:=/real/imu``
-remaps them the ROS way; /clock and /diagnostics are the standard absolute names.
 """
 from __future__ import annotations
 
@@ -15,39 +12,10 @@ from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityP
 
 from wip_core import model
 
-IMU = "wip/imu"                  # gyro (and, from a combined IMU, the specific force)
-ACCEL = "wip/accel"              # an accelerometer of its own (drivers timing)
-PAPER_ACCEL = "wip/paper_accel"  # the paper's (x'', y''): not what any sensor reads
-WHEEL = "wip/wheel/joint_states"
-PAPER_FRAME = "wip_paper_axes"   # frame_id of PAPER_ACCEL: x forward, z up (world axes)
-COMMAND = "wip/effort_controller/commands"
-ESTIMATE = "wip/estimate"
-ESTIMATE_COVARIANCE = "wip/estimate/covariance"
-TRUE_STATE = "wip/true_state"
-CLOCK = "/clock"
-DIAGNOSTICS = "/diagnostics"
-# Visualisation (ros.markers_hz > 0): the robot as visualization_msgs/MarkerArray in
-# MARKER_FRAME, and WHEEL_FRAME (the wheel centre, world axes) for a 3D view to follow.
-MARKERS = "wip/markers"
-MARKERS_WHEEL_FRAME = "wip/markers/wheel_frame"
-MARKER_FRAME = "world"
-WHEEL_FRAME = "wip_wheel"
-
-# Every topic the suite publishes, with its type (what wip-bringup --record subscribes to
-# before the run starts).
-SUITE_TOPICS = ((IMU, "sensor_msgs/msg/Imu"), (ACCEL, "sensor_msgs/msg/Imu"),
-                (PAPER_ACCEL, "geometry_msgs/msg/AccelWithCovarianceStamped"),
-                (WHEEL, "sensor_msgs/msg/JointState"),
-                (COMMAND, "std_msgs/msg/Float64MultiArray"),
-                (ESTIMATE, "sensor_msgs/msg/JointState"),
-                (ESTIMATE_COVARIANCE, "std_msgs/msg/Float64MultiArray"),
-                (TRUE_STATE, "sensor_msgs/msg/JointState"),
-                (CLOCK, "rosgraph_msgs/msg/Clock"),
-                (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
-                (MARKERS, "visualization_msgs/msg/MarkerArray"),
-                (MARKERS_WHEEL_FRAME, "geometry_msgs/msg/TransformStamped"))
-# Each node's last line on stdout: this prefix and its summary as JSON (read by wip-bringup).
-SUMMARY_PREFIX = "WIP_SUMMARY "
+from .topics import (  # noqa: F401 (the names are part of the contract)
+    IMU, ACCEL, PAPER_ACCEL, WHEEL, PAPER_FRAME, COMMAND, ESTIMATE, ESTIMATE_COVARIANCE,
+    TRUE_STATE, CLOCK, DIAGNOSTICS, MARKERS, MARKERS_WHEEL_FRAME, MARKER_FRAME, WHEEL_FRAME,
+    SUITE_TOPICS, SUMMARY_PREFIX)
 
 # /wip/true_state and /wip/estimate are named arrays (sensor_msgs/JointState, one "joint" per
 # quantity, value in position[]) in the model's units, the very numbers and names of

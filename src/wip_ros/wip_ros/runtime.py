@@ -13,7 +13,7 @@ from rclpy.task import Future
 
 from wip_core import params as P
 
-from . import node_args, scheduling
+from . import entry, node_args, scheduling
 from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
@@ -165,8 +165,7 @@ def run(make_node, name: str, argv=None) -> int:
     argv = argv if argv is not None else sys.argv
     # All of this before rclpy.init: --help or a mistake must not start a DDS participant.
     if node_args.wants_help(argv):
-        doc = getattr(sys.modules.get(make_node.__module__), "__doc__", None)
-        print(node_args.usage(name, getattr(make_node, "role", None), doc), flush=True)
+        entry.print_help(make_node.__module__, name, getattr(make_node, "role", None))
         return 0
     try:
         node_args.check_user_args(name, argv)

@@ -32,9 +32,7 @@ import sys
 
 import numpy as np
 
-from wip_core import dwell as D
 from wip_core import params as P
-from wip_core import dwell_law as LAW
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
@@ -109,6 +107,7 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
 
 
 def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
+    from wip_core import dwell as D      # numba: imported when a run is analysed, not for --help
     rows = []
     for w in widths:
         for source, key in (("true", "beta_dot"), ("observed", "beta_dot_obs")):
@@ -144,6 +143,7 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
+    from wip_core import dwell_law as LAW    # scipy.stats: only when the law is asked for
     from wip_core.cli import load_params
     try:
         p = load_params(args)
@@ -191,6 +191,7 @@ def main(argv=None) -> int:
                     help="trajectories of the law's reduced model (fewer for long runs: "
                          "at most 2e6 trajectory-periods)")
     args = ap.parse_args(argv)
+    from wip_core import dwell      # numba: after --help
     try:
         widths = [float(w) for w in args.widths.split(",") if w.strip()]
         if not widths or not all(math.isfinite(w) and w > 0 for w in widths):
@@ -247,7 +248,7 @@ def main(argv=None) -> int:
             pr = law.get((r["width"], r["source"]))
             if pr is None:
                 continue
-            st = D.summarize(r["lengths"], dt, args.conf)
+            st = dwell.summarize(r["lengths"], dt, args.conf)
             a = {True: "yes", False: "no", None: "untestable"}[pr.agrees(st)]
             r["law"] = {"mean_time": pr.mean_time, "ci_time": list(pr.ci_time),
                         "pmf": list(pr.pmf), "regime": pr.regime, "agrees": a,

@@ -1,0 +1,6 @@
+"""wip-observer's console entry point (wip_ros.entry: --help without rclpy)."""
+from wip_ros.entry import node_main
+
+
+def main(argv=None) -> int:
+    return node_main("wip_observer_node.observer_node", "wip-observer", "observer", argv)
