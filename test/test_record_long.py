@@ -261,7 +261,7 @@ def test_recorder_on_a_full_disk_says_it_once_on_diagnostics_and_exits_1(
     assert f"wip-record: FAILED: {disk}/bag: No space left on device (ENOSPC)" in out, out
     assert "Traceback" not in out, out
     errors = [s for s in seen if s.name == "wip_recorder: bag"]
-    assert errors and errors[0].level == b"\x02" and "ENOSPC" in errors[0].message, seen
+    assert errors and errors[0].level == b"\x02" and "ENOSPC" in errors[0].message, (seen, out)
     with AnyReader([tmp_path / "bag"]) as r:
         n = r.message_count
         assert 0 < n == sum(1 for _ in r.messages())

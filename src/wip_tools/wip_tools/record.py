@@ -259,7 +259,7 @@ class Recorder:
         self.types[topic] = msgtype
         qos = self.subscription_qos(topic, [i.qos_profile for i in infos])
         self.subs[topic] = self.node.create_subscription(
-            cls, topic, self._callback(topic), qos, raw=True)
+            cls, topic, self._callback(topic, cls), qos, raw=True)
         if infos:
             self.add_connection(topic, infos)
         self.node.get_logger().info(
@@ -310,31 +310,45 @@ class Recorder:
         self.refused[topic] = why
         self.node.get_logger().error(f"not recording {topic}: {why}")
 
-    def _callback(self, topic: str):
+    def _callback(self, topic: str, cls):
         from .bagwrite import WriteFailed
         clock = self.node.get_clock()
 
         def cb(data: bytes) -> None:
-            if self.bag.closed or self.failure is not None or (
-                    self.args.max_messages and self.total >= self.args.max_messages):
-                return
-            now = clock.now().nanoseconds
-            if topic not in self.bag.connections:
-                if topic in self.refused:
+            # The executor hands over one message per wake-up, at a cost several times the
+            # write's: the rest of the topic's queue is taken here, so that a recorder that
+            # fell behind (a lockstep loop waits for it) catches up in one wake-up.
+            while data is not None:
+                if self.bag.closed or self.failure is not None or (
+                        self.args.max_messages and self.total >= self.args.max_messages):
                     return
-                self.pending.setdefault(topic, []).append((now, bytes(data)))
-                self.total += 1
-                self.try_connect(topic, at_close=False)
-            else:
-                try:
-                    self.bag.write(topic, now, data)
-                except WriteFailed as e:
-                    self.fault(e)
-                    return
-                self.total += 1
-            if self.args.max_messages and self.total >= self.args.max_messages:
-                self.stop_reason = f"{self.total} messages"
+                now = clock.now().nanoseconds
+                if topic not in self.bag.connections:
+                    if topic in self.refused:
+                        return
+                    self.pending.setdefault(topic, []).append((now, bytes(data)))
+                    self.total += 1
+                    self.try_connect(topic, at_close=False)
+                else:
+                    try:
+                        self.bag.write(topic, now, data)
+                    except WriteFailed as e:
+                        self.fault(e)
+                        return
+                    self.total += 1
+                if self.args.max_messages and self.total >= self.args.max_messages:
+                    self.stop_reason = f"{self.total} messages"
+                data = self._take(topic, cls)
         return cb
+
+    def _take(self, topic: str, cls):
+        """Return the next queued message of topic (CDR bytes), or None."""
+        sub = self.subs.get(topic)
+        if sub is None:
+            return None
+        with sub.handle:
+            taken = sub.handle.take_message(cls, True)
+        return None if taken is None else taken[0]
 
     def summary(self) -> str:
         import resource

@@ -17,8 +17,9 @@ from wip_ros.contract import SUMMARY_PREFIX
 DIAG_NAME = "wip_recorder: bag"
 # Topics whose header stamp tells how far the bag holds the run, best first.
 STAMP_TOPICS = ("/wip/true_state", "/clock")
-# Seconds to wait for a /diagnostics subscriber to match the publisher made at the fault.
-MATCH_WAIT = 1.0
+# Seconds to wait for a /diagnostics subscriber to match the publisher made at the fault: a
+# disk that fills in the first second can fail before discovery has matched the readers.
+MATCH_WAIT = 3.0
 
 
 def publish_failure(node, bag: str, cause: str) -> None:
@@ -34,6 +35,9 @@ def publish_failure(node, bag: str, cause: str) -> None:
     msg = diagnostics_msg(time.time(), DIAG_NAME, ERROR, f"recording failed: {cause}",
                           {"bag": bag, "cause": cause})
     pub.publish(msg)
+    # The process goes on to close the bag and exit: the ERROR must have reached the readers.
+    from rclpy.duration import Duration
+    pub.wait_for_all_acked(Duration(seconds=MATCH_WAIT))
 
 
 def held_until(bag: str | Path) -> dict:
