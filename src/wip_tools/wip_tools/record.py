@@ -437,8 +437,11 @@ def main(argv=None) -> int:
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = rclpy.create_node(args.node_name, parameter_overrides=[
-        Parameter("use_sim_time", value=bool(args.use_sim_time))])
+    # No parameter services: the executor builds its wait set for every message, and six
+    # services in it cost the recorder more than the write (use_sim_time is --use-sim-time).
+    node = rclpy.create_node(args.node_name, start_parameter_services=False,
+                             parameter_overrides=[
+                                 Parameter("use_sim_time", value=bool(args.use_sim_time))])
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     from .bagwrite import WriteFailed
