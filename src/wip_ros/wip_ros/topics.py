@@ -1,5 +1,7 @@
-"""The suite's topic and frame names, and the summary line's prefix: no ROS import, so that
-wip-bringup (a process manager) and --help need neither rclpy nor the core.
+"""The suite's topic and frame names, and the summary line's prefix.
+
+No ROS import, so that wip-bringup (a process manager) and --help need neither rclpy nor the
+core.
 
 Topic names are relative, so ``--ros-args -r __ns:=/robot`` or ``-r wip/imu:=/real/imu``
 remaps them the ROS way; /clock and /diagnostics are the standard absolute names.
