@@ -115,10 +115,16 @@ def test_ros2_param_set_of_a_misspelt_or_foreign_name_is_refused_with_a_reason()
         def set_one(name, value):
             req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
-            fut = cli.call_async(req)
-            rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
-            assert fut.done()
-            return fut.result().results[0]
+            # A service is ready for the client before the server's reply can reach it (DDS
+            # matches the two directions one by one): a first request's reply can be lost, and
+            # the client asks again, as `ros2 param set` run twice would.
+            for _ in range(3):
+                fut = cli.call_async(req)
+                rclpy.spin_until_future_complete(node, fut, timeout_sec=10)
+                if fut.done():
+                    return fut.result().results[0]
+                cli.remove_pending_request(fut)
+            raise AssertionError(f"no reply to set_parameters {name} in 3 tries")
 
         typo = set_one("ros.watchdog_timout", 0.5)
         assert not typo.successful and "did you mean 'ros.watchdog_timeout'?" in typo.reason
