@@ -143,7 +143,8 @@ def main() -> int:
     for topic, n in sorted(counts.items()):
         p = published.get(topic)
         ps = "" if p is None else f"{p:8d} -> "
-        lost = "" if p is None else f"  ({p - n:+d} lost)" if p != n else "  (all)"
+        lost = ("" if p is None else "  (all)" if p == n else f"  ({p - n} lost)" if p > n
+                else f"  ({n - p} more than the summary counts)")
         print(f"  {topic:<34} {ps}{n:8d}{lost}")
     m = re.search(r"wip-record: .* (\d+) messages, cpu ([0-9.]+) s", text)
     if m:

@@ -15,6 +15,7 @@ import sys
 
 import rclpy
 from geometry_msgs.msg import AccelWithCovarianceStamped
+from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 
@@ -72,8 +73,8 @@ def main():
     try:
         while rclpy.ok() and not stop:
             rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass      # SIGINT: rclpy's handler shuts the context down, or Python raises
     print(f"published {count[0]}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

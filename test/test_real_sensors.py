@@ -135,8 +135,8 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     for k, pr in drivers.items():
         if pr.poll() is None:
             pr.send_signal(signal.SIGINT)
-            out, _ = pr.communicate(timeout=20)
-            assert "published" in out
+            out, err = pr.communicate(timeout=20)
+            assert "published" in out, (k, pr.returncode, err[-2000:])
     brief = ({k: pl[k] for k in ("t", "fallen", "deadline_misses", "zeroed", "fall")},
              {k: ob.get(k) for k in ("updates", "invalid_estimates", "instants_without_estimate",
                                      "status", "fusion")},
