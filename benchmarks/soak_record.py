@@ -1,5 +1,7 @@
-"""A realtime soak, recorded and split: memory per process, messages published against
-messages in the files, and the bag's size against its rate (docs/recording.md).
+"""A realtime soak, recorded and split (docs/recording.md).
+
+Memory per process, messages published against messages in the files, and the bag's size
+against its rate.
 
 One `wip-bringup --netns` realtime run of the default loop (1 kHz sensors) for --minutes,
 recorded with --max-bag-duration --split seconds. Every --every seconds the resident memory
