@@ -21,17 +21,13 @@ import re
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIG = os.path.join(ROOT, "config", "wip.yaml")
+from bench_record import CONFIG, steal
+
 ROLES = (("wip_sim_node", "plant"), ("wip_observer_node", "observer"), ("wip_pid_node", "pid"),
          ("wip_tools.record", "recorder"), ("wip_bringup", "bringup"))
-
-
-def steal() -> int:
-    with open("/proc/stat", encoding="utf-8") as f:
-        return int(f.readline().split()[8])
 
 
 def processes(root_pid: int) -> dict[str, int]:
@@ -105,7 +101,6 @@ def main() -> int:
                           env=env)
     readings: dict[str, list] = {}
     out_lines = []
-    import threading
     reader = threading.Thread(target=lambda: out_lines.extend(pr.stdout), daemon=True)
     reader.start()
     while pr.poll() is None:
