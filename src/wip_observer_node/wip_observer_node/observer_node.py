@@ -212,7 +212,7 @@ class ObserverNode(ManagedNode):
                 break
             q.wait(wait)
         if not self._phased and b.first_ns is not None:
-            self.start_control_timer(now)
+            self.start_control_timer()
 
     def read_backlog(self) -> None:
         if self.queues is None:
@@ -316,9 +316,9 @@ class ObserverNode(ManagedNode):
             self.publish(self.bridge.stamp_ns(t), est)
         if not self._phased and self.queues is None and self.mode == "realtime" and \
                 self.bridge.first_ns is not None:
-            self.start_control_timer(now)
+            self.start_control_timer()
 
-    def start_control_timer(self, now: int) -> None:
+    def start_control_timer(self) -> None:
         """Start the realtime timers: once per period each, in the control instants' phase.
 
         Read per period: a read of the backlog period_read.pre_read_ns before each instant
@@ -332,17 +332,22 @@ class ObserverNode(ManagedNode):
             self.destroy_timer(t)
         self._phase_timers = []
         if self.queues is not None:
-            self._phased_timer(b.first_ns - self.period_read.pre_read_ns, now,
-                               self.read_backlog)
-            self._phased_timer(b.first_ns, now, self.read_sensors)
+            self._phased_timer(b.first_ns - self.period_read.pre_read_ns, self.read_backlog)
+            self._phased_timer(b.first_ns, self.read_sensors)
         else:
             def check():
                 self.estimate_due(self._now_ns())
             wait = int(self.cfg.observer.fusion.max_wait * 1e9) + MARGIN_NS
-            self._phased_timer(b.first_ns + wait, now, check)
+            self._phased_timer(b.first_ns + wait, check)
 
-    def _phased_timer(self, at_ns: int, now: int, callback) -> None:
-        """Call callback once per control period from the next at_ns + k period on."""
+    def _phased_timer(self, at_ns: int, callback) -> None:
+        """Call callback once per control period from the next at_ns + k period on.
+
+        rclpy's periodic timer keeps the phase of the moment it is made, so it is made at a
+        one-shot's call in phase, and the one-shot's delay is taken from the time now, not from
+        a caller's: a now from before the first estimate (its dispatch, 1.5-3 ms) put every
+        read of a run that much late, and with it every period's latency.
+        """
         period_s, steady = self.bridge.period_ns * 1e-9, self._steady
         i = len(self._phase_timers)
 
@@ -351,8 +356,8 @@ class ObserverNode(ManagedNode):
             self._phase_timers[i] = self.create_timer(period_s, callback, clock=steady)
             callback()
 
-        first = delay_to_phase(at_ns, now, self.bridge.period_ns)
-        self._phase_timers.append(self.create_timer(first * 1e-9, once, clock=steady))
+        delay = delay_to_phase(at_ns, self._now_ns(), self.bridge.period_ns)
+        self._phase_timers.append(self.create_timer(delay * 1e-9, once, clock=steady))
 
     def on_true(self, msg: JointState) -> None:
         self.usage.active()
