@@ -1,14 +1,17 @@
 """Does watching disturb the loop? Realtime 1 kHz runs without and with a Foxglove client.
 
-Each pair, in one run of this script, alternating the order: wip-bringup --mode realtime with
-ros.markers_hz = 10 and observer.method = inversion (both), then the same with --foxglove and
-@foxglove/ws-protocol's client (test/foxglove_client/subscribe_all.js) subscribed to every
-channel, so the server forwards
-every topic of the suite (the 1 kHz sensors included) as DDS delivered it. Printed per run:
+Each round, in one run of this script, rotating the order: wip-bringup --mode realtime with
+ros.markers_hz = 10 and observer.method = inversion (all runs), then the same with --foxglove
+and @foxglove/ws-protocol's client (test/foxglove_client/subscribe_all.js) subscribed to every
+channel, so the server forwards every topic of the suite (the 1 kHz sensors included) as DDS
+delivered it: once per --client-nice. The client stands for the Foxglove app, which usually
+runs on the user's own computer; here it shares the loop's two cores, so it is run at the
+server's niceness (10) as well as at 0, the app on the robot's computer. Printed per run:
 sensor->command latency p50/p99, deadline misses, sensor rate, the server's CPU and what the
-client received; then the ratios with/without of the means over the repeats, and host steal.
+client received; then the ratios watched/alone of the means over the rounds, and host steal.
 
     .venv/bin/python benchmarks/bench_foxglove.py [--seconds 20] [--repeats 3] [--method M]
+        [--client-nice 10,0]
 Runs inside a private network namespace (re-executes itself); needs scripts/ensure-venv.sh's
 npm ci of test/foxglove_client.
 """
@@ -26,15 +29,17 @@ from bench_ros import CONFIG, ROOT, bringup, cpu, cpu_ticks, netns_dds_env, stea
 CLIENT = os.path.join(ROOT, "test", "foxglove_client", "subscribe_all.js")
 
 
-def run(watched: bool, seconds: float, T: float, env: dict, method: str, only: str) -> dict:
+def run(watched: int | None, seconds: float, T: float, env: dict, method: str,
+        only: str) -> dict:
+    """Run one bring-up; watched: the client's niceness, None: no server, no client."""
     args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10",
             "--set", f"observer.method={method}"]
     client = None
     with tempfile.TemporaryDirectory() as d:
         got = os.path.join(d, "client.json")
-        if watched:
+        if watched is not None:
             args.append("--foxglove")
-            client = subprocess.Popen(["node", CLIENT, "ws://127.0.0.1:8765",
+            client = subprocess.Popen(["nice", "-n", str(watched), "node", CLIENT, "ws://127.0.0.1:8765",
                                        repr(seconds + 300), got, only], env=env, cwd=ROOT)
         c0 = cpu_ticks()
         s = bringup(args, env, seconds + 300)
@@ -70,26 +75,38 @@ def main() -> int:
                          "exact it publishes them only for the client)")
     ap.add_argument("--client-topics", default=".",
                     help="regex of the channels the client subscribes to (default: all)")
+    ap.add_argument("--client-nice", default="10,0",
+                    help="comma-separated niceness of the client, one watched run per round "
+                         "each (default 10,0)")
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params as P
     T = P.time_unit_s(P.load(CONFIG))
-    results = {False: [], True: []}
+    variants = [None, *(int(n) for n in args.client_nice.split(","))]
+    results = {v: [] for v in variants}
+
+    def name(v):
+        return "alone" if v is None else f"nice {v}"
+
     for i in range(args.repeats):
-        for watched in ((False, True) if i % 2 == 0 else (True, False)):
-            s = run(watched, args.seconds, T, env, args.method, args.client_topics)
-            results[watched].append(s)
-            print(line("watched" if watched else "alone", s), flush=True)
+        k = i % len(variants)
+        for v in variants[k:] + variants[:k]:
+            s = run(v, args.seconds, T, env, args.method, args.client_topics)
+            results[v].append(s)
+            print(line(name(v), s), flush=True)
 
     def mean(key, runs, of="pid"):
         return sum(r[of][key] for r in runs) / len(runs)
 
-    a, b = results[False], results[True]
     for key, of in (("latency_p50_ms", "pid"), ("latency_p99_ms", "pid"),
                     ("deadline_misses", "plant")):
-        ma, mb = mean(key, a, of), mean(key, b, of)
-        ratio = f"{mb / ma:.2f}" if ma else "n/a (none without)"
-        print(f"{key}: alone {ma:.3f}, watched {mb:.3f}: ratio {ratio}")
+        ma = mean(key, results[None], of)
+        out = [f"{key}: alone {ma:.3f}"]
+        for v in variants[1:]:
+            mb = mean(key, results[v], of)
+            ratio = f"{mb / ma:.2f}" if ma else "n/a (none alone)"
+            out.append(f"client at {name(v)} {mb:.3f} (ratio {ratio})")
+        print(", ".join(out))
     load = os.getloadavg()
     print(f"  load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end")
     return 0

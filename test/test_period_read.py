@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
+from wip_observer_node.observer_node import WAKE_EARLY_NS
 from wip_ros import ros_params as RP
 from wip_observer_node.core_bridge import Bridge
 
@@ -161,7 +162,8 @@ def per_period(b: Bridge, stream, commands) -> list:
             nxt = stream[pos[0]][0] if pos[0] < len(stream) else math.inf
             now = min(now + w, max(nxt, now))
 
-    # Unphased until the first message, then a pre-read and a read per control instant.
+    # Unphased until the first message, then one read per control instant (read_period):
+    # the backlog pre_read_ns before it, then what arrives from WAKE_EARLY_NS before it on.
     now = stream[0][0] - 1000
     while b.first_ns is None:
         now += b.period_ns
@@ -172,7 +174,7 @@ def per_period(b: Bridge, stream, commands) -> list:
         until(t_k - pr.pre_read_ns)
         read_queued(t_k - pr.pre_read_ns)
         estimate_due(t_k - pr.pre_read_ns)
-        read_sensors(t_k)
+        read_sensors(t_k - WAKE_EARLY_NS)
         k += 1
     return out
 

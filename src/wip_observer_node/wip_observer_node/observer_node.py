@@ -8,9 +8,9 @@ both work with no parameter change): wip/imu and wip/accel (sensor_msgs/Imu: the
 the specific force), wip/paper_accel (the paper's accelerometer, used when
 sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rate if given).
 Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
-wip/true_state instead. In realtime on the wall clock the sensor topics are read twice per
-control period, before each instant and at it (ros.sensor_read 'period': wip_ros.sensor_queues
-on the schedule of wip_core.period_read), each message at its DDS reception stamp; else the
+wip/true_state instead. In realtime on the wall clock the sensor topics are read once per
+control period, from shortly before each instant until it is estimated (ros.sensor_read
+'period': wip_ros.sensor_queues on the schedule of wip_core.period_read), each message at its DDS reception stamp; else the
 executor hands each message over as it arrives.
 
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
@@ -36,7 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core.estimation import Why
-from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
+from wip_core.period_read import MARGIN_NS, PeriodRead
 from wip_core.precompile import warm
 from wip_core.wire import check_stamp, other_clock, saturated_channels
 from wip_ros import contract as C
@@ -44,6 +44,7 @@ from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
 from wip_ros import ros_params as RP
 from wip_ros.node_params import declare
+from wip_ros.phase_keeper import PhaseKeeper
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 from wip_ros.sensor_queues import SensorQueues
 
@@ -53,6 +54,11 @@ INPUTS = {"imu": (Imu, C.IMU), "accel": (Imu, C.ACCEL),
           "paper_accel": (AccelWithCovarianceStamped, C.PAPER_ACCEL),
           "wheel": (JointState, C.WHEEL)}
 STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (published on a change)
+# The read per period sleeps until this long before the instant (time.sleep overshoots by
+# 0.15 ms typically, 0.9 ms at p99 here), and its timer is made again in phase when late by
+# more than REPHASE_NS at every call of a window (half of what the sleep leaves it).
+WAKE_EARLY_NS = 1_000_000
+REPHASE_NS = 800_000
 
 
 class ObserverNode(ManagedNode):
@@ -85,6 +91,7 @@ class ObserverNode(ManagedNode):
         self._frozen = None         # the status when last deactivated
         self.pub_est = self.pub_cov = self.sub_cmd = self._gate = None
         self._phase_timers = []           # realtime: the timers in the control instants' phase
+        self.rephased = 0                 # phase timers made again in phase (PhaseKeeper)
         self._subs = []
         # Realtime on the wall clock, the sensor topics are read per control period
         # (ros.sensor_read); lockstep waits on each message, and sim time has no arrival stamps.
@@ -214,11 +221,21 @@ class ObserverNode(ManagedNode):
         if not self._phased and b.first_ns is not None:
             self.start_control_timer()
 
-    def read_backlog(self) -> None:
+    def read_period(self) -> None:
+        """Read the backlog pre_read_ns before a control instant, then the instant's own.
+
+        Between the two it sleeps until WAKE_EARLY_NS before the instant: one timer per period,
+        whose call may be late by up to pre_read_ns - WAKE_EARLY_NS at no cost to the latency.
+        """
         if self.queues is None:
             return
         self.read_queued()
-        self.estimate_due(self._now_ns())
+        now = self._now_ns()
+        self.estimate_due(now)
+        rest = self.bridge.next_instant_ns() - WAKE_EARLY_NS - self._now_ns()
+        if 0 < rest <= self.period_read.pre_read_ns:
+            time.sleep(rest * 1e-9)
+        self.read_sensors()
 
     def read_queued(self) -> None:
         b, pr, take = self.bridge, self.period_read, self.take_sensor
@@ -321,8 +338,7 @@ class ObserverNode(ManagedNode):
     def start_control_timer(self) -> None:
         """Start the realtime timers: once per period each, in the control instants' phase.
 
-        Read per period: a read of the backlog period_read.pre_read_ns before each instant
-        (so that little is left to take at the instant) and the read at the instant.
+        Read per period: read_period, period_read.pre_read_ns before each instant.
         Otherwise a check max_wait after each instant. So an instant whose topics are late is
         still estimated (ControlClock.due).
         """
@@ -332,8 +348,7 @@ class ObserverNode(ManagedNode):
             self.destroy_timer(t)
         self._phase_timers = []
         if self.queues is not None:
-            self._phased_timer(b.first_ns - self.period_read.pre_read_ns, self.read_backlog)
-            self._phased_timer(b.first_ns, self.read_sensors)
+            self._phased_timer(b.first_ns - self.period_read.pre_read_ns, self.read_period)
         else:
             def check():
                 self.estimate_due(self._now_ns())
@@ -343,21 +358,32 @@ class ObserverNode(ManagedNode):
     def _phased_timer(self, at_ns: int, callback) -> None:
         """Call callback once per control period from the next at_ns + k period on.
 
-        rclpy's periodic timer keeps the phase of the moment it is made, so it is made at a
-        one-shot's call in phase, and the one-shot's delay is taken from the time now, not from
-        a caller's: a now from before the first estimate (its dispatch, 1.5-3 ms) put every
-        read of a run that much late, and with it every period's latency.
+        A one-shot timer finds the phase and makes the periodic one at its call; a periodic
+        timer late at every call of a window (PhaseKeeper) is made again that way. The delay
+        is taken from the time now, not from a caller's.
         """
+        keeper = PhaseKeeper(at_ns, self.bridge.period_ns, REPHASE_NS)
         period_s, steady = self.bridge.period_ns * 1e-9, self._steady
         i = len(self._phase_timers)
+        self._phase_timers.append(None)
+
+        def arm():
+            delay = keeper.delay_ns(self._now_ns())
+            self._phase_timers[i] = self.create_timer(delay * 1e-9, once, clock=steady)
 
         def once():
             self.destroy_timer(self._phase_timers[i])
-            self._phase_timers[i] = self.create_timer(period_s, callback, clock=steady)
+            self._phase_timers[i] = self.create_timer(period_s, periodic, clock=steady)
             callback()
 
-        delay = delay_to_phase(at_ns, self._now_ns(), self.bridge.period_ns)
-        self._phase_timers.append(self.create_timer(delay * 1e-9, once, clock=steady))
+        def periodic():
+            if keeper.called(self._now_ns()):
+                self.rephased += 1
+                self.destroy_timer(self._phase_timers[i])
+                arm()
+            callback()
+
+        arm()
 
     def on_true(self, msg: JointState) -> None:
         self.usage.active()
@@ -398,6 +424,7 @@ class ObserverNode(ManagedNode):
             out.update(self.period_read.diagnostics({**self.names, "command": C.COMMAND}))
             out["sensor_messages_built_by_rclpy"] = (self.queues.fallbacks if self.queues
                                                      else self._built_by_rclpy)
+            out["read_timer_rephased"] = self.rephased
         status = self.status_now() if self._frozen is None else self._frozen
         if status is not None:
             level, message, values = status
