@@ -55,7 +55,9 @@ def line(name: str, s: dict) -> str:
     pl, pid = s["plant"], s["pid"]
     out = (f"  {name:8s} {pl['wall_s']:5.1f} s: latency p50 {pid['latency_p50_ms']:.3f} ms "
            f"p99 {pid['latency_p99_ms']:.3f} ms, deadline misses {pl['deadline_misses']} of "
-           f"{pl['periods']}, sensor rate {pl['sensor_rate_hz']:.0f} Hz, fallen {pl['fallen']}; "
+           f"{pl['periods']}, sensor rate {pl['sensor_rate_hz']:.0f} Hz, fallen {pl['fallen']}, "
+           f"estimates {s['observer']['updates']}, read timer rephased "
+           f"{s['observer'].get('read_timer_rephased', '-')}; "
            f"CPU {cpu(s)}")
     if "foxglove" in s and s["foxglove"]:
         fx, c = s["foxglove"], s.get("client", {})

@@ -123,12 +123,42 @@ def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
     st = runner.stats()
     assert out.ended == 1 and st["periods"] == 50 and not runner.fallen
     assert len(out.states) == 51 and st["samples"] == 50 * 23 + 1
-    assert st["deadline_misses"] == 10             # t = 4.1 ... 5.0 got no command
+    assert st["deadline_misses"] == 9              # periods from t = 4.1 ... 4.9: none
     assert st["zeroed"] == 1 and any("zero torque" in w for w in out.warnings)
     assert runner.plant.u == 0.0
     stamps = [t for t, _ in out.readings]
     steps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert all(math.isclose(d, runner.sample_s, rel_tol=1e-6) for d in steps)
+
+
+def test_an_answer_that_comes_while_the_markers_go_out_is_not_a_miss():
+    """The PID's answer to a period's first sample can come before the plant has drawn the
+    markers of that sample (10 Hz, slower than the loop): it answers the period it starts,
+    so a run answered at every period has no deadline miss, wherever the answer lands."""
+    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
+    clock, out = FakeClock(), Out()
+    runner = PlantRunner(p, "realtime", out, clock=clock, wall_ns=clock.wall_ns,
+                         sleep=clock.sleep)
+    pid = DiscretePID.from_params(p)
+    due = []
+
+    def true_state(s, stamp_s, _record=out.true_state):
+        _record(s, stamp_s)
+        u = pid.update(s.alpha, s.alpha_dot)
+        if len(out.states) % 4 == 0:
+            runner.command(u)        # while the markers of this sample are drawn
+        else:
+            due.append(u)            # after them, with the next sample
+
+    def reading(r, stamp_s, _record=out.reading):
+        _record(r, stamp_s)
+        while due:
+            runner.command(due.pop())
+
+    out.true_state, out.reading = true_state, reading
+    runner.realtime_loop(threading.Event())
+    assert runner.stats()["periods"] == 50 and not runner.fallen
+    assert runner.stats()["deadline_misses"] == 0
 
 
 def test_a_realtime_fall_between_periods_is_in_the_trace(tmp_path):

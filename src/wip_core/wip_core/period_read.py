@@ -1,16 +1,18 @@
-"""When the realtime observer reads its sensor topics: twice per control period. No ROS import.
+"""When the realtime observer reads its sensor topics: once per control period. No ROS import.
 
 Taking each message as it arrives costs the node a wake-up and the build of a Python message
 per message, several times its own work on it (docs/measurements.md). Read per period instead,
 the messages queue in DDS between control instants (the newest ``ros.sensor_queue_depth`` per
-topic), and the node is woken twice per control period:
+topic), and the node is woken once per control period, by one timer (the observer node's
+read_period):
 
 1. ``pre_read_ns`` before control instant t_k, to take the backlog, so that little is left to
-   take at t_k, where the estimate waits for it;
-2. at t_k, to take what queued since, and, while t_k is not estimated, to wait for further
+   take at t_k, where the estimate waits for it; it then sleeps until shortly before t_k, so
+   that a timer late by up to most of pre_read_ns costs the estimate nothing;
+2. then to take what queued since, and, while t_k is not estimated, to wait for further
    arrivals, at most until t_k + max_wait (then the front end estimates t_k with what it has,
-   ControlClock.due): the estimate goes out when it would have on arrival, and between the
-   two wake-ups nothing wakes the node.
+   ControlClock.due): the estimate goes out when it would have on arrival, and between two
+   periods nothing wakes the node.
 
 Each read handles the messages in order of arrival, each with its own arrival time (the DDS
 reception stamp), so the fusion front end decides late, out of order and ready exactly as it

@@ -2,7 +2,7 @@
 
 rclpy's periodic timer is periodic from the moment it is made, so a timer made at a call that
 was itself late (a busy executor at start-up, the first estimate's dispatch) is late by as much
-at every call of the run: 1.5-9 ms in some runs here and not in others, and with it every
+at every call of the run: 1.8-3.2 ms in some runs here and not in others, and with it every
 period's sensor->command latency. A node checks each call against the schedule and makes the
 timer again in phase when every call of a window was late.
 """

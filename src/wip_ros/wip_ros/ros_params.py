@@ -74,8 +74,8 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
          "period without a complete reading is forecast (UKF) or held (docs/reliability.md)",
          0.0, 1.0),
     Spec("ros.sensor_read", str, "period", "observer, realtime on the wall clock: 'period' = the "
-         "sensor topics queue between control instants and are read twice per control period "
-         "(before each instant and at it), each message at its own arrival time "
+         "sensor topics queue between control instants and are read once per control period "
+         "(from an eighth of a period before each instant until it is estimated), each message at its own arrival time "
          "(wip_core.period_read); 'message' = each message is taken as it arrives (always so "
          "in lockstep and on sim time)",
          choices=("period", "message")),

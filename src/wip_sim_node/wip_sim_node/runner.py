@@ -179,7 +179,6 @@ class PlantRunner:
         wall0 = self._wall_ns() - int(round(i * dts * 1e9))
         wall0_s = wall0 * 1e-9
         seen = self._cmd_seq
-        u_cmd = self._cmd_u
         zeroing = False
         period_had_cmd = True
         if self._rt_next is None:
@@ -210,18 +209,20 @@ class PlantRunner:
                 self.skipped += 1
             else:
                 self._reading(r[0][1], stamp_s)
+            # A command that came while the sensors went out still counts for the period
+            # before; one that comes while the true state and the markers go out (drawing them
+            # takes longer than the loop's latency) can answer this sample: the next one's.
+            arrived = self._cmd_seq
             if boundary:
                 self.out.true_state(s, stamp_s)
-            # A command that came during this publish still counts for the period before.
-            if self._cmd_seq != seen:
-                seen = self._cmd_seq
+            if arrived != seen:
+                seen = arrived
                 period_had_cmd = True
-                u_cmd = self._cmd_u
             if boundary and i > 0:
                 if not period_had_cmd:
                     self.deadline_misses += 1
                 period_had_cmd = False
-            u = u_cmd
+            u = self._cmd_u
             if self._cmd_time is not None and clock() - self._cmd_time > self.zero_after:
                 u = 0.0
                 if not zeroing:
