@@ -39,7 +39,8 @@ def run(watched: int | None, seconds: float, T: float, env: dict, method: str,
         got = os.path.join(d, "client.json")
         if watched is not None:
             args.append("--foxglove")
-            client = subprocess.Popen(["nice", "-n", str(watched), "node", CLIENT, "ws://127.0.0.1:8765",
+            client = subprocess.Popen(["nice", "-n", str(watched), "node", CLIENT,
+                                       "ws://127.0.0.1:8765",
                                        repr(seconds + 300), got, only], env=env, cwd=ROOT)
         c0 = cpu_ticks()
         s = bringup(args, env, seconds + 300)

@@ -10,8 +10,8 @@ sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rat
 Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
 wip/true_state instead. In realtime on the wall clock the sensor topics are read once per
 control period, from shortly before each instant until it is estimated (ros.sensor_read
-'period': wip_ros.sensor_queues on the schedule of wip_core.period_read), each message at its DDS reception stamp; else the
-executor hands each message over as it arrives.
+'period': wip_ros.sensor_queues on the schedule of wip_core.period_read), each message at its
+DDS reception stamp; else the executor hands each message over as it arrives.
 
 Rejected (counted per kind, logged at a throttled rate, never passed on): NaN/Inf, values
 beyond the sensor range (ros.max_*), stamps later than now + ros.future_tolerance, a wrong

@@ -75,9 +75,9 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
          0.0, 1.0),
     Spec("ros.sensor_read", str, "period", "observer, realtime on the wall clock: 'period' = the "
          "sensor topics queue between control instants and are read once per control period "
-         "(from an eighth of a period before each instant until it is estimated), each message at its own arrival time "
-         "(wip_core.period_read); 'message' = each message is taken as it arrives (always so "
-         "in lockstep and on sim time)",
+         "(from an eighth of a period before each instant until it is estimated), each "
+         "message at its own arrival time (wip_core.period_read); 'message' = each message "
+         "is taken as it arrives (always so in lockstep and on sim time)",
          choices=("period", "message")),
     Spec("ros.sensor_queue_depth", int, 100, "observer, ros.sensor_read 'period': messages "
          "kept per sensor topic between two reads; more than the messages of one control "
