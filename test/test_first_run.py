@@ -99,7 +99,8 @@ def test_help_imports_neither_rclpy_nor_numba():
                  ["wip_pid_node.cli", "main", "wip-pid", "--help"],
                  ["wip_core.simulate", "main", "--help"],
                  ["wip_bringup.bringup", "main", "--help"],
-                 ["wip_tools.analyze", "main", "--help"]):
+                 ["wip_tools.analyze", "main", "--help"],
+                 ["wip_foxglove.cli", "main", "wip-foxglove", "--help"]):
         r = subprocess.run([sys.executable, "-c", HELP_IMPORTS, *argv], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 0, (argv, r.stderr[-2000:])

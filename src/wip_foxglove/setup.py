@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wip-foxglove = wip_foxglove.foxglove_node:main"
+            "wip-foxglove = wip_foxglove.cli:main"
         ],
     },
 )
