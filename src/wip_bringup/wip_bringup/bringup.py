@@ -40,6 +40,8 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
 # period and inject a command). The observer needs no clock but for its future-stamp check, and
 # a /clock subscription costs each lockstep period a callback, so it stays on wall time.
 SIM_TIME_ROLES = ("pid",)
+# --foxglove: how long the server outlives the nodes at the end (two looks at the graph).
+FOXGLOVE_LAST_LOOK_S = 1.2
 # --foxglove: the robot drawn this often (markers cost only while subscribed).
 FOXGLOVE_MARKERS_HZ = 10.0
 
@@ -486,13 +488,16 @@ def main(argv=None) -> int:
         if failed is None and args.foxglove:
             # Only now: a client's subscriptions are not taken for the nodes' own peers.
             children.append(Child("foxglove", [sys.executable, "-m",
-                                               "wip_foxglove.foxglove_node"], env,
+                                               "wip_foxglove.cli"], env,
                                   not args.quiet))
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
     finally:
         # The plant first, so its summary is that of the loop it ran.
         for c in children:
+            if c.role == "foxglove":
+                # Its clients see the nodes' topics go (it looks at the graph every 0.5 s).
+                time.sleep(FOXGLOVE_LAST_LOOK_S)
             c.stop(10.0)
         if manager is not None:
             manager.close()

@@ -259,12 +259,3 @@ def run(opts, argv: list) -> int:
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()
-
-
-def main(argv=None) -> int:
-    from .cli import main as cli_main
-    return cli_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
