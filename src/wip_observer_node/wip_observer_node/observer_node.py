@@ -230,8 +230,7 @@ class ObserverNode(ManagedNode):
         if self.queues is None:
             return
         self.read_queued()
-        now = self._now_ns()
-        self.estimate_due(now)
+        self.estimate_due(self._now_ns())
         rest = self.bridge.next_instant_ns() - WAKE_EARLY_NS - self._now_ns()
         if 0 < rest <= self.period_read.pre_read_ns:
             time.sleep(rest * 1e-9)

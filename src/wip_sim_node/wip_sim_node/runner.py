@@ -211,7 +211,8 @@ class PlantRunner:
                 self._reading(r[0][1], stamp_s)
             # A command that came while the sensors went out still counts for the period
             # before; one that comes while the true state and the markers go out (drawing them
-            # takes longer than the loop's latency) can answer this sample: the next one's.
+            # takes longer than the loop's latency) may already answer this sample, so it
+            # counts for the period this sample starts.
             arrived = self._cmd_seq
             if boundary:
                 self.out.true_state(s, stamp_s)
