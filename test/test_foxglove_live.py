@@ -85,9 +85,13 @@ def test_a_foreign_client_watches_and_tunes_a_realtime_run(procs, node_client, t
     window = [m for m in bag_state if lo <= stamp_ns(m.header) <= hi]
     assert len(window) > 200
     assert len(mine) >= 0.95 * len(window), (len(mine), len(window))
-    # ... decoding to the values the bag holds, to the last bit.
+    # ... decoding to the values the bag holds, to the last bit. In realtime the recorder's
+    # reliable KEEP_LAST reader can lose a sample to a starved moment, as the client can: the
+    # two decoders are compared on what both hold, nearly all of the client's.
     by_stamp = {stamp_ns(m.header): m for m in bag_state}
-    for st, names, pos in got["true_state"]:
+    both = [m for m in got["true_state"] if ns(m[0]) in by_stamp]
+    assert len(both) >= 0.99 * len(mine), (len(both), len(mine))
+    for st, names, pos in both:
         ref = by_stamp[ns(st)]
         assert names == list(ref.name) and pos == list(ref.position)
     # Markers (world frame, six of them) and the wheel frame the 3D view follows.
@@ -96,7 +100,8 @@ def test_a_foreign_client_watches_and_tunes_a_realtime_run(procs, node_client, t
     assert len(wf) > 50 and {(f[1], f[2]) for f in wf} == {("world", "wip_wheel")}
     bag_wf = {stamp_ns(m.header): m.transform.translation.x
               for m in bag_messages(bag, "/wip/markers/wheel_frame")}
-    assert all(bag_wf[ns(f[0])] == f[3] for f in wf)
+    wf_both = [f for f in wf if ns(f[0]) in bag_wf]
+    assert len(wf_both) >= 0.99 * len(wf) and all(bag_wf[ns(f[0])] == f[3] for f in wf_both)
     assert any(name == "wip_plant: loop" for name, _, _ in got["diagnostics"])
 
     # docs/foxglove-layout.json works live: its 3D topic and every plotted path are served,
