@@ -349,11 +349,12 @@ def test_what_the_law_does_not_cover_is_refused(sets, name):
 
 def test_montecarlo_csv_has_the_law_beside_every_row(tmp_path):
     from wip_tools import montecarlo as MC
+    from wip_tools import montecarlo_cli as CLI
     out = tmp_path / "mc"
-    rc = MC.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
+    rc = CLI.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
                   "relative,additive", "--levels", "0.003", "--dt", "0.1", "--widths",
-                  "0.01,0.05", "--trajectories", "8", "--duration", "120",
-                  "--law-trajectories", "100", "--out-dir", str(out)])
+                   "0.01,0.05", "--trajectories", "8", "--duration", "120",
+                   "--law-trajectories", "100", "--out-dir", str(out)])
     assert rc == 0
     rows = list(csv.DictReader(open(out / "montecarlo.csv")))
     assert len(rows) == 8
@@ -371,9 +372,9 @@ def test_montecarlo_csv_has_the_law_beside_every_row(tmp_path):
     assert all(r["law_regime"] == "deterministic crossing" for r in rel)
     assert (out / "dwell_law.png").stat().st_size > 1000
     # --no-law: the columns stay, empty of a prediction
-    rc = MC.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise", "additive",
+    rc = CLI.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise", "additive",
                   "--levels", "0.003", "--widths", "0.01", "--trajectories", "3",
-                  "--duration", "60", "--no-law", "--no-plots", "--out-dir", str(out)])
+                   "--duration", "60", "--no-law", "--no-plots", "--out-dir", str(out)])
     rows = list(csv.DictReader(open(out / "montecarlo.csv")))
     assert rc == 0 and all(r["predicted_mean_time"] == "nan" for r in rows)
     assert set(rows[0]) == set(MC.CSV_COLUMNS)

@@ -100,9 +100,39 @@ def test_help_imports_neither_rclpy_nor_numba():
                  ["wip_core.simulate", "main", "--help"],
                  ["wip_bringup.bringup", "main", "--help"],
                  ["wip_tools.analyze", "main", "--help"],
+                 ["wip_tools.montecarlo_cli", "main", "--help"],
                  ["wip_foxglove.cli", "main", "wip-foxglove", "--help"]):
         r = subprocess.run([sys.executable, "-c", HELP_IMPORTS, *argv], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 0, (argv, r.stderr[-2000:])
         heavy = r.stdout.splitlines()[-1]
         assert "usage:" in r.stdout and heavy == "", (argv, heavy, r.stderr[-500:])
+
+
+SIMULATE = """
+import sys
+from wip_core import simulate
+duration, out, own = sys.argv[1:]
+code = simulate.main(["--duration", duration, "--out", out], own_process=own == "own")
+print(code, "numba" in sys.modules)
+"""
+
+
+def test_a_short_wip_simulate_is_interpreted_with_the_compiled_rows(tmp_path):
+    """A run shorter than loading the compiled loop takes is interpreted, without numba, and
+    writes the compiled loop's file byte for byte; a longer one loads the compiled loop."""
+    from wip_core import fastloop_scope as FS, params as P
+    p = P.defaults()
+    limit = FS.INTERPRET_UP_TO_SUBSTEPS / P.substeps(p["dt"], p["h"]) * p["dt"]
+    assert FS.interpret_quicker(p, limit) and not FS.interpret_quicker(p, limit + p["dt"])
+    assert not FS.interpret_quicker(dict(p, **{"observer.method": "ukf"}), 1.0)
+    got = {}
+    for duration, own in (("1", "own"), ("1", "library"), (str(limit + 1), "own")):
+        out = tmp_path / f"{duration}-{own}.csv"
+        r = subprocess.run([sys.executable, "-c", SIMULATE, duration, str(out), own], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        got[duration, own] = r.stdout.split()[-2:]
+    assert got == {("1", "own"): ["0", "False"], ("1", "library"): ["0", "True"],
+                   (str(limit + 1), "own"): ["0", "True"]}
+    assert (tmp_path / "1-own.csv").read_bytes() == (tmp_path / "1-library.csv").read_bytes()

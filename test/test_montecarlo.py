@@ -12,6 +12,7 @@ from wip_core import loop as S
 from wip_core.sensors import SensorSuite
 from wip_tools import mc_engine as E
 from wip_tools import montecarlo as MC
+from wip_tools import montecarlo_cli as CLI
 
 from conftest import CONFIG
 
@@ -114,10 +115,10 @@ def test_bad_widths_and_seeds_are_refused():
 
 def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
     out = tmp_path / "mc"
-    rc = MC.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
+    rc = CLI.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
                   "relative,paper_additive", "--levels", "0.003,0.02", "--dt", "0.1,0.05",
-                  "--widths", "0.01,0.05", "--trajectories", "6", "--chunk", "4",
-                  "--duration", "120", "--out-dir", str(out)])
+                   "--widths", "0.01,0.05", "--trajectories", "6", "--chunk", "4",
+                   "--duration", "120", "--out-dir", str(out)])
     assert rc == 0
     rows = list(csv.DictReader(open(out / "montecarlo.csv")))
     # 2 noise models x 2 levels x 2 dt x 2 widths x (true, observed)
@@ -141,10 +142,10 @@ def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
 
 
 def test_cli_rejects_bad_arguments(tmp_path, capsys):
-    assert MC.main(["--config", CONFIG, "--noise", "pink", "--out-dir", str(tmp_path)]) == 2
+    assert CLI.main(["--config", CONFIG, "--noise", "pink", "--out-dir", str(tmp_path)]) == 2
     assert "--noise" in capsys.readouterr().err
-    assert MC.main(["--config", CONFIG, "--trajectories", "1", "--out-dir", str(tmp_path)]) == 2
-    assert MC.main(["--config", CONFIG, "--widths", "0,1", "--out-dir", str(tmp_path)]) == 2
+    assert CLI.main(["--config", CONFIG, "--trajectories", "1", "--out-dir", str(tmp_path)]) == 2
+    assert CLI.main(["--config", CONFIG, "--widths", "0,1", "--out-dir", str(tmp_path)]) == 2
 
 
 def test_grid_chunks_reassemble_in_order():

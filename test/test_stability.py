@@ -225,6 +225,23 @@ def test_integral_gain_zero_leaves_the_integral_out(paper):
     assert c.stable and c.radius < S.check_gains(paper).radius, c.reason
 
 
+@pytest.mark.parametrize("model", P.MODELS)
+def test_the_interpreted_linearisation_is_the_compiled_one(paper, model, monkeypatch):
+    """The check evaluates the kernel interpreted (no numba set-up in the PID node): the same
+    plants, bit for bit, as the compiled kernel's."""
+    p = dict(paper, model=model)
+    interpreted = S.linear_plants(p)
+    S._linear_plants.cache_clear()
+    monkeypatch.setattr(S, "interpreted", lambda f: f)
+    compiled = S.linear_plants(p)
+    S._linear_plants.cache_clear()
+    assert [lp.name for lp in interpreted] == [lp.name for lp in compiled]
+    for a, b in zip(interpreted, compiled):
+        assert a.F.tobytes() == b.F.tobytes() and a.G.tobytes() == b.G.tobytes()
+        assert a.u0 == b.u0 and a.f0 == b.f0
+        assert (a.f_grad is None and b.f_grad is None) or a.f_grad.tobytes() == b.f_grad.tobytes()
+
+
 def test_check_is_fast(paper):
     S.check_gains(paper)
     t0 = time.perf_counter()

@@ -25,7 +25,7 @@ setup(
             "wip-bag-info = wip_tools.baginfo:main",
             "wip-analyze = wip_tools.analyze:main",
             "wip-animate = wip_tools.animate:main",
-            "wip-montecarlo = wip_tools.montecarlo:main",
+            "wip-montecarlo = wip_tools.montecarlo_cli:main",
             "wip-compile = wip_tools.compile:main",
         ],
     },

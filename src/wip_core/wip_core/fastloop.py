@@ -31,6 +31,8 @@ import numpy as np
 from . import kernel
 from . import params as P
 from .dwell import dwell_update
+from .fastloop_scope import (OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, SENSOR_ADDITIVE,
+                             SENSOR_IDEAL, SENSOR_MODELS, SENSOR_RELATIVE_ALL, uncovered)
 from .estimation import inversion as INV
 from .estimation import small_angle as SA
 from .loop import COLUMNS
@@ -39,17 +41,6 @@ from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
 
 from .jit import njit
 
-SENSOR_IDEAL = 0
-SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
-SENSOR_ADDITIVE = 2
-SENSOR_RELATIVE_ALL = 3      # every channel
-SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
-                 "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}
-OBSERVER_EXACT = 0
-OBSERVER_INVERSION = 1
-OBSERVER_SMALL_ANGLE = 2
-OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION,
-             "small_angle": OBSERVER_SMALL_ANGLE}
 RNG_GIVEN, RNG_MT19937 = 0, 1
 
 # The float settings vector.
@@ -343,17 +334,6 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
 
 
 # -- the Python side ----------------------------------------------------------------------------
-
-def uncovered(p: dict) -> str | None:
-    """Return why the compiled loop does not run p (closed_loop does), or None."""
-    if p["sensors.timing"] != "synchronous":
-        return "sensors.timing = 'drivers'"
-    if p["sensors.model"] not in SENSOR_MODELS:
-        return f"sensors.model = {p['sensors.model']!r}"
-    if p["observer.method"] not in OBSERVERS:
-        return f"observer.method = {p['observer.method']!r}"
-    return None
-
 
 def settings(p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return run's (fp, ip, zpar, slips) for the validated parameters p."""

@@ -12,18 +12,12 @@ directories there are removed after an hour), else $XDG_CACHE_HOME/wip_core (~/.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
 import time
-
-try:
-    import numba
-    from numba import prange
-except ImportError:  # pragma: no cover
-    # numba is a hard dependency; this keeps the code importable
-    numba = None
-    prange = range
+import types
 
 PACKAGE = os.path.dirname(os.path.abspath(__file__))
 PREFIX = "numba-"
@@ -79,7 +73,7 @@ def prune(base: str, keep: str) -> None:
             shutil.rmtree(path, ignore_errors=True)
 
 
-def use_source_keyed_cache() -> str:
+def use_source_keyed_cache(numba) -> str:
     """Point numba's cache at cache_dir() (before any core function is decorated); return it."""
     d, own = cache_dir()
     numba.config.CACHE_DIR = d
@@ -89,26 +83,110 @@ def use_source_keyed_cache() -> str:
 
 
 DISPATCHERS: list = []     # every function compiled through njit, for cache_misses()
+_DISPATCHER_IDS: set = set()
+_interpreting = False      # inside interpreting()
+
+
+def _numba():
+    """Return numba, imported (half a second) and its cache pointed at CACHE_DIR at first use.
+
+    None when it is not installed (a hard dependency; this keeps the code importable).
+    """
+    global CACHE_DIR
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        return None
+    if "CACHE_DIR" not in globals():
+        CACHE_DIR = use_source_keyed_cache(numba)
+    return numba
+
+
+def __getattr__(name: str):
+    # prange and CACHE_DIR import numba only when asked for (not inside interpreting()).
+    if name == "prange":
+        nb = None if _interpreting else _numba()
+        return range if nb is None else nb.prange
+    if name == "CACHE_DIR":
+        _numba()
+        return globals()["CACHE_DIR"]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def njit(*args, **kwargs):
-    """numba.njit, remembering the dispatcher (as a decorator with or without arguments)."""
-    if numba is None:  # pragma: no cover
-        return args[0] if args and callable(args[0]) else (lambda f: f)
+    """numba.njit, remembering the dispatcher (as a decorator with or without arguments).
+
+    Inside interpreting(), or without numba, the function is returned as it is.
+    """
     if args and callable(args[0]):
         return njit(**kwargs)(args[0])
 
     def decorate(f):
-        d = numba.njit(*args, **kwargs)(f)
+        nb = None if _interpreting else _numba()
+        if nb is None:
+            return f
+        d = nb.njit(*args, **kwargs)(f)
         DISPATCHERS.append(d)
+        _DISPATCHER_IDS.add(id(d))
         return d
     return decorate
+
+
+@contextlib.contextmanager
+def interpreting(on: bool = True):
+    """Inside (if on), njit returns the functions it decorates as they are, plain Python.
+
+    numba decorates at import, so this holds for the modules first imported inside, and they
+    stay plain for the rest of the process: for a command's own process that runs briefly
+    (wip-simulate), before it has imported any compiled module. numba itself is not imported.
+    """
+    global _interpreting
+    old, _interpreting = _interpreting, _interpreting or on
+    try:
+        yield
+    finally:
+        _interpreting = old
+
+
+_INTERPRETED: dict = {}
+
+
+class _InterpretedModule:
+    """A module of ours seen from interpreted code: its njit functions interpreted."""
+
+    def __init__(self, module: types.ModuleType):
+        self._module = module
+
+    def __getattr__(self, name: str):
+        value = interpreted(getattr(self._module, name))
+        setattr(self, name, value)
+        return value
+
+
+def interpreted(f):
+    """Return njit function f as plain Python, the njit functions it calls interpreted too.
+
+    Callees are found by name or as an attribute of a module of ours (kernel.advance). For a
+    few calls in a process that runs nothing compiled (the gains check of the PID node and
+    of the bring-up): loading compiled code first sets up numba's target, half a second in a
+    fresh process, against microseconds for the calls. The arithmetic is the same IEEE
+    double arithmetic (nothing is compiled with fastmath).
+    """
+    if id(f) not in _DISPATCHER_IDS:
+        return f
+    if f not in _INTERPRETED:
+        py = f.py_func
+        scope = dict(py.__globals__)
+        _INTERPRETED[f] = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__,
+                                             py.__closure__)
+        for name, value in scope.items():
+            if id(value) in _DISPATCHER_IDS:
+                scope[name] = interpreted(value)
+            elif isinstance(value, types.ModuleType) and value.__name__.startswith("wip_"):
+                scope[name] = _InterpretedModule(value)
+    return _INTERPRETED[f]
 
 
 def cache_misses() -> int:
     """How many signatures this process compiled instead of loading them from the cache."""
     return sum(sum(d.stats.cache_misses.values()) for d in DISPATCHERS)
-
-
-if numba is not None:
-    CACHE_DIR = use_source_keyed_cache()

@@ -9,23 +9,38 @@ from . import params as P
 from .cli import EXIT_CODES, common_args, load_params, output_folder
 
 
-def main(argv=None) -> int:
+def main(argv=None, own_process: bool | None = None) -> int:
+    """Run wip-simulate with argv (default sys.argv).
+
+    own_process (default: argv is None, as the console script calls it): the process is this
+    command's, so that a short run may import the core interpreted (fastloop_scope).
+    """
     ap = argparse.ArgumentParser(prog="wip-simulate", description=__doc__, epilog=EXIT_CODES)
     common_args(ap)
     ap.add_argument("--duration", type=float, default=100.0, help="dimensionless time to run")
     ap.add_argument("--seed", type=int, default=None, help="sensor-noise seed (parameter 'seed')")
     ap.add_argument("--out", default="wip.csv", help="CSV file to write")
     args = ap.parse_args(argv)
-    # The core (numba) after the arguments: --help and a usage error need none of it.
-    from . import fastloop
-    from .estimation import KalmanObserver, make_observer
-    from .loop import COLUMNS, closed_loop, write_csv, write_table
-    from .sensors import make_sensors
-    from .stability import check_gains
     try:
         p = load_params(args)
         if not (args.duration > 0 and math.isfinite(args.duration)):
             raise P.ParameterError("--duration", args.duration, "a finite value > 0")
+    except P.ParameterError as e:
+        print(f"wip-simulate: {e}", file=sys.stderr)
+        return 2
+    # The core (numba) after the arguments: --help and a usage error need none of it. A run
+    # shorter than loading the compiled loop takes is interpreted: the same rows, bit for bit.
+    from .fastloop_scope import interpret_quicker
+    from .jit import interpreting
+    own = argv is None if own_process is None else own_process
+    with interpreting(own and "wip_core.kernel" not in sys.modules
+                      and interpret_quicker(p, args.duration)):
+        from . import fastloop
+        from .estimation import KalmanObserver, make_observer
+        from .loop import COLUMNS, closed_loop, write_csv, write_table
+        from .sensors import make_sensors
+        from .stability import check_gains
+    try:
         observer = make_observer(p)
         make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
         output_folder(args.out, "wip-simulate", "--out")

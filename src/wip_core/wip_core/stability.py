@@ -55,6 +55,7 @@ import numpy as np
 
 from . import kernel
 from . import params as P
+from .jit import interpreted
 from .model import MODEL_CODES, surface_arrays
 
 LABELS = {"rolling": "rolling wheel", "rolling forward": "wheel rolling forward",
@@ -113,7 +114,7 @@ def _companion(grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _model_key(p: dict) -> tuple:
     zkind, zpar = surface_arrays(p)
-    z = float(kernel.surface_z(p["initial.beta"], zkind, zpar))
+    z = float(interpreted(kernel.surface_z)(p["initial.beta"], zkind, zpar))
     return (p["model"], float(p["zeta"]), float(p["rho"]), float(p["nu"]), float(p["gamma"]), z)
 
 
@@ -121,6 +122,8 @@ def _model_key(p: dict) -> tuple:
 def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float, z: float
                    ) -> tuple[LinearPlant, ...]:
     code = MODEL_CODES[model]
+    slip_accel = interpreted(kernel.slip_accel)
+    stick_accel_and_force = interpreted(kernel.stick_accel_and_force)
     hard = P.is_hard(model)
     nu = 0.0 if hard else nu
     plants = []
@@ -128,7 +131,7 @@ def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float,
     rolling = []
     for sigma in sigmas:
         def add(al, a, u, sigma=sigma):
-            return kernel.slip_accel(code, al, a, 0.0, u, sigma, zeta, rho, nu, gamma, z)[0]
+            return slip_accel(code, al, a, 0.0, u, sigma, zeta, rho, nu, gamma, z)[0]
         # alpha'' is affine in u at alpha = alpha' = 0: two evaluations give u*.
         a0, a1 = add(0.0, 0.0, 0.0), add(0.0, 0.0, 1.0)
         u0 = -a0 / (a1 - a0) if a1 != a0 else 0.0
@@ -141,10 +144,10 @@ def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float,
         plants.append(LinearPlant(name, F, G, u0))
     if nu > 0.0 and abs(gamma * math.sin(z)) <= nu:
         def stuck_add(al, a, u):
-            return kernel.stick_accel_and_force(al, a, u, zeta, rho, gamma, z)[0]
+            return stick_accel_and_force(al, a, u, zeta, rho, gamma, z)[0]
 
         def stuck_f(al, a, u):
-            return kernel.stick_accel_and_force(al, a, u, zeta, rho, gamma, z)[1]
+            return stick_accel_and_force(al, a, u, zeta, rho, gamma, z)[1]
         _, grad = _derivatives(stuck_add, 0.0)
         f0, fgrad = _derivatives(stuck_f, 0.0)
         F, G = _companion(grad)

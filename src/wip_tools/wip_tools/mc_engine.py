@@ -29,9 +29,10 @@ import numpy as np
 from wip_core.jit import njit, prange
 
 from wip_core import fastloop as F
+from wip_core.fastloop_scope import BATCH_OBSERVERS
 
 SENSOR_MODELS = F.SENSOR_MODELS
-OBSERVERS = {m: F.OBSERVERS[m] for m in ("exact", "inversion")}
+OBSERVERS = {m: F.OBSERVERS[m] for m in BATCH_OBSERVERS}
 INFO = (F.I_PERIODS, F.I_FALLEN, F.I_REJECTED, F.I_STOPS, F.I_BREAKAWAYS, F.I_GUARD)
 
 

@@ -20,7 +20,6 @@ cluster when no address is given); the results do not depend on the backend.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import itertools
 import math
@@ -35,7 +34,7 @@ from wip_core import dwell as D
 from wip_core import dwell_law as LAW
 from wip_core import params as P
 
-from .mc_engine import OBSERVERS, SENSOR_MODELS, BatchResult, check_supported, simulate_batch
+from .mc_engine import SENSOR_MODELS, BatchResult, check_supported, simulate_batch
 
 ALIASES = {"relative": "paper_relative", "relative_all": "paper_relative_all",
            "additive": "paper_additive"}
@@ -467,42 +466,10 @@ OWN_OPTIONS = {"observer.method": "--observer", "sensors.model": "--noise",
                "sensors.error_bound": "--levels", "dt": "--dt", "seed": "--seed"}
 
 
-def main(argv=None) -> int:
-    from wip_core.cli import EXIT_CODES, common_args, load_params, output_folder
+def run(args) -> int:
+    """Run the grid that the parsed command line (wip_tools.montecarlo_cli) asks for."""
+    from wip_core.cli import load_params, output_folder
 
-    ap = argparse.ArgumentParser(prog="wip-montecarlo", description=__doc__, epilog=EXIT_CODES,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    common_args(ap)
-    ap.add_argument("--noise", default="paper_relative,paper_additive",
-                    help="sensor models (sensors.model), comma-separated: "
-                         f"{', '.join(SENSOR_MODELS)}; 'relative'/'relative_all'/'additive' "
-                         "are short for paper_relative/paper_relative_all/paper_additive")
-    ap.add_argument("--levels", default="0.003,0.02,0.05",
-                    help="error bounds b (sensors.error_bound): errors uniform in (-b, b)")
-    ap.add_argument("--observer", default="inversion", choices=sorted(OBSERVERS),
-                    help="observer.method in the loop (default: the corrected inversion)")
-    ap.add_argument("--dt", default="0.1", help="control periods, comma-separated")
-    ap.add_argument("--widths", default="0.005,0.01,0.02,0.05,0.1",
-                    help="layer widths w for |beta'| < w, comma-separated")
-    ap.add_argument("--trajectories", type=int, default=200, help="trajectories per setting")
-    ap.add_argument("--duration", type=float, default=700.0,
-                    help="dimensionless time per trajectory (the paper's initial state "
-                         "reaches beta' = 0 near t = 520)")
-    ap.add_argument("--seed", type=int, default=0, help="base seed of all noise")
-    ap.add_argument("--chunk", type=int, default=50, help="trajectories per task")
-    ap.add_argument("--lmax", type=int, default=200, help="longest visit kept in the histogram")
-    ap.add_argument("--conf", type=float, default=0.95, help="confidence level of the CIs")
-    ap.add_argument("--backend", default="local", choices=("local", "dask"))
-    ap.add_argument("--scheduler", default=None, help="dask scheduler address (backend dask)")
-    ap.add_argument("--out-dir", default="out/montecarlo", help="folder for the CSV and PNGs")
-    ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--no-law", action="store_true",
-                    help="leave out the dwell-time law's prediction (wip_core.dwell_law)")
-    ap.add_argument("--law-trajectories", type=int, default=None,
-                    help="trajectories of the law's reduced model per setting (default: 4 x "
-                         "--trajectories, at least 200; its own CI is in the CSV)")
-    ap.add_argument("--law-seed", type=int, default=16, help="seed of the law's reduced model")
-    args = ap.parse_args(argv)
     try:
         for text in args.set:
             name = P.parse_override(text)[0]
@@ -555,7 +522,3 @@ def main(argv=None) -> int:
         for f in plot(cells, results, rows, widths, args.out_dir, args.lmax):
             print(f"  wrote {f}")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
