@@ -27,7 +27,7 @@ from wip_core import params as P
 from wip_ros import ros_params as RP
 from wip_core.cli import EXIT_CODES, default_config, output_folder
 from wip_ros import topics
-from wip_ros import scheduling
+from wip_ros import discovery, scheduling
 from wip_ros.topics import SUMMARY_PREFIX
 
 # The suite's topics in the default namespace, as the recorder subscribes to them.
@@ -99,7 +99,9 @@ class Manager:
         return "no lifecycle services from " + ", ".join(self.names[r] for r in missing)
 
     def _call(self, client, req, seconds: float):
-        fut = client.call_async(req)
+        return self._answer(client, client.call_async(req), seconds)
+
+    def _answer(self, client, fut, seconds: float):
         end = time.monotonic() + seconds
         while not fut.done() and time.monotonic() < end:
             self.spin(0.05)
@@ -108,9 +110,17 @@ class Manager:
             return None
         return fut.result()
 
+    def request(self, role: str, label: str):
+        """Send role's node a transition request; transition(..., sent=) waits for it."""
+        from lifecycle_msgs.msg import Transition
+        return self.change[role].call_async(self.ChangeState.Request(
+            transition=Transition(label=label)))
+
     def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0,
-                   heard=None):
+                   heard=None, sent=None):
         """Ask role's node for a transition; with wait, True once it is in the goal state.
+
+        sent: the request's future if request() sent it already.
 
         Fast DDS drops a response whose reply reader the server has not matched yet, so a
         request left unanswered is followed by get_state, and sent again if the node is not
@@ -128,7 +138,9 @@ class Manager:
         send, res = True, None
         while time.monotonic() < max(end, (heard() + timeout) if heard else end):
             if send:
-                res = self._call(self.change[role], req, 5.0)
+                res = (self._call(self.change[role], req, 5.0) if sent is None else
+                       self._answer(self.change[role], sent, 5.0))
+                sent = None
                 if res is not None and res.success:
                     return True
                 send = False
@@ -196,6 +208,7 @@ def child_env() -> dict:
     env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 200 + 1))
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
+    discovery.use_profile(env)
     return env
 
 
@@ -314,9 +327,13 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
     child = {c.role: c for c in children}
     for label, order in (("configure", ("plant", "observer", "pid")),
                          ("activate", ("pid", "observer", "plant"))):
+        # The nodes load their compiled core while configuring: all at once. Each activation
+        # waits for the one before, since a node subscribes once its readers are matched.
+        sent = ({role: manager.request(role, label) for role in order}
+                if label == "configure" else {})
         for role in order:
             if not manager.transition(role, label, timeout=timeout,
-                                      heard=lambda c=child[role]: c.heard):
+                                      heard=lambda c=child[role]: c.heard, sent=sent.get(role)):
                 gone = dead()
                 return (f"{manager.names[role]}: {label} failed"
                         + (f" ({gone})" if gone else " (see its log)"))
@@ -460,7 +477,7 @@ def main(argv=None) -> int:
     manager = None
     failed = None
     for k, v in env.items():
-        if k.startswith(("ROS_", "RMW_")):
+        if k.startswith(("ROS_", "RMW_")) or k == discovery.VARIABLE:
             os.environ[k] = v
     try:
         manager = Manager(node_names(args.remap))

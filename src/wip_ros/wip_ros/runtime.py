@@ -13,7 +13,7 @@ from rclpy.task import Future
 
 from wip_core import params as P
 
-from . import entry, node_args, scheduling
+from . import discovery, entry, node_args, scheduling
 from .contract import SUMMARY_PREFIX
 from .node_params import check_command_line, check_params_files
 
@@ -175,6 +175,7 @@ def run(make_node, name: str, argv=None) -> int:
         msg = str(e) if str(e).startswith(name) else f"{name}: {e}"
         print(msg, file=sys.stderr, flush=True)
         return 2
+    discovery.use_profile()
     rclpy.init(args=argv)
     node = None
     sched = {}
