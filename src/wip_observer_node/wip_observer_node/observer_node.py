@@ -42,6 +42,7 @@ from wip_core.wire import check_stamp, other_clock, saturated_channels
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
+from wip_ros.matching import graph_counts, unmatched
 from wip_ros import ros_params as RP
 from wip_ros.node_params import declare
 from wip_ros.phase_keeper import PhaseKeeper
@@ -186,6 +187,9 @@ class ObserverNode(ManagedNode):
 
     def subscribe_when_matched(self) -> None:
         if self.pub_est.get_subscription_count() < 1 + self.cfg.ros.recorders:
+            return
+        mine = graph_counts(self, (self.pub_est, self.pub_cov))
+        if self.mode == "lockstep" and unmatched(mine):
             return
         if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
             return

@@ -32,6 +32,7 @@ from wip_core.stability import check_gains
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros.managed import ManagedNode
+from wip_ros.matching import graph_counts, unmatched
 from wip_ros import ros_params as RP
 from wip_ros.node_params import declare, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
@@ -123,6 +124,8 @@ class PidNode(ManagedNode):
 
     def subscribe_when_matched(self) -> None:
         if self.pub_cmd.get_subscription_count() < 1 + self.cfg.ros.recorders:
+            return
+        if self.mode == "lockstep" and unmatched(graph_counts(self, (self.pub_cmd,))):
             return
         self._gate.cancel()
         self._sub = self.create_subscription(JointState, C.ESTIMATE, self.on_estimate,

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import time
 from collections import Counter
@@ -156,6 +157,18 @@ def spin(ex, node) -> None:
         ex.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE_S)
 
 
+def quiet_stop_signals() -> None:
+    """SIGINT and SIGTERM stop the node without a KeyboardInterrupt inside a callback.
+
+    rclpy's handler (installed at init, it calls the one before it) shuts the context down and
+    wakes the executor, so the spin loop ends; Python's own SIGINT handler would then raise
+    KeyboardInterrupt in whatever callback runs, which the events executor logs as FATAL with
+    a traceback on every normal stop.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: None)
+
+
 def run(make_node, name: str, argv=None) -> int:
     """Run a node: rclpy.init, build it, spin, print its summary, shut down.
 
@@ -176,6 +189,7 @@ def run(make_node, name: str, argv=None) -> int:
         print(msg, file=sys.stderr, flush=True)
         return 2
     discovery.use_profile()
+    quiet_stop_signals()
     rclpy.init(args=argv)
     node = None
     sched = {}

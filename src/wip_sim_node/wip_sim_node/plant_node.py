@@ -39,6 +39,7 @@ from wip_ros import convert as M
 from wip_ros.command_graph import CommandWatch
 from wip_ros.commander import CommandGuard, qualify
 from wip_ros.managed import ManagedNode
+from wip_ros.matching import graph_counts, unmatched
 from wip_ros import ros_params as RP
 from wip_ros.node_params import declare
 from wip_ros.runtime import Throttled, Usage, run
@@ -46,7 +47,7 @@ from wip_ros.runtime import Throttled, Usage, run
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
 from .runner import PlantRunner, fall_message
-from .status import Peers, RunClock, loop_status, unmatched, waiting_for
+from .status import Peers, RunClock, loop_status, waiting_for
 
 
 class PlantNode(ManagedNode):
@@ -183,8 +184,7 @@ class PlantNode(ManagedNode):
                               self.cfg.observer.method == "exact")
         if missing is None and self.mode == "lockstep":
             pubs = self.sensor_pubs() + [self.pub_true, self.pub_clock] + self.marker_pubs()
-            missing = unmatched((p.topic_name, self.count_subscribers(p.topic_name),
-                                 p.get_subscription_count()) for p in pubs if p is not None)
+            missing = unmatched(graph_counts(self, pubs))
         if missing is None:
             self.destroy_timer(self._startup)
             self._startup = None

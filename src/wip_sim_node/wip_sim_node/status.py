@@ -58,20 +58,6 @@ def waiting_for(peers: Peers, recorders: int, exact: bool) -> str | None:
     return None
 
 
-def unmatched(topics) -> str | None:
-    """Return the first topic with a subscription on the graph its publisher has not matched.
-
-    topics: (name, subscriptions on the graph, subscriptions matched) per published topic. In
-    lockstep the plant waits for these too, so that a recorder started before the run (in
-    another shell, without ros.recorders) gets its first message, t = 0, as well: a reliable
-    publisher does not resend what it published before a reader matched.
-    """
-    for name, seen, matched in topics:
-        if matched < seen:
-            return f"{seen - matched} subscription(s) of {name} seen on the graph (a recorder)"
-    return None
-
-
 @dataclass
 class RunClock:
     """The run's wall time [s] from its start to its end, the time deactivated left out."""
