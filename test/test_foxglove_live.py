@@ -21,7 +21,9 @@ from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (p
 
 pytestmark = needs_netns
 CLIENT = Path(ROOT) / "test" / "foxglove_client"
-DURATION = 150.0          # model time: 33.9 s wall
+# Model time: 18.1 s wall. The client needs about 6 s of the loop after it connects (3 s of
+# state, then the gains, then the second client), which comes 4-5 s after the bring-up starts.
+DURATION = 80.0
 WANTED = {"/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics",
           "/wip/estimate", "/wip/effort_controller/commands"}
 LAYOUT = Path(ROOT) / "docs" / "foxglove-layout.json"

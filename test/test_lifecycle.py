@@ -69,7 +69,8 @@ def test_a_foreign_lifecycle_client_pauses_the_pid_and_the_loop_recovers(procs, 
     env = ros_env()
     node, ex = probe(env, "operator")
     lc = Lifecycle(node, ex)
-    pr, js = start_bringup(procs, env, tmp_path, "--duration", "150",
+    # Paused near t = 60, then 45 time units (10 s) for the loop to show it recovered.
+    pr, js = start_bringup(procs, env, tmp_path, "--duration", "110",
                            "--set", "ros.torque_zero_after=0.3")
     spin_until(ex, lambda: all(lc.state(n) == "active" for n in NODES), 90,
                "all three nodes active")
@@ -84,7 +85,7 @@ def test_a_foreign_lifecycle_client_pauses_the_pid_and_the_loop_recovers(procs, 
     code, s, out = finish(pr, js, ex, 120)
     assert code == 0, out
     pl, pid = s["plant"], s["pid"]
-    assert not pl["fallen"] and pl["t"] >= 150 - 1e-9, out
+    assert not pl["fallen"] and pl["t"] >= 110 - 1e-9, out
     assert pl["zeroed"] >= 1, pl                  # what a dead controller gets
     assert pid["activations"] == 2 and pid["commands"] > 500, pid
     # The end of the run is not a fault: the manager deactivates the PID as the plant ends.
@@ -101,7 +102,8 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
     node, ex = probe(env, "teleop")
     lc = Lifecycle(node, ex)
     plant_diag = diagnostics(node, "wip_plant: loop")
-    pr, js = start_bringup(procs, env, tmp_path, "--duration", "120",
+    # 20 s of wall time: 8 s of the teleop, then its status clears within a second or two.
+    pr, js = start_bringup(procs, env, tmp_path, "--duration", "90",
                            "--set", "ros.diagnostics_period=0.2")
     spin_until(ex, lambda: lc.state("/wip_plant") == "active", 90, "the plant active")
     time.sleep(1.0)

@@ -68,10 +68,10 @@ def summary(pr, sig=signal.SIGINT):
 
 @pytest.mark.parametrize("setup", ["ukf", "inversion"])
 def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup):  # noqa: F811
-    """100 time units (22.6 s) of realtime: one estimate per control period, upright, and the
-    summary says what each topic gave and how much of it was used. With the UKF the encoder
-    driver is also stopped for 2 s and started again: /diagnostics goes WARN within 1 s and
-    back to OK once it returns."""
+    """Realtime: one estimate per control period, upright, and the summary says what each topic
+    gave and how much of it was used. With the UKF the encoder driver is also stopped for 2 s
+    and started again: /diagnostics goes WARN within 1 s and back to OK once it returns, so
+    that run is 100 time units (22.6 s), the inversion's 60 (13.5 s)."""
     from diagnostic_msgs.msg import DiagnosticArray
     env = ros_env()
     n, ex = probe(env)
@@ -85,6 +85,8 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
                 values.update({kv.key: kv.value for kv in st.values})
     n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     params = (*SETUPS[setup], "ros.mode:=realtime", "ros.diagnostics_period:=0.5")
+    duration = 100.0 if setup == "ukf" else 60.0
+    periods = round(duration / 0.1)
     drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
     obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
     pid = node(procs, "wip_pid_node.pid_node", env, params)
@@ -97,7 +99,7 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
     # the plant and the drivers' callbacks took both cores (the plant then skipped a fifth of
     # its samples), which tests the machine, not the observer.
     plant = node(procs, "wip_sim_node.plant_node", env,
-                 (*params, "ros.duration:=100.0", "ros.sensor_rate_hz:=200.0",
+                 (*params, f"ros.duration:={duration}", "ros.sensor_rate_hz:=200.0",
                   "ros.autostart:=false"), PLANT_REMAPS)
     lifecycle(n, ex, "/wip_plant", "configure")
     t_end = time.monotonic() + 60
@@ -144,8 +146,8 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
                                      "latency_p99_ms", "latency_max_ms")},
              [(round(t - (stopped_at or 0), 2), lv, m) for t, lv, m in levels])
     print(json.dumps({"plant": pl, "observer": ob, "pid": pi, "levels": brief[3]}, default=str))
-    assert pl["fallen"] is False and pl["periods"] == 1000, brief
-    assert 0.9 * 1000 <= ob["updates"] <= 1.1 * 1000, (brief, ob)
+    assert pl["fallen"] is False and pl["periods"] == periods, brief
+    assert 0.9 * periods <= ob["updates"] <= 1.1 * periods, (brief, ob)
     assert ob["invalid_estimates"] <= 20, (brief, ob)
     fu = ob["fusion"]
     for topic, measures in (("/robot/imu", "gyro"), ("/robot/accel", "accel"),
@@ -153,10 +155,12 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
         if setup == "inversion" and topic == "/robot/accel":
             assert fu[topic + ".measures"] == "nothing"        # the paper's channels are used
             topic, measures = "/robot/paper_accel", "accel"
-        assert fu[topic + ".measures"] == measures and fu[topic + ".used"] > 500, (topic, fu)
+        assert fu[topic + ".measures"] == measures and fu[topic + ".used"] > periods / 2, \
+            (topic, fu)
         # /diagnostics says the same, per topic
-        assert values[topic + ".measures"] == measures and int(values[topic + ".used"]) > 500
-    assert pi["commands"] >= 900
+        assert values[topic + ".measures"] == measures and \
+            int(values[topic + ".used"]) > periods / 2
+    assert pi["commands"] >= 0.9 * periods
     if stopped_at is not None:
         warn = [t for t, lv, _m in levels if stopped_at < t and lv >= 1]
         assert warn and warn[0] - stopped_at <= 1.0, (levels, stopped_at)
