@@ -91,6 +91,15 @@ print(",".join(heavy))
 """
 
 
+def test_the_gains_check_imports_no_numba():
+    """The PID node and the bring-up check the gains on a plain copy of the kernel."""
+    probe = ("import sys\nfrom wip_core import params as P, stability as S\n"
+             "print(S.check_gains(P.defaults()).stable, 'numba' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=60)
+    assert r.stdout.split() == ["True", "False"], r.stdout + r.stderr[-2000:]
+
+
 def test_help_imports_neither_rclpy_nor_numba():
     """--help of the nodes and of the tools that simulate or analyse answers from the
     argument parser and the parameter tables: no ROS, no compiled core, no statistics."""

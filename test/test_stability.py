@@ -227,16 +227,18 @@ def test_integral_gain_zero_leaves_the_integral_out(paper):
 
 @pytest.mark.parametrize("model", P.MODELS)
 def test_the_interpreted_linearisation_is_the_compiled_one(paper, model, monkeypatch):
-    """The check evaluates the kernel interpreted (no numba set-up in the PID node): the same
-    plants, bit for bit, as the compiled kernel's."""
+    """The check evaluates a plain-Python copy of the kernel (no numba in the PID node and the
+    bring-up): the same plants, bit for bit, as the compiled kernel's."""
     p = dict(paper, model=model)
-    interpreted = S.linear_plants(p)
+    plain = S.linear_plants(p)
     S._linear_plants.cache_clear()
-    monkeypatch.setattr(S, "interpreted", lambda f: f)
+    monkeypatch.setattr(S, "_kernel", lambda: kernel)
     compiled = S.linear_plants(p)
     S._linear_plants.cache_clear()
-    assert [lp.name for lp in interpreted] == [lp.name for lp in compiled]
-    for a, b in zip(interpreted, compiled):
+    assert not isinstance(S.plain_module("wip_core.kernel").slip_accel,
+                          type(kernel.slip_accel))            # the copy is not compiled
+    assert [lp.name for lp in plain] == [lp.name for lp in compiled]
+    for a, b in zip(plain, compiled):
         assert a.F.tobytes() == b.F.tobytes() and a.G.tobytes() == b.G.tobytes()
         assert a.u0 == b.u0 and a.f0 == b.f0
         assert (a.f_grad is None and b.f_grad is None) or a.f_grad.tobytes() == b.f_grad.tobytes()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import os
 import shutil
 import time
@@ -83,7 +84,6 @@ def use_source_keyed_cache(numba) -> str:
 
 
 DISPATCHERS: list = []     # every function compiled through njit, for cache_misses()
-_DISPATCHER_IDS: set = set()
 _interpreting = False      # inside interpreting()
 
 
@@ -127,7 +127,6 @@ def njit(*args, **kwargs):
             return f
         d = nb.njit(*args, **kwargs)(f)
         DISPATCHERS.append(d)
-        _DISPATCHER_IDS.add(id(d))
         return d
     return decorate
 
@@ -148,43 +147,21 @@ def interpreting(on: bool = True):
         _interpreting = old
 
 
-_INTERPRETED: dict = {}
+def plain_module(name: str) -> types.ModuleType:
+    """Return a copy of the core's module name, its njit functions plain Python; numba unused.
 
-
-class _InterpretedModule:
-    """A module of ours seen from interpreted code: its njit functions interpreted."""
-
-    def __init__(self, module: types.ModuleType):
-        self._module = module
-
-    def __getattr__(self, name: str):
-        value = interpreted(getattr(self._module, name))
-        setattr(self, name, value)
-        return value
-
-
-def interpreted(f):
-    """Return njit function f as plain Python, the njit functions it calls interpreted too.
-
-    Callees are found by name or as an attribute of a module of ours (kernel.advance). For a
-    few calls in a process that runs nothing compiled (the gains check of the PID node and
-    of the bring-up): loading compiled code first sets up numba's target, half a second in a
-    fresh process, against microseconds for the calls. The arithmetic is the same IEEE
-    double arithmetic (nothing is compiled with fastmath).
+    The copy is not in sys.modules and the module itself is not touched: for a handful of
+    calls in a process that runs nothing compiled (the gains check in the PID node and the
+    bring-up), where importing numba and loading compiled code would cost about a second
+    against microseconds for the calls. The module's own imports are the usual ones, so its
+    njit callees must be its own functions, as the kernel's are. The arithmetic is the same
+    IEEE double arithmetic (nothing is compiled with fastmath); test_stability compares.
     """
-    if id(f) not in _DISPATCHER_IDS:
-        return f
-    if f not in _INTERPRETED:
-        py = f.py_func
-        scope = dict(py.__globals__)
-        _INTERPRETED[f] = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__,
-                                             py.__closure__)
-        for name, value in scope.items():
-            if id(value) in _DISPATCHER_IDS:
-                scope[name] = interpreted(value)
-            elif isinstance(value, types.ModuleType) and value.__name__.startswith("wip_"):
-                scope[name] = _InterpretedModule(value)
-    return _INTERPRETED[f]
+    spec = importlib.util.find_spec(name)
+    module = importlib.util.module_from_spec(spec)
+    with interpreting():
+        spec.loader.exec_module(module)
+    return module
 
 
 def cache_misses() -> int:

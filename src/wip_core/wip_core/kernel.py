@@ -13,16 +13,8 @@ import numpy as np
 
 from .jit import njit
 
-# Model codes (names in wip_core.params.MODELS).
-PAPER = 0              # section 2 as printed, with the rho*sin(alpha-z)*beta'^2 term
-NO_BETA_DOT_SQ = 1     # the same without that term (what a Lagrangian derivation gives)
-HARD_INCLINED = 2      # reduced equation (EqPendulumOnWheel1WithStab), nu = 0, z = const
-HARD_HORIZONTAL = 3    # reduced equation (EqPendulumOnWheel0WithStab), nu = 0, z = 0
-
-# Surface profile codes z(beta).
-Z_CONSTANT = 0         # zpar = [z0]
-Z_SINUSOID = 1         # zpar = [z0, amplitude, wavenumber (1/rad of wheel turn), phase]
-Z_PIECEWISE = 2        # zpar = [n, b_1..b_{n-1}, z_1..z_n]: z = z_k on [b_{k-1}, b_k)
+from .model_data import (HARD_HORIZONTAL, HARD_INCLINED, NO_BETA_DOT_SQ,  # noqa: F401
+                         PAPER, Z_CONSTANT, Z_PIECEWISE, Z_SINUSOID)
 
 MAX_EVENTS_PER_STEP = 16
 ROOT_TOL = 1e-14

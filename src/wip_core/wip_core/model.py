@@ -5,49 +5,15 @@ The state advances one control period at a time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernel
 from . import params as P
+from .model_data import (MODEL_CODES, TRUE_STATE_NAMES, TrueSample,  # noqa: F401 (here too)
+                         surface_arrays)
 
-MODEL_CODES = {"paper": kernel.PAPER, "no_beta_dot_sq": kernel.NO_BETA_DOT_SQ,
-               "hard_inclined": kernel.HARD_INCLINED, "hard_horizontal": kernel.HARD_HORIZONTAL}
 CONTACT_NAMES = {-1: "slip_backward", 0: "stuck", 1: "slip_forward"}
-
-
-def surface_arrays(p: dict) -> tuple[int, np.ndarray]:
-    kind = p["surface.kind"]
-    if kind == "constant":
-        return kernel.Z_CONSTANT, np.array([p["surface.z0"]], dtype=float)
-    if kind == "sinusoid":
-        return kernel.Z_SINUSOID, np.array([p["surface.z0"], p["surface.amplitude"],
-                                            p["surface.wavenumber"], p["surface.phase"]],
-                                           dtype=float)
-    b, z = p["surface.breaks"], p["surface.values"]
-    return kernel.Z_PIECEWISE, np.array([len(z), *b, *z], dtype=float)
-
-
-@dataclass(frozen=True)
-class TrueSample:
-    """The plant's state at t with the torque u that is being held (what sensors see)."""
-
-    t: float
-    A: float
-    alpha: float
-    alpha_dot: float
-    beta: float
-    beta_dot: float
-    alpha_ddot: float
-    beta_ddot: float
-    u: float
-    contact: int
-    z: float
-
-
-# The state's names as /wip/true_state and the CSVs carry them (t is the stamp).
-TRUE_STATE_NAMES = tuple(f for f in TrueSample.__dataclass_fields__ if f != "t")
 
 
 class Plant:

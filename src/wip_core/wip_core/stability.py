@@ -53,10 +53,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import kernel
 from . import params as P
-from .jit import interpreted
-from .model import MODEL_CODES, surface_arrays
+from .model_data import MODEL_CODES, surface_arrays
+from .jit import plain_module
 
 LABELS = {"rolling": "rolling wheel", "rolling forward": "wheel rolling forward",
           "rolling backward": "wheel rolling backward", "stuck": "stuck wheel"}
@@ -112,9 +111,15 @@ def _companion(grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return F, G
 
 
+@lru_cache(maxsize=1)
+def _kernel():
+    """Return the kernel with plain-Python functions (wip_core.jit.plain_module): no numba."""
+    return plain_module("wip_core.kernel")
+
+
 def _model_key(p: dict) -> tuple:
     zkind, zpar = surface_arrays(p)
-    z = float(interpreted(kernel.surface_z)(p["initial.beta"], zkind, zpar))
+    z = float(_kernel().surface_z(p["initial.beta"], zkind, zpar))
     return (p["model"], float(p["zeta"]), float(p["rho"]), float(p["nu"]), float(p["gamma"]), z)
 
 
@@ -122,8 +127,8 @@ def _model_key(p: dict) -> tuple:
 def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float, z: float
                    ) -> tuple[LinearPlant, ...]:
     code = MODEL_CODES[model]
-    slip_accel = interpreted(kernel.slip_accel)
-    stick_accel_and_force = interpreted(kernel.stick_accel_and_force)
+    slip_accel = _kernel().slip_accel
+    stick_accel_and_force = _kernel().stick_accel_and_force
     hard = P.is_hard(model)
     nu = 0.0 if hard else nu
     plants = []
