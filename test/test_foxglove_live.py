@@ -21,9 +21,10 @@ from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (p
 
 pytestmark = needs_netns
 CLIENT = Path(ROOT) / "test" / "foxglove_client"
-# Model time: 18.1 s wall. The client needs about 6 s of the loop after it connects (3 s of
-# state, then the gains, then the second client), which comes 4-5 s after the bring-up starts.
-DURATION = 80.0
+# Model time: 24.8 s wall. The client needs about 6 s of the loop after it connects (3 s of
+# state, then the gains, then the second client), and the server starts only once the nodes
+# are active: on a loaded machine 22.6 s once left too little of the run.
+DURATION = 110.0
 WANTED = {"/wip/true_state", "/wip/markers", "/wip/markers/wheel_frame", "/diagnostics",
           "/wip/estimate", "/wip/effort_controller/commands"}
 LAYOUT = Path(ROOT) / "docs" / "foxglove-layout.json"

@@ -123,7 +123,7 @@ def test_an_observer_in_realtime_mode_says_why_a_lockstep_replay_gets_no_answer(
     k = obs_cmd.index("ros.mode:=lockstep")
     obs = start(obs_cmd[:k - 1] + obs_cmd[k + 1:], cwd)      # without -p ros.mode:=lockstep
     try:
-        play = subprocess.run(recipe("wip-play", "run2") + ["--reply-timeout", "0.02"],
+        play = subprocess.run(recipe("wip-play", "run2") + ["--reply-timeout", "0.005"],
                               cwd=cwd, capture_output=True, text=True, timeout=600)
     finally:
         _o, obs_err = stop(obs)
