@@ -19,10 +19,10 @@ OBSERVER_SMALL_ANGLE = 2
 OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION,
              "small_angle": OBSERVER_SMALL_ANGLE}
 BATCH_OBSERVERS = ("exact", "inversion")     # those the Monte Carlo engine compiles
-# Measured here (benchmarks/bench_startup.py): the interpreter runs an RK4 substep of the
-# loop in about 40 us; loading the compiled loop into a fresh process (numba's target set-up
-# and the cached code) takes about 0.7 s. Up to this many substeps the interpreter finishes
-# first, at most about 0.4 s.
+# Measured here (docs/measurements.md, "Start-up and discovery"): the interpreter runs an RK4
+# substep of the loop in about 40 us; loading the compiled loop into a fresh process (numba's
+# target set-up and the cached code) takes about 0.7 s. Up to this many substeps the
+# interpreter finishes first, in at most about 0.4 s.
 INTERPRET_UP_TO_SUBSTEPS = 10_000
 
 
