@@ -374,7 +374,10 @@ def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroe
     wait_for(ex, lambda: len(got) >= 100, 90, "the lockstep loop to run")
     os.killpg(pid.pid, signal.SIGKILL)
     pid.wait(10)
-    spin_for(ex, 3.0)                        # >= 23 timed-out periods of 0.05 s, then zeros
+    # >= 23 timed-out periods of 0.05 s, then zeros. After a SIGKILL the plant's first
+    # publishes can each wait about 1 s while Fast DDS's shared-memory transport checks that
+    # the dead reader's port is gone (two such waits, in about one run in ten here).
+    spin_for(ex, 6.0)
     s, _ = stop_and_summary(plant)
     u = [float(r[6]) for r in read_trace(trace)]
     k = len(u)
