@@ -110,17 +110,12 @@ class Manager:
             return None
         return fut.result()
 
-    def request(self, role: str, label: str):
-        """Send role's node a transition request; transition(..., sent=) waits for it."""
-        from lifecycle_msgs.msg import Transition
-        return self.change[role].call_async(self.ChangeState.Request(
-            transition=Transition(label=label)))
-
     def transition(self, role: str, label: str, wait: bool = True, timeout: float = 30.0,
                    heard=None, sent=None):
         """Ask role's node for a transition; with wait, True once it is in the goal state.
 
-        sent: the request's future if request() sent it already.
+        Without wait, return the request's future; sent: that future, for a transition
+        requested so already.
 
         Fast DDS drops a response whose reply reader the server has not matched yet, so a
         request left unanswered is followed by get_state, and sent again if the node is not
@@ -132,8 +127,7 @@ class Manager:
         from lifecycle_msgs.srv import GetState
         req = self.ChangeState.Request(transition=Transition(label=label))
         if not wait:
-            self.change[role].call_async(req)
-            return None
+            return self.change[role].call_async(req)
         end = time.monotonic() + timeout
         send, res = True, None
         while time.monotonic() < max(end, (heard() + timeout) if heard else end):
@@ -329,7 +323,7 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
                          ("activate", ("pid", "observer", "plant"))):
         # The nodes load their compiled core while configuring: all at once. Each activation
         # waits for the one before, since a node subscribes once its readers are matched.
-        sent = ({role: manager.request(role, label) for role in order}
+        sent = ({role: manager.transition(role, label, wait=False) for role in order}
                 if label == "configure" else {})
         for role in order:
             if not manager.transition(role, label, timeout=timeout,

@@ -188,8 +188,8 @@ class ObserverNode(ManagedNode):
     def subscribe_when_matched(self) -> None:
         if self.pub_est.get_subscription_count() < 1 + self.cfg.ros.recorders:
             return
-        mine = graph_counts(self, (self.pub_est, self.pub_cov))
-        if self.mode == "lockstep" and unmatched(mine):
+        if self.mode == "lockstep" and unmatched(
+                graph_counts(self, (self.pub_est, self.pub_cov))):
             return
         if self.sub_cmd is not None and self.sub_cmd.get_publisher_count() < 1:
             return
