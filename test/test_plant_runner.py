@@ -17,10 +17,12 @@ class Out:
 
     def __init__(self):
         self.readings, self.states, self.ticks, self.warnings = [], [], [], []
+        self.efforts = []
         self.ended = 0
 
-    def reading(self, r, stamp_s):
+    def reading(self, r, stamp_s, effort):
         self.readings.append((stamp_s, r))
+        self.efforts.append(effort)
 
     def true_state(self, s, stamp_s):
         self.states.append(s)
@@ -131,6 +133,41 @@ def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
     assert all(math.isclose(d, runner.sample_s, rel_tol=1e-6) for d in steps)
 
 
+def test_each_sample_reports_the_torque_held_over_the_step_that_ends_at_it():
+    """The wheel's effort in realtime: the torque of the step before the sample (the observer's
+    forecast to its stamp holds it), zero before the first command, NaN over samples not
+    published that held different torques; none in lockstep."""
+    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=3"])
+    clock, out = FakeClock(), Out()
+    runner = controlled(p, clock, out)
+    held = []
+    step = runner.advance
+
+    def advance(u, t_end):
+        held.append(u)
+        return step(u, t_end)
+
+    runner.advance = advance
+    runner.realtime_loop(threading.Event())
+    assert out.efforts[0] == 0.0 and len(out.efforts) == len(held) + 1
+    assert out.efforts[1:] == held and len(set(held)) > 10
+    p = params("ros.duration=3")
+    out = Out()
+    runner = PlantRunner(p, "lockstep", out)
+    runner.lockstep_start()
+    while not runner.over:
+        runner.command(0.01 * len(out.efforts))
+    assert len(out.efforts) == 31 and all(math.isnan(e) for e in out.efforts)
+    runner = PlantRunner(RP.load(CONFIG, ["ros.mode=realtime"]), "realtime", Out())
+    runner.advance(0.1, 0.0)
+    runner.advance(0.2, 0.0)                 # no sample between: the torque changed
+    runner._reading(None, 0.0)
+    runner.advance(0.2, 0.0)
+    assert math.isnan(runner.out.efforts[0])
+    runner._reading(None, 0.0)
+    assert runner.out.efforts[1] == 0.2
+
+
 def test_an_answer_that_comes_while_the_markers_go_out_is_not_a_miss():
     """The PID's answer to a period's first sample can come before the plant has drawn the
     markers of that sample (10 Hz, slower than the loop): it answers the period it starts,
@@ -150,8 +187,8 @@ def test_an_answer_that_comes_while_the_markers_go_out_is_not_a_miss():
         else:
             due.append(u)            # after them, with the next sample
 
-    def reading(r, stamp_s, _record=out.reading):
-        _record(r, stamp_s)
+    def reading(r, stamp_s, effort, _record=out.reading):
+        _record(r, stamp_s, effort)
         while due:
             runner.command(due.pop())
 
@@ -181,8 +218,8 @@ def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out)
     stop = threading.Event()
-    out.reading = lambda r, st, _f=out.reading: (_f(r, st), len(out.readings) == 100
-                                                 and stop.set())
+    out.reading = lambda r, st, e, _f=out.reading: (_f(r, st, e), len(out.readings) == 100
+                                                    and stop.set())
     runner.realtime_loop(stop)
     assert not runner.over and len(out.readings) == 100
     clock.t += 10.0                                # paused for 10 s

@@ -23,7 +23,7 @@ from conftest import CONFIG
 
 
 def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
-                  sensor_lag_s=0.0):
+                  sensor_lag_s=0.0, effort=False):
     """Run the loop as the realtime nodes do; return (fell, worst |alpha error|, estimates).
 
     Wall clock in seconds from the first stamp. Sample i (stamp i * sample period) is sent
@@ -31,7 +31,9 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
     sensor_lag_s more (uniform, in order: a driver process between robot and observer, or a
     busy machine's DDS), while the commands take no such detour; an instant is
     estimated on its sample's arrival, and its command reaches the plant and the observer
-    1.5 ms after that, each with its own uniform jitter up to jitter_s.
+    1.5 ms after that, each with its own uniform jitter up to jitter_s. effort: the encoder's
+    measurement reports the torque the plant held over the step ending at its stamp, as the
+    plant node's JointState does.
     """
     p = P.load(CONFIG, list(over))
     T = P.time_unit_s(p)
@@ -42,7 +44,7 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
     fe = FusionFrontEnd(p, make_observer(p))
     pid = DiscretePID.from_params(p)
     rng = np.random.default_rng(seed)
-    u_plant = 0.0
+    u_plant = u_step = 0.0
     to_plant = to_observer = None          # (wall arrival s, torque)
     sent = arrival_prev = -math.inf
     worst, valid = 0.0, 0
@@ -58,6 +60,8 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
             fe.command(to_observer[1], to_observer[0] / T)
             to_observer = None
         for m in measurements(sensors.read(s), None, t):
+            if effort and math.isfinite(m.angle):
+                m = m._replace(effort=u_step)
             fe.add(m, arrival / T)
         if i % n_sub == 0:
             est = fe.estimate(t)
@@ -73,6 +77,7 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
         if plant.fallen():
             return True, worst, valid
         plant.advance(u_plant)
+        u_step = u_plant
     return False, worst, valid
 
 
@@ -97,3 +102,26 @@ def test_a_command_arriving_between_samples_keeps_the_filter_on_the_state(
     assert not fell
     assert valid > 80 and math.isfinite(worst)
     assert worst < 1e-3
+
+
+@pytest.mark.parametrize("method,jitter_s,sensor_lag_s,plant_lag_s", [
+    ("ukf", 0.01, 0.0, 0.0),
+    ("ukf", 0.015, 0.005, 0.003),
+    ("ekf", 0.01, 0.005, 0.0),
+    ("ekf", 0.015, 0.005, 0.003),
+])
+def test_the_wheel_s_effort_keeps_the_filter_on_the_state_whatever_the_command_s_delays(
+        method, jitter_s, sensor_lag_s, plant_lag_s):
+    """The plant and the observer receive each command up to 10-15 ms apart (two processes on a
+    busy machine), so the plant may switch after any sample the observer could name. Without
+    the wheel's effort the filters lost the state (|alpha error| 1.1-2.4 rad, or a fall);
+    with it the forecast to each sample holds the torque the plant held, and the error is the
+    on-time one."""
+    fell, worst, valid = realtime_feed([f"observer.method={method}"], 1000.0, 2.0,
+                                       plant_lag_s, jitter_s, sensor_lag_s=sensor_lag_s,
+                                       effort=True)
+    assert not fell and valid > 80
+    assert worst < (1e-6 if method == "ukf" else 5e-4)
+    fell, worst, _ = realtime_feed([f"observer.method={method}"], 1000.0, 2.0, plant_lag_s,
+                                   jitter_s, sensor_lag_s=sensor_lag_s)
+    assert fell or not worst < 1e-2      # the command's arrival alone cannot tell

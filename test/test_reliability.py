@@ -37,12 +37,13 @@ PY = sys.executable
 def test_parse_wheel_lets_only_a_rejection_escape(names, pos, vel, eff):
     m = JointState(name=names, position=pos, velocity=vel, effort=eff)
     try:
-        angle, v = M.parse_wheel(m, "wheel_joint", 1000.0)
+        angle, v, effort = M.parse_wheel(m, "wheel_joint", 1000.0)
     except M.Rejected as e:
         assert e.kind in ("bad_length", "wrong_frame", "not_finite", "out_of_range")
         return
     assert math.isfinite(angle) and (math.isnan(v) if not vel else math.isfinite(v))
     assert abs(v) <= 1000.0 or math.isnan(v)
+    assert math.isfinite(effort) or math.isnan(effort)
 
 
 _params = {}
@@ -79,7 +80,7 @@ def test_observer_node_pipeline_never_raises_nor_publishes_nan(method, readings)
                                                     156.9)[0]},
                 "paper_accel": lambda: {"accel": M.parse_paper_accel(
                     M.paper_accel_msg(t, (a0, a1), (0.0, 0.0)), 156.9)},
-                "wheel": lambda: dict(zip(("angle", "rate"), M.parse_wheel(
+                "wheel": lambda: dict(zip(("angle", "rate", "effort"), M.parse_wheel(
                     JointState(name=["wheel_joint"], position=[angle], velocity=[vel]),
                     "wheel_joint", 1000.0)))}
         for role, parse in msgs.items():

@@ -78,9 +78,16 @@ def test_bad_encoder_messages_are_rejected(names, pos, vel, kind):
 
 def test_encoder_without_rate_publishes_no_nan():
     m = M.wheel_msg(1.0, "wheel_joint", 0.5, math.nan)
-    assert list(m.velocity) == []
-    angle, vel = M.parse_wheel(m, "wheel_joint", 1000.0)
-    assert angle == 0.5 and math.isnan(vel)
+    assert list(m.velocity) == [] and list(m.effort) == []
+    angle, vel, effort = M.parse_wheel(m, "wheel_joint", 1000.0)
+    assert angle == 0.5 and math.isnan(vel) and math.isnan(effort)
+
+
+def test_the_wheel_effort_goes_through_and_a_nan_one_is_not_reported():
+    m = M.wheel_msg(1.0, "wheel_joint", 0.5, 2.0, effort=-0.25)
+    assert M.parse_wheel(m, "wheel_joint", 1000.0) == (0.5, 2.0, -0.25)
+    m.effort = [math.nan]                   # joint_state_broadcaster: no effort interface
+    assert math.isnan(M.parse_wheel(m, "wheel_joint", 1000.0)[2])
 
 
 @settings(max_examples=300, deadline=None)

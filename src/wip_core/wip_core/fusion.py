@@ -19,9 +19,10 @@ Policies (docs/fusion.md):
   (those sharing a stamp in one correction), each after a forecast to its stamp, with the
   commanded torque switched in at the instant it answers (lockstep), or after the first
   measurement to arrive after it (realtime), uncertain by its step over a sample either side;
-  the filter is then forecast to t_k. A measurement stamped before one already fused is
-  late: dropped and counted (``late``). The wait before an estimate
-  (``observer.fusion.max_wait``, ControlClock) is the reorder window.
+  a measurement that reports the wheel's effort (the torque it held up to its stamp) gives the
+  torque of the forecast to its stamp instead. The filter is then forecast to t_k. A
+  measurement stamped before one already fused is late: dropped and counted (``late``). The
+  wait before an estimate (``observer.fusion.max_wait``, ControlClock) is the reorder window.
 * Methods that invert one instant (the inversion, small-angle, a UKF correcting with the
   inversion) get at t_k the newest gyro, accelerometer and encoder values stamped up to t_k,
   each at most ``observer.fusion.max_age`` old (else the estimate is invalid: ``stale``). The
@@ -64,6 +65,7 @@ class Measurement(NamedTuple):
     angle: float = math.nan
     rate: float = math.nan
     saturated: tuple = ()            # channels at their range (the sensor model's flags)
+    effort: float = math.nan         # the wheel's torque over the step ending at the stamp
 
     def quantities(self) -> tuple:
         out = []
@@ -326,6 +328,18 @@ class FusionFrontEnd:
             else:
                 self.unsure = None
 
+    def _held(self, stamp: float, effort: float) -> None:
+        # The robot says which torque it held up to this sample: the forecast to it holds that,
+        # whatever the commands' arrivals suggest. The commands whose switch is due by now are
+        # taken (what it holds from here on); while the torque it reports is not the newest
+        # command's, the switch is still to come, and the torque stays unsure by the step.
+        while self.commands and self.commands[0][2] is not None \
+                and self.commands[0][2] <= stamp + self.tol:
+            self.obs.command(self.commands.pop(0)[1])
+        self.obs.predict_to(stamp, held=effort)
+        held = self.obs.u_cmd
+        self.unsure = None if held is None or held == effort else (math.inf, abs(held - effort))
+
     def _sequential(self, t_k: float) -> Estimate:
         obs = self.obs
         fused, failure = None, None
@@ -342,7 +356,11 @@ class FusionFrontEnd:
                 group.append(self.pending.pop(0))
             if abs(stamp - t_k) <= self.tol:
                 stamp = t_k        # a synchronous reading: at the instant exactly
-            self._apply_commands(stamp)
+            effort = next((m.effort for m in group if math.isfinite(m.effort)), None)
+            if effort is None or not obs.use_command:
+                self._apply_commands(stamp)
+            else:
+                self._held(stamp, effort)
             r = merge(stamp, group)
             fused = obs.fuse(r)
             failure = fused.failure or failure

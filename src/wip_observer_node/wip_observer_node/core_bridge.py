@@ -124,11 +124,11 @@ class Bridge:
         return {role: stream for role, stream in streams.items() if role in self.topics}
 
     def sensor(self, role: str, ns: int, now_ns: int, gyro=None, accel=None, angle=None,
-               rate=math.nan, saturated: tuple = ()) -> str:
+               rate=math.nan, saturated: tuple = (), effort=math.nan) -> str:
         """Take one sensor message's values; return '' or why it was not taken.
 
         The values are SI (None: not measured), with the channels at their full scale
-        (wire.saturated_channels).
+        (wire.saturated_channels); effort: the wheel's torque up to the stamp (NaN: none).
         """
         self.arrived[role] += 1
         nan = math.nan
@@ -140,7 +140,7 @@ class Bridge:
             acc = (accel[0] / sa[0], accel[1] / sa[1])
         a = angle if angle is not None else nan
         m = Measurement(self.topics[role], self.model_time(ns), g, acc, a, u.rate_from_si(rate),
-                        saturated)
+                        saturated, u.torque_from_si(effort))
         if self.lockstep:
             self.latest = max(self.latest, m.stamp)
         # Measurement.quantities() empty, without building its tuple (the front end does).

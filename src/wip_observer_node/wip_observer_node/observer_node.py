@@ -263,7 +263,7 @@ class ObserverNode(ManagedNode):
         try:
             if isinstance(msg, Exception):        # SensorQueues could not build it
                 raise M.Rejected("malformed", f"{self.names[role]}: {msg!r}")
-            gyro, accel, angle, rate, saturated = self._parse[role](msg)
+            gyro, accel, angle, rate, saturated, effort = self._parse[role](msg)
             ns = M.stamp_ns(msg.header.stamp)
             check_stamp(ns, now, self.future_ns, role)
             if self.mode == "realtime" and role not in self._warned_clock:
@@ -279,7 +279,7 @@ class ObserverNode(ManagedNode):
         if b.drop(role):
             b.refused(role, now)
             return
-        why = b.sensor(role, ns, now, gyro, accel, angle, rate, saturated)
+        why = b.sensor(role, ns, now, gyro, accel, angle, rate, saturated, effort)
         # A late message is normal on a robot (counted per topic by the front end); a stamp
         # going back is not.
         if why == "out_of_order":
@@ -288,14 +288,15 @@ class ObserverNode(ManagedNode):
     def _parse_imu(self, msg) -> tuple:
         frame, max_rate, max_accel = self._imu_limits
         gyro, accel = M.parse_imu(msg, frame, max_rate, max_accel)
-        return gyro, accel, None, math.nan, saturated_channels(gyro, accel, max_rate, max_accel)
+        return (gyro, accel, None, math.nan, saturated_channels(gyro, accel, max_rate, max_accel),
+                math.nan)
 
     def _parse_paper_accel(self, msg) -> tuple:
-        return None, M.parse_paper_accel(msg, self._imu_limits[2]), None, math.nan, ()
+        return None, M.parse_paper_accel(msg, self._imu_limits[2]), None, math.nan, (), math.nan
 
     def _parse_wheel(self, msg) -> tuple:
-        angle, rate = M.parse_wheel(msg, *self._wheel_limits)
-        return None, None, angle, rate, ()
+        angle, rate, effort = M.parse_wheel(msg, *self._wheel_limits)
+        return None, None, angle, rate, (), effort
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:

@@ -143,18 +143,21 @@ def parse_paper_accel(m: AccelWithCovarianceStamped, max_accel: float) -> tuple:
 
 # -- wheel encoder ------------------------------------------------------------------------------
 def wheel_msg(t_s: float, joint: str, angle: float, velocity: float,
-              m: JointState | None = None) -> JointState:
+              m: JointState | None = None, effort: float = math.nan) -> JointState:
+    """effort: the torque [N m] the wheel held over the step that ends at t_s, if known."""
     m = m if m is not None else JointState()
     m.header.stamp = stamp(t_s)
     m.name = [joint]
     m.position = [angle]
     # A differenced rate is unknown on the first sample: leave the field empty, never NaN.
     m.velocity = [velocity] if math.isfinite(velocity) else []
+    m.effort = [effort] if math.isfinite(effort) else []
     return m
 
 
-def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, float]:
-    """(angle rad, velocity rad/s, NaN when the driver gives none) or Rejected."""
+def parse_wheel(m: JointState, joint: str, max_velocity: float
+                ) -> tuple[float, float, float]:
+    """(angle rad, velocity rad/s, effort N m; NaN when the driver gives none) or Rejected."""
     names, position, velocity = m.name, m.position, m.velocity
     n, nv = len(names), len(velocity)
     if len(position) != n or nv not in (0, n) or len(m.effort) not in (0, n):
@@ -166,11 +169,15 @@ def parse_wheel(m: JointState, joint: str, max_velocity: float) -> tuple[float, 
         raise Rejected("wrong_frame", f"no joint {joint!r} in {list(names)!r}") from None
     angle = float(position[i])        # a numpy scalar in a message rosbags built
     vel = float(velocity[i]) if nv else math.nan
+    effort = float(m.effort[i]) if len(m.effort) else math.nan
+    if not isfinite(effort):
+        # joint_state_broadcaster fills a joint without an effort interface with NaN.
+        effort = math.nan
     if not isfinite(angle) or (nv and not isfinite(vel)):
         raise Rejected("not_finite", "encoder value NaN or Inf")
     if abs(vel) > max_velocity:
         raise Rejected("out_of_range", f"encoder velocity {vel:g} rad/s beyond {max_velocity:g}")
-    return angle, vel
+    return angle, vel, effort
 
 
 # -- named arrays: true state, estimate ---------------------------------------------------------

@@ -108,6 +108,7 @@ class PlantNode(ManagedNode):
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
         # One message per publisher, refilled (publish serializes at once).
         self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
+        self._command = (0.0, 0.0)       # the newest command taken: (N m, model units)
         self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
         self._clock_msg = ClockMsg()
         self.sub_cmd = self.create_subscription(
@@ -250,7 +251,7 @@ class PlantNode(ManagedNode):
     def warn(self, message: str) -> None:
         self.get_logger().warning(message)
 
-    def reading(self, r, t_s: float) -> None:
+    def reading(self, r, t_s: float, effort: float) -> None:
         """Publish one wip_core.wire.SiSample as its messages.
 
         A topic nobody subscribes to is not built. Synchronous: the gyro with the specific
@@ -268,8 +269,12 @@ class PlantNode(ManagedNode):
             self.pub_paper.publish(M.paper_accel_msg(t_s, r.paper, r.var_paper,
                                                      self._paper_msg))
         if r.encoder_angle is not None and self.pub_wheel.get_subscription_count():
+            # The command's own value when it is the torque held: the observer converts it as
+            # it converts the command, to the same bits.
+            tau = (self._command[0] if effort == self._command[1]
+                   else self.units.torque_to_si(effort))
             self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r.encoder_angle,
-                                               r.encoder_velocity, self._wheel_msg))
+                                               r.encoder_velocity, self._wheel_msg, tau))
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
@@ -288,6 +293,7 @@ class PlantNode(ManagedNode):
         except M.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
+        self._command = (tau, u)
         self.runner.command(u)
 
     def on_timeout(self) -> None:

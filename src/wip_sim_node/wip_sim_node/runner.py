@@ -22,6 +22,7 @@ wip_core.timing's schedule, each at its own instants and stamped with its own of
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Protocol
@@ -39,7 +40,7 @@ TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "conta
 
 
 class Outputs(Protocol):
-    def reading(self, r: SiSample, stamp_s: float) -> None: ...    # one sensor sample
+    def reading(self, r: SiSample, stamp_s: float, effort: float) -> None: ...  # one sample
     def true_state(self, s: TrueSample, stamp_s: float) -> None: ...  # the period's true state
     def clock_tick(self, t_s: float) -> None: ...                  # lockstep: /clock
     def end(self) -> None: ...                                     # the run is over
@@ -94,6 +95,13 @@ class PlantRunner:
         self._published_seq = 0
         self._last_cmd_plant_t = 0.0   # plant time (s) of the last command taken
         self._inside = []
+        # realtime: the torque held over every step since the last sample went out (NaN: it
+        # changed there), reported with the next sample as the wheel's effort; _stepped None:
+        # no step since. Lockstep reports none: the command switches at the instant it
+        # answers, which the observer knows exactly, while a driver's stamp offset can move
+        # its sample across that instant.
+        self._held = self.plant.u if mode == "realtime" else math.nan
+        self._stepped = None
         # realtime: where a paused loop resumes
         self._rt_i = 0
         self._rt_next = None
@@ -247,6 +255,9 @@ class PlantRunner:
     # -- the plant and its sensors -------------------------------------------------------------
     def advance(self, u: float, t_end: float) -> list:
         """Advance one plant step holding u: [(stamp s, reading)] of the drivers inside it."""
+        if self.mode == "realtime":
+            self._stepped = u if self._stepped is None or self._stepped == u else math.nan
+            self._held = self._stepped
         if self.sampler is None:
             self.plant.advance(u)
             return []
@@ -259,7 +270,8 @@ class PlantRunner:
         return [(smp.stamp * self.T, r) for smp, r in self.sampler.at(s)]
 
     def _reading(self, r: SiSample, stamp_s: float) -> None:
-        self.out.reading(r, stamp_s)
+        self.out.reading(r, stamp_s, self._held)
+        self._stepped = None
         self.samples += 1
 
     def trace(self, s, u: float) -> None:

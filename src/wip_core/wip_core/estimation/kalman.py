@@ -244,7 +244,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         measure_points(states, self.rate_channel, self.defn, self.d, self.model, self.zeta,
                        self.rho, self.nu, self.gamma, self.zkind, self.zpar, out)
 
-    def process_noise(self, dt: float) -> np.ndarray:
+    def process_noise(self, dt: float, known: bool) -> np.ndarray:
         # white alpha'' and beta'' of std q_acc held over the interval
         q = self.q_acc ** 2
         a, b, c = q * dt ** 4 / 4, q * dt ** 3 / 2, q * dt ** 2
@@ -252,11 +252,11 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         Q[IA, IA] = Q[IB, IB] = a
         Q[IA, IAD] = Q[IAD, IA] = Q[IB, IBD] = Q[IBD, IB] = b
         Q[IAD, IAD] = Q[IBD, IBD] = c
-        Q[IU, IU] = VAR_FLOOR if self.u_cmd is not None else self.q_u ** 2 * dt / self.dt_ctrl
+        Q[IU, IU] = VAR_FLOOR if known else self.q_u ** 2 * dt / self.dt_ctrl
         return Q
 
-    def predict(self, dt: float) -> None:
-        self.Q = self.process_noise(dt)
+    def predict(self, dt: float, known: bool) -> None:
+        self.Q = self.process_noise(dt, known)
         self.forecast(dt)
 
     # -- measurements ----------------------------------------------------------------------------
@@ -376,25 +376,27 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         return self.estimate_at(r.t, step)
 
     # -- sequential use (wip_core.fusion): each measurement at its own stamp ---------------------
-    def predict_to(self, t: float, spread: float = 0.0) -> None:
+    def predict_to(self, t: float, spread: float = 0.0, held: float | None = None) -> None:
         """Forecast the filter to t (the torque in force: the last command()'s).
 
-        spread: the std of the held torque over this forecast (see command()).
+        spread: the std of the held torque over this forecast (see command()); held: the
+        torque the robot reports it held up to t (the wheel's effort), known exactly.
         """
         if self.t_filter is None:
             self.t_filter = t
             return
         if t <= self.t_filter:
             return
-        if self.u_cmd is not None:
-            spread, self.u_spread = max(spread, self.u_spread), 0.0
-            self.x[IU] = self.u_cmd
+        u = self.u_cmd if held is None else held
+        if u is not None:
+            spread, self.u_spread = (max(spread, self.u_spread) if held is None else 0.0), 0.0
+            self.x[IU] = u
             self.P[IU, :] = 0.0
             self.P[:, IU] = 0.0
             self.P[IU, IU] = max(spread * spread, VAR_FLOOR)
         try:
             with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-                self.predict(t - self.t_filter)
+                self.predict(t - self.t_filter, known=u is not None)
                 if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P))):
                     raise np.linalg.LinAlgError("non-finite filter state")
         except (np.linalg.LinAlgError, ValueError) as e:
