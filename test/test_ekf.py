@@ -80,10 +80,10 @@ def test_ekf_linearization_breaks_at_beta_dot_zero_on_soft_ground():
         obs.x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
         z, R = np.zeros(4), np.eye(4)
         zp, S_, (zp, J) = obs.predicted_measurement(z, R)
-        pts, h = obs._stencil(obs.x)
-        f = obs.propagate(pts, p["dt"])
-        F = ((f[1:6] - f[6:11]) / (2.0 * h)[:, None]).T
-        out[model] = (abs(J[2, 4]), F[4, 4])
+        obs.Q = obs.process_noise(p["dt"], known=True)
+        obs.forecast(p["dt"])
+        rate_row = obs._inc[2]                       # F[beta', :] of that forecast
+        out[model] = (abs(J[2, 4]), rate_row[4])
     jump, stuck = out["paper"]
     smooth, rolling = out["hard_horizontal"]
     assert jump > 1e3 * max(smooth, 1.0)

@@ -23,7 +23,7 @@ from conftest import CONFIG
 
 
 def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
-                  sensor_lag_s=0.0, effort=False):
+                  sensor_lag_s=0.0, effort=False, ahead=False):
     """Run the loop as the realtime nodes do; return (fell, worst |alpha error|, estimates).
 
     Wall clock in seconds from the first stamp. Sample i (stamp i * sample period) is sent
@@ -33,7 +33,8 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
     estimated on its sample's arrival, and its command reaches the plant and the observer
     1.5 ms after that, each with its own uniform jitter up to jitter_s. effort: the encoder's
     measurement reports the torque the plant held over the step ending at its stamp, as the
-    plant node's JointState does.
+    plant node's JointState does; ahead: fuse_ready after every sample, as the node does twice
+    a period.
     """
     p = P.load(CONFIG, list(over))
     T = P.time_unit_s(p)
@@ -63,6 +64,8 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
             if effort and math.isfinite(m.angle):
                 m = m._replace(effort=u_step)
             fe.add(m, arrival / T)
+        if ahead:
+            fe.fuse_ready((i // n_sub + (i % n_sub > 0)) * p["dt"], arrival / T)
         if i % n_sub == 0:
             est = fe.estimate(t)
             u = u_plant
@@ -125,3 +128,13 @@ def test_the_wheel_s_effort_keeps_the_filter_on_the_state_whatever_the_command_s
     fell, worst, _ = realtime_feed([f"observer.method={method}"], 1000.0, 2.0, plant_lag_s,
                                    jitter_s, sensor_lag_s=sensor_lag_s)
     assert fell or not worst < 1e-2      # the command's arrival alone cannot tell
+
+
+@pytest.mark.parametrize("method", ["ukf", "ekf"])
+def test_fusing_ahead_of_the_instant_gives_the_same_estimates(method):
+    """The node fuses the backlog mid-period (fuse_ready) so that the instant has only its last
+    samples left: the same groups in the same order, so the same loop to the last bit."""
+    args = ([f"observer.method={method}"], 1000.0, 1.0, 0.002, 0.0009)
+    assert realtime_feed(*args, sensor_lag_s=0.002, effort=True, ahead=True) \
+        == realtime_feed(*args, sensor_lag_s=0.002, effort=True)
+    assert realtime_feed(*args, ahead=True) == realtime_feed(*args)

@@ -161,15 +161,64 @@ def test_a_covariance_a_hair_short_of_definite_is_repaired_not_restarted():
     VAR_FLOOR): the sigma points are taken from P with its eigenvalues clipped at VAR_FLOOR,
     counted, instead of an exception that restarts the filter."""
     from wip_core.estimation.kalman import VAR_FLOOR
-    from wip_core.estimation.ukf import _Points, _upper_cholesky
-    pts = _Points(5, alpha=1.0, beta=2.0, kappa=0.0, sqrt_method=_upper_cholesky)
+    from wip_core.estimation.ukf import REPAIRED, merwe_points
     P = np.diag([1e-4, 1e-4, VAR_FLOOR, 1e-4, 1e-4])
     P[2, 2] = -1e-16
     with pytest.raises(np.linalg.LinAlgError):
         np.linalg.cholesky(5 * P)
-    sig = pts.sigma_points(np.zeros(5), P)
-    assert sig.shape == (11, 5) and np.all(np.isfinite(sig)) and pts.repairs == 1
+    sig = np.empty((11, 5))
+    assert merwe_points(np.zeros(5), P, 5.0, sig) == REPAIRED
+    assert np.all(np.isfinite(sig))
     spread = sig[1:6] - sig[0]
     # the points span (n + lambda) P = 5 P with its negative eigenvalue clipped at VAR_FLOOR
     assert np.allclose(spread.T @ spread, np.diag([5e-4, 5e-4, VAR_FLOOR, 5e-4, 5e-4]),
                        rtol=1e-12, atol=1e-20)
+
+
+def _random_state(rng):
+    x = np.array([0.05, -0.2, 0.03, 1.5, 0.4]) + rng.normal(0.0, 0.02, 5)
+    A = rng.normal(0.0, 1e-2, (5, 5))
+    return x, A @ A.T + 1e-6 * np.eye(5)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_compiled_filter_is_filterpy_s_to_rounding(seed):
+    """The compiled sigma points, forecast and correction against filterpy's
+    MerweScaledSigmaPoints.sigma_points and unscented_transform, and the textbook correction
+    written with them (filterpy's UnscentedKalmanFilter.update), on random states."""
+    from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
+    rng = np.random.default_rng(seed)
+    p = P.load(CONFIG, ["observer.method=ukf"])
+    obs = make_observer(p)
+    ref = MerweScaledSigmaPoints(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0, kappa=0.0)
+    x, Pm = _random_state(rng)
+    obs.x, obs.P = x.copy(), Pm.copy()
+    obs.Q = obs.process_noise(0.01, known=True)
+    obs.forecast(0.01)
+    sig0 = ref.sigma_points(x, Pm)
+    assert np.allclose(obs.sigmas_prev, sig0, rtol=1e-12, atol=1e-15)
+    xf, Pf = unscented_transform(obs.propagate(sig0, 0.01), ref.Wm, ref.Wc, obs.Q)
+    assert np.allclose(obs.x, xf, rtol=1e-10, atol=1e-14)
+    assert np.allclose(obs.P, Pf, rtol=1e-8, atol=1e-16)
+    sig = ref.sigma_points(xf, Pf)
+    assert np.allclose(obs.sigmas, sig, rtol=1e-8, atol=1e-14)
+    z = np.array([-0.2, 9.8, 0.1, 1.5]) + rng.normal(0.0, 1e-3, 4)
+    R = np.diag(rng.uniform(1e-6, 1e-4, 4))
+    obs.nz = 4
+    obs.rate_channel = False
+    zp, S, H = obs.predicted_measurement(z, R)
+    Href = np.empty_like(H)
+    obs.measure_raw(sig, Href)
+    zp_ref, S_ref = unscented_transform(Href, ref.Wm, ref.Wc, R)
+    assert np.allclose(zp, zp_ref, rtol=1e-10, atol=1e-14)
+    assert np.allclose(S, S_ref, rtol=1e-8, atol=1e-16)
+    keep = [0, 1, 3]
+    Z = Href[:, keep]
+    zk, Sk = unscented_transform(Z, ref.Wm, ref.Wc, R[np.ix_(keep, keep)])
+    Pxz = ((sig - xf) * ref.Wc[:, None]).T @ (Z - zk)
+    K = Pxz @ np.linalg.inv(Sk)
+    x_ref = xf + K @ (z[keep] - zk)
+    P_ref = Pf - K @ Sk @ K.T
+    obs.correct(z, R, keep, H)
+    assert np.allclose(obs.x, x_ref, rtol=1e-8, atol=1e-12)
+    assert np.allclose(obs.P, P_ref, rtol=1e-6, atol=1e-14)

@@ -121,6 +121,7 @@ class FusionFrontEnd:
                            and p["observer.ukf.measure"] == "raw")
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
+        self._fused = self._failure = None         # of the fusions since the last estimate
         self.fused_until = -math.inf               # stamp of the newest fused measurement
         # Commands not yet applied: [arrival, torque, the stamp they switch after (None: the
         # next measurement to arrive tells)], and the (arrival, stamp) of the newest messages.
@@ -340,16 +341,20 @@ class FusionFrontEnd:
         held = self.obs.u_cmd
         self.unsure = None if held is None or held == effort else (math.inf, abs(held - effort))
 
-    def _sequential(self, t_k: float) -> Estimate:
+    def fuse_ready(self, t_next: float, now: float) -> None:
+        """Fuse ahead the pending measurements stamped before t_next that every live topic is
+        past (no message can come before them any more), so that the instant itself has only
+        its last samples left: the same groups in the same order as estimate(t_next)."""
+        if not self.sequential or not self.pending:
+            return
+        live = [ts.last for ts in self.topics.values() if ts.last is not None
+                and ts.last_arrival is not None and now - ts.last_arrival <= self.stale_timeout]
+        if live:
+            self._fuse_pending(min(min(live), t_next - 2.0 * self.tol), t_next)
+
+    def _fuse_pending(self, lim: float, t_k: float) -> None:
         obs = self.obs
-        fused, failure = None, None
-        if self.last_behind is not None and self.last_behind[0] == t_k:
-            # Behind: the messages stamped more than a period before the instant are skipped
-            # (the filter forecasts over them), so that an instant costs at most a period's.
-            keep = [m for m in self.pending if m.stamp >= t_k - self.dt - self.tol]
-            self.skipped_behind += len(self.pending) - len(keep)
-            self.pending = keep
-        while self.pending and self.pending[0].stamp <= t_k + self.tol:
+        while self.pending and self.pending[0].stamp <= lim + self.tol:
             stamp = self.pending[0].stamp
             group = []
             while self.pending and self.pending[0].stamp == stamp:
@@ -361,12 +366,23 @@ class FusionFrontEnd:
                 self._apply_commands(stamp)
             else:
                 self._held(stamp, effort)
-            r = merge(stamp, group)
-            fused = obs.fuse(r)
-            failure = fused.failure or failure
+            fused = self._fused = obs.fuse(merge(stamp, group))
+            self._failure = fused.failure or self._failure
             for m in group:
                 self.topics[m.topic].used += 1
             self.fused_until = max(self.fused_until, stamp)
+
+    def _sequential(self, t_k: float) -> Estimate:
+        obs = self.obs
+        if self.last_behind is not None and self.last_behind[0] == t_k:
+            # Behind: the messages stamped more than a period before the instant are skipped
+            # (the filter forecasts over them), so that an instant costs at most a period's.
+            keep = [m for m in self.pending if m.stamp >= t_k - self.dt - self.tol]
+            self.skipped_behind += len(self.pending) - len(keep)
+            self.pending = keep
+        self._fuse_pending(t_k, t_k)
+        fused, failure = self._fused, self._failure
+        self._fused = self._failure = None
         self._apply_commands(t_k)
         if failure is not None:
             return obs.reject(blank(t_k), failure)

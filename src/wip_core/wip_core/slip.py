@@ -52,6 +52,22 @@ class Decision:
     resync: bool = False  # flagged too long: trust the encoder again from its present count
 
 
+def normalized_square(y, S) -> float:
+    """Return y^T S^-1 y (NaN for a singular S): the 1- and 2-channel cases in closed form."""
+    if len(y) == 1:
+        return float(y[0] * y[0] / S[0, 0]) if S[0, 0] != 0.0 else math.nan
+    if len(y) == 2:
+        a, b, c = S[0, 0], 0.5 * (S[0, 1] + S[1, 0]), S[1, 1]
+        det = a * c - b * b
+        if det == 0.0:
+            return math.nan
+        return float((c * y[0] * y[0] - 2.0 * b * y[0] * y[1] + a * y[1] * y[1]) / det)
+    try:
+        return float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return math.nan
+
+
 class SlipDetector:
     """Windowed chi-square test of the encoder NIS; counters for diagnostics."""
 
@@ -91,10 +107,7 @@ class SlipDetector:
         """y: encoder innovation (m,), S: its predicted covariance (m, m)."""
         y = np.atleast_1d(np.asarray(y, dtype=float))
         S = np.atleast_2d(np.asarray(S, dtype=float))
-        try:
-            nis = float(y @ np.linalg.solve(S, y))
-        except np.linalg.LinAlgError:
-            nis = math.nan
+        nis = normalized_square(y, S)
         if not math.isfinite(nis) or nis < 0.0:
             return self.untested()
         self.tested += 1

@@ -215,6 +215,17 @@ class Bridge:
         self.due_from_ns = self.next_instant_ns() - 2 * int(TOL_S * 1e9)
         return out
 
+    @property
+    def fuses_ahead(self) -> bool:
+        """Whether fuse_ready does anything: a realtime sequential (Kalman) front end."""
+        return self.fe is not None and not self.lockstep and self.fe.sequential
+
+    def fuse_ready(self, now_ns: int) -> None:
+        """Realtime: fuse ahead what the next instant will fuse and nothing can precede."""
+        if self.fe is not None and not self.lockstep and self.clock.t0 is not None:
+            c = self.clock
+            self.fe.fuse_ready(c.t0 + c.k * c.dt, self.now(now_ns))
+
     def _lockstep_ready(self, k: int) -> bool:
         if self.takes_command and self.commands < k:
             return False

@@ -225,8 +225,17 @@ class ObserverNode(ManagedNode):
         if not self._phased and b.first_ns is not None:
             self.start_control_timer()
 
+    def read_ahead(self) -> None:
+        """Read and fuse the backlog mid-period (Kalman filters), without waiting."""
+        if self.queues is None:
+            return
+        self.read_queued()
+        now = self._now_ns()
+        self.estimate_due(now)
+        self.bridge.fuse_ready(now)
+
     def read_period(self) -> None:
-        """Read the backlog pre_read_ns before a control instant, then the instant's own.
+        """Read and fuse the backlog pre_read_ns before a control instant, then the instant's.
 
         Between the two it sleeps until WAKE_EARLY_NS before the instant: one timer per period,
         whose call may be late by up to pre_read_ns - WAKE_EARLY_NS at no cost to the latency.
@@ -234,7 +243,9 @@ class ObserverNode(ManagedNode):
         if self.queues is None:
             return
         self.read_queued()
-        self.estimate_due(self._now_ns())
+        now = self._now_ns()
+        self.estimate_due(now)
+        self.bridge.fuse_ready(now)
         rest = self.bridge.next_instant_ns() - WAKE_EARLY_NS - self._now_ns()
         if 0 < rest <= self.period_read.pre_read_ns:
             time.sleep(rest * 1e-9)
@@ -342,7 +353,8 @@ class ObserverNode(ManagedNode):
     def start_control_timer(self) -> None:
         """Start the realtime timers: once per period each, in the control instants' phase.
 
-        Read per period: read_period, period_read.pre_read_ns before each instant.
+        Read per period: read_period, period_read.pre_read_ns before each instant, and for a
+        Kalman filter read_ahead half a period before.
         Otherwise a check max_wait after each instant. So an instant whose topics are late is
         still estimated (ControlClock.due).
         """
@@ -353,6 +365,9 @@ class ObserverNode(ManagedNode):
         self._phase_timers = []
         if self.queues is not None:
             self._phased_timer(b.first_ns - self.period_read.pre_read_ns, self.read_period)
+            if b.fuses_ahead:
+                # A Kalman filter's work grows with the samples: half of it mid-period.
+                self._phased_timer(b.first_ns - b.period_ns // 2, self.read_ahead)
         else:
             def check():
                 self.estimate_due(self._now_ns())

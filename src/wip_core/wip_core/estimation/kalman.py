@@ -231,12 +231,15 @@ class KalmanObserver(ReadingObserver, abc.ABC):
             self.u_spread = spread if math.isfinite(spread) else 0.0
 
     # -- the model -------------------------------------------------------------------------------
+    def nsub(self, dt: float) -> int:
+        """Return the kernel's substeps over dt."""
+        return P.substeps(dt, self.h)
+
     def propagate(self, states, dt: float):
         """Each state (row) through dt of the stick-slip kernel, its torque held."""
         out = np.empty_like(states)
-        nsub = P.substeps(dt, self.h)
-        forecast_points(states, dt, nsub, self.model, self.zeta, self.rho, self.nu, self.gamma,
-                        self.zkind, self.zpar, out)
+        forecast_points(states, dt, self.nsub(dt), self.model, self.zeta, self.rho, self.nu,
+                        self.gamma, self.zkind, self.zpar, out)
         return out
 
     def measure_raw(self, states, out) -> None:
@@ -397,8 +400,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         try:
             with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
                 self.predict(t - self.t_filter, known=u is not None)
-                if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P))):
-                    raise np.linalg.LinAlgError("non-finite filter state")
+                self.check_finite()
         except (np.linalg.LinAlgError, ValueError) as e:
             self.failed = self.restart(e)
         self.t_filter = t
@@ -474,9 +476,13 @@ class KalmanObserver(ReadingObserver, abc.ABC):
             self.prev_counted = None     # no increment over a bridged sample
             if self.slip.enabled and self.t is not None:
                 dec = self.slip.untested()
-        if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P))):
-            raise np.linalg.LinAlgError("non-finite filter state")
+        self.check_finite()
         return note, dec
+
+    def check_finite(self) -> None:
+        """Raise LinAlgError if the state or its covariance is not finite."""
+        if not math.isfinite(self.x.sum() + self.P.sum()):     # one pass: any NaN or Inf
+            raise np.linalg.LinAlgError("non-finite filter state")
 
     def estimate_at(self, t: float, fused: Fused | None = None) -> Estimate:
         """Return the estimate at t (the filter forecast to t), with what the last fuse() noted.

@@ -3,50 +3,167 @@
 The forecast moves every sigma point through the compiled stick-slip kernel with located
 stops and breakaways (KalmanObserver.propagate), so a sigma point that crosses beta' = 0
 sticks or reverses as the plant would: nothing is linearized across the discontinuity, which
-is where an extended Kalman filter fails (the paper's remark). The sigma points and their
-weights are filterpy's (MerweScaledSigmaPoints), the transform filterpy's
-unscented_transform; the rest is kalman.KalmanObserver's.
+is where an extended Kalman filter fails (the paper's remark). The weights are filterpy's
+(MerweScaledSigmaPoints); its sigma points and unscented transform are compiled here with the
+forecast and the correction, one call each per fused measurement (test_ukf checks them
+against filterpy's to rounding); the rest is kalman.KalmanObserver's.
 """
 from __future__ import annotations
 
-import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
+import math
 
-from .kalman import IA, IAD, IB, IBD, IU, VAR_FLOOR, KalmanObserver
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints
+
+from ..jit import njit
+from .kalman import (IA, IAD, IB, IBD, IU, VAR_FLOOR, KalmanObserver, forecast_points,
+                     measure_points)
 
 N = 5                # state dimension
 NSIG = 2 * N + 1     # sigma points
+REPAIRED, BEYOND_REPAIR = 1, -1
 
 
-def _upper_cholesky(a):
-    """U with U^T U = a, as filterpy's default scipy.linalg.cholesky, in half the time."""
-    return np.linalg.cholesky(a).T
+@njit(cache=True)
+def _cholesky(a, out):
+    """Lower L with L L^T = a into out; False if a is not positive definite."""
+    n = a.shape[0]
+    for j in range(n):
+        d = a[j, j]
+        for k in range(j):
+            d -= out[j, k] * out[j, k]
+        if not d > 0.0:
+            return False
+        out[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            v = a[i, j]
+            for k in range(j):
+                v -= out[i, k] * out[j, k]
+            out[i, j] = v / out[j, j]
+        for i in range(j):
+            out[i, j] = 0.0
+    return True
 
 
-class _Points(MerweScaledSigmaPoints):
-    """filterpy's Merwe points, the same formula without the per-dimension Python loop.
+@njit(cache=True)
+def merwe_points(x, P, scale, out):
+    """Merwe's points of (x, P) into out: x, then x + L[:, i], then x - L[:, i], where L L^T =
+    scale P (scale = n + lambda), filterpy's sigma_points with its upper Cholesky factor U = L^T.
 
-    A covariance that rounding left a hair short of positive definite (the commanded torque's
-    variance is VAR_FLOOR; a period can hold many sequential corrections) is repaired by
-    clipping its eigenvalues at VAR_FLOOR and counted: a restart would throw the state away.
+    Return 0, REPAIRED (the eigenvalues of scale P clipped at VAR_FLOOR: rounding left it a
+    hair short of positive definite) or BEYOND_REPAIR.
     """
+    n = x.shape[0]
+    A = scale * P
+    L = np.empty((n, n))
+    status = 0
+    if not _cholesky(A, L):
+        w, v = np.linalg.eigh(0.5 * (A + A.T))
+        if not np.all(np.isfinite(w)):
+            return BEYOND_REPAIR
+        A = (v * np.maximum(w, VAR_FLOOR)) @ v.T
+        if not _cholesky(A, L):
+            return BEYOND_REPAIR
+        status = REPAIRED
+    for j in range(n):
+        out[0, j] = x[j]
+    for i in range(n):
+        for j in range(n):
+            out[1 + i, j] = x[j] + L[j, i]
+            out[1 + n + i, j] = x[j] - L[j, i]
+    return status
 
-    repairs = 0
 
-    def sigma_points(self, x, P):
-        n = self.n
-        lam = self.alpha ** 2 * (n + self.kappa) - n
-        P = (lam + n) * np.atleast_2d(P)
-        try:
-            U = self.sqrt(P)                               # upper triangular: rows are offsets
-        except np.linalg.LinAlgError:
-            w, v = np.linalg.eigh(0.5 * (P + P.T))
-            if not np.all(np.isfinite(w)):
-                raise
-            self.repairs += 1
-            U = self.sqrt((v * np.maximum(w, VAR_FLOOR)) @ v.T)
-        x = np.asarray(x, dtype=float)
-        return np.vstack((x, x + U, x - U))
+@njit(cache=True)
+def unscented_mean_cov(sig, Wm, Wc, noise, x, P):
+    """filterpy's unscented_transform into (x, P): x = sum Wm_i X_i, P = sum Wc_i dX_i dX_i^T
+    + noise."""
+    m, n = sig.shape
+    for j in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += Wm[i] * sig[i, j]
+        x[j] = acc
+    for a in range(n):
+        for b in range(a, n):
+            acc = 0.0
+            for i in range(m):
+                acc += Wc[i] * (sig[i, a] - x[a]) * (sig[i, b] - x[b])
+            P[a, b] = acc + noise[a, b]
+            P[b, a] = acc + noise[b, a]
+
+
+@njit(cache=True)
+def ukf_forecast(x, P, Q, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, Wm, Wc, scale,
+                 sig_prev, sig_f, sigmas):
+    """One forecast in place: sig_prev = points(x, P), sig_f = f(sig_prev), (x, P) = UT(sig_f)
+    + Q, sigmas = points(x, P). Return the repairs made (0..2) or BEYOND_REPAIR."""
+    s1 = merwe_points(x, P, scale, sig_prev)
+    if s1 == BEYOND_REPAIR:
+        return BEYOND_REPAIR
+    forecast_points(sig_prev, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, sig_f)
+    unscented_mean_cov(sig_f, Wm, Wc, Q, x, P)
+    s2 = merwe_points(x, P, scale, sigmas)
+    if s2 == BEYOND_REPAIR:
+        return BEYOND_REPAIR
+    return s1 + s2
+
+
+@njit(cache=True)
+def ukf_measure(sigmas, Wm, Wc, R, raw, rate, defn, d, model, zeta, rho, nu, gamma, zkind,
+                zpar, H, zp, S):
+    """The measurement points H = h(sigmas), their mean zp and covariance S (with R)."""
+    if raw:
+        measure_points(sigmas, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, H)
+    else:
+        for i in range(sigmas.shape[0]):
+            H[i, 0], H[i, 1] = sigmas[i, IA], sigmas[i, IAD]
+            H[i, 2], H[i, 3] = sigmas[i, IB], sigmas[i, IU]
+    unscented_mean_cov(H, Wm, Wc, R, zp, S)
+
+
+@njit(cache=True)
+def ukf_increment(prev, sigmas, Wm, Wc, with_rate, mean, cov):
+    """Mean and covariance of the wheel increment beta(f(X)) - beta(X) (and of the rate)."""
+    m = sigmas.shape[0]
+    k = 2 if with_rate else 1
+    pts = np.empty((m, k))
+    for i in range(m):
+        pts[i, 0] = sigmas[i, IB] - prev[i, IB]
+        if with_rate:
+            pts[i, 1] = sigmas[i, IBD]
+    unscented_mean_cov(pts, Wm, Wc, np.zeros((k, k)), mean, cov)
+
+
+@njit(cache=True)
+def ukf_correct(x, P, sigmas, Wm, Wc, H, z, R, keep):
+    """The correction with the measurement channels keep, in place (the class's equations)."""
+    m, n = sigmas.shape
+    k = keep.shape[0]
+    Z = np.empty((m, k))
+    for i in range(m):
+        for c in range(k):
+            Z[i, c] = H[i, keep[c]]
+    Rk = np.empty((k, k))
+    for a in range(k):
+        for b in range(k):
+            Rk[a, b] = R[keep[a], keep[b]]
+    zp = np.empty(k)
+    S = np.empty((k, k))
+    unscented_mean_cov(Z, Wm, Wc, Rk, zp, S)
+    Pxz = np.zeros((n, k))
+    for i in range(m):
+        for a in range(n):
+            da = Wc[i] * (sigmas[i, a] - x[a])
+            for c in range(k):
+                Pxz[a, c] += da * (Z[i, c] - zp[c])
+    K = Pxz @ np.linalg.inv(S)
+    for a in range(n):
+        acc = 0.0
+        for c in range(k):
+            acc += K[a, c] * (z[keep[c]] - zp[c])
+        x[a] += acc
+    P -= K @ (S @ K.T)
 
 
 class UKFObserver(KalmanObserver):
@@ -73,55 +190,50 @@ class UKFObserver(KalmanObserver):
     """
 
     def __init__(self, p: dict):
-        self.points = _Points(N, alpha=p["observer.ukf.merwe_alpha"], beta=2.0, kappa=0.0,
-                              sqrt_method=_upper_cholesky)
-        self.Wm, self.Wc = self.points.Wm, self.points.Wc
+        points = MerweScaledSigmaPoints(N, alpha=p["observer.ukf.merwe_alpha"], beta=2.0,
+                                        kappa=0.0)
+        self.Wm, self.Wc = points.Wm, points.Wc
+        self.scale = points.alpha ** 2 * (N + points.kappa)       # n + lambda
+        self.repairs = 0
         super().__init__(p)
 
     def new_filter(self) -> None:
         self.Q = np.eye(N)
         self.sigmas = np.zeros((NSIG, N))    # the prior's sigma points (none forecast yet)
         self.sigmas_prev = None              # the sigma points the last forecast started from
+        self._work = (np.empty((NSIG, N)), np.empty((NSIG, N)))
 
     def covariance_repairs(self) -> int:
-        return self.points.repairs
+        return self.repairs
 
     def forecast(self, dt: float) -> None:
-        sigmas = self.points.sigma_points(self.x, self.P)
-        self.sigmas_prev = sigmas            # the slip test's wheel increment needs them
-        self.sigmas = self.propagate(sigmas, dt)
-        self.x, self.P = unscented_transform(self.sigmas, self.Wm, self.Wc, self.Q)
-        self.sigmas = self.points.sigma_points(self.x, self.P)
+        prev, out = self._work
+        st = ukf_forecast(self.x, self.P, self.Q, dt, self.nsub(dt), self.model, self.zeta,
+                          self.rho, self.nu, self.gamma, self.zkind, self.zpar, self.Wm,
+                          self.Wc, self.scale, prev, out, self.sigmas)
+        if st == BEYOND_REPAIR:
+            raise np.linalg.LinAlgError("covariance beyond repair")
+        self.repairs += st
+        # the slip test's wheel increment needs the points the forecast started from
+        self.sigmas_prev, self._work = prev, (out, np.empty((NSIG, N)))
 
     def predicted_measurement(self, z, R):
         """aux: the measurement sigma points."""
-        if self.measure == "raw":
-            H = np.empty((self.sigmas.shape[0], self.nz))
-            self.measure_raw(self.sigmas, H)
-        else:
-            H = self.sigmas[:, [IA, IAD, IB, IU]]
-        zp = self.Wm @ H
-        dz = H - zp
-        S = (dz * self.Wc[:, None]).T @ dz + R
+        nz = len(z)
+        H, zp, S = np.empty((NSIG, nz)), np.empty(nz), np.empty((nz, nz))
+        ukf_measure(self.sigmas, self.Wm, self.Wc, R, self.measure == "raw", self.rate_channel,
+                    self.defn, self.d, self.model, self.zeta, self.rho, self.nu, self.gamma,
+                    self.zkind, self.zpar, H, zp, S)
         return zp, S, H
 
     def increment_prediction(self, R):
-        prev = self.sigmas_prev
-        if prev is None:
+        if self.sigmas_prev is None:
             return None
-        d = self.sigmas[:, IB] - prev[:, IB]
-        cols = [d] if len(self.enc_idx) == 1 else [d, self.sigmas[:, IBD]]
-        Hd = np.column_stack(cols)
-        mean = self.Wm @ Hd
-        dd = Hd - mean
-        cov = (dd * self.Wc[:, None]).T @ dd
+        k = len(self.enc_idx)
+        mean, cov = np.empty(k), np.empty((k, k))
+        ukf_increment(self.sigmas_prev, self.sigmas, self.Wm, self.Wc, k == 2, mean, cov)
         return mean[0], self.increment_covariance(cov, R)
 
     def correct(self, z, R, keep, aux) -> None:
-        Z = np.ascontiguousarray(aux[:, keep])
-        zp, S = unscented_transform(Z, self.Wm, self.Wc, R[np.ix_(keep, keep)])
-        SI = np.linalg.inv(S)
-        Pxz = ((self.sigmas - self.x) * self.Wc[:, None]).T @ (Z - zp)
-        K = np.dot(Pxz, SI)
-        self.x = np.add(self.x, np.dot(K, np.subtract(z[keep], zp)))
-        self.P = self.P - np.dot(K, np.dot(S, K.T))
+        ukf_correct(self.x, self.P, self.sigmas, self.Wm, self.Wc, aux, z, R,
+                    np.asarray(keep, dtype=np.int64))
