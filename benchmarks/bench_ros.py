@@ -3,7 +3,8 @@
 realtime: achieved sensor rate, sensor-to-command latency p50/p99 (from the stamp of the
 sample an estimate was made from to the PID handing the command to DDS: two DDS hops and
 three nodes' work; the last hop to the plant is not in it), deadline misses, CPU per node.
-lockstep: control periods per second, beside the headless closed_loop in the same run.
+lockstep: control periods per second, beside the headless closed_loop and a raw rclpy
+three-process chain (raw_chain.py: the loop's messages passed on, no work) in the same run.
 
 Each run is repeated per scheduling setting (--tunings), side by side:
   default   the scheduler places the nodes' threads;
@@ -118,6 +119,33 @@ def sleep_loop_floor(cpu_index: int, seconds: float) -> str:
             f"{steal(ticks0, cpu_ticks(), [cpu_index])}")
 
 
+def raw_chain(periods: int, env: dict, tuning_sets: list) -> float:
+    """Periods/s of three rclpy processes passing the loop's messages on (raw_chain.py).
+
+    Pinned like the suite's nodes when the tuning pins them (ros.cpu).
+    """
+    script = os.path.join(ROOT, "benchmarks", "raw_chain.py")
+    cpu = next((kv.split("=")[1] for kv in tuning_sets if kv.startswith("ros.cpu=")), None)
+    pre = ["taskset", "-c", cpu] if cpu is not None else []
+    env = dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=env.get(
+        "FASTRTPS_DEFAULT_PROFILES_FILE", os.path.join(ROOT, "src", "wip_ros", "wip_ros",
+                                                       "fastdds_discovery.xml")))
+    others = [subprocess.Popen([*pre, sys.executable, script, role, "0"], env=env)
+              for role in ("observer", "pid")]
+    try:
+        r = subprocess.run([*pre, sys.executable, script, "plant", str(periods)], env=env,
+                           capture_output=True, text=True, timeout=600)
+    finally:
+        for proc in others:
+            proc.send_signal(2)
+        for proc in others:
+            proc.wait(timeout=10)
+    for line in r.stdout.splitlines():
+        if line.startswith("periods_per_s "):
+            return float(line.split()[1])
+    raise SystemExit(f"bench_ros: raw_chain failed:\n{r.stdout}\n{r.stderr}")
+
+
 def cpu(s: dict) -> str:
     return "  ".join(f"{k} {s[k].get('cpu_percent', float('nan')):5.1f}%"
                      for k in ("plant", "observer", "pid") if s.get(k))
@@ -182,6 +210,11 @@ def main() -> int:
               f"invalid estimates {s['observer']['invalid_estimates']}, "
               f"PID watchdog trips {pid['watchdog_trips']}")
         print(f"    {steal(c0, c1, cpus(tuning))}")
+    floors = {}
+    for tuning in args.tunings.split(","):
+        floors[tuning] = raw_chain(args.lockstep_periods, env, tunings[tuning])
+        print(f"lockstep floor [{tuning}]: a raw rclpy three-process chain (raw_chain.py, the "
+              f"loop's messages and QoS, no work) {floors[tuning]:.1f} periods/s")
     for method, tuning in runs:
         q = RP.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
@@ -196,7 +229,8 @@ def main() -> int:
         pl = s["plant"]
         print(f"lockstep [{method}, {tuning}] {pl['periods']} periods in {pl['wall_s']:.2f} s: "
               f"{pl['periods_per_s']:.1f} periods/s over DDS vs {head:.0f} periods/s headless "
-              f"(closed_loop, same run): ratio {head / pl['periods_per_s']:.1f}; timeouts "
+              f"(closed_loop, same run): ratio {head / pl['periods_per_s']:.1f}; "
+              f"{pl['periods_per_s'] / floors[tuning]:.0%} of the raw chain; timeouts "
               f"{pl['timeouts']}; CPU {cpu(s)}; {steal(c0, c1, cpus(tuning))}")
     load = os.getloadavg()
     print(f"  load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end")
