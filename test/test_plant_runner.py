@@ -129,7 +129,8 @@ def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
     assert st["zeroed"] == 1 and any("zero torque" in w for w in out.warnings)
     assert runner.plant.u == 0.0
     stamps = [t for t, _ in out.readings]
-    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert all(isinstance(t, int) for t in stamps)          # whole ns (the wall clock)
+    steps = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:])]
     assert all(math.isclose(d, runner.sample_s, rel_tol=1e-6) for d in steps)
 
 
@@ -226,7 +227,7 @@ def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
     stop.clear()
     runner.realtime_loop(stop)
     stamps = [t for t, _ in out.readings]
-    assert stamps[100] - stamps[99] > 9.9         # the pause, then steps again
+    assert stamps[100] - stamps[99] > 9.9e9       # the pause, then steps again
     assert runner.over and runner.stats()["periods"] == 50 and len(out.readings) == 50 * 23 + 1
 
 

@@ -138,3 +138,64 @@ def test_fusing_ahead_of_the_instant_gives_the_same_estimates(method):
     assert realtime_feed(*args, sensor_lag_s=0.002, effort=True, ahead=True) \
         == realtime_feed(*args, sensor_lag_s=0.002, effort=True)
     assert realtime_feed(*args, ahead=True) == realtime_feed(*args)
+
+
+class _Stream:
+    """The realtime plant's outputs as the observer node takes them: SI values, ns stamps."""
+
+    def __init__(self, units, pid):
+        self.units, self.pid, self.runner, self.events = units, pid, None, []
+
+    def reading(self, r, stamp, effort):
+        arrival = stamp + 100_000
+        self.events += [(arrival, "imu", stamp, {"gyro": r.gyro}),
+                        (arrival, "paper_accel", stamp, {"accel": tuple(r.paper)}),
+                        (arrival, "wheel", stamp, {"angle": r.encoder_angle,
+                                                   "rate": r.encoder_velocity,
+                                                   "effort": self.units.torque_to_si(effort)})]
+
+    def true_state(self, s, stamp):
+        u = self.pid.update(s.alpha, s.alpha_dot)
+        self.runner.command(u)
+        self.events.append((stamp + 1_500_000, "command", None, u))
+
+    def clock_tick(self, t_s):
+        pass
+
+    def end(self):
+        pass
+
+    def warn(self, message):
+        pass
+
+
+def test_the_plant_s_stream_through_the_observer_s_bridge_raises_no_slip_alarm():
+    """The realtime plant (wip_sim_node.runner, on today's wall clock) to the observer node's
+    bridge, without DDS. With stamps built as float seconds since 1970 (0.24 us steps), the
+    exact encoder's increments disagreed with the stamps' by many of their sigmas: the slip
+    test fired on 23 % of the samples (15 % over DDS) and the filters lost the encoder."""
+    import threading
+    from test_plant_runner import FakeClock
+    from wip_core.wire import Units
+    from wip_observer_node.core_bridge import Bridge
+    from wip_ros import ros_params as RP
+    from wip_sim_node.runner import PlantRunner
+    p = RP.load(CONFIG, ["observer.method=ukf", "ros.mode=realtime", "ros.duration=10"])
+    clock = FakeClock()
+    out = _Stream(Units.from_params(p), DiscretePID.from_params(p))
+    out.runner = PlantRunner(p, "realtime", out, clock=clock,
+                             wall_ns=lambda: 1_797_940_000_123_456_789, sleep=clock.sleep)
+    out.runner.realtime_loop(threading.Event())
+    b = Bridge(p, {"imu": "/wip/imu", "paper_accel": "/wip/paper_accel",
+                   "wheel": "/wip/wheel/joint_states"})
+    estimates = 0
+    for now, role, stamp, v in sorted(out.events, key=lambda e: e[0]):
+        if role == "command":
+            b.command(v, now)
+        else:
+            assert b.sensor(role, stamp, now, **v) == ""
+        for t in b.due(now):
+            estimates += b.estimate(t).valid
+    slip = b.fe.obs.slip
+    assert estimates == 101 and slip.tested > 2000
+    assert slip.alarms <= 0.005 * slip.tested, (slip.alarms, slip.tested)

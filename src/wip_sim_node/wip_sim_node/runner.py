@@ -40,8 +40,9 @@ TRACE_COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "conta
 
 
 class Outputs(Protocol):
-    def reading(self, r: SiSample, stamp_s: float, effort: float) -> None: ...  # one sample
-    def true_state(self, s: TrueSample, stamp_s: float) -> None: ...  # the period's true state
+    # stamp: lockstep, sim time in seconds (float); realtime, the wall clock in whole ns (int)
+    def reading(self, r: SiSample, stamp, effort: float) -> None: ...  # one sample
+    def true_state(self, s: TrueSample, stamp) -> None: ...  # the period's true state
     def clock_tick(self, t_s: float) -> None: ...                  # lockstep: /clock
     def end(self) -> None: ...                                     # the run is over
     def warn(self, message: str) -> None: ...                      # for the node's log
@@ -185,7 +186,6 @@ class PlantRunner:
         i = self._rt_i
         t0 = clock() - i * dts
         wall0 = self._wall_ns() - int(round(i * dts * 1e9))
-        wall0_s = wall0 * 1e-9
         seen = self._cmd_seq
         zeroing = False
         period_had_cmd = True
@@ -206,24 +206,26 @@ class PlantRunner:
                 else:
                     self._sleep(-lag)
                 lag = 0.0
-            stamp_s = (wall0 + int(round(i * dts * 1e9))) * 1e-9
+            # Whole nanoseconds: seconds since 1970 as a float keep only 0.24 us, a timing noise
+            # the observer would read as motion of channels it takes as exact.
+            stamp = wall0 + int(round(i * dts * 1e9))
             if self.drivers:
                 # A driver's sample is never skipped: it goes out late, with its own stamp.
                 for st, rd in inside + r:
-                    self._reading(rd, wall0_s + st)
+                    self._reading(rd, wall0 + int(round(st * 1e9)))
             elif lag > dts and not boundary:
                 # Late by more than a sample: integrate to catch up, publish only the period
                 # samples (the control loop needs every one of those).
                 self.skipped += 1
             else:
-                self._reading(r[0][1], stamp_s)
+                self._reading(r[0][1], stamp)
             # A command that came while the sensors went out still counts for the period
             # before; one that comes while the true state and the markers go out (drawing them
             # takes longer than the loop's latency) may already answer this sample, so it
             # counts for the period this sample starts.
             arrived = self._cmd_seq
             if boundary:
-                self.out.true_state(s, stamp_s)
+                self.out.true_state(s, stamp)
             if arrived != seen:
                 seen = arrived
                 period_had_cmd = True
@@ -269,8 +271,8 @@ class PlantRunner:
             return [(s.t * self.T, self.sensors.read(s))]
         return [(smp.stamp * self.T, r) for smp, r in self.sampler.at(s)]
 
-    def _reading(self, r: SiSample, stamp_s: float) -> None:
-        self.out.reading(r, stamp_s, self._held)
+    def _reading(self, r: SiSample, stamp) -> None:
+        self.out.reading(r, stamp, self._held)
         self._stepped = None
         self.samples += 1
 
