@@ -421,9 +421,9 @@ class ObserverNode(ManagedNode):
             self.invalid += 1
             self.rejects.reject("invalid_estimate", est.reason or "invalid")
         self.slip_now = est.slip
-        self.pub_est.publish(M.named_msg(ns * 1e-9, M.estimate_values(est), self._est_msg))
+        self.pub_est.publish(M.named_msg(ns, M.estimate_values(est), self._est_msg))
         cov = est.covariance
-        if cov is not None:
+        if cov is not None and self.pub_cov.get_subscription_count():
             names = self.bridge.state_names(len(cov))
             msg = M.covariance_msg(names, cov)
             if all(map(math.isfinite, msg.data)):
