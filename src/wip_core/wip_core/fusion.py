@@ -342,9 +342,12 @@ class FusionFrontEnd:
         self.unsure = None if held is None or held == effort else (math.inf, abs(held - effort))
 
     def fuse_ready(self, t_next: float, now: float) -> None:
-        """Fuse ahead the pending measurements stamped before t_next that every live topic is
-        past (no message can come before them any more), so that the instant itself has only
-        its last samples left: the same groups in the same order as estimate(t_next)."""
+        """Fuse ahead what estimate(t_next) would fuse and nothing can precede any more.
+
+        The pending measurements stamped before t_next that every live topic is past: the
+        instant itself then has only its last samples left, and the groups and their order
+        are those of estimate(t_next).
+        """
         if not self.sequential or not self.pending:
             return
         live = [ts.last for ts in self.topics.values() if ts.last is not None

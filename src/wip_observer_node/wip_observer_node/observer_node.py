@@ -225,14 +225,18 @@ class ObserverNode(ManagedNode):
         if not self._phased and b.first_ns is not None:
             self.start_control_timer()
 
-    def read_ahead(self) -> None:
-        """Read and fuse the backlog mid-period (Kalman filters), without waiting."""
+    def read_ahead(self) -> bool:
+        """Read and fuse the backlog without waiting; False if the node was deactivated.
+
+        Mid-period for a Kalman filter, and first thing at the pre-read (read_period).
+        """
         if self.queues is None:
-            return
+            return False
         self.read_queued()
         now = self._now_ns()
         self.estimate_due(now)
         self.bridge.fuse_ready(now)
+        return True
 
     def read_period(self) -> None:
         """Read and fuse the backlog pre_read_ns before a control instant, then the instant's.
@@ -240,12 +244,8 @@ class ObserverNode(ManagedNode):
         Between the two it sleeps until WAKE_EARLY_NS before the instant: one timer per period,
         whose call may be late by up to pre_read_ns - WAKE_EARLY_NS at no cost to the latency.
         """
-        if self.queues is None:
+        if not self.read_ahead():
             return
-        self.read_queued()
-        now = self._now_ns()
-        self.estimate_due(now)
-        self.bridge.fuse_ready(now)
         rest = self.bridge.next_instant_ns() - WAKE_EARLY_NS - self._now_ns()
         if 0 < rest <= self.period_read.pre_read_ns:
             time.sleep(rest * 1e-9)

@@ -48,8 +48,11 @@ def central_jacobian(out, h, J):
 
 @njit(cache=True)
 def ekf_forecast(x, P, Q, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, fd, F, P0):
-    """One forecast in place: x = f(x), P = F P F^T + Q (symmetrized); F and the prior P
-    (P0) are kept for the slip test's increment. Return the increment beta(f(x)) - beta(x)."""
+    """Forecast (x, P) in place; return the wheel increment beta(f(x)) - beta(x).
+
+    x = f(x), P = F P F^T + Q (symmetrized); F and the prior P (P0) are kept for the slip
+    test's increment.
+    """
     n = x.shape[0]
     pts = np.empty((2 * n + 1, n))
     out = np.empty((2 * n + 1, n))
@@ -70,7 +73,7 @@ def ekf_forecast(x, P, Q, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, fd
 @njit(cache=True)
 def ekf_measure(x, P, R, fd, raw, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar,
                 zp, J, S):
-    """The measurement at the mean (zp), its Jacobian J and S = J P J^T + R."""
+    """Write the measurement at the mean (zp), its Jacobian J and S = J P J^T + R."""
     n = x.shape[0]
     nz = zp.shape[0]
     pts = np.empty((2 * n + 1, n))
@@ -91,7 +94,7 @@ def ekf_measure(x, P, R, fd, raw, rate, defn, d, model, zeta, rho, nu, gamma, zk
 
 @njit(cache=True)
 def ekf_correct(x, P, zp, J, z, R, keep):
-    """The Joseph-form correction with the channels keep, in place."""
+    """Correct (x, P) in place, Joseph form, with the channels keep."""
     n = x.shape[0]
     k = keep.shape[0]
     Jk = np.empty((k, n))

@@ -47,11 +47,11 @@ def _cholesky(a, out):
 
 @njit(cache=True)
 def merwe_points(x, P, scale, out):
-    """Merwe's points of (x, P) into out: x, then x + L[:, i], then x - L[:, i], where L L^T =
-    scale P (scale = n + lambda), filterpy's sigma_points with its upper Cholesky factor U = L^T.
+    """Write Merwe's sigma points of (x, P) into out; return 0, REPAIRED or BEYOND_REPAIR.
 
-    Return 0, REPAIRED (the eigenvalues of scale P clipped at VAR_FLOOR: rounding left it a
-    hair short of positive definite) or BEYOND_REPAIR.
+    x, then x + L[:, i], then x - L[:, i], where L L^T = scale P (scale = n + lambda):
+    filterpy's sigma_points with its upper Cholesky factor U = L^T. REPAIRED: the eigenvalues
+    of scale P were clipped at VAR_FLOOR (rounding left it a hair short of positive definite).
     """
     n = x.shape[0]
     A = scale * P
@@ -76,8 +76,10 @@ def merwe_points(x, P, scale, out):
 
 @njit(cache=True)
 def unscented_mean_cov(sig, Wm, Wc, noise, x, P):
-    """filterpy's unscented_transform into (x, P): x = sum Wm_i X_i, P = sum Wc_i dX_i dX_i^T
-    + noise."""
+    """Write filterpy's unscented_transform of the points sig into (x, P).
+
+    x = sum Wm_i X_i, P = sum Wc_i dX_i dX_i^T + noise.
+    """
     m, n = sig.shape
     for j in range(n):
         acc = 0.0
@@ -96,8 +98,11 @@ def unscented_mean_cov(sig, Wm, Wc, noise, x, P):
 @njit(cache=True)
 def ukf_forecast(x, P, Q, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, Wm, Wc, scale,
                  sig_prev, sig_f, sigmas):
-    """One forecast in place: sig_prev = points(x, P), sig_f = f(sig_prev), (x, P) = UT(sig_f)
-    + Q, sigmas = points(x, P). Return the repairs made (0..2) or BEYOND_REPAIR."""
+    """Forecast (x, P) in place; return the repairs made (0..2) or BEYOND_REPAIR.
+
+    sig_prev = points(x, P), sig_f = f(sig_prev), (x, P) = UT(sig_f) + Q,
+    sigmas = points(x, P).
+    """
     s1 = merwe_points(x, P, scale, sig_prev)
     if s1 == BEYOND_REPAIR:
         return BEYOND_REPAIR
@@ -112,7 +117,7 @@ def ukf_forecast(x, P, Q, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar, Wm
 @njit(cache=True)
 def ukf_measure(sigmas, Wm, Wc, R, raw, rate, defn, d, model, zeta, rho, nu, gamma, zkind,
                 zpar, H, zp, S):
-    """The measurement points H = h(sigmas), their mean zp and covariance S (with R)."""
+    """Write the measurement points H = h(sigmas), their mean zp and covariance S (with R)."""
     if raw:
         measure_points(sigmas, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, H)
     else:
@@ -124,7 +129,7 @@ def ukf_measure(sigmas, Wm, Wc, R, raw, rate, defn, d, model, zeta, rho, nu, gam
 
 @njit(cache=True)
 def ukf_increment(prev, sigmas, Wm, Wc, with_rate, mean, cov):
-    """Mean and covariance of the wheel increment beta(f(X)) - beta(X) (and of the rate)."""
+    """Write the mean and covariance of the wheel increment beta(f(X)) - beta(X) (and rate)."""
     m = sigmas.shape[0]
     k = 2 if with_rate else 1
     pts = np.empty((m, k))
@@ -137,7 +142,7 @@ def ukf_increment(prev, sigmas, Wm, Wc, with_rate, mean, cov):
 
 @njit(cache=True)
 def ukf_correct(x, P, sigmas, Wm, Wc, H, z, R, keep):
-    """The correction with the measurement channels keep, in place (the class's equations)."""
+    """Correct (x, P) in place with the measurement channels keep (the class's equations)."""
     m, n = sigmas.shape
     k = keep.shape[0]
     Z = np.empty((m, k))
