@@ -135,6 +135,38 @@ def test_a_bad_reading_is_bridged_by_the_forecast():
     assert not e.valid and e.status is Why.OUT_OF_ORDER and e.reason == "out of order"
 
 
+def test_a_failed_correction_restarts_the_filter_at_its_stamp_and_it_recovers():
+    """A correction beyond repair restarts the filter from the last estimate, at the failed
+    sample's stamp: not at the last estimate's time, which does not advance while estimates
+    fail, so that every later forecast started there over a longer gap (a restart at every
+    sample for 9 s over DDS)."""
+    p = params("sensors.model=paper_relative", "observer.method=ukf")
+    obs = UKFObserver(p)
+    traj = S.truth_driven(p, 6.0)
+    for s, r, u, _ in traj[:10]:
+        obs.update(r)
+        obs.command(u)
+    correct = obs.correct
+
+    def broken(*args):
+        raise np.linalg.LinAlgError("covariance beyond repair")
+
+    obs.correct = broken
+    for s, r, u, _ in traj[10:13]:
+        e = obs.update(r)
+        obs.command(u)
+        assert not e.valid and e.status is Why.RESTARTED
+        assert obs.t_filter == r.t                     # restarted at the failed sample
+    assert obs.health()["filter_restarts"] == 3
+    obs.correct = correct
+    errors = []
+    for s, r, u, _ in traj[13:]:
+        e = obs.update(r)
+        obs.command(u)
+        errors.append(abs(e.alpha - s.alpha) if e.valid else math.inf)
+    assert max(errors[-10:]) < 1e-3 and obs.health()["filter_restarts"] == 3
+
+
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
 

@@ -414,18 +414,24 @@ class KalmanObserver(ReadingObserver, abc.ABC):
             try:
                 note, dec = self._fuse(r, why)
             except (np.linalg.LinAlgError, ValueError) as e:
-                self.failed = self.restart(e)
+                self.failed = self.restart(e, at=r.t)
             failed, self.failed = self.failed, None
             return Fused(failure=failed) if failed is not None else Fused(note, dec)
 
-    def restart(self, e) -> Reason:
-        """Restart from the last estimate after a covariance beyond repair; return the reason."""
+    def restart(self, e, at: float | None = None) -> Reason:
+        """Restart from the last estimate after a covariance beyond repair; return the reason.
+
+        at: the time the filter restarts at (the failed measurement's stamp), else the last
+        estimate's. Not the last estimate's after a failed correction: while estimates fail
+        it does not advance, and every later forecast would start from it, over a longer gap
+        each time (over DDS a restart then followed at every sample for 9 s).
+        """
         self.failures += 1
         self.x = np.array([self.alpha, self.alpha_dot, self.u,
                            self.beta if math.isfinite(self.beta) else 0.0,
                            self.beta_dot if math.isfinite(self.beta_dot) else 0.0])
         self.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
-        self.t_filter = self.t       # the state is the last estimate's
+        self.t_filter = self.t if at is None else at
         return Reason(Why.RESTARTED, f"filter restarted: {e}")
 
     def _fuse(self, r: Reading, why: Reason | None):
