@@ -200,3 +200,19 @@ def test_reading_per_period_gives_the_estimates_of_reading_on_arrival(method, se
     if method == "ukf":
         assert sum(v for k, v in fa[2].items() if k.endswith(".late")) > 0
     assert a.clock.skipped == b.clock.skipped
+
+
+def test_the_plant_s_sample_at_an_instant_stays_at_it_over_an_hour():
+    """The realtime plant stamps its samples on its own period, in whole ns; the bridge's model
+    time must put the sample of instant k at k dt, within the front end's tolerance, however
+    long the run. Dividing by the period rounded to whole ns (0.21 ns short here) put it
+    1 us off after 106 s and 34 us off after an hour."""
+    from wip_core.fusion import TOL_S
+    b = bridge("ukf")
+    first = 1_797_940_000_123_456_789
+    b.model_time(first)
+    period_s = b.dt * b.T
+    for k in (1, 4_700, 20_000, 160_000):
+        ns = first + int(round(k * period_s * 1e9))
+        assert abs(b.model_time(ns) - k * b.dt) * b.T < 0.01 * TOL_S
+        assert abs(b.stamp_ns(k * b.dt) - ns) <= 1

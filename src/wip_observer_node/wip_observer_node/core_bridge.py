@@ -50,6 +50,7 @@ class Bridge:
         self.dt = p["dt"]
         self.T = self.units.T
         self.period_ns = int(round(self.dt * self.T * 1e9))
+        self.ns_per_unit = self.T * 1e9
         self.lockstep = p["ros.mode"] == "lockstep"
         self.first_ns = 0 if self.lockstep else None
         self.paper = p["sensors.accel_definition"] == "paper"
@@ -92,10 +93,15 @@ class Bridge:
 
     # -- time -----------------------------------------------------------------------------------
     def model_time(self, ns: int) -> float:
+        """Return the model time of stamp ns (the first stamp seen is 0 in realtime).
+
+        Divided by the time unit itself, not by the period rounded to whole ns: that is
+        0.21 ns short of the plant's, and after 4700 periods (106 s) the plant's sample at an
+        instant would no longer be at it.
+        """
         if self.first_ns is None:
             self.first_ns = ns
-        q, rem = divmod(ns - self.first_ns, self.period_ns)
-        return q * self.dt + rem / self.period_ns * self.dt
+        return (ns - self.first_ns) / self.ns_per_unit
 
     def stamp_ns(self, t: float) -> int:
         """Return the ns stamp of model time t (a control instant: the plant's own rounding)."""
@@ -108,7 +114,7 @@ class Bridge:
         """
         if self.first_ns is None:
             return None
-        return self.first_ns + self.clock.k * self.period_ns
+        return self.first_ns + int(round(self.clock.k * self.dt * self.ns_per_unit))
 
     # -- inputs ---------------------------------------------------------------------------------
     def _expected(self) -> dict:
