@@ -116,13 +116,19 @@ def test_ukf_in_the_loop_keeps_the_pendulum_up_and_fills_the_columns():
     assert np.sqrt(np.mean((rows[:, c["alpha_obs"]] - rows[:, c["alpha"]]) ** 2)) < 1e-3
 
 
-def test_a_bad_reading_is_bridged_by_the_forecast():
-    p = params("sensors.model=paper_relative", "observer.method=ukf")
+def fed(p, traj, n: int) -> UKFObserver:
+    """A UKF fed the first n readings of traj and their commands."""
     obs = UKFObserver(p)
-    traj = S.truth_driven(p, 3.0)
-    for s, r, u, _ in traj[:10]:
+    for s, r, u, _ in traj[:n]:
         obs.update(r)
         obs.command(u)
+    return obs
+
+
+def test_a_bad_reading_is_bridged_by_the_forecast():
+    p = params("sensors.model=paper_relative", "observer.method=ukf")
+    traj = S.truth_driven(p, 3.0)
+    obs = fed(p, traj, 10)
     s, r, u, _ = traj[10]
     e = obs.update(Reading(r.t, math.nan, r.accel, r.encoder_angle, r.encoder_velocity))
     assert e.valid and e.status is Why.FORECAST and e.reason == "forecast: non-finite reading"
@@ -141,11 +147,8 @@ def test_a_failed_correction_restarts_the_filter_at_its_stamp_and_it_recovers():
     fail, so that every later forecast started there over a longer gap (a restart at every
     sample for 9 s over DDS)."""
     p = params("sensors.model=paper_relative", "observer.method=ukf")
-    obs = UKFObserver(p)
     traj = S.truth_driven(p, 6.0)
-    for s, r, u, _ in traj[:10]:
-        obs.update(r)
-        obs.command(u)
+    obs = fed(p, traj, 10)
     correct = obs.correct
 
     def broken(*args):
