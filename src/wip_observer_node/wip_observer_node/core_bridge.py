@@ -228,7 +228,7 @@ class Bridge:
 
     def fuse_ready(self, now_ns: int) -> None:
         """Realtime: fuse ahead what the next instant will fuse and nothing can precede."""
-        if self.fe is not None and not self.lockstep and self.clock.t0 is not None:
+        if self.fuses_ahead and self.clock.t0 is not None:
             c = self.clock
             self.fe.fuse_ready(c.t0 + c.k * c.dt, self.now(now_ns))
 

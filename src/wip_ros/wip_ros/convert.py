@@ -24,8 +24,8 @@ from . import contract as C
 def stamp(t_s) -> Time:
     """Return the Time of t_s: seconds (float), or whole nanoseconds (int), taken exactly.
 
-    Every t_s of this module's builders is either: the realtime plant stamps in ns, since
-    seconds since 1970 in a float keep only 0.24 us.
+    The t_s of this module's builders may be either. The realtime plant stamps in ns: seconds
+    since 1970 in a float keep only 0.24 us.
     """
     ns = t_s if isinstance(t_s, int) else int(round(t_s * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)

@@ -230,7 +230,7 @@ class PlantNode(ManagedNode):
     def marker_pubs(self) -> list:
         return [p for p in (self.pub_markers, self.pub_wheel_frame) if p is not None]
 
-    def true_state(self, s, t_s: float) -> None:
+    def true_state(self, s, t_s) -> None:
         if self.pub_true.get_subscription_count():
             self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s), self._true_msg))
         # Markers on plant time (s.t), stamped as the true state they draw.
@@ -251,7 +251,7 @@ class PlantNode(ManagedNode):
     def warn(self, message: str) -> None:
         self.get_logger().warning(message)
 
-    def reading(self, r, t_s: float, effort: float) -> None:
+    def reading(self, r, t_s, effort: float) -> None:
         """Publish one wip_core.wire.SiSample as its messages.
 
         A topic nobody subscribes to is not built. Synchronous: the gyro with the specific

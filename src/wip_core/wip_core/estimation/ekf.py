@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import njit
-from .kalman import IA, IAD, IB, IBD, IU, KalmanObserver, forecast_points, measure_points
+from .kalman import IB, IBD, KalmanObserver, forecast_points, inversion_points, measure_points
 
 N = 5
 
@@ -83,9 +83,7 @@ def ekf_measure(x, P, R, fd, raw, rate, defn, d, model, zeta, rho, nu, gamma, zk
     if raw:
         measure_points(pts, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, Hp)
     else:
-        for i in range(2 * n + 1):
-            Hp[i, 0], Hp[i, 1] = pts[i, IA], pts[i, IAD]
-            Hp[i, 2], Hp[i, 3] = pts[i, IB], pts[i, IU]
+        inversion_points(pts, Hp)
     for a in range(nz):
         zp[a] = Hp[0, a]
     central_jacobian(Hp, h, J)

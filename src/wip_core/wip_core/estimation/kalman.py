@@ -100,6 +100,14 @@ def measure_points(sig, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar,
             out[i, 4] = x[IBD]
 
 
+@njit(cache=True)
+def inversion_points(sig, out):
+    """Write the inversion's measurement (alpha, alpha', beta, u) of each state (row)."""
+    for i in range(sig.shape[0]):
+        out[i, 0], out[i, 1] = sig[i, IA], sig[i, IAD]
+        out[i, 2], out[i, 3] = sig[i, IB], sig[i, IU]
+
+
 @dataclass(frozen=True)
 class Fused:
     """What fuse() made of one reading.

@@ -16,7 +16,7 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints
 
 from ..jit import njit
-from .kalman import (IA, IAD, IB, IBD, IU, VAR_FLOOR, KalmanObserver, forecast_points,
+from .kalman import (IB, IBD, VAR_FLOOR, KalmanObserver, forecast_points, inversion_points,
                      measure_points)
 
 N = 5                # state dimension
@@ -121,9 +121,7 @@ def ukf_measure(sigmas, Wm, Wc, R, raw, rate, defn, d, model, zeta, rho, nu, gam
     if raw:
         measure_points(sigmas, rate, defn, d, model, zeta, rho, nu, gamma, zkind, zpar, H)
     else:
-        for i in range(sigmas.shape[0]):
-            H[i, 0], H[i, 1] = sigmas[i, IA], sigmas[i, IAD]
-            H[i, 2], H[i, 3] = sigmas[i, IB], sigmas[i, IU]
+        inversion_points(sigmas, H)
     unscented_mean_cov(H, Wm, Wc, R, zp, S)
 
 
@@ -206,21 +204,19 @@ class UKFObserver(KalmanObserver):
         self.Q = np.eye(N)
         self.sigmas = np.zeros((NSIG, N))    # the prior's sigma points (none forecast yet)
         self.sigmas_prev = None              # the sigma points the last forecast started from
-        self._work = (np.empty((NSIG, N)), np.empty((NSIG, N)))
 
     def covariance_repairs(self) -> int:
         return self.repairs
 
     def forecast(self, dt: float) -> None:
-        prev, out = self._work
+        prev, out = np.empty((NSIG, N)), np.empty((NSIG, N))
         st = ukf_forecast(self.x, self.P, self.Q, dt, self.nsub(dt), self.model, self.zeta,
                           self.rho, self.nu, self.gamma, self.zkind, self.zpar, self.Wm,
                           self.Wc, self.scale, prev, out, self.sigmas)
         if st == BEYOND_REPAIR:
             raise np.linalg.LinAlgError("covariance beyond repair")
         self.repairs += st
-        # the slip test's wheel increment needs the points the forecast started from
-        self.sigmas_prev, self._work = prev, (out, np.empty((NSIG, N)))
+        self.sigmas_prev = prev      # the slip test's wheel increment needs them
 
     def predicted_measurement(self, z, R):
         """aux: the measurement sigma points."""
