@@ -6,6 +6,7 @@ have warmed what it checks. The cache lock and the heartbeat are tested without 
 import os
 import subprocess
 import sys
+import threading
 import time
 
 from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
@@ -145,3 +146,27 @@ def test_a_short_wip_simulate_is_interpreted_with_the_compiled_rows(tmp_path):
     assert got == {("1", "own"): ["0", "False"], ("1", "library"): ["0", "True"],
                    (str(limit + 1), "own"): ["0", "True"]}
     assert (tmp_path / "1-own.csv").read_bytes() == (tmp_path / "1-library.csv").read_bytes()
+
+
+def test_heartbeat_does_not_call_a_slow_cache_load_compiling():
+    said, started = [], threading.Event()
+    with precompile.Heartbeat(said.append, "compiling", after=0.05, every=0.2,
+                              started=started):
+        time.sleep(0.3)                 # slow, but numba has not started compiling
+    assert said == []
+    with precompile.Heartbeat(said.append, "compiling", after=0.05, every=10,
+                              started=started):
+        time.sleep(0.2)
+        started.set()
+        time.sleep(0.3)
+    assert said[0] == "compiling" and said[-1].startswith("compiled in")
+
+
+def test_numba_s_compile_event_is_what_sets_started():
+    from wip_core import jit
+    with precompile.compiling() as started:
+        jit.njit(lambda x: x + 1)(1)          # a new function: compiled, never cached
+    assert started.is_set()
+    with precompile.compiling() as started:
+        pass
+    assert not started.is_set()

@@ -109,3 +109,43 @@ def test_a_node_that_ends_itself_is_checked_after_each_callback(kind):
     out = probe(kind, True)
     assert out["ticks"] == 20               # not one callback after done
     assert out["calls"]["spin_until_future_complete"] == 0
+
+
+RACE = r'''
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from wip_ros import runtime
+
+kind = __import__("sys").argv[1]
+rclpy.init()
+node = rclpy.create_node("spin_race")
+node.done, node.ends_itself = False, False
+ex = runtime.make_executor(kind)
+ex.add_node(node)
+inner = ex.spin_once if kind == "single" else ex.spin_until_future_complete
+
+
+def late_signal(*args, **kwargs):
+    # A stop signal's handler runs after spin's rclpy.ok() check, before the executor waits.
+    rclpy.shutdown()
+    inner(*args, **kwargs)
+
+
+if kind == "single":
+    ex.spin_once = late_signal
+    spun = ex
+else:
+    class Spun:
+        spin_until_future_complete = staticmethod(late_signal)
+    spun = Spun()
+runtime.spin(spun, node)
+print("returned", flush=True)
+'''
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+@needs_netns
+def test_a_signal_between_the_ok_check_and_the_next_spin_ends_it_quietly(kind):
+    r = subprocess.run([sys.executable, "-c", RACE, kind], env=ros_env(), capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.split() == ["returned"], r.stderr[-2000:]

@@ -206,27 +206,30 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
     counts[0] += wheel stops (slip ends), counts[1] += breakaways, counts[2] += steps
     finished by the chattering guard; each mode change is logged as (t, new mode) in elog
     (counts[3] rows). Returns the new mode.
+
+    rk4 is inlined at one call site (each inlined copy costs seconds of compile time, and
+    advance compiles step twice); the rare steps call rk4_cold.
     """
-    if nu <= 0.0:
-        # Frictionless: no discontinuity, the contact mode is only reported.
-        out = work[0]
-        rk4(y, hs, 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1), u, model, zeta, rho, nu,
-            gamma, zkind, zpar, out)
-        for j in range(5):
-            y[j] = out[j]
-        return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
     out = work[0]
     y0 = work[1]
     remaining = hs
     for _ in range(MAX_EVENTS_PER_STEP):
-        if mode == 0:
+        if nu <= 0.0:
+            # Frictionless: no discontinuity, the contact mode is only reported.
+            mode = 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
+        elif mode == 0:
             m = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
             if m != 0:
                 counts[1] += 1
                 log_event(elog, counts, t0 + hs - remaining, m)
                 mode = m
                 continue
-            rk4(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+        rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+        if nu <= 0.0:
+            for j in range(5):
+                y[j] = out[j]
+            return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
+        if mode == 0:
             g1 = event_fn(out, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
             if g1 <= 0.0:
                 for j in range(5):
@@ -247,7 +250,6 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 return mode
             continue
         # Slipping with friction sign = mode.
-        rk4(y, remaining, mode, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
         g1 = mode * out[4]
         if g1 >= 0.0 and not (g1 == 0.0 and y[4] != 0.0):
             for j in range(5):

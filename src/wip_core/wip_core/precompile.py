@@ -42,10 +42,16 @@ def cache_lock():
 
 
 class Heartbeat:
-    """Say what a slow block does: once after SAY_AFTER_S, then every EVERY_S, then its end."""
+    """Say what a slow block does: once after SAY_AFTER_S, then every EVERY_S, then its end.
 
-    def __init__(self, say, first: str, after: float = SAY_AFTER_S, every: float = EVERY_S):
+    With started (a threading.Event) it speaks only once that is set as well: a cache load
+    that takes long on a loaded machine is not a compile.
+    """
+
+    def __init__(self, say, first: str, after: float = SAY_AFTER_S, every: float = EVERY_S,
+                 started: threading.Event | None = None):
         self.say, self.first, self.after, self.every = say, first, after, every
+        self.started = started
         self.spoke = False
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -54,6 +60,9 @@ class Heartbeat:
     def _run(self) -> None:
         if self._done.wait(self.after):
             return
+        while self.started is not None and not self.started.is_set():
+            if self._done.wait(0.1):
+                return
         self.spoke = True
         self.say(self.first)
         while not self._done.wait(self.every):
@@ -79,7 +88,26 @@ def warm(p: dict, what: str = "", say=None) -> float:
     """
     from .loop import warm_up
     t0 = time.monotonic()
-    with Heartbeat(say or (lambda text: None), COLD_START.format(what=what)):
-        with cache_lock():
-            warm_up(p)
+    with compiling() as started:
+        with Heartbeat(say or (lambda text: None), COLD_START.format(what=what),
+                       started=started):
+            with cache_lock():
+                warm_up(p)
     return time.monotonic() - t0
+
+
+@contextlib.contextmanager
+def compiling():
+    """Yield an Event that numba sets when it starts compiling a function (not loading one)."""
+    from numba.core import event
+    started = threading.Event()
+
+    class Started(event.Listener):
+        def on_start(self, ev):
+            started.set()
+
+        def on_end(self, ev):
+            pass
+
+    with event.install_listener("numba:compile", Started()):
+        yield started

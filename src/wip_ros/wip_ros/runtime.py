@@ -147,14 +147,21 @@ def spin(ex, node) -> None:
     never sets done itself (``ends_itself`` False) spins in slices of SPIN_SLICE_S, the
     callbacks run back to back in C++; a signal still ends the slice at once (the executor's
     own handler). Any other node, or the classic executor, is checked after each callback.
+    A signal that shuts the context down between the check and the next spin call makes that
+    call fail (ExternalShutdownException, or RCLError from the classic executor's wait set):
+    that is the same stop, not an error.
     """
-    if getattr(node, "ends_itself", True) or isinstance(ex, Executor):
+    try:
+        if getattr(node, "ends_itself", True) or isinstance(ex, Executor):
+            while rclpy.ok() and not node.done:
+                ex.spin_once(timeout_sec=SPIN_SLICE_S)
+            return
         while rclpy.ok() and not node.done:
-            ex.spin_once(timeout_sec=SPIN_SLICE_S)
-        return
-    while rclpy.ok() and not node.done:
-        # A fresh future per slice: each call adds a done callback to the one it is given.
-        ex.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE_S)
+            # A fresh future per slice: each call adds a done callback to the one it is given.
+            ex.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE_S)
+    except Exception:
+        if rclpy.ok():
+            raise
 
 
 def quiet_stop_signals() -> None:
