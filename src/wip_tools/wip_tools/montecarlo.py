@@ -24,6 +24,7 @@ import csv
 import itertools
 import math
 import os
+import socket
 import sys
 import time
 from dataclasses import dataclass
@@ -132,6 +133,18 @@ def run_local(chunks, progress: Progress):
 CONNECT_TIMEOUT_S = 10      # the dask scheduler must answer within this
 
 
+def reachable(scheduler: str) -> None:
+    """Raise OSError at once if nothing listens at a tcp:// scheduler's address.
+
+    dask's Client retries a refused connection until its timeout; a wrong address is said
+    without that wait.
+    """
+    from urllib.parse import urlsplit
+    url = urlsplit(scheduler if "://" in scheduler else "tcp://" + scheduler)
+    if url.scheme == "tcp" and url.hostname and url.port:
+        socket.create_connection((url.hostname, url.port), timeout=CONNECT_TIMEOUT_S).close()
+
+
 def run_dask(chunks, progress: Progress, scheduler: str | None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -141,6 +154,7 @@ def run_dask(chunks, progress: Progress, scheduler: str | None):
     cluster = None
     if scheduler:
         try:
+            reachable(scheduler)
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError, ValueError) as e:
             raise RuntimeError(f"--scheduler {scheduler}: cannot reach the dask scheduler "
