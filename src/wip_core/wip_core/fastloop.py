@@ -68,31 +68,35 @@ def invert(hyp, seed, nu, par):
     """InversionObserver.solve on the loaded par: (ok, alpha, held torque u).
 
     ok is False where the observer rejects (no root, no bound, u not finite).
+    The residual kinds and the stuck hypothesis go in as int64, not as literals: numba
+    compiles a callee once per literal argument, and the nodes' observer calls them with
+    int64 (that compiled code is then shared through the cache).
     """
+    equation, bound, stuck = np.int64(0), np.int64(1), np.int64(0)
     if hyp != 0:
-        st, alpha = INV.nearest_root(0, hyp, seed, par)
+        st, alpha = INV.nearest_root(equation, hyp, seed, par)
         if st != INV.OK:
             return False, math.nan, math.nan
         u = INV.torque_of(hyp, alpha, par)
         return math.isfinite(u), alpha, u
-    st, alpha = INV.nearest_root(0, 0, seed, par)
+    st, alpha = INV.nearest_root(equation, stuck, seed, par)
     if st != INV.OK:
         return False, math.nan, math.nan
     f = INV.stick_force(alpha, par)
     if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
-        u = INV.torque_of(0, alpha, par)
+        u = INV.torque_of(stuck, alpha, par)
         return math.isfinite(u), alpha, u
     # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
     # whichever is nearer the seed, the first of equals (as min() in solve).
     best = math.nan
     best_u = math.nan
     par[INV.TARGET] = math.copysign(nu, f)
-    st, ab = INV.nearest_root(1, 0, alpha, par)
+    st, ab = INV.nearest_root(bound, stuck, alpha, par)
     if st == INV.OK:
         best = ab
-        best_u = INV.torque_of(0, ab, par)
+        best_u = INV.torque_of(stuck, ab, par)
     for sigma in (1, -1):
-        st, a_s = INV.nearest_root(0, sigma, seed, par)
+        st, a_s = INV.nearest_root(equation, sigma, seed, par)
         if st == INV.OK:
             u_s = INV.torque_of(sigma, a_s, par)
             _add, f_s = kernel.stick_accel_and_force(a_s, par[INV.A1], u_s, par[INV.ZETA],

@@ -96,7 +96,7 @@ def torque_of(hyp, alpha, par):
 @njit(cache=True)
 def stick_force(alpha, par):
     """Return f of the stuck wheel at alpha with the torque that best explains the reading."""
-    u = torque_of(0, alpha, par)
+    u = torque_of(np.int64(0), alpha, par)     # int64, as every caller: one compiled copy
     add, f = kernel.stick_accel_and_force(alpha, par[A1], u, par[ZETA], par[RHO], par[GAMMA],
                                           par[Z])
     return f
