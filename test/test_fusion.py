@@ -7,7 +7,7 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from wip_core import loop, params as P
-from wip_core.estimation import Estimate, Fused, KalmanObserver, Why
+from wip_core.estimation import Estimate, Fused, Why
 from wip_core.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement,
                              measurements)
 from wip_core.params import time_unit_s
@@ -27,6 +27,9 @@ class Aligned:
     """Records what an instant-inverting observer is given."""
 
     needs_truth = False
+    takes_command = False
+    sequential = False
+    slip = None
 
     def __init__(self):
         self.readings = []
@@ -49,6 +52,9 @@ class Aligned:
 
 class Kalman(Aligned):
     """Records the calls a sequential (Kalman) observer gets, in order."""
+
+    takes_command = True
+    sequential = True       # the front end fuses each sample at its stamp
 
     def __init__(self):
         super().__init__()
@@ -77,9 +83,6 @@ class Kalman(Aligned):
         self.predict_to(t)
         self.log.append(("estimate", t))
         return Estimate(0.0, 0.0, 0.0, 0.0, True)
-
-
-KalmanObserver.register(Kalman)     # the front end fuses at the stamps for a Kalman observer
 
 
 def kalman_front_end(*over):

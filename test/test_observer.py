@@ -11,7 +11,8 @@ from hypothesis import example, given, settings, strategies as st
 from wip_core import estimation as E
 from wip_core import params as P
 from wip_core import loop as S
-from wip_core.estimation import inversion as INV
+from wip_core.estimation import inversion_algebra as INV
+from wip_core.estimation.inversion import InversionObserver
 from wip_core.estimation import small_angle as SA
 from wip_core.sensors import Reading, accel_reading
 from conftest import CONFIG
@@ -88,7 +89,7 @@ def test_implemented_residual_is_the_same_equation():
     """The observer's cross-product residual vanishes where the notes' equation does."""
     eq, _ = derived_equation(0)
     p = params("model=hard_horizontal", "sensors.accel_definition=paper")
-    obs = INV.InversionObserver(p)
+    obs = InversionObserver(p)
     rnd = random.Random(2)
     for _ in range(20):
         a1, a2, b1, b2 = (rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1),
@@ -236,7 +237,7 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
     rows, _, _ = run(p, 300.0)
     stuck = np.where(rows[:, C["contact"]] == 0)[0]
     assert len(stuck) >= 5
-    obs = INV.InversionObserver(p)
+    obs = InversionObserver(p)
     lo_hi = []
     for i in stuck:
         r = rows[i]
@@ -344,7 +345,7 @@ def test_observer_integral_matches_the_controllers(integral):
 
 def test_make_observer_dispatches_on_the_parameter():
     assert isinstance(E.make_observer(params()), E.ExactObserver)          # the default
-    assert isinstance(E.make_observer(params("observer.method=inversion")), INV.InversionObserver)
+    assert isinstance(E.make_observer(params("observer.method=inversion")), InversionObserver)
     assert isinstance(E.make_observer(params("observer.method=small_angle")),
                       SA.SmallAngleObserver)
     assert isinstance(E.make_observer(params("observer.method=ukf")), E.UKFObserver)
@@ -354,7 +355,7 @@ def test_make_observer_dispatches_on_the_parameter():
 
 
 def test_bad_readings_are_rejected_with_a_reason_and_counted():
-    obs = INV.InversionObserver(params("observer.method=inversion"))
+    obs = InversionObserver(params("observer.method=inversion"))
     good = Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5)
     assert obs.update(good).valid
     W = E.Why
@@ -418,7 +419,7 @@ def test_section_4_error_formulas_corrected_vs_printed():
     and the sign flip of the encoder rate on soft ground moves alpha by 2 nu rho^2/(zeta gamma).
     The printed coefficients of section 4 are not these."""
     p = params("model=hard_horizontal", "observer.method=inversion")
-    obs = INV.InversionObserver(p)
+    obs = InversionObserver(p)
     al, u = 1e-4, 1e-4
     par = obs.par
     par[INV.B1] = 0.2
@@ -458,7 +459,7 @@ def test_section_4_error_formulas_corrected_vs_printed():
     # soft ground: a wrong encoder sign moves the exact estimate by 2 nu rho^2/(zeta gamma) (to
     # first order); the printed error formula for alpha has no such term
     ps = params("observer.method=inversion", "model=no_beta_dot_sq")
-    soft = INV.InversionObserver(ps)
+    soft = InversionObserver(ps)
     a_pos = invert(a2, b2, 0.2, soft)[0]
     a_neg = invert(a2, b2, -0.2, soft)[0]
     assert a_pos - a_neg == pytest.approx(2 * NU * RHO ** 2 / (ZETA * GAMMA), rel=1e-2)

@@ -19,7 +19,8 @@ def headless_rows(p, duration, through_topics):
         units = wire.Units.from_params(p)
 
         class OverTopics:
-            needs_truth = False
+            needs_truth = takes_command = sequential = False
+            slip = None
             command = inner.command
 
             def update(self, r):

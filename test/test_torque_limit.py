@@ -14,6 +14,8 @@ class Diverging:
     """The true state plus an error growing as e^(2t): a filter that has lost the state."""
 
     needs_truth = True
+    takes_command = sequential = False
+    slip = None
 
     def reset(self):
         pass

@@ -3,7 +3,7 @@
    The same model and operations, written independently of numba: the paper's soft-surface
    equations (model 'paper', constant surface), the stick-slip RK4 with event location of
    wip_core.kernel, the paper's accelerometer, the inversion observer of
-   wip_core.estimation.inversion (slip and stick hypotheses, the stick-layer bound and
+   wip_core.estimation.inversion_algebra (slip and stick hypotheses, the stick-layer bound and
    breakaway) and the discrete PID. The observed loop's errors are uniform relative errors on
    a2, the gyro and the encoder rate (paper_relative) from splitmix64: another generator than
    numpy's, so its trajectory is not the Python one draw for draw; the noise-free loop's is.
@@ -208,7 +208,7 @@ static int step(double *y, int mode, double hs, double u) {
     return mode;
 }
 
-/* ---- the paper's accelerometer and the inversion (wip_core.estimation.inversion) ---- */
+/* ---- the paper's accelerometer and the inversion (wip_core.estimation.inversion_algebra) ---- */
 typedef struct { double a1, acc0, acc1, b1, z, target; } Par;
 
 static void dyn_affine(int hyp, double alpha, const Par *p, double *d0, double *d1, double *e0,

@@ -33,7 +33,7 @@ from . import params as P
 from .dwell import dwell_update
 from .fastloop_scope import (OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, SENSOR_ADDITIVE,
                              SENSOR_IDEAL, SENSOR_MODELS, SENSOR_RELATIVE_ALL, uncovered)
-from .estimation import inversion as INV
+from .estimation import inversion_algebra as INV
 from .estimation import small_angle as SA
 from .loop import COLUMNS
 from .model import MODEL_CODES, Plant, surface_arrays

@@ -45,7 +45,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from .estimation import Estimate, KalmanObserver, ReadingObserver, Reason, Why
+from .estimation import Estimate, Observer, Reason, Why
 from .params import time_unit_s
 from .sensors import Reading
 from .wire import ERROR, OK, WARN
@@ -101,7 +101,7 @@ class FusionFrontEnd:
     ``observer`` is wip_core.estimation.make_observer's, not the exact one.
     """
 
-    def __init__(self, p: dict, observer: ReadingObserver):
+    def __init__(self, p: dict, observer: Observer):
         self.p = p
         self.obs = observer
         T = self.T = time_unit_s(p)
@@ -117,8 +117,7 @@ class FusionFrontEnd:
         # gyro's (ros.max_rate, rad/s; the core alone has no gyro range).
         self.max_alpha_dot = p.get("ros.max_rate", math.inf) * T
         self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
-        self.sequential = (isinstance(observer, KalmanObserver)
-                           and p["observer.ukf.measure"] == "raw")
+        self.sequential = observer.sequential
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order
         self._fused = self._failure = None         # of the fusions since the last estimate

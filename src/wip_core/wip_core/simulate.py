@@ -36,7 +36,7 @@ def main(argv=None, own_process: bool | None = None) -> int:
     with interpreting(own and "wip_core.kernel" not in sys.modules
                       and interpret_quicker(p, args.duration)):
         from . import fastloop
-        from .estimation import KalmanObserver, make_observer
+        from .estimation import make_observer
         from .loop import COLUMNS, closed_loop, write_csv, write_table
         from .sensors import make_sensors
         from .stability import check_gains
@@ -92,7 +92,7 @@ def main(argv=None, own_process: bool | None = None) -> int:
         print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
               f"{p['sensors.accel_definition']} rejected={n_rows - len(err)} "
               f"rms(alpha_obs - alpha)={rms:.3g} rad")
-        det = observer.slip if isinstance(observer, KalmanObserver) else None
+        det = observer.slip
         if det is not None and det.enabled:
             inj = sum(col(COLUMNS.index("slip_injected")))
             print(f"  slip: flagged {det.flagged} samples in {det.episodes} episodes "

@@ -27,7 +27,7 @@ import numpy as np
 
 from wip_core import wire
 from wip_core.wire import Rejected
-from wip_core.estimation import COVARIANCE_ORDER, KalmanObserver, make_observer
+from wip_core.estimation import COVARIANCE_ORDER, make_observer
 from wip_core.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TRUE_STATE_NAMES, TrueSample
 from wip_core.timing import Schedule
@@ -45,8 +45,7 @@ class Bridge:
         self.obs = make_observer(p)
         self.uses_true_state = self.obs.needs_truth
         self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
-        # A filter that forecasts with the command it is told (the UKF, EKF).
-        self.takes_command = isinstance(self.obs, KalmanObserver)
+        self.takes_command = self.obs.takes_command
         self.dt = p["dt"]
         self.T = self.units.T
         self.period_ns = int(round(self.dt * self.T * 1e9))
@@ -83,8 +82,8 @@ class Bridge:
         return f"{self.p['observer.method']} ({type(self.obs).__name__}) on {src}"
 
     def slip_diagnostics(self) -> dict:
-        """Return the slip detector's counters (UKF/EKF with the command known), else nothing."""
-        return self.obs.slip.diagnostics() if isinstance(self.obs, KalmanObserver) else {}
+        """Return the slip detector's counters (UKF/EKF), else nothing."""
+        return self.obs.slip.diagnostics() if self.obs.slip is not None else {}
 
     @staticmethod
     def state_names(n: int) -> list:
@@ -246,8 +245,7 @@ class Bridge:
         level, message, values = self.fe.status(now)
         if not self.lockstep:
             values["control_instants_skipped"] = self.clock.skipped
-        if isinstance(self.obs, KalmanObserver):
-            values.update(self.obs.health())
+        values.update(self.obs.health())
         return level, message, values
 
     def update_true(self, values: dict):

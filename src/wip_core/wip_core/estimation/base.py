@@ -23,6 +23,9 @@ class ReadingObserver:
     """
 
     needs_truth = False
+    takes_command = False
+    sequential = False
+    slip = None
 
     def __init__(self, p: dict):
         self.p = p
@@ -50,6 +53,9 @@ class ReadingObserver:
 
     def command(self, u: float) -> None:
         """Ignore the command: an instant's inversion does not forecast."""
+
+    def health(self) -> dict:
+        return {}
 
     def check(self, r: Reading) -> Reason | None:
         """Why r cannot be inverted, or None."""

@@ -90,11 +90,20 @@ class Observer(Protocol):
     """What the loop (wip_core.simulate, wip_core.fusion, the observer node) calls.
 
     needs_truth: update() is given the plant's TrueSample (the exact observer), else a
-    sensors.Reading at its stamp. command(u): the torque held from the last update on (a
-    Kalman filter forecasts with it; the others ignore it).
+    sensors.Reading at its stamp. command(u): the torque held from the last update on.
+    takes_command: the observer forecasts with that torque (a Kalman filter; the others
+    ignore it), so a node subscribes to the command for it. sequential: the fusion front end
+    fuses each sample at its own stamp (predict_to, fuse, estimate_at) instead of handing
+    update() the readings aligned at the instant. slip: the encoder slip detector, or None.
+    health(): counters for the diagnostics.
     """
 
     needs_truth: bool
+    takes_command: bool
+    sequential: bool
+    slip: object
+
+    def health(self) -> dict: ...
 
     def update(self, sample) -> Estimate: ...
 

@@ -9,6 +9,12 @@ class ExactObserver:
     """The true state as the estimate (needs_truth: update() is given the TrueSample)."""
 
     needs_truth = True
+    takes_command = False
+    sequential = False
+    slip = None
+
+    def health(self) -> dict:
+        return {}
 
     def update(self, s: TrueSample) -> Estimate:
         return Estimate(s.alpha, s.alpha_dot, s.u, s.A, beta=s.beta, beta_dot=s.beta_dot,

@@ -48,7 +48,8 @@ from ..sensors import Reading, SensorSuite, accel_reading, surface_dz
 from ..slip import Decision, SlipDetector
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
-from .inversion import A1, ACC0, ACC1, B1, InversionObserver, nearest_root, torque_of
+from .inversion import InversionObserver
+from .inversion_algebra import A1, ACC0, ACC1, B1, nearest_root, torque_of
 
 from ..jit import njit
 
@@ -137,9 +138,14 @@ class KalmanObserver(ReadingObserver, abc.ABC):
     predicted_measurement(), increment_prediction() and correct().
     """
 
+    takes_command = True
+
     def __init__(self, p: dict):
         self.model = MODEL_CODES[p["model"]]
         self.measure = p["observer.ukf.measure"]
+        # Raw readings are fused one by one at their stamps; the inversion of a whole reading
+        # needs the channels aligned at the instant.
+        self.sequential = self.measure == "raw"
         self.use_command = p["observer.ukf.use_command"]
         self.q_acc = p["observer.ukf.accel_noise"]
         self.q_u = p["observer.ukf.torque_noise"]
