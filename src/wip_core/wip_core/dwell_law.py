@@ -178,11 +178,6 @@ def stop_beta_ddot(p: dict) -> float:
     return branch_beta_ddot(p, 1)
 
 
-def holding_torque(p: dict) -> float:
-    """u* = k3 A+ on the branch (closed form)."""
-    return p["k3"] * a_plus(p)
-
-
 def coefficient_vector(p: dict, lin: Linear | None = None) -> np.ndarray:
     lin = lin or linearise(p)
     cf = np.zeros(NCOEF)
