@@ -89,3 +89,20 @@ def test_an_edited_callee_reaches_its_cached_caller(tmp_path):
     assert edited != src
     kernel.write_text(edited)
     assert accel() != before
+
+
+def test_numba_loads_without_coverage_and_coverage_still_imports():
+    probe = ("import sys\nfrom wip_core import jit\njit.njit(lambda x: x)(1)\n"
+             "before = 'coverage' in sys.modules\nimport coverage\n"
+             "from numba.misc import coverage_support\n"
+             "print(before, coverage.__name__, coverage_support.coverage_available)\n")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=120)
+    assert r.stdout.split() == ["False", "coverage", "False"], r.stdout + r.stderr[-2000:]
+    # Under a coverage run (coverage imported first) numba reports to it as before.
+    probe = ("import coverage\nfrom wip_core import jit\njit.njit(lambda x: x)(1)\n"
+             "from numba.misc import coverage_support\n"
+             "print(coverage_support.coverage_available)\n")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=120)
+    assert r.stdout.split() == ["True"], r.stdout + r.stderr[-2000:]

@@ -17,6 +17,7 @@ import hashlib
 import importlib.util
 import os
 import shutil
+import sys
 import time
 import types
 
@@ -94,11 +95,29 @@ def _numba():
     """
     global CACHE_DIR
     try:
-        import numba
+        numba = _import_numba()
     except ImportError:  # pragma: no cover
         return None
     if "CACHE_DIR" not in globals():
         CACHE_DIR = use_source_keyed_cache(numba)
+    return numba
+
+
+def _import_numba():
+    """Import numba without its import of coverage when no coverage run has imported it.
+
+    numba imports coverage (a tenth of a second here; colcon's pytest-cov installs it) only to
+    report compiled lines to a coverage run in progress. One that started has imported it
+    already, and numba then finds it.
+    """
+    if "coverage" in sys.modules:
+        import numba
+        return numba
+    sys.modules["coverage"] = None          # import coverage raises ImportError meanwhile
+    try:
+        import numba
+    finally:
+        del sys.modules["coverage"]
     return numba
 
 
