@@ -152,7 +152,10 @@ def test_an_observer_fed_half_a_robot_warns_then_errors(procs, probe):  # noqa: 
         imu.publish(M.imu_msg(time.time(), "imu_link", 0.0, (0.0, 9.8), 0.0, (0.0, 0.0)))
         ex.spin_once(timeout_sec=0.01)
     spin_until(ex, lambda: diag and time.monotonic() - diag[-1][0] < 0.5, 5, "a fresh status")
-    levels = [st.level for t, st in diag if t > t0]
-    assert b"\x01" in levels and levels[-1] == b"\x02", [(st.level, st.message) for _, st in diag]
+    # From the observer's first status on: on a slow machine it can warn before the probe
+    # has seen its subscription (t0), since the wait for a valid estimate starts at activation.
+    levels = [st.level for _t, st in diag]
+    said = [(st.level, st.message) for _, st in diag]
+    assert b"\x01" in levels[:-1] and levels[-1] == b"\x02", said
     last = diag[-1][1]
     assert "no valid estimate" in last.message or "no usable encoder" in last.message, last.message

@@ -50,6 +50,7 @@ from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 from wip_ros.sensor_queues import SensorQueues
 
 from . import core_bridge as B
+from .status import ObserverStatus
 
 INPUTS = {"imu": (Imu, C.IMU), "accel": (Imu, C.ACCEL),
           "paper_accel": (AccelWithCovarianceStamped, C.PAPER_ACCEL),
@@ -87,9 +88,7 @@ class ObserverNode(ManagedNode):
         self.unestimated = 0        # realtime control instants with no estimate (starved)
         self._warned_clock = set()  # topics said to be stamped on another clock (wire.other_clock)
         self.slip_now = False       # the newest estimate says the encoder is slipping
-        self._level = None
-        self._rejected_mark = 0     # rejections counted up to the last periodic status
-        self._frozen = None         # the status when last deactivated
+        self.status = ObserverStatus()
         self.pub_est = self.pub_cov = self.sub_cmd = self._gate = None
         self._phase_timers = []           # realtime: the timers in the control instants' phase
         self.rephased = 0                 # phase timers made again in phase (PhaseKeeper)
@@ -120,7 +119,7 @@ class ObserverNode(ManagedNode):
     def activate(self) -> None:
         if self.activations > 1:
             self.bridge = B.make_bridge(self.p, self.names)
-        self._frozen = None
+        self.status.activated()
         if self.bridge.takes_command:
             q = C.command_sub_qos(self.mode, bool(self.cfg.ros.controller))
             if self.reads_per_period:
@@ -139,7 +138,7 @@ class ObserverNode(ManagedNode):
         self._gate = self.create_timer(0.05, self.subscribe_when_matched, clock=self._steady)
 
     def deactivate(self) -> None:
-        self._frozen = self.status_now()
+        self.status.deactivated(self.status_now())
         for t in [self._gate, *self._phase_timers]:
             if t is not None:
                 self.destroy_timer(t)
@@ -444,7 +443,7 @@ class ObserverNode(ManagedNode):
             out["sensor_messages_built_by_rclpy"] = (self.queues.fallbacks if self.queues
                                                      else self._built_by_rclpy)
             out["read_timer_rephased"] = self.rephased
-        status = self.status_now() if self._frozen is None else self._frozen
+        status = self.status.front_end(self.status_now)
         if status is not None:
             level, message, values = status
             out.update({"level": level, "status": message, "fusion": values})
@@ -457,38 +456,20 @@ class ObserverNode(ManagedNode):
         return self.bridge.status(self._now_ns())
 
     def diagnostics(self):
-        """Return (level, message, values): the front end's level (starvation).
-
-        WARN also when messages were rejected or the encoder slips since the last periodic
-        status.
-        """
+        """Return (level, message, values) by the status rules (status.ObserverStatus)."""
         st = self.summary()
-        flat = M.flat_values({**st, "lifecycle_state": self.state})
-        recent = st["rejected"] - self._rejected_mark
-        if "fusion" in st:
-            level, message = st["level"], st["status"]
-        else:
-            level, message = M.OK, f"{st['updates']} updates"
-        if level == M.OK and (recent or self.slip_now):
-            level = M.WARN
-            message += f", {recent} rejected" if recent else ", encoder slipping"
-        if self.state != "active":
-            message = f"{self.state} (lifecycle)" + (
-                f"; when deactivated: {message}" if self._frozen is not None else "")
-            level = M.OK
-        return level, message, flat
+        level, message = self.status.judge(st, self.state, self.slip_now)
+        return level, message, M.flat_values({**st, "lifecycle_state": self.state})
 
     def publish_diagnostics(self, periodic: bool = True) -> None:
         level, message, flat = self.diagnostics()
-        self._level = level
-        if periodic:
-            self._rejected_mark = self.rejects.total
+        self.status.published(level, periodic, self.rejects.total)
         self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_observer: estimate", level,
                                                 message, flat))
 
     def check_level(self) -> None:
         """Publish a change of level at once, not at the next diagnostics period."""
-        if self.diagnostics()[0] != self._level:
+        if self.status.changed(self.diagnostics()[0]):
             self.publish_diagnostics(periodic=False)
 
     def finish(self) -> None:
