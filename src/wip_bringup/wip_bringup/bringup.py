@@ -23,8 +23,8 @@ import sys
 import threading
 import time
 
-from wip_core import params as P
-from wip_ros import ros_params as RP
+from wip_core import params
+from wip_ros import ros_params
 from wip_core.cli import EXIT_CODES, default_config, output_folder
 from wip_ros import topics
 from wip_ros import discovery, scheduling
@@ -180,12 +180,12 @@ def ros_value(v) -> str:
     return str(v)
 
 
-def node_argv(module: str, role: str, config: str | None, params: dict, remaps: list,
+def node_argv(module: str, role: str, config: str | None, values: dict, remaps: list,
               mode: str, extra: dict) -> list:
     argv = [sys.executable, "-m", module, "--ros-args"]
     if config:
         argv += ["--params-file", config]
-    for k, v in params.items():
+    for k, v in values.items():
         argv += ["-p", f"{k}:={ros_value(v)}"]
     for k, v in extra.items():
         argv += ["-p", f"{k}:={ros_value(v)}"]
@@ -336,7 +336,7 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
 
 def format_summary(p: dict, s: dict, wall: float) -> str:
     pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
-    T = P.time_unit_s(p)
+    T = params.time_unit_s(p)
     lines = []
     if pl:
         lines.append(f"wip-bringup: mode={pl['mode']} periods={pl['periods']} "
@@ -434,28 +434,28 @@ def main(argv=None) -> int:
     if args.foxglove and not any(o.startswith("ros.markers_hz=") for o in overrides):
         overrides.append(f"ros.markers_hz={FOXGLOVE_MARKERS_HZ!r}")
     try:
-        p = RP.load(config, overrides)
+        p = ros_params.load(config, overrides)
         for r in args.remap:
             if ":=" not in r:
-                raise P.ParameterError("--remap", r, "FROM:=TO")
+                raise params.ParameterError("--remap", r, "FROM:=TO")
         scheduling.check(p)
         if args.record and os.path.exists(args.record):
-            raise P.ParameterError("--record", args.record, "a bag folder that does not exist "
-                                   "yet (wip-record does not overwrite)")
+            raise params.ParameterError("--record", args.record, "a bag folder that does not "
+                                        "exist yet (wip-record does not overwrite)")
         for path, option in ((args.trace, "--trace"), (args.json, "--json")):
             if path:
                 output_folder(path, "wip-bringup", option)
         from wip_core.stability import check_gains     # numba: after the arguments
         gains = check_gains(p)
         if not gains.stable and not p["allow_unstable_gains"]:
-            raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
-                                   f"gains with a stable loop: {gains.reason} (set "
-                                   "allow_unstable_gains for experiments)")
-    except P.ParameterError as e:
+            raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                        f"gains with a stable loop: {gains.reason} (set "
+                                        "allow_unstable_gains for experiments)")
+    except params.ParameterError as e:
         print(f"wip-bringup: {e}", file=sys.stderr)
         return 2
     # What differs from the file goes on the command line, so the nodes see the same values.
-    given = dict(P.parse_override(o) for o in overrides)
+    given = dict(params.parse_override(o) for o in overrides)
     cl = {k: p[k] for k in given}
     mode = p["ros.mode"]
     env = child_env()
@@ -522,7 +522,7 @@ def main(argv=None) -> int:
     if recorder is not None:
         summaries["record"] = recorder.summary
         rec_failed = recording_line(recorder.summary, recorder.proc.returncode, args.record,
-                                    mode == "lockstep", P.time_unit_s(p))
+                                    mode == "lockstep", params.time_unit_s(p))
     print(format_summary(p, summaries, wall), flush=True)
     if rec_failed:
         print(rec_failed, flush=True)

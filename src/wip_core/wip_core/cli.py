@@ -5,7 +5,7 @@ import argparse
 import os
 import sys
 
-from . import params as P
+from . import params
 
 # One table for every command (docs/ros.md); each --help ends with it.
 EXIT_CODES = ("exit status: 0 done; 1 the pendulum fell; 2 bad input (an argument, parameter "
@@ -24,8 +24,8 @@ def output_folder(path: str, prog: str, option: str, is_dir: bool = False) -> No
     try:
         os.makedirs(folder)
     except OSError as e:
-        raise P.ParameterError(option, path, f"a path whose folder can be created "
-                               f"({e.strerror})") from e
+        raise params.ParameterError(option, path, f"a path whose folder can be created "
+                                    f"({e.strerror})") from e
     print(f"{prog}: created the folder {folder}", file=sys.stderr, flush=True)
 
 
@@ -46,4 +46,4 @@ def load_params(args) -> dict:
     overrides = list(args.set)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    return P.load(args.config or default_config(), overrides)
+    return params.load(args.config or default_config(), overrides)

@@ -49,7 +49,7 @@ import numpy as np
 import scipy.linalg
 from scipy import stats as _st
 
-from . import dwell as D
+from . import dwell
 from .dwell import dwell_update
 from .jit import njit, prange
 from . import kernel
@@ -793,7 +793,7 @@ class Prediction:
     def closed_form_time(self) -> float:
         return self.closed_form_samples * self.dt
 
-    def agrees(self, measured: D.DwellStats, rel: float = AGREE_REL) -> bool | None:
+    def agrees(self, measured: dwell.DwellStats, rel: float = AGREE_REL) -> bool | None:
         """Test the prediction against a measurement (the issue's test).
 
         True when the predicted mean lies inside the measured CI or within rel of the
@@ -807,7 +807,7 @@ class Prediction:
             return False
         return bool(lo <= self.mean_samples <= hi or abs(self.mean_samples - m) <= rel * m)
 
-    def verdict(self, measured: D.DwellStats) -> str:
+    def verdict(self, measured: dwell.DwellStats) -> str:
         a = self.agrees(measured)
         pred = (f"law {self.mean_time:.4g} ({self.regime}) vs measured {measured.mean_time:.4g}"
                 f" (CI {measured.ci_time[0]:.4g}..{measured.ci_time[1]:.4g})")
@@ -876,7 +876,7 @@ def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int
         else:
             cform = crossing(p, w).samples
         for source, S, N, H in (("true", st, ct, ht), ("observed", so, co, ho)):
-            ds = D.summarize_clusters(S[:, k], N[:, k], dt, conf)
+            ds = dwell.summarize_clusters(S[:, k], N[:, k], dt, conf)
             h = H[:, k, 1:].sum(0).astype(float)
             tot = h.sum()
             pmf = tuple(float(v) for v in (h[:PMF_N] / tot if tot else np.full(PMF_N, np.nan)))

@@ -29,12 +29,12 @@ import math
 import numpy as np
 
 from . import kernel
-from . import params as P
+from . import params
 from .dwell import dwell_update
 from .fastloop_scope import (OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, SENSOR_ADDITIVE,
                              SENSOR_IDEAL, SENSOR_MODELS, SENSOR_RELATIVE_ALL, uncovered)
-from .estimation import inversion_algebra as INV
-from .estimation import small_angle as SA
+from .estimation import inversion_algebra
+from .estimation.small_angle import moving_wheel, stuck_wheel
 from .loop import COLUMNS
 from .model import MODEL_CODES, Plant, surface_arrays
 from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
@@ -74,33 +74,35 @@ def invert(hyp, seed, nu, par):
     """
     equation, bound, stuck = np.int64(0), np.int64(1), np.int64(0)
     if hyp != 0:
-        st, alpha = INV.nearest_root(equation, hyp, seed, par)
-        if st != INV.OK:
+        st, alpha = inversion_algebra.nearest_root(equation, hyp, seed, par)
+        if st != inversion_algebra.OK:
             return False, math.nan, math.nan
-        u = INV.torque_of(hyp, alpha, par)
+        u = inversion_algebra.torque_of(hyp, alpha, par)
         return math.isfinite(u), alpha, u
-    st, alpha = INV.nearest_root(equation, stuck, seed, par)
-    if st != INV.OK:
+    st, alpha = inversion_algebra.nearest_root(equation, stuck, seed, par)
+    if st != inversion_algebra.OK:
         return False, math.nan, math.nan
-    f = INV.stick_force(alpha, par)
+    f = inversion_algebra.stick_force(alpha, par)
     if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
-        u = INV.torque_of(stuck, alpha, par)
+        u = inversion_algebra.torque_of(stuck, alpha, par)
         return math.isfinite(u), alpha, u
     # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
     # whichever is nearer the seed, the first of equals (as min() in solve).
     best = math.nan
     best_u = math.nan
-    par[INV.TARGET] = math.copysign(nu, f)
-    st, ab = INV.nearest_root(bound, stuck, alpha, par)
-    if st == INV.OK:
+    par[inversion_algebra.TARGET] = math.copysign(nu, f)
+    st, ab = inversion_algebra.nearest_root(bound, stuck, alpha, par)
+    if st == inversion_algebra.OK:
         best = ab
-        best_u = INV.torque_of(stuck, ab, par)
+        best_u = inversion_algebra.torque_of(stuck, ab, par)
     for sigma in (1, -1):
-        st, a_s = INV.nearest_root(equation, sigma, seed, par)
-        if st == INV.OK:
-            u_s = INV.torque_of(sigma, a_s, par)
-            _add, f_s = kernel.stick_accel_and_force(a_s, par[INV.A1], u_s, par[INV.ZETA],
-                                                     par[INV.RHO], par[INV.GAMMA], par[INV.Z])
+        st, a_s = inversion_algebra.nearest_root(equation, sigma, seed, par)
+        if st == inversion_algebra.OK:
+            u_s = inversion_algebra.torque_of(sigma, a_s, par)
+            _add, f_s = kernel.stick_accel_and_force(
+                a_s, par[inversion_algebra.A1], u_s, par[inversion_algebra.ZETA],
+                par[inversion_algebra.RHO], par[inversion_algebra.GAMMA],
+                par[inversion_algebra.Z])
             if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
                 best = a_s
                 best_u = u_s
@@ -113,9 +115,9 @@ def invert(hyp, seed, nu, par):
 def small_angle(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
     """SmallAngleObserver.update's estimate: (ok, alpha, held torque u)."""
     if hyp != 0:
-        alpha, u = SA.moving_wheel(a2, b2, hyp if nu > 0 else 0, zeta, rho, rho2, nu, gamma)
+        alpha, u = moving_wheel(a2, b2, hyp if nu > 0 else 0, zeta, rho, rho2, nu, gamma)
     else:
-        alpha, u, _clipped = SA.stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma)
+        alpha, u, _clipped = stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma)
     return math.isfinite(alpha) and math.isfinite(u), alpha, u
 
 
@@ -150,14 +152,14 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
     work = np.empty((2, 5))
     counts = np.zeros(4, np.int64)
     elog = np.zeros((64, 2))
-    par = np.zeros(INV.NPAR)
-    par[INV.DEFN] = defn
-    par[INV.MODEL] = model
-    par[INV.ZETA] = zeta
-    par[INV.RHO] = rho
-    par[INV.NU] = nu
-    par[INV.GAMMA] = gamma
-    par[INV.DMOUNT] = dmount
+    par = np.zeros(inversion_algebra.NPAR)
+    par[inversion_algebra.DEFN] = defn
+    par[inversion_algebra.MODEL] = model
+    par[inversion_algebra.ZETA] = zeta
+    par[inversion_algebra.RHO] = rho
+    par[inversion_algebra.NU] = nu
+    par[inversion_algebra.GAMMA] = gamma
+    par[inversion_algebra.DMOUNT] = dmount
     u_held = 0.0                     # Plant.u: no torque before the first command
     mode = kernel.initial_mode(y, u_held, zeta, rho, nu, gamma, zkind, zpar)
     counted = 0.0
@@ -251,12 +253,12 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
                 if o_have:
                     seed_alpha = o_alpha + 0.5 * (t - o_t) * (o_alpha_dot + gyro)
                 if okind == OBSERVER_INVERSION:
-                    par[INV.A1] = gyro
-                    par[INV.ACC0] = a0
-                    par[INV.ACC1] = a1
-                    par[INV.B1] = b1
-                    par[INV.Z] = kernel.surface_z(angle, zkind, zpar)
-                    par[INV.ZB] = surface_dz(angle, zkind, zpar)
+                    par[inversion_algebra.A1] = gyro
+                    par[inversion_algebra.ACC0] = a0
+                    par[inversion_algebra.ACC1] = a1
+                    par[inversion_algebra.B1] = b1
+                    par[inversion_algebra.Z] = kernel.surface_z(angle, zkind, zpar)
+                    par[inversion_algebra.ZB] = surface_dz(angle, zkind, zpar)
                     valid, alpha_hat, u_hat = invert(hyp, seed_alpha, nu, par)
                 else:
                     valid, alpha_hat, u_hat = small_angle(hyp, a0, a1, zeta, rho, rho2, nu,
@@ -346,14 +348,14 @@ def settings(p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     fp[DT], fp[K1], fp[K2], fp[K3] = p["dt"], p["k1"], p["k2"], p["k3"]
     fp[UMAX], fp[FALL] = p["torque_limit"], p["fall_limit"]
     fp[ZETA], fp[RHO], fp[GAMMA] = p["zeta"], p["rho"], p["gamma"]
-    fp[NU] = 0.0 if P.is_hard(p["model"]) else p["nu"]
+    fp[NU] = 0.0 if params.is_hard(p["model"]) else p["nu"]
     fp[BOUND], fp[DMOUNT] = p["sensors.error_bound"], p["sensors.mount_distance"]
     fp[SLIP_RATIO], fp[STICK] = p["sensors.encoder.slip_ratio"], p["observer.stick_threshold"]
     fp[RHO2] = p["rho"] ** 2
     fp[A0], fp[ALPHA0], fp[ALPHA_DOT0] = p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"]
     fp[BETA0], fp[BETA_DOT0] = p["initial.beta"], p["initial.beta_dot"]
     ip = np.zeros(NINT, np.int64)
-    ip[NSUB] = P.substeps(p["dt"], p["h"])
+    ip[NSUB] = params.substeps(p["dt"], p["h"])
     ip[MODEL], ip[ZKIND] = MODEL_CODES[p["model"]], zkind
     ip[SENSOR], ip[DEFN] = SENSOR_MODELS[p["sensors.model"]], accel_code(p)
     ip[OBSERVER] = OBSERVERS[p["observer.method"]]

@@ -5,7 +5,7 @@ function when its module is imported.
 """
 from __future__ import annotations
 
-from . import params as P
+from . import params
 
 SENSOR_IDEAL = 0
 SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
@@ -40,5 +40,5 @@ def uncovered(p: dict) -> str | None:
 def interpret_quicker(p: dict, duration: float) -> bool:
     """Return True if interpreting the loop of p over duration beats loading it compiled."""
     periods = round(duration / p["dt"])
-    return uncovered(p) is None and periods * P.substeps(p["dt"], p["h"]) <= \
+    return uncovered(p) is None and periods * params.substeps(p["dt"], p["h"]) <= \
         INTERPRET_UP_TO_SUBSTEPS

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from . import kernel
-from . import params as P
+from . import params
 from .model_data import (MODEL_CODES, TRUE_STATE_NAMES, TrueSample,  # noqa: F401 (here too)
                          surface_arrays)
 
@@ -22,12 +22,12 @@ class Plant:
     def __init__(self, p: dict):
         self.p = p
         self.model = MODEL_CODES[p["model"]]
-        hard = P.is_hard(p["model"])
+        hard = params.is_hard(p["model"])
         self.nu = 0.0 if hard else p["nu"]
         self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
         self.zkind, self.zpar = surface_arrays(p)
         self.dt = p["dt"]
-        self.nsub = P.substeps(p["dt"], p["h"])
+        self.nsub = params.substeps(p["dt"], p["h"])
         self.y = np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
                            p["initial.beta"], p["initial.beta_dot"]], dtype=float)
         self.t = 0.0
@@ -83,7 +83,7 @@ class Plant:
         for stop in (*stops, end):
             if stops:
                 span = stop - self.t
-                nsub = P.substeps(span, self.p["h"])
+                nsub = params.substeps(span, self.p["h"])
             else:
                 span, nsub = self.dt, self.nsub
             self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, span, nsub,

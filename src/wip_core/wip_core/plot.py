@@ -361,7 +361,7 @@ def dwell_figure(rows, width: float):
     The paper's geometric(1/2) is drawn over the range of the bars only, and the log y axis
     spans the data's bars (not the reference's tail).
     """
-    from . import dwell as D
+    from . import dwell
 
     fig, axes = _new_figure((7, 4.4))
     ax = axes[0, 0]
@@ -370,7 +370,7 @@ def dwell_figure(rows, width: float):
     bar_w = 0.8 / max(len(sel), 1)
     heights, nmax, counts = [], 1, []
     for r, dx in zip(sel, shift):
-        n, pmf = D.length_pmf(r["lengths"])
+        n, pmf = dwell.length_pmf(r["lengths"])
         keep = pmf > 0
         nmax = max(nmax, int(n.max()))
         color = TRUE_COLOR if r["source"] == "true" else OBS_COLOR
@@ -388,7 +388,7 @@ def dwell_figure(rows, width: float):
         ax.text(0.5, 0.5, f"no visits to |β'| < {width:g}", transform=ax.transAxes,
                 ha="center", va="center")
     n = np.arange(1, nmax + 2)
-    g = D.geometric_pmf(n, 0.5)
+    g = dwell.geometric_pmf(n, 0.5)
     keep = g >= ylim[0]
     ax.plot(n[keep], g[keep], color=REFERENCE_COLOR, ls="--", lw=1.2, marker="o", ms=3.5,
             label=LABELS["geometric"], zorder=4)

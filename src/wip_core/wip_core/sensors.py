@@ -49,13 +49,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernel
-from . import params as P
+from . import params
 from .model import TrueSample, surface_arrays
 
 from .jit import njit
 
-SENSOR_MODELS = P.SENSOR_MODELS
-ACCEL_DEFINITIONS = P.ACCEL_DEFINITIONS
+SENSOR_MODELS = params.SENSOR_MODELS
+ACCEL_DEFINITIONS = params.ACCEL_DEFINITIONS
 GYRO_FULL_SCALES_DPS = (250.0, 500.0, 1000.0, 2000.0)   # MPU-6000 FS_SEL 0..3
 ACCEL_RANGES_G = {1.5: 0.800, 6.0: 0.206}               # MMA7361L range -> sensitivity [V/g]
 CHANNELS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_velocity",
@@ -124,8 +124,8 @@ def accel_code(p: dict) -> int:
 def _slip_intervals(p: dict) -> list[tuple[float, float]]:
     v = p["sensors.encoder.slip_intervals"]
     if len(v) % 2 or any(b <= a for a, b in zip(v[::2], v[1::2])):
-        raise P.ParameterError("sensors.encoder.slip_intervals", v,
-                               "an even-length list [t0, t1, ...] with t0 < t1, t2 < t3, ...")
+        raise params.ParameterError("sensors.encoder.slip_intervals", v,
+                                    "an even-length list [t0, t1, ...] with t0 < t1, t2 < t3, ...")
     return list(zip(v[::2], v[1::2]))
 
 
@@ -155,18 +155,18 @@ class SensorSuite:
         self.d = p["sensors.mount_distance"]
         self.zkind, self.zpar = surface_arrays(p)
         self.bound = p["sensors.error_bound"]
-        self.T = P.time_unit_s(p)
+        self.T = params.time_unit_s(p)
         self.slips = _slip_intervals(p)
         self.slip_ratio = p["sensors.encoder.slip_ratio"]
         if self.model == "datasheet":
             fs = p["sensors.gyro.full_scale_dps"]
             if fs not in GYRO_FULL_SCALES_DPS:
-                raise P.ParameterError("sensors.gyro.full_scale_dps", fs,
-                                       "one of "
-                                       + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
+                raise params.ParameterError("sensors.gyro.full_scale_dps", fs,
+                                            "one of "
+                                            + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
             rg = p["sensors.accel.range_g"]
             if rg not in ACCEL_RANGES_G:
-                raise P.ParameterError("sensors.accel.range_g", rg, "1.5 or 6")
+                raise params.ParameterError("sensors.accel.range_g", rg, "1.5 or 6")
             bits = p["sensors.gyro.bits"]
             self.g_lsb = 2.0 * fs / 2 ** bits                       # deg/s per code
             self.g_codes = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)

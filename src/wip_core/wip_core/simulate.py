@@ -5,7 +5,7 @@ import argparse
 import math
 import sys
 
-from . import params as P
+from . import params
 from .cli import EXIT_CODES, common_args, load_params, output_folder
 
 
@@ -24,8 +24,8 @@ def main(argv=None, own_process: bool | None = None) -> int:
     try:
         p = load_params(args)
         if not (args.duration > 0 and math.isfinite(args.duration)):
-            raise P.ParameterError("--duration", args.duration, "a finite value > 0")
-    except P.ParameterError as e:
+            raise params.ParameterError("--duration", args.duration, "a finite value > 0")
+    except params.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
     # The core (numba) after the arguments: --help and a usage error need none of it. A run
@@ -44,7 +44,7 @@ def main(argv=None, own_process: bool | None = None) -> int:
         observer = make_observer(p)
         make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
         output_folder(args.out, "wip-simulate", "--out")
-    except P.ParameterError as e:
+    except params.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
     gains = check_gains(p)

@@ -53,7 +53,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import params as P
+from . import params
 from .model_data import MODEL_CODES, surface_arrays
 from .jit import plain_module
 
@@ -129,7 +129,7 @@ def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float,
     code = MODEL_CODES[model]
     slip_accel = _kernel().slip_accel
     stick_accel_and_force = _kernel().stick_accel_and_force
-    hard = P.is_hard(model)
+    hard = params.is_hard(model)
     nu = 0.0 if hard else nu
     plants = []
     sigmas = (1.0, -1.0) if nu > 0.0 else (0.0,)

@@ -15,7 +15,7 @@ import time
 from rcl_interfaces.msg import Parameter as RosParameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 
-from . import param_names as N
+from . import param_names
 
 _FIELDS = {ParameterType.PARAMETER_BOOL: "bool_value",
            ParameterType.PARAMETER_INTEGER: "integer_value",
@@ -26,20 +26,20 @@ _FIELDS = {ParameterType.PARAMETER_BOOL: "bool_value",
            ParameterType.PARAMETER_INTEGER_ARRAY: "integer_array_value",
            ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value",
            ParameterType.PARAMETER_STRING_ARRAY: "string_array_value"}
-_CODES = {v: k for k, v in N.TYPE_NAMES.items()}
+_CODES = {v: k for k, v in param_names.TYPE_NAMES.items()}
 
 
 def from_value(v: ParameterValue) -> tuple[str, object]:
     """(type name, Python value) of an rcl_interfaces ParameterValue."""
     field = _FIELDS.get(v.type)
     if field is None:
-        return N.TYPE_NAMES.get(v.type, "not_set"), None
+        return param_names.TYPE_NAMES.get(v.type, "not_set"), None
     x = getattr(v, field)
     if v.type == ParameterType.PARAMETER_BYTE_ARRAY:
         x = bytes(b if isinstance(b, int) else ord(b) for b in x)
     elif field.endswith("_array_value"):
         x = list(x)
-    return N.TYPE_NAMES[v.type], x
+    return param_names.TYPE_NAMES[v.type], x
 
 
 def to_value(type_name: str, x) -> ParameterValue:
@@ -94,18 +94,19 @@ class ParamBridge:
         out = []
         for target, suffix, call, done in pending:
             if call is None:
-                out.append(N.BadParameter(f"{target}: no {suffix} service (is it running?)"))
+                out.append(param_names.BadParameter(
+                    f"{target}: no {suffix} service (is it running?)"))
             elif not done.wait(max(0.0, end - time.monotonic())):
                 call[0].remove_pending_request(call[1])
-                out.append(N.BadParameter(f"{target}: {suffix} did not answer within "
-                                          f"{self.timeout:g} s"))
+                out.append(param_names.BadParameter(f"{target}: {suffix} did not answer within "
+                                                    f"{self.timeout:g} s"))
             else:
                 out.append(call[1].result())
         return out
 
     def _call(self, target: str, srv, suffix: str, req):
         res = self._calls([(target, srv, suffix, req)])[0]
-        if isinstance(res, N.BadParameter):
+        if isinstance(res, param_names.BadParameter):
             raise res
         return res
 
@@ -114,7 +115,7 @@ class ParamBridge:
         for name, v in zip(names, res.values):
             type_name, x = from_value(v)
             if type_name != "not_set":
-                out.append((N.join_name(target, name), type_name, x))
+                out.append((param_names.join_name(target, name), type_name, x))
         return out
 
     def values(self, target: str, names: list[str]) -> list[tuple[str, str, object]]:
@@ -133,15 +134,15 @@ class ParamBridge:
             listed = self._calls([(t, ListParameters, "list_parameters",
                                    ListParameters.Request()) for t in targets])
             for t, res in zip(targets, listed):
-                if isinstance(res, N.BadParameter):
+                if isinstance(res, param_names.BadParameter):
                     errors.append(str(res))
                 else:
                     by_node[t] = sorted(res.result.names)
         else:
             for name in names:
                 try:
-                    t, p = N.split_name(name)
-                except N.BadParameter as e:
+                    t, p = param_names.split_name(name)
+                except param_names.BadParameter as e:
                     errors.append(str(e))
                     continue
                 by_node.setdefault(t, []).append(p)
@@ -150,7 +151,7 @@ class ParamBridge:
                             GetParameters.Request(names=by_node[t])) for t in nodes])
         out = []
         for t, res in zip(nodes, got):
-            if isinstance(res, N.BadParameter):
+            if isinstance(res, param_names.BadParameter):
                 errors.append(str(res))
             else:
                 out += self._values(t, by_node[t], res)
@@ -167,8 +168,8 @@ class ParamBridge:
         by_node: dict[str, list[tuple[str, object]]] = {}
         for name, value in params:
             try:
-                t, p = N.split_name(name)
-            except N.BadParameter as e:
+                t, p = param_names.split_name(name)
+            except param_names.BadParameter as e:
                 refusals.append(str(e))
                 continue
             by_node.setdefault(t, []).append((p, value))
@@ -176,22 +177,22 @@ class ParamBridge:
         for t, items in by_node.items():
             try:
                 now += self._set_on(t, items, refusals)
-            except N.BadParameter as e:
+            except param_names.BadParameter as e:
                 refusals.append(str(e))
         return now, refusals
 
     def _set_on(self, target: str, items, refusals: list) -> list:
         declared = self.values(target, [p for p, _ in items])
-        current = {N.split_name(n)[1]: ty for n, ty, _ in declared}
+        current = {param_names.split_name(n)[1]: ty for n, ty, _ in declared}
         msgs = []
         for p, value in items:
-            full = N.join_name(target, p)
+            full = param_names.join_name(target, p)
             if p not in current:
                 refusals.append(f"{full}: no such parameter")
                 continue
             try:
-                x = N.coerce(full, value, current[p])
-            except N.BadParameter as e:
+                x = param_names.coerce(full, value, current[p])
+            except param_names.BadParameter as e:
                 refusals.append(str(e))
                 continue
             msgs.append(RosParameter(name=p, value=to_value(current[p], x)))
@@ -200,6 +201,7 @@ class ParamBridge:
                              SetParameters.Request(parameters=msgs))
             for m, r in zip(msgs, res.results):
                 if not r.successful:
-                    refusals.append(f"{N.join_name(target, m.name)} refused by {target}: "
+                    name = param_names.join_name(target, m.name)
+                    refusals.append(f"{name} refused by {target}: "
                                     f"{r.reason or 'no reason given'}")
         return self.values(target, [p for p, _ in items])

@@ -39,22 +39,22 @@ from wip_core.estimation import Why
 from wip_core.period_read import MARGIN_NS, PeriodRead
 from wip_core.precompile import warm
 from wip_core.wire import check_stamp, other_clock, saturated_channels
-from wip_ros import contract as C
-from wip_ros import convert as M
+from wip_ros import contract
+from wip_ros import convert
 from wip_ros.managed import ManagedNode
 from wip_ros.matching import graph_counts, unmatched
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_ros.node_params import declare
 from wip_ros.phase_keeper import PhaseKeeper
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 from wip_ros.sensor_queues import SensorQueues
 
-from . import core_bridge as B
+from . import core_bridge
 from .status import ObserverStatus
 
-INPUTS = {"imu": (Imu, C.IMU), "accel": (Imu, C.ACCEL),
-          "paper_accel": (AccelWithCovarianceStamped, C.PAPER_ACCEL),
-          "wheel": (JointState, C.WHEEL)}
+INPUTS = {"imu": (Imu, contract.IMU), "accel": (Imu, contract.ACCEL),
+          "paper_accel": (AccelWithCovarianceStamped, contract.PAPER_ACCEL),
+          "wheel": (JointState, contract.WHEEL)}
 STATUS_PERIOD_S = 0.1     # how often the diagnostics level is checked (published on a change)
 # The read per period sleeps until this long before the instant (time.sleep overshoots by
 # 0.15 ms typically, 0.9 ms at p99 here), and its timer is made again in phase when late by
@@ -70,10 +70,10 @@ class ObserverNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_observer")
         p = self.p = declare(self, self.role)
-        cfg = self.cfg = RP.typed(p)
+        cfg = self.cfg = ros_params.typed(p)
         self.mode = cfg.ros.mode
         self.names = {r: self.resolve_topic_name(t) for r, (_, t) in INPUTS.items()}
-        self.bridge = B.make_bridge(p, self.names)
+        self.bridge = core_bridge.make_bridge(p, self.names)
         self.future_ns = int(round(cfg.ros.future_tolerance * 1e9))
         # The parameters are read-only: the limits each message is checked against, read once.
         r = cfg.ros
@@ -103,7 +103,7 @@ class ObserverNode(ManagedNode):
         self._built_by_rclpy = 0     # the last period read's (SensorQueues.fallbacks)
         self._parse = {"imu": self._parse_imu, "accel": self._parse_imu,
                        "paper_accel": self._parse_paper_accel, "wheel": self._parse_wheel}
-        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
@@ -112,25 +112,26 @@ class ObserverNode(ManagedNode):
 
     def configure(self) -> None:
         warm(self.p, " for the observer", self.get_logger().info)
-        q = C.pub_qos(self.mode)
-        self.pub_est = self.create_lifecycle_publisher(JointState, C.ESTIMATE, q)
-        self.pub_cov = self.create_lifecycle_publisher(Float64MultiArray, C.ESTIMATE_COVARIANCE, q)
+        q = contract.pub_qos(self.mode)
+        self.pub_est = self.create_lifecycle_publisher(JointState, contract.ESTIMATE, q)
+        self.pub_cov = self.create_lifecycle_publisher(
+            Float64MultiArray, contract.ESTIMATE_COVARIANCE, q)
 
     def activate(self) -> None:
         if self.activations > 1:
-            self.bridge = B.make_bridge(self.p, self.names)
+            self.bridge = core_bridge.make_bridge(self.p, self.names)
         self.status.activated()
         if self.bridge.takes_command:
-            q = C.command_sub_qos(self.mode, bool(self.cfg.ros.controller))
+            q = contract.command_sub_qos(self.mode, bool(self.cfg.ros.controller))
             if self.reads_per_period:
                 # Read with the sensors, in order of arrival at its DDS reception stamp: the
                 # filter switches the torque in after the first sample to arrive after it
                 # (wip_core.fusion), and a callback runs later than that on a busy machine.
                 self.command_queue = SensorQueues(
-                    self, {"command": (Float64MultiArray, C.COMMAND)}, q,
+                    self, {"command": (Float64MultiArray, contract.COMMAND)}, q,
                     self.cfg.ros.sensor_queue_depth)
             else:
-                self.sub_cmd = self.create_subscription(Float64MultiArray, C.COMMAND,
+                self.sub_cmd = self.create_subscription(Float64MultiArray, contract.COMMAND,
                                                         self.on_command, q)
         # The plant starts once its sensor topics are matched. Subscribing to them only after
         # the estimate reaches a reader (the PID) and, for the UKF, the PID's command reaches
@@ -164,7 +165,7 @@ class ObserverNode(ManagedNode):
         if self.bridge.uses_true_state:
             # The exact seam does not read the sensors: not subscribing saves a lockstep period
             # two callbacks.
-            self._subs = [sub(JointState, C.TRUE_STATE, self.on_true, sq)]
+            self._subs = [sub(JointState, contract.TRUE_STATE, self.on_true, sq)]
             return
         roles = ["imu", "accel", "wheel"]
         if self.cfg.sensors.accel_definition == "paper":
@@ -195,7 +196,7 @@ class ObserverNode(ManagedNode):
         if self.command_queue is not None and self.command_queue.publishers() < 1:
             return
         self._gate.cancel()
-        self.subscribe_inputs(C.sub_qos(self.mode))
+        self.subscribe_inputs(contract.sub_qos(self.mode))
 
     # -- sensor messages ---------------------------------------------------------------------
     # take_sensor() runs per message at the sensor rate (a few kHz in all): the values go to the
@@ -263,7 +264,7 @@ class ObserverNode(ManagedNode):
             if now >= b.due_from_ns:
                 self.estimate_due(now)
         for role in pr.last_full:
-            self.rejects.reject("sensor_queue_full", f"{self.names.get(role, C.COMMAND)}: "
+            self.rejects.reject("sensor_queue_full", f"{self.names.get(role, contract.COMMAND)}: "
                                 f"{pr.depth} messages in one read, older ones may be lost "
                                 "(ros.sensor_queue_depth)")
 
@@ -272,16 +273,16 @@ class ObserverNode(ManagedNode):
         self.usage.active()
         try:
             if isinstance(msg, Exception):        # SensorQueues could not build it
-                raise M.Rejected("malformed", f"{self.names[role]}: {msg!r}")
+                raise convert.Rejected("malformed", f"{self.names[role]}: {msg!r}")
             gyro, accel, angle, rate, saturated, effort = self._parse[role](msg)
-            ns = M.stamp_ns(msg.header.stamp)
+            ns = convert.stamp_ns(msg.header.stamp)
             check_stamp(ns, now, self.future_ns, role)
             if self.mode == "realtime" and role not in self._warned_clock:
                 why = other_clock(ns, now, self.names[role])
                 if why:
                     self._warned_clock.add(role)
                     self.get_logger().error(why)
-        except M.Rejected as e:
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             self.bridge.refused(role, now)
             return
@@ -297,21 +298,22 @@ class ObserverNode(ManagedNode):
 
     def _parse_imu(self, msg) -> tuple:
         frame, max_rate, max_accel = self._imu_limits
-        gyro, accel = M.parse_imu(msg, frame, max_rate, max_accel)
+        gyro, accel = convert.parse_imu(msg, frame, max_rate, max_accel)
         return (gyro, accel, None, math.nan, saturated_channels(gyro, accel, max_rate, max_accel),
                 math.nan)
 
     def _parse_paper_accel(self, msg) -> tuple:
-        return None, M.parse_paper_accel(msg, self._imu_limits[2]), None, math.nan, (), math.nan
+        accel = convert.parse_paper_accel(msg, self._imu_limits[2])
+        return None, accel, None, math.nan, (), math.nan
 
     def _parse_wheel(self, msg) -> tuple:
-        angle, rate, effort = M.parse_wheel(msg, *self._wheel_limits)
+        angle, rate, effort = convert.parse_wheel(msg, *self._wheel_limits)
         return None, None, angle, rate, (), effort
 
     def on_command(self, msg: Float64MultiArray) -> None:
         try:
-            u = self.bridge.units.torque_from_si(M.parse_command(msg))
-        except M.Rejected as e:
+            u = self.bridge.units.torque_from_si(convert.parse_command(msg))
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         now = self._now_ns()
@@ -323,8 +325,8 @@ class ObserverNode(ManagedNode):
     def take_command(self, msg, now: int) -> None:
         """Take a command read with the sensors, at its reception stamp now (ns)."""
         try:
-            u = self.bridge.units.torque_from_si(M.parse_command(msg))
-        except M.Rejected as e:
+            u = self.bridge.units.torque_from_si(convert.parse_command(msg))
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         self.bridge.command(u, now)
@@ -406,10 +408,10 @@ class ObserverNode(ManagedNode):
     def on_true(self, msg: JointState) -> None:
         self.usage.active()
         try:
-            ns = M.stamp_ns(msg.header.stamp)
-            values = M.parse_named(msg)
+            ns = convert.stamp_ns(msg.header.stamp)
+            values = convert.parse_named(msg)
             est = self.bridge.update_true(values)
-        except M.Rejected as e:
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         self.publish(ns, est)
@@ -420,11 +422,11 @@ class ObserverNode(ManagedNode):
             self.invalid += 1
             self.rejects.reject("invalid_estimate", est.reason or "invalid")
         self.slip_now = est.slip
-        self.pub_est.publish(M.named_msg(ns, M.estimate_values(est), self._est_msg))
+        self.pub_est.publish(convert.named_msg(ns, convert.estimate_values(est), self._est_msg))
         cov = est.covariance
         if cov is not None and self.pub_cov.get_subscription_count():
             names = self.bridge.state_names(len(cov))
-            msg = M.covariance_msg(names, cov)
+            msg = convert.covariance_msg(names, cov)
             if all(map(math.isfinite, msg.data)):
                 self.pub_cov.publish(msg)
 
@@ -439,7 +441,7 @@ class ObserverNode(ManagedNode):
                "sensor_read": "period" if self.reads_per_period else "message",
                **self.bridge.slip_diagnostics()}
         if self.period_read is not None:
-            out.update(self.period_read.diagnostics({**self.names, "command": C.COMMAND}))
+            out.update(self.period_read.diagnostics({**self.names, "command": contract.COMMAND}))
             out["sensor_messages_built_by_rclpy"] = (self.queues.fallbacks if self.queues
                                                      else self._built_by_rclpy)
             out["read_timer_rephased"] = self.rephased
@@ -459,13 +461,13 @@ class ObserverNode(ManagedNode):
         """Return (level, message, values) by the status rules (status.ObserverStatus)."""
         st = self.summary()
         level, message = self.status.judge(st, self.state, self.slip_now)
-        return level, message, M.flat_values({**st, "lifecycle_state": self.state})
+        return level, message, convert.flat_values({**st, "lifecycle_state": self.state})
 
     def publish_diagnostics(self, periodic: bool = True) -> None:
         level, message, flat = self.diagnostics()
         self.status.published(level, periodic, self.rejects.total)
-        self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_observer: estimate", level,
-                                                message, flat))
+        self.pub_diag.publish(convert.diagnostics_msg(time.time(), "wip_observer: estimate", level,
+                                                      message, flat))
 
     def check_level(self) -> None:
         """Publish a change of level at once, not at the next diagnostics period."""

@@ -26,14 +26,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core import wire
-from wip_core import params as P
+from wip_core import params
 from wip_core.pid import DiscretePID
 from wip_core.stability import check_gains
-from wip_ros import contract as C
-from wip_ros import convert as M
+from wip_ros import contract
+from wip_ros import convert
 from wip_ros.managed import ManagedNode
 from wip_ros.matching import graph_counts, unmatched
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_ros.node_params import declare, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
@@ -48,7 +48,7 @@ class PidNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_pid")
         p = self.p = declare(self, self.role, MUTABLE)
-        cfg = self.cfg = RP.typed(p)
+        cfg = self.cfg = ros_params.typed(p)
         self.mode = cfg.ros.mode
         self.units = wire.Units.from_params(p)
         self.guard = EstimateGuard(int(round(cfg.dt * self.units.T * 1e9)),
@@ -65,7 +65,7 @@ class PidNode(ManagedNode):
         self.latencies: list[float] = []
         self._cmd_msg = Float64MultiArray()
         self.pub_cmd = self._watchdog = self._gate = self._sub = None
-        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._now_ns = wall_or_node_clock_ns(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
@@ -80,15 +80,15 @@ class PidNode(ManagedNode):
         g = check_gains(p)
         if not g.stable:
             if not p["allow_unstable_gains"]:
-                raise P.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
-                                       f"gains with a stable loop: {g.reason} (set "
-                                       "allow_unstable_gains for experiments)")
+                raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                            f"gains with a stable loop: {g.reason} (set "
+                                            "allow_unstable_gains for experiments)")
             self.get_logger().warning(f"allow_unstable_gains: {g.reason}")
         return g
 
     def configure(self) -> None:
-        self.pub_cmd = self.create_lifecycle_publisher(Float64MultiArray, C.COMMAND,
-                                                       C.command_pub_qos(self.mode))
+        self.pub_cmd = self.create_lifecycle_publisher(Float64MultiArray, contract.COMMAND,
+                                                       contract.command_pub_qos(self.mode))
 
     def activate(self) -> None:
         self.pid.restart()
@@ -128,14 +128,14 @@ class PidNode(ManagedNode):
         if self.mode == "lockstep" and unmatched(graph_counts(self, (self.pub_cmd,))):
             return
         self._gate.cancel()
-        self._sub = self.create_subscription(JointState, C.ESTIMATE, self.on_estimate,
-                                             C.sub_qos(self.mode))
+        self._sub = self.create_subscription(JointState, contract.ESTIMATE, self.on_estimate,
+                                             contract.sub_qos(self.mode))
 
     def apply(self, changed: dict) -> None:
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
-        self.cfg = RP.typed(self.p)
+        self.cfg = ros_params.typed(self.p)
         self.gains = check_gains(self.p)
         if "ros.watchdog_timeout" in changed:
             self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9
@@ -148,10 +148,10 @@ class PidNode(ManagedNode):
         self.usage.active()
         was_stale = self.guard.stale
         try:
-            ns = M.stamp_ns(msg.header.stamp)
-            v = M.parse_named(msg)
+            ns = convert.stamp_ns(msg.header.stamp)
+            v = convert.parse_named(msg)
             valid = self.guard.take(ns, v, self._now_ns())
-        except M.Rejected as e:
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         if valid is None:
@@ -162,7 +162,7 @@ class PidNode(ManagedNode):
             self.u = self.pid.update(v["alpha"], v["alpha_dot"])
         else:
             self.invalid += 1    # hold the last command, integral untouched
-        self.pub_cmd.publish(M.command_msg(self.units.torque_to_si(self.u), self._cmd_msg))
+        self.pub_cmd.publish(convert.command_msg(self.units.torque_to_si(self.u), self._cmd_msg))
         self.commands += 1
         if self.mode == "realtime":
             # Sensor stamp of the sample this command answers -> command handed to DDS.
@@ -175,7 +175,7 @@ class PidNode(ManagedNode):
                 "estimate stale for more than "
                 f"{self.cfg.ros.watchdog_timeout} s: commanding zero torque")
         if zero:
-            self.pub_cmd.publish(M.command_msg(0.0))
+            self.pub_cmd.publish(convert.command_msg(0.0))
 
     def summary(self) -> dict:
         out = {"commands": self.commands, "skipped": self.guard.skipped,
@@ -194,9 +194,9 @@ class PidNode(ManagedNode):
     def publish_diagnostics(self) -> None:
         st = self.summary()
         level, message = control_status(st, self.gains, self.state)
-        flat = M.flat_values({**st, "lifecycle_state": self.state})
-        self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_pid: control", level,
-                                                message, flat))
+        flat = convert.flat_values({**st, "lifecycle_state": self.state})
+        self.pub_diag.publish(convert.diagnostics_msg(time.time(), "wip_pid: control", level,
+                                                      message, flat))
 
     def finish(self) -> None:
         pass

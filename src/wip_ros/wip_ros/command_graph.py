@@ -11,7 +11,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from std_msgs.msg import Float64MultiArray
 from wip_core.wire import ERROR
 
-from . import contract as C
+from . import contract
 from .commander import CommandGuard, Endpoint, qualify
 
 GRAPH_PERIOD_S = 0.2           # how often the command topic's publishers are checked
@@ -28,7 +28,7 @@ class CommandWatch:
     def check(self) -> None:
         node, guard = self.node, self.guard
         found = [Endpoint(qualify(e.node_name, e.node_namespace), bytes(e.endpoint_gid).hex(),
-                          C.offers_command_contract(e.qos_profile))
+                          contract.offers_command_contract(e.qos_profile))
                  for e in node.get_publishers_info_by_topic(self.topic)]
         was_error = guard.status()[0] == ERROR
         came, went = guard.endpoints(found)
@@ -42,7 +42,8 @@ class CommandWatch:
             node.get_logger().info(f"{e.node} no longer publishes commands")
         if guard.watching and self.monitor is None:
             self.monitor = node.create_subscription(
-                Float64MultiArray, C.COMMAND, lambda msg: guard.seen(), C.BEST_EFFORT,
+                Float64MultiArray, contract.COMMAND, lambda msg: guard.seen(),
+                contract.BEST_EFFORT,
                 event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda e: None))
         elif not guard.watching and self.monitor is not None:
             node.destroy_subscription(self.monitor)

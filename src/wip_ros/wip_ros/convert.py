@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from wip_core.wire import ERROR, OK, Rejected, WARN  # noqa: F401 (for the nodes)
 
-from . import contract as C
+from . import contract
 
 
 def stamp(t_s) -> Time:
@@ -125,7 +125,7 @@ def paper_accel_msg(t_s: float, accel: tuple, var: tuple,
     """
     m = m if m is not None else AccelWithCovarianceStamped()
     m.header.stamp = stamp(t_s)
-    m.header.frame_id = C.PAPER_FRAME
+    m.header.frame_id = contract.PAPER_FRAME
     m.accel.accel.linear.z, m.accel.accel.linear.x = accel[0], accel[1]
     m.accel.covariance[0], m.accel.covariance[14] = var[1], var[0]
     return m
@@ -133,9 +133,9 @@ def paper_accel_msg(t_s: float, accel: tuple, var: tuple,
 
 def parse_paper_accel(m: AccelWithCovarianceStamped, max_accel: float) -> tuple:
     got = m.header.frame_id
-    if got != C.PAPER_FRAME:
+    if got != contract.PAPER_FRAME:
         raise Rejected("wrong_frame", f"paper accelerometer frame_id {got!r}, "
-                       f"expected {C.PAPER_FRAME!r}")
+                       f"expected {contract.PAPER_FRAME!r}")
     lin = m.accel.accel.linear
     x, y, z = lin.x, lin.y, lin.z
     if not (isfinite(x) and isfinite(y) and isfinite(z)):
@@ -209,7 +209,7 @@ def parse_named(m: JointState) -> dict:
 
 
 def true_state_values(s) -> dict:
-    return {n: getattr(s, n) for n in C.TRUE_STATE_NAMES}
+    return {n: getattr(s, n) for n in contract.TRUE_STATE_NAMES}
 
 
 def estimate_values(est) -> dict:

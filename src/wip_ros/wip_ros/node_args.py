@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import textwrap
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.cli import EXIT_CODES
 
-from . import ros_params as RP
+from . import ros_params
 
 # Parameters every rclpy node has (rclpy.node.Node, the time source, QoS overrides).
 ROS_BUILTIN = ("use_sim_time", "start_type_description_service")
@@ -63,7 +63,7 @@ def check_user_args(prog: str, argv) -> None:
 
 
 def known(name: str) -> bool:
-    return name in RP.SPECS or name in ROS_BUILTIN or name.startswith(ROS_BUILTIN_PREFIX)
+    return name in ros_params.SPECS or name in ROS_BUILTIN or name.startswith(ROS_BUILTIN_PREFIX)
 
 
 def given_names(ros_args) -> list[tuple[str, str]]:
@@ -76,22 +76,22 @@ def given_names(ros_args) -> list[tuple[str, str]]:
             name = nxt.split(":=", 1)[0].split(":")[-1]      # node-prefixed: wip_pid:k1:=2.0
             out.append((name, " (-p)"))
         elif a == "--params-file":
-            doc = P.read_yaml(nxt, "--params-file") or {}
+            doc = params.read_yaml(nxt, "--params-file") or {}
             if not isinstance(doc, dict):
                 continue                     # rcl refuses it itself, naming the file
             for section, body in doc.items():
                 if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict):
                     out += [(n, f" (in {nxt})")
-                            for n in P.flatten(body["ros__parameters"])]
+                            for n in params.flatten(body["ros__parameters"])]
     return out
 
 
 def check_names(argv) -> None:
     """Raise UnknownParameter for the first parameter name no node of the suite declares."""
-    names = [n for n in RP.SPECS] + list(ROS_BUILTIN)
+    names = [n for n in ros_params.SPECS] + list(ROS_BUILTIN)
     for name, where in given_names(split(argv)[1]):
         if not known(name):
-            raise P.UnknownParameter(name, None, names, where)
+            raise params.UnknownParameter(name, None, names, where)
 
 
 def usage(prog: str, role: str | None, doc: str | None) -> str:
@@ -100,8 +100,8 @@ def usage(prog: str, role: str | None, doc: str | None) -> str:
              "[-r FROM:=TO] ...]", ""]
     if doc:
         lines += [doc.strip(), ""]
-    if role in RP.NODE_GROUPS:
-        groups = ", ".join(RP.NODE_GROUPS[role])
+    if role in ros_params.NODE_GROUPS:
+        groups = ", ".join(ros_params.NODE_GROUPS[role])
         lines += [textwrap.fill(
             f"parameters: {groups} (`ros2 param describe` gives each one's type, bounds and "
             "meaning; config/wip.yaml holds all of them). A name no node of the suite declares "

@@ -9,9 +9,9 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
                               ParameterNotDeclaredException)
 from rclpy.parameter import Parameter
 
-from wip_core import params as P
+from wip_core import params
 
-from . import ros_params as RP
+from . import ros_params
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
@@ -19,7 +19,7 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
 _UNSET = {list: Parameter.Type.DOUBLE_ARRAY}
 
 
-def descriptor(spec: P.Spec, read_only: bool) -> ParameterDescriptor:
+def descriptor(spec: params.Spec, read_only: bool) -> ParameterDescriptor:
     d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.type], read_only=read_only,
                             description=spec.description + f" (allowed: {spec.allowed()})")
     if spec.type is float and spec.low is not None and spec.high is not None:
@@ -41,10 +41,10 @@ def declare(node, role: str, mutable: Iterable[str] = ()) -> dict:
     the model cannot change under a running plant.
     """
     mutable = set(mutable)
-    names = RP.node_names(role)
+    names = ros_params.node_names(role)
     values = {}
     for name in names:
-        spec = RP.SPECS[name]
+        spec = ros_params.SPECS[name]
         default = _UNSET.get(spec.type, spec.default)
         desc = descriptor(spec, name not in mutable)
         try:
@@ -52,16 +52,16 @@ def declare(node, role: str, mutable: Iterable[str] = ()) -> dict:
         except InvalidParameterTypeException as e:
             par = _declare_integer_as_float(node, name, spec, desc, e)
         except InvalidParameterValueException as e:
-            raise P.ParameterError(name, getattr(e, "value", "?"), spec.allowed()) from e
+            raise params.ParameterError(name, getattr(e, "value", "?"), spec.allowed()) from e
         v = par.value
         values[name] = [] if (v is None and spec.type is list) else v
-    node.add_pre_set_parameters_callback(lambda params: _integers_as_floats(
-        _refuse_undeclared(node, params)))
-    checked = RP.validate(values)
+    node.add_pre_set_parameters_callback(lambda parameters: _integers_as_floats(
+        _refuse_undeclared(node, parameters)))
+    checked = ros_params.validate(values)
     return {n: checked[n] for n in names}
 
 
-def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
+def _declare_integer_as_float(node, name: str, spec: params.Spec, desc, error):
     """Declare a float parameter written as an integer literal as that float.
 
     A parameter file or -p override may write a float parameter as an integer literal (k1: 2,
@@ -71,11 +71,11 @@ def _declare_integer_as_float(node, name: str, spec: P.Spec, desc, error):
     value = probe.value
     node.undeclare_parameter(name)
     if spec.type is not float or isinstance(value, bool) or not isinstance(value, int):
-        raise P.ParameterError(name, value, spec.allowed()) from error
+        raise params.ParameterError(name, value, spec.allowed()) from error
     try:
         return node.declare_parameter(name, float(value), desc, ignore_override=True)
     except InvalidParameterValueException as e:
-        raise P.ParameterError(name, value, spec.allowed()) from e
+        raise params.ParameterError(name, value, spec.allowed()) from e
 
 
 class NotDeclared(ParameterNotDeclaredException):
@@ -91,27 +91,27 @@ class NotDeclared(ParameterNotDeclaredException):
 
 def not_declared_reason(node_name: str, name: str) -> str:
     """Why a set of name is refused: a typo (the nearest name), or another node's parameter."""
-    if name in RP.SPECS:
+    if name in ros_params.SPECS:
         return (f"parameter '{name}' is not one of {node_name}'s (another node of the suite "
                 f"declares it; ros2 param list {node_name})")
-    return P.unknown_message(name, list(RP.SPECS))
+    return params.unknown_message(name, list(ros_params.SPECS))
 
 
-def _refuse_undeclared(node, params: list) -> list:
+def _refuse_undeclared(node, parameters: list) -> list:
     """ros2 param set / set_parameters of a name the node does not declare: refused, saying why."""
-    for par in params:
+    for par in parameters:
         if not node.has_parameter(par.name):
             reason = not_declared_reason(node.get_fully_qualified_name(), par.name)
             node.get_logger().warning(f"refused: {reason}")
             raise NotDeclared(reason)
-    return params
+    return parameters
 
 
-def _integers_as_floats(params: list) -> list:
+def _integers_as_floats(parameters: list) -> list:
     """ros2 param set / set_parameters: an integer for a float parameter is that float."""
     out = []
-    for par in params:
-        spec = RP.SPECS.get(par.name)
+    for par in parameters:
+        spec = ros_params.SPECS.get(par.name)
         if (spec is not None and spec.type is float and par.type_ == Parameter.Type.INTEGER):
             par = Parameter(par.name, Parameter.Type.DOUBLE, float(par.value))
         out.append(par)
@@ -130,7 +130,7 @@ def check_command_line(argv) -> None:
             continue
         name, raw = argv[i + 1].split(":=", 1)
         name = name.split(":")[-1]            # node-prefixed form: wip_pid:k1:=2.0
-        spec = RP.SPECS.get(name)
+        spec = ros_params.SPECS.get(name)
         if spec is None:
             continue
         import yaml
@@ -150,7 +150,7 @@ def check_params_files(argv) -> None:
     argv = list(argv or [])
     for i, a in enumerate(argv[:-1]):
         if a == "--params-file":
-            P.read_yaml(argv[i + 1], "--params-file")
+            params.read_yaml(argv[i + 1], "--params-file")
 
 
 def on_update(node, current: dict, apply: Callable[[dict], None],
@@ -163,22 +163,22 @@ def on_update(node, current: dict, apply: Callable[[dict], None],
     changes.
     """
 
-    def cb(params: list) -> SetParametersResult:
+    def cb(parameters: list) -> SetParametersResult:
         changed = {}
-        for par in params:
-            spec = RP.SPECS.get(par.name)
+        for par in parameters:
+            spec = ros_params.SPECS.get(par.name)
             if spec is None:
                 continue
             try:
                 changed[par.name] = spec.check(par.value)
-            except P.ParameterError as e:
+            except params.ParameterError as e:
                 node.get_logger().warning(f"refused: {e}")
                 return SetParametersResult(successful=False, reason=str(e))
         try:
-            merged = RP.validate({**current, **changed})
+            merged = ros_params.validate({**current, **changed})
             if check is not None and changed:
                 check(merged)
-        except P.ParameterError as e:
+        except params.ParameterError as e:
             node.get_logger().warning(f"refused: {e}")
             return SetParametersResult(successful=False, reason=str(e))
         for k in changed:

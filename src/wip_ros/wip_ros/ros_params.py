@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.params import G, Spec
 
 ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
@@ -85,7 +85,7 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
          1, 10000),
 ]}
 
-SPECS: dict[str, Spec] = {**P.SPECS, **ROS_SPECS}
+SPECS: dict[str, Spec] = {**params.SPECS, **ROS_SPECS}
 
 # What each node reads: every node its mode, diagnostics, scheduling and lifecycle knobs, and
 # the torque scale of the command topic (wip_core.wire.Units).
@@ -113,19 +113,19 @@ NODE_GROUPS: dict[str, tuple] = {
 def node_names(role: str) -> list[str]:
     """Return the parameter names role's node declares, in table order."""
     wanted = NODE_GROUPS[role]
-    return [n for n in SPECS if n in wanted or P.group_of(n) in wanted]
+    return [n for n in SPECS if n in wanted or params.group_of(n) in wanted]
 
 
 def validate(values: dict[str, Any], strict: bool = True) -> dict[str, Any]:
     """wip_core.params.validate over both tables: a ros.* typo is an error here too."""
-    return P.validate(values, strict, SPECS, foreign=())
+    return params.validate(values, strict, SPECS, foreign=())
 
 
 def load(path: str | None = None, overrides=(), strict: bool = True) -> dict[str, Any]:
     """wip_core.params.load over both tables."""
-    return P.load(path, overrides, strict, SPECS, foreign=())
+    return params.load(path, overrides, strict, SPECS, foreign=())
 
 
 def typed(values: dict[str, Any]):
     """wip_core.params.typed over both tables: a node's parameters as frozen groups."""
-    return P.typed(values, SPECS)
+    return params.typed(values, SPECS)

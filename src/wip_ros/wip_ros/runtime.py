@@ -12,7 +12,7 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 
-from wip_core import params as P
+from wip_core import params
 
 from . import discovery, entry, node_args, scheduling
 from .contract import SUMMARY_PREFIX
@@ -191,7 +191,7 @@ def run(make_node, name: str, argv=None) -> int:
         node_args.check_user_args(name, argv)
         check_params_files(argv)
         node_args.check_names(argv)
-    except (P.ParameterError, node_args.ArgumentError) as e:
+    except (params.ParameterError, node_args.ArgumentError) as e:
         msg = str(e) if str(e).startswith(name) else f"{name}: {e}"
         print(msg, file=sys.stderr, flush=True)
         return 2
@@ -206,7 +206,7 @@ def run(make_node, name: str, argv=None) -> int:
             check_command_line(argv)
             node = make_node()
             sched = scheduling.apply(node.p, getattr(node, "role", None))
-        except P.ParameterError as e:
+        except params.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2
         if not node.autostart():

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 
-from wip_core import params as P
+from wip_core import params
 
 
 def _threads() -> list[int]:
@@ -38,8 +38,8 @@ def check(p: dict) -> None:
     except (AttributeError, OSError):
         return          # apply says why it cannot pin
     if cpu not in allowed:
-        raise P.ParameterError("ros.cpu", cpu, "-1 or one of the CPUs this process may "
-                               f"use: {sorted(allowed)}")
+        raise params.ParameterError("ros.cpu", cpu, "-1 or one of the CPUs this process may "
+                                    f"use: {sorted(allowed)}")
 
 
 def apply(p: dict, role: str | None = None) -> dict:

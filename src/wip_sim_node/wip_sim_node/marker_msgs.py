@@ -10,8 +10,8 @@ from geometry_msgs.msg import Point, TransformStamped
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from wip_ros import contract as C
-from wip_ros import convert as M
+from wip_ros import contract
+from wip_ros import convert
 
 from .markers import SURFACE_POINTS, WHEEL_WIDTH
 
@@ -57,7 +57,7 @@ class RobotMarkers:
         self.msg = MarkerArray()
         for i, (kind, scale, color) in enumerate(spec):
             m = Marker()
-            m.header.frame_id = C.MARKER_FRAME
+            m.header.frame_id = contract.MARKER_FRAME
             m.ns, m.id, m.type, m.action = self.NS, i, kind, Marker.ADD
             m.scale.x, m.scale.y, m.scale.z = scale
             m.color = color
@@ -71,12 +71,12 @@ class RobotMarkers:
         self.msg.markers[self.SPOKE].points = [Point(), Point()]
         self.msg.markers[self.SURFACE].points = [Point() for _ in range(SURFACE_POINTS)]
         self.frame = TransformStamped()
-        self.frame.header.frame_id = C.MARKER_FRAME
-        self.frame.child_frame_id = C.WHEEL_FRAME
+        self.frame.header.frame_id = contract.MARKER_FRAME
+        self.frame.child_frame_id = contract.WHEEL_FRAME
         self.frame.transform.rotation.w = 1.0
 
     def array(self, g, t_s: float) -> MarkerArray:
-        st = M.stamp(t_s)
+        st = convert.stamp(t_s)
         mk = self.msg.markers
         for m in mk:
             m.header.stamp = st
@@ -101,6 +101,6 @@ class RobotMarkers:
 
     def wheel_frame(self, g, t_s: float) -> TransformStamped:
         f = self.frame
-        f.header.stamp = M.stamp(t_s)
+        f.header.stamp = convert.stamp(t_s)
         f.transform.translation.x, f.transform.translation.z = g.centre
         return f

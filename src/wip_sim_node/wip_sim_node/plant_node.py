@@ -34,13 +34,13 @@ from visualization_msgs.msg import MarkerArray
 
 from wip_core import wire
 from wip_core.precompile import warm
-from wip_ros import contract as C
-from wip_ros import convert as M
+from wip_ros import contract
+from wip_ros import convert
 from wip_ros.command_graph import CommandWatch
 from wip_ros.commander import CommandGuard, qualify
 from wip_ros.managed import ManagedNode
 from wip_ros.matching import graph_counts, unmatched
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_ros.node_params import declare
 from wip_ros.runtime import Throttled, Usage, run
 
@@ -56,7 +56,7 @@ class PlantNode(ManagedNode):
     def __init__(self):
         super().__init__("wip_plant")
         p = self.p = declare(self, self.role)
-        cfg = self.cfg = RP.typed(p)
+        cfg = self.cfg = ros_params.typed(p)
         self.mode = cfg.ros.mode
         if self.mode == "realtime":
             # The sample loop runs in its own thread; the C++ events executor keeps the GIL
@@ -70,7 +70,7 @@ class PlantNode(ManagedNode):
         self.guard = CommandGuard(qualify(cfg.ros.controller, self.get_namespace()))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
-        self.pub_diag = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
@@ -88,21 +88,21 @@ class PlantNode(ManagedNode):
     def configure(self) -> None:
         p, cfg = self.p, self.cfg
         warm({**p, "observer.method": "exact"}, " for the plant", self.get_logger().info)
-        sq = C.sensor_pub_qos(self.mode)
+        sq = contract.sensor_pub_qos(self.mode)
         pub = self.create_lifecycle_publisher
-        self.pub_imu = pub(Imu, C.IMU, sq)
-        self.pub_accel = pub(Imu, C.ACCEL, sq) if self.drivers else None
-        self.pub_paper = (pub(AccelWithCovarianceStamped, C.PAPER_ACCEL, sq)
+        self.pub_imu = pub(Imu, contract.IMU, sq)
+        self.pub_accel = pub(Imu, contract.ACCEL, sq) if self.drivers else None
+        self.pub_paper = (pub(AccelWithCovarianceStamped, contract.PAPER_ACCEL, sq)
                           if cfg.sensors.accel_definition == "paper" else None)
-        self.pub_wheel = pub(JointState, C.WHEEL, sq)
-        self.pub_true = pub(JointState, C.TRUE_STATE, C.pub_qos(self.mode))
-        self.pub_clock = (pub(ClockMsg, C.CLOCK, C.pub_qos(self.mode))
+        self.pub_wheel = pub(JointState, contract.WHEEL, sq)
+        self.pub_true = pub(JointState, contract.TRUE_STATE, contract.pub_qos(self.mode))
+        self.pub_clock = (pub(ClockMsg, contract.CLOCK, contract.pub_qos(self.mode))
                           if self.mode == "lockstep" else None)
         self.pub_markers = self.pub_wheel_frame = None
         if cfg.ros.markers_hz > 0.0:
-            self.pub_markers = pub(MarkerArray, C.MARKERS, C.pub_qos(self.mode))
-            self.pub_wheel_frame = pub(TransformStamped, C.MARKERS_WHEEL_FRAME,
-                                       C.pub_qos(self.mode))
+            self.pub_markers = pub(MarkerArray, contract.MARKERS, contract.pub_qos(self.mode))
+            self.pub_wheel_frame = pub(TransformStamped, contract.MARKERS_WHEEL_FRAME,
+                                       contract.pub_qos(self.mode))
             self.shape = RobotShape(p)
             self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
@@ -112,8 +112,8 @@ class PlantNode(ManagedNode):
         self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
         self._clock_msg = ClockMsg()
         self.sub_cmd = self.create_subscription(
-            Float64MultiArray, C.COMMAND, self.on_command,
-            C.command_sub_qos(self.mode, not self.guard.open),
+            Float64MultiArray, contract.COMMAND, self.on_command,
+            contract.command_sub_qos(self.mode, not self.guard.open),
             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self.on_incompatible))
         self.watch = CommandWatch(self, self.guard, self.sub_cmd.topic_name, self._steady,
                                   self.publish_diagnostics)
@@ -168,7 +168,7 @@ class PlantNode(ManagedNode):
     # -- start-up: wait until the observer and the PID are connected (status.waiting_for) ----
     def peers(self) -> Peers:
         self.watch.check()
-        est = self.resolve_topic_name(C.ESTIMATE)
+        est = self.resolve_topic_name(contract.ESTIMATE)
         return Peers(
             true_state=self.pub_true.get_subscription_count(),
             sensors=min(p.get_subscription_count() for p in self.sensor_pubs()),
@@ -232,7 +232,8 @@ class PlantNode(ManagedNode):
 
     def true_state(self, s, t_s) -> None:
         if self.pub_true.get_subscription_count():
-            self.pub_true.publish(M.named_msg(t_s, M.true_state_values(s), self._true_msg))
+            self.pub_true.publish(convert.named_msg(
+                t_s, convert.true_state_values(s), self._true_msg))
         # Markers on plant time (s.t), stamped as the true state they draw.
         if self.pub_markers is not None and self.marker_schedule.due(s.t * self.runner.T):
             mk, fr = (self.pub_markers.get_subscription_count(),
@@ -245,7 +246,7 @@ class PlantNode(ManagedNode):
                     self.pub_wheel_frame.publish(self.marker_msgs.wheel_frame(g, t_s))
 
     def clock_tick(self, t_s: float) -> None:
-        self.pub_clock.publish(M.clock_msg(t_s, self._clock_msg))
+        self.pub_clock.publish(convert.clock_msg(t_s, self._clock_msg))
         self._timeout_timer.reset()
 
     def warn(self, message: str) -> None:
@@ -260,21 +261,21 @@ class PlantNode(ManagedNode):
         if r.gyro is not None or (r.sensor is None and r.force is not None):
             if self.pub_imu.get_subscription_count():
                 force = r.force if r.sensor is None else None
-                self.pub_imu.publish(M.imu_msg(t_s, self.frame, r.gyro, force, r.var_gyro,
-                                               r.var_force, self._imu_msg))
+                self.pub_imu.publish(convert.imu_msg(t_s, self.frame, r.gyro, force, r.var_gyro,
+                                                     r.var_force, self._imu_msg))
         if r.sensor == "accel" and self.pub_accel.get_subscription_count():
-            self.pub_accel.publish(M.imu_msg(t_s, self.frame, None, r.force, 0.0, r.var_force,
-                                             self._accel_msg))
+            self.pub_accel.publish(convert.imu_msg(t_s, self.frame, None, r.force, 0.0,
+                                                   r.var_force, self._accel_msg))
         if r.paper is not None and self.pub_paper.get_subscription_count():
-            self.pub_paper.publish(M.paper_accel_msg(t_s, r.paper, r.var_paper,
-                                                     self._paper_msg))
+            self.pub_paper.publish(convert.paper_accel_msg(t_s, r.paper, r.var_paper,
+                                                           self._paper_msg))
         if r.encoder_angle is not None and self.pub_wheel.get_subscription_count():
             # The command's own value when it is the torque held: the observer converts it as
             # it converts the command, to the same bits.
             tau = (self._command[0] if effort == self._command[1]
                    else self.units.torque_to_si(effort))
-            self.pub_wheel.publish(M.wheel_msg(t_s, self.joint, r.encoder_angle,
-                                               r.encoder_velocity, self._wheel_msg, tau))
+            self.pub_wheel.publish(convert.wheel_msg(t_s, self.joint, r.encoder_angle,
+                                                     r.encoder_velocity, self._wheel_msg, tau))
 
     # -- commands ------------------------------------------------------------------------------
     def on_command(self, msg: Float64MultiArray) -> None:
@@ -283,14 +284,14 @@ class PlantNode(ManagedNode):
                                 f"{self.guard.controller} is not on the graph")
             return
         try:
-            tau = M.parse_command(msg)
+            tau = convert.parse_command(msg)
             u = self.units.torque_from_si(tau)
             lim = self.cfg.torque_limit
             if lim > 0.0 and abs(u) > lim * (1.0 + 1e-12):
                 # The PID clips to torque_limit: more is not a command of this loop.
-                raise M.Rejected("out_of_range", f"effort {tau:g} N m beyond torque_limit "
-                                 f"{lim:g} (x ros.torque_scale)")
-        except M.Rejected as e:
+                raise convert.Rejected("out_of_range", f"effort {tau:g} N m beyond torque_limit "
+                                       f"{lim:g} (x ros.torque_scale)")
+        except convert.Rejected as e:
             self.rejects.reject(e.kind, e.detail)
             return
         self._command = (tau, u)
@@ -366,10 +367,10 @@ class PlantNode(ManagedNode):
         level, msg = loop_status(st if self.runner is not None else None, (c_level, c_msg),
                                  self.state, self.run_clock.finished is not None)
         st.update(c_values, lifecycle_state=self.state)
-        flat = M.flat_values({k: v for k, v in st.items() if v is not None})
+        flat = convert.flat_values({k: v for k, v in st.items() if v is not None})
         try:
-            self.pub_diag.publish(M.diagnostics_msg(time.time(), "wip_plant: loop", level, msg,
-                                                    flat))
+            self.pub_diag.publish(convert.diagnostics_msg(time.time(), "wip_plant: loop", level,
+                                                          msg, flat))
         except Exception:  # the context may already be shut down at the very end
             pass
 

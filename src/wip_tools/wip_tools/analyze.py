@@ -32,7 +32,7 @@ import sys
 
 import numpy as np
 
-from wip_core import params as P
+from wip_core import params
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
@@ -57,7 +57,7 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
     from .bagio import typestore
 
     ts = typestore()
-    T = P.time_unit_s(p)
+    T = params.time_unit_s(p)
     series: dict[str, dict[str, list]] = {TRUE_STATE: {}, ESTIMATE: {}}
     stamps: dict[str, list] = {TRUE_STATE: [], ESTIMATE: []}
     logged: dict[str, list] = {TRUE_STATE: [], COMMAND: []}
@@ -147,12 +147,12 @@ def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     from wip_core.cli import load_params
     try:
         p = load_params(args)
-        p = P.validate({**p, "dt": dt, "h": min(p["h"], dt)})
+        p = params.validate({**p, "dt": dt, "h": min(p["h"], dt)})
         duration = float(d["t"][-1] - d["t"][0])
         # at most LAW_BUDGET trajectory-periods (about a second): long runs get fewer
         n_traj = max(20, min(args.law_trajectories, int(LAW_BUDGET * dt / max(duration, dt))))
         preds = LAW.predict(p, widths, duration, trajectories=n_traj)
-    except (P.ParameterError, ValueError) as e:
+    except (params.ParameterError, ValueError) as e:
         return {}, f"no prediction ({e})"
     note = (f"prediction for {p['sensors.model']} b = {p['sensors.error_bound']:g}, observer "
             f"{p['observer.method']}, dt = {dt:g}, T = {duration:g} from --config/--set "
@@ -162,11 +162,11 @@ def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
 
 def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]]:
     """Write wip-plot's figures (wip_core.plot) and the dwell histogram; (path, caption)s."""
-    from wip_core import plot as F
+    from wip_core.plot import dwell_figure, figures, save
 
-    figs = F.figures(d, layer=widths[0])
-    figs.append(("dwell", *F.dwell_figure(rows, widths[0])))
-    return F.save(figs, stem, out_dir)
+    figs = figures(d, layer=widths[0])
+    figs.append(("dwell", *dwell_figure(rows, widths[0])))
+    return save(figs, stem, out_dir)
 
 
 def main(argv=None) -> int:
@@ -199,17 +199,18 @@ def main(argv=None) -> int:
         if not 0 < args.conf < 1:
             raise ValueError("--conf must be in (0, 1)")
         if args.dt is not None and not (args.dt > 0 and math.isfinite(args.dt)):
-            raise P.ParameterError("--dt", args.dt, "a finite sample period > 0")
+            raise params.ParameterError("--dt", args.dt, "a finite sample period > 0")
         if args.law_trajectories < 2:
-            raise P.ParameterError("--law-trajectories", args.law_trajectories, "an integer >= 2")
+            raise params.ParameterError(
+                "--law-trajectories", args.law_trajectories, "an integer >= 2")
         from wip_core.cli import load_params, output_folder
-        params = load_params(args)       # a bad --config / --set is refused for a CSV too
+        loaded = load_params(args)       # a bad --config / --set is refused for a CSV too
         for path, option, is_dir in ((args.out_dir, "--out-dir", True),
                                      (args.json, "--json", False)):
             if path:
                 output_folder(path, "wip-analyze", option, is_dir)
         if os.path.isdir(args.input):
-            d = load_bag(args.input, params)
+            d = load_bag(args.input, loaded)
         else:
             d = load_csv(args.input)
         if d["t"].size < 3:
@@ -218,7 +219,7 @@ def main(argv=None) -> int:
         if not dt > 0:
             raise ValueError(f"{args.input}: sample times do not increase")
         rows = dwell_table(d, dt, widths, args.conf)
-    except (OSError, ValueError, KeyError, P.ParameterError) as e:
+    except (OSError, ValueError, KeyError, params.ParameterError) as e:
         print(f"wip-analyze: {e}", file=sys.stderr)
         return 2
     law, law_note = {}, ""

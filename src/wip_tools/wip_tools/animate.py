@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.cli import EXIT_CODES
 
 DEFAULT_FRAMES = 200        # frames when neither --every nor --frames is given
@@ -120,7 +120,7 @@ class Scene:
         self.d, self.p = d, p
         self.r = r = p["wheel_radius"]
         self.length = r / p["rho"]
-        self.T = P.time_unit_s(p)
+        self.T = params.time_unit_s(p)
         self.half_w = self.length + 2.5 * r
         self.below, self.above = 2.5 * r, self.length + 2.0 * r
         b = d["beta"][idx]
@@ -285,7 +285,7 @@ def main(argv=None) -> int:
     ap.add_argument("--end", type=float, default=None, help="last time [model units]")
     ap.add_argument("--dpi", type=float, default=80.0, help="resolution (default 80: 560x416)")
     args = ap.parse_args(argv)
-    errors: tuple = (OSError, ValueError, KeyError, P.ParameterError,
+    errors: tuple = (OSError, ValueError, KeyError, params.ParameterError,
                      subprocess.CalledProcessError)
     try:
         from rosbags.rosbag2 import ReaderError

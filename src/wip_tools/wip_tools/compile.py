@@ -20,24 +20,24 @@ DONE = ".complete"          # in the source-keyed cache directory, once every pa
 def parts(config_files: list):
     """(name, function of no arguments) for every compiled configuration."""
     from wip_core import loop, fastloop, dwell_law
-    from wip_core import params as P
+    from wip_core import params
     from wip_core.estimation import make_observer
     from wip_tools import mc_engine
 
     files = [f for f in config_files if f and os.path.exists(f)] or [None]
-    base = {f: P.load(f) if f else P.defaults() for f in files}
+    base = {f: params.load(f) if f else params.defaults() for f in files}
     out = []
     for f, p in base.items():
         tag = os.path.basename(f) if f else "defaults"
-        for method in P.OBSERVER_METHODS:
+        for method in params.OBSERVER_METHODS:
             q = dict(p, **{"observer.method": method})
             try:
                 make_observer(q)
-            except P.ParameterError:    # not a configuration the nodes can run
+            except params.ParameterError:    # not a configuration the nodes can run
                 continue
             out.append((f"{tag}: the loop of the nodes, observer {method}",
                         lambda q=q: loop.warm_up(q)))
-    p = P.defaults()
+    p = params.defaults()
     for sensors in ("none", "paper_relative", "paper_additive"):
         for method in ("exact", "inversion", "small_angle"):
             q = dict(p, **{"sensors.model": sensors, "observer.method": method})

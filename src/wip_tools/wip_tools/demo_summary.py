@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.cli import default_config
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 
 NOISE_WORDS = {"paper_relative": "relative errors", "paper_relative_all": "relative errors "
                "(every channel)", "paper_additive": "additive errors", "ideal": "no errors"}
@@ -198,8 +198,8 @@ def main(argv=None) -> int:
                     help="the run's parameter overrides (as given to wip-bringup)")
     args = ap.parse_args(argv)
     try:
-        p = RP.load(args.config or default_config(), args.set)   # with the run's ros.*
-    except P.ParameterError as e:
+        p = ros_params.load(args.config or default_config(), args.set)   # with the run's ros.*
+    except params.ParameterError as e:
         print(f"demo_summary: {e}", file=sys.stderr)
         return 2
     extra = [tuple(f.split("=", 1)) for f in args.file if "=" in f]

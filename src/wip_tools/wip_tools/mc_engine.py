@@ -28,12 +28,13 @@ from __future__ import annotations
 import numpy as np
 from wip_core.jit import njit, prange
 
-from wip_core import fastloop as F
+from wip_core import fastloop
 from wip_core.fastloop_scope import BATCH_OBSERVERS
 
-SENSOR_MODELS = F.SENSOR_MODELS
-OBSERVERS = {m: F.OBSERVERS[m] for m in BATCH_OBSERVERS}
-INFO = (F.I_PERIODS, F.I_FALLEN, F.I_REJECTED, F.I_STOPS, F.I_BREAKAWAYS, F.I_GUARD)
+SENSOR_MODELS = fastloop.SENSOR_MODELS
+OBSERVERS = {m: fastloop.OBSERVERS[m] for m in BATCH_OBSERVERS}
+INFO = (fastloop.I_PERIODS, fastloop.I_FALLEN, fastloop.I_REJECTED,
+        fastloop.I_STOPS, fastloop.I_BREAKAWAYS, fastloop.I_GUARD)
 
 
 @njit(parallel=True, cache=True)
@@ -45,13 +46,14 @@ def run_batch(y0, n_periods, fp, ip, zpar, slips, seeds, widths, lmax, sums_t, c
     chattering-guard steps.
     """
     no_noise = np.zeros((0, 5))
-    no_rows = np.zeros((0, F.NCOL))
+    no_rows = np.zeros((0, fastloop.NCOL))
     no_events = np.zeros((0, 2))
     for j in prange(seeds.shape[0]):
         y = y0.copy()
-        out = np.zeros(F.NINFO, np.int64)
-        F.run(y, n_periods, fp, ip, zpar, slips, no_noise, seeds[j], widths, lmax, sums_t[j],
-              cnts_t[j], hist_t[j], sums_o[j], cnts_o[j], hist_o[j], no_rows, no_events, out)
+        out = np.zeros(fastloop.NINFO, np.int64)
+        fastloop.run(y, n_periods, fp, ip, zpar, slips, no_noise, seeds[j], widths, lmax,
+                     sums_t[j], cnts_t[j], hist_t[j], sums_o[j], cnts_o[j], hist_o[j], no_rows,
+                     no_events, out)
         for k in range(len(INFO)):
             info[j, k] = out[INFO[k]]
         for k in range(5):
@@ -110,10 +112,10 @@ def simulate_batch(p: dict, n_periods: int, seeds, widths, lmax: int = 200) -> B
     widths = np.asarray(widths, dtype=float)
     if widths.ndim != 1 or widths.size == 0 or not np.all(np.isfinite(widths) & (widths > 0)):
         raise ValueError(f"layer widths {widths!r}: allowed finite values > 0")
-    fp, ip, zpar, slips = F.settings(p)
-    ip[F.RNG] = F.RNG_MT19937
+    fp, ip, zpar, slips = fastloop.settings(p)
+    ip[fastloop.RNG] = fastloop.RNG_MT19937
     res = BatchResult(seeds.size, widths.size, lmax)
-    run_batch(F.initial_state(p), int(n_periods), fp, ip, zpar, slips, seeds, widths,
+    run_batch(fastloop.initial_state(p), int(n_periods), fp, ip, zpar, slips, seeds, widths,
               int(lmax), res.sums_true, res.counts_true, res.hist_true, res.sums_obs,
               res.counts_obs, res.hist_obs, res.info, res.final)
     return res

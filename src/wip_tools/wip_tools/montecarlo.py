@@ -31,16 +31,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wip_core import dwell as D
-from wip_core import dwell_law as LAW
-from wip_core import params as P
+from wip_core import dwell
+from wip_core import dwell_law
+from wip_core import params
 
 from .mc_engine import SENSOR_MODELS, BatchResult, check_supported, simulate_batch
 
 ALIASES = {"relative": "paper_relative", "relative_all": "paper_relative_all",
            "additive": "paper_additive"}
 PMF_COLUMNS = tuple(f"{w}_P{n}" for w in ("measured", "predicted")
-                    for n in range(1, LAW.PMF_N + 1))
+                    for n in range(1, dwell_law.PMF_N + 1))
 CSV_COLUMNS = ("observer", "noise", "level", "dt", "width", "source", "trajectories", "periods",
                "fallen", "rejected", "visits", "mean_samples", "mean_time", "ci_low",
                "ci_high", "paper_2dt", "ratio_to_2dt", "agrees", "verdict",
@@ -184,13 +184,13 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
     """Run every cell; returns (cells, {cell index: BatchResult}, seconds, periods)."""
     for n in noises:
         if n not in SENSOR_MODELS:
-            raise P.ParameterError("--noise", n, f"one of {sorted(SENSOR_MODELS)}")
+            raise params.ParameterError("--noise", n, f"one of {sorted(SENSOR_MODELS)}")
     if n_traj < 2:
-        raise P.ParameterError("--trajectories", n_traj, "an integer >= 2 (for a CI)")
+        raise params.ParameterError("--trajectories", n_traj, "an integer >= 2 (for a CI)")
     if not (duration > 0 and math.isfinite(duration)):
-        raise P.ParameterError("--duration", duration, "a finite value > 0")
+        raise params.ParameterError("--duration", duration, "a finite value > 0")
     if chunk < 1:
-        raise P.ParameterError("--chunk", chunk, "an integer >= 1")
+        raise params.ParameterError("--chunk", chunk, "an integer >= 1")
     cells = [Cell(i, n, float(lv), float(dt)) for i, (n, lv, dt)
              in enumerate(itertools.product(noises, levels, dts))]
     chunks = make_chunks(p, cells, duration, n_traj, widths, chunk, base_seed, lmax)
@@ -202,7 +202,7 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
     elif backend == "dask":
         it = run_dask(chunks, progress, scheduler)
     else:
-        raise P.ParameterError("--backend", backend, "'local' or 'dask'")
+        raise params.ParameterError("--backend", backend, "'local' or 'dask'")
     for idx, pos, res in it:
         parts[idx].append((pos, res))
     seconds = time.perf_counter() - t0
@@ -223,7 +223,7 @@ def cell_params(p: dict, cell: Cell) -> dict:
         pc["h"] = cell.dt
     pc["sensors.model"] = cell.noise
     pc["sensors.error_bound"] = cell.level
-    return P.validate(pc)
+    return params.validate(pc)
 
 
 def law_predictions(p: dict, cells, widths, duration: float, trajectories: int = 600,
@@ -235,9 +235,9 @@ def law_predictions(p: dict, cells, widths, duration: float, trajectories: int =
     out = {}
     for c in cells:
         try:
-            preds = LAW.predict(cell_params(p, c), widths, duration, trajectories, seed,
-                                lmax, conf)
-        except P.ParameterError as e:
+            preds = dwell_law.predict(cell_params(p, c), widths, duration, trajectories, seed,
+                                      lmax, conf)
+        except params.ParameterError as e:
             for w in widths:
                 for source in ("true", "observed"):
                     out[(c.index, float(w), source)] = str(e)
@@ -250,17 +250,18 @@ def law_predictions(p: dict, cells, widths, duration: float, trajectories: int =
 def _pmf(hist, k: int) -> list[float]:
     h = hist[:, k, 1:].sum(0).astype(float)
     tot = h.sum()
-    return [float(v) for v in (h[:LAW.PMF_N] / tot if tot else np.full(LAW.PMF_N, np.nan))]
+    n = dwell_law.PMF_N
+    return [float(v) for v in (h[:n] / tot if tot else np.full(n, np.nan))]
 
 
-def _law_columns(pr, st: D.DwellStats, measured_pmf) -> dict:
-    d = {f"measured_P{n + 1}": measured_pmf[n] for n in range(LAW.PMF_N)}
+def _law_columns(pr, st: dwell.DwellStats, measured_pmf) -> dict:
+    d = {f"measured_P{n + 1}": measured_pmf[n] for n in range(dwell_law.PMF_N)}
     if pr is None or isinstance(pr, str):
         d.update({"predicted_mean_time": math.nan, "predicted_ci_low": math.nan,
                   "predicted_ci_high": math.nan, "closed_form_time": math.nan,
                   "law_regime": "", "law_agrees": "untestable",
                   "law_verdict": pr or "law not computed (--no-law)"})
-        d.update({f"predicted_P{n + 1}": math.nan for n in range(LAW.PMF_N)})
+        d.update({f"predicted_P{n + 1}": math.nan for n in range(dwell_law.PMF_N)})
         return d
     a = pr.agrees(st)
     d.update({"predicted_mean_time": pr.mean_time, "predicted_ci_low": pr.ci_time[0],
@@ -268,7 +269,7 @@ def _law_columns(pr, st: D.DwellStats, measured_pmf) -> dict:
               "law_regime": pr.regime,
               "law_agrees": {True: "yes", False: "no", None: "untestable"}[a],
               "law_verdict": pr.verdict(st)})
-    d.update({f"predicted_P{n + 1}": pr.pmf[n] for n in range(LAW.PMF_N)})
+    d.update({f"predicted_P{n + 1}": pr.pmf[n] for n in range(dwell_law.PMF_N)})
     return d
 
 
@@ -282,7 +283,7 @@ def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "",
         for k, w in enumerate(widths):
             for source, sums, cnts, hist in (("true", r.sums_true, r.counts_true, r.hist_true),
                                              ("observed", r.sums_obs, r.counts_obs, r.hist_obs)):
-                st = D.summarize_clusters(sums[:, k], cnts[:, k], c.dt, conf)
+                st = dwell.summarize_clusters(sums[:, k], cnts[:, k], c.dt, conf)
                 lo, hi = st.ci_time
                 rows.append({
                     "observer": observer, "noise": c.noise, "level": c.level, "dt": c.dt,
@@ -293,7 +294,7 @@ def table_rows(cells, results, widths, conf: float = 0.95, observer: str = "",
                     "visits": st.n_visits, "mean_samples": st.mean_samples,
                     "mean_time": st.mean_time, "ci_low": lo, "ci_high": hi,
                     "paper_2dt": st.paper_time,
-                    "ratio_to_2dt": st.mean_samples / D.PAPER_MEAN_SAMPLES,
+                    "ratio_to_2dt": st.mean_samples / dwell.PAPER_MEAN_SAMPLES,
                     "agrees": {True: "yes", False: "no", None: "untestable"}[st.agrees],
                     "verdict": st.verdict(),
                     **_law_columns(law.get((c.index, float(w), source)), st, _pmf(hist, k))})
@@ -393,7 +394,7 @@ def plot(cells, results, rows, widths, out_dir: str, lmax: int) -> list[str]:
             ax.step(n, h / h.sum(), where="mid", markevery=(j % 3, 3),
                     **_style(j, lw=1.2), label=f"{c.noise} {c.level:g}")
         n = np.arange(1, 31)
-        ax.plot(n, D.geometric_pmf(n, 0.5), "k--", label="geometric(1/2) (paper)")
+        ax.plot(n, dwell.geometric_pmf(n, 0.5), "k--", label="geometric(1/2) (paper)")
         ax.set_yscale("log")
         ax.set_xscale("log")
         ax.set_xlabel("samples per visit n")
@@ -469,9 +470,9 @@ def _floats(text: str, name: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise P.ParameterError(name, text, "comma-separated numbers") from None
+        raise params.ParameterError(name, text, "comma-separated numbers") from None
     if not vals or not all(math.isfinite(v) for v in vals):
-        raise P.ParameterError(name, text, "comma-separated finite numbers")
+        raise params.ParameterError(name, text, "comma-separated finite numbers")
     return vals
 
 
@@ -486,7 +487,7 @@ def run(args) -> int:
 
     try:
         for text in args.set:
-            name = P.parse_override(text)[0]
+            name = params.parse_override(text)[0]
             if name in OWN_OPTIONS:
                 raise ValueError(f"--set {text}: wip-montecarlo sets {name} with "
                                  f"{OWN_OPTIONS[name]}; give it there")
@@ -497,19 +498,19 @@ def run(args) -> int:
         dts = _floats(args.dt, "--dt")
         widths = _floats(args.widths, "--widths")
         if any(w <= 0 for w in widths):
-            raise P.ParameterError("--widths", args.widths, "values > 0")
+            raise params.ParameterError("--widths", args.widths, "values > 0")
         if not 0 < args.conf < 1:
-            raise P.ParameterError("--conf", args.conf, "a value in (0, 1)")
+            raise params.ParameterError("--conf", args.conf, "a value in (0, 1)")
         if args.law_trajectories is None:
             args.law_trajectories = max(200, 4 * args.trajectories)
         if not args.no_law and args.law_trajectories < 2:
-            raise P.ParameterError("--law-trajectories", args.law_trajectories,
-                                   "an integer >= 2")
+            raise params.ParameterError("--law-trajectories", args.law_trajectories,
+                                        "an integer >= 2")
         output_folder(args.out_dir, "wip-montecarlo", "--out-dir", is_dir=True)
         cells, results, seconds, periods = run_grid(
             p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
             args.chunk, args.lmax, args.backend, args.scheduler)
-    except (P.ParameterError, ValueError, RuntimeError) as e:
+    except (params.ParameterError, ValueError, RuntimeError) as e:
         print(f"wip-montecarlo: {e}", file=sys.stderr)
         return 2
     law = None

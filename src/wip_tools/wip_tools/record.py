@@ -405,7 +405,7 @@ def check_args(args) -> str | None:
 
 
 def main(argv=None) -> int:
-    from wip_core import params as P
+    from wip_core import params
     from wip_core.cli import output_folder
 
     args = build_parser().parse_args(argv)
@@ -420,7 +420,7 @@ def main(argv=None) -> int:
         return 2
     try:
         output_folder(args.output, "wip-record", "--output")
-    except P.ParameterError as e:
+    except params.ParameterError as e:
         print(f"wip-record: {e}", file=sys.stderr)
         return 2
 

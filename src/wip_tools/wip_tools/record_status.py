@@ -24,11 +24,11 @@ MATCH_WAIT = 3.0
 
 def publish_failure(node, bag: str, cause: str) -> None:
     """Publish ERROR on /diagnostics (a publisher made now: none exists while all is well)."""
-    from wip_ros import contract as C
+    from wip_ros import contract
     from wip_ros.convert import ERROR, diagnostics_msg
 
     from diagnostic_msgs.msg import DiagnosticArray
-    pub = node.create_publisher(DiagnosticArray, C.DIAGNOSTICS, 10)
+    pub = node.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
     end = time.monotonic() + MATCH_WAIT
     while pub.get_subscription_count() == 0 and time.monotonic() < end:
         time.sleep(0.02)

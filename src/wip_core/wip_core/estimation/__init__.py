@@ -15,7 +15,7 @@ An Estimate's status (Why) says why it is what it is; its reason says it in word
 """
 from __future__ import annotations
 
-from .. import params as P
+from .. import params
 from .base import ReadingObserver
 from .ekf import EKFObserver
 from .estimate import COVARIANCE_ORDER, Estimate, Observer, Reason, Why
@@ -43,7 +43,8 @@ def make_observer(p: dict) -> Observer:
     classes = {"inversion": InversionObserver, "small_angle": SmallAngleObserver,
                "ekf": EKFObserver}
     if m not in classes:
-        raise P.ParameterError("observer.method", m, ", ".join(map(repr, P.OBSERVER_METHODS)))
+        raise params.ParameterError("observer.method", m, ", ".join(
+            map(repr, params.OBSERVER_METHODS)))
     return classes[m](p)
 
 

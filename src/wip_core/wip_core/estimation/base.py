@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from .. import params as P
+from .. import params
 from ..model import surface_arrays
 from ..sensors import Reading
 from .estimate import Estimate, Reason, Why
@@ -29,13 +29,13 @@ class ReadingObserver:
 
     def __init__(self, p: dict):
         self.p = p
-        self.hard = P.is_hard(p["model"])
+        self.hard = params.is_hard(p["model"])
         self.nu = 0.0 if self.hard else p["nu"]
         self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
         self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]
         self.integral = p["observer.integral"]
         if self.integral == "formula" and self.k3 == 0.0:
-            raise P.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
+            raise params.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
         self.stick_threshold = p["observer.stick_threshold"]
         self.zkind, self.zpar = surface_arrays(p)
         self.rejected = 0

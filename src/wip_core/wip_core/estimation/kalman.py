@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import kernel
-from .. import params as P
+from ..params import substeps
 from ..model import MODEL_CODES
 from ..sensors import Reading, SensorSuite, accel_reading, surface_dz
 from ..slip import Decision, SlipDetector
@@ -247,7 +247,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
     # -- the model -------------------------------------------------------------------------------
     def nsub(self, dt: float) -> int:
         """Return the kernel's substeps over dt."""
-        return P.substeps(dt, self.h)
+        return substeps(dt, self.h)
 
     def propagate(self, states, dt: float):
         """Each state (row) through dt of the stick-slip kernel, its torque held."""

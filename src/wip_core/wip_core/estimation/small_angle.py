@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .. import params as P
+from .. import params
 from ..sensors import Reading
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
@@ -105,15 +105,16 @@ class SmallAngleObserver(ReadingObserver):
 
     def __init__(self, p: dict):
         if p["sensors.accel_definition"] != "paper":
-            raise P.ParameterError("observer.method", "small_angle",
-                                   "'inversion' or 'ukf' with sensors.accel_definition = "
-                                   f"'{p['sensors.accel_definition']}' (the small-angle formulas "
-                                   "are for the paper's accelerometer)")
+            raise params.ParameterError(
+                "observer.method", "small_angle",
+                "'inversion' or 'ukf' with sensors.accel_definition = "
+                f"'{p['sensors.accel_definition']}' (the small-angle formulas are for the "
+                "paper's accelerometer)")
         if (p["model"] == "hard_inclined" or p["surface.kind"] != "constant"
                 or p["surface.z0"] != 0.0):
-            raise P.ParameterError("observer.method", "small_angle",
-                                   "'inversion' or 'ukf' on inclined ground (the small-angle "
-                                   "formulas are for z = 0)")
+            raise params.ParameterError("observer.method", "small_angle",
+                                        "'inversion' or 'ukf' on inclined ground (the small-angle "
+                                        "formulas are for z = 0)")
         super().__init__(p)
 
     def update(self, r: Reading) -> Estimate:
