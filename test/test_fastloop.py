@@ -214,4 +214,4 @@ def test_wip_simulate_writes_closed_loops_bytes(tmp_path, capsys, sets):
 
 def test_the_monte_carlo_engine_runs_this_loop():
     src = open(os.path.join(ROOT, "src", "wip_tools", "wip_tools", "mc_engine.py")).read()
-    assert "F.run(" in src and "def read_sensors" not in src and "def invert" not in src
+    assert "fastloop.run(" in src and "def read_sensors" not in src and "def invert" not in src

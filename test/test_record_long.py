@@ -215,7 +215,14 @@ def test_split_bag_reads_as_one_with_every_true_state(tmp_path):
         (torn / n).unlink()
     last = torn / names[k]
     data = last.read_bytes()
-    last.write_bytes(data[:len(data) // 2])
+    # Torn in the middle of its last chunk that holds true states (half the file can fall
+    # past them: the chunks after may hold other topics only, then the summary).
+    with open(last, "rb") as f:
+        summary = make_reader(f).get_summary()
+    ids = {i for i, ch in summary.channels.items() if ch.topic == "/wip/true_state"}
+    cut = max(ci.chunk_start_offset + ci.chunk_length // 2 for ci in summary.chunk_indexes
+              if ids & set(ci.message_index_offsets))
+    last.write_bytes(data[:cut])
     rec = subprocess.run([PY, "-m", "wip_tools.recover", str(torn)], capture_output=True,
                          text=True, timeout=300)
     assert rec.returncode == 0, rec.stdout + rec.stderr
