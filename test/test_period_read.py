@@ -1,7 +1,8 @@
-"""The period read (wip_core.period_read) without ROS: its schedule, and that reading the
-sensor topics once per control instant gives the observer exactly the estimates that taking
-each message on arrival gives, for drivers of their own rates, stamp offsets, lags beyond
-max_wait and messages out of order."""
+"""The period read (wip_core.period_read, wip_observer_node.reader) without ROS: its schedule,
+and that the node's reader, reading the sensor topics and the command once per control
+instant, gives the observer exactly the estimates that taking each message on arrival gives,
+for drivers of their own rates, stamp offsets, lags beyond max_wait and messages out of
+order."""
 import heapq
 import math
 import os
@@ -11,7 +12,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
-from wip_observer_node.observer_node import WAKE_EARLY_NS
+from wip_observer_node.reader import PeriodReader
 from wip_ros import ros_params as RP
 from wip_observer_node.core_bridge import Bridge
 
@@ -122,79 +123,91 @@ def on_arrival(b: Bridge, stream, commands) -> list:
     return out
 
 
-def per_period(b: Bridge, stream, commands) -> list:
-    """The observer node's read loop (ObserverNode.read_sensors), with simulated wake-ups."""
-    out = []
+class Queues:
+    """DDS's queues of the node's topics on a simulated clock: what has arrived by now."""
+
+    def __init__(self, clock, events):
+        self.clock, self.events, self.pos = clock, events, 0
+
+    def take(self) -> dict:
+        out = {}
+        while self.pos < len(self.events) and self.events[self.pos][0] <= self.clock[0]:
+            e = self.events[self.pos]
+            out.setdefault(e[1], []).append((e[0], e))
+            self.pos += 1
+        return out
+
+    def next_ns(self) -> float:
+        return self.events[self.pos][0] if self.pos < len(self.events) else math.inf
+
+
+class NoRejects:
+    def reject(self, kind, detail):
+        raise AssertionError(f"{kind}: {detail}")
+
+
+def node_reader(b: Bridge, stream, commands) -> list:
+    """The observer node's PeriodReader on its own timers' phases, on a simulated clock.
+
+    The sensor topics and the command are queues, read at arrival as the node reads them; a
+    wait or a sleep moves the clock to the next arrival or its end, whichever comes first.
+    """
+    out, clock = [], [stream[0][0] - 1000]
+    sensors = Queues(clock, stream)
+    command_queue = Queues(clock, [(t, "command", u) for t, u in commands])
+
+    def wait(ns):
+        clock[0] = min(clock[0] + ns, max(clock[0], min(sensors.next_ns(),
+                                                        command_queue.next_ns())))
+
+    def sleep(s):
+        clock[0] += int(round(s * 1e9))
+
+    sensors.wait = wait
     pr = PeriodRead(b.period_ns, int(b.p["observer.fusion.max_wait"] * 1e9), 10**6)
-    pos = [0]
-    cmds = list(commands)
-
-    def estimate_due(now):
-        out.extend((t, values(b.estimate(t))) for t in b.due(now))
-
-    def read_queued(now):
-        batch = {}
-        while pos[0] < len(stream) and stream[pos[0]][0] <= now:
-            e = stream[pos[0]]
-            batch.setdefault(e[1], []).append((e[0], e))
-            pos[0] += 1
-        for a, role, e in pr.merged(batch):
-            b.sensor(role, e[2], a, *e[3:])
-            if a >= b.due_from_ns:
-                estimate_due(a)
-
-    def until(now):
-        """Commands arrive through the executor: the queues are read before each."""
-        while cmds and cmds[0][0] <= now:
-            t, u = cmds.pop(0)
-            read_queued(t)
-            b.command(u, t)
-            estimate_due(t)
-
-    def read_sensors(now):
-        while True:
-            until(now)
-            read_queued(now)
-            estimate_due(now)
-            w = pr.wait_ns(b.next_instant_ns(), now)
-            if not w:
-                return
-            nxt = stream[pos[0]][0] if pos[0] < len(stream) else math.inf
-            now = min(now + w, max(nxt, now))
-
-    # Unphased until the first message, then one read per control instant (read_period):
-    # the backlog pre_read_ns before it, then what arrives from WAKE_EARLY_NS before it on.
-    now = stream[0][0] - 1000
+    reader = PeriodReader(
+        b, pr, sensors, command_queue,
+        take_sensor=lambda role, e, now: b.sensor(role, e[2], now, *e[3:]),
+        take_command=lambda e, now: b.command(e[2], now),
+        estimate_due=lambda now: out.extend((t, values(b.estimate(t)))
+                                            for t in b.due(now, clock[0])),
+        now_ns=lambda: clock[0], rejects=NoRejects(), names=TOPICS, sleep=sleep)
+    # Unphased until the first message anchors the instants, then the reader's own timers.
     while b.first_ns is None:
-        now += b.period_ns
-        read_sensors(now)
-    k = (now - b.first_ns) // b.period_ns + 1
-    while pos[0] < len(stream):
-        t_k = b.first_ns + k * b.period_ns
-        until(t_k - pr.pre_read_ns)
-        read_queued(t_k - pr.pre_read_ns)
-        estimate_due(t_k - pr.pre_read_ns)
-        read_sensors(t_k - WAKE_EARLY_NS)
+        clock[0] += b.period_ns
+        reader.read_sensors()
+    phases = reader.phases()
+    assert [cb for _, cb in phases] == ([reader.read_period, reader.read_ahead]
+                                        if b.fuses_ahead else [reader.read_period])
+    k = (clock[0] - b.first_ns) // b.period_ns + 1
+    while sensors.pos < len(stream):
+        for at_ns, callback in sorted(phases, key=lambda ph: ph[0]):
+            clock[0] = max(clock[0], at_ns + k * b.period_ns)
+            callback()
         k += 1
+    reader.stop()
+    assert reader.read_ahead() is False         # a timer after deactivation reads nothing
     return out
 
 
 @pytest.mark.parametrize("method", ["inversion", "ukf"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_reading_per_period_gives_the_estimates_of_reading_on_arrival(method, seed):
+def test_the_node_s_reader_gives_the_estimates_of_reading_on_arrival(method, seed):
     stream = driver_stream(seed, 3.0)
     rng = random.Random(seed)
-    # The PID's torque, about 1.5 ms after each instant (the UKF forecasts with it).
     t0 = stream[0][2]
     commands = [(t0 + k * P_NS + 1_500_000 + rng.randrange(500_000), 0.01 * k)
                 for k in range(1, 130)]
     a, b = bridge(method), bridge(method)
     ref = on_arrival(a, stream, commands)
-    got = per_period(b, stream, commands)
+    got = node_reader(b, stream, commands)
     assert len(ref) > 120
     assert got == ref
     # The stream exercised the front end's policies, the same way on both paths.
     fa, fb = a.fe.status(a.now(stream[-1][0])), b.fe.status(b.now(stream[-1][0]))
+    # Behind: an instant estimated more than a period after it, by the wall clock, which the
+    # reference does not read. The read that anchors the instants is unphased.
+    assert fb[2].pop("instants_behind") <= 1 and fa[2].pop("instants_behind") == 0
     assert fa[2] == fb[2]
     assert sum(v for k, v in fa[2].items() if k.endswith(".out_of_order")) > 0
     if method == "ukf":

@@ -80,3 +80,28 @@ def test_the_control_status_warns_on_staleness_rejections_and_allowed_unstable_g
         OK, "inactive (lifecycle): no commands, stability margin 0.0036")
     level, msg = control_status(st, unstable, "inactive")
     assert level == WARN and msg.endswith("spectral radius 1.2 > 1 (allow_unstable_gains)")
+
+
+def test_unstable_gains_are_refused_unless_allowed_then_warned():
+    from wip_core import params
+    from wip_pid_node.guard import allowed_gains
+    p = params.defaults()
+    warned = []
+    assert allowed_gains(p, warned.append).stable and warned == []
+    unstable = {**p, "k1": -p["k1"]}
+    with pytest.raises(params.ParameterError, match="allow_unstable_gains"):
+        allowed_gains(unstable, warned.append)
+    g = allowed_gains({**unstable, "allow_unstable_gains": True}, warned.append)
+    assert not g.stable and len(warned) == 1 and g.reason in warned[0]
+
+
+def test_the_latency_percentiles_are_numpys():
+    import numpy as np
+    from wip_pid_node.guard import latency_summary
+    assert latency_summary([]) == {}
+    lat = [0.001 * (1 + (7 * i) % 13) + 1e-6 * i for i in range(257)]
+    got = latency_summary(lat)
+    assert got["latency_p50_ms"] == pytest.approx(np.percentile(lat, 50) * 1e3, rel=1e-12)
+    assert got["latency_p99_ms"] == pytest.approx(np.percentile(lat, 99) * 1e3, rel=1e-12)
+    assert got["latency_max_ms"] == max(lat) * 1e3
+    assert latency_summary([0.002])["latency_p99_ms"] == pytest.approx(2.0)

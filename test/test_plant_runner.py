@@ -287,3 +287,92 @@ def test_the_loop_status_ranks_a_fall_misses_and_the_commander():
     fall = {"alpha": 1.3, "fall_limit": 1.2, "t": 4.0}
     level, msg = loop_status({**st, "fallen": True, "fall": fall}, (OK, ""), "inactive", True)
     assert level == ERROR and msg.startswith("fallen: |alpha| = 1.3") and "lifecycle" not in msg
+
+
+def test_the_startup_wait_gives_up_only_after_its_timeout_and_names_what_is_missing():
+    from wip_sim_node.status import StartupWait
+    now = [100.0]
+    wait = StartupWait(5.0, clock=lambda: now[0])
+    now[0] = 104.0
+    assert wait.check("the PID's estimate subscription") is None     # still within 5 s
+    now[0] = 105.5
+    assert wait.check(None) is None                                  # ready: no error
+    error = wait.check("the PID's estimate subscription")
+    assert "after 5.0 s" in error and "the PID's estimate subscription" in error
+
+
+def test_a_command_beyond_the_torque_limit_is_rejected_and_none_without_a_limit():
+    import pytest
+    from wip_core.wire import Rejected, Units
+    from wip_sim_node.status import command_torque
+    units = Units.from_params(params())
+    u = units.torque_from_si(0.5)
+    assert command_torque(0.5, units, 0.0) == u                      # 0: no limit
+    assert command_torque(0.5, units, abs(u)) == u                   # at the limit: taken
+    with pytest.raises(Rejected) as e:
+        command_torque(0.5, units, abs(u) * 0.99)
+    assert e.value.kind == "out_of_range" and "torque_limit" in e.value.detail
+
+
+def test_the_plant_diagnostics_carry_the_counts_the_commander_and_the_lifecycle_state():
+    from wip_core.wire import OK, WARN
+    from wip_sim_node.status import RunClock, diagnostics, run_stats
+
+    class Rejects:
+        total, counts = 2, {"out_of_range": 2}
+
+    p = params("ros.duration=1")
+    runner = PlantRunner(p, "lockstep", Out())
+    st = run_stats(runner, RunClock(), "lockstep", Rejects())
+    assert st["rejected"] == 2 and st["rejected_by_kind"] == {"out_of_range": 2}
+    assert st["mode"] == "lockstep" and st["periods"] == 0 and not st["started"]
+    level, msg, values = diagnostics(st, True, (WARN, "another commander", {"others": 1}),
+                                     "active", False)
+    assert level == WARN and msg == "another commander"
+    assert values["others"] == 1 and values["lifecycle_state"] == "active"
+    assert None not in values.values() and "fall" not in values     # None is left out
+    never = run_stats(None, RunClock(), "realtime", Rejects())
+    assert diagnostics(never, False, (OK, "", {}), "unconfigured", False)[:2] == (
+        OK, "unconfigured (lifecycle): not configured")
+
+
+def test_lockstep_pacing_waits_for_each_command_on_the_nodes_timer():
+    from wip_sim_node.pacing import pacing
+
+    class Timer:
+        def __init__(self, period_s, callback):
+            self.period_s, self.callback, self.running = period_s, callback, True
+
+        def cancel(self):
+            self.running = False
+
+        def reset(self):
+            self.running = True
+
+    class Node:
+        done = False
+        destroyed = []
+
+        def create_timer(self, period_s, callback, clock=None):
+            return Timer(period_s, callback)
+
+        def destroy_timer(self, t):
+            self.destroyed.append(t)
+
+    p = params("ros.duration=1", "ros.torque_zero_after=10.0")
+    out, node = Out(), Node()
+    runner = PlantRunner(p, "lockstep", out)
+    pace = pacing("lockstep", runner, 0.5, node, None)
+    assert pace.timer.period_s == 0.5 and not pace.timer.running    # not before the start
+    pace.start()
+    assert pace.timer.running and runner.waiting and len(out.states) == 1
+    pace.timer.callback()                                           # no command in time
+    assert runner.timeouts == 1 and len(out.states) == 2
+    pace.pause()
+    assert not pace.timer.running and not runner.waiting
+    node.done = True
+    pace.resume()
+    pace.timer.callback()                                           # ended: not a timeout
+    assert runner.timeouts == 1
+    pace.destroy()
+    assert node.destroyed == [pace.timer]

@@ -383,8 +383,7 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wip-bringup", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default=None, help="parameter file (default ./config/wip.yaml)")
@@ -420,10 +419,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
     ap.add_argument("--json", default=None, metavar="FILE",
                     help="also write the nodes' summaries as JSON to FILE")
-    args = ap.parse_args(argv)
-    if args.netns:
-        reexec_in_netns(argv)
-    config = args.config or default_config()
+    return ap
+
+
+def load_params(args):
+    """Return (the parameters, the overrides given); ParameterError naming what is wrong."""
     overrides = list(args.set)
     if args.mode:
         overrides.append(f"ros.mode={args.mode}")
@@ -433,58 +433,57 @@ def main(argv=None) -> int:
         overrides.append(f"seed={args.seed}")
     if args.foxglove and not any(o.startswith("ros.markers_hz=") for o in overrides):
         overrides.append(f"ros.markers_hz={FOXGLOVE_MARKERS_HZ!r}")
-    try:
-        p = ros_params.load(config, overrides)
-        for r in args.remap:
-            if ":=" not in r:
-                raise params.ParameterError("--remap", r, "FROM:=TO")
-        scheduling.check(p)
-        if args.record and os.path.exists(args.record):
-            raise params.ParameterError("--record", args.record, "a bag folder that does not "
-                                        "exist yet (wip-record does not overwrite)")
-        for path, option in ((args.trace, "--trace"), (args.json, "--json")):
-            if path:
-                output_folder(path, "wip-bringup", option)
-        from wip_core.stability import check_gains     # numba: after the arguments
-        gains = check_gains(p)
-        if not gains.stable and not p["allow_unstable_gains"]:
-            raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
-                                        f"gains with a stable loop: {gains.reason} (set "
-                                        "allow_unstable_gains for experiments)")
-    except params.ParameterError as e:
-        print(f"wip-bringup: {e}", file=sys.stderr)
-        return 2
-    # What differs from the file goes on the command line, so the nodes see the same values.
-    given = dict(params.parse_override(o) for o in overrides)
-    cl = {k: p[k] for k in given}
+    p = ros_params.load(args.config, overrides)
+    for r in args.remap:
+        if ":=" not in r:
+            raise params.ParameterError("--remap", r, "FROM:=TO")
+    scheduling.check(p)
+    if args.record and os.path.exists(args.record):
+        raise params.ParameterError("--record", args.record, "a bag folder that does not "
+                                    "exist yet (wip-record does not overwrite)")
+    for path, option in ((args.trace, "--trace"), (args.json, "--json")):
+        if path:
+            output_folder(path, "wip-bringup", option)
+    from wip_core.stability import check_gains     # numba: after the arguments
+    gains = check_gains(p)
+    if not gains.stable and not p["allow_unstable_gains"]:
+        raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                    f"gains with a stable loop: {gains.reason} (set "
+                                    "allow_unstable_gains for experiments)")
+    return p, overrides
+
+
+def start_recorder(args, mode: str, env: dict, stop: threading.Event) -> Child:
+    """Start wip-record and wait until it is subscribed; SystemExit(3) if it does not start."""
+    split = [a for name in ("max_bag_size", "max_bag_duration", "chunk_compression")
+             if getattr(args, name) is not None
+             for a in ("--" + name.replace("_", "-"), str(getattr(args, name)))]
+    recorder = Child("record", recorder_argv(args.record, args.storage, args.remap, mode, split),
+                     env, True)
+    while not recorder.ready.wait(0.1):
+        if recorder.proc.poll() is not None or stop.is_set():
+            print("wip-bringup: the recorder did not start", file=sys.stderr)
+            raise SystemExit(3)
+    return recorder
+
+
+def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
+    """Start the recorder and the nodes, bring them up, spin until the plant ends.
+
+    cl: the parameters that differ from the file (on each node's command line). Return the
+    children (the recorder last, if any) and why the bring-up failed (None: it did not).
+    """
     mode = p["ros.mode"]
     env = child_env()
     children: list[Child] = []
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    t0 = time.monotonic()
-    recorder = None
-    manager = None
-    failed = None
+    recorder = manager = failed = None
     for k, v in env.items():
         if k.startswith(("ROS_", "RMW_")) or k == discovery.VARIABLE:
             os.environ[k] = v
     try:
         manager = Manager(node_names(args.remap))
         if args.record:
-            split = [a for name in ("max_bag_size", "max_bag_duration", "chunk_compression")
-                     if getattr(args, name) is not None
-                     for a in ("--" + name.replace("_", "-"), str(getattr(args, name)))]
-            recorder = Child("record", recorder_argv(args.record, args.storage, args.remap,
-                                                     mode, split), env, True)
-            while not recorder.ready.wait(0.1):
-                if recorder.proc.poll() is not None or stop.is_set():
-                    print("wip-bringup: the recorder did not start", file=sys.stderr)
-                    raise SystemExit(3)
+            recorder = start_recorder(args, mode, env, stop)
         for role, module in NODES:
             extra = {}
             if role == "plant" and args.trace:
@@ -492,14 +491,13 @@ def main(argv=None) -> int:
             if recorder is not None:
                 extra["ros.recorders"] = 1      # every node waits until the recorder is matched
             extra["ros.autostart"] = False
-            children.append(Child(role, node_argv(module, role, config, cl, args.remap, mode,
-                                                  extra), env, not args.quiet))
+            children.append(Child(role, node_argv(module, role, args.config, cl, args.remap,
+                                                  mode, extra), env, not args.quiet))
         plant = children[0]
         failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
         if failed is None and args.foxglove:
             # Only now: a client's subscriptions are not taken for the nodes' own peers.
-            children.append(Child("foxglove", [sys.executable, "-m",
-                                               "wip_foxglove.cli"], env,
+            children.append(Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli"], env,
                                   not args.quiet))
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
@@ -514,15 +512,18 @@ def main(argv=None) -> int:
             manager.close()
         if recorder is not None:
             recorder.stop(30.0)     # after the nodes: it drains what they sent, then closes
-        for s, h in old.items():
-            signal.signal(s, h)
-    wall = time.monotonic() - t0
+            children.append(recorder)
+    return children, failed
+
+
+def report(args, p: dict, children: list, failed: str | None, wall: float) -> int:
+    """Print the summary and the verdict; return the exit code."""
     summaries = {c.role: c.summary for c in children}
+    recorder = next((c for c in children if c.role == "record"), None)
     rec_failed = None
     if recorder is not None:
-        summaries["record"] = recorder.summary
         rec_failed = recording_line(recorder.summary, recorder.proc.returncode, args.record,
-                                    mode == "lockstep", params.time_unit_s(p))
+                                    p["ros.mode"] == "lockstep", params.time_unit_s(p))
     print(format_summary(p, summaries, wall), flush=True)
     if rec_failed:
         print(rec_failed, flush=True)
@@ -539,6 +540,35 @@ def main(argv=None) -> int:
     if pl["fallen"]:
         return 1
     return 3 if rec_failed else 0
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    if args.netns:
+        reexec_in_netns(argv)
+    args.config = args.config or default_config()
+    try:
+        p, overrides = load_params(args)
+    except params.ParameterError as e:
+        print(f"wip-bringup: {e}", file=sys.stderr)
+        return 2
+    # What differs from the file goes on the command line, so the nodes see the same values.
+    given = dict(params.parse_override(o) for o in overrides)
+    cl = {k: p[k] for k in given}
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.monotonic()
+    try:
+        children, failed = run(args, p, cl, stop)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return report(args, p, children, failed, time.monotonic() - t0)
 
 
 if __name__ == "__main__":

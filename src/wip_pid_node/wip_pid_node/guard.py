@@ -13,13 +13,47 @@ wip_pid_node.pid_node only unpacks and packs.
   return. Before the first estimate it commands zero too, counted from the first time the
   clock runs, and that is no trip (start-up, or an observer that never came).
 
-``control_status`` is the level and message of the PID's /diagnostics.
+``allowed_gains`` is the gains check at start-up and at runtime, ``latency_summary`` the
+sensor->command latency's percentiles and ``control_status`` the level and message of the
+PID's /diagnostics.
 """
 from __future__ import annotations
 
 import math
 
+from wip_core import params
+from wip_core.stability import check_gains
 from wip_core.wire import OK, WARN, Rejected, check_stamp
+
+
+def allowed_gains(p: dict, warn):
+    """Check the linearised loop of p's gains (wip_core.stability); return the check.
+
+    ParameterError if unstable and not allow_unstable_gains; allowed, warn(reason).
+    """
+    g = check_gains(p)
+    if not g.stable:
+        if not p["allow_unstable_gains"]:
+            raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+                                        f"gains with a stable loop: {g.reason} (set "
+                                        "allow_unstable_gains for experiments)")
+        warn(f"allow_unstable_gains: {g.reason}")
+    return g
+
+
+def latency_summary(latencies_s: list) -> dict:
+    """p50, p99 and max of the latencies [s], in ms; none without latencies."""
+    if not latencies_s:
+        return {}
+    lat = sorted(latencies_s)
+
+    def pct(q):     # numpy's default (linear) percentile
+        x = (len(lat) - 1) * q / 100.0
+        i = math.floor(x)
+        return lat[i] + (lat[min(i + 1, len(lat) - 1)] - lat[i]) * (x - i)
+
+    return {"latency_p50_ms": pct(50) * 1e3, "latency_p99_ms": pct(99) * 1e3,
+            "latency_max_ms": lat[-1] * 1e3}
 
 
 class EstimateGuard:

@@ -19,14 +19,12 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core import wire
-from wip_core import params
 from wip_core.pid import DiscretePID
 from wip_core.stability import check_gains
 from wip_ros import contract
@@ -37,7 +35,7 @@ from wip_ros import ros_params
 from wip_ros.node_params import declare, on_update
 from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
-from .guard import EstimateGuard, control_status
+from .guard import EstimateGuard, allowed_gains, control_status, latency_summary
 
 MUTABLE = ("k1", "k2", "k3", "torque_limit", "allow_unstable_gains", "ros.watchdog_timeout")
 
@@ -73,18 +71,7 @@ class PidNode(ManagedNode):
         on_update(self, self.p, self.apply, self.check_gains)
 
     def check_gains(self, p: dict):
-        """Check the linearised loop of p's gains (wip_core.stability).
-
-        ParameterError if unstable and not allowed.
-        """
-        g = check_gains(p)
-        if not g.stable:
-            if not p["allow_unstable_gains"]:
-                raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
-                                            f"gains with a stable loop: {g.reason} (set "
-                                            "allow_unstable_gains for experiments)")
-            self.get_logger().warning(f"allow_unstable_gains: {g.reason}")
-        return g
+        return allowed_gains(p, self.get_logger().warning)
 
     def configure(self) -> None:
         self.pub_cmd = self.create_lifecycle_publisher(Float64MultiArray, contract.COMMAND,
@@ -136,7 +123,7 @@ class PidNode(ManagedNode):
             if k in changed:
                 setattr(self.pid, k, changed[k])
         self.cfg = ros_params.typed(self.p)
-        self.gains = check_gains(self.p)
+        self.gains = check_gains(self.p)    # allowed: on_update checked it
         if "ros.watchdog_timeout" in changed:
             self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9
             if self._watchdog is not None:
@@ -184,12 +171,7 @@ class PidNode(ManagedNode):
                "rejected_by_kind": dict(self.rejects.counts), "u": self.u, "A": self.pid.A,
                "k1": self.pid.k1, "k2": self.pid.k2, "k3": self.pid.k3,
                "spectral_radius": self.gains.radius, "stability_margin": self.gains.margin}
-        if self.latencies:
-            lat = np.array(self.latencies)
-            out["latency_p50_ms"] = float(np.percentile(lat, 50)) * 1e3
-            out["latency_p99_ms"] = float(np.percentile(lat, 99)) * 1e3
-            out["latency_max_ms"] = float(lat.max()) * 1e3
-        return out
+        return {**out, **latency_summary(self.latencies)}
 
     def publish_diagnostics(self) -> None:
         st = self.summary()
@@ -197,12 +179,6 @@ class PidNode(ManagedNode):
         flat = convert.flat_values({**st, "lifecycle_state": self.state})
         self.pub_diag.publish(convert.diagnostics_msg(time.time(), "wip_pid: control", level,
                                                       message, flat))
-
-    def finish(self) -> None:
-        pass
-
-    def exit_code(self) -> int:
-        return 0
 
 
 def main(argv=None) -> int:

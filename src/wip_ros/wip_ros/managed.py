@@ -36,6 +36,12 @@ class ManagedNode(LifecycleNode):
     def cleanup(self) -> None:
         pass
 
+    def finish(self) -> None:
+        """At the process's end (wip_ros.runtime.run), after spinning."""
+
+    def exit_code(self) -> int:
+        return 0
+
     # -- rclpy's transition callbacks ----------------------------------------------------------
     def _do(self, what: str, fn) -> TransitionCallbackReturn:
         try:

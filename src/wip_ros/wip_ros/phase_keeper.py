@@ -44,3 +44,48 @@ class PhaseKeeper:
         self._calls, self._least = 0, None
         self.rephased += out
         return out
+
+
+class PhasedTimers:
+    """A node's timers, each calling back once per period at at_ns + k period_ns.
+
+    A one-shot timer finds the phase and makes the periodic one at its call; a periodic timer
+    late at every call of a window (PhaseKeeper) is made again that way. The delay is taken
+    from the time now, not from a caller's. node: create_timer / destroy_timer (rclpy's), on
+    clock; now_ns: the clock at_ns is on.
+    """
+
+    def __init__(self, node, period_ns: int, tolerance_ns: int, now_ns, clock):
+        self.node, self.period_ns, self.tolerance_ns = node, period_ns, tolerance_ns
+        self.now_ns, self.clock = now_ns, clock
+        self.timers: list = []
+        self.rephased = 0           # timers made again in phase
+
+    def add(self, at_ns: int, callback) -> None:
+        node, clock, period_s = self.node, self.clock, self.period_ns * 1e-9
+        keeper = PhaseKeeper(at_ns, self.period_ns, self.tolerance_ns)
+        i = len(self.timers)
+        self.timers.append(None)
+
+        def arm():
+            delay = keeper.delay_ns(self.now_ns())
+            self.timers[i] = node.create_timer(delay * 1e-9, once, clock=clock)
+
+        def once():
+            node.destroy_timer(self.timers[i])
+            self.timers[i] = node.create_timer(period_s, periodic, clock=clock)
+            callback()
+
+        def periodic():
+            if keeper.called(self.now_ns()):
+                self.rephased += 1
+                node.destroy_timer(self.timers[i])
+                arm()
+            callback()
+
+        arm()
+
+    def destroy(self) -> None:
+        for t in self.timers:
+            self.node.destroy_timer(t)
+        self.timers = []

@@ -291,6 +291,11 @@ class PlantRunner:
         self.out.end()
         return True
 
+    def describe(self) -> str:
+        return (f"mode={self.mode} period={self.period_s * 1e3:.3f} ms "
+                f"samples/period={self.n_sub} (sensor rate {1.0 / self.sample_s:.1f} Hz) "
+                f"T={self.T:.6g} s sensors={self.p['sensors.model']}")
+
     def close(self) -> None:
         if self._trace:
             self._trace.close()

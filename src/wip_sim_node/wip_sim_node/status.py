@@ -1,8 +1,9 @@
 """What the plant node decides from graph counts and clocks; no ROS import.
 
 ``waiting_for`` is the start-up rule (the run starts once the observer, the PID and every
-recorder are connected), ``RunClock`` the run's wall time without its pauses, and
-``loop_status`` the level and message of the plant's /diagnostics.
+recorder are connected) and ``StartupWait`` its timeout, ``command_torque`` the command
+policy, ``RunClock`` the run's wall time without its pauses, and ``loop_status`` the level and
+message of the plant's /diagnostics.
 test/test_plant_runner.py checks them alone.
 """
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from wip_core.wire import ERROR, OK, WARN
+from wip_core.wire import ERROR, OK, Rejected, WARN
 
 from .runner import fall_message
 
@@ -56,6 +57,37 @@ def waiting_for(peers: Peers, recorders: int, exact: bool) -> str | None:
     if peers.estimate_subscribers < 1 + recorders:
         return "the PID's estimate subscription"
     return None
+
+
+@dataclass
+class StartupWait:
+    """How long the plant has waited for its peers (waiting_for), against ros.startup_timeout."""
+
+    timeout_s: float
+    clock: object = time.monotonic
+    since: float = 0.0
+
+    def __post_init__(self):
+        self.since = self.clock()
+
+    def check(self, missing: str | None) -> str | None:
+        """Return None while the run may still start, else the error that ends the wait."""
+        if missing is None or self.clock() - self.since <= self.timeout_s:
+            return None
+        return (f"observer/PID not connected after {self.timeout_s} s (waiting for "
+                f"{missing}); giving up")
+
+
+def command_torque(tau: float, units, torque_limit: float) -> float:
+    """Return the torque in model units of a command of tau N m, or raise Rejected.
+
+    The PID clips to torque_limit (model units, 0 = none): more is not a command of this loop.
+    """
+    u = units.torque_from_si(tau)
+    if torque_limit > 0.0 and abs(u) > torque_limit * (1.0 + 1e-12):
+        raise Rejected("out_of_range", f"effort {tau:g} N m beyond torque_limit "
+                       f"{torque_limit:g} (x ros.torque_scale)")
+    return u
 
 
 @dataclass
@@ -124,3 +156,26 @@ def loop_status(st: dict | None, command: tuple, lifecycle: str, finished: bool
     if lifecycle != "active" and not finished:
         msg = f"{lifecycle} (lifecycle): {msg}"
     return level, msg
+
+
+def run_stats(runner, run_clock: RunClock, mode: str, rejects) -> dict:
+    """Return the plant's summary counts: the runner's, its rates and the commands rejected."""
+    if runner is None:      # never configured
+        return {"mode": mode, "started": False, "fallen": False, "fall": None,
+                "rejected_by_kind": {}, "final": {}}
+    st = runner.stats()
+    st.update(run_clock.rates(st["samples"], st["periods"]), mode=mode,
+              rejected=rejects.total, rejected_by_kind=dict(rejects.counts))
+    return st
+
+
+def diagnostics(st: dict, configured: bool, command: tuple, lifecycle: str, finished: bool
+                ) -> tuple[int, str, dict]:
+    """Return the plant's /diagnostics: level and message (loop_status), and its values.
+
+    st: run_stats; command: the commander's (level, message, values).
+    """
+    c_level, c_msg, c_values = command
+    level, msg = loop_status(st if configured else None, (c_level, c_msg), lifecycle, finished)
+    values = {**st, **c_values, "lifecycle_state": lifecycle}
+    return level, msg, {k: v for k, v in values.items() if v is not None}

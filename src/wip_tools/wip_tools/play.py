@@ -74,22 +74,22 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        remaps = parse_remaps(args.remap)
-        for option in ("rate", "clock", "wait_timeout", "delay", "linger", "reply_timeout"):
-            v = getattr(args, option)
-            if not (v >= 0 and math.isfinite(v)):
-                raise ValueError(f"--{option.replace('_', '-')} {v!r}: a finite number >= 0")
-        if args.wait_subscribers < 0:
-            raise ValueError(f"--wait-subscribers {args.wait_subscribers}: an integer >= 0")
-        if bool(args.step_reply) != bool(args.step_topics):
-            raise ValueError("--step-reply and --step-topics go together")
-    except ValueError as e:
-        print(f"wip-play: {e}", file=sys.stderr)
-        return 2
+def check_args(args) -> dict[str, str]:
+    """Return the remaps; ValueError naming the option that is wrong."""
+    remaps = parse_remaps(args.remap)
+    for option in ("rate", "clock", "wait_timeout", "delay", "linger", "reply_timeout"):
+        v = getattr(args, option)
+        if not (v >= 0 and math.isfinite(v)):
+            raise ValueError(f"--{option.replace('_', '-')} {v!r}: a finite number >= 0")
+    if args.wait_subscribers < 0:
+        raise ValueError(f"--wait-subscribers {args.wait_subscribers}: an integer >= 0")
+    if bool(args.step_reply) != bool(args.step_topics):
+        raise ValueError("--step-reply and --step-topics go together")
+    return remaps
 
+
+def open_bag(args):
+    """Return (reader, the connections to replay); SystemExit(2) saying why not."""
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
 
@@ -97,24 +97,178 @@ def main(argv=None) -> int:
         reader = Reader(args.bag)
         reader.open()
     except (ReaderError, OSError) as e:
-        print(f"wip-play: cannot open {args.bag}: {e} (a bag left by a killed recorder "
-              "needs wip-bag-recover first)", file=sys.stderr)
-        return 2
-
+        raise SystemExit(f"wip-play: cannot open {args.bag}: {e} (a bag left by a killed "
+                         "recorder needs wip-bag-recover first)") from e
     conns = [c for c in reader.connections if args.topics is None or c.topic in args.topics]
     missing = ((set(args.topics or ()) | set(args.step_topics or ()))
                - {c.topic for c in reader.connections})
-    if missing:
-        print(f"wip-play: not in the bag: {sorted(missing)}", file=sys.stderr)
+    step = set(args.step_topics or ())
+    error = (f"not in the bag: {sorted(missing)}" if missing else
+             f"--step-topics {sorted(step)} must be replayed topics"
+             if not step <= {c.topic for c in conns} else None)
+    if error:
         reader.close()
+        raise SystemExit(f"wip-play: {error}")
+    return reader, conns
+
+
+def ordered(reader, conns, order: str):
+    """Return the bag's messages (connection, bag time, bytes) as received or by stamp."""
+    messages = reader.messages(connections=conns)
+    if order != "stamp":
+        return messages
+    from .bagio import stamp_reader
+    stampers = {c.id: stamp_reader(c.msgtype) for c in conns}
+    keyed = []
+    for k, (conn, ts, data) in enumerate(messages):
+        f = stampers[conn.id]
+        keyed.append(((f(data) if f else ts), k, conn, ts, bytes(data)))
+    keyed.sort(key=lambda x: (x[0], x[1]))
+    return [(c, t, d) for _s, _k, c, t, d in keyed]
+
+
+class Player:
+    """The replaying node: a raw publisher per connection, /clock, the lockstep replies."""
+
+    def __init__(self, args, conns, remaps, stop: dict):
+        import rclpy
+        from rclpy.qos import ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        from .bagio import import_msg_class, qos_from_rosbags
+
+        self.args, self.remaps, self.stop, self.Clock = args, remaps, stop, Clock
+        self.node = node = rclpy.create_node(args.node_name)
+        self.pubs, self.counts = {}, {}
+        for c in conns:
+            name = remaps.get(c.topic, c.topic)
+            qos = qos_from_rosbags(c.ext.offered_qos_profiles, keep_all=args.keep_all)
+            if args.reliable:
+                qos.reliability = ReliabilityPolicy.RELIABLE
+            self.pubs[c.id] = node.create_publisher(import_msg_class(c.msgtype), name, qos)
+            self.counts[name] = 0
+            node.get_logger().info(f"{c.topic} -> {name} [{c.msgtype}] "
+                                   f"reliability={qos.reliability.name} "
+                                   f"durability={qos.durability.name}")
+        self.clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock > 0 else None
+        self.replies = self.timeouts = 0
+        self.executor = None
+        self.step = set(args.step_topics or ())
+        self.pending = set(self.step)
+
+    def on_reply(self, _data) -> None:
+        self.replies += 1
+
+    def listen_for_replies(self) -> bool:
+        """Lockstep replay: subscribe to --step-reply once it appears; False if it does not."""
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from .bagio import import_msg_class
+        args, node = self.args, self.node
+        t_end = time.monotonic() + args.wait_timeout
+        while (rtype := dict(node.get_topic_names_and_types()).get(args.step_reply)) is None:
+            if time.monotonic() > t_end:
+                print(f"wip-play: {args.step_reply} did not appear", file=sys.stderr)
+                return False
+            time.sleep(0.05)
+        node.create_subscription(
+            import_msg_class(rtype[0]), args.step_reply, self.on_reply,
+            QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                       reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
+        return True
+
+    def wait_for_subscribers(self) -> bool:
+        args, n = self.args, self.args.wait_subscribers
+        t_end = time.monotonic() + args.wait_timeout
+        while (any(p.get_subscription_count() < n for p in self.pubs.values())
+               or (self.executor is not None
+                   and self.node.count_publishers(args.step_reply) < 1)):
+            if time.monotonic() > t_end or self.stop["reason"]:
+                print("wip-play: subscribers did not appear in time", file=sys.stderr)
+                return False
+            time.sleep(0.02)
+        return True
+
+    def publish_clock(self, t_bag_ns) -> None:
+        msg = self.Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(t_bag_ns), 10**9)
+        self.clock_pub.publish(msg)
+
+    def play(self, messages, t_bag0: int) -> None:
+        args, clock_pub = self.args, self.clock_pub
+        t_wall0, next_clock = time.monotonic(), 0.0
+        for conn, ts, data in messages:
+            if self.stop["reason"]:
+                break
+            if self.executor is None and args.rate > 0:
+                due = t_wall0 + (ts - t_bag0) / 1e9 / args.rate
+                while True:
+                    now = time.monotonic()
+                    if clock_pub is not None and now >= next_clock:
+                        bag_now = t_bag0 + (now - t_wall0) * args.rate * 1e9
+                        self.publish_clock(min(bag_now, ts))
+                        next_clock = now + 1.0 / args.clock
+                    if now >= due or self.stop["reason"]:
+                        break
+                    wait = due - now
+                    if clock_pub is not None:
+                        wait = min(wait, max(next_clock - now, 0.0))
+                    time.sleep(min(wait, 0.05))
+            elif self.executor is None and clock_pub is not None:
+                self.publish_clock(ts)
+            self.pubs[conn.id].publish(data)
+            self.counts[self.remaps.get(conn.topic, conn.topic)] += 1
+            if self.executor is not None and conn.topic in self.pending:
+                self.pending.discard(conn.topic)
+                if not self.pending:
+                    self.pending = set(self.step)
+                    self.await_reply()
+
+    def await_reply(self) -> None:
+        """Lockstep replay: spin until the node under test answers the step, or times out."""
+        want = self.replies + 1
+        t_end = time.monotonic() + self.args.reply_timeout
+        while self.replies < want and time.monotonic() < t_end and not self.stop["reason"]:
+            self.executor.spin_once(timeout_sec=0.01)
+        if self.replies < want:
+            self.timeouts += 1
+
+    def linger(self) -> None:
+        from rclpy.duration import Duration
+        for p in self.pubs.values():
+            # Reliable: wait until every subscriber has acknowledged what was sent.
+            p.wait_for_all_acked(Duration(seconds=max(self.args.linger, 0.0) + 5.0))
+        if self.args.linger > 0:
+            time.sleep(self.args.linger)
+
+    def report(self) -> None:
+        args, stop = self.args, self.stop
+        print(f"wip-play: {sum(self.counts.values())} messages from {args.bag}"
+              + (f" (stopped: {stop['reason']})" if stop["reason"] else "")
+              + (f"; lockstep steps answered {self.replies}, unanswered {self.timeouts}"
+                 if args.step_reply else ""))
+        for name, n in sorted(self.counts.items()):
+            print(f"  {name}: {n}")
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        remaps = check_args(args)
+    except ValueError as e:
+        print(f"wip-play: {e}", file=sys.stderr)
+        return 2
+    try:
+        reader, conns = open_bag(args)
+    except SystemExit as e:
+        print(e, file=sys.stderr)
         return 2
 
     import rclpy
-    from rclpy.qos import ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
-
-    from .bagio import import_msg_class, qos_from_rosbags
 
     stop = {"reason": None}
 
@@ -124,132 +278,26 @@ def main(argv=None) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = rclpy.create_node(args.node_name)
-    pubs = {}
-    counts = {}
+    player = None
     try:
-        for c in conns:
-            name = remaps.get(c.topic, c.topic)
-            qos = qos_from_rosbags(c.ext.offered_qos_profiles, keep_all=args.keep_all)
-            if args.reliable:
-                qos.reliability = ReliabilityPolicy.RELIABLE
-            pubs[c.id] = node.create_publisher(import_msg_class(c.msgtype), name, qos)
-            counts[name] = 0
-            node.get_logger().info(f"{c.topic} -> {name} [{c.msgtype}] "
-                                   f"reliability={qos.reliability.name} "
-                                   f"durability={qos.durability.name}")
-        clock_pub = node.create_publisher(Clock, "/clock", 10) if args.clock > 0 else None
-        replies = {"n": 0}
-        step = set(args.step_topics or ())
-        if not step <= {c.topic for c in conns}:
-            print(f"wip-play: --step-topics {sorted(step)} must be replayed topics",
-                  file=sys.stderr)
-            return 2
-        executor = None
-        if args.step_reply:
-            from rclpy.executors import SingleThreadedExecutor
-            from rclpy.qos import HistoryPolicy, QoSProfile
-            t_end = time.monotonic() + args.wait_timeout
-            rtype = None
-            while rtype is None:
-                rtype = dict(node.get_topic_names_and_types()).get(args.step_reply)
-                if rtype is None:
-                    if time.monotonic() > t_end:
-                        print(f"wip-play: {args.step_reply} did not appear", file=sys.stderr)
-                        return 1
-                    time.sleep(0.05)
-            node.create_subscription(
-                import_msg_class(rtype[0]), args.step_reply,
-                lambda _d: replies.__setitem__("n", replies["n"] + 1),
-                QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
-                           reliability=ReliabilityPolicy.RELIABLE), raw=True)
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-        timeouts = 0
-
-        if args.wait_subscribers > 0:
-            t_end = time.monotonic() + args.wait_timeout
-            while (any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values())
-                   or (executor is not None and node.count_publishers(args.step_reply) < 1)):
-                if time.monotonic() > t_end or stop["reason"]:
-                    print("wip-play: subscribers did not appear in time", file=sys.stderr)
-                    return 1
-                time.sleep(0.02)
+        player = Player(args, conns, remaps, stop)
+        if args.step_reply and not player.listen_for_replies():
+            return 1
+        if args.wait_subscribers > 0 and not player.wait_for_subscribers():
+            return 1
         if args.delay > 0:
             time.sleep(args.delay)
-
-        t_bag0 = reader.start_time
-        t_wall0 = time.monotonic()
-        next_clock = 0.0
-
-        def publish_clock(t_bag_ns):
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = divmod(int(t_bag_ns), 10**9)
-            clock_pub.publish(msg)
-
-        pending = set(step)
         order = args.order or ("stamp" if args.step_reply else "received")
-        messages = reader.messages(connections=conns)
-        if order == "stamp":
-            from .bagio import stamp_reader
-            stampers = {c.id: stamp_reader(c.msgtype) for c in conns}
-            keyed = []
-            for k, (conn, ts, data) in enumerate(messages):
-                f = stampers[conn.id]
-                keyed.append(((f(data) if f else ts), k, conn, ts, bytes(data)))
-            keyed.sort(key=lambda x: (x[0], x[1]))
-            messages = [(c, t, d) for _s, _k, c, t, d in keyed]
-        for conn, ts, data in messages:
-            if stop["reason"]:
-                break
-            if executor is not None:
-                pass
-            elif args.rate > 0:
-                due = t_wall0 + (ts - t_bag0) / 1e9 / args.rate
-                while True:
-                    now = time.monotonic()
-                    if clock_pub is not None and now >= next_clock:
-                        bag_now = t_bag0 + (now - t_wall0) * args.rate * 1e9
-                        publish_clock(min(bag_now, ts))
-                        next_clock = now + 1.0 / args.clock
-                    if now >= due or stop["reason"]:
-                        break
-                    wait = due - now
-                    if clock_pub is not None:
-                        wait = min(wait, max(next_clock - now, 0.0))
-                    time.sleep(min(wait, 0.05))
-            elif clock_pub is not None:
-                publish_clock(ts)
-            pubs[conn.id].publish(data)
-            counts[remaps.get(conn.topic, conn.topic)] += 1
-            if executor is not None and conn.topic in pending:
-                pending.discard(conn.topic)
-                if not pending:
-                    pending = set(step)
-                    want = replies["n"] + 1
-                    t_end = time.monotonic() + args.reply_timeout
-                    while replies["n"] < want and time.monotonic() < t_end and not stop["reason"]:
-                        executor.spin_once(timeout_sec=0.01)
-                    if replies["n"] < want:
-                        timeouts += 1
+        player.play(ordered(reader, conns, order), reader.start_time)
         if not stop["reason"]:
-            from rclpy.duration import Duration
-            for p in pubs.values():
-                # Reliable: wait until every subscriber has acknowledged what was sent.
-                p.wait_for_all_acked(Duration(seconds=max(args.linger, 0.0) + 5.0))
-            if args.linger > 0:
-                time.sleep(args.linger)
+            player.linger()
     finally:
         reader.close()
-        node.destroy_node()
+        if player is not None:
+            player.node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    print(f"wip-play: {sum(counts.values())} messages from {args.bag}"
-          + (f" (stopped: {stop['reason']})" if stop["reason"] else "")
-          + (f"; lockstep steps answered {replies['n']}, unanswered {timeouts}"
-             if args.step_reply else ""))
-    for name, n in sorted(counts.items()):
-        print(f"  {name}: {n}")
+    player.report()
     return 0
 
 
