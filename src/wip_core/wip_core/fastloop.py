@@ -19,6 +19,10 @@ the order gyro, accel_0, accel_1, encoder angle, encoder rate; wip-simulate fill
 numpy's PCG64 Generator seeded with 'seed', as SensorSuite draws) or drawn inside from
 numba's MT19937 seeded with ``seed`` (the Monte Carlo engine, one stream per trajectory).
 
+Each period's steps (plant_sample, read_sensors, estimate, pid_torque, write_row, advance,
+fallen_at) are functions of their own, compiled inline="always" into run: called as separate
+functions they cost run about 10 % (5 % inlined; benchmark beside the unsplit loop, 2026-12-25).
+
 ``run.py_func`` (or NUMBA_DISABLE_JIT=1) is the same loop run by the interpreter.
 test_fastloop.py checks the rows against closed_loop's bit for bit.
 """
@@ -121,6 +125,200 @@ def small_angle(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
     return math.isfinite(alpha) and math.isfinite(u), alpha, u
 
 
+# The observer's last accepted estimate (ReadingObserver), in an array the steps update.
+(O_HAVE, O_T, O_ALPHA, O_ALPHA_DOT, O_A, O_U, O_BETA, O_BETA_DOT) = range(8)
+# The PID's state (DiscretePID): the integral, the last alpha, whether there is one.
+C_A, C_ALPHA_PREV, C_HAVE_PREV = range(3)
+# The encoder's state: the counted angle, beta at the last sample.
+E_COUNTED, E_BETA_PREV = range(2)
+
+
+@njit(cache=True, inline="always")
+def plant_sample(y, mode, u_held, model, zeta, rho, nu, gamma, zkind, zpar):
+    """Plant.sample: (alpha'', beta'', the surface height z) at state y under u_held."""
+    z = kernel.surface_z(y[3], zkind, zpar)
+    if mode == 0 and nu > 0.0:
+        add, _f = kernel.stick_accel_and_force(y[1], y[2], u_held, zeta, rho, gamma, z)
+        return add, 0.0, z
+    add, bdd = kernel.slip_accel(model, y[1], y[2], y[4], u_held, float(mode), zeta, rho, nu,
+                                 gamma, z)
+    return add, bdd, z
+
+
+@njit(cache=True, inline="always")
+def read_sensors(i, t, y, add, bdd, z, fp, ip, zpar, slips, noise, enc):
+    """SensorSuite.read: (gyro, a0, a1, angle, beta' measured, slipping) of sample i at t.
+
+    enc: the encoder's state (E_*), advanced; the errors pre-drawn (noise row i) or drawn
+    from numba's MT19937 (ip[RNG]), five per sample in the order of the module docstring.
+    """
+    rho, gamma, dmount = fp[RHO], fp[GAMMA], fp[DMOUNT]
+    slip_ratio, bound = fp[SLIP_RATIO], fp[BOUND]
+    zkind, skind, defn = ip[ZKIND], ip[SENSOR], ip[DEFN]
+    zb = surface_dz(y[3], zkind, zpar)
+    acc0, acc1 = accel_reading(defn, y[1], y[2], y[4], add, bdd, z, zb, rho, gamma, dmount)
+    slipping = False
+    if slip_ratio != 0.0:
+        for q in range(slips.shape[0]):
+            if slips[q, 0] <= t < slips[q, 1]:
+                slipping = True
+                break
+    kf = 1.0 + slip_ratio if slipping else 1.0
+    if i == 0:
+        enc[E_COUNTED] = y[3]
+    else:
+        enc[E_COUNTED] += kf * (y[3] - enc[E_BETA_PREV])
+    enc[E_BETA_PREV] = y[3]
+    counted = enc[E_COUNTED]
+    rate = kf * y[4]
+    gyro, a0, a1, angle, b1 = y[2], acc0, acc1, counted, rate
+    if skind != SENSOR_IDEAL:
+        if ip[RNG] == RNG_MT19937:
+            e0 = np.random.uniform(-bound, bound)
+            e1 = np.random.uniform(-bound, bound)
+            e2 = np.random.uniform(-bound, bound)
+            e3 = np.random.uniform(-bound, bound)
+            e4 = np.random.uniform(-bound, bound)
+        else:
+            e0, e1, e2, e3, e4 = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3],
+                                  noise[i, 4])
+        if skind == SENSOR_ADDITIVE:
+            gyro, a0, a1, angle, b1 = y[2] + e0, acc0 + e1, acc1 + e2, counted + e3, rate + e4
+        else:
+            every = skind == SENSOR_RELATIVE_ALL
+            gyro = y[2] * (1.0 + e0)
+            if defn == 0:
+                a0 = gamma + (acc0 - gamma) * (1.0 + e1)
+            else:
+                a0 = acc0 * (1.0 + e1)
+            if every or defn != 0:
+                a1 = acc1 * (1.0 + e2)
+            if every:
+                angle = counted * (1.0 + e3)
+            b1 = rate * (1.0 + e4)
+    return gyro, a0, a1, angle, b1, slipping
+
+
+@njit(cache=True, inline="always")
+def estimate(t, gyro, a0, a1, angle, b1, fp, ip, zpar, par, obs):
+    """Estimate from one reading with the 'inversion' or 'small_angle' observer: (valid, stop).
+
+    obs: the last accepted estimate (O_*), replaced by this one when valid (ReadingObserver
+    .accept, with the observer's integral A). A non-finite reading is invalid, or with STRICT
+    the loop's end.
+    """
+    if not (math.isfinite(gyro) and math.isfinite(a0) and math.isfinite(a1)
+            and math.isfinite(angle) and math.isfinite(b1)):
+        return False, ip[STRICT] != 0
+    nu, stick = fp[NU], fp[STICK]
+    zkind = ip[ZKIND]
+    if nu <= 0.0:
+        hyp = 1
+    elif abs(b1) <= stick:
+        hyp = 0
+    else:
+        hyp = 1 if b1 > 0.0 else -1
+    have, o_t, o_alpha, o_alpha_dot = obs[O_HAVE] != 0.0, obs[O_T], obs[O_ALPHA], obs[O_ALPHA_DOT]
+    seed_alpha = o_alpha
+    if have:
+        seed_alpha = o_alpha + 0.5 * (t - o_t) * (o_alpha_dot + gyro)
+    if ip[OBSERVER] == OBSERVER_INVERSION:
+        par[inversion_algebra.A1] = gyro
+        par[inversion_algebra.ACC0] = a0
+        par[inversion_algebra.ACC1] = a1
+        par[inversion_algebra.B1] = b1
+        par[inversion_algebra.Z] = kernel.surface_z(angle, zkind, zpar)
+        par[inversion_algebra.ZB] = surface_dz(angle, zkind, zpar)
+        valid, alpha_hat, u_hat = invert(hyp, seed_alpha, nu, par)
+    else:
+        valid, alpha_hat, u_hat = small_angle(hyp, a0, a1, fp[ZETA], fp[RHO], fp[RHO2], nu,
+                                              fp[GAMMA])
+    if valid:
+        if not have:
+            A_new = obs[O_A]
+        else:
+            step = 0.5 * (t - o_t) * (o_alpha + alpha_hat)
+            if ip[FORMULA] != 0:
+                A_new = (u_hat - fp[K1] * o_alpha - fp[K2] * o_alpha_dot) / fp[K3] + step
+            else:
+                A_new = obs[O_A] + step
+        obs[O_HAVE], obs[O_T], obs[O_ALPHA], obs[O_ALPHA_DOT] = 1.0, t, alpha_hat, gyro
+        obs[O_A], obs[O_U], obs[O_BETA], obs[O_BETA_DOT] = A_new, u_hat, angle, b1
+    return valid, False
+
+
+@njit(cache=True, inline="always")
+def pid_torque(e_alpha, e_alpha_dot, fp, ctrl):
+    """DiscretePID.update on a valid estimate: the torque; ctrl (C_*) advanced."""
+    if ctrl[C_HAVE_PREV] != 0.0:
+        ctrl[C_A] += 0.5 * fp[DT] * (ctrl[C_ALPHA_PREV] + e_alpha)
+    ctrl[C_ALPHA_PREV] = e_alpha
+    ctrl[C_HAVE_PREV] = 1.0
+    u = fp[K1] * e_alpha + fp[K2] * e_alpha_dot + fp[K3] * ctrl[C_A]
+    umax = fp[UMAX]
+    if umax > 0.0:
+        u = min(max(u, -umax), umax)
+    return u
+
+
+@njit(cache=True, inline="always")
+def write_row(r, t, y, u, mode, est, a_ctrl, valid, u_held, reading, slipping):
+    """Write one row of COLUMNS into r.
+
+    est: the estimate (alpha, alpha', u, A, beta, beta'); reading: the five channels (gyro,
+    a0, a1, angle, beta').
+    """
+    r[0], r[1], r[2], r[3], r[4], r[5] = t, y[0], y[1], y[2], y[3], y[4]
+    r[6], r[7], r[8], r[9], r[10], r[11] = u, mode, est[0], est[1], a_ctrl, est[2]
+    r[12], r[13], r[14], r[15], r[16], r[17] = (est[3], est[4], est[5],
+                                                1.0 if valid else 0.0, math.nan, u_held)
+    r[18], r[19], r[20], r[21], r[22] = reading[0], reading[1], reading[2], reading[3], reading[4]
+    r[23], r[24], r[25] = 0.0, math.nan, 1.0 if slipping else 0.0
+
+
+@njit(cache=True, inline="always")
+def advance(y, mode, i, t, u, fp, ip, zpar, work, counts, elog, events, nev):
+    """Plant.advance over one period under u: (the new contact mode, events logged so far).
+
+    The contact-mode changes go to events while it has room (info[I_EVENTS] counts all).
+    """
+    zeta, rho, nu, gamma = fp[ZETA], fp[RHO], fp[NU], fp[GAMMA]
+    zkind = ip[ZKIND]
+    if i == 0 and y[4] == 0.0 and nu > 0.0:
+        mode = kernel.mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
+    counts[3] = 0
+    mode = kernel.advance(y, mode, t, u, fp[DT], ip[NSUB], ip[MODEL], zeta, rho, nu, gamma,
+                          zkind, zpar, work, counts, elog)
+    k = min(counts[3], 64)
+    cap = events.shape[0]
+    for j in range(k):
+        if nev + j < cap:
+            events[nev + j, 0] = elog[j, 0]
+            events[nev + j, 1] = elog[j, 1]
+    return mode, nev + k
+
+
+@njit(cache=True)
+def inversion_par(fp, ip):
+    """Return the inversion's parameter vector (inversion_algebra's indices) of the settings."""
+    par = np.zeros(inversion_algebra.NPAR)
+    par[inversion_algebra.DEFN] = ip[DEFN]
+    par[inversion_algebra.MODEL] = ip[MODEL]
+    par[inversion_algebra.ZETA] = fp[ZETA]
+    par[inversion_algebra.RHO] = fp[RHO]
+    par[inversion_algebra.NU] = fp[NU]
+    par[inversion_algebra.GAMMA] = fp[GAMMA]
+    par[inversion_algebra.DMOUNT] = fp[DMOUNT]
+    return par
+
+
+@njit(cache=True, inline="always")
+def fallen_at(y, fall):
+    """Plant.fallen: |alpha| beyond fall, or a state that is not finite."""
+    return not (abs(y[1]) <= fall) or not (math.isfinite(y[0]) and math.isfinite(y[2])
+                                           and math.isfinite(y[3]) and math.isfinite(y[4]))
+
+
 @njit(cache=True)
 def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cnts_t, hist_t,
         sums_o, cnts_o, hist_o, rows, events, info):
@@ -132,18 +330,17 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
     events (the contact-mode changes (t, new mode), as Plant.events; info[I_EVENTS] counts
     them all), and the dwell visits of |beta'| and of the encoder rate per layer width (as
     dwell.dwell_update). info: see I_*.
+
+    Each period: plant_sample, read_sensors, the observer (the true state, or estimate),
+    pid_torque (a rejected estimate holds the last torque), write_row, the dwell visits, the
+    fall test, advance.
     """
-    dt, k1, k2, k3, umax, fall = fp[DT], fp[K1], fp[K2], fp[K3], fp[UMAX], fp[FALL]
+    dt, fall = fp[DT], fp[FALL]
     zeta, rho, nu, gamma = fp[ZETA], fp[RHO], fp[NU], fp[GAMMA]
-    bound, dmount, slip_ratio, stick, rho2 = (fp[BOUND], fp[DMOUNT], fp[SLIP_RATIO], fp[STICK],
-                                              fp[RHO2])
-    nsub, model, zkind, skind, defn = ip[NSUB], ip[MODEL], ip[ZKIND], ip[SENSOR], ip[DEFN]
-    okind, formula, strict = ip[OBSERVER], ip[FORMULA] != 0, ip[STRICT] != 0
-    drawn = ip[RNG] == RNG_MT19937
-    if drawn:
+    model, zkind, okind, strict = ip[MODEL], ip[ZKIND], ip[OBSERVER], ip[STRICT] != 0
+    if ip[RNG] == RNG_MT19937:
         np.random.seed(seed)
     record = rows.shape[0] > 0
-    cap = events.shape[0]
     nw = widths.shape[0]
     run_t = np.zeros(nw, np.int64)
     run_o = np.zeros(nw, np.int64)
@@ -152,160 +349,47 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
     work = np.empty((2, 5))
     counts = np.zeros(4, np.int64)
     elog = np.zeros((64, 2))
-    par = np.zeros(inversion_algebra.NPAR)
-    par[inversion_algebra.DEFN] = defn
-    par[inversion_algebra.MODEL] = model
-    par[inversion_algebra.ZETA] = zeta
-    par[inversion_algebra.RHO] = rho
-    par[inversion_algebra.NU] = nu
-    par[inversion_algebra.GAMMA] = gamma
-    par[inversion_algebra.DMOUNT] = dmount
+    par = inversion_par(fp, ip)
+    enc = np.zeros(2)
+    obs = np.array([0.0, 0.0, fp[ALPHA0], fp[ALPHA_DOT0], fp[A0], 0.0, fp[BETA0], fp[BETA_DOT0]])
+    ctrl = np.array([fp[A0], 0.0, 0.0])
+    est = np.empty(6)
+    reading = np.empty(5)
     u_held = 0.0                     # Plant.u: no torque before the first command
     mode = kernel.initial_mode(y, u_held, zeta, rho, nu, gamma, zkind, zpar)
-    counted = 0.0
-    beta_prev = 0.0
-    # the observer's last accepted estimate (ReadingObserver)
-    o_have = False
-    o_t = 0.0
-    o_alpha, o_alpha_dot, o_A, o_u = fp[ALPHA0], fp[ALPHA_DOT0], fp[A0], 0.0
-    o_beta, o_beta_dot = fp[BETA0], fp[BETA_DOT0]
-    # DiscretePID
-    a_ctrl = fp[A0]
-    alpha_prev = 0.0
-    have_prev = False
-    rejected = 0
-    fallen = 0
+    rejected = fallen = periods = nrows = nev = 0
     status = OK
-    periods = 0
-    nrows = 0
-    nev = 0
     for i in range(n_periods + 1):
         t = i * dt
-        # Plant.sample
-        z = kernel.surface_z(y[3], zkind, zpar)
-        if mode == 0 and nu > 0.0:
-            add, _f = kernel.stick_accel_and_force(y[1], y[2], u_held, zeta, rho, gamma, z)
-            bdd = 0.0
-        else:
-            add, bdd = kernel.slip_accel(model, y[1], y[2], y[4], u_held, float(mode), zeta,
-                                         rho, nu, gamma, z)
-        # SensorSuite.read
-        zb = surface_dz(y[3], zkind, zpar)
-        acc0, acc1 = accel_reading(defn, y[1], y[2], y[4], add, bdd, z, zb, rho, gamma, dmount)
-        slipping = False
-        if slip_ratio != 0.0:
-            for q in range(slips.shape[0]):
-                if slips[q, 0] <= t < slips[q, 1]:
-                    slipping = True
-                    break
-        kf = 1.0 + slip_ratio if slipping else 1.0
-        if i == 0:
-            counted = y[3]
-        else:
-            counted += kf * (y[3] - beta_prev)
-        beta_prev = y[3]
-        rate = kf * y[4]
-        gyro, a0, a1, angle, b1 = y[2], acc0, acc1, counted, rate
-        if skind != SENSOR_IDEAL:
-            if drawn:
-                e0 = np.random.uniform(-bound, bound)
-                e1 = np.random.uniform(-bound, bound)
-                e2 = np.random.uniform(-bound, bound)
-                e3 = np.random.uniform(-bound, bound)
-                e4 = np.random.uniform(-bound, bound)
-            else:
-                e0, e1, e2, e3, e4 = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3],
-                                      noise[i, 4])
-            if skind == SENSOR_ADDITIVE:
-                gyro, a0, a1, angle, b1 = y[2] + e0, acc0 + e1, acc1 + e2, counted + e3, rate + e4
-            else:
-                every = skind == SENSOR_RELATIVE_ALL
-                gyro = y[2] * (1.0 + e0)
-                if defn == 0:
-                    a0 = gamma + (acc0 - gamma) * (1.0 + e1)
-                else:
-                    a0 = acc0 * (1.0 + e1)
-                if every or defn != 0:
-                    a1 = acc1 * (1.0 + e2)
-                if every:
-                    angle = counted * (1.0 + e3)
-                b1 = rate * (1.0 + e4)
-        # the observer
+        add, bdd, z = plant_sample(y, mode, u_held, model, zeta, rho, nu, gamma, zkind, zpar)
+        gyro, a0, a1, angle, b1, slipping = read_sensors(i, t, y, add, bdd, z, fp, ip, zpar,
+                                                         slips, noise, enc)
         valid = True
         if okind == OBSERVER_EXACT:
-            e_alpha, e_alpha_dot, e_u, e_A = y[1], y[2], u_held, y[0]
-            e_beta, e_beta_dot = y[3], y[4]
+            est[0], est[1], est[2], est[3], est[4], est[5] = y[1], y[2], u_held, y[0], y[3], y[4]
         else:
-            if not (math.isfinite(gyro) and math.isfinite(a0) and math.isfinite(a1)
-                    and math.isfinite(angle) and math.isfinite(b1)):
-                if strict:
-                    status = UNCOVERED
-                    break
-                valid = False
-            else:
-                if nu <= 0.0:
-                    hyp = 1
-                elif abs(b1) <= stick:
-                    hyp = 0
-                else:
-                    hyp = 1 if b1 > 0.0 else -1
-                seed_alpha = o_alpha
-                if o_have:
-                    seed_alpha = o_alpha + 0.5 * (t - o_t) * (o_alpha_dot + gyro)
-                if okind == OBSERVER_INVERSION:
-                    par[inversion_algebra.A1] = gyro
-                    par[inversion_algebra.ACC0] = a0
-                    par[inversion_algebra.ACC1] = a1
-                    par[inversion_algebra.B1] = b1
-                    par[inversion_algebra.Z] = kernel.surface_z(angle, zkind, zpar)
-                    par[inversion_algebra.ZB] = surface_dz(angle, zkind, zpar)
-                    valid, alpha_hat, u_hat = invert(hyp, seed_alpha, nu, par)
-                else:
-                    valid, alpha_hat, u_hat = small_angle(hyp, a0, a1, zeta, rho, rho2, nu,
-                                                          gamma)
-                if valid:
-                    # ReadingObserver.accept
-                    if not o_have:
-                        A_new = o_A
-                    else:
-                        step = 0.5 * (t - o_t) * (o_alpha + alpha_hat)
-                        if formula:
-                            A_new = (u_hat - k1 * o_alpha - k2 * o_alpha_dot) / k3 + step
-                        else:
-                            A_new = o_A + step
-                    o_have = True
-                    o_t, o_alpha, o_alpha_dot, o_A, o_u = t, alpha_hat, gyro, A_new, u_hat
-                    o_beta, o_beta_dot = angle, b1
-            e_alpha, e_alpha_dot, e_u, e_A, e_beta, e_beta_dot = (o_alpha, o_alpha_dot, o_u,
-                                                                  o_A, o_beta, o_beta_dot)
-        # DiscretePID; a rejected estimate holds the last torque
-        if valid:
-            if strict and not (math.isfinite(e_alpha) and math.isfinite(e_alpha_dot)):
+            valid, stop = estimate(t, gyro, a0, a1, angle, b1, fp, ip, zpar, par, obs)
+            if stop:
                 status = UNCOVERED
                 break
-            if have_prev:
-                a_ctrl += 0.5 * dt * (alpha_prev + e_alpha)
-            alpha_prev = e_alpha
-            have_prev = True
-            u = k1 * e_alpha + k2 * e_alpha_dot + k3 * a_ctrl
-            if umax > 0.0:
-                u = min(max(u, -umax), umax)
+            est[0], est[1], est[2], est[3], est[4], est[5] = (obs[O_ALPHA], obs[O_ALPHA_DOT],
+                                                              obs[O_U], obs[O_A], obs[O_BETA],
+                                                              obs[O_BETA_DOT])
+        if valid:
+            if strict and not (math.isfinite(est[0]) and math.isfinite(est[1])):
+                status = UNCOVERED
+                break
+            u = pid_torque(est[0], est[1], fp, ctrl)
         else:
             rejected += 1
             u = u_held
         if record:
-            r = rows[i]
-            r[0], r[1], r[2], r[3], r[4], r[5] = t, y[0], y[1], y[2], y[3], y[4]
-            r[6], r[7], r[8], r[9], r[10], r[11] = u, mode, e_alpha, e_alpha_dot, a_ctrl, e_u
-            r[12], r[13], r[14], r[15], r[16], r[17] = (e_A, e_beta, e_beta_dot,
-                                                        1.0 if valid else 0.0, math.nan, u_held)
-            r[18], r[19], r[20], r[21], r[22] = gyro, a0, a1, angle, b1
-            r[23], r[24], r[25] = 0.0, math.nan, 1.0 if slipping else 0.0
+            reading[0], reading[1], reading[2], reading[3], reading[4] = gyro, a0, a1, angle, b1
+            write_row(rows[i], t, y, u, mode, est, ctrl[C_A], valid, u_held, reading, slipping)
         nrows = i + 1
         dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
         dwell_update(b1, i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
-        if not (abs(y[1]) <= fall) or not (math.isfinite(y[0]) and math.isfinite(y[2])
-                                           and math.isfinite(y[3]) and math.isfinite(y[4])):
+        if fallen_at(y, fall):
             fallen = 1
             break
         if i == n_periods:
@@ -313,18 +397,7 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
         if strict and not math.isfinite(u):
             status = UNCOVERED
             break
-        # Plant.advance
-        if i == 0 and y[4] == 0.0 and nu > 0.0:
-            mode = kernel.mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
-        counts[3] = 0
-        mode = kernel.advance(y, mode, t, u, dt, nsub, model, zeta, rho, nu, gamma, zkind, zpar,
-                              work, counts, elog)
-        k = min(counts[3], 64)
-        for j in range(k):
-            if nev + j < cap:
-                events[nev + j, 0] = elog[j, 0]
-                events[nev + j, 1] = elog[j, 1]
-        nev += k
+        mode, nev = advance(y, mode, i, t, u, fp, ip, zpar, work, counts, elog, events, nev)
         u_held = u
         periods += 1
     info[I_ROWS] = nrows

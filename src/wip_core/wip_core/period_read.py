@@ -4,7 +4,7 @@ Taking each message as it arrives costs the node a wake-up and the build of a Py
 per message, several times its own work on it (docs/measurements.md). Read per period instead,
 the messages queue in DDS between control instants (the newest ``ros.sensor_queue_depth`` per
 topic), and the node is woken once per control period, by one timer (the observer node's
-read_period):
+PeriodReader.read_period, wip_observer_node.reader):
 
 1. ``pre_read_ns`` before control instant t_k, to take the backlog, so that little is left to
    take at t_k, where the estimate waits for it; it then sleeps until shortly before t_k, so
