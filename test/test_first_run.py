@@ -17,17 +17,23 @@ from wip_core import precompile
 def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path):  # noqa: F811
     env = ros_env()
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
-    # The plant and the observer compile into the one empty cache at once (in turns); the
-    # bring-up waits for them: its 20 s of allowed silence is shorter than the compile.
+    # The plant and the observer compile into the one empty cache at once (in turns: the
+    # second says it waits); the bring-up waits for them: its 20 s of allowed silence is
+    # shorter than the compile.
     code, s, out = bringup(procs, env, ["--mode", "lockstep", "--duration", "20",
                                         "--set", "observer.method=inversion",
                                         "--set", "ros.startup_timeout=20"], 900, tmp_path)
     assert code == 0, out[-3000:]
     assert s["plant"]["periods"] == 200 and not s["plant"]["fallen"]
     assert s["observer"]["updates"] == 201
-    for node in ("wip_plant", "wip_observer"):
-        assert f"[{node}]: compiling the core's numba code for the " in out, out[-3000:]
-    assert "still compiling" in out and "compiled in" in out
+    # Whichever takes the lock first compiles; the other says it waits, then compiles what
+    # the first left (or nothing: the observer's loop holds the plant's parts).
+    compiled = [n for n in ("wip_plant", "wip_observer")
+                if f"[{n}]: compiling the core's numba code for the " in out]
+    waited = [n for n in ("wip_plant", "wip_observer")
+              if f"[{n}]: waiting for another process that is compiling the core's" in out]
+    assert compiled and len(waited) == 1 and waited[0] not in compiled[:1], out[-3000:]
+    assert "still compiling" in out and "still waiting" in out and "compiled in" in out
     assert "No transition matching" not in out          # one request per transition
     # What they wrote is whole: a third process loads both loops without compiling.
     probe = ("from wip_core import jit, loop, params as P\n"
@@ -53,6 +59,40 @@ def test_cache_lock_makes_processes_take_turns(tmp_path):
     first.wait(30)
     assert second.returncode == 0 and second.stdout.strip() == "in"
     assert waited >= 1.5 + 0.5, waited     # it waited for the first, then held the lock itself
+
+
+def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    hold = ("import time\nfrom wip_core.precompile import cache_lock\n"
+            "with cache_lock():\n    print('in', flush=True)\n    time.sleep(1.0)\n")
+    first = subprocess.Popen([sys.executable, "-c", hold], env=env, stdout=subprocess.PIPE,
+                             text=True)
+    assert first.stdout.readline().strip() == "in"
+    # The second one runs what a node runs (precompile.warm) in a lock the first one holds,
+    # with a heartbeat faster than the wait, so it must speak before the first lets go.
+    probe = ("import threading\nfrom wip_core import precompile\n"
+             "waiting, started = threading.Event(), threading.Event()\n"
+             "with precompile.Heartbeat(print, 'compiling', after=0.1, every=0.3, "
+             "started=started, waiting=waiting, waited='waiting for the other'):\n"
+             "    with precompile.cache_lock(waiting):\n"
+             "        pass\n")
+    r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
+                       timeout=60)
+    first.wait(30)
+    said = r.stdout.splitlines()
+    assert r.returncode == 0, r.stderr
+    assert said[0] == "waiting for the other", said
+    assert any(s.startswith("still waiting") for s in said), said
+    assert said[-1].startswith("ready (compiled by the other process) in"), said
+
+
+def test_cache_lock_does_not_call_an_uncontended_lock_a_wait(tmp_path, monkeypatch):
+    from wip_core import jit
+    monkeypatch.setattr(jit, "CACHE_DIR", str(tmp_path / "numba-x"))
+    waiting = threading.Event()
+    with precompile.cache_lock(waiting):
+        pass
+    assert not waiting.is_set()
 
 
 def test_heartbeat_speaks_only_when_slow():
@@ -170,3 +210,12 @@ def test_numba_s_compile_event_is_what_sets_started():
     with precompile.compiling() as started:
         pass
     assert not started.is_set()
+
+
+def test_the_bringup_s_summary_of_a_plant_that_never_configured():
+    from wip_bringup.bringup import format_summary
+    from wip_core import params
+    from wip_sim_node.status import run_stats
+    never = run_stats(None, None, "lockstep", None)
+    text = format_summary(params.defaults(), {"plant": never}, 1.0)
+    assert text.splitlines()[0] == "wip-bringup: mode=lockstep: the plant was never configured"

@@ -338,7 +338,9 @@ def format_summary(p: dict, s: dict, wall: float) -> str:
     pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
     T = params.time_unit_s(p)
     lines = []
-    if pl:
+    if pl and "periods" not in pl:
+        lines.append(f"wip-bringup: mode={pl['mode']}: the plant was never configured")
+    elif pl:
         lines.append(f"wip-bringup: mode={pl['mode']} periods={pl['periods']} "
                      f"t={pl['t']:g} ({pl['t'] * T:.3f} s simulated) in {pl['wall_s']:.2f} s wall "
                      f"({pl['periods_per_s']:.1f} periods/s)")

@@ -26,15 +26,25 @@ SAY_AFTER_S = 2.0       # a cache load takes well under this; past it the core i
 EVERY_S = 5.0           # how often a compiling process says it still is
 COLD_START = ("compiling the core's numba code{what} (a first start after install or after "
               "wip_core changed: about a minute on two cores; `wip-compile` does it ahead)")
+WAITING = ("waiting for another process that is compiling the core's numba code into the "
+           "same cache{what} (a first start after install or after wip_core changed)")
 
 
 @contextlib.contextmanager
-def cache_lock():
-    """Hold the cache's lock (the base directory's .lock file) for the block."""
+def cache_lock(waiting: threading.Event | None = None):
+    """Hold the cache's lock (the base directory's .lock file) for the block.
+
+    waiting, if given, is set while another process holds it and this one waits.
+    """
     base = os.path.dirname(jit.CACHE_DIR)
     os.makedirs(base, exist_ok=True)
     with open(os.path.join(base, ".lock"), "a+b") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if waiting is not None:
+                waiting.set()
+            fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
         finally:
@@ -45,28 +55,45 @@ class Heartbeat:
     """Say what a slow block does: once after SAY_AFTER_S, then every EVERY_S, then its end.
 
     With started (a threading.Event) it speaks only once that is set as well: a cache load
-    that takes long on a loaded machine is not a compile.
+    that takes long on a loaded machine is not a compile. With waiting (an Event set while
+    the block waits for another process's compile, cache_lock) it speaks of that wait too
+    (waited: its first line): a lifecycle manager that times silence must hear the waiter.
     """
 
     def __init__(self, say, first: str, after: float = SAY_AFTER_S, every: float = EVERY_S,
-                 started: threading.Event | None = None):
+                 started: threading.Event | None = None, waiting: threading.Event | None = None,
+                 waited: str = ""):
         self.say, self.first, self.after, self.every = say, first, after, every
-        self.started = started
+        self.started, self.waiting, self.waited = started, waiting, waited
         self.spoke = False
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self.t0 = time.monotonic()
 
+    def _compiling(self) -> bool:
+        return self.started is None or self.started.is_set()
+
+    def _waiting(self) -> bool:
+        return self.waiting is not None and self.waiting.is_set() and not self._compiling()
+
     def _run(self) -> None:
         if self._done.wait(self.after):
             return
-        while self.started is not None and not self.started.is_set():
+        while not (self._compiling() or self._waiting()):
             if self._done.wait(0.1):
                 return
         self.spoke = True
-        self.say(self.first)
-        while not self._done.wait(self.every):
-            self.say(f"still compiling ({time.monotonic() - self.t0:.0f} s)")
+        self.say(self.waited if self._waiting() else self.first)
+        told_compiling = not self._waiting()
+        next_t = time.monotonic() + self.every
+        while not self._done.wait(min(0.1, self.every)):
+            if self._compiling() and not told_compiling:    # the wait is over, a compile began
+                told_compiling = True
+                self.say(self.first)
+            if time.monotonic() >= next_t:
+                next_t += self.every
+                what = "waiting" if self._waiting() else "compiling"
+                self.say(f"still {what} ({time.monotonic() - self.t0:.0f} s)")
 
     def __enter__(self):
         self._thread.start()
@@ -76,7 +103,8 @@ class Heartbeat:
         self._done.set()
         self._thread.join()
         if self.spoke and exc[0] is None:
-            self.say(f"compiled in {time.monotonic() - self.t0:.0f} s (cached from now on)")
+            done = "compiled" if self._compiling() else "ready (compiled by the other process)"
+            self.say(f"{done} in {time.monotonic() - self.t0:.0f} s (cached from now on)")
         return False
 
 
@@ -88,10 +116,11 @@ def warm(p: dict, what: str = "", say=None) -> float:
     """
     from .loop import warm_up
     t0 = time.monotonic()
+    waiting = threading.Event()
     with compiling() as started:
         with Heartbeat(say or (lambda text: None), COLD_START.format(what=what),
-                       started=started):
-            with cache_lock():
+                       started=started, waiting=waiting, waited=WAITING.format(what=what)):
+            with cache_lock(waiting):
                 warm_up(p)
     return time.monotonic() - t0
 
