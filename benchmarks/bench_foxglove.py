@@ -6,12 +6,12 @@ and @foxglove/ws-protocol's client (test/foxglove_client/subscribe_all.js) subsc
 channel, so the server forwards every topic of the suite (the 1 kHz sensors included) as DDS
 delivered it: once per --client-nice. The client stands for the Foxglove app, which usually
 runs on the user's own computer; here it shares the loop's two cores, so it is run at the
-server's niceness (10) as well as at 0, the app on the robot's computer. Printed per run:
+server's SCHED_IDLE as well as at niceness 0, the app on the robot's computer. Printed per run:
 sensor->command latency p50/p99, deadline misses, sensor rate, the server's CPU and what the
 client received; then the ratios watched/alone of the means over the rounds, and host steal.
 
     .venv/bin/python benchmarks/bench_foxglove.py [--seconds 20] [--repeats 3] [--method M]
-        [--client-nice 10,0]
+        [--client-nice idle,0]
 Runs inside a private network namespace (re-executes itself); needs scripts/ensure-venv.sh's
 npm ci of test/foxglove_client.
 """
@@ -29,9 +29,9 @@ from bench_ros import CONFIG, ROOT, bringup, cpu, cpu_ticks, netns_dds_env, stea
 CLIENT = os.path.join(ROOT, "test", "foxglove_client", "subscribe_all.js")
 
 
-def run(watched: int | None, seconds: float, T: float, env: dict, method: str,
+def run(watched: int | str | None, seconds: float, T: float, env: dict, method: str,
         only: str) -> dict:
-    """Run one bring-up; watched: the client's niceness, None: no server, no client."""
+    """Run one bring-up; watched: the client's niceness or "idle", None: no server, no client."""
     args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10",
             "--set", f"observer.method={method}"]
     client = None
@@ -39,7 +39,9 @@ def run(watched: int | None, seconds: float, T: float, env: dict, method: str,
         got = os.path.join(d, "client.json")
         if watched is not None:
             args.append("--foxglove")
-            client = subprocess.Popen(["nice", "-n", str(watched), "node", CLIENT,
+            prio = (["chrt", "--idle", "0"] if watched == "idle"
+                    else ["nice", "-n", str(watched)])
+            client = subprocess.Popen([*prio, "node", CLIENT,
                                        "ws://127.0.0.1:8765",
                                        repr(seconds + 300), got, only], env=env, cwd=ROOT)
         c0 = cpu_ticks()
@@ -78,18 +80,18 @@ def main() -> int:
                          "exact it publishes them only for the client)")
     ap.add_argument("--client-topics", default=".",
                     help="regex of the channels the client subscribes to (default: all)")
-    ap.add_argument("--client-nice", default="10,0",
-                    help="comma-separated niceness of the client, one watched run per round "
-                         "each (default 10,0)")
+    ap.add_argument("--client-nice", default="idle,0",
+                    help="comma-separated niceness of the client, or idle (SCHED_IDLE, as the "
+                         "server runs), one watched run per round each (default idle,0)")
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params as P
     T = P.time_unit_s(P.load(CONFIG))
-    variants = [None, *(int(n) for n in args.client_nice.split(","))]
+    variants = [None, *(n if n == "idle" else int(n) for n in args.client_nice.split(","))]
     results = {v: [] for v in variants}
 
     def name(v):
-        return "alone" if v is None else f"nice {v}"
+        return "alone" if v is None else "idle" if v == "idle" else f"nice {v}"
 
     for i in range(args.repeats):
         k = i % len(variants)

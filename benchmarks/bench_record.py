@@ -7,7 +7,13 @@ and bytes per period. Ratios are against the unrecorded run of the same round; -
 repeats the round, so a load change on the machine shows as spread. Loop rates are a
 shared machine's: run it under `flock /work/coord/cpu.lock` and quote the steal.
 
+Then (--realtime-seconds, 0 skips) the default realtime loop at 1 kHz, pinned as bench_ros's
+cpu+fifo pins it (the three nodes on the last CPU under SCHED_FIFO; the recorder is left to
+the scheduler), unrecorded and recorded (zstd) in turn: deadline misses, samples the plant
+did not publish, the latency, and per topic what the publishers counted against the bag.
+
     .venv/bin/python benchmarks/bench_record.py [--periods 3000] [--rounds 1]
+        [--realtime-seconds 30]
 """
 from __future__ import annotations
 
@@ -53,11 +59,65 @@ def run(periods: int, compression: str | None, tmp: str, n: int) -> dict:
     return out
 
 
+def pinned() -> list:
+    return ["--set", f"ros.cpu={max(os.sched_getaffinity(0))}",
+            "--set", "ros.realtime_priority=10"]
+
+
+def realtime(seconds: float, record: bool, tmp: str, n: int) -> dict:
+    """One pinned realtime run of the default loop; its summary, and the bag's counts."""
+    from soak_record import bag_counts
+    from wip_core import params as P
+    T = P.time_unit_s(P.load(CONFIG, []))
+    bag, js = os.path.join(tmp, f"rt{n}"), os.path.join(tmp, f"rt{n}.json")
+    argv = [sys.executable, "-m", "wip_bringup.bringup", "--netns", "--config", CONFIG,
+            "--quiet", "--mode", "realtime", "--duration", f"{seconds / T:.1f}", *pinned(),
+            "--json", js] + (["--record", bag] if record else [])
+    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 50 + n))
+    r = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=seconds + 600)
+    if not os.path.exists(js):
+        raise SystemExit(f"bench_record: wip-bringup failed ({r.returncode}):\n"
+                         + r.stdout[-3000:] + r.stderr[-3000:])
+    with open(js, encoding="utf-8") as f:
+        s = json.load(f)
+    s["exit"] = r.returncode
+    s["bag"] = bag_counts(bag)[0] if record else {}
+    return s
+
+
+def realtime_rows(seconds: float, tmp: str) -> None:
+    s0 = steal()
+    runs = {name: realtime(seconds, rec, tmp, 90 + k)
+            for k, (name, rec) in enumerate((("unrecorded", False), ("recorded", True)))}
+    st = (steal() - s0) / os.sysconf("SC_CLK_TCK")
+    print(f"realtime {seconds:g} s, default loop (inversion, 1 kHz sensors), the nodes pinned "
+          f"(cpu+fifo), CPU steal {st:.1f} s over both runs")
+    for name, s in runs.items():
+        pl, pid = s["plant"], s["pid"]
+        print(f"  {name:>10}: exit {s['exit']}, deadline misses {pl['deadline_misses']} of "
+              f"{pl['periods']}, samples not published {pl.get('skipped_samples', 0)}, "
+              f"fallen {pl['fallen']}, latency p50 {pid['latency_p50_ms']:.2f} ms p99 "
+              f"{pid['latency_p99_ms']:.2f} ms", flush=True)
+    s = runs["recorded"]
+    pl, ob, pi = s["plant"], s["observer"], s["pid"]
+    published = {"/wip/true_state": pl["periods"] + 1, "/wip/imu": pl["samples"],
+                 "/wip/paper_accel": pl["samples"], "/wip/wheel/joint_states": pl["samples"],
+                 "/wip/estimate": ob.get("updates"),
+                 "/wip/effort_controller/commands": pi.get("commands")}
+    print("  recorded: published (the publisher's summary) -> in the bag")
+    for topic, p in published.items():
+        n = s["bag"].get(topic, 0)
+        print(f"    {topic:<34} {p:8d} -> {n:8d}"
+              + ("  (all)" if p == n else f"  ({p - n} lost)" if p > n else
+                 f"  ({n - p} more: the watchdog's commands are not counted)"))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--periods", type=int, default=3000)
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--realtime-seconds", type=float, default=30.0)
     args = ap.parse_args()
     hz = os.sysconf("SC_CLK_TCK")
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,6 +144,8 @@ def main() -> int:
             z, u = res["zstd"], res["none"]
             print(f"  zstd / none: bag size {z['bag_bytes'] / u['bag_bytes']:.3f}, recorder cpu "
                   f"{z['recorder_cpu_s'] / u['recorder_cpu_s']:.3f}", flush=True)
+        if args.realtime_seconds > 0:
+            realtime_rows(args.realtime_seconds, tmp)
     return 0
 
 

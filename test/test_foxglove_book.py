@@ -235,3 +235,25 @@ def test_garbage_and_a_client_gone_mid_frame_are_counted_through_the_sdk():
     finally:
         gate.stop()
         server.stop()
+
+
+@pytest.mark.parametrize("flags, policy, nice", [([], os.SCHED_IDLE, 0),
+                                                 (["--no-sched-idle"], os.SCHED_OTHER, 10)])
+def test_the_server_yields_the_cpu_to_the_loop_in_every_thread(flags, policy, nice):
+    import subprocess
+    import sys
+    probe = ("import os, sys, threading\n"
+             "from wip_foxglove.cli import build_parser\n"
+             "from wip_ros.scheduling import yield_to_loop\n"
+             "o = build_parser().parse_args(sys.argv[1:])\n"
+             "assert yield_to_loop(o.sched_idle, o.nice) == ''\n"
+             "got = []\n"
+             "t = threading.Thread(target=lambda: got.append((os.sched_getscheduler(0), "
+             "os.getpriority(os.PRIO_PROCESS, 0))))\n"
+             "t.start(); t.join()\n"
+             "print(os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0), *got[0])\n")
+    r = subprocess.run([sys.executable, "-c", probe, *flags], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    assert r.stdout.split() == [str(policy), str(base + nice)] * 2, r.stdout

@@ -38,9 +38,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds between handing the queued messages to the clients")
     ap.add_argument("--discovery-period", type=float, default=0.5,
                     help="seconds between looks at the ROS graph")
+    ap.add_argument("--sched-idle", action=argparse.BooleanOptionalAction, default=True,
+                    help="run under SCHED_IDLE (default): the server gets only the CPU time "
+                         "the control loop's nodes leave, and any of their wake-ups preempts "
+                         "it at once (on a machine the loop keeps busy, the live view stalls "
+                         "first); --no-sched-idle: the niceness of --nice")
     ap.add_argument("--nice", type=int, default=10,
-                    help="niceness added to this process (default 10): on a busy machine the "
-                         "server yields the CPU to the control loop's nodes")
+                    help="with --no-sched-idle, niceness added to this process (default 10)")
     ap.add_argument("--flood-bytes", type=int, default=8 << 20,
                     help="bytes a client may send per second before it is cut off")
     return ap

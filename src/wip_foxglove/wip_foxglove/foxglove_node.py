@@ -1,27 +1,15 @@
-"""wip-foxglove: the running suite live in Foxglove over its WebSocket protocol.
+"""wip-foxglove: the running suite live in Foxglove over its WebSocket protocol (docs/foxglove.md).
 
-Open Foxglove, *Open connection*, ``ws://127.0.0.1:8765`` (the default here, as the app's), then
-*Layout > Import from file...* ``docs/foxglove-layout.json``.
-
-Each ROS topic of the suite (--include, the recorder's default) is a channel with its ``ros2msg``
-schema (the full message definition, dependencies concatenated as MCAP stores them) and ``cdr``
-encoding; the bytes are those DDS delivered (a raw subscription), not re-encoded. Channels
-open and close with the ROS graph; a topic has a DDS subscription only while some client
-subscribes to its channel (best effort, so a slow client never holds a reliable publisher up).
-The nodes' parameters (--param-nodes) are Foxglove parameters named ``/wip_pid.k1``: a set goes
-through the node's own SetParameters service and validation, and a refusal reaches the
-clients as an error status message.
-
-It binds 127.0.0.1:8765. ``--host`` binds another address: the server has no authentication,
-so anyone who can reach that address sees every topic and can set the gains of a running
-robot. At most --max-clients connections are served at once (more are answered 503), a client
-flooding the server is cut off, and what clients get wrong (bad messages, disconnects
-mid-message) is counted and logged; the counts are in the summary line at exit.
-The channel bookkeeping, refcounts, limit and counters are wip_foxglove.book's (ROS-free).
+Each ROS topic of the suite (--include) is a channel with its ``ros2msg`` schema and ``cdr``
+encoding, the bytes as DDS delivered them; a topic has a (best-effort) DDS subscription only
+while some client subscribes to its channel. The nodes' parameters (--param-nodes) are
+Foxglove parameters (``/wip_pid.k1``), set through the node's own validation. It binds
+127.0.0.1:8765; what --host risks, the client limit and the counted client faults are in
+docs/foxglove.md. The bookkeeping is wip_foxglove.book's (ROS-free), the SDK's callbacks
+wip_foxglove.sdk_listener's.
 """
 from __future__ import annotations
 
-import os
 import signal
 import sys
 import threading
@@ -29,63 +17,20 @@ import time
 
 import foxglove
 import rclpy
-from foxglove import Channel, Schema
+from foxglove import Channel
 from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from wip_ros import scheduling
 from wip_ros.runtime import print_summary
 
 from .book import ChannelBook
 from .gate import Gate, listen_to_sdk
 from .param_bridge import ParamBridge
-
-
-def _fox_param(name: str, type_name: str, value) -> foxglove.Parameter:
-    if type_name == "double":
-        return foxglove.Parameter(name, value=float(value), type=foxglove.ParameterType.Float64)
-    if type_name == "double_array":
-        return foxglove.Parameter(name, value=[float(x) for x in value],
-                                  type=foxglove.ParameterType.Float64Array)
-    if type_name == "byte_array":
-        return foxglove.Parameter(name, value=bytes(value),
-                                  type=foxglove.ParameterType.ByteArray)
-    return foxglove.Parameter(name, value=value)
-
-
-class Listener:
-    """The SDK's callbacks (its threads): subscriptions counted, parameters passed on."""
-
-    def __init__(self, node: "FoxgloveNode"):
-        self.node = node
-
-    def on_subscribe(self, client, channel) -> None:
-        self.node.client_subscription(client.id, channel.topic, True)
-
-    def on_unsubscribe(self, client, channel) -> None:
-        self.node.client_subscription(client.id, channel.topic, False)
-
-    def on_get_parameters(self, client, param_names, request_id=None):
-        values, errors = self.node.params.get(list(param_names))
-        for e in errors:     # a node starting up or gone: the app asks again
-            self.node.get_logger().info(f"parameters: {e}")
-        return [_fox_param(*v) for v in values]
-
-    def on_set_parameters(self, client, parameters, request_id=None):
-        wanted = [(p.name, p.get_value()) for p in parameters]
-        values, refusals = self.node.params.set(wanted)
-        with self.node.lock:
-            self.node.book.counts["parameter_sets"] += len(wanted)
-            self.node.book.counts["parameter_refusals"] += len(refusals)
-        for r in refusals:
-            self.node.get_logger().warning(f"parameter set refused: {r}")
-            self.node.status(r, foxglove.StatusLevel.Error)
-        for name, type_name, value in values:
-            self.node.get_logger().info(f"parameter {name} = {value!r} (from client "
-                                        f"{client.id})")
-        return [_fox_param(*v) for v in values]
+from .sdk_listener import Listener, ros2msg_schema
 
 
 class FoxgloveNode(Node):
@@ -138,17 +83,15 @@ class FoxgloveNode(Node):
             self.reconcile()
 
     def _open(self, topic: str, msgtype: str) -> None:
-        from wip_tools.bagio import UnknownType, ensure_type
         try:
-            msgdef, _ = ensure_type(msgtype).generate_msgdef(msgtype, ros_version=2)
-        except (UnknownType, KeyError) as e:
+            schema = ros2msg_schema(msgtype)
+        except LookupError as e:
             with self.lock:
                 self.book.refuse(topic, str(e))
             self.get_logger().warning(f"{topic} not served: {e}")
             return
         self.channels[topic] = Channel(topic, message_encoding="cdr", context=self.fox_context,
-                                       schema=Schema(name=msgtype, encoding="ros2msg",
-                                                     data=msgdef.encode()))
+                                       schema=schema)
 
     def _close(self, topic: str) -> None:
         sub = self.subs.pop(topic, None)
@@ -229,11 +172,9 @@ class FoxgloveNode(Node):
 
 def run(opts, argv: list) -> int:
     """Serve until SIGINT or SIGTERM; opts: wip_foxglove.cli's, argv: with the ROS arguments."""
-    if opts.nice:
-        try:
-            os.nice(opts.nice)
-        except OSError as e:
-            print(f"wip-foxglove: --nice {opts.nice} not applied: {e}", file=sys.stderr)
+    refused = scheduling.yield_to_loop(opts.sched_idle, opts.nice)
+    if refused:
+        print(f"wip-foxglove: not applied: {refused}", file=sys.stderr)
     rclpy.init(args=argv)
     node = None
     try:

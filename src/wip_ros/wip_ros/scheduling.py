@@ -80,3 +80,25 @@ def apply(p: dict, role: str | None = None) -> dict:
             refused.append(f"ros.realtime_priority={prio}: {e}")
     out["refused"] = "; ".join(refused)
     return out
+
+
+def yield_to_loop(idle: bool, nice: int = 0) -> str:
+    """Put every thread of this process under SCHED_IDLE (idle) or niceness +nice.
+
+    For a process beside the loop that must never delay it (wip-foxglove): under SCHED_IDLE it
+    runs only on CPU time the loop leaves, and any wake-up of a normal thread preempts it at
+    once. Returns why it was refused, or "".
+    """
+    try:
+        for tid in _threads():
+            try:
+                if idle:
+                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+                elif nice:
+                    os.setpriority(os.PRIO_PROCESS, tid,
+                                   os.getpriority(os.PRIO_PROCESS, tid) + nice)
+            except ProcessLookupError:
+                pass    # a thread that has just ended
+    except (AttributeError, OSError) as e:
+        return f"{'SCHED_IDLE' if idle else f'niceness +{nice}'}: {e}"
+    return ""
