@@ -13,12 +13,18 @@ from __future__ import annotations
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+# The primary state each transition reaches when its callback succeeds, as the lifecycle
+# design fixes them (design.ros2.org/articles/node_lifecycle.html); a failed callback
+# returns to the state it started from.
+REACHES = {"configure": "inactive", "activate": "active", "deactivate": "inactive",
+           "cleanup": "unconfigured", "shutdown": "finalized", "error": "unconfigured"}
 
 
 class ManagedNode(LifecycleNode):
     role: str | None = None     # its place in the loop (wip_ros.scheduling.CHAIN_RANK)
 
     def __init__(self, name: str):
+        self._label = "unconfigured"
         super().__init__(name)
         self.done = False
         self.activations = 0
@@ -49,7 +55,12 @@ class ManagedNode(LifecycleNode):
         except Exception as e:  # rclpy would turn it into a silent ERROR transition
             self.get_logger().error(f"{what} failed: {e}")
             return FAILURE
-        return SUCCESS
+        return self._reached(what, SUCCESS)
+
+    def _reached(self, transition: str, ret) -> TransitionCallbackReturn:
+        if ret == SUCCESS:
+            self._label = REACHES[transition]
+        return ret
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         return self._do("configure", self.configure)
@@ -75,12 +86,20 @@ class ManagedNode(LifecycleNode):
             self._do("deactivate", self.deactivate)
         if label in ("active", "inactive"):
             self._do("cleanup", self.cleanup)
-        return SUCCESS
+        return self._reached("shutdown", SUCCESS)
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        return self._reached("error", super().on_error(state))
 
     @property
     def state(self) -> str:
-        """The lifecycle state's label: unconfigured, inactive, active, finalized."""
-        return self._state_machine.current_state[1]
+        """The lifecycle state's label: unconfigured, inactive, active, finalized.
+
+        The primary state reached last (during a transition: the one it started from),
+        tracked by the callbacks, since rclpy's LifecycleNode has no public accessor
+        (test_lifecycle_state checks it against the node's get_state service).
+        """
+        return self._label
 
     def autostart(self) -> bool:
         """ros.autostart: configure and activate now. False if a transition failed."""
