@@ -30,7 +30,7 @@ CLIENT = os.path.join(ROOT, "test", "foxglove_client", "subscribe_all.js")
 
 
 def run(watched: int | str | None, seconds: float, T: float, env: dict, method: str,
-        only: str) -> dict:
+        only: str, server: list) -> dict:
     """Run one bring-up; watched: the client's niceness or "idle", None: no server, no client."""
     args = ["--mode", "realtime", "--duration", repr(seconds / T), "--set", "ros.markers_hz=10",
             "--set", f"observer.method={method}"]
@@ -38,7 +38,7 @@ def run(watched: int | str | None, seconds: float, T: float, env: dict, method: 
     with tempfile.TemporaryDirectory() as d:
         got = os.path.join(d, "client.json")
         if watched is not None:
-            args.append("--foxglove")
+            args += ["--foxglove", *(f"--foxglove-arg={a}" for a in server)]
             prio = (["chrt", "--idle", "0"] if watched == "idle"
                     else ["nice", "-n", str(watched)])
             client = subprocess.Popen([*prio, "node", CLIENT,
@@ -83,6 +83,8 @@ def main() -> int:
     ap.add_argument("--client-nice", default="idle,0",
                     help="comma-separated niceness of the client, or idle (SCHED_IDLE, as the "
                          "server runs), one watched run per round each (default idle,0)")
+    ap.add_argument("--server-arg", action="append", default=[],
+                    help="an option of wip-foxglove for the watched runs (repeatable)")
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params as P
@@ -96,7 +98,8 @@ def main() -> int:
     for i in range(args.repeats):
         k = i % len(variants)
         for v in variants[k:] + variants[:k]:
-            s = run(v, args.seconds, T, env, args.method, args.client_topics)
+            s = run(v, args.seconds, T, env, args.method, args.client_topics,
+                    args.server_arg)
             results[v].append(s)
             print(line(name(v), s), flush=True)
 

@@ -416,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also serve the run live to Foxglove at ws://127.0.0.1:8765 "
                          "(wip-foxglove, started once the nodes are active; turns the "
                          "markers on at 10 Hz unless ros.markers_hz is set)")
+    ap.add_argument("--foxglove-arg", action="append", default=[], metavar="ARG",
+                    help="for --foxglove: an option passed to wip-foxglove (repeatable; "
+                         "--foxglove-arg=--no-sched-idle)")
     ap.add_argument("--netns", action="store_true",
                     help="run inside a private network namespace (loopback only)")
     ap.add_argument("--quiet", action="store_true", help="do not echo the nodes' stdout")
@@ -499,7 +502,8 @@ def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
         failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
         if failed is None and args.foxglove:
             # Only now: a client's subscriptions are not taken for the nodes' own peers.
-            children.append(Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli"], env,
+            children.append(Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli",
+                                               *args.foxglove_arg], env,
                                   not args.quiet))
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
