@@ -87,7 +87,7 @@ def realtime(seconds: float, record: bool, tmp: str, n: int) -> dict:
 
 def realtime_rows(seconds: float, tmp: str) -> None:
     s0 = steal()
-    runs = {name: realtime(seconds, rec, tmp, 90 + k)
+    runs = {name: realtime(seconds, rec, tmp, 60 + k)
             for k, (name, rec) in enumerate((("unrecorded", False), ("recorded", True)))}
     st = (steal() - s0) / os.sysconf("SC_CLK_TCK")
     print(f"realtime {seconds:g} s, default loop (inversion, 1 kHz sensors), the nodes pinned "
