@@ -1,7 +1,8 @@
 """The Foxglove SDK's side: a topic's schema, and the server's callbacks.
 
 The SDK calls the callbacks on its own threads; they only count client subscriptions, ask
-the node's ParamBridge, and wake the node's executor (FoxgloveNode.client_subscription), so rclpy is used from its thread alone.
+the node's ParamBridge, and wake the node's executor (FoxgloveNode.client_subscription),
+so rclpy is used from its thread alone.
 """
 from __future__ import annotations
 
