@@ -45,15 +45,23 @@ def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path)
     assert r.returncode == 0 and r.stdout.strip() == "0", r.stdout + r.stderr
 
 
+HOLD = ("import sys, time\nfrom wip_core.precompile import cache_lock\n"
+        "with cache_lock():\n    print('in', flush=True)\n    time.sleep(float(sys.argv[1]))\n")
+
+
+def holding_the_lock(env: dict, seconds: float) -> subprocess.Popen:
+    """Start a process that holds the cache's lock for seconds; return once it holds it."""
+    first = subprocess.Popen([sys.executable, "-c", HOLD, str(seconds)], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    assert first.stdout.readline().strip() == "in"
+    return first
+
+
 def test_cache_lock_makes_processes_take_turns(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    hold = ("import sys, time\nfrom wip_core.precompile import cache_lock\n"
-            "with cache_lock():\n    print('in', flush=True)\n    time.sleep(1.5)\n")
-    first = subprocess.Popen([sys.executable, "-c", hold], env=env, stdout=subprocess.PIPE,
-                             text=True)
-    assert first.stdout.readline().strip() == "in"
+    first = holding_the_lock(env, 1.5)
     t0 = time.monotonic()
-    second = subprocess.run([sys.executable, "-c", hold], env=env, capture_output=True,
+    second = subprocess.run([sys.executable, "-c", HOLD, "1.5"], env=env, capture_output=True,
                             text=True, timeout=60)
     waited = time.monotonic() - t0
     first.wait(30)
@@ -63,11 +71,7 @@ def test_cache_lock_makes_processes_take_turns(tmp_path):
 
 def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    hold = ("import time\nfrom wip_core.precompile import cache_lock\n"
-            "with cache_lock():\n    print('in', flush=True)\n    time.sleep(1.0)\n")
-    first = subprocess.Popen([sys.executable, "-c", hold], env=env, stdout=subprocess.PIPE,
-                             text=True)
-    assert first.stdout.readline().strip() == "in"
+    first = holding_the_lock(env, 1.0)
     # The second one runs what a node runs (precompile.warm) in a lock the first one holds,
     # with a heartbeat faster than the wait, so it must speak before the first lets go.
     probe = ("import threading\nfrom wip_core import precompile\n"
