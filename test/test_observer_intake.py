@@ -6,7 +6,7 @@ from collections import Counter
 import pytest
 
 from wip_core.estimation import Why
-from wip_core.wire import Units
+from wip_ros.wire import Units
 from wip_observer_node.estimates import Estimates
 from wip_observer_node.intake import Intake
 from wip_ros import convert

@@ -1,5 +1,5 @@
 """The observer node's status rules (wip_observer_node.status), without DDS."""
-from wip_core.wire import ERROR, OK, WARN
+from wip_ros.wire import ERROR, OK, WARN
 from wip_observer_node.status import ObserverStatus
 
 

@@ -1,4 +1,4 @@
-"""The period read (wip_core.period_read, wip_observer_node.reader) without ROS: its schedule,
+"""The period read (wip_ros.period_read, wip_observer_node.reader) without ROS: its schedule,
 and that the node's reader, reading the sensor topics and the command once per control
 instant, gives the observer exactly the estimates that taking each message on arrival gives,
 for drivers of their own rates, stamp offsets, lags beyond max_wait and messages out of
@@ -11,7 +11,7 @@ import random
 import pytest
 from hypothesis import given, strategies as st
 
-from wip_core.period_read import MARGIN_NS, PeriodRead, delay_to_phase
+from wip_ros.period_read import MARGIN_NS, PeriodRead, delay_to_phase
 from wip_observer_node.reader import PeriodReader
 from wip_ros import ros_params as RP
 from wip_observer_node.core_bridge import Bridge

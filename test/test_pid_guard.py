@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from wip_core.wire import Rejected
+from wip_ros.wire import Rejected
 from wip_pid_node.guard import EstimateGuard
 
 MS = 1_000_000
@@ -67,7 +67,7 @@ def test_restart_forgets_the_last_estimate():
 
 def test_the_control_status_warns_on_staleness_rejections_and_allowed_unstable_gains():
     from types import SimpleNamespace
-    from wip_core.wire import OK, WARN
+    from wip_ros.wire import OK, WARN
     from wip_pid_node.guard import control_status
     stable = SimpleNamespace(stable=True, margin=0.0036, reason="")
     unstable = SimpleNamespace(stable=False, margin=-0.2, reason="spectral radius 1.2 > 1")

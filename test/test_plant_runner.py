@@ -273,7 +273,7 @@ def test_the_run_clock_leaves_out_the_pauses():
 
 
 def test_the_loop_status_ranks_a_fall_misses_and_the_commander():
-    from wip_core.wire import ERROR, OK, WARN
+    from wip_ros.wire import ERROR, OK, WARN
     from wip_sim_node.status import loop_status
     st = {"fallen": False, "fall": None, "deadline_misses": 0, "timeouts": 0, "zeroed": 0,
           "periods": 5}
@@ -303,7 +303,7 @@ def test_the_startup_wait_gives_up_only_after_its_timeout_and_names_what_is_miss
 
 def test_a_command_beyond_the_torque_limit_is_rejected_and_none_without_a_limit():
     import pytest
-    from wip_core.wire import Rejected, Units
+    from wip_ros.wire import Rejected, Units
     from wip_sim_node.status import command_torque
     units = Units.from_params(params())
     u = units.torque_from_si(0.5)
@@ -315,7 +315,7 @@ def test_a_command_beyond_the_torque_limit_is_rejected_and_none_without_a_limit(
 
 
 def test_the_plant_diagnostics_carry_the_counts_the_commander_and_the_lifecycle_state():
-    from wip_core.wire import OK, WARN
+    from wip_ros.wire import OK, WARN
     from wip_sim_node.status import RunClock, diagnostics, run_stats
 
     class Rejects:

@@ -176,7 +176,7 @@ def test_the_plant_s_stream_through_the_observer_s_bridge_raises_no_slip_alarm()
     test fired on 23 % of the samples (15 % over DDS) and the filters lost the encoder."""
     import threading
     from test_plant_runner import FakeClock
-    from wip_core.wire import Units
+    from wip_ros.wire import Units
     from wip_observer_node.core_bridge import Bridge
     from wip_ros import ros_params as RP
     from wip_sim_node.runner import PlantRunner

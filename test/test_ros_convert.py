@@ -10,7 +10,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from conftest import CONFIG
 from wip_core import params as P
-from wip_core import wire
+from wip_ros import wire
 from wip_core.model import Plant
 from wip_core.sensors import make_sensors
 from wip_ros import contract as C

@@ -4,7 +4,8 @@ import pytest
 from ros_util import (bringup, CONFIG, needs_netns, procs, read_trace,  # noqa: F401
                       ros_env)                                          # (procs: fixture)
 from wip_ros import ros_params as RP
-from wip_core import loop, wire
+from wip_core import loop
+from wip_ros import wire
 from wip_core.estimation import make_observer
 from wip_ros.scheduling import CHAIN_RANK
 
@@ -52,7 +53,7 @@ def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path)
 @pytest.mark.parametrize("method", ["inversion", "ukf"])
 def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):  # noqa: F811
     """An observer on the sensor topics: the loop equals closed_loop fed the readings the SI
-    topics carry (wip_core.wire.over_topics), bit for bit -- including the UKF, whose
+    topics carry (wip_ros.wire.over_topics), bit for bit -- including the UKF, whose
     forecast needs the previous period's command before the next reading."""
     trace = tmp_path / "trace.csv"
     dur = 20.0

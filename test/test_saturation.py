@@ -1,12 +1,12 @@
 """A saturated reading is rejected over ROS too: the plant's sample carries the sensor
 model's flags, the topics carry the value at full scale, and the observer side marks the
-channel saturated again (wip_core.wire.saturated_channels), so the core's check fires."""
+channel saturated again (wip_ros.wire.saturated_channels), so the core's check fires."""
 import dataclasses
 import math
 
 import pytest
 
-from wip_core import wire
+from wip_ros import wire
 from wip_ros import ros_params as RP
 from wip_core.estimation import Why
 from wip_core.model import Plant

@@ -48,7 +48,7 @@ from typing import NamedTuple
 from .estimation import Estimate, Observer, Reason, Why
 from .params import time_unit_s
 from .sensors import Reading
-from .wire import ERROR, OK, WARN
+from .levels import ERROR, OK, WARN
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")

@@ -25,8 +25,8 @@ from math import isfinite
 
 import numpy as np
 
-from wip_core import wire
-from wip_core.wire import Rejected
+from wip_ros import wire
+from wip_ros.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, make_observer
 from wip_core.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
 from wip_core.model import TRUE_STATE_NAMES, TrueSample

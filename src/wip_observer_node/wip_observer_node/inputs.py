@@ -18,7 +18,7 @@ from geometry_msgs.msg import AccelWithCovarianceStamped
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
-from wip_core.period_read import MARGIN_NS, PeriodRead
+from wip_ros.period_read import MARGIN_NS, PeriodRead
 from wip_ros import contract
 from wip_ros.matching import graph_counts, unmatched
 from wip_ros.sensor_queues import SensorQueues

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from wip_core.wire import check_stamp, other_clock, saturated_channels
+from wip_ros.wire import check_stamp, other_clock, saturated_channels
 from wip_ros import convert
 
 

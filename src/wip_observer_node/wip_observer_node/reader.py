@@ -1,6 +1,6 @@
 """The realtime observer's read per control period (ros.sensor_read 'period'), without rclpy.
 
-wip_core.period_read says when and how long to read; PeriodReader is the loop that follows it
+wip_ros.period_read says when and how long to read; PeriodReader is the loop that follows it
 over the node's queues (wip_ros.sensor_queues: take() gives each topic's messages with their
 DDS reception stamps, wait(ns) blocks until one arrives). The node calls ``read_period`` and,
 for a Kalman filter, ``read_ahead`` from timers in the control instants' phase (``phases``),
@@ -53,7 +53,7 @@ class PeriodReader:
     def read_sensors(self) -> None:
         """Read the queued messages at a control instant, then wait for its own.
 
-        wip_core.period_read says how long; each message is handled at its arrival time.
+        wip_ros.period_read says how long; each message is handled at its arrival time.
         """
         b, pr = self.bridge, self.pr
         while self.queues is not None:

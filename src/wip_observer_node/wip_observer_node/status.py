@@ -7,7 +7,7 @@ periodic status also starts the next window of rejections.
 """
 from __future__ import annotations
 
-from wip_core.wire import OK, WARN
+from wip_ros.wire import OK, WARN
 
 
 class ObserverStatus:

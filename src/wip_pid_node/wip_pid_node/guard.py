@@ -3,7 +3,7 @@
 The policy is ROS-free, so it is tested without DDS (test/test_pid_guard.py);
 wip_pid_node.pid_node only unpacks and packs.
 
-* An estimate is rejected (wip_core.wire.Rejected, with the counter's kind) when it lacks
+* An estimate is rejected (wip_ros.wire.Rejected, with the counter's kind) when it lacks
   'valid', is valid without alpha/alpha_dot, has |alpha| > pi or |alpha'| beyond the gyro range,
   is stamped not after the last one used or later than now + the future tolerance.
 * One command per control period: an estimate stamped less than half a period after the last
@@ -23,7 +23,7 @@ import math
 
 from wip_core import params
 from wip_core.stability import check_gains
-from wip_core.wire import OK, WARN, Rejected, check_stamp
+from wip_ros.wire import OK, WARN, Rejected, check_stamp
 
 
 def allowed_gains(p: dict, warn):

@@ -24,7 +24,7 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from wip_core import wire
+from wip_ros import wire
 from wip_core.pid import DiscretePID
 from wip_core.stability import check_gains
 from wip_ros import contract

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from std_msgs.msg import Float64MultiArray
-from wip_core.wire import ERROR
+from wip_ros.wire import ERROR
 
 from . import contract
 from .commander import CommandGuard, Endpoint, qualify

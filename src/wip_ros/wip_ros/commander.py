@@ -18,7 +18,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from wip_core.wire import ERROR, OK, WARN  # noqa: F401 (the levels it reports)
+from wip_ros.wire import ERROR, OK, WARN  # noqa: F401 (the levels it reports)
 
 # What the graph calls an endpoint whose node it has not discovered yet (for a moment after a
 # participant appears): not yet known to be the controller or another node.

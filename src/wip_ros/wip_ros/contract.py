@@ -1,6 +1,6 @@
 """The topic contract of the suite (docs/ros.md): names (wip_ros.topics), joint names, QoS.
 
-SI scale factors: wip_core.wire.Units.
+SI scale factors: wip_ros.wire.Units.
 """
 from __future__ import annotations
 

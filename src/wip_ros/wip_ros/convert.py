@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from wip_core.wire import ERROR, OK, Rejected, WARN  # noqa: F401 (for the nodes)
+from wip_ros.wire import ERROR, OK, Rejected, WARN  # noqa: F401 (for the nodes)
 
 from . import contract
 

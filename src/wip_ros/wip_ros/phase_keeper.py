@@ -8,7 +8,7 @@ timer again in phase when every call of a window was late.
 """
 from __future__ import annotations
 
-from wip_core.period_read import delay_to_phase
+from wip_ros.period_read import delay_to_phase
 
 WINDOW = 8      # calls; the least lateness of a window's calls is its scheduling floor
 

@@ -76,7 +76,7 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("ros.sensor_read", str, "period", "observer, realtime on the wall clock: 'period' = the "
          "sensor topics queue between control instants and are read once per control period "
          "(from an eighth of a period before each instant until it is estimated), each "
-         "message at its own arrival time (wip_core.period_read); 'message' = each message "
+         "message at its own arrival time (wip_ros.period_read); 'message' = each message "
          "is taken as it arrives (always so in lockstep and on sim time)",
          choices=("period", "message")),
     Spec("ros.sensor_queue_depth", int, 100, "observer, ros.sensor_read 'period': messages "
@@ -88,7 +88,7 @@ ROS_SPECS: dict[str, Spec] = {s.name: s for s in [
 SPECS: dict[str, Spec] = {**params.SPECS, **ROS_SPECS}
 
 # What each node reads: every node its mode, diagnostics, scheduling and lifecycle knobs, and
-# the torque scale of the command topic (wip_core.wire.Units).
+# the torque scale of the command topic (wip_ros.wire.Units).
 _COMMON = ("ros.mode", "ros.diagnostics_period", "ros.recorders", "ros.cpu",
            "ros.realtime_priority", "ros.autostart", "ros.torque_scale")
 NODE_GROUPS: dict[str, tuple] = {

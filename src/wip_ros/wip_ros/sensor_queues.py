@@ -1,4 +1,4 @@
-"""Sensor subscriptions the node reads itself, per control period (wip_core.period_read).
+"""Sensor subscriptions the node reads itself, per control period (wip_ros.period_read).
 
 They are the node's own rcl subscriptions (remapped and matched as any other, listed by
 ``ros2 node info``), kept out of the executor so that no message wakes the node: a wait set of

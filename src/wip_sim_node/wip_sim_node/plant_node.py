@@ -18,7 +18,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 
-from wip_core import wire
+from wip_ros import wire
 from wip_core.precompile import warm
 from wip_ros import contract
 from wip_ros import convert

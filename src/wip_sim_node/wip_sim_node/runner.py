@@ -27,8 +27,8 @@ import threading
 import time
 from typing import Protocol
 
-from wip_core import wire
-from wip_core.wire import SiSample
+from wip_ros import wire
+from wip_ros.wire import SiSample
 from wip_core.model import Plant, TrueSample
 from wip_core.loop import format_row
 from wip_core.timing import Sampler, Schedule

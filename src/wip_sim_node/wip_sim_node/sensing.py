@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 
-from wip_core import sensors, wire
+from wip_core import sensors
+from wip_ros import wire
 
 
 class SensorPath:

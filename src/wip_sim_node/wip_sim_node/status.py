@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-from wip_core.wire import ERROR, OK, Rejected, WARN
+from wip_ros.wire import ERROR, OK, Rejected, WARN
 
 from .runner import fall_message
 

@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
 
-from wip_core import wire
+from wip_ros import wire
 from wip_ros import contract
 from wip_ros import convert
 
@@ -120,7 +120,7 @@ class PlantTopics:
                     self.wheel_frame.publish(self.marker_msgs.wheel_frame(g, t_s))
 
     def reading(self, r, t_s, effort: float) -> None:
-        """Publish one wip_core.wire.SiSample as its messages."""
+        """Publish one wip_ros.wire.SiSample as its messages."""
         if r.gyro is not None or (r.sensor is None and r.force is not None):
             if self.imu.get_subscription_count():
                 force = r.force if r.sensor is None else None

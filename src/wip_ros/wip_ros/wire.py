@@ -14,11 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from .params import time_unit_s
-
-
-# diagnostic_msgs/DiagnosticStatus levels, as every status of the suite reports them.
-OK, WARN, ERROR = 0, 1, 2
+from wip_core.levels import ERROR, OK, WARN  # noqa: F401 (the levels every status reports)
+from wip_core.params import time_unit_s
 
 
 class Rejected(ValueError):
