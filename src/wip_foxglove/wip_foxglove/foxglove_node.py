@@ -64,9 +64,6 @@ class FoxgloveNode(Node):
                                f"(at most {opts.max_clients} clients)")
         print(f"wip-foxglove: serving on ws://{opts.host}:{self.port}", flush=True)
 
-    def status(self, message: str, level) -> None:
-        self.server.publish_status(message, level)
-
     # -- channels -------------------------------------------------------------------------
     def discover(self) -> None:
         graph = [(t, types) for t, types in self.get_topic_names_and_types()

@@ -61,7 +61,7 @@ class Listener:
             self.node.book.counts["parameter_refusals"] += len(refusals)
         for r in refusals:
             self.node.get_logger().warning(f"parameter set refused: {r}")
-            self.node.status(r, foxglove.StatusLevel.Error)
+            self.node.server.publish_status(r, foxglove.StatusLevel.Error)
         for name, type_name, value in values:
             self.node.get_logger().info(f"parameter {name} = {value!r} (from client "
                                         f"{client.id})")
