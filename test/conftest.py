@@ -21,18 +21,10 @@ SERIAL = {"test_ros_realtime.py", "test_reliability.py", "test_lifecycle.py",
           "test_scheduling.py", "test_foxglove_live.py"}
 
 
-# The longest tests (each compiles the core from a cold cache), put first: two at a time, a
-# worker that starts one of them last would run it alone while the other worker has finished.
-FIRST = ("test_demo.py::test_the_demo_runs_end_to_end",
-         "test_first_run.py::test_lockstep_bringup_with_an_empty_cache")
-
-
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in SERIAL:
             item.add_marker(pytest.mark.serial)
-    items.sort(key=lambda item: not any(f"{item.path.name}::{item.name}".startswith(f)
-                                        for f in FIRST))
 
 
 def pytest_configure(config):
