@@ -157,11 +157,19 @@ def spin(ex, node) -> None:
                 ex.spin_once(timeout_sec=SPIN_SLICE_S)
             return
         while rclpy.ok() and not node.done:
-            # A fresh future per slice: each call adds a done callback to the one it is given.
-            ex.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE_S)
+            spin_slice(ex, SPIN_SLICE_S)
     except Exception:
         if rclpy.ok():
             raise
+
+
+def spin_slice(ex, seconds: float) -> None:
+    """Run the events executor's callbacks back to back for seconds (the classic one: one)."""
+    if isinstance(ex, Executor):
+        ex.spin_once(timeout_sec=seconds)
+    else:
+        # A fresh future per slice: each call adds a done callback to the one it is given.
+        ex.spin_until_future_complete(Future(), timeout_sec=seconds)
 
 
 def quiet_stop_signals() -> None:

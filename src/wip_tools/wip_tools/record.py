@@ -404,20 +404,6 @@ def check_args(args) -> str | None:
     return None
 
 
-def spin_for(executor):
-    """Return spin(seconds): the executor's callbacks for about that long, or one of them.
-
-    The events executor runs them back to back in C++ for the slice (its per-callback cost is
-    a fraction of the classic executor's, which builds its wait set for every message).
-    """
-    from rclpy.executors import Executor
-    from rclpy.task import Future
-    if isinstance(executor, Executor):
-        return lambda seconds: executor.spin_once(timeout_sec=seconds)
-    # A fresh future per slice: each call adds a done callback to the one it is given.
-    return lambda seconds: executor.spin_until_future_complete(Future(), timeout_sec=seconds)
-
-
 def main(argv=None) -> int:
     from wip_core import params
     from wip_core.cli import output_folder
@@ -440,7 +426,7 @@ def main(argv=None) -> int:
 
     import rclpy
     from rclpy.parameter import Parameter
-    from wip_ros.runtime import make_executor
+    from wip_ros.runtime import make_executor, spin_slice
     from rclpy.signals import SignalHandlerOptions
 
     rec = Recorder(args)
@@ -458,7 +444,6 @@ def main(argv=None) -> int:
                                  Parameter("use_sim_time", value=bool(args.use_sim_time))])
     executor = make_executor()
     executor.add_node(node)
-    spin = spin_for(executor)
     from .bagwrite import WriteFailed
     try:
         try:
@@ -469,14 +454,14 @@ def main(argv=None) -> int:
         print(f"wip-record: recording to {args.output} ({args.storage})", flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else None
         while rec.stop_reason is None:
-            spin(0.05)
+            spin_slice(executor, 0.05)
             if t_end is not None and time.monotonic() >= t_end:
                 rec.stop_reason = f"{args.duration:g} s"
         # Drain what DDS has delivered already, then close.
         t_drain = time.monotonic() + 0.3
         while rec.failure is None and time.monotonic() < t_drain and (
                 not args.max_messages or rec.total < args.max_messages):
-            spin(0.02)
+            spin_slice(executor, 0.02)
         if rec.bag is not None:
             rec.finish()
             try:
