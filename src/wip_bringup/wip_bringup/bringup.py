@@ -40,8 +40,6 @@ NODES = (("plant", "wip_sim_node.plant_node"), ("observer", "wip_observer_node.o
 # period and inject a command). The observer needs no clock but for its future-stamp check, and
 # a /clock subscription costs each lockstep period a callback, so it stays on wall time.
 SIM_TIME_ROLES = ("pid",)
-# --foxglove: how long the plant's activation waits for the server to serve.
-FOXGLOVE_READY_S = 20.0
 # --foxglove: how long the server outlives the nodes at the end (two looks at the graph).
 FOXGLOVE_LAST_LOOK_S = 1.2
 # --foxglove: the robot drawn this often (markers cost only while subscribed).
@@ -284,7 +282,7 @@ class Child:
     def _read(self) -> None:
         for line in self.proc.stdout:
             self.heard = time.monotonic()
-            if line.startswith(("wip-record: recording to", "wip-foxglove: serving on")):
+            if line.startswith("wip-record: recording to"):
                 self.ready.set()
             if line.startswith(SUMMARY_PREFIX):
                 try:
@@ -306,12 +304,11 @@ class Child:
         self.err_reader.join(2)
 
 
-def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: float,
-             before_plant=None) -> str | None:
+def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: float
+             ) -> str | None:
     """Configure the three nodes, then activate the PID, the observer and the plant.
 
-    before_plant() is called once the observer is active, before the plant is activated (its
-    loop starts then). Return None, or why the loop could not be brought up.
+    Return None, or why the loop could not be brought up.
     """
     def dead():
         gone = [f"{c.role} exited ({c.proc.returncode})" for c in children
@@ -329,8 +326,6 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
         sent = ({role: manager.transition(role, label, wait=False) for role in order}
                 if label == "configure" else {})
         for role in order:
-            if label == "activate" and role == "plant" and before_plant is not None:
-                before_plant()
             if not manager.transition(role, label, timeout=timeout,
                                       heard=lambda c=child[role]: c.heard, sent=sent.get(role)):
                 gone = dead()
@@ -419,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="for --record: MCAP chunk compression (default zstd)")
     ap.add_argument("--foxglove", action="store_true",
                     help="also serve the run live to Foxglove at ws://127.0.0.1:8765 "
-                         "(wip-foxglove, started before the plant's loop; turns the "
+                         "(wip-foxglove, started once the nodes are active; turns the "
                          "markers on at 10 Hz unless ros.markers_hz is set)")
     ap.add_argument("--foxglove-arg", action="append", default=[], metavar="ARG",
                     help="for --foxglove: an option passed to wip-foxglove (repeatable; "
@@ -504,21 +499,12 @@ def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
             children.append(Child(role, node_argv(module, role, args.config, cl, args.remap,
                                                   mode, extra), env, not args.quiet))
         plant = children[0]
-
-        def start_foxglove():
-            # Once the observer and the PID are active (a client's subscriptions are not
-            # taken for their peers), and before the plant's loop starts: the server's own
-            # start (a DDS participant every node discovers, every topic's schema) is not
-            # inside the run.
-            fox = Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli",
-                                     *args.foxglove_arg], env, not args.quiet)
-            children.append(fox)
-            if not fox.ready.wait(FOXGLOVE_READY_S):
-                print(f"wip-bringup: wip-foxglove not serving after {FOXGLOVE_READY_S:g} s; "
-                      "the loop starts without waiting for it", file=sys.stderr, flush=True)
-
-        failed = bring_up(manager, children, stop, p["ros.startup_timeout"],
-                          start_foxglove if args.foxglove else None)
+        failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
+        if failed is None and args.foxglove:
+            # Only now: a client's subscriptions are not taken for the nodes' own peers.
+            children.append(Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli",
+                                               *args.foxglove_arg], env,
+                                  not args.quiet))
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
     finally:
