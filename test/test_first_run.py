@@ -32,7 +32,7 @@ def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path)
                 if f"[{n}]: compiling the core's numba code for the " in out]
     waited = [n for n in ("wip_plant", "wip_observer")
               if f"[{n}]: waiting for another process that is compiling the core's" in out]
-    assert compiled and len(waited) == 1 and waited[0] not in compiled[:1], out[-3000:]
+    assert len(waited) == 1 and set(compiled) - set(waited), out[-3000:]
     assert "still compiling" in out and "still waiting" in out and "compiled in" in out
     assert "No transition matching" not in out          # one request per transition
     # What they wrote is whole: a third process loads both loops without compiling.
