@@ -99,7 +99,9 @@ class Plant:
         return samples
 
     def fallen(self) -> bool:
-        return abs(self.y[1]) > self.p["fall_limit"] or not np.all(np.isfinite(self.y))
+        # Called per sensor sample by the realtime plant: floats, not a numpy reduction (10x).
+        y = self.y.tolist()
+        return abs(y[1]) > self.p["fall_limit"] or not all(map(math.isfinite, y))
 
 
 def a_plus(p: dict) -> float:

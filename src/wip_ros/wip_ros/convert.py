@@ -21,14 +21,20 @@ from wip_ros.wire import ERROR, OK, Rejected, WARN  # noqa: F401 (for the nodes)
 from . import contract
 
 
-def stamp(t_s) -> Time:
-    """Return the Time of t_s: seconds (float), or whole nanoseconds (int), taken exactly.
+def stamp_parts(t_s) -> tuple[int, int]:
+    """Return (sec, nanosec) of t_s: seconds (float), or whole nanoseconds (int), taken exactly.
 
     The t_s of this module's builders may be either. The realtime plant stamps in ns: seconds
     since 1970 in a float keep only 0.24 us.
     """
     ns = t_s if isinstance(t_s, int) else int(round(t_s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def stamp(t_s) -> Time:
+    """Return the Time of t_s (as stamp_parts)."""
+    sec, nanosec = stamp_parts(t_s)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def stamp_ns(t: Time) -> int:

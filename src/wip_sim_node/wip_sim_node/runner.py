@@ -243,9 +243,10 @@ class PlantRunner:
             else:
                 zeroing = False
             # A fall between period boundaries gets its own row, so the trace shows it.
-            if boundary or self.plant.fallen():
+            fallen = self.plant.fallen()
+            if boundary or fallen:
                 self.trace(s, u)
-            if self.plant.fallen() or (self.periods >= 0 and i >= self.periods * self.n_sub):
+            if fallen or (self.periods >= 0 and i >= self.periods * self.n_sub):
                 self._ended(s)
                 return
             inside = self.advance(u, (i + 1) * self.plant.dt)

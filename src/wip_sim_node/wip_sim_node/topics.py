@@ -6,14 +6,18 @@ wip/accel (specific force only) and wip/wheel/joint_states, each at its driver's
 sensors.accel_definition 'paper' the paper's channels also go out, on wip/paper_accel. It
 publishes /clock in lockstep, and with ros.markers_hz > 0 it draws the robot for Foxglove /
 RViz (wip_sim_node.marker_msgs over wip_sim_node.markers' geometry). A topic nobody subscribes
-to is not built.
+to is not built (the sensor topics' subscribers are counted once per control period). The sensor
+messages go out as bytes patched into their serialized form (wip_ros.cdr_layout), the same
+bytes as the wip_ros.convert builders' messages serialized.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from geometry_msgs.msg import AccelWithCovarianceStamped, TransformStamped
 from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
@@ -21,6 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from wip_ros import wire
 from wip_ros import contract
 from wip_ros import convert
+from wip_ros.cdr_layout import FixedLayout
 
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
@@ -55,9 +60,9 @@ class PlantTopics:
             self.shape = RobotShape(p)
             self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
-        self._imu_msg, self._wheel_msg, self._true_msg = Imu(), JointState(), JointState()
-        self._accel_msg, self._paper_msg = Imu(), AccelWithCovarianceStamped()
-        self._clock_msg = ClockMsg()
+        self._true_msg, self._clock_msg = JointState(), ClockMsg()
+        self._layouts: dict = {}
+        self._sensor_subs = None    # (imu, accel, paper, wheel) subscribers, once per period
         self.command = (0.0, 0.0)       # the newest command taken: (N m, model units)
 
     def sensor_pubs(self) -> list:
@@ -105,6 +110,7 @@ class PlantTopics:
         self._tick()
 
     def true_state(self, s, t_s) -> None:
+        self._sensor_subs = None
         if self.true.get_subscription_count():
             self.true.publish(convert.named_msg(t_s, convert.true_state_values(s),
                                                 self._true_msg))
@@ -121,21 +127,44 @@ class PlantTopics:
 
     def reading(self, r, t_s, effort: float) -> None:
         """Publish one wip_ros.wire.SiSample as its messages."""
-        if r.gyro is not None or (r.sensor is None and r.force is not None):
-            if self.imu.get_subscription_count():
-                force = r.force if r.sensor is None else None
-                self.imu.publish(convert.imu_msg(t_s, self.frame, r.gyro, force, r.var_gyro,
-                                                 r.var_force, self._imu_msg))
-        if r.sensor == "accel" and self.accel.get_subscription_count():
-            self.accel.publish(convert.imu_msg(t_s, self.frame, None, r.force, 0.0,
-                                               r.var_force, self._accel_msg))
-        if r.paper is not None and self.paper.get_subscription_count():
-            self.paper.publish(convert.paper_accel_msg(t_s, r.paper, r.var_paper,
-                                                       self._paper_msg))
-        if r.encoder_angle is not None and self.wheel.get_subscription_count():
+        if self._sensor_subs is None:
+            self._sensor_subs = tuple(p is not None and p.get_subscription_count() > 0
+                                      for p in (self.imu, self.accel, self.paper, self.wheel))
+        imu, accel, paper, wheel = self._sensor_subs
+        if imu and (r.gyro is not None or (r.sensor is None and r.force is not None)):
+            force = r.force if r.sensor is None else None
+            self.imu.publish(self._imu_bytes(t_s, r.gyro, force, r.var_gyro, r.var_force))
+        if accel and r.sensor == "accel":
+            self.accel.publish(self._imu_bytes(t_s, None, r.force, 0.0, r.var_force))
+        if paper and r.paper is not None:
+            layout = self._layout(("paper",), lambda t, y, x, vy, vx: convert.paper_accel_msg(
+                t, (y, x), (vy, vx)))
+            self.paper.publish(layout.pack(t_s, *r.paper, *r.var_paper))
+        if wheel and r.encoder_angle is not None:
             # The command's own value when it is the torque held: the observer converts it as
             # it converts the command, to the same bits.
             tau = (self.command[0] if effort == self.command[1]
                    else self.units.torque_to_si(effort))
-            self.wheel.publish(convert.wheel_msg(t_s, self.joint, r.encoder_angle,
-                                                 r.encoder_velocity, self._wheel_msg, tau))
+            self.wheel.publish(self._wheel_bytes(t_s, r.encoder_angle, r.encoder_velocity, tau))
+
+    def _layout(self, shape: tuple, build) -> FixedLayout:
+        layout = self._layouts.get(shape)
+        if layout is None:
+            n = build.__code__.co_argcount - 1
+            layout = self._layouts[shape] = FixedLayout(build, n, serialize_message)
+        return layout
+
+    def _imu_bytes(self, t_s, gyro, force, var_gyro, var_force) -> bytes:
+        has_gyro, has_force = gyro is not None, force is not None
+        layout = self._layout(("imu", has_gyro, has_force), lambda t, g, fz, fx, vg, vz, vx: (
+            convert.imu_msg(t, self.frame, g if has_gyro else None,
+                            (fz, fx) if has_force else None, vg, (vz, vx))))
+        return layout.pack(t_s, gyro if has_gyro else 0.0, *(force if has_force else (0.0, 0.0)),
+                           var_gyro, *var_force)
+
+    def _wheel_bytes(self, t_s, angle, velocity, effort) -> bytes:
+        # An empty velocity or effort field is a shape of its own.
+        has_v, has_e = math.isfinite(velocity), math.isfinite(effort)
+        layout = self._layout(("wheel", has_v, has_e), lambda t, a, v, e: convert.wheel_msg(
+            t, self.joint, a, v if has_v else math.nan, effort=e if has_e else math.nan))
+        return layout.pack(t_s, angle, velocity, effort)
