@@ -336,28 +336,49 @@ def test_the_plant_diagnostics_carry_the_counts_the_commander_and_the_lifecycle_
         OK, "unconfigured (lifecycle): not configured")
 
 
+class Timer:
+    """A node's timer as the pacing uses it: the executor runs callback while it runs."""
+
+    def __init__(self, period_s, callback):
+        self.period_s, self.callback, self.running = period_s, callback, True
+
+    def cancel(self):
+        self.running = False
+
+    def reset(self):
+        self.running = True
+
+
+class Node:
+    done = False
+
+    def __init__(self):
+        self.destroyed = []
+
+    def create_timer(self, period_s, callback, clock=None):
+        return Timer(period_s, callback)
+
+    def destroy_timer(self, t):
+        self.destroyed.append(t)
+
+
+def test_realtime_pacing_hands_the_end_of_the_run_to_the_executor_s_thread():
+    from wip_sim_node.pacing import pacing
+    node, ended = Node(), []
+    pace = pacing("realtime", PlantRunner(params("ros.duration=1"), "realtime", Out()), 0.5,
+                  node, None)
+    handover = pace._handover
+    assert not handover.running
+    pace.end(lambda: ended.append(threading.current_thread()))   # from the loop thread
+    assert handover.running and ended == []
+    handover.callback()                                           # the executor's thread
+    assert ended == [threading.current_thread()] and not handover.running
+    pace.destroy()
+    assert node.destroyed == [handover]
+
+
 def test_lockstep_pacing_waits_for_each_command_on_the_nodes_timer():
     from wip_sim_node.pacing import pacing
-
-    class Timer:
-        def __init__(self, period_s, callback):
-            self.period_s, self.callback, self.running = period_s, callback, True
-
-        def cancel(self):
-            self.running = False
-
-        def reset(self):
-            self.running = True
-
-    class Node:
-        done = False
-        destroyed = []
-
-        def create_timer(self, period_s, callback, clock=None):
-            return Timer(period_s, callback)
-
-        def destroy_timer(self, t):
-            self.destroyed.append(t)
 
     p = params("ros.duration=1", "ros.torque_zero_after=10.0")
     out, node = Out(), Node()

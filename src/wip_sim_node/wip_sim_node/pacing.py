@@ -46,14 +46,34 @@ class LockstepPacing:
         if not self.node.done:
             self.runner.timeout()
 
+    def end(self, end_run) -> None:
+        """The run is over (said in a callback of the node's): end_run() now."""
+        end_run()
+
 
 class RealtimePacing:
-    """The realtime loop (PlantRunner.realtime_loop) in a thread of its own."""
+    """The realtime loop (PlantRunner.realtime_loop) in a thread of its own.
 
-    def __init__(self, runner):
-        self.runner = runner
+    The loop thread finds the end of the run; end() hands it to the executor's thread, which
+    makes the transition, by resetting a cancelled timer of the node's (the events executor
+    has no guard conditions).
+    """
+
+    def __init__(self, runner, node, clock):
+        self.runner, self.node = runner, node
         self._stop = threading.Event()
         self._thread = None
+        self._end_run = None
+        self._handover = node.create_timer(1e-3, self._ended, clock=clock)
+        self._handover.cancel()
+
+    def end(self, end_run) -> None:
+        self._end_run = end_run
+        self._handover.reset()
+
+    def _ended(self) -> None:
+        self._handover.cancel()
+        self._end_run()
 
     def start(self) -> None:
         self._stop.clear()
@@ -73,7 +93,7 @@ class RealtimePacing:
         pass
 
     def destroy(self) -> None:
-        pass
+        self.node.destroy_timer(self._handover)
 
     def stop(self) -> None:
         """At the process's end: the loop thread (a daemon) stops at its next sample."""
@@ -84,4 +104,4 @@ def pacing(mode: str, runner, timeout_s: float, node, clock):
     """Return the pacing of mode: LockstepPacing or RealtimePacing."""
     if mode == "lockstep":
         return LockstepPacing(runner, timeout_s, node, clock)
-    return RealtimePacing(runner)
+    return RealtimePacing(runner, node, clock)

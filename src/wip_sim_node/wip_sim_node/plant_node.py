@@ -45,10 +45,9 @@ class PlantNode(ManagedNode):
         cfg = self.cfg = ros_params.typed(p)
         self.mode = cfg.ros.mode
         if self.mode == "realtime":
-            # The sample loop runs in its own thread; the C++ events executor keeps the GIL
-            # while it waits, the classic one releases it in rcl_wait. A short switch interval
-            # hands the GIL to the woken loop thread promptly.
-            self.executor_kind = "single"
+            # The sample loop runs in its own thread, beside the executor's (the C++ events
+            # executor: it releases the GIL while it waits). A short switch interval hands the
+            # GIL to the woken loop thread promptly.
             sys.setswitchinterval(2e-4)
         self.units = wire.Units.from_params(p)
         self.guard = CommandGuard(qualify(cfg.ros.controller, self.get_namespace()))
@@ -61,10 +60,6 @@ class PlantNode(ManagedNode):
         self.runner = self.topics = self.pacing = self._startup = self._startup_wait = None
         self.run_clock = RunClock()
         self.startup_failed = False
-        # Realtime: the loop thread finds the end of the run and hands it to the executor
-        # thread (the classic executor's guard condition), which makes the transition.
-        self._end = (self.create_guard_condition(self.end_run) if self.mode == "realtime"
-                     else None)
 
     def configure(self) -> None:
         p = self.p
@@ -142,10 +137,7 @@ class PlantNode(ManagedNode):
             self.get_logger().error(f"pendulum fell: {fall_message(r.fall_at)}; ending the run")
         self.run_clock.finish()
         self.usage.stop()
-        if self._end is not None:
-            self._end.trigger()
-        else:
-            self.end_run()
+        self.pacing.end(self.end_run)
 
     def end_run(self) -> None:
         """End the run: deactivate, then see the last messages delivered.
