@@ -47,22 +47,26 @@ class Plant:
     def z(self) -> float:
         return float(kernel.surface_z(self.y[3], self.zkind, self.zpar))
 
-    def accelerations(self) -> tuple[float, float]:
-        """(alpha'', beta'') now, under the held torque and the current contact mode."""
-        a, b = self.y[1], self.y[2]
+    def accelerations(self, z: float | None = None) -> tuple[float, float]:
+        """(alpha'', beta'') now, under the held torque and the current contact mode.
+
+        z: the surface height now, if the caller has it.
+        """
+        y = self.y.tolist()
+        z = self.z() if z is None else z
         if self.mode == 0 and self.nu > 0.0:
-            add, _ = kernel.stick_accel_and_force(a, b, self.u, self.zeta, self.rho, self.gamma,
-                                                  self.z())
+            add, _ = kernel.stick_accel_and_force(y[1], y[2], self.u, self.zeta, self.rho,
+                                                  self.gamma, z)
             return float(add), 0.0
-        add, bdd = kernel.slip_accel(self.model, a, b, self.y[4], self.u, float(self.mode),
-                                     self.zeta, self.rho, self.nu, self.gamma, self.z())
+        add, bdd = kernel.slip_accel(self.model, y[1], y[2], y[4], self.u, float(self.mode),
+                                     self.zeta, self.rho, self.nu, self.gamma, z)
         return float(add), float(bdd)
 
     def sample(self) -> TrueSample:
-        add, bdd = self.accelerations()
-        y = self.y
-        return TrueSample(self.t, float(y[0]), float(y[1]), float(y[2]), float(y[3]), float(y[4]),
-                          add, bdd, self.u, self.mode, self.z())
+        z = self.z()
+        add, bdd = self.accelerations(z)
+        y = self.y.tolist()
+        return TrueSample(self.t, y[0], y[1], y[2], y[3], y[4], add, bdd, self.u, self.mode, z)
 
     def advance(self, u: float, stops=()) -> list[TrueSample]:
         """Hold torque u for one control period; return the samples at ``stops``.
@@ -89,8 +93,9 @@ class Plant:
             self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, span, nsub,
                                            *self.args(), self.work, self.counts, self.elog))
             k = min(int(self.counts[3]), len(self.elog))
-            self.events.extend((float(t), int(m)) for t, m in self.elog[:k])
-            self.counts[3] = 0
+            if k:
+                self.events.extend((float(t), int(m)) for t, m in self.elog[:k])
+                self.counts[3] = 0
             self.t = stop
             if stop is not end:
                 samples.append(self.sample())

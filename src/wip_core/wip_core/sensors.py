@@ -238,9 +238,15 @@ class SensorSuite:
         elif m in RELATIVE_MODELS or m == "paper_additive":
             # One draw per channel read (all five at once for a synchronous reading), used
             # or not: the two relative models share their draws (module docstring).
-            e = np.zeros(5)
-            idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on, enc_on, enc_on)) if c]
-            e[idx] = rng.uniform(-self.bound, self.bound, size=len(idx))
+            # As Python floats: the arithmetic below is numpy scalars' at a third of the cost.
+            if sensor is None:
+                e = rng.uniform(-self.bound, self.bound, size=5).tolist()
+            else:
+                e = [0.0] * 5
+                idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on, enc_on, enc_on))
+                       if c]
+                for k, v in zip(idx, rng.uniform(-self.bound, self.bound, size=len(idx))):
+                    e[k] = float(v)
             if m in RELATIVE_MODELS:
                 # The caption perturbs alpha'', alpha' and beta': the motion part of a2 is
                 # scaled, gravity (a known constant) is not; b2 = x''/r and the counted angle

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 from wip_core.levels import ERROR, OK, WARN  # noqa: F401 (the levels every status reports)
 from wip_core.params import time_unit_s
@@ -117,7 +118,7 @@ class Units:
                    p["ros.torque_scale"],
                    None if defn is None else defn == "body", p["rho"])
 
-    @property
+    @cached_property
     def accel_scales(self) -> tuple[float, float]:
         """m/s^2 per unit of the two accelerometer channels of a Reading.
 

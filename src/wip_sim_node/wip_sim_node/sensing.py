@@ -30,17 +30,18 @@ class SensorPath:
         si = wire.reading_to_si(r, u)
         v = self.suite.variances(r, self.sample_dt)
         out = {}
-        if sensor in (None, "gyro"):
-            out.update(gyro=si["gyro"], var_gyro=v["gyro"] / u.T ** 2)
-        if sensor in (None, "accel"):
+        if sensor is None or sensor == "gyro":
+            out["gyro"], out["var_gyro"] = si["gyro"], v["gyro"] / u.T ** 2
+        if sensor is None or sensor == "accel":
             g2 = u.g ** 2
-            out.update(force=si["specific_force"],
-                       var_force=(v["specific_force_0"] * g2, v["specific_force_1"] * g2))
+            out["force"] = si["specific_force"]
+            out["var_force"] = (v["specific_force_0"] * g2, v["specific_force_1"] * g2)
             if self.paper:
                 sa = u.accel_scales
-                out.update(paper=si["accel"],
-                           var_paper=(v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2))
-        if sensor in (None, "encoder"):
-            out.update(encoder_angle=si["encoder_angle"],
-                       encoder_velocity=math.nan if self.counts_only else si["encoder_velocity"])
+                out["paper"] = si["accel"]
+                out["var_paper"] = (v["accel_0"] * sa[0] ** 2, v["accel_1"] * sa[1] ** 2)
+        if sensor is None or sensor == "encoder":
+            out["encoder_angle"] = si["encoder_angle"]
+            out["encoder_velocity"] = (math.nan if self.counts_only
+                                       else si["encoder_velocity"])
         return wire.SiSample(sensor, saturated=tuple(r.saturated), **out)
