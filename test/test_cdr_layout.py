@@ -1,5 +1,6 @@
-"""The plant's sensor messages as patched bytes (wip_ros.cdr_layout): rclpy's own serialization
-of the wip_ros.convert builders' messages, bit for bit, for every shape the plant sends."""
+"""The nodes' messages as patched bytes (wip_ros.cdr_layout): rclpy's own serialization of the
+wip_ros.convert builders' messages, bit for bit, for every shape the plant and the observer
+send, and of exactly the size an independent CDR codec (rosbags') reads and writes."""
 import math
 
 import pytest
@@ -8,12 +9,30 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
+from rosbags.typesys import Stores, get_typestore
+
 from wip_ros import convert
-from wip_ros.cdr_layout import FixedLayout
+from wip_ros.cdr_layout import FixedLayout, NamedLayouts, cdr_size
+
+ROSBAGS = get_typestore(Stores.ROS2_JAZZY)
 
 values = st.floats(allow_nan=False, allow_infinity=False, width=64)
 stamps = st.one_of(st.integers(0, 2 ** 31 * 10 ** 9 - 1),
                    st.floats(0.0, 2.0e9, allow_nan=False))
+
+
+def same(packed: bytes, msg) -> bool:
+    """Packed is msg: rclpy's serialization up to msg's CDR size, read back as msg by rclpy.
+
+    rosbags' reader refuses bytes of another size than the message's (rclpy's buffer has
+    slack at its end), and its writer gives the same size; the alignment padding is not
+    compared (Fast CDR leaves it as it was in memory, rosbags writes zeros).
+    """
+    kind = f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
+    again = ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(packed, kind), kind)
+    return (packed == serialize_message(msg)[:len(packed)]
+            and len(again) == len(packed) == cdr_size(msg)
+            and deserialize_message(packed, type(msg)) == msg)
 
 
 def imu(frame, has_gyro, has_force):
@@ -27,7 +46,7 @@ def imu(frame, has_gyro, has_force):
 def test_an_imu_message_s_bytes_are_rclpy_s_serialization(t, v, shape):
     build = imu("wip_imu", *shape)
     layout = FixedLayout(build, 6, serialize_message)
-    assert layout.pack(t, *v) == serialize_message(build(t, *v))
+    assert same(layout.pack(t, *v), build(t, *v))
 
 
 @settings(max_examples=60, deadline=None)
@@ -41,8 +60,7 @@ def test_a_wheel_message_s_bytes_are_rclpy_s_serialization(t, angle, velocity, e
                                  effort=e if has_e else math.nan)
 
     layout = FixedLayout(build, 3, serialize_message)
-    assert layout.pack(t, angle, velocity, effort) == serialize_message(
-        build(t, angle, velocity, effort))
+    assert same(layout.pack(t, angle, velocity, effort), build(t, angle, velocity, effort))
 
 
 @settings(max_examples=30, deadline=None)
@@ -52,7 +70,7 @@ def test_a_paper_accelerometer_message_s_bytes_are_rclpy_s_serialization(t, v):
         return convert.paper_accel_msg(t, (y, x), (vy, vx))
 
     layout = FixedLayout(build, 4, serialize_message)
-    assert layout.pack(t, *v) == serialize_message(build(t, *v))
+    assert same(layout.pack(t, *v), build(t, *v))
 
 
 def test_the_bytes_read_back_as_the_message():
@@ -81,3 +99,14 @@ def test_a_builder_whose_length_follows_a_value_is_refused():
 
     with pytest.raises(ValueError, match="not a fixed layout"):
         FixedLayout(named, 1, serialize_message)
+
+
+@settings(max_examples=40, deadline=None)
+@given(t=stamps, v=st.lists(st.one_of(values, st.just(math.nan), st.none()), min_size=6,
+                            max_size=6))
+def test_a_named_array_s_bytes_are_rclpy_s_serialization_whatever_it_leaves_out(t, v):
+    # The estimate's values; a value not finite is not carried, so its names change.
+    named = NamedLayouts(serialize_message)
+    for values in (dict(zip(("alpha", "alpha_dot", "A", "u", "beta", "beta_dot"), v)),
+                   {"alpha": 0.5, "valid": 1.0}):
+        assert same(named.pack(t, values), convert.named_msg(t, values))

@@ -24,12 +24,14 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_core.precompile import warm
 from wip_ros import contract
 from wip_ros import convert
+from wip_ros.cdr_layout import NamedLayouts
 from wip_ros.managed import ManagedNode
 from wip_ros import ros_params
 from wip_ros.node_params import declare
@@ -64,7 +66,7 @@ class ObserverNode(ManagedNode):
                              self.get_logger().error)
         self.usage = Usage()
         self.now_ns = wall_or_node_clock_ns(self)
-        self._est_msg = JointState()
+        self._est_bytes = NamedLayouts(serialize_message)
         self.estimates = Estimates(self.mode == "realtime", self.rejects, self.publish)
         self.status = ObserverStatus()
         self.pub_est = self.pub_cov = self.inputs = None
@@ -143,7 +145,7 @@ class ObserverNode(ManagedNode):
         self.estimates.take(ns, est)
 
     def publish(self, ns: int, est) -> None:
-        self.pub_est.publish(convert.named_msg(ns, convert.estimate_values(est), self._est_msg))
+        self.pub_est.publish(self._est_bytes.pack(ns, convert.estimate_values(est)))
         cov = est.covariance
         if cov is not None and self.pub_cov.get_subscription_count():
             names = self.bridge.state_names(len(cov))

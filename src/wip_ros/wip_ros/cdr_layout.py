@@ -7,18 +7,59 @@ at 1 kHz sends messages that differ only in their stamp and a few numbers, while
 one message of that shape, finds where each value sits in the bytes, and from then on writes
 the new values there; ``publish(bytes)`` hands the result to DDS as it is.
 
-What goes out is exactly what ``serialize_message(build(...))`` gives: the layout checks that
-on a second set of values when it is made, and refuses a builder that computes a value rather
-than copying it (test/test_cdr_layout.py).
+What goes out is exactly what ``serialize_message(build(...))`` gives, cut to the message's
+CDR size (``cdr_size``: rclpy's buffer ends with up to 8 bytes of its size estimate's slack,
+not zeroed, which a strict reader such as rosbags refuses). The layout checks that on a second
+set of values when it is made, and refuses a builder that computes a value rather than copying
+it (test/test_cdr_layout.py, against rosbags' own CDR serializer).
 """
 from __future__ import annotations
 
 import random
 import struct
 
-from .convert import stamp_parts
+from .convert import named_items, named_msg, stamp_parts
 
 _SEC, _NSEC, _F64 = struct.Struct("<i"), struct.Struct("<I"), struct.Struct("<d")
+
+
+_PRIMITIVE_SIZE = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2,
+                   "uint16": 2, "int32": 4, "uint32": 4, "float": 4, "int64": 8, "uint64": 8,
+                   "double": 8}
+
+
+def cdr_size(msg) -> int:
+    """Return the size of msg's plain little-endian CDR, encapsulation header included."""
+    return 4 + _message_size(msg, 0)
+
+
+def _message_size(msg, end: int) -> int:
+    for name, kind in msg.get_fields_and_field_types().items():
+        end = _field_size(getattr(msg, name), kind, end)
+    return end
+
+
+def _field_size(value, kind: str, end: int) -> int:
+    """Return where a field of rosidl type kind ends, from end (offsets past the header)."""
+    if kind.startswith("sequence<"):
+        end += (-end) % 4 + 4                   # the element count
+        kind = kind[len("sequence<"):-1].split(",")[0].strip()
+        for x in value:
+            end = _field_size(x, kind, end)
+        return end
+    if kind.endswith("]"):
+        for x in value:
+            end = _field_size(x, kind[:kind.index("[")], end)
+        return end
+    kind = kind.split("<=")[0]
+    if kind in _PRIMITIVE_SIZE:
+        n = _PRIMITIVE_SIZE[kind]
+        return end + (-end) % n + n
+    if kind == "string":
+        return end + (-end) % 4 + 4 + len(value.encode()) + 1
+    if "/" in kind:
+        return _message_size(value, end)
+    raise ValueError(f"cdr_size: no rule for a field of type {kind!r}")
 
 
 def _offsets(data: bytes, pattern: bytes) -> list[int]:
@@ -42,7 +83,13 @@ class FixedLayout:
         rng = random.Random(seed)
         for _attempt in range(4):
             t, values = self._sentinels(rng, n_values)
-            data = serialize(build(t, *values))
+            msg = build(t, *values)
+            self.size = cdr_size(msg)
+            data = serialize(msg)
+            if len(data) < self.size:
+                raise ValueError(f"cdr_size {self.size} beyond the {len(data)} bytes rclpy "
+                                 "serialized")
+            data = data[:self.size]
             sec, nsec = stamp_parts(t)
             at_sec, at_nsec = _offsets(data, _SEC.pack(sec)), _offsets(data, _NSEC.pack(nsec))
             if len(at_sec) != 1 or len(at_nsec) != 1:
@@ -51,7 +98,7 @@ class FixedLayout:
             self._values = [_offsets(data, _F64.pack(v)) for v in values]
             self._buf = bytearray(data)
             t2, values2 = self._sentinels(rng, n_values)
-            if self.pack(t2, *values2) == serialize(build(t2, *values2)):
+            if self.pack(t2, *values2) == serialize(build(t2, *values2))[:self.size]:
                 return
         raise ValueError("the builder's message is not a fixed layout of its stamp and values "
                          "(a value computed rather than copied, or a length that changes)")
@@ -73,3 +120,20 @@ class FixedLayout:
             for o in offsets:
                 pack_into(buf, o, v)
         return bytes(buf)
+
+
+class NamedLayouts:
+    """wip_ros.convert.named_msg's messages as bytes: a FixedLayout per set of names carried."""
+
+    def __init__(self, serialize):
+        self.serialize = serialize
+        self._layouts: dict = {}
+
+    def pack(self, t_s, values: dict) -> bytes:
+        items = named_items(values)
+        names = tuple(k for k, _ in items)
+        layout = self._layouts.get(names)
+        if layout is None:
+            layout = self._layouts[names] = FixedLayout(
+                lambda t, *v: named_msg(t, dict(zip(names, v))), len(names), self.serialize)
+        return layout.pack(t_s, *(v for _, v in items))

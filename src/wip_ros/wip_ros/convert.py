@@ -199,10 +199,15 @@ def named_msg(t_s: float, values: dict, m: JointState | None = None) -> JointSta
     """
     m = m if m is not None else JointState()
     m.header.stamp = stamp(t_s)
-    items = [(k, float(v)) for k, v in values.items() if v is not None and math.isfinite(v)]
+    items = named_items(values)
     m.name = [k for k, _ in items]
     m.position = [v for _, v in items]
     return m
+
+
+def named_items(values: dict) -> list:
+    """Return the (name, value) pairs a named array carries: the finite values, in order."""
+    return [(k, float(v)) for k, v in values.items() if v is not None and math.isfinite(v)]
 
 
 def parse_named(m: JointState) -> dict:

@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from wip_ros import wire
 from wip_ros import contract
 from wip_ros import convert
-from wip_ros.cdr_layout import FixedLayout
+from wip_ros.cdr_layout import FixedLayout, NamedLayouts
 
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
@@ -60,7 +60,8 @@ class PlantTopics:
             self.shape = RobotShape(p)
             self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
-        self._true_msg, self._clock_msg = JointState(), ClockMsg()
+        self._clock_msg = ClockMsg()
+        self._true_bytes = NamedLayouts(serialize_message)
         self._layouts: dict = {}
         self._sensor_subs = None    # (imu, accel, paper, wheel) subscribers, once per period
         self.command = (0.0, 0.0)       # the newest command taken: (N m, model units)
@@ -112,8 +113,7 @@ class PlantTopics:
     def true_state(self, s, t_s) -> None:
         self._sensor_subs = None
         if self.true.get_subscription_count():
-            self.true.publish(convert.named_msg(t_s, convert.true_state_values(s),
-                                                self._true_msg))
+            self.true.publish(self._true_bytes.pack(t_s, convert.true_state_values(s)))
         # Markers on plant time (s.t), stamped as the true state they draw.
         if self.markers is not None and self.marker_schedule.due(s.t * self.T):
             mk, fr = (self.markers.get_subscription_count(),
