@@ -47,7 +47,7 @@ class LockstepPacing:
             self.runner.timeout()
 
     def end(self, end_run) -> None:
-        """The run is over (said in a callback of the node's): end_run() now."""
+        """End the run now: the end was found in a callback of the node's."""
         end_run()
 
 
