@@ -151,3 +151,12 @@ def test_no_import_cycle_in_src():
     g = import_graph(SRC)
     found = [" -> ".join(a_cycle(g, c)) for c in cycles(g)]
     assert not found, "import cycles:\n  " + "\n  ".join(found)
+
+
+def test_only_wip_ros_rcl_raw_reaches_into_rclpy_s_implementation():
+    # rclpy's own implementation module and a C handle's methods are not its public API: one
+    # wrapper uses them (wip_ros.rcl_raw, with its fallback), nothing else does.
+    users = sorted(str(path.relative_to(SRC)) for path in project_modules(SRC).values()
+                   if any(s in path.read_text(encoding="utf-8")
+                          for s in ("rclpy.impl", "take_message(")))
+    assert users == ["wip_ros/wip_ros/rcl_raw.py"]

@@ -20,11 +20,11 @@ import rclpy
 from foxglove import Channel
 from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from wip_ros import scheduling
+from wip_ros.rcl_raw import RawSubscription
 from wip_ros.runtime import print_summary
 
 from .book import ChannelBook
@@ -93,7 +93,7 @@ class FoxgloveNode(Node):
     def _close(self, topic: str) -> None:
         sub = self.subs.pop(topic, None)
         if sub is not None:
-            sub[0].destroy_when_not_in_use()
+            sub[0].destroy()
             self._count("dds_unsubscribed_topic_gone")
         ch = self.channels.pop(topic, None)
         if ch is not None:
@@ -116,7 +116,7 @@ class FoxgloveNode(Node):
             held = set(self.book.held())
             types = {t: ch.msgtype for t, ch in self.book.channels.items()}
         for topic in [t for t in self.subs if t not in held]:
-            self.subs.pop(topic)[0].destroy_when_not_in_use()
+            self.subs.pop(topic)[0].destroy()
             self._count("dds_unsubscribed_no_client")
             self.get_logger().info(f"{topic}: no client left, DDS subscription destroyed")
         for topic in sorted(held - set(self.subs)):
@@ -128,10 +128,7 @@ class FoxgloveNode(Node):
             except UnknownType as e:
                 self.get_logger().warning(f"{topic}: not served: {e}")
                 continue
-            cls.__class__.__import_type_support__()
-            with self.handle:
-                h = _rclpy.Subscription(self.handle, cls, topic, self.qos.get_c_qos_profile())
-            self.subs[topic] = (h, cls, ch)
+            self.subs[topic] = (RawSubscription(self, cls, topic, self.qos), cls, ch)
             self.received.setdefault(topic, 0)
             self._count("dds_subscribed")
             self.get_logger().info(f"{topic}: subscribed for a client")
@@ -144,11 +141,11 @@ class FoxgloveNode(Node):
         core at the suite's ~550 messages/s); each is taken as its CDR bytes and logged with
         its DDS reception stamp.
         """
-        for topic, (h, cls, ch) in self.subs.items():
+        for topic, (sub, _cls, ch) in self.subs.items():
             n = 0
-            while (taken := h.take_message(cls, True)) is not None:
-                raw, info = taken
-                ch.log(raw, log_time=info["received_timestamp"] or time.time_ns())
+            while (taken := sub.take()) is not None:
+                raw, received = taken
+                ch.log(raw, log_time=received or time.time_ns())
                 n += 1
             if n:
                 self.received[topic] += n
@@ -162,8 +159,8 @@ class FoxgloveNode(Node):
     def close(self) -> None:
         self.gate.stop()
         self.server.stop()
-        for h, _cls, _ch in self.subs.values():
-            h.destroy_when_not_in_use()
+        for sub, _cls, _ch in self.subs.values():
+            sub.destroy()
         self.subs.clear()
 
 

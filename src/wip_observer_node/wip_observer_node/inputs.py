@@ -20,6 +20,7 @@ from std_msgs.msg import Float64MultiArray
 
 from wip_ros.period_read import MARGIN_NS, PeriodRead
 from wip_ros import contract
+from wip_ros import rcl_raw
 from wip_ros.matching import graph_counts, unmatched
 from wip_ros.sensor_queues import SensorQueues
 
@@ -28,6 +29,24 @@ from .reader import PeriodReader
 INPUTS = {"imu": (Imu, contract.IMU), "accel": (Imu, contract.ACCEL),
           "paper_accel": (AccelWithCovarianceStamped, contract.PAPER_ACCEL),
           "wheel": (JointState, contract.WHEEL)}
+
+
+def read_per_period(node) -> bool:
+    """Return whether node reads its sensor topics per control period (ros.sensor_read).
+
+    Realtime on the wall clock only, and only where rclpy lets a subscription be read outside
+    the executor (wip_ros.rcl_raw); where it does not, each message is taken as it arrives,
+    and the log says so.
+    """
+    asked = (node.cfg.ros.sensor_read == "period" and node.mode == "realtime"
+             and not node.get_parameter("use_sim_time").value)
+    if asked and not rcl_raw.available():
+        node.get_logger().warning(
+            "ros.sensor_read 'period' needs a subscription read outside the executor, which "
+            "this rclpy does not offer (wip_ros.rcl_raw): each sensor message is taken as it "
+            "arrives")
+        return False
+    return asked
 
 
 class ObserverInputs:

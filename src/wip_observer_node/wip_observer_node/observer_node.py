@@ -40,7 +40,7 @@ from wip_ros.runtime import Throttled, Usage, run, wall_or_node_clock_ns
 
 from . import core_bridge
 from .estimates import Estimates
-from .inputs import INPUTS, ObserverInputs
+from .inputs import INPUTS, ObserverInputs, read_per_period
 from .intake import Intake
 from .status import ObserverStatus
 
@@ -73,10 +73,7 @@ class ObserverNode(ManagedNode):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.phased = PhasedTimers(self, self.bridge.period_ns, REPHASE_NS, self.now_ns,
                                    self._steady)
-        # Realtime on the wall clock, the sensor topics are read per control period
-        # (ros.sensor_read; wip_observer_node.inputs).
-        self.reads_per_period = (cfg.ros.sensor_read == "period" and self.mode == "realtime"
-                                 and not self.get_parameter("use_sim_time").value)
+        self.reads_per_period = read_per_period(self)
         self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)

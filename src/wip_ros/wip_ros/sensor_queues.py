@@ -1,8 +1,9 @@
 """Sensor subscriptions the node reads itself, per control period (wip_ros.period_read).
 
-They are the node's own rcl subscriptions (remapped and matched as any other, listed by
-``ros2 node info``), kept out of the executor so that no message wakes the node: a wait set of
-their own is waited on only while a control instant waits for its messages. Each message is
+They are the node's own rcl subscriptions (wip_ros.rcl_raw: remapped and matched as any
+other, listed by ``ros2 node info``), kept out of the executor so that no message wakes the
+node: a wait set of their own is waited on only while a control instant waits for its
+messages. Each message is
 taken as its serialized bytes with its DDS reception stamp, and built by rosbags' generated
 CDR deserializer, a third of the cost of rclpy's Python message (benchmarks/bench_receive.py);
 a message rosbags refuses is built by rclpy's typesupport instead (counted).
@@ -11,10 +12,11 @@ from __future__ import annotations
 
 import time
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
+
+from .rcl_raw import RawSubscription, RawWaitSet
 
 
 def type_name(msg_type) -> str:
@@ -28,14 +30,12 @@ class SensorQueues:
     def __init__(self, node, topics: dict, qos: QoSProfile, depth: int):
         q = QoSProfile(history=qos.history, depth=depth, reliability=qos.reliability,
                        durability=qos.durability, deadline=qos.deadline)
-        self._subs = []          # (role, rcl subscription, message type, type name)
+        self._subs = []          # (role, RawSubscription, message type, type name)
         self.fallbacks = 0       # messages built by rclpy because rosbags refused them
         for role, (msg_type, topic) in topics.items():
-            msg_type.__class__.__import_type_support__()
-            with node.handle:
-                h = _rclpy.Subscription(node.handle, msg_type, topic, q.get_c_qos_profile())
-            self._subs.append((role, h, msg_type, type_name(msg_type)))
-        self._ws = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, node.context.handle)
+            sub = RawSubscription(node, msg_type, topic, q, fallback=False)
+            self._subs.append((role, sub, msg_type, type_name(msg_type)))
+        self._ws = RawWaitSet(node, [sub for _role, sub, *_ in self._subs])
         store = get_typestore(Stores.ROS2_JAZZY)
         for *_, name in self._subs:
             # rosbags generates a type's deserializer at its first use, taking longer than a
@@ -50,16 +50,16 @@ class SensorQueues:
         """
         out = {}
         build = self._deserialize
-        for role, h, msg_type, name in self._subs:
+        for role, sub, msg_type, name in self._subs:
             got = []
-            while (taken := h.take_message(msg_type, True)) is not None:
-                raw, info = taken
+            while (taken := sub.take()) is not None:
+                raw, received = taken
                 try:
                     msg = build(raw, name)
                 except Exception:
                     msg = self._rclpy_message(raw, msg_type)
                 # 0 where the middleware gives no reception stamp: taken now, then.
-                got.append((info["received_timestamp"] or time.time_ns(), msg))
+                got.append((received or time.time_ns(), msg))
             if got:
                 out[role] = got
         return out
@@ -74,18 +74,14 @@ class SensorQueues:
 
     def publishers(self) -> int:
         """Return the publishers matched on the fewest-matched topic."""
-        return min(h.get_publisher_count() for _role, h, *_ in self._subs)
+        return min(sub.publisher_count() for _role, sub, *_ in self._subs)
 
     def wait(self, timeout_ns: int) -> None:
         """Return once a message is queued on any topic, or after timeout_ns."""
-        ws = self._ws
-        ws.clear_entities()
-        for _role, h, *_ in self._subs:
-            ws.add_subscription(h)
-        ws.wait(timeout_ns)
+        self._ws.wait(timeout_ns)
 
     def destroy(self) -> None:
-        for _role, h, *_ in self._subs:
-            h.destroy_when_not_in_use()
-        self._ws.destroy_when_not_in_use()
+        for _role, sub, *_ in self._subs:
+            sub.destroy()
+        self._ws.destroy()
         self._subs = []

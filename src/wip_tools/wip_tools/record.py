@@ -140,9 +140,11 @@ class Recorder:
         return re.search(a.include, topic) is not None
 
     def start(self, node) -> None:
+        from wip_ros.rcl_raw import take_queued
         from .bagwrite import CrashSafeWriter
         a = self.args
         self.node = node
+        self._take_queued = take_queued
         self.bag = CrashSafeWriter(a.output, a.storage, a.chunk_compression, a.max_bag_size,
                                    a.max_bag_duration)
         for topic, msgtype in self.declared.items():
@@ -344,11 +346,7 @@ class Recorder:
     def _take(self, topic: str, cls):
         """Return the next queued message of topic (CDR bytes), or None."""
         sub = self.subs.get(topic)
-        if sub is None:
-            return None
-        with sub.handle:
-            taken = sub.handle.take_message(cls, True)
-        return None if taken is None else taken[0]
+        return None if sub is None else self._take_queued(sub, cls)
 
     def summary(self) -> str:
         import resource
