@@ -141,10 +141,14 @@ class Recorder:
 
     def start(self, node) -> None:
         from wip_ros.rcl_raw import take_queued
+        from wip_ros.runtime import wall_or_node_clock_ns
         from .bagwrite import CrashSafeWriter
         a = self.args
         self.node = node
         self._take_queued = take_queued
+        # The node's clock builds Python objects per call (rclpy's Clock.now): a quarter of
+        # the recorder's own work per message; the wall clock unless on sim time.
+        self._now_ns = wall_or_node_clock_ns(node)
         self.bag = CrashSafeWriter(a.output, a.storage, a.chunk_compression, a.max_bag_size,
                                    a.max_bag_duration)
         for topic, msgtype in self.declared.items():
@@ -314,7 +318,7 @@ class Recorder:
 
     def _callback(self, topic: str, cls):
         from .bagwrite import WriteFailed
-        clock = self.node.get_clock()
+        now_ns = self._now_ns
 
         def cb(data: bytes) -> None:
             # The executor hands over one message per wake-up, at a cost several times the
@@ -324,7 +328,7 @@ class Recorder:
                 if self.bag.closed or self.failure is not None or (
                         self.args.max_messages and self.total >= self.args.max_messages):
                     return
-                now = clock.now().nanoseconds
+                now = now_ns()
                 if topic not in self.bag.connections:
                     if topic in self.refused:
                         return
