@@ -238,7 +238,7 @@ class SensorSuite:
         elif m in RELATIVE_MODELS or m == "paper_additive":
             # One draw per channel read (all five at once for a synchronous reading), used
             # or not: the two relative models share their draws (module docstring).
-            # As Python floats: the arithmetic below is numpy scalars' at a third of the cost.
+            # Python floats: their arithmetic below costs a third of numpy scalars'.
             if sensor is None:
                 e = rng.uniform(-self.bound, self.bound, size=5).tolist()
             else:

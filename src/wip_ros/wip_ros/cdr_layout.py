@@ -11,7 +11,7 @@ What goes out is exactly what ``serialize_message(build(...))`` gives, cut to th
 CDR size (``cdr_size``: rclpy's buffer ends with up to 8 bytes of its size estimate's slack,
 not zeroed, which a strict reader such as rosbags refuses). The layout checks that on a second
 set of values when it is made, and refuses a builder that computes a value rather than copying
-it (test/test_cdr_layout.py, against rosbags' own CDR serializer).
+it; test/test_cdr_layout.py reads every shape the nodes send back with rosbags and rclpy.
 """
 from __future__ import annotations
 
@@ -21,8 +21,6 @@ import struct
 from .convert import named_items, named_msg, stamp_parts
 
 _SEC, _NSEC, _F64 = struct.Struct("<i"), struct.Struct("<I"), struct.Struct("<d")
-
-
 _PRIMITIVE_SIZE = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2,
                    "uint16": 2, "int32": 4, "uint32": 4, "float": 4, "int64": 8, "uint64": 8,
                    "double": 8}
