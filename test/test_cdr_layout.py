@@ -12,7 +12,7 @@ from sensor_msgs.msg import Imu
 from rosbags.typesys import Stores, get_typestore
 
 from wip_ros import convert
-from wip_ros.cdr_layout import FixedLayout, NamedLayouts, cdr_size
+from wip_ros.cdr_layout import FixedLayout, Layouts, canonical, cdr_size
 
 ROSBAGS = get_typestore(Stores.ROS2_JAZZY)
 
@@ -22,17 +22,16 @@ stamps = st.one_of(st.integers(0, 2 ** 31 * 10 ** 9 - 1),
 
 
 def same(packed: bytes, msg) -> bool:
-    """Packed is msg: rclpy's serialization up to msg's CDR size, read back as msg by rclpy.
+    """Packed is msg: rosbags' serialization of what it reads from it, byte for byte.
 
     rosbags' reader refuses bytes of another size than the message's (rclpy's buffer has
-    slack at its end), and its writer gives the same size; the alignment padding is not
-    compared (Fast CDR leaves it as it was in memory, rosbags writes zeros).
+    slack at its end) and its writer zeroes the alignment padding; rclpy reads back msg.
     """
     kind = f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
     again = ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(packed, kind), kind)
-    return (packed == serialize_message(msg)[:len(packed)]
-            and len(again) == len(packed) == cdr_size(msg)
-            and deserialize_message(packed, type(msg)) == msg)
+    return (bytes(again) == packed and len(packed) == cdr_size(msg)
+            and deserialize_message(packed, type(msg)) == msg
+            and canonical(serialize_message(msg), msg) == packed)
 
 
 def imu(frame, has_gyro, has_force):
@@ -106,7 +105,7 @@ def test_a_builder_whose_length_follows_a_value_is_refused():
                             max_size=6))
 def test_a_named_array_s_bytes_are_rclpy_s_serialization_whatever_it_leaves_out(t, v):
     # The estimate's values; a value not finite is not carried, so its names change.
-    named = NamedLayouts(serialize_message)
+    named = Layouts(serialize_message)
     for values in (dict(zip(("alpha", "alpha_dot", "A", "u", "beta", "beta_dot"), v)),
                    {"alpha": 0.5, "valid": 1.0}):
-        assert same(named.pack(t, values), convert.named_msg(t, values))
+        assert same(named.pack_named(t, values), convert.named_msg(t, values))

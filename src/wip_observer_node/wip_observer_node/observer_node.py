@@ -31,7 +31,7 @@ from std_msgs.msg import Float64MultiArray
 from wip_core.precompile import warm
 from wip_ros import contract
 from wip_ros import convert
-from wip_ros.cdr_layout import NamedLayouts
+from wip_ros.cdr_layout import Layouts
 from wip_ros.managed import ManagedNode
 from wip_ros import ros_params
 from wip_ros.node_params import declare
@@ -66,7 +66,7 @@ class ObserverNode(ManagedNode):
                              self.get_logger().error)
         self.usage = Usage()
         self.now_ns = wall_or_node_clock_ns(self)
-        self._est_bytes = NamedLayouts(serialize_message)
+        self._est_bytes = Layouts(serialize_message)
         self.estimates = Estimates(self.mode == "realtime", self.rejects, self.publish)
         self.status = ObserverStatus()
         self.pub_est = self.pub_cov = self.inputs = None
@@ -142,7 +142,7 @@ class ObserverNode(ManagedNode):
         self.estimates.take(ns, est)
 
     def publish(self, ns: int, est) -> None:
-        self.pub_est.publish(self._est_bytes.pack(ns, convert.estimate_values(est)))
+        self.pub_est.publish(self._est_bytes.pack_named(ns, convert.estimate_values(est)))
         cov = est.covariance
         if cov is not None and self.pub_cov.get_subscription_count():
             names = self.bridge.state_names(len(cov))

@@ -7,11 +7,12 @@ at 1 kHz sends messages that differ only in their stamp and a few numbers, while
 one message of that shape, finds where each value sits in the bytes, and from then on writes
 the new values there; ``publish(bytes)`` hands the result to DDS as it is.
 
-What goes out is exactly what ``serialize_message(build(...))`` gives, cut to the message's
-CDR size (``cdr_size``: rclpy's buffer ends with up to 8 bytes of its size estimate's slack,
-not zeroed, which a strict reader such as rosbags refuses). The layout checks that on a second
-set of values when it is made, and refuses a builder that computes a value rather than copying
-it; test/test_cdr_layout.py reads every shape the nodes send back with rosbags and rclpy.
+What goes out is what ``serialize_message(build(...))`` gives, made canonical: cut to the
+message's CDR size (rclpy's buffer ends with up to 8 bytes of its size estimate's slack, which
+a strict reader such as rosbags refuses) and with the alignment padding zeroed (Fast CDR leaves
+it as it was in memory). The layout checks that on a second set of values when it is made, and
+refuses a builder that computes a value rather than copying it; test/test_cdr_layout.py finds
+every shape the nodes send equal to rosbags' own serialization, byte for byte.
 """
 from __future__ import annotations
 
@@ -28,35 +29,58 @@ _PRIMITIVE_SIZE = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "
 
 def cdr_size(msg) -> int:
     """Return the size of msg's plain little-endian CDR, encapsulation header included."""
-    return 4 + _message_size(msg, 0)
+    return 4 + _message_size(msg, 0, [])
 
 
-def _message_size(msg, end: int) -> int:
+def canonical(data: bytes, msg) -> bytes:
+    """Return data, msg's CDR, cut to its size and with its alignment padding zeroed.
+
+    Fast CDR leaves the padding as it was in memory, so two serializations of one message may
+    differ there; rosbags' writer zeroes it.
+    """
+    pads: list = []
+    size = 4 + _message_size(msg, 0, pads)
+    if len(data) < size:
+        raise ValueError(f"cdr_size {size} beyond the {len(data)} bytes serialized")
+    buf = bytearray(data[:size])
+    for start, stop in pads:
+        buf[4 + start:4 + stop] = bytes(stop - start)
+    return bytes(buf)
+
+
+def _message_size(msg, end: int, pads: list) -> int:
     for name, kind in msg.get_fields_and_field_types().items():
-        end = _field_size(getattr(msg, name), kind, end)
+        end = _field_size(getattr(msg, name), kind, end, pads)
     return end
 
 
-def _field_size(value, kind: str, end: int) -> int:
+def _aligned(end: int, n: int, pads: list) -> int:
+    pad = (-end) % n
+    if pad:
+        pads.append((end, end + pad))
+    return end + pad
+
+
+def _field_size(value, kind: str, end: int, pads: list) -> int:
     """Return where a field of rosidl type kind ends, from end (offsets past the header)."""
     if kind.startswith("sequence<"):
-        end += (-end) % 4 + 4                   # the element count
+        end = _aligned(end, 4, pads) + 4        # the element count
         kind = kind[len("sequence<"):-1].split(",")[0].strip()
         for x in value:
-            end = _field_size(x, kind, end)
+            end = _field_size(x, kind, end, pads)
         return end
     if kind.endswith("]"):
         for x in value:
-            end = _field_size(x, kind[:kind.index("[")], end)
+            end = _field_size(x, kind[:kind.index("[")], end, pads)
         return end
     kind = kind.split("<=")[0]
     if kind in _PRIMITIVE_SIZE:
         n = _PRIMITIVE_SIZE[kind]
-        return end + (-end) % n + n
+        return _aligned(end, n, pads) + n
     if kind == "string":
-        return end + (-end) % 4 + 4 + len(value.encode()) + 1
+        return _aligned(end, 4, pads) + 4 + len(value.encode()) + 1
     if "/" in kind:
-        return _message_size(value, end)
+        return _message_size(value, end, pads)
     raise ValueError(f"cdr_size: no rule for a field of type {kind!r}")
 
 
@@ -82,12 +106,7 @@ class FixedLayout:
         for _attempt in range(4):
             t, values = self._sentinels(rng, n_values)
             msg = build(t, *values)
-            self.size = cdr_size(msg)
-            data = serialize(msg)
-            if len(data) < self.size:
-                raise ValueError(f"cdr_size {self.size} beyond the {len(data)} bytes rclpy "
-                                 "serialized")
-            data = data[:self.size]
+            data = canonical(serialize(msg), msg)
             sec, nsec = stamp_parts(t)
             at_sec, at_nsec = _offsets(data, _SEC.pack(sec)), _offsets(data, _NSEC.pack(nsec))
             if len(at_sec) != 1 or len(at_nsec) != 1:
@@ -96,7 +115,8 @@ class FixedLayout:
             self._values = [_offsets(data, _F64.pack(v)) for v in values]
             self._buf = bytearray(data)
             t2, values2 = self._sentinels(rng, n_values)
-            if self.pack(t2, *values2) == serialize(build(t2, *values2))[:self.size]:
+            msg2 = build(t2, *values2)
+            if self.pack(t2, *values2) == canonical(serialize(msg2), msg2):
                 return
         raise ValueError("the builder's message is not a fixed layout of its stamp and values "
                          "(a value computed rather than copied, or a length that changes)")
@@ -120,18 +140,23 @@ class FixedLayout:
         return bytes(buf)
 
 
-class NamedLayouts:
-    """wip_ros.convert.named_msg's messages as bytes: a FixedLayout per set of names carried."""
+class Layouts:
+    """FixedLayouts made on first use, one per shape (a key the caller gives with its builder)."""
 
     def __init__(self, serialize):
         self.serialize = serialize
-        self._layouts: dict = {}
+        self._made: dict = {}
 
-    def pack(self, t_s, values: dict) -> bytes:
+    def get(self, shape, build, n_values: int) -> FixedLayout:
+        layout = self._made.get(shape)
+        if layout is None:
+            layout = self._made[shape] = FixedLayout(build, n_values, self.serialize)
+        return layout
+
+    def pack_named(self, t_s, values: dict) -> bytes:
+        """Return wip_ros.convert.named_msg(t_s, values) serialized: a shape per set of names."""
         items = named_items(values)
         names = tuple(k for k, _ in items)
-        layout = self._layouts.get(names)
-        if layout is None:
-            layout = self._layouts[names] = FixedLayout(
-                lambda t, *v: named_msg(t, dict(zip(names, v))), len(names), self.serialize)
+        layout = self.get(("named", names), lambda t, *v: named_msg(t, dict(zip(names, v))),
+                          len(names))
         return layout.pack(t_s, *(v for _, v in items))

@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 from wip_ros import wire
 from wip_ros import contract
 from wip_ros import convert
-from wip_ros.cdr_layout import FixedLayout, NamedLayouts
+from wip_ros.cdr_layout import Layouts
 
 from .marker_msgs import RobotMarkers
 from .markers import MarkerSchedule, RobotShape
@@ -61,8 +61,7 @@ class PlantTopics:
             self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
         self._clock_msg = ClockMsg()
-        self._true_bytes = NamedLayouts(serialize_message)
-        self._layouts: dict = {}
+        self._layouts = Layouts(serialize_message)
         self._sensor_subs = None    # (imu, accel, paper, wheel) subscribers, once per period
         self.command = (0.0, 0.0)       # the newest command taken: (N m, model units)
 
@@ -113,7 +112,7 @@ class PlantTopics:
     def true_state(self, s, t_s) -> None:
         self._sensor_subs = None
         if self.true.get_subscription_count():
-            self.true.publish(self._true_bytes.pack(t_s, convert.true_state_values(s)))
+            self.true.publish(self._layouts.pack_named(t_s, convert.true_state_values(s)))
         # Markers on plant time (s.t), stamped as the true state they draw.
         if self.markers is not None and self.marker_schedule.due(s.t * self.T):
             mk, fr = (self.markers.get_subscription_count(),
@@ -137,8 +136,8 @@ class PlantTopics:
         if accel and r.sensor == "accel":
             self.accel.publish(self._imu_bytes(t_s, None, r.force, 0.0, r.var_force))
         if paper and r.paper is not None:
-            layout = self._layout(("paper",), lambda t, y, x, vy, vx: convert.paper_accel_msg(
-                t, (y, x), (vy, vx)))
+            layout = self._layouts.get(("paper",), lambda t, y, x, vy, vx: (
+                convert.paper_accel_msg(t, (y, x), (vy, vx))), 4)
             self.paper.publish(layout.pack(t_s, *r.paper, *r.var_paper))
         if wheel and r.encoder_angle is not None:
             # The command's own value when it is the torque held: the observer converts it as
@@ -147,24 +146,17 @@ class PlantTopics:
                    else self.units.torque_to_si(effort))
             self.wheel.publish(self._wheel_bytes(t_s, r.encoder_angle, r.encoder_velocity, tau))
 
-    def _layout(self, shape: tuple, build) -> FixedLayout:
-        layout = self._layouts.get(shape)
-        if layout is None:
-            n = build.__code__.co_argcount - 1
-            layout = self._layouts[shape] = FixedLayout(build, n, serialize_message)
-        return layout
-
     def _imu_bytes(self, t_s, gyro, force, var_gyro, var_force) -> bytes:
         has_gyro, has_force = gyro is not None, force is not None
-        layout = self._layout(("imu", has_gyro, has_force), lambda t, g, fz, fx, vg, vz, vx: (
+        layout = self._layouts.get(("imu", has_gyro, has_force), lambda t, g, fz, fx, vg, vz, vx: (
             convert.imu_msg(t, self.frame, g if has_gyro else None,
-                            (fz, fx) if has_force else None, vg, (vz, vx))))
+                            (fz, fx) if has_force else None, vg, (vz, vx))), 6)
         return layout.pack(t_s, gyro if has_gyro else 0.0, *(force if has_force else (0.0, 0.0)),
                            var_gyro, *var_force)
 
     def _wheel_bytes(self, t_s, angle, velocity, effort) -> bytes:
         # An empty velocity or effort field is a shape of its own.
         has_v, has_e = math.isfinite(velocity), math.isfinite(effort)
-        layout = self._layout(("wheel", has_v, has_e), lambda t, a, v, e: convert.wheel_msg(
-            t, self.joint, a, v if has_v else math.nan, effort=e if has_e else math.nan))
+        layout = self._layouts.get(("wheel", has_v, has_e), lambda t, a, v, e: convert.wheel_msg(
+            t, self.joint, a, v if has_v else math.nan, effort=e if has_e else math.nan), 3)
         return layout.pack(t_s, angle, velocity, effort)
