@@ -41,7 +41,7 @@ def canonical(data: bytes, msg) -> bytes:
     pads: list = []
     size = 4 + _message_size(msg, 0, pads)
     if len(data) < size:
-        raise ValueError(f"cdr_size {size} beyond the {len(data)} bytes serialized")
+        raise ValueError(f"CDR size {size} beyond the {len(data)} bytes serialized")
     buf = bytearray(data[:size])
     for start, stop in pads:
         buf[4 + start:4 + stop] = bytes(stop - start)
@@ -81,7 +81,7 @@ def _field_size(value, kind: str, end: int, pads: list) -> int:
         return _aligned(end, 4, pads) + 4 + len(value.encode()) + 1
     if "/" in kind:
         return _message_size(value, end, pads)
-    raise ValueError(f"cdr_size: no rule for a field of type {kind!r}")
+    raise ValueError(f"CDR size: no rule for a field of type {kind!r}")
 
 
 def _offsets(data: bytes, pattern: bytes) -> list[int]:

@@ -33,7 +33,7 @@ from .status import Peers
 
 
 class PlantTopics:
-    """The plant's lifecycle publishers, one preallocated message each (publish serializes).
+    """The plant's lifecycle publishers: the sensor topics and the true state as patched bytes.
 
     tick(t_s) is called after each /clock message, end() at the end of the run and warn(text)
     for the runner's warnings: the node's timer, transition and log.
