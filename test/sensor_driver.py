@@ -15,8 +15,8 @@ import sys
 
 import rclpy
 from geometry_msgs.msg import AccelWithCovarianceStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, JointState
 
 
@@ -29,7 +29,9 @@ def main():
     kind, rate, offset, jitter, out = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), \
         float(sys.argv[4]), sys.argv[5]
     rng = random.Random(int(sys.argv[6]) if len(sys.argv) > 6 else 0)
-    rclpy.init()
+    # The driver's own handlers end its loop: rclpy's SIGINT handler would shut the context
+    # down under a spin_once that can be creating its wait set (an RCLError, not a clean end).
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"test_{kind}_driver")
     newest = {}
     if kind in ("gyro", "accel"):
@@ -69,12 +71,10 @@ def main():
 
     node.create_timer(1.0 / rate, tick)
     stop = []
-    signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
-    try:
-        while rclpy.ok() and not stop:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass      # SIGINT: rclpy's handler shuts the context down, or Python raises
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *a: stop.append(1))
+    while not stop:
+        rclpy.spin_once(node, timeout_sec=0.1)
     print(f"published {count[0]}", flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
