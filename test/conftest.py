@@ -14,11 +14,11 @@ def paper():
     return P.load(CONFIG)
 
 
-# Modules whose tests run realtime loops or time wall-clock behaviour: run alone, so that the
-# other tests' load cannot change what they measure (the others run two at a time).
-SERIAL = {"test_ros_realtime.py", "test_reliability.py", "test_lifecycle.py",
-          "test_real_sensors.py", "test_ros_faults.py", "test_ros_spin.py",
-          "test_scheduling.py", "test_foxglove_live.py"}
+# Modules whose tests all run realtime loops or time wall-clock behaviour: run alone, so that
+# the other tests' load cannot change what they measure (the others run two at a time). In
+# modules that mix, such a test carries @pytest.mark.serial itself.
+SERIAL = {"test_lifecycle.py", "test_real_sensors.py", "test_ros_faults.py",
+          "test_ros_spin.py", "test_scheduling.py", "test_foxglove_live.py"}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -2,6 +2,7 @@
 a foreign lifecycle client (what `ros2 lifecycle get/set` does), a teleop left publishing
 commands, an observer fed by half a robot."""
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -10,6 +11,7 @@ from ros_util import CONFIG, needs_netns, probe, procs, ros_env, spin_until  # n
 
 PY = sys.executable
 NODES = ("/wip_plant", "/wip_observer", "/wip_pid")
+DURATION = 80              # time units of the paused run: 18 s of wall time
 
 
 def start_bringup(procs, env, tmp_path, *args):  # noqa: F811
@@ -69,12 +71,12 @@ def test_a_foreign_lifecycle_client_pauses_the_pid_and_the_loop_recovers(procs, 
     env = ros_env()
     node, ex = probe(env, "operator")
     lc = Lifecycle(node, ex)
-    # Paused near t = 60, then 45 time units (10 s) for the loop to show it recovered.
-    pr, js = start_bringup(procs, env, tmp_path, "--duration", "110",
+    # Paused near t = 31, then 45 time units (10 s) for the loop to show it recovered.
+    pr, js = start_bringup(procs, env, tmp_path, "--duration", str(DURATION),
                            "--set", "ros.torque_zero_after=0.3")
     spin_until(ex, lambda: all(lc.state(n) == "active" for n in NODES), 90,
                "all three nodes active")
-    time.sleep(14.0)                  # t ~ 60: the start's swing has settled
+    time.sleep(7.0)          # t ~ 31: the start's swing has settled (|alpha| < 1e-4 by t = 20)
     assert lc.set("/wip_pid", "deactivate")
     assert lc.state("/wip_pid") == "inactive"
     t_off = time.monotonic()
@@ -85,7 +87,7 @@ def test_a_foreign_lifecycle_client_pauses_the_pid_and_the_loop_recovers(procs, 
     code, s, out = finish(pr, js, ex, 120)
     assert code == 0, out
     pl, pid = s["plant"], s["pid"]
-    assert not pl["fallen"] and pl["t"] >= 110 - 1e-9, out
+    assert not pl["fallen"] and pl["t"] >= DURATION - 1e-9, out
     assert pl["zeroed"] >= 1, pl                  # what a dead controller gets
     assert pid["activations"] == 2 and pid["commands"] > 500, pid
     # The end of the run is not a fault: the manager deactivates the PID as the plant ends.
@@ -102,7 +104,7 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
     node, ex = probe(env, "teleop")
     lc = Lifecycle(node, ex)
     plant_diag = diagnostics(node, "wip_plant: loop")
-    # 20 s of wall time: 8 s of the teleop, then its status clears within a second or two.
+    # 8 s of the teleop, its status clears within a second or two, then Ctrl-C (at most 20 s).
     pr, js = start_bringup(procs, env, tmp_path, "--duration", "90",
                            "--set", "ros.diagnostics_period=0.2")
     spin_until(ex, lambda: lc.state("/wip_plant") == "active", 90, "the plant active")
@@ -121,7 +123,10 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
     t1 = time.monotonic()
     spin_until(ex, lambda: any(t > t1 + 0.5 and st.level != b"\x02" for t, st in plant_diag),
                10, "the plant's status to clear once the teleop is gone")
-    code, s, out = finish(pr, js, ex, 120)
+    spin_until(ex, lambda: time.monotonic() > t1 + 3.0, 5, "the loop to run on")
+    assert pr.poll() is None, "the run ended before the teleop's status cleared"
+    pr.send_signal(signal.SIGINT)                 # Ctrl-C: a clean stop with a summary
+    code, s, out = finish(pr, js, ex, 60)
     assert code == 0, out
     pl = s["plant"]
     assert not pl["fallen"], out

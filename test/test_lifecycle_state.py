@@ -32,7 +32,8 @@ node, asker = Probe("state_probe"), rclpy.create_node("state_asker")
 ex = MultiThreadedExecutor(2)
 ex.add_node(node)
 ex.add_node(asker)
-threading.Thread(target=ex.spin, daemon=True).start()
+spinner = threading.Thread(target=ex.spin)
+spinner.start()
 change = asker.create_client(ChangeState, "/state_probe/change_state")
 get = asker.create_client(GetState, "/state_probe/get_state")
 assert change.wait_for_service(10) and get.wait_for_service(10)
@@ -46,8 +47,13 @@ out = [("start", None, node.state, get.call(GetState.Request(), 10).current_stat
 for name, tid in steps:
     ok = change.call(ChangeState.Request(transition=T(id=tid)), 10).success
     out.append((name, ok, node.state, get.call(GetState.Request(), 10).current_state.label))
-print(json.dumps(out))
+print(json.dumps(out), flush=True)
+# The spinning thread ends before the nodes and the context go: a process that exits while
+# it still waits aborts ("terminate called without an active exception").
 ex.shutdown()
+spinner.join(10)
+node.destroy_node()
+asker.destroy_node()
 rclpy.try_shutdown()
 '''
 

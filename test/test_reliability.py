@@ -141,6 +141,7 @@ def diag_values(statuses, name):
     return ({kv.key: kv.value for kv in mine[-1].values}, mine[-1]) if mine else ({}, None)
 
 
+@pytest.mark.serial
 @needs_netns
 def test_every_subscriber_rejects_counts_and_throttles_bad_input(procs, probe):  # noqa: F811
     """PID (estimate), plant (command), observer (IMU, encoder and, for the UKF, the command):
@@ -300,6 +301,7 @@ TALL = ("ros.mode:=realtime", "wheel_radius:=40.0", "ros.sensor_rate_hz:=50.0",
         "ros.watchdog_timeout:=0.6", "ros.torque_zero_after:=1.5", "observer.method:=inversion")
 
 
+@pytest.mark.serial
 @needs_netns
 def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
         procs, probe, tmp_path):  # noqa: F811
@@ -354,6 +356,7 @@ def test_killed_observer_zero_torque_then_resume_killed_pid_hold_then_zero(
     assert s["fallen"] is fell and (s["fall"] is None) is (not fell)
 
 
+@pytest.mark.serial
 @needs_netns
 def test_killed_pid_in_lockstep_plant_holds_exactly_torque_zero_after_then_zeroes(
         procs, probe, tmp_path):  # noqa: F811

@@ -12,6 +12,7 @@ from ros_util import (bringup, CONFIG, needs_netns, probe, procs, read_trace,  #
 pytestmark = needs_netns
 
 
+@pytest.mark.serial
 def test_realtime_paper_run_stays_upright(procs, tmp_path):  # noqa: F811
     """Wall-clock timers, 1 kHz sensors (rounded to 23 samples per 22.58 ms period)."""
     trace = tmp_path / "trace.csv"
@@ -31,6 +32,7 @@ def test_realtime_paper_run_stays_upright(procs, tmp_path):  # noqa: F811
     assert s["observer"]["lifecycle_state"] == "inactive"
 
 
+@pytest.mark.serial
 def test_sensor_topics_remap_the_ros_way(procs, probe, tmp_path):  # noqa: F811
     """--remap wip/imu:=/real/imu (passed to every node as -r): the sensor observer runs on
     the remapped names and nothing is published on the defaults."""
