@@ -7,7 +7,7 @@ bash scripts/ensure-venv.sh
 source scripts/dds-env.sh
 # Arguments go to pytest. With a test path among them, those tests run one at a time; without,
 # the whole test/ folder runs: the tests marked serial (wall-clock timing, test/conftest.py)
-# alone, after the others, which run two at a time, each worker in a private network namespace.
+# alone, after the others, which run three at a time, each worker in a private network namespace.
 for a in "$@"; do
   if [[ "$a" != -* && -e "$a" ]]; then
     exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q "$@"

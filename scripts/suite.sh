@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The whole suite (run by ./run-tests.sh inside its network namespace): the tests that are not
-# marked serial two at a time (pytest-xdist), then the serial ones alone. Exit 0 only if both
+# marked serial three at a time (pytest-xdist; on two cores, since they wait for processes and
+# DDS a fifth of the time, three workers keep both cores busy), then the serial ones alone. Exit 0 only if both
 # passed; the wall time of each part and of the whole is printed.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -9,7 +10,7 @@ py="$root/.venv/bin/python"
 # -p no:rerunfailures: that plugin (a colcon dependency) serves its xdist socket on the
 # controller's loopback, which the workers' own namespaces cannot reach.
 t0=$SECONDS
-"$py" -m pytest -q -n 2 --dist worksteal -p no:rerunfailures --durations=15 -m "not serial" test "$@"
+"$py" -m pytest -q -n 3 --dist worksteal -p no:rerunfailures --durations=15 -m "not serial" test "$@"
 rc1=$?
 t1=$SECONDS
 "$py" -m pytest -q --durations=10 -m serial test "$@"

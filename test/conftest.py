@@ -15,7 +15,7 @@ def paper():
 
 
 # Modules whose tests all run realtime loops or time wall-clock behaviour: run alone, so that
-# the other tests' load cannot change what they measure (the others run two at a time). In
+# the other tests' load cannot change what they measure (the others run three at a time). In
 # modules that mix, such a test carries @pytest.mark.serial itself.
 SERIAL = {"test_lifecycle.py", "test_real_sensors.py", "test_ros_faults.py",
           "test_ros_spin.py", "test_scheduling.py", "test_foxglove_live.py"}
@@ -25,12 +25,16 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in SERIAL:
             item.add_marker(pytest.mark.serial)
+    # The longest tests first: a worker that drew one last would hold the parallel part up.
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
 
 
 def pytest_configure(config):
     config.addinivalue_line(
         "markers", "serial: the test's assertions depend on wall-clock timing (realtime "
         "deadlines, watchdogs, rates): ./run-tests.sh runs it alone, after the others")
+    config.addinivalue_line(
+        "markers", "long: a test of a minute or more (a cold compile): started first")
     if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("WIP_IN_NETNS") == "1":
         private_network()
 

@@ -49,6 +49,7 @@ def test_monte_carlo_verdicts_in_words():
     assert text.count("with 2 dt") == 4
 
 
+@pytest.mark.long
 @needs_netns
 def test_the_demo_runs_end_to_end_on_a_short_run(tmp_path):
     out = tmp_path / "demo"

@@ -9,10 +9,13 @@ import sys
 import threading
 import time
 
+import pytest
+
 from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
 from wip_core import precompile
 
 
+@pytest.mark.long
 @needs_netns
 def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path):  # noqa: F811
     env = ros_env()
