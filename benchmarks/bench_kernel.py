@@ -1,10 +1,10 @@
 """The headless loop's speed, side by side in one run, all at the same duration (default T = 5000).
 
 Time units per second (dimensionless model time simulated per wall second) of:
-  1. wip-simulate end to end, in process (wip_core.simulate.main: parameters, gain check, the
-     compiled loop wip_core.fastloop, the CSV, the summary), and split into the loop and the
-     CSV; also as a command (wall time, with the interpreter's start, the imports and numba's
-     cache load);
+  1. wip-simulate end to end, in process (wip_core.harness.simulate.main: parameters, gain check,
+     the compiled loop wip_core.harness.fastloop, the CSV, the summary), and split into the loop
+     and the CSV; also as a command (wall time, with the interpreter's start, the imports and
+     numba's cache load);
   2. the general path wip-simulate ran before (loop.closed_loop + loop.write_csv);
   3. the plain-Python loop: fastloop's same source run by the interpreter
      (NUMBA_DISABLE_JIT=1, in a child process, since numba's switch is process-wide);
@@ -59,8 +59,9 @@ def set_args(sets) -> list:
 
 
 def kernel_rate(periods: int, repeat: int) -> float:
-    from wip_core import kernel, params as P
-    from wip_core.model import Plant
+    from wip_core.dynamics import kernel
+    from wip_core import params as P
+    from wip_core.dynamics.model import Plant
     p = P.validate({})
     pl = Plant(p)
 
@@ -76,7 +77,8 @@ def kernel_rate(periods: int, repeat: int) -> float:
 
 def python_loops(duration: float, repeat: int, tmp: str) -> dict:
     """Seconds of each Python-side measurement, per loop."""
-    from wip_core import fastloop as F, loop as S, params as P, simulate
+    from wip_core.harness import fastloop as F, loop as S, simulate
+    from wip_core import params as P
     out = {}
     for name, sets in LOOPS.items():
         p = P.load(CONFIG, sets)
@@ -107,7 +109,8 @@ def python_loops(duration: float, repeat: int, tmp: str) -> dict:
 
 def plain_python(duration: float) -> float:
     """Seconds of fastloop's source, interpreted whole, for the noise-free loop."""
-    code = ("import json, sys, time\nfrom wip_core import fastloop as F, params as P\n"
+    code = ("import json, sys, time\nfrom wip_core import params as P\n"
+            "from wip_core.harness import fastloop as F\n"
             f"p = P.load({CONFIG!r}, {LOOPS['noise-free']!r})\n"
             "t0 = time.perf_counter()\n"
             f"F.simulate(p, {duration!r})\n"
@@ -152,7 +155,8 @@ def paired(duration: float, c: dict, rounds: int) -> dict:
 
     The host's load comes in bursts of seconds; alternating puts both sides under the same.
     """
-    from wip_core import fastloop as F, params as P
+    from wip_core.harness import fastloop as F
+    from wip_core import params as P
     out = {}
     for name, sets in LOOPS.items():
         p = P.load(CONFIG, sets)
@@ -194,7 +198,7 @@ def kalman_steps():
 
 def kalman_split(p, duration: float) -> dict:
     """Seconds per step (its own time) of one closed_loop run, and 'total'."""
-    from wip_core import loop as S
+    from wip_core.harness import loop as S
     acc = {}
     stack = []
 
@@ -229,7 +233,8 @@ def kalman_split(p, duration: float) -> dict:
 
 
 def kalman_loops(duration: float, repeat: int) -> dict:
-    from wip_core import loop as S, params as P
+    from wip_core.harness import loop as S
+    from wip_core import params as P
     out = {}
     for name, sets in KALMAN.items():
         p = P.load(CONFIG, sets)

@@ -3,7 +3,7 @@
 Measured side by side in one run, on the paper's parameters with the paper's uniform
 relative errors (sensors.model = paper_relative, sensors.error_bound = --level) and the
 corrected inversion observer (observer.method = inversion):
-  1. wip_core.loop.closed_loop (core sensors + InversionObserver + DiscretePID, one
+  1. wip_core.harness.loop.closed_loop (core sensors + InversionObserver + DiscretePID, one
      trajectory at a time) in a Python loop over trajectories: the same computation as
      the engine, bit for bit (test_montecarlo.py);
   2. the same loop with the noise-free ExactObserver (the cheapest the simulator gets:
@@ -207,7 +207,7 @@ def main():
     args = ap.parse_args()
 
     from wip_core.estimation import ExactObserver
-    from wip_core.loop import closed_loop
+    from wip_core.harness.loop import closed_loop
     from wip_tools.mc_engine import simulate_batch
 
     p = P.validate({"sensors.model": "paper_relative", "sensors.error_bound": args.level,

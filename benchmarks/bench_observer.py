@@ -17,10 +17,10 @@ import time
 import numpy as np
 
 from wip_core import params as P
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core.estimation import make_observer
 from wip_core.params import time_unit_s
-from wip_core.sensors import make_sensors
+from wip_core.sensing.sensors import make_sensors
 
 METHODS = [
     ("exact", {"observer.method": "exact"}),

@@ -162,7 +162,7 @@ def main() -> int:
                     help="scheduling settings to run (comma-separated; see above)")
     args = ap.parse_args()
     env = netns_dds_env()
-    from wip_core import loop
+    from wip_core.harness import loop
     from wip_ros import ros_params as RP
     p = RP.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))

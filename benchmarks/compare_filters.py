@@ -28,7 +28,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "src", "wip_core"))
 
 from wip_core import params as P  # noqa: E402
-from wip_core import loop as S  # noqa: E402
+from wip_core.harness import loop as S  # noqa: E402
 from wip_core.estimation import make_observer  # noqa: E402
 
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")

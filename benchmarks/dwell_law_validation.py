@@ -1,4 +1,4 @@
-"""Validate the dwell-time law (wip_core.dwell_law) against the Monte Carlo engine.
+"""Validate the dwell-time law (wip_core.analysis.dwell_law) against the Monte Carlo engine.
 
 Two phases, so that the long Monte Carlo runs once:
 
@@ -60,7 +60,7 @@ def base_params(sets=()):
     state is for nu = 0.05).
     """
     from wip_core import params as P
-    from wip_core.model import a_plus
+    from wip_core.dynamics.model import a_plus
     p = P.load(CONFIG, ["observer.method=inversion", *sets])
     if any(s.startswith("nu=") for s in sets):
         p = P.validate({**p, "initial.A": a_plus(p)})
@@ -69,7 +69,7 @@ def base_params(sets=()):
 
 def offgrid_duration(p) -> float:
     """Long enough that the noise-free wheel has stopped at about 3/4 of it."""
-    from wip_core.model import branch_beta_ddot
+    from wip_core.dynamics.model import branch_beta_ddot
     t_stop = abs(p["initial.beta_dot"] / branch_beta_ddot(p, 1))
     return float(math.ceil(t_stop / 0.75 / 10.0) * 10.0)
 
@@ -159,8 +159,8 @@ def load_mc(which: str, out_dir: str):
 
 def compare(which: str, out_dir: str, n_law: int):
     """Rows: one per setting x width x source, measured beside predicted."""
-    from wip_core import dwell as D
-    from wip_core import dwell_law as L
+    from wip_core.analysis import dwell as D
+    from wip_core.analysis import dwell_law as L
     from wip_core import params as P
     meta, z = load_mc(which, out_dir)
     rows = []

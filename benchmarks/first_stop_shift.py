@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core import params as P
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config",

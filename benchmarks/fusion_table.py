@@ -1,6 +1,6 @@
 """Rms alpha error of the observers in the closed loop against the sensor timing.
 
-The headless loop (wip_core.loop.closed_loop, the estimate drives the PID) runs for
+The headless loop (wip_core.harness.loop.closed_loop, the estimate drives the PID) runs for
 --duration model time units per case, with the sensors either read synchronously (one combined
 reading at each control instant: the baseline) or through three drivers
 (sensors.timing=drivers: gyro, accelerometer and encoder streams, each with its own rate,
@@ -34,7 +34,7 @@ import traceback
 import numpy as np
 
 from wip_core import params as P
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core.params import time_unit_s
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "wip.yaml")

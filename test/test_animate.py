@@ -10,9 +10,10 @@ from matplotlib.colors import to_rgba
 from PIL import Image
 
 from conftest import CONFIG
-from wip_core import kernel, loop
+from wip_core.dynamics import kernel
+from wip_core.harness import loop
 from wip_core import params as P
-from wip_core.model import surface_arrays
+from wip_core.dynamics.model import surface_arrays
 from wip_tools import animate as AN
 
 BIN = os.path.dirname(sys.executable)

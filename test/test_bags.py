@@ -339,7 +339,7 @@ def test_recorded_imu_is_the_specific_force_of_the_recorded_true_state(ros_env, 
     from geometry_msgs.msg import AccelWithCovarianceStamped
     from sensor_msgs.msg import Imu, JointState
     from wip_core import params as P
-    from wip_core.sensors import accel_reading
+    from wip_core.sensing.sensors import accel_reading
     config = str(HERE.parent / "config" / "wip.yaml")
     p = P.load(config)
     assert p["sensors.accel_definition"] == "paper"

@@ -63,7 +63,8 @@ def test_the_demo_runs_end_to_end_on_a_short_run(tmp_path):
     assert "wip-compile: done" in r.stderr + r.stdout
     assert "compiling the core's numba code" not in r.stdout + r.stderr   # no node compiled
     # and wip-simulate finds its compiled loop and CSV writer there too
-    probe = ("import sys\nfrom wip_core import jit, simulate\n"
+    probe = ("import sys\nfrom wip_core.compiled import jit\n"
+             "from wip_core.harness import simulate\n"
              "code = simulate.main(['--duration', '1', '--out', sys.argv[1]])\n"
              "print(code, jit.cache_misses())\n")
     q = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "s.csv")], cwd=ROOT,

@@ -1,10 +1,10 @@
-"""Dwell statistics (wip_core.dwell): recover known visit-length distributions."""
+"""Dwell statistics (wip_core.analysis.dwell): recover known visit-length distributions."""
 import math
 
 import numpy as np
 import pytest
 
-from wip_core import dwell as D
+from wip_core.analysis import dwell as D
 
 
 def test_visit_lengths_exact_and_censoring():
@@ -100,7 +100,7 @@ def test_no_visits_cannot_be_tested():
 # --- wip-analyze on a CSV and on a bag ------------------------------------------------------
 
 def _write_csv(path, t, beta_dot, beta_dot_obs):
-    from wip_core.loop import COLUMNS
+    from wip_core.harness.loop import COLUMNS
     with open(path, "w") as fh:
         fh.write(",".join(COLUMNS) + "\n")
         for i in range(t.size):

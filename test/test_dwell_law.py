@@ -1,4 +1,4 @@
-"""The dwell-time law (wip_core.dwell_law): its closed forms, their limits, and the reduced
+"""The dwell-time law (analysis.dwell_law): its closed forms, their limits, and the reduced
 model against the Monte Carlo engine (docs/analysis.md, "The dwell-time law")."""
 import copy
 import csv
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from wip_core import dwell as D
-from wip_core import dwell_law as L
+from wip_core.analysis import dwell as D
+from wip_core.analysis import dwell_law as L
 from wip_core import params as P
-from wip_core.model import Plant, a_plus, branch_beta_ddot
-from wip_core.pid import DiscretePID
+from wip_core.dynamics.model import Plant, a_plus, branch_beta_ddot
+from wip_core.control.pid import DiscretePID
 
 from conftest import CONFIG
 
@@ -381,7 +381,7 @@ def test_montecarlo_csv_has_the_law_beside_every_row(tmp_path):
 
 
 def test_analyze_prints_the_law_beside_a_run(tmp_path, capsys):
-    from wip_core import loop as S
+    from wip_core.harness import loop as S
     from wip_tools import analyze as A
     sets = NEAR + ["observer.method=inversion", "sensors.model=paper_additive",
                    "sensors.error_bound=0.003"]

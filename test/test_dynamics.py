@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from wip_core import kernel, params as P
-from wip_core.model import Plant, a_plus, branch_beta_ddot
-from wip_core.loop import closed_loop
+from wip_core.dynamics import kernel
+from wip_core import params as P
+from wip_core.dynamics.model import Plant, a_plus, branch_beta_ddot
+from wip_core.harness.loop import closed_loop
 
 
 def first_integral(p, y, u):

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wip_core import params as P
-from wip_core import loop as S, simulate
+from wip_core.harness import loop as S, simulate
 from wip_core.estimation import EKFObserver, make_observer
-from wip_core.sensors import Reading
+from wip_core.sensing.sensors import Reading
 from conftest import CONFIG
 
 

@@ -1,4 +1,4 @@
-"""The compiled closed loop (wip_core.fastloop) is closed_loop bit for bit where it runs."""
+"""The compiled closed loop (harness.fastloop) is closed_loop bit for bit where it runs."""
 import json
 import math
 import os
@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from wip_core import fastloop as F
-from wip_core import loop as S
+from wip_core.harness import fastloop as F
+from wip_core.harness import loop as S
 from wip_core import params as P
-from wip_core import simulate
+from wip_core.harness import simulate
 
 from conftest import CONFIG, ROOT
 
@@ -81,7 +81,8 @@ def test_the_python_source_gives_the_compiled_rows():
 
 CHILD = """
 import json, sys
-from wip_core import fastloop as F, params as P
+from wip_core.harness import fastloop as F
+from wip_core import params as P
 p = P.load(sys.argv[1], json.loads(sys.argv[2]))
 r = F.simulate(p, float(sys.argv[3]))
 sys.stdout.write(r.table.tobytes().hex())
@@ -181,7 +182,7 @@ def test_the_compiled_repr_is_repr(tmp_path):
 WRITE_CHILD = """
 import sys
 import numpy as np
-from wip_core import loop as S
+from wip_core.harness import loop as S
 S.write_table(sys.argv[1], np.load(sys.argv[2]), (7, 15))
 """
 

@@ -1,4 +1,4 @@
-"""The figures of wip-plot and wip-analyze (wip_core.plot) read at a glance.
+"""The figures of wip-plot and wip-analyze (wip_tools.plot) read at a glance.
 
 Each expected line is present (by its label), has finite data, and its colour stands out
 from the axes' background; observed is drawn over true, thinner, so neither hides the
@@ -13,9 +13,9 @@ import pytest
 from matplotlib.colors import to_rgba
 
 from conftest import CONFIG
-from wip_core import loop
+from wip_core.harness import loop
 from wip_core import params as P
-from wip_core import plot as F
+from wip_tools import plot as F
 
 L = F.LABELS
 MIN_CONTRAST = 0.3      # relative-luminance difference against the axes background
@@ -208,7 +208,7 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
     from rosbags.typesys.stores.ros2_jazzy import (builtin_interfaces__msg__Time as Time,
                                                    sensor_msgs__msg__JointState as JS,
                                                    std_msgs__msg__Header as Header)
-    from wip_core.model import TRUE_STATE_NAMES
+    from wip_core.dynamics.model import TRUE_STATE_NAMES
     from wip_tools import analyze as A
     from wip_tools.bagio import typestore
     from wip_tools.bagwrite import CrashSafeWriter

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
-from wip_core import precompile
+from wip_core.compiled import precompile
 
 
 @pytest.mark.long
@@ -39,7 +39,8 @@ def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path)
     assert "still compiling" in out and "still waiting" in out and "compiled in" in out
     assert "No transition matching" not in out          # one request per transition
     # What they wrote is whole: a third process loads both loops without compiling.
-    probe = ("from wip_core import jit, loop, params as P\n"
+    probe = ("from wip_core import params as P\nfrom wip_core.compiled import jit\n"
+             "from wip_core.harness import loop\n"
              "for m in ('exact', 'inversion'):\n"
              "    loop.warm_up(dict(P.defaults(), **{'observer.method': m}))\n"
              "print(jit.cache_misses())\n")
@@ -48,7 +49,7 @@ def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path)
     assert r.returncode == 0 and r.stdout.strip() == "0", r.stdout + r.stderr
 
 
-HOLD = ("import sys, time\nfrom wip_core.precompile import cache_lock\n"
+HOLD = ("import sys, time\nfrom wip_core.compiled.precompile import cache_lock\n"
         "with cache_lock():\n    print('in', flush=True)\n    time.sleep(float(sys.argv[1]))\n")
 
 
@@ -77,7 +78,7 @@ def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
     first = holding_the_lock(env, 1.0)
     # The second one runs what a node runs (precompile.warm) in a lock the first one holds,
     # with a heartbeat faster than the wait, so it must speak before the first lets go.
-    probe = ("import threading\nfrom wip_core import precompile\n"
+    probe = ("import threading\nfrom wip_core.compiled import precompile\n"
              "waiting, started = threading.Event(), threading.Event()\n"
              "with precompile.Heartbeat(print, 'compiling', after=0.1, every=0.3, "
              "started=started, waiting=waiting, waited='waiting for the other'):\n"
@@ -94,7 +95,7 @@ def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
 
 
 def test_cache_lock_does_not_call_an_uncontended_lock_a_wait(tmp_path, monkeypatch):
-    from wip_core import jit
+    from wip_core.compiled import jit
     monkeypatch.setattr(jit, "CACHE_DIR", str(tmp_path / "numba-x"))
     waiting = threading.Event()
     with precompile.cache_lock(waiting):
@@ -141,7 +142,8 @@ print(",".join(heavy))
 
 def test_the_gains_check_imports_no_numba():
     """The PID node and the bring-up check the gains on a plain copy of the kernel."""
-    probe = ("import sys\nfrom wip_core import params as P, stability as S\n"
+    probe = ("import sys\nfrom wip_core import params as P\n"
+             "from wip_core.control import stability as S\n"
              "print(S.check_gains(P.defaults()).stable, 'numba' in sys.modules)\n")
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                        timeout=60)
@@ -154,7 +156,7 @@ def test_help_imports_neither_rclpy_nor_numba():
     for argv in (["wip_sim_node.cli", "main", "wip-plant", "--help"],
                  ["wip_observer_node.cli", "main", "wip-observer", "-h"],
                  ["wip_pid_node.cli", "main", "wip-pid", "--help"],
-                 ["wip_core.simulate", "main", "--help"],
+                 ["wip_core.harness.simulate", "main", "--help"],
                  ["wip_bringup.bringup", "main", "--help"],
                  ["wip_tools.analyze", "main", "--help"],
                  ["wip_tools.montecarlo_cli", "main", "--help"],
@@ -168,7 +170,7 @@ def test_help_imports_neither_rclpy_nor_numba():
 
 SIMULATE = """
 import sys
-from wip_core import simulate
+from wip_core.harness import simulate
 duration, out, own = sys.argv[1:]
 code = simulate.main(["--duration", duration, "--out", out], own_process=own == "own")
 print(code, "numba" in sys.modules)
@@ -178,7 +180,8 @@ print(code, "numba" in sys.modules)
 def test_a_short_wip_simulate_is_interpreted_with_the_compiled_rows(tmp_path):
     """A run shorter than loading the compiled loop takes is interpreted, without numba, and
     writes the compiled loop's file byte for byte; a longer one loads the compiled loop."""
-    from wip_core import fastloop_scope as FS, params as P
+    from wip_core.harness import fastloop_scope as FS
+    from wip_core import params as P
     p = P.defaults()
     limit = FS.INTERPRET_UP_TO_SUBSTEPS / P.substeps(p["dt"], p["h"]) * p["dt"]
     assert FS.interpret_quicker(p, limit) and not FS.interpret_quicker(p, limit + p["dt"])
@@ -210,7 +213,7 @@ def test_heartbeat_does_not_call_a_slow_cache_load_compiling():
 
 
 def test_numba_s_compile_event_is_what_sets_started():
-    from wip_core import jit
+    from wip_core.compiled import jit
     with precompile.compiling() as started:
         jit.njit(lambda x: x + 1)(1)          # a new function: compiled, never cached
     assert started.is_set()

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
-from wip_core import loop, params as P
+from wip_core.harness import loop
+from wip_core import params as P
 from wip_core.estimation import Estimate, Fused, Why
-from wip_core.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd, Measurement,
-                             measurements)
+from wip_core.estimation.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd,
+                                        Measurement, measurements)
 from wip_core.params import time_unit_s
-from wip_core.sensors import make_sensors
-from wip_core.timing import Schedule
+from wip_core.sensing.sensors import make_sensors
+from wip_core.sensing.timing import Schedule
 
 from conftest import CONFIG
 
@@ -148,7 +149,7 @@ def test_a_synchronous_reading_reaches_the_observer_unchanged(paper):
     obs = Aligned()
     fe = FusionFrontEnd(p, obs)
     r = make_sensors(p)
-    from wip_core.model import Plant
+    from wip_core.dynamics.model import Plant
     s = Plant(p).sample()
     x = r.read(s)
     for m in measurements(x, None, s.t + 1e-12):

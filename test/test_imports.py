@@ -153,6 +153,31 @@ def test_no_import_cycle_in_src():
     assert not found, "import cycles:\n  " + "\n  ".join(found)
 
 
+# The core's roles (docs/architecture.md): the science, with the parameters and the compile
+# cache it rests on, imports neither the closed-loop harness nor the analysis; nothing in the
+# core imports ROS or the tools.
+SCIENCE = ("wip_core.dynamics", "wip_core.sensing", "wip_core.estimation", "wip_core.control",
+           "wip_core.params", "wip_core.compiled")
+ABOVE_SCIENCE = ("wip_core.harness", "wip_core.analysis")
+
+
+def in_part(module: str, parts: tuple) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in parts)
+
+
+def test_the_science_imports_neither_the_harness_nor_the_analysis():
+    g = import_graph(SRC)
+    core = {m for m in g if m.startswith("wip_core")}
+    assert {m.split(".")[1] for m in core if m.count(".") >= 1} == {
+        "dynamics", "sensing", "estimation", "control", "harness", "analysis", "compiled",
+        "params"}, sorted(core)
+    wrong = sorted(f"{a} -> {b}" for a in core if in_part(a, SCIENCE)
+                   for b in g[a] if in_part(b, ABOVE_SCIENCE))
+    assert not wrong, wrong
+    outside = sorted(f"{a} -> {b}" for a in core for b in g[a] if not b.startswith("wip_core"))
+    assert not outside, outside
+
+
 def test_only_wip_ros_rcl_raw_reaches_into_rclpy_s_implementation():
     # rclpy's own implementation module and a C handle's methods are not its public API: one
     # wrapper uses them (wip_ros.rcl_raw, with its fallback), nothing else does.

@@ -1,4 +1,4 @@
-"""The core's numba cache is keyed by all of its sources (wip_core.jit): numba itself checks a
+"""The core's numba cache is keyed by all of its sources (compiled.jit): numba itself checks a
 cached function against its own file only, and the compiled loops call across files."""
 import os
 import shutil
@@ -8,7 +8,7 @@ import time
 
 import numba
 
-from wip_core import jit
+from wip_core.compiled import jit
 
 from conftest import CONFIG
 
@@ -17,7 +17,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def test_the_key_changes_with_any_core_source_and_only_then(tmp_path):
     root = tmp_path / "wip_core"
-    shutil.copytree(os.path.dirname(jit.__file__), root,
+    shutil.copytree(jit.PACKAGE, root,
                     ignore=shutil.ignore_patterns("__pycache__"))
     k0 = jit.source_key(str(root))
     assert jit.source_key(str(root)) == k0
@@ -47,7 +47,7 @@ def test_only_the_trees_old_caches_are_pruned(tmp_path):
 
 
 def test_numba_caches_the_core_there():
-    from wip_core import kernel
+    from wip_core.dynamics import kernel
     assert numba.config.CACHE_DIR == jit.CACHE_DIR
     kernel.surface_z(0.3, kernel.Z_CONSTANT, 0.01)
     assert any(f.startswith("kernel.surface_z") for _d, _s, fs in os.walk(jit.CACHE_DIR)
@@ -62,12 +62,12 @@ def test_an_edited_callee_reaches_its_cached_caller(tmp_path):
     seconds where fastloop.run takes a minute.
     """
     root = tmp_path / "src"
-    shutil.copytree(os.path.dirname(jit.__file__), root / "wip_core",
+    shutil.copytree(jit.PACKAGE, root / "wip_core",
                     ignore=shutil.ignore_patterns("__pycache__"))
     code = ("import sys; sys.path.insert(0, sys.argv[1])\n"
             "import numpy as np\n"
             "from wip_core import params as P\n"
-            "from wip_core.model import MODEL_CODES, surface_arrays\n"
+            "from wip_core.dynamics.model import MODEL_CODES, surface_arrays\n"
             "from wip_core.estimation.kalman import state_accel\n"
             f"p = P.load({CONFIG!r})\n"
             "x = np.array([0.1, 0.2, 0.05, 0.0, 3.0])   # alpha, alpha', u, beta, beta'\n"
@@ -82,7 +82,7 @@ def test_an_edited_callee_reaches_its_cached_caller(tmp_path):
         return out.split()[-2:]
     before = accel()
     assert before == accel()                # loaded from the cache: the same
-    kernel = root / "wip_core" / "kernel.py"
+    kernel = root / "wip_core" / "dynamics" / "kernel.py"
     src = kernel.read_text()
     # gamma (g/l scale of gravity) 1 % larger in the slipping equations: other accelerations.
     edited = src.replace("r1 = gamma * math.sin(alpha)", "r1 = 1.01 * gamma * math.sin(alpha)")
@@ -92,7 +92,7 @@ def test_an_edited_callee_reaches_its_cached_caller(tmp_path):
 
 
 def test_numba_loads_without_coverage_and_coverage_still_imports():
-    probe = ("import sys\nfrom wip_core import jit\njit.njit(lambda x: x)(1)\n"
+    probe = ("import sys\nfrom wip_core.compiled import jit\njit.njit(lambda x: x)(1)\n"
              "before = 'coverage' in sys.modules\nimport coverage\n"
              "from numba.misc import coverage_support\n"
              "print(before, coverage.__name__, coverage_support.coverage_available)\n")
@@ -100,7 +100,7 @@ def test_numba_loads_without_coverage_and_coverage_still_imports():
                        timeout=120)
     assert r.stdout.split() == ["False", "coverage", "False"], r.stdout + r.stderr[-2000:]
     # Under a coverage run (coverage imported first) numba reports to it as before.
-    probe = ("import coverage\nfrom wip_core import jit\njit.njit(lambda x: x)(1)\n"
+    probe = ("import coverage\nfrom wip_core.compiled import jit\njit.njit(lambda x: x)(1)\n"
              "from numba.misc import coverage_support\n"
              "print(coverage_support.coverage_available)\n")
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from ros_util import CONFIG, ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
-from wip_core import kernel
+from wip_core.dynamics import kernel
 from wip_ros import ros_params as RP
-from wip_core.model import TRUE_STATE_NAMES, TrueSample, surface_arrays
+from wip_core.dynamics.model import TRUE_STATE_NAMES, TrueSample, surface_arrays
 from wip_ros import contract as C
 from wip_sim_node.markers import (SURFACE_HALF_SPAN, SURFACE_POINTS, MarkerSchedule,
                                   RobotShape, Surface)
@@ -90,7 +90,7 @@ def test_uneven_ground_follows_the_kernels_profile(over):
     s = Surface(p, r)
     for b in (-7.0, -0.5, 0.0, 0.99, 1.0, 2.5, 4.0, 11.0):
         assert s.z(b) == kernel.surface_z(b, zk, zp)
-    # dC/dbeta = r (cos z, sin z) (wip_core.sensors): against a fine trapezoid from 0.
+    # dC/dbeta = r (cos z, sin z) (wip_core.sensing.sensors): against a fine trapezoid from 0.
     for b in (-6.0, 2.7, 9.5):
         bb = np.linspace(0.0, b, 400001)
         z = np.array([kernel.surface_z(x, zk, zp) for x in bb])

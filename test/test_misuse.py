@@ -271,7 +271,7 @@ def test_allowed_reads_as_english():
 
 
 def test_dwell_intervals_are_clipped_to_what_can_be():
-    from wip_core import dwell as D
+    from wip_core.analysis import dwell as D
     st = D.summarize([1, 1, 1, 1, 9], 0.1)
     lo, hi = st.ci_time
     assert math.isclose(lo, 0.1) and hi > st.mean_time   # a visit lasts one sample at least
@@ -283,7 +283,7 @@ def test_the_phase_inset_leaves_the_main_tick_labels_readable():
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from wip_core import plot as F
+    from wip_tools import plot as F
 
     t = np.linspace(0, 200, 4001)
     bd = 0.5 * np.cos(2 * np.pi * t / 400)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from wip_core import kernel
+from wip_core.dynamics import kernel
 
 al, a, b, u, zeta, rho, nu, gam, eps, sig, add, bdd = sp.symbols(
     "alpha a b u zeta rho nu gamma epsilon sigma add bdd", real=True)

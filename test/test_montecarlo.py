@@ -6,10 +6,10 @@ import numba
 import numpy as np
 import pytest
 
-from wip_core import dwell as D
+from wip_core.analysis import dwell as D
 from wip_core import params as P
-from wip_core import loop as S
-from wip_core.sensors import SensorSuite
+from wip_core.harness import loop as S
+from wip_core.sensing.sensors import SensorSuite
 from wip_tools import mc_engine as E
 from wip_tools import montecarlo as MC
 from wip_tools import montecarlo_cli as CLI

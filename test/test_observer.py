@@ -10,11 +10,11 @@ from hypothesis import example, given, settings, strategies as st
 
 from wip_core import estimation as E
 from wip_core import params as P
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core.estimation import inversion_algebra as INV
 from wip_core.estimation.inversion import InversionObserver
 from wip_core.estimation import small_angle as SA
-from wip_core.sensors import Reading, accel_reading
+from wip_core.sensing.sensors import Reading, accel_reading
 from conftest import CONFIG
 
 C = {name: i for i, name in enumerate(S.COLUMNS)}

@@ -220,7 +220,7 @@ def test_the_plant_s_sample_at_an_instant_stays_at_it_over_an_hour():
     time must put the sample of instant k at k dt, within the front end's tolerance, however
     long the run. Dividing by the period rounded to whole ns (0.21 ns short here) put it
     1 us off after 106 s and 34 us off after an hour."""
-    from wip_core.fusion import TOL_S
+    from wip_core.estimation.fusion import TOL_S
     b = bridge("ukf")
     first = 1_797_940_000_123_456_789
     b.model_time(first)

@@ -5,8 +5,8 @@ import math
 import threading
 
 from wip_ros import ros_params as RP
-from wip_core.pid import DiscretePID
-from wip_core.loop import closed_loop
+from wip_core.control.pid import DiscretePID
+from wip_core.harness.loop import closed_loop
 from wip_sim_node.runner import PlantRunner
 
 from conftest import CONFIG

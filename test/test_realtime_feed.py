@@ -14,10 +14,10 @@ import pytest
 
 from wip_core import params as P
 from wip_core.estimation import make_observer
-from wip_core.fusion import FusionFrontEnd, measurements
-from wip_core.model import Plant
-from wip_core.pid import DiscretePID
-from wip_core.sensors import make_sensors
+from wip_core.estimation.fusion import FusionFrontEnd, measurements
+from wip_core.dynamics.model import Plant
+from wip_core.control.pid import DiscretePID
+from wip_core.sensing.sensors import make_sensors
 
 from conftest import CONFIG
 

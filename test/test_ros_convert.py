@@ -11,8 +11,8 @@ from sensor_msgs.msg import Imu, JointState
 from conftest import CONFIG
 from wip_core import params as P
 from wip_ros import wire
-from wip_core.model import Plant
-from wip_core.sensors import make_sensors
+from wip_core.dynamics.model import Plant
+from wip_core.sensing.sensors import make_sensors
 from wip_ros import contract as C
 from wip_ros import convert as M
 from wip_ros import ros_params as RP

@@ -4,7 +4,7 @@ import pytest
 from ros_util import (bringup, CONFIG, needs_netns, procs, read_trace,  # noqa: F401
                       ros_env)                                          # (procs: fixture)
 from wip_ros import ros_params as RP
-from wip_core import loop
+from wip_core.harness import loop
 from wip_ros import wire
 from wip_core.estimation import make_observer
 from wip_ros.scheduling import CHAIN_RANK

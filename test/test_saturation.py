@@ -9,7 +9,7 @@ import pytest
 from wip_ros import wire
 from wip_ros import ros_params as RP
 from wip_core.estimation import Why
-from wip_core.model import Plant
+from wip_core.dynamics.model import Plant
 from wip_observer_node.core_bridge import Bridge
 from wip_sim_node.sensing import SensorPath
 

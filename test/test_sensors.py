@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from wip_core import params as P
-from wip_core.model import TrueSample
+from wip_core.dynamics.model import TrueSample
 from wip_core.params import time_unit_s
-from wip_core.sensors import CHANNELS, make_sensors
+from wip_core.sensing.sensors import CHANNELS, make_sensors
 from conftest import CONFIG
 
 N = 20000
@@ -284,7 +284,7 @@ READING_COLUMNS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_veloc
 
 def loop_columns(*sets, duration=60.0):
     """closed_loop's rows as named columns (exact observer: the sensors do not steer the loop)."""
-    from wip_core import loop as S
+    from wip_core.harness import loop as S
     rows = np.array(S.closed_loop(params("observer.method=exact", *sets), duration).rows)
     return {c: rows[:, k] for k, c in enumerate(S.COLUMNS)}
 

@@ -12,9 +12,9 @@ import pytest
 from scipy.stats import binom, chi2
 
 from wip_core import params as P
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core.estimation import Why, make_observer
-from wip_core.slip import SlipDetector
+from wip_core.sensing.slip import SlipDetector
 from conftest import CONFIG
 
 # ten slips of 2 time units, each starting between two samples (dt = 0.1)

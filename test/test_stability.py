@@ -1,4 +1,4 @@
-"""The stability check of the gains (wip_core.stability) against sympy and the simulation."""
+"""The stability check of the gains (control.stability) against sympy and the simulation."""
 import time
 
 import numpy as np
@@ -6,10 +6,12 @@ import pytest
 import sympy as sp
 from scipy.optimize import brentq
 
-from wip_core import kernel, params as P, stability as S
-from wip_core.model import a_plus
-from wip_core.loop import closed_loop
-from wip_core.simulate import main
+from wip_core.dynamics import kernel
+from wip_core import params as P
+from wip_core.control import stability as S
+from wip_core.dynamics.model import a_plus
+from wip_core.harness.loop import closed_loop
+from wip_core.harness.simulate import main
 
 # Noise-free runs from slightly off upright, the wheel at rest and A = 0.
 OFF_UPRIGHT = {"initial.alpha": 0.01, "initial.alpha_dot": 0.0, "initial.beta_dot": 0.0,
@@ -235,7 +237,7 @@ def test_the_interpreted_linearisation_is_the_compiled_one(paper, model, monkeyp
     monkeypatch.setattr(S, "_kernel", lambda: kernel)
     compiled = S.linear_plants(p)
     S._linear_plants.cache_clear()
-    assert not isinstance(S.plain_module("wip_core.kernel").slip_accel,
+    assert not isinstance(S.plain_module("wip_core.dynamics.kernel").slip_accel,
                           type(kernel.slip_accel))            # the copy is not compiled
     assert [lp.name for lp in plain] == [lp.name for lp in compiled]
     for a, b in zip(plain, compiled):
@@ -272,7 +274,7 @@ def test_wip_simulate_warns_about_unstable_gains_only(tmp_path, capsys):
 def test_expm_equals_scipy_to_rounding():
     import numpy as np
     import scipy.linalg
-    from wip_core.stability import expm
+    from wip_core.control.stability import expm
     rng = np.random.default_rng(7)
     # normwise relative error: 1e-14 where the loop's matrices are (F dt ~ 0.1-1), and the
     # squarings' growth beyond

@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from wip_core import params as P
-from wip_core.model import Plant
+from wip_core.dynamics.model import Plant
 
 torques = st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=5, max_size=60)
 

@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from wip_core import loop, params as P
+from wip_core.harness import loop
+from wip_core import params as P
 from wip_core.estimation import Estimate
 
 from conftest import CONFIG

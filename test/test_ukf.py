@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from wip_core import params as P
-from wip_core import loop as S
+from wip_core.harness import loop as S
 from wip_core.estimation import UKFObserver, Why, make_observer
-from wip_core.sensors import Reading
+from wip_core.sensing.sensors import Reading
 from conftest import CONFIG
 
 

@@ -10,7 +10,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "matplotlib", "numba"],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "numba"],
     zip_safe=True,
     maintainer="WIP maintainers",
     maintainer_email="wip@example.com",
@@ -18,8 +18,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wip-simulate = wip_core.simulate:main",
-            "wip-plot = wip_core.plot:main",
+            "wip-simulate = wip_core.harness.simulate:main",
         ],
     },
 )

@@ -24,6 +24,7 @@ setup(
             "wip-bag-recover = wip_tools.recover:main",
             "wip-bag-info = wip_tools.baginfo:main",
             "wip-analyze = wip_tools.analyze:main",
+            "wip-plot = wip_tools.plot:main",
             "wip-animate = wip_tools.animate:main",
             "wip-montecarlo = wip_tools.montecarlo_cli:main",
             "wip-compile = wip_tools.compile:main",

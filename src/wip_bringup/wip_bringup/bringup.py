@@ -25,7 +25,7 @@ import time
 
 from wip_core import params
 from wip_ros import ros_params
-from wip_core.cli import EXIT_CODES, default_config, output_folder
+from wip_core.harness.cli import EXIT_CODES, default_config, output_folder
 from wip_ros import topics
 from wip_ros import discovery, scheduling
 from wip_ros.topics import SUMMARY_PREFIX
@@ -449,7 +449,7 @@ def load_params(args):
     for path, option in ((args.trace, "--trace"), (args.json, "--json")):
         if path:
             output_folder(path, "wip-bringup", option)
-    from wip_core.stability import check_gains     # numba: after the arguments
+    from wip_core.control.stability import check_gains     # numba: after the arguments
     gains = check_gains(p)
     if not gains.stable and not p["allow_unstable_gains"]:
         raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),

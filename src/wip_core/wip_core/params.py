@@ -153,7 +153,7 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     Spec("k2", float, 0.2, "PID gain on alpha'", -G, G),
     Spec("k3", float, 0.02, "PID gain on the integral A", -G, G),
     Spec("allow_unstable_gains", bool, False, "accept gains whose linearised closed loop is "
-         "unstable, for experiments (wip_core.stability, docs/model.md)"),
+         "unstable, for experiments (wip_core.control.stability, docs/model.md)"),
     Spec("dt", float, 0.1, "control period (dimensionless time)", 0.0, 100.0, low_open=True),
     Spec("h", float, 0.01, "RK4 step, at most dt (the step used is dt/ceil(dt/h))",
          0.0, 100.0, low_open=True),
@@ -236,7 +236,7 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
     *(spec for name, rate, what in (("gyro", 200.0, "gyro"), ("accel", 100.0, "accelerometer"),
                                     ("encoder", 50.0, "encoder"))
       for spec in driver_timing(name, rate, what)),
-    # --- the observer's fusion front end (docs/fusion.md, wip_core.fusion) ---
+    # --- the observer's fusion front end (docs/fusion.md, wip_core.estimation.fusion) ---
     Spec("observer.fusion.max_age", float, 0.03, "inversion / small-angle: a gyro, "
          "accelerometer or encoder value older than this at the control instant [s] is stale "
          "(the estimate is invalid); UKF/EKF: an estimate with no measurement this recent is "

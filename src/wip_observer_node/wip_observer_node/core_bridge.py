@@ -2,13 +2,13 @@
 
 The estimator is wip_core.estimation.make_observer(p), the seam the headless loop uses
 (observer.method): 'exact' reads the true state, the others read the sensor topics through
-wip_core.fusion.FusionFrontEnd, one estimate per control instant:
+wip_core.estimation.fusion.FusionFrontEnd, one estimate per control instant:
 
 * lockstep: the instants are k dt of sim time, and instant k is estimated once every input
-  topic has delivered its messages of periods 0..k (wip_core.timing says how many; a dropped
+  topic has delivered its messages of periods 0..k (sensing.timing says how many; a dropped
   or refused message counts, so loss never stalls the loop) and, for a filter that forecasts
   with the command, once the command of instant k-1 came;
-* realtime: wip_core.fusion.ControlClock, anchored on the first stamp.
+* realtime: wip_core.estimation.fusion.ControlClock, anchored on the first stamp.
 
 Stamps (ns) become model time by whole control periods plus the remainder, so a stamp at a
 control instant is k dt exactly, as in the headless loop.
@@ -28,9 +28,9 @@ import numpy as np
 from wip_ros import wire
 from wip_ros.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, make_observer
-from wip_core.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
-from wip_core.model import TRUE_STATE_NAMES, TrueSample
-from wip_core.timing import Schedule
+from wip_core.estimation.fusion import NAN2, TOL_S, ControlClock, FusionFrontEnd, Measurement
+from wip_core.dynamics.model import TRUE_STATE_NAMES, TrueSample
+from wip_core.sensing.timing import Schedule
 
 
 class Bridge:

@@ -64,7 +64,7 @@ class ObserverInputs:
             if node.reads_per_period:
                 # Read with the sensors, in order of arrival at its DDS reception stamp: the
                 # filter switches the torque in after the first sample to arrive after it
-                # (wip_core.fusion), and a callback runs later than that on a busy machine.
+                # (estimation.fusion), and a callback runs later than that on a busy machine.
                 self.command_queue = SensorQueues(
                     node, {"command": (Float64MultiArray, contract.COMMAND)}, q,
                     cfg.ros.sensor_queue_depth)

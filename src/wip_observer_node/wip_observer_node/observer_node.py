@@ -7,7 +7,7 @@ quantity is taken from whichever topic measures it, so a combined IMU and separa
 both work with no parameter change): wip/imu and wip/accel (sensor_msgs/Imu: the gyro and/or
 the specific force), wip/paper_accel (the paper's accelerometer, used when
 sensors.accel_definition is 'paper'), wip/wheel/joint_states (counted angle, rate if given).
-Each message is fused at its own stamp (core_bridge, wip_core.fusion). 'exact' reads
+Each message is fused at its own stamp (core_bridge, wip_core.estimation.fusion). 'exact' reads
 wip/true_state instead. The ROS-free parts: .intake parses and checks each message (the
 rejections are listed there), .reader reads the topics per control period in realtime,
 .estimates counts what goes out and .status judges it on /diagnostics; .inputs holds the
@@ -28,7 +28,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from wip_core.precompile import warm
+from wip_core.compiled.precompile import warm
 from wip_ros import contract
 from wip_ros import convert
 from wip_ros.cdr_layout import Layouts
@@ -81,7 +81,8 @@ class ObserverNode(ManagedNode):
         self.get_logger().info(f"observer: {self.bridge.describe()}")
 
     def configure(self) -> None:
-        warm(self.p, " for the observer", self.get_logger().info)
+        from wip_core.harness.loop import warm_up     # the loop's code, loaded when configured
+        warm(lambda: warm_up(self.p), " for the observer", self.get_logger().info)
         q = contract.pub_qos(self.mode)
         self.pub_est = self.create_lifecycle_publisher(JointState, contract.ESTIMATE, q)
         self.pub_cov = self.create_lifecycle_publisher(

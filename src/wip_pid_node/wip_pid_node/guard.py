@@ -22,12 +22,12 @@ from __future__ import annotations
 import math
 
 from wip_core import params
-from wip_core.stability import check_gains
+from wip_core.control.stability import check_gains
 from wip_ros.wire import OK, WARN, Rejected, check_stamp
 
 
 def allowed_gains(p: dict, warn):
-    """Check the linearised loop of p's gains (wip_core.stability); return the check.
+    """Check the linearised loop of p's gains (wip_core.control.stability); return the check.
 
     ParameterError if unstable and not allow_unstable_gains; allowed, warn(reason).
     """
@@ -122,7 +122,7 @@ class EstimateGuard:
 def control_status(st: dict, gains, lifecycle: str) -> tuple[int, str]:
     """Return the level and message of the PID's /diagnostics.
 
-    st: the node's summary (commands, stale, rejected); gains: its wip_core.stability check.
+    st: the node's summary (commands, stale, rejected); gains: its control.stability check.
     Active, a stale estimate or a rejection is WARN; unstable gains (allowed) are WARN in
     every state; the message ends with the stability margin, or the reason it is unstable.
     """

@@ -1,12 +1,12 @@
-"""wip-pid: the paper's discrete PID (wip_core.pid.DiscretePID) on /wip/estimate.
+"""wip-pid: the paper's discrete PID (wip_core.control.pid.DiscretePID) on /wip/estimate.
 
 Which estimates are used, the one-per-period rule, the rejections and the watchdog are
 wip_pid_node.guard's (ROS-free); this node unpacks the estimate, calls it and the PID, and
 packs the command. An invalid estimate holds the last command and leaves the integral alone
-(as wip_core.loop.closed_loop does); the watchdog runs on the node clock (sim time in
+(as wip_core.harness.loop.closed_loop does); the watchdog runs on the node clock (sim time in
 lockstep). Gains k1, k2, k3, torque_limit, allow_unstable_gains and ros.watchdog_timeout change
 at runtime (ros2 param set), each checked against its Spec; a refused value keeps the old one.
-Gains whose linearised closed loop is unstable (wip_core.stability) are refused, at start-up
+Gains whose linearised closed loop is unstable (control.stability) are refused, at start-up
 and at runtime, with the spectral radius in the reason, unless allow_unstable_gains; the
 margin is in /diagnostics.
 
@@ -25,8 +25,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from wip_ros import wire
-from wip_core.pid import DiscretePID
-from wip_core.stability import check_gains
+from wip_core.control.pid import DiscretePID
+from wip_core.control.stability import check_gains
 from wip_ros import contract
 from wip_ros import convert
 from wip_ros.managed import ManagedNode

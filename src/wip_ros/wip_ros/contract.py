@@ -10,7 +10,7 @@ from rclpy.duration import Duration
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 
-from wip_core import model_data as model
+from wip_core.dynamics import model_data as model
 
 from .topics import (  # noqa: F401 (the names are part of the contract)
     IMU, ACCEL, PAPER_ACCEL, WHEEL, PAPER_FRAME, COMMAND, ESTIMATE, ESTIMATE_COVARIANCE,

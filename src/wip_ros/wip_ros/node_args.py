@@ -11,7 +11,7 @@ from __future__ import annotations
 import textwrap
 
 from wip_core import params
-from wip_core.cli import EXIT_CODES
+from wip_core.harness.cli import EXIT_CODES
 
 from . import ros_params
 

@@ -98,13 +98,13 @@ NODE_GROUPS: dict[str, tuple] = {
               "ros.duration", "ros.sensor_rate_hz", "ros.command_timeout",
               "ros.torque_zero_after", "ros.startup_timeout", "ros.imu_frame",
               "ros.wheel_joint", "ros.trace_csv", "ros.markers_hz", "ros.controller"),
-    # The observer warms up the whole loop it estimates (wip_core.loop.warm_up).
+    # The observer warms up the whole loop it estimates (wip_core.harness.loop.warm_up).
     "observer": ("model", "control", "initial", "sensors", "observer", *_COMMON,
                  "ros.future_tolerance", "ros.max_rate", "ros.max_accel",
                  "ros.max_wheel_velocity", "ros.imu_frame", "ros.wheel_joint",
                  "ros.controller", "ros.sensor_drop_rate", "ros.sensor_read",
                  "ros.sensor_queue_depth"),
-    # The PID checks its gains on the linearised plant (wip_core.stability).
+    # The PID checks its gains on the linearised plant (wip_core.control.stability).
     "pid": ("model", "control", "initial", *_COMMON, "ros.future_tolerance", "ros.max_rate",
             "ros.watchdog_timeout"),
 }

@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
-from wip_core.levels import ERROR, OK, WARN  # noqa: F401 (the levels every status reports)
+# the levels every status reports
+from wip_core.estimation.levels import ERROR, OK, WARN  # noqa: F401
 from wip_core.params import time_unit_s
 
 

@@ -5,7 +5,7 @@ wheel axle along y; alpha > 0 leans the pendulum towards +x and beta > 0 rolls t
 towards +x (both are positive rotations about +y). Lengths in metres: r = wheel_radius,
 l = r / rho.
 
-The wheel centre moves along the surface as wip_core.sensors has it, dC/dbeta = r (cos z,
+The wheel centre moves along the surface as wip_core.sensing.sensors has it, dC/dbeta = r (cos z,
 sin z) with z = z(beta) the surface inclination, from C(0) = r (-sin z(0), cos z(0)) (the
 contact point at beta = 0 is the origin): on level ground C = (r beta, r). The surface drawn
 under the wheel is the contact point's path S(b) = C(b) + r (sin z(b), -cos z(b)) for b
@@ -52,7 +52,7 @@ class RobotGeometry:
 class Surface:
     """z(b), the surface inclination under wheel angle b, and the wheel centre's path C(b).
 
-    Mirrors wip_core.kernel.surface_z (constant, sinusoid, piecewise constant; parameters
+    Mirrors wip_core.dynamics.kernel.surface_z (constant, sinusoid, piecewise constant; parameters
     surface.*). C is exact for the constant and piecewise profiles; for the sinusoid it is
     integrated (6-point Gauss-Legendre on pieces of at most 0.05 rad and 1/20 of a
     wavelength) from the last point asked for, so a run's centres are those of its own
@@ -139,7 +139,7 @@ class Surface:
 
 
 class RobotShape:
-    """The robot of parameters p: geometry(s, t_s) for a wip_core.model.TrueSample."""
+    """The robot of parameters p: geometry(s, t_s) for a wip_core.dynamics.model.TrueSample."""
 
     def __init__(self, p: dict):
         self.r = p["wheel_radius"]

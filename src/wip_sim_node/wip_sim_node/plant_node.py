@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 
 from wip_ros import wire
-from wip_core.precompile import warm
+from wip_core.compiled.precompile import warm
 from wip_ros import contract
 from wip_ros import convert
 from wip_ros.commander import CommandGuard, qualify
@@ -62,8 +62,10 @@ class PlantNode(ManagedNode):
         self.startup_failed = False
 
     def configure(self) -> None:
+        from wip_core.harness.loop import warm_up     # the loop's code, loaded when configured
         p = self.p
-        warm({**p, "observer.method": "exact"}, " for the plant", self.get_logger().info)
+        warm(lambda: warm_up({**p, "observer.method": "exact"}), " for the plant",
+             self.get_logger().info)
         self.topics = PlantTopics(self, p, self.mode, lambda: self.pacing.tick(), self.end,
                                   self.get_logger().warning)
         self.commands = CommandInput(self, self.guard, self.mode, self.units,

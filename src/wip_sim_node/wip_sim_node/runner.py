@@ -12,12 +12,12 @@ is a deadline miss, and after ros.torque_zero_after without any command the torq
 lockstep: one sample per control period; the period is advanced once its command arrived
 (``command``) or the node's timer called ``timeout`` (the last command is held, counted, and
 zeroed once ros.torque_zero_after of plant time has passed without a command). The lockstep
-sequence is that of wip_core.loop.closed_loop, so the trajectory is the headless one, bit
+sequence is that of wip_core.harness.loop.closed_loop, so the trajectory is the headless one, bit
 for bit.
 
 Sensors (sensors.timing): 'synchronous' reads every sensor at each step (lockstep: at each
 control instant); 'drivers' reads the gyro, the accelerometer and the encoder on
-wip_core.timing's schedule, each at its own instants and stamped with its own offset and jitter
+sensing.timing's schedule, each at its own instants and stamped with its own offset and jitter
 (realtime: a sample goes out at the first step at or after its instant).
 """
 from __future__ import annotations
@@ -29,9 +29,9 @@ from typing import Protocol
 
 from wip_ros import wire
 from wip_ros.wire import SiSample
-from wip_core.model import Plant, TrueSample
-from wip_core.loop import format_row
-from wip_core.timing import Sampler, Schedule
+from wip_core.dynamics.model import Plant, TrueSample
+from wip_core.harness.loop import format_row
+from wip_core.sensing.timing import Sampler, Schedule
 
 from .sensing import SensorPath
 

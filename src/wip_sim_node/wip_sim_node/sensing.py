@@ -1,4 +1,4 @@
-"""The plant's sensor path: TrueSample -> wip_core.sensors -> SI message values. No ROS import.
+"""The plant's sensor path: TrueSample -> sensing.sensors -> SI message values. No ROS import.
 
 The readings are those of the configured sensor model, read exactly as the headless loop
 reads them (so the noise draws are the same), then scaled to SI. Each value goes out as what
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from wip_core import sensors
+from wip_core.sensing import sensors
 from wip_ros import wire
 
 

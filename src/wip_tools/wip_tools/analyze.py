@@ -5,7 +5,7 @@ Input: a wip-simulate CSV, or a rosbag2 bag (MCAP or sqlite3) of the node suite 
 stamped in SI seconds; time is converted back with T = sqrt(l/g) from --config).
 
 Output (to --out-dir; <stem>: the CSV's name without .csv, or the bag folder's name), each
-figure as .png (viewing) and .svg (papers), drawn by wip_core.plot as wip-plot draws them,
+figure as .png (viewing) and .svg (papers), drawn by wip_tools.plot as wip-plot draws them,
 every file printed with a one-line caption:
 * <stem>_paper       the paper's two panels side by side: alpha(t) and the (beta, beta')
                      loop, observed (dashed) against true (solid), stops and reversals marked;
@@ -16,8 +16,8 @@ every file printed with a one-line caption:
                      against the paper's geometric(1/2), the log axis on the data's range;
 * a table on stdout: per width w and per source (true beta', observed beta'), the visits,
   mean time per visit with a Student-t confidence interval (visits taken as independent),
-  and whether it agrees with the paper's 2 dt (wip_core.dwell);
-* beside it the dwell-time law's prediction for the run (wip_core.dwell_law: the parameters
+  and whether it agrees with the paper's 2 dt (wip_core.analysis.dwell);
+* beside it the dwell-time law's prediction for the run (analysis.dwell_law: the parameters
   of --config / --set, which should be the run's, with the run's dt and length): predicted
   mean time with the law's CI, P(n = 1..3), the mechanism, and whether the run's figure
   agrees (inside its CI or within 10 %). --no-law leaves it out.
@@ -36,7 +36,7 @@ from wip_core import params
 
 
 def load_csv(path: str) -> dict[str, np.ndarray]:
-    from wip_core.plot import load_series
+    from wip_tools.plot import load_series
     return load_series(path)
 
 
@@ -107,7 +107,8 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
 
 
 def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
-    from wip_core import dwell as D      # numba: imported when a run is analysed, not for --help
+    # numba: imported when a run is analysed, not for --help
+    from wip_core.analysis import dwell as D
     rows = []
     for w in widths:
         for source, key in (("true", "beta_dot"), ("observed", "beta_dot_obs")):
@@ -143,8 +144,8 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
-    from wip_core import dwell_law as LAW    # scipy.stats: only when the law is asked for
-    from wip_core.cli import load_params
+    from wip_core.analysis import dwell_law as LAW    # scipy.stats: only when the law is asked for
+    from wip_core.harness.cli import load_params
     try:
         p = load_params(args)
         p = params.validate({**p, "dt": dt, "h": min(p["h"], dt)})
@@ -161,8 +162,8 @@ def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
 
 
 def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]]:
-    """Write wip-plot's figures (wip_core.plot) and the dwell histogram; (path, caption)s."""
-    from wip_core.plot import dwell_figure, figures, save
+    """Write wip-plot's figures (wip_tools.plot) and the dwell histogram; (path, caption)s."""
+    from wip_tools.plot import dwell_figure, figures, save
 
     figs = figures(d, layer=widths[0])
     figs.append(("dwell", *dwell_figure(rows, widths[0])))
@@ -170,7 +171,7 @@ def plot(d: dict, rows, stem: str, out_dir: str, widths) -> list[tuple[str, str]
 
 
 def main(argv=None) -> int:
-    from wip_core.cli import EXIT_CODES, common_args
+    from wip_core.harness.cli import EXIT_CODES, common_args
 
     ap = argparse.ArgumentParser(prog="wip-analyze", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -191,7 +192,7 @@ def main(argv=None) -> int:
                     help="trajectories of the law's reduced model (fewer for long runs: "
                          "at most 2e6 trajectory-periods)")
     args = ap.parse_args(argv)
-    from wip_core import dwell      # numba: after --help
+    from wip_core.analysis import dwell      # numba: after --help
     try:
         widths = [float(w) for w in args.widths.split(",") if w.strip()]
         if not widths or not all(math.isfinite(w) and w > 0 for w in widths):
@@ -203,7 +204,7 @@ def main(argv=None) -> int:
         if args.law_trajectories < 2:
             raise params.ParameterError(
                 "--law-trajectories", args.law_trajectories, "an integer >= 2")
-        from wip_core.cli import load_params, output_folder
+        from wip_core.harness.cli import load_params, output_folder
         loaded = load_params(args)       # a bad --config / --set is refused for a CSV too
         for path, option, is_dir in ((args.out_dir, "--out-dir", True),
                                      (args.json, "--json", False)):
@@ -241,7 +242,7 @@ def main(argv=None) -> int:
     if law_note:
         print(f"  law: {law_note}")
     if law:
-        print("dwell-time law (wip_core.dwell_law) beside the run:")
+        print("dwell-time law (wip_core.analysis.dwell_law) beside the run:")
         print("| w | beta' | measured mean dwell | law | law CI | law P(1..3) | mechanism | "
               "law agrees? |")
         print("|---|---|---|---|---|---|---|---|")

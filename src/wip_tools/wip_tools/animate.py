@@ -25,7 +25,7 @@ import sys
 import numpy as np
 
 from wip_core import params
-from wip_core.cli import EXIT_CODES
+from wip_core.harness.cli import EXIT_CODES
 
 DEFAULT_FRAMES = 200        # frames when neither --every nor --frames is given
 RULER = 0.05                # [m] of path between the dots on the ground
@@ -38,8 +38,8 @@ CONTACT_TEXT = {-1: "rolling backward", 0: "stuck", 1: "rolling forward"}
 
 def surface_z(p: dict, beta) -> np.ndarray:
     """Return the inclination z(beta) [rad] for an array of beta, as kernel.surface_z does."""
-    from wip_core import kernel
-    from wip_core.model import surface_arrays
+    from wip_core.dynamics import kernel
+    from wip_core.dynamics.model import surface_arrays
 
     kind, par = surface_arrays(p)
     b = np.asarray(beta, dtype=float)
@@ -263,7 +263,7 @@ def render(scene: Scene, idx, gif: str, fps: float, mp4: str | None = None) -> i
 
 
 def main(argv=None) -> int:
-    from wip_core.cli import common_args, load_params, output_folder
+    from wip_core.harness.cli import common_args, load_params, output_folder
 
     ap = argparse.ArgumentParser(prog="wip-animate", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

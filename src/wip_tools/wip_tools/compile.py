@@ -1,7 +1,7 @@
 """wip-compile: fill numba's cache with every compiled configuration the suite ships.
 
 Run once at set-up (scripts/ensure-venv.sh does) and after `colcon build` or an edit of
-wip_core (the cache is keyed by the core's sources: wip_core.jit). Afterwards the nodes,
+wip_core (the cache is keyed by the core's sources: wip_core.compiled.jit). Afterwards the nodes,
 wip-simulate, wip-montecarlo and wip-analyze load the compiled core in a second or two
 instead of compiling it for about a minute. With a complete cache it returns at once.
 
@@ -19,7 +19,8 @@ DONE = ".complete"          # in the source-keyed cache directory, once every pa
 
 def parts(config_files: list):
     """(name, function of no arguments) for every compiled configuration."""
-    from wip_core import loop, fastloop, dwell_law
+    from wip_core.harness import loop, fastloop
+    from wip_core.analysis import dwell_law
     from wip_core import params
     from wip_core.estimation import make_observer
     from wip_tools import mc_engine
@@ -56,7 +57,7 @@ def parts(config_files: list):
 def _write_csvs(p: dict) -> None:
     """Write a compiled loop's table and a general loop's rows as wip-simulate does."""
     import tempfile
-    from wip_core import fastloop, loop
+    from wip_core.harness import fastloop, loop
     with tempfile.TemporaryDirectory() as d:
         res = fastloop.simulate(p, 2 * p["dt"])
         loop.write_table(os.path.join(d, "table.csv"), res.table, fastloop.INT_COLUMNS)
@@ -74,9 +75,9 @@ def main(argv=None) -> int:
                     help="run every part even if the cache says it is complete")
     ap.add_argument("--quiet", action="store_true", help="print only failures and the total")
     args = ap.parse_args(argv)
-    from wip_core import jit
-    from wip_core.cli import default_config
-    from wip_core.precompile import cache_lock
+    from wip_core.compiled import jit
+    from wip_core.harness.cli import default_config
+    from wip_core.compiled.precompile import cache_lock
     done = os.path.join(jit.CACHE_DIR, DONE)
     if os.path.exists(done) and not args.force:
         if not args.quiet:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wip_core import params
-from wip_core.cli import default_config
+from wip_core.harness.cli import default_config
 from wip_ros import ros_params
 
 NOISE_WORDS = {"paper_relative": "relative errors", "paper_relative_all": "relative errors "

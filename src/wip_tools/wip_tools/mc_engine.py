@@ -1,7 +1,7 @@
 """Compiled Monte Carlo engine: many noisy closed-loop trajectories in parallel (numba prange).
 
-One trajectory is wip_core.fastloop.run: closed_loop's loop (Plant -> SensorSuite.read ->
-observer -> DiscretePID, torque held one period by wip_core.kernel.advance) compiled whole,
+One trajectory is wip_core.harness.fastloop.run: closed_loop's loop (Plant -> SensorSuite.read ->
+observer -> DiscretePID, torque held one period by dynamics.kernel.advance) compiled whole,
 the same function wip-simulate runs, here without rows and with the dwell counts:
 
 * sensors: 'ideal', 'paper_relative' (the caption's channels: a2, gyro, encoder rate),
@@ -26,10 +26,10 @@ seed and checks the two draw for draw.
 from __future__ import annotations
 
 import numpy as np
-from wip_core.jit import njit, prange
+from wip_core.compiled.jit import njit, prange
 
-from wip_core import fastloop
-from wip_core.fastloop_scope import BATCH_OBSERVERS
+from wip_core.harness import fastloop
+from wip_core.harness.fastloop_scope import BATCH_OBSERVERS
 
 SENSOR_MODELS = fastloop.SENSOR_MODELS
 OBSERVERS = {m: fastloop.OBSERVERS[m] for m in BATCH_OBSERVERS}

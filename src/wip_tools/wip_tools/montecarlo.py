@@ -5,10 +5,10 @@ runs --trajectories independent noisy closed-loop trajectories (wip_tools.mc_eng
 core's sensors and observer compiled into one loop, parallel over trajectories) from the
 parameter file's initial state, and for every layer width w measures the visits to
 |beta'| < w of the true beta' and of the measured one. The mean time per visit, with a
-cluster confidence interval over trajectories (wip_core.dwell.summarize_clusters), is set
+cluster confidence interval over trajectories (wip_core.analysis.dwell.summarize_clusters), is set
 against the paper's 2 dt, and each row of the CSV says in plain words whether it agrees.
 
-Beside every measured row stands the dwell-time law's prediction (wip_core.dwell_law,
+Beside every measured row stands the dwell-time law's prediction (wip_core.analysis.dwell_law,
 docs/analysis.md): predicted_mean_time with the law's own CI, predicted P(n = 1..5) next to
 the measured ones, the closed form of the regime, the mechanism, and a one-line verdict
 (law_agrees: the prediction inside the measured 95 % CI or within 10 % of the measured
@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wip_core import dwell
-from wip_core import dwell_law
+from wip_core.analysis import dwell
+from wip_core.analysis import dwell_law
 from wip_core import params
 
 from .mc_engine import SENSOR_MODELS, BatchResult, check_supported, simulate_batch
@@ -483,7 +483,7 @@ OWN_OPTIONS = {"observer.method": "--observer", "sensors.model": "--noise",
 
 def run(args) -> int:
     """Run the grid that the parsed command line (wip_tools.montecarlo_cli) asks for."""
-    from wip_core.cli import load_params, output_folder
+    from wip_core.harness.cli import load_params, output_folder
 
     try:
         for text in args.set:

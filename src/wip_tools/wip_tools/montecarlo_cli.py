@@ -7,8 +7,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from wip_core.cli import EXIT_CODES, common_args
-from wip_core.fastloop_scope import BATCH_OBSERVERS, SENSOR_MODELS
+from wip_core.harness.cli import EXIT_CODES, common_args
+from wip_core.harness.fastloop_scope import BATCH_OBSERVERS, SENSOR_MODELS
 from wip_ros.entry import module_doc
 
 
@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out-dir", default="out/montecarlo", help="folder for the CSV and PNGs")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--no-law", action="store_true",
-                    help="leave out the dwell-time law's prediction (wip_core.dwell_law)")
+                    help="leave out the dwell-time law's prediction (wip_core.analysis.dwell_law)")
     ap.add_argument("--law-trajectories", type=int, default=None,
                     help="trajectories of the law's reduced model per setting (default: 4 x "
                          "--trajectories, at least 200; its own CI is in the CSV)")

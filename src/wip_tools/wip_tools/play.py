@@ -25,7 +25,7 @@ import sys
 import math
 import time
 
-from wip_core.cli import EXIT_CODES
+from wip_core.harness.cli import EXIT_CODES
 
 
 def parse_remaps(items) -> dict[str, str]:

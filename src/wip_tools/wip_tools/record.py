@@ -58,7 +58,7 @@ ALWAYS_EXCLUDED = ("/rosout", "/parameter_events")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from wip_core.cli import EXIT_CODES
+    from wip_core.harness.cli import EXIT_CODES
 
     ap = argparse.ArgumentParser(prog="wip-record", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -408,7 +408,7 @@ def check_args(args) -> str | None:
 
 def main(argv=None) -> int:
     from wip_core import params
-    from wip_core.cli import output_folder
+    from wip_core.harness.cli import output_folder
 
     args = build_parser().parse_args(argv)
     why = check_args(args)

@@ -25,7 +25,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from wip_core.cli import EXIT_CODES, output_folder
+from wip_core.harness.cli import EXIT_CODES, output_folder
 from wip_core.params import ParameterError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"

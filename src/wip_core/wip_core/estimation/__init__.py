@@ -15,7 +15,7 @@ An Estimate's status (Why) says why it is what it is; its reason says it in word
 """
 from __future__ import annotations
 
-from .. import params
+from wip_core import params
 from .base import ReadingObserver
 from .ekf import EKFObserver
 from .estimate import COVARIANCE_ORDER, Estimate, Observer, Reason, Why

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import math
 
-from .. import params
-from ..model import surface_arrays
-from ..sensors import Reading
+from wip_core import params
+from wip_core.dynamics.model import surface_arrays
+from wip_core.sensing.sensors import Reading
 from .estimate import Estimate, Reason, Why
 
 

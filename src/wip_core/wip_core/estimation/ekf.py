@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import njit
+from wip_core.compiled.jit import njit
 from .kalman import IB, IBD, KalmanObserver, forecast_points, inversion_points, measure_points
 
 N = 5

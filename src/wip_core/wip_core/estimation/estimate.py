@@ -87,7 +87,7 @@ class Estimate:
 
 
 class Observer(Protocol):
-    """What the loop (wip_core.simulate, wip_core.fusion, the observer node) calls.
+    """What the loop (harness.simulate, estimation.fusion, the observer node) calls.
 
     needs_truth: update() is given the plant's TrueSample (the exact observer), else a
     sensors.Reading at its stamp. command(u): the torque held from the last update on.

@@ -1,7 +1,7 @@
 """observer.method = 'exact': the noise-free seam, the controller sees the true state."""
 from __future__ import annotations
 
-from ..model import TrueSample
+from wip_core.dynamics.model import TrueSample
 from .estimate import Estimate
 
 

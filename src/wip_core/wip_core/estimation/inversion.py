@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernel
-from ..model import MODEL_CODES
-from ..sensors import Reading, accel_code, surface_dz
+from wip_core.dynamics import kernel
+from wip_core.dynamics.model import MODEL_CODES
+from wip_core.sensing.sensors import Reading, accel_code, surface_dz
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 from .inversion_algebra import (A1, ACC0, ACC1, B1, DEFN, DMOUNT, GAMMA, MODEL, NPAR, NU, OK,

@@ -30,9 +30,9 @@ import math
 
 import numpy as np
 
-from .. import kernel
-from ..jit import njit
-from ..sensors import accel_affine
+from wip_core.dynamics import kernel
+from wip_core.compiled.jit import njit
+from wip_core.sensing.sensors import accel_affine
 
 # Layout of the float parameter vector handed to the compiled functions.
 DEFN, MODEL, ZETA, RHO, NU, GAMMA, DMOUNT, A1, ACC0, ACC1, B1, Z, ZB, TARGET = range(14)

@@ -24,12 +24,12 @@ Corrections (observer.ukf.measure):
 * 'inversion': z = (alpha, alpha', beta, u) from the inversion observer, R = J diag(var) J^T
   with J the inversion's central-difference Jacobian in the reading channels.
 
-Encoder slip (slip.*, wip_core.slip): before each correction the encoder part of the
+Encoder slip (slip.*, wip_core.sensing.slip): before each correction the encoder part of the
 innovation is tested (normalized innovation squared, chi-square); while slip is flagged the
 encoder channels are left out of the correction and the angle innovation is absorbed into
 an encoder offset (Estimate.slip, status SLIP, counters in self.slip).
 
-Sequential use (wip_core.fusion): predict_to(t), fuse(reading) at its own stamp (NaN: a
+Sequential use (wip_core.estimation.fusion): predict_to(t), fuse(reading) at its own stamp (NaN: a
 channel not measured), estimate_at(t). A covariance beyond repair restarts the filter from
 the last estimate (restart(): status RESTARTED, counted in health()).
 """
@@ -41,17 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernel
+from wip_core.dynamics import kernel
 from ..params import substeps
-from ..model import MODEL_CODES
-from ..sensors import Reading, SensorSuite, accel_reading, surface_dz
-from ..slip import Decision, SlipDetector
+from wip_core.dynamics.model import MODEL_CODES
+from wip_core.sensing.sensors import Reading, SensorSuite, accel_reading, surface_dz
+from wip_core.sensing.slip import Decision, SlipDetector
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 from .inversion import InversionObserver
 from .inversion_algebra import A1, ACC0, ACC1, B1, nearest_root, torque_of
 
-from ..jit import njit
+from wip_core.compiled.jit import njit
 
 IA, IAD, IU, IB, IBD = range(5)
 VAR_FLOOR = 1e-14   # keeps R positive definite for exact ('ideal') channels
@@ -238,7 +238,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         """Set the torque held from the last reading on (called by the loop after each update).
 
         spread: the std of the torque over the next forecast, when the robot may not have
-        switched to u where the filter does (wip_core.fusion: realtime).
+        switched to u where the filter does (wip_core.estimation.fusion: realtime).
         """
         if self.use_command and math.isfinite(u):
             self.u_cmd = float(u)
@@ -392,7 +392,7 @@ class KalmanObserver(ReadingObserver, abc.ABC):
             return self.reject(r, step.failure)
         return self.estimate_at(r.t, step)
 
-    # -- sequential use (wip_core.fusion): each measurement at its own stamp ---------------------
+    # -- sequential use (estimation.fusion): each measurement at its own stamp --------------------
     def predict_to(self, t: float, spread: float = 0.0, held: float | None = None) -> None:
         """Forecast the filter to t (the torque in force: the last command()'s).
 

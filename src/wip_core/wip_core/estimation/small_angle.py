@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import math
 
-from .. import params
-from ..sensors import Reading
+from wip_core import params
+from wip_core.sensing.sensors import Reading
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
 
-from ..jit import njit
+from wip_core.compiled.jit import njit
 
 CLIPPED = Reason.of(Why.CLIPPED)
 
@@ -39,7 +39,7 @@ def moving_wheel(a2, b2, sigma, zeta, rho, rho2, nu, gamma):
     alpha = [(1+rho^2) d + rho (1 + (zeta+2) rho^2/zeta) b2 + nu rho^2 sigma/zeta] / gamma,
     u = (rho/2) [zeta d + (zeta+2) rho b2 + nu sigma],  d = a2 - gamma.
 
-    Compiled, so that wip_core.fastloop's loop calls these very operations.
+    Compiled, so that wip_core.harness.fastloop's loop calls these very operations.
     """
     d = a2 - gamma
     alpha = ((1 + rho2) * d + rho * (1 + (zeta + 2) * rho2 / zeta) * b2

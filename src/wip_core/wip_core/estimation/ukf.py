@@ -15,7 +15,7 @@ import math
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints
 
-from ..jit import njit
+from wip_core.compiled.jit import njit
 from .kalman import (IB, IBD, VAR_FLOOR, KalmanObserver, forecast_points, inversion_points,
                      measure_points)
 

@@ -1,6 +1,6 @@
 """The headless closed loop compiled whole: plant, sensors, observer, integral and PID.
 
-``run`` is closed_loop's synchronous loop (wip_core.loop) in one numba function, for what it
+``run`` is closed_loop's synchronous loop (harness.loop) in one numba function, for what it
 covers (``uncovered`` says what it does not):
 
 * plant: every model and surface, the stick-slip kernel (kernel.advance), torque held one
@@ -32,18 +32,18 @@ import math
 
 import numpy as np
 
-from . import kernel
-from . import params
-from .dwell import dwell_update
+from wip_core.dynamics import kernel
+from wip_core import params
+from wip_core.analysis.dwell import dwell_update
 from .fastloop_scope import (OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, SENSOR_ADDITIVE,
                              SENSOR_IDEAL, SENSOR_MODELS, SENSOR_RELATIVE_ALL, uncovered)
-from .estimation import inversion_algebra
-from .estimation.small_angle import moving_wheel, stuck_wheel
+from wip_core.estimation import inversion_algebra
+from wip_core.estimation.small_angle import moving_wheel, stuck_wheel
 from .loop import COLUMNS
-from .model import MODEL_CODES, Plant, surface_arrays
-from .sensors import _slip_intervals, accel_code, accel_reading, surface_dz
+from wip_core.dynamics.model import MODEL_CODES, Plant, surface_arrays
+from wip_core.sensing.sensors import _slip_intervals, accel_code, accel_reading, surface_dz
 
-from .jit import njit
+from wip_core.compiled.jit import njit
 
 RNG_GIVEN, RNG_MT19937 = 0, 1
 

@@ -1,7 +1,7 @@
 """The headless closed loop: plant -> (sensors -> fusion front end -> observer) -> PID.
 
 One row per control period (COLUMNS), and the loop closed on the true state for scoring
-estimators. wip-simulate (wip_core.simulate) writes its rows; the plant node's lockstep
+estimators. wip-simulate (wip_core.harness.simulate) writes its rows; the plant node's lockstep
 sequence is the same, so a run over DDS gives the same trajectory bit for bit.
 """
 from __future__ import annotations
@@ -9,13 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import csvtext
-from .estimation import Observer, make_observer
-from .fusion import FusionFrontEnd, measurements
-from .model import Plant
-from .pid import DiscretePID
-from .sensors import Reading, make_sensors
-from .timing import Sampler, Schedule
+from wip_core.harness import csvtext
+from wip_core.estimation import Observer, make_observer
+from wip_core.estimation.fusion import FusionFrontEnd, measurements
+from wip_core.dynamics.model import Plant
+from wip_core.control.pid import DiscretePID
+from wip_core.sensing.sensors import Reading, make_sensors
+from wip_core.sensing.timing import Sampler, Schedule
 
 COLUMNS = ("t", "A", "alpha", "alpha_dot", "beta", "beta_dot", "u", "contact",
            "alpha_obs", "alpha_dot_obs", "A_obs", "u_obs",
@@ -69,7 +69,7 @@ def closed_loop(p: dict, duration: float, observer: Observer | None = None,
     """Run for duration (dimensionless time); stops early when the pendulum falls.
 
     The sensors are read on sensors.timing's schedule and reach the observer through the
-    fusion front end (wip_core.fusion), as over ROS; the estimate is made at each control
+    fusion front end (estimation.fusion), as over ROS; the estimate is made at each control
     instant.
     """
     plant = Plant(p)

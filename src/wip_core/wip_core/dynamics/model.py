@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from . import kernel
-from . import params
+from wip_core.dynamics import kernel
+from wip_core import params
 from .model_data import (MODEL_CODES, TRUE_STATE_NAMES, TrueSample,  # noqa: F401 (here too)
                          surface_arrays)
 

@@ -1,8 +1,8 @@
 """What the plant shares without numba: model and surface codes, surface arrays, the sample.
 
-The gains check (wip_core.stability) and the ROS contract (wip_ros.contract) run in processes
-that never load compiled code, the PID node and the bring-up: they take these from here, not
-from wip_core.model, whose import compiles or loads the kernel.
+The gains check (wip_core.control.stability) and the ROS contract (wip_ros.contract) run
+in processes that never load compiled code, the PID node and the bring-up: they take these
+from here, not from wip_core.dynamics.model, whose import compiles or loads the kernel.
 """
 from __future__ import annotations
 

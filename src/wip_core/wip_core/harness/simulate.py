@@ -1,11 +1,11 @@
-"""wip-simulate: the headless closed loop (wip_core.loop) for a duration, written as a CSV."""
+"""wip-simulate: the headless closed loop (harness.loop) for a duration, written as a CSV."""
 from __future__ import annotations
 
 import argparse
 import math
 import sys
 
-from . import params
+from wip_core import params
 from .cli import EXIT_CODES, common_args, load_params, output_folder
 
 
@@ -31,15 +31,15 @@ def main(argv=None, own_process: bool | None = None) -> int:
     # The core (numba) after the arguments: --help and a usage error need none of it. A run
     # shorter than loading the compiled loop takes is interpreted: the same rows, bit for bit.
     from .fastloop_scope import interpret_quicker
-    from .jit import interpreting
+    from wip_core.compiled.jit import interpreting
     own = argv is None if own_process is None else own_process
-    with interpreting(own and "wip_core.kernel" not in sys.modules
+    with interpreting(own and "wip_core.dynamics.kernel" not in sys.modules
                       and interpret_quicker(p, args.duration)):
-        from . import fastloop
-        from .estimation import make_observer
+        from wip_core.harness import fastloop
+        from wip_core.estimation import make_observer
         from .loop import COLUMNS, closed_loop, write_csv, write_table
-        from .sensors import make_sensors
-        from .stability import check_gains
+        from wip_core.sensing.sensors import make_sensors
+        from wip_core.control.stability import check_gains
     try:
         observer = make_observer(p)
         make_sensors(p)          # a bad sensor parameter is refused here, not mid-run

@@ -20,7 +20,7 @@ import os
 import threading
 import time
 
-from . import jit
+from wip_core.compiled import jit
 
 SAY_AFTER_S = 2.0       # a cache load takes well under this; past it the core is compiling
 EVERY_S = 5.0           # how often a compiling process says it still is
@@ -108,20 +108,20 @@ class Heartbeat:
         return False
 
 
-def warm(p: dict, what: str = "", say=None) -> float:
-    """Compile or load the loop of p (wip_core.loop.warm_up) into this process; its seconds.
+def warm(fill, what: str = "", say=None) -> float:
+    """Run fill(), which compiles or loads compiled code (a node: harness.loop.warm_up), in
+    the cache's lock; return its seconds.
 
     say(text) hears of a cold cache (after SAY_AFTER_S, then every EVERY_S); what names the
     part in that message (e.g. " for the plant").
     """
-    from .loop import warm_up
     t0 = time.monotonic()
     waiting = threading.Event()
     with compiling() as started:
         with Heartbeat(say or (lambda text: None), COLD_START.format(what=what),
                        started=started, waiting=waiting, waited=WAITING.format(what=what)):
             with cache_lock(waiting):
-                warm_up(p)
+                fill()
     return time.monotonic() - t0
 
 

@@ -53,9 +53,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import params
-from .model_data import MODEL_CODES, surface_arrays
-from .jit import plain_module
+from wip_core import params
+from wip_core.dynamics.model_data import MODEL_CODES, surface_arrays
+from wip_core.compiled.jit import plain_module
 
 LABELS = {"rolling": "rolling wheel", "rolling forward": "wheel rolling forward",
           "rolling backward": "wheel rolling backward", "stuck": "stuck wheel"}
@@ -113,8 +113,8 @@ def _companion(grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=1)
 def _kernel():
-    """Return the kernel with plain-Python functions (wip_core.jit.plain_module): no numba."""
-    return plain_module("wip_core.kernel")
+    """Return the kernel with plain-Python functions (compiled.jit.plain_module): no numba."""
+    return plain_module("wip_core.dynamics.kernel")
 
 
 def _model_key(p: dict) -> tuple:

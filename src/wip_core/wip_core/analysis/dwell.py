@@ -16,7 +16,7 @@ mean time is dt * sum n/2^n = 2 dt. Here that is measured, not assumed:
   the Monte Carlo uses.
 
 What the mean dwell is instead (the deterministic crossing for relative errors, the kicked
-stick-slip walk for additive ones): wip_core.dwell_law and docs/analysis.md.
+stick-slip walk for additive ones): wip_core.analysis.dwell_law and docs/analysis.md.
 
 No ROS, no plotting: pure numpy/scipy.
 """
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .jit import njit
+from wip_core.compiled.jit import njit
 
 PAPER_MEAN_SAMPLES = 2.0   # sum_{n>=1} n / 2^n
 

@@ -1,11 +1,11 @@
-"""What the compiled loop (wip_core.fastloop) covers, and whether to interpret it: no numba here.
+"""What the compiled loop (harness.fastloop) covers, and whether to interpret it: no numba here.
 
 wip-simulate decides before the core is imported, since numba compiles or interprets a
 function when its module is imported.
 """
 from __future__ import annotations
 
-from . import params
+from wip_core import params
 
 SENSOR_IDEAL = 0
 SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)

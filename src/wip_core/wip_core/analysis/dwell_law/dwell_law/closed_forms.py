@@ -1,4 +1,4 @@
-"""The dwell-time law, part 2b: the closed forms (wip_core.dwell_law's layer 2).
+"""The dwell-time law, part 2b: the closed forms (wip_core.analysis.dwell_law's layer 2).
 
 Kac's identity (``kac_mean``), the random walk through the layer (``walk_mean``,
 ``walk_pmf``, ``entry_density``), the geometric limit (``geometric_q_*``), the kicks of the

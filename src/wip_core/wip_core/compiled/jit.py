@@ -21,7 +21,7 @@ import sys
 import time
 import types
 
-PACKAGE = os.path.dirname(os.path.abspath(__file__))
+PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))     # wip_core
 PREFIX = "numba-"
 STALE_AFTER_S = 3600.0
 

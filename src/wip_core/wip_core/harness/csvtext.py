@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from .kernel import njit
+from wip_core.dynamics.kernel import njit
 
 
 def format_row(row) -> str:

@@ -45,9 +45,9 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from .estimation import Estimate, Observer, Reason, Why
-from .params import time_unit_s
-from .sensors import Reading
+from wip_core.estimation import Estimate, Observer, Reason, Why
+from wip_core.params import time_unit_s
+from wip_core.sensing.sensors import Reading
 from .levels import ERROR, OK, WARN
 
 NAN2 = (math.nan, math.nan)

@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from .cli import EXIT_CODES, output_folder
+from wip_core.harness.cli import EXIT_CODES, output_folder
 
 # High contrast on white (Okabe-Ito colours, safe for colour-blind readers).
 TRUE_COLOR = "#1a1a1a"
@@ -361,7 +361,7 @@ def dwell_figure(rows, width: float):
     The paper's geometric(1/2) is drawn over the range of the bars only, and the log y axis
     spans the data's bars (not the reference's tail).
     """
-    from . import dwell
+    from wip_core.analysis import dwell
 
     fig, axes = _new_figure((7, 4.4))
     ax = axes[0, 0]

@@ -2,7 +2,7 @@
 
 kernel.slip_accel / stick_accel_and_force differentiated at the stop (``linearise``), the
 coefficient vector the compiled reduced model reads (``coefficient_vector``, indices C_*), and
-what the law covers (``check_supported``). Package docstring: wip_core.dwell_law.
+what the law covers (``check_supported``). Package docstring: wip_core.analysis.dwell_law.
 """
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .jit import njit
+from wip_core.compiled.jit import njit
 
 from .model_data import (HARD_HORIZONTAL, HARD_INCLINED, NO_BETA_DOT_SQ,  # noqa: F401
                          PAPER, Z_CONSTANT, Z_PIECEWISE, Z_SINUSOID)

@@ -5,7 +5,7 @@ import argparse
 import os
 import sys
 
-from . import params
+from wip_core import params
 
 # One table for every command (docs/ros.md); each --help ends with it.
 EXIT_CODES = ("exit status: 0 done; 1 the pendulum fell; 2 bad input (an argument, parameter "

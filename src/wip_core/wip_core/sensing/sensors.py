@@ -48,11 +48,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
-from . import params
-from .model import TrueSample, surface_arrays
+from wip_core.dynamics import kernel
+from wip_core import params
+from wip_core.dynamics.model import TrueSample, surface_arrays
 
-from .jit import njit
+from wip_core.compiled.jit import njit
 
 SENSOR_MODELS = params.SENSOR_MODELS
 ACCEL_DEFINITIONS = params.ACCEL_DEFINITIONS

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import time_unit_s
+from wip_core.params import time_unit_s
 from .sensors import SENSORS
 
 EPS = 1e-9      # relative: a sample within this of a control instant is at it

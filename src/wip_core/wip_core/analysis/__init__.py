@@ -1,0 +1,1 @@
+"""Analysis: dwell statistics and the dwell-time law."""

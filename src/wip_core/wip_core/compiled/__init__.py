@@ -1,0 +1,1 @@
+"""The compile cache: numba's cache keyed by the core's sources, filled safely."""

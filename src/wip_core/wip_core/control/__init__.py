@@ -1,0 +1,1 @@
+"""Control: the discrete PID and the gain check on the linearised loop."""

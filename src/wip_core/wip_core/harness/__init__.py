@@ -1,0 +1,1 @@
+"""The closed-loop harness: the loop in Python and compiled, wip-simulate."""

@@ -1,0 +1,1 @@
+"""Sensing: the sensor models, the drivers' sample instants, the encoder slip test."""
