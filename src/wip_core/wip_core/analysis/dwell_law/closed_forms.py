@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 from scipy import stats as _st
 
-from ..jit import njit
+from wip_core.compiled.jit import njit
 
 from .linear import (C_APLUS, C_FALL, C_FU, C_K1, C_K2, C_K3, C_NU, C_UMAX, Linear,
                      check_supported, coefficient_vector, linearise, stop_beta_ddot)

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernel
-from ..model import MODEL_CODES, a_plus, branch_beta_ddot
+from wip_core.dynamics import kernel
+from wip_core.dynamics.model import MODEL_CODES, a_plus, branch_beta_ddot
 
 
 # 1: the caption's channels (a2, gyro, encoder rate); 3: every channel (b2 and the angle too).
@@ -80,7 +80,7 @@ class Linear:
 
 def check_supported(p: dict) -> None:
     """Refuse, naming the parameter, what the law's linear model does not cover."""
-    from ..params import ParameterError
+    from wip_core.params import ParameterError
     if p["model"] not in ("paper", "no_beta_dot_sq"):
         raise ParameterError("model", p["model"], "'paper' or 'no_beta_dot_sq' for the dwell "
                              "law (the layer needs the soft-surface friction)")

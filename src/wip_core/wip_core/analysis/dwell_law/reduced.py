@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from ..dwell import dwell_update
-from ..jit import njit, prange
+from wip_core.analysis.dwell import dwell_update
+from wip_core.compiled.jit import njit, prange
 
 from .linear import (C_AN, C_AU, C_BA, C_BB, C_BN, C_BSQ, C_BU, C_FA, C_FALL, C_FU, C_K1, C_K2,
                      C_K3, C_LB, C_LR, C_LS, C_NU, C_SU, C_THR, C_UMAX)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import dwell
+from wip_core.analysis import dwell
 
 from .linear import (AGREE_REL, RELATIVE, SENSOR_KINDS, check_supported, coefficient_vector)
 from .reduced import (reduced_batch)
