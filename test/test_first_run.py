@@ -34,7 +34,7 @@ def test_lockstep_bringup_with_an_empty_cache_compiles_and_runs(procs, tmp_path)
     compiled = [n for n in ("wip_plant", "wip_observer")
                 if f"[{n}]: compiling the core's numba code for the " in out]
     waited = [n for n in ("wip_plant", "wip_observer")
-              if f"[{n}]: waiting for another process that is compiling the core's" in out]
+              if f"[{n}]: waiting for another process that holds the core's numba" in out]
     assert len(waited) == 1 and set(compiled) - set(waited), out[-3000:]
     assert "still compiling" in out and "still waiting" in out and "compiled in" in out
     assert "No transition matching" not in out          # one request per transition
@@ -91,7 +91,7 @@ def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
     assert r.returncode == 0, r.stderr
     assert said[0] == "waiting for the other", said
     assert any(s.startswith("still waiting") for s in said), said
-    assert said[-1].startswith("ready (compiled by the other process) in"), said
+    assert said[-1].startswith("ready (after the other process's turn) in"), said
 
 
 def test_cache_lock_does_not_call_an_uncontended_lock_a_wait(tmp_path, monkeypatch):

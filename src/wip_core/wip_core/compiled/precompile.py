@@ -26,8 +26,9 @@ SAY_AFTER_S = 2.0       # a cache load takes well under this; past it the core i
 EVERY_S = 5.0           # how often a compiling process says it still is
 COLD_START = ("compiling the core's numba code{what} (a first start after install or after "
               "wip_core changed: about a minute on two cores; `wip-compile` does it ahead)")
-WAITING = ("waiting for another process that is compiling the core's numba code into the "
-           "same cache{what} (a first start after install or after wip_core changed)")
+WAITING = ("waiting for another process that holds the core's numba cache{what} (it loads "
+           "the core from there, or compiles it: a first start after install or after "
+           "wip_core changed)")
 
 
 @contextlib.contextmanager
@@ -103,14 +104,15 @@ class Heartbeat:
         self._done.set()
         self._thread.join()
         if self.spoke and exc[0] is None:
-            done = "compiled" if self._compiling() else "ready (compiled by the other process)"
+            done = "compiled" if self._compiling() else "ready (after the other process's turn)"
             self.say(f"{done} in {time.monotonic() - self.t0:.0f} s (cached from now on)")
         return False
 
 
 def warm(fill, what: str = "", say=None) -> float:
-    """Run fill(), which compiles or loads compiled code (a node: harness.loop.warm_up), in
-    the cache's lock; return its seconds.
+    """Run fill() in the cache's lock; return its seconds.
+
+    fill compiles or loads compiled code (a node's: harness.loop.warm_up).
 
     say(text) hears of a cold cache (after SAY_AFTER_S, then every EVERY_S); what names the
     part in that message (e.g. " for the plant").
