@@ -9,7 +9,7 @@ source scripts/dds-env.sh
 # the whole test/ folder runs: the tests marked serial (wall-clock timing, test/conftest.py)
 # alone, after the others, which run three at a time, each worker in a private network namespace.
 for a in "$@"; do
-  if [[ "$a" != -* && -e "$a" ]]; then
+  if [[ "$a" != -* && -e "${a%%::*}" ]]; then      # a path, or a path::test
     exec bash scripts/in-netns.sh "$root/.venv/bin/python" -m pytest -q "$@"
   fi
 done

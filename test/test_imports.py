@@ -157,7 +157,7 @@ def test_no_import_cycle_in_src():
 # cache it rests on, imports neither the closed-loop harness nor the analysis; nothing in the
 # core imports ROS or the tools.
 SCIENCE = ("wip_core.dynamics", "wip_core.sensing", "wip_core.estimation", "wip_core.control",
-           "wip_core.params", "wip_core.compiled")
+           "wip_core.params", "wip_core.levels", "wip_core.compiled")
 ABOVE_SCIENCE = ("wip_core.harness", "wip_core.analysis")
 
 
@@ -170,7 +170,7 @@ def test_the_science_imports_neither_the_harness_nor_the_analysis():
     core = {m for m in g if m.startswith("wip_core")}
     assert {m.split(".")[1] for m in core if m.count(".") >= 1} == {
         "dynamics", "sensing", "estimation", "control", "harness", "analysis", "compiled",
-        "params"}, sorted(core)
+        "params", "levels"}, sorted(core)
     wrong = sorted(f"{a} -> {b}" for a in core if in_part(a, SCIENCE)
                    for b in g[a] if in_part(b, ABOVE_SCIENCE))
     assert not wrong, wrong

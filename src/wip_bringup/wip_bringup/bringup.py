@@ -292,9 +292,12 @@ class Child:
             elif self.echo:
                 sys.stdout.write(f"[{self.role}] {line}")
 
-    def stop(self, grace: float) -> None:
+    def interrupt(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+
+    def stop(self, grace: float) -> None:
+        self.interrupt()
         try:
             self.proc.wait(grace)
         except subprocess.TimeoutExpired:
@@ -508,8 +511,14 @@ def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
         while failed is None and not stop.is_set() and plant.proc.poll() is None:
             manager.spin(0.1)
     finally:
-        # The plant first, so its summary is that of the loop it ran.
-        for c in children:
+        # The plant first, so its summary is that of the loop it ran; then the other nodes at
+        # once (each takes a few tenths of a second to leave DDS).
+        for c in children[:1]:
+            c.stop(10.0)
+        for c in children[1:]:
+            if c.role != "foxglove":
+                c.interrupt()
+        for c in children[1:]:
             if c.role == "foxglove":
                 # Its clients see the nodes' topics go (it looks at the graph every 0.5 s).
                 time.sleep(FOXGLOVE_LAST_LOOK_S)

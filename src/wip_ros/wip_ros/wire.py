@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 
 # the levels every status reports
-from wip_core.estimation.levels import ERROR, OK, WARN  # noqa: F401
+from wip_core.levels import ERROR, OK, WARN  # noqa: F401
 from wip_core.params import time_unit_s
 
 

@@ -108,7 +108,7 @@ def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
 
 def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
     # numba: imported when a run is analysed, not for --help
-    from wip_core.analysis import dwell as D
+    from wip_core.analysis import dwell
     rows = []
     for w in widths:
         for source, key in (("true", "beta_dot"), ("observed", "beta_dot_obs")):
@@ -118,8 +118,8 @@ def dwell_table(d: dict, dt: float, widths, conf: float) -> list[dict]:
             if not np.all(np.isfinite(x)):
                 # Samples without an estimate end a visit (they cannot continue one).
                 x = np.where(np.isfinite(x), x, np.inf)
-            lengths = D.visit_lengths(np.abs(x) < w)
-            st = D.summarize(lengths, dt, conf)
+            lengths = dwell.visit_lengths(np.abs(x) < w)
+            st = dwell.summarize(lengths, dt, conf)
             rows.append({"width": w, "source": source, "visits": st.n_visits,
                          "mean_time": st.mean_time, "ci_low": st.ci_time[0],
                          "ci_high": st.ci_time[1], "paper_2dt": st.paper_time,
@@ -144,7 +144,7 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
-    from wip_core.analysis import dwell_law as LAW    # scipy.stats: only when the law is asked for
+    from wip_core.analysis import dwell_law    # scipy.stats: only when the law is asked for
     from wip_core.harness.cli import load_params
     try:
         p = load_params(args)
@@ -152,7 +152,7 @@ def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
         duration = float(d["t"][-1] - d["t"][0])
         # at most LAW_BUDGET trajectory-periods (about a second): long runs get fewer
         n_traj = max(20, min(args.law_trajectories, int(LAW_BUDGET * dt / max(duration, dt))))
-        preds = LAW.predict(p, widths, duration, trajectories=n_traj)
+        preds = dwell_law.predict(p, widths, duration, trajectories=n_traj)
     except (params.ParameterError, ValueError) as e:
         return {}, f"no prediction ({e})"
     note = (f"prediction for {p['sensors.model']} b = {p['sensors.error_bound']:g}, observer "

@@ -48,7 +48,7 @@ from typing import NamedTuple
 from wip_core.estimation import Estimate, Observer, Reason, Why
 from wip_core.params import time_unit_s
 from wip_core.sensing.sensors import Reading
-from .levels import ERROR, OK, WARN
+from wip_core.levels import ERROR, OK, WARN
 
 NAN2 = (math.nan, math.nan)
 QUANTITIES = ("gyro", "accel", "encoder")
