@@ -6,13 +6,8 @@ function when its module is imported.
 from __future__ import annotations
 
 from wip_core import params
-
-SENSOR_IDEAL = 0
-SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
-SENSOR_ADDITIVE = 2
-SENSOR_RELATIVE_ALL = 3      # every channel
-SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
-                 "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}
+from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL,  # noqa: F401
+                                          SENSOR_MODELS, SENSOR_RELATIVE, SENSOR_RELATIVE_ALL)
 OBSERVER_EXACT = 0
 OBSERVER_INVERSION = 1
 OBSERVER_SMALL_ANGLE = 2

@@ -42,7 +42,7 @@ Pure numpy/numba, no ROS. The parts: .linear, .reduced (compiled), .closed_forms
 """
 from __future__ import annotations
 
-from .linear import (AGREE_REL, FD, Linear, NCOEF, RELATIVE, SENSOR_KINDS, check_supported,
+from .linear import (AGREE_REL, FD, Linear, NCOEF, RELATIVE, check_supported,
                      coefficient_vector, linearise, stop_beta_ddot)
 from .reduced import (advance_linear, mode_solution, observe, reduced_batch, reduced_trajectory,
                       sample_accel)
@@ -51,7 +51,7 @@ from .closed_forms import (Crossing, Kicks, crossing, entry_density, expected_mi
                            walk_pmf)
 from .prediction import (PMF_N, Prediction, predict, regime)
 
-__all__ = ["AGREE_REL", "FD", "Linear", "NCOEF", "RELATIVE", "SENSOR_KINDS", "check_supported",
+__all__ = ["AGREE_REL", "FD", "Linear", "NCOEF", "RELATIVE", "check_supported",
            "coefficient_vector", "linearise", "stop_beta_ddot", "advance_linear", "mode_solution",
            "observe", "reduced_batch", "reduced_trajectory", "sample_accel", "Crossing", "Kicks",
            "crossing", "entry_density", "expected_min_abs", "geometric_q_measured",

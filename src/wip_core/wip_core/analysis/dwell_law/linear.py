@@ -12,10 +12,10 @@ import numpy as np
 
 from wip_core.dynamics import kernel
 from wip_core.dynamics.model import MODEL_CODES, a_plus, branch_beta_ddot
+from wip_core.sensing.noise_codes import SENSOR_MODELS
 
 
 # 1: the caption's channels (a2, gyro, encoder rate); 3: every channel (b2 and the angle too).
-SENSOR_KINDS = {"ideal": 0, "paper_relative": 1, "paper_additive": 2, "paper_relative_all": 3}
 RELATIVE = ("paper_relative", "paper_relative_all")
 AGREE_REL = 0.10          # the tolerance: within 10 % of the measured mean ...
 FD = 1e-6                 # central-difference step of the linearisation
@@ -89,9 +89,9 @@ def check_supported(p: dict) -> None:
     if p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
         raise ParameterError("surface.kind", p["surface.kind"],
                              "'constant' with z0 = 0 (level ground) for the dwell law")
-    if p["sensors.model"] not in SENSOR_KINDS:
+    if p["sensors.model"] not in SENSOR_MODELS:
         raise ParameterError("sensors.model", p["sensors.model"],
-                             f"one of {sorted(SENSOR_KINDS)} for the dwell law")
+                             f"one of {sorted(SENSOR_MODELS)} for the dwell law")
     if p["sensors.accel_definition"] != "paper":
         raise ParameterError("sensors.accel_definition", p["sensors.accel_definition"],
                              "'paper' for the dwell law (its linear observer)")
