@@ -75,20 +75,35 @@ def test_cache_lock_makes_processes_take_turns(tmp_path):
 
 def test_a_process_waiting_for_another_s_compile_says_so(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    first = holding_the_lock(env, 1.0)
-    # The second one runs what a node runs (precompile.warm) in a lock the first one holds,
-    # with a heartbeat faster than the wait, so it must speak before the first lets go.
+    # The first holds the lock until told, however long the second takes to start (on a
+    # loaded machine more than a second): it lets go once the second has said it still waits.
+    hold = ("import sys\nfrom wip_core.compiled.precompile import cache_lock\n"
+            "with cache_lock():\n    print('in', flush=True)\n    sys.stdin.readline()\n")
+    first = subprocess.Popen([sys.executable, "-c", hold], env=env, stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+    assert first.stdout.readline().strip() == "in"
+    watchdog = threading.Timer(60, first.kill)      # a second that never speaks ends the test
+    watchdog.start()
+    # The second one runs what a node runs (precompile.warm) in a lock the first one holds.
     probe = ("import threading\nfrom wip_core.compiled import precompile\n"
              "waiting, started = threading.Event(), threading.Event()\n"
              "with precompile.Heartbeat(print, 'compiling', after=0.1, every=0.3, "
              "started=started, waiting=waiting, waited='waiting for the other'):\n"
              "    with precompile.cache_lock(waiting):\n"
              "        pass\n")
-    r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
-                       timeout=60)
-    first.wait(30)
-    said = r.stdout.splitlines()
-    assert r.returncode == 0, r.stderr
+    second = subprocess.Popen([sys.executable, "-u", "-c", probe], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    said = []
+    while not any(s.startswith("still waiting") for s in said):
+        line = second.stdout.readline()
+        if not line:
+            break
+        said.append(line.strip())
+    first.communicate("go\n", timeout=30)
+    watchdog.cancel()
+    out, err = second.communicate(timeout=60)
+    said += out.splitlines()
+    assert second.returncode == 0, err
     assert said[0] == "waiting for the other", said
     assert any(s.startswith("still waiting") for s in said), said
     assert said[-1].startswith("ready (after the other process's turn) in"), said
