@@ -22,7 +22,7 @@ import time
 
 from wip_core.compiled import jit
 
-SAY_AFTER_S = 2.0       # a cache load takes well under this; past it the core is compiling
+SAY_AFTER_S = 2.0       # an idle machine's cache load takes well under this
 EVERY_S = 5.0           # how often a compiling process says it still is
 COLD_START = ("compiling the core's numba code{what} (a first start after install or after "
               "wip_core changed: about a minute on two cores; `wip-compile` does it ahead)")
@@ -57,8 +57,9 @@ class Heartbeat:
 
     With started (a threading.Event) it speaks only once that is set as well: a cache load
     that takes long on a loaded machine is not a compile. With waiting (an Event set while
-    the block waits for another process's compile, cache_lock) it speaks of that wait too
-    (waited: its first line): a lifecycle manager that times silence must hear the waiter.
+    the block waits for the cache's lock that another process holds, cache_lock) it speaks of
+    that wait too (waited: its first line): a lifecycle manager that times silence must hear
+    the waiter.
     """
 
     def __init__(self, say, first: str, after: float = SAY_AFTER_S, every: float = EVERY_S,
