@@ -30,8 +30,8 @@ from wip_core.compiled.jit import njit, prange
 
 from wip_core.harness import fastloop
 from wip_core.harness.fastloop_scope import BATCH_OBSERVERS
+from wip_core.sensing.noise_codes import SENSOR_MODELS
 
-SENSOR_MODELS = fastloop.SENSOR_MODELS
 OBSERVERS = {m: fastloop.OBSERVERS[m] for m in BATCH_OBSERVERS}
 INFO = (fastloop.I_PERIODS, fastloop.I_FALLEN, fastloop.I_REJECTED,
         fastloop.I_STOPS, fastloop.I_BREAKAWAYS, fastloop.I_GUARD)

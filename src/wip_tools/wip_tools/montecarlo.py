@@ -34,8 +34,9 @@ import numpy as np
 from wip_core.analysis import dwell
 from wip_core.analysis import dwell_law
 from wip_core import params
+from wip_core.sensing.noise_codes import SENSOR_MODELS
 
-from .mc_engine import SENSOR_MODELS, BatchResult, check_supported, simulate_batch
+from .mc_engine import BatchResult, check_supported, simulate_batch
 
 ALIASES = {"relative": "paper_relative", "relative_all": "paper_relative_all",
            "additive": "paper_additive"}

@@ -8,7 +8,8 @@ import argparse
 import sys
 
 from wip_core.harness.cli import EXIT_CODES, common_args
-from wip_core.harness.fastloop_scope import BATCH_OBSERVERS, SENSOR_MODELS
+from wip_core.harness.fastloop_scope import BATCH_OBSERVERS
+from wip_core.sensing.noise_codes import SENSOR_MODELS
 from wip_ros.entry import module_doc
 
 

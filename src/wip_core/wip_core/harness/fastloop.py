@@ -35,8 +35,9 @@ import numpy as np
 from wip_core.dynamics import kernel
 from wip_core import params
 from wip_core.analysis.dwell import dwell_update
-from .fastloop_scope import (OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, SENSOR_ADDITIVE,
-                             SENSOR_IDEAL, SENSOR_MODELS, SENSOR_RELATIVE_ALL, uncovered)
+from .fastloop_scope import OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, uncovered
+from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL, SENSOR_MODELS,
+                                          SENSOR_RELATIVE_ALL)
 from wip_core.estimation import inversion_algebra
 from wip_core.estimation.small_angle import moving_wheel, stuck_wheel
 from .loop import COLUMNS

@@ -6,8 +6,7 @@ function when its module is imported.
 from __future__ import annotations
 
 from wip_core import params
-from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL,  # noqa: F401
-                                          SENSOR_MODELS, SENSOR_RELATIVE, SENSOR_RELATIVE_ALL)
+from wip_core.sensing.noise_codes import SENSOR_MODELS
 OBSERVER_EXACT = 0
 OBSERVER_INVERSION = 1
 OBSERVER_SMALL_ANGLE = 2
