@@ -198,16 +198,20 @@ def test_player_profile_from_recorded_offers():
 
 # --- over DDS -----------------------------------------------------------------------------
 
-def watch(node, topics, proc, timeout, node_name=None):
-    """Until proc exits: topic -> {publisher endpoint: offer} as the graph shows them."""
+def watch(node, topics, proc, timeout, exclude=()):
+    """Until proc exits: topic -> {publisher endpoint: offer} as the graph shows them.
+
+    Endpoints in exclude (an earlier process's, which a loaded machine's graph can still show
+    after it exited) are left out. By endpoint, not by node name: the graph learns a node's
+    name from another discovery message than its endpoints, and until then shows it unknown.
+    """
     seen = {t: {} for t in topics}
     t_end = time.monotonic() + timeout
     while proc.poll() is None:
         assert time.monotonic() < t_end, "process did not finish in time"
         for t in topics:
             for i in node.get_publishers_info_by_topic(t):
-                # By endpoint: its node's name may show as unknown until the graph has it.
-                if node_name is None or i.node_name == node_name:
+                if bytes(i.endpoint_gid) not in exclude:
                     seen[t][bytes(i.endpoint_gid)] = offer_of(i.qos_profile)
         time.sleep(0.05)
     return seen
@@ -232,8 +236,11 @@ def stop(proc, log, timeout=30.0):
     return out
 
 
-def replayed_offers(procs, env, node, bag, topics, tmp_path):  # noqa: F811
-    """wip-play the bag (its recorded QoS, nothing forced); the player's offers as seen."""
+def replayed_offers(procs, env, node, bag, topics, tmp_path, earlier):  # noqa: F811
+    """wip-play the bag (its recorded QoS, nothing forced); the player's offers as seen.
+
+    earlier: what watch() saw of the recording run (its endpoints are not the player's).
+    """
     from rclpy.qos import qos_profile_sensor_data
     from wip_tools.bagio import import_msg_class
     with Reader(bag) as r:
@@ -244,7 +251,8 @@ def replayed_offers(procs, env, node, bag, topics, tmp_path):  # noqa: F811
     log = tmp_path / "play.log"
     play = start(procs, env, ["-m", "wip_tools.play", str(bag), "--topics", *topics, "--rate", "0",
                               "--wait-subscribers", "1", "--linger", "1.5"], log)
-    seen = watch(node, topics, play, 90, node_name="wip_player")
+    gone = {gid for offers in earlier.values() for gid in offers}
+    seen = watch(node, topics, play, 90, exclude=gone)
     assert play.returncode == 0, log.read_text()
     for s in subs:
         node.destroy_subscription(s)
@@ -304,7 +312,7 @@ def test_declared_topics_keep_their_publishers_qos_and_replay_offers_it(
     assert (imu["deadline"]["sec"], imu["deadline"]["nsec"]) == INF
 
     # Replayed: the player's publishers offer the recorded profiles, every field.
-    played = replayed_offers(procs, env, node, bag, topics, tmp_path)
+    played = replayed_offers(procs, env, node, bag, topics, tmp_path, seen)
     for t in topics:
         recorded = [offer_from_yaml(d)
                     for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
@@ -352,7 +360,7 @@ def test_lockstep_bringup_record_keeps_every_nodes_qos_and_replay_offers_it(
     assert len(decoded["/wip/true_state"]) == 101 and "alpha" in decoded["/wip/true_state"][0].name
 
     replay = ["/clock", "/wip/imu", "/wip/effort_controller/commands", "/diagnostics"]
-    played = replayed_offers(procs, env, node, bag, replay, tmp_path)
+    played = replayed_offers(procs, env, node, bag, replay, tmp_path, seen)
     for t in replay:
         recorded = [offer_from_yaml(d)
                     for d in by_topic[t]["topic_metadata"]["offered_qos_profiles"]]
