@@ -25,6 +25,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in SERIAL:
             item.add_marker(pytest.mark.serial)
+    # The longest tests first: a worker that drew one last would hold the parallel part up.
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
 
 
 def pytest_configure(config):
@@ -32,8 +34,7 @@ def pytest_configure(config):
         "markers", "serial: the test's assertions depend on wall-clock timing (realtime "
         "deadlines, watchdogs, rates): ./run-tests.sh runs it alone, after the others")
     config.addinivalue_line(
-        "markers", "long: a test of a minute or more of CPU work without a wall-clock claim (a "
-        "cold compile): ./run-tests.sh runs it beside the serial tests, at idle priority")
+        "markers", "long: a test of a minute or more (a cold compile): started first")
     if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("WIP_IN_NETNS") == "1":
         private_network()
 
