@@ -18,6 +18,12 @@ from .model_data import (HARD_HORIZONTAL, HARD_INCLINED, NO_BETA_DOT_SQ,  # noqa
 
 MAX_EVENTS_PER_STEP = 16
 ROOT_TOL = 1e-14
+# The event kinds (event_fn, locate) and the stuck mode as typed integers: numba types a
+# literal 0 or 1 at a call site as that constant and compiles the callee once more for it,
+# and each extra copy of rk4_cold or locate costs one to two seconds of a cold compile.
+SLIP_ENDS = np.int64(0)
+BREAKAWAY = np.int64(1)
+STUCK = np.int64(0)
 
 
 @njit(cache=True, inline="always")
@@ -148,9 +154,10 @@ def mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar):
 def event_fn(y, kind, m, u, zeta, rho, nu, gamma, zkind, zpar):
     """Return the event function of the given kind.
 
-    kind 0: m*beta' (slip ends where it reaches 0); kind 1: |f| - nu (breakaway at 0).
+    kind SLIP_ENDS: m*beta' (slip ends where it reaches 0); kind BREAKAWAY: |f| - nu (breakaway
+    at 0).
     """
-    if kind == 0:
+    if kind == SLIP_ENDS:
         return m * y[4]
     return abs(stuck_force(y, u, zeta, rho, gamma, zkind, zpar)) - nu
 
@@ -230,16 +237,16 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 y[j] = out[j]
             return 0 if y[4] == 0.0 else (1 if y[4] > 0.0 else -1)
         if mode == 0:
-            g1 = event_fn(out, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
+            g1 = event_fn(out, BREAKAWAY, STUCK, u, zeta, rho, nu, gamma, zkind, zpar)
             if g1 <= 0.0:
                 for j in range(5):
                     y[j] = out[j]
                 return 0
             for j in range(5):
                 y0[j] = y[j]
-            g0 = event_fn(y0, 1, 0, u, zeta, rho, nu, gamma, zkind, zpar)
-            theta = locate(y0, 0.0, g0, remaining, g1, 1, 0, u, model, zeta, rho, nu, gamma,
-                           zkind, zpar, out)
+            g0 = event_fn(y0, BREAKAWAY, STUCK, u, zeta, rho, nu, gamma, zkind, zpar)
+            theta = locate(y0, 0.0, g0, remaining, g1, BREAKAWAY, STUCK, u, model, zeta, rho,
+                           nu, gamma, zkind, zpar, out)
             for j in range(5):
                 y[j] = out[j]
             remaining -= theta
@@ -276,14 +283,14 @@ def step(y, mode, t0, hs, u, model, zeta, rho, nu, gamma, zkind, zpar, work, cou
                 mode = mode_at_rest(y, u, zeta, rho, nu, gamma, zkind, zpar)
                 if mode != 0:
                     # Breakaway keeps being demanded but reverses at once: hold for this step.
-                    rk4_cold(y, remaining, 0, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
+                    rk4_cold(y, remaining, STUCK, u, model, zeta, rho, nu, gamma, zkind, zpar, out)
                     for j in range(5):
                         y[j] = out[j]
                     return 0
                 continue
             lo = t
             g0 = mode * out[4]
-        theta = locate(y0, lo, g0, remaining, g1, 0, mode, u, model, zeta, rho, nu, gamma,
+        theta = locate(y0, lo, g0, remaining, g1, SLIP_ENDS, mode, u, model, zeta, rho, nu, gamma,
                        zkind, zpar, out)
         for j in range(5):
             y[j] = out[j]
