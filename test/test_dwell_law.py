@@ -14,7 +14,7 @@ from wip_core.analysis import dwell_law as L
 from wip_core import params as P
 from wip_core.dynamics.model import Plant, a_plus, branch_beta_ddot
 from wip_core.control.pid import DiscretePID
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.sensing.noise_codes import SENSOR_CODES
 
 from conftest import CONFIG
 
@@ -294,7 +294,7 @@ def test_reduced_model_relative_errors_are_the_cores_channels():
 
     p = P.load(CONFIG, ["observer.method=inversion", "model=no_beta_dot_sq"])
     cf = L.coefficient_vector(p)
-    kinds = [SENSOR_MODELS[m] for m in ("ideal", "paper_relative", "paper_relative_all")]
+    kinds = [SENSOR_CODES[m] for m in ("ideal", "paper_relative", "paper_relative_all")]
     y = np.array([0.0, 0.01, 0.3])
     for seed in range(20):
         ideal, cap, every = (np.empty(3) for _ in kinds)

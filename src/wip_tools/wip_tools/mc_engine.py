@@ -29,10 +29,8 @@ import numpy as np
 from wip_core.compiled.jit import njit, prange
 
 from wip_core.harness import fastloop
-from wip_core.harness.fastloop_scope import BATCH_OBSERVERS
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.harness.fastloop_scope import check_batch
 
-OBSERVERS = {m: fastloop.OBSERVERS[m] for m in BATCH_OBSERVERS}
 INFO = (fastloop.I_PERIODS, fastloop.I_FALLEN, fastloop.I_REJECTED,
         fastloop.I_STOPS, fastloop.I_BREAKAWAYS, fastloop.I_GUARD)
 
@@ -85,18 +83,7 @@ class BatchResult:
 def check_supported(p: dict) -> None:
     """Refuse, naming the parameter, what the compiled loop does not reproduce."""
     from wip_core.params import ParameterError
-    if p["model"] not in ("paper", "no_beta_dot_sq"):
-        raise ParameterError("model", p["model"], "'paper' or 'no_beta_dot_sq' in the Monte "
-                             "Carlo (the dwell layer needs the soft-surface friction)")
-    if p["sensors.model"] not in SENSOR_MODELS:
-        raise ParameterError("sensors.model", p["sensors.model"],
-                             f"one of {sorted(SENSOR_MODELS)} in the Monte Carlo")
-    if p["observer.method"] not in OBSERVERS:
-        raise ParameterError("observer.method", p["observer.method"],
-                             f"one of {sorted(OBSERVERS)} in the Monte Carlo")
-    if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
-        raise ParameterError("sensors.encoder.slip_intervals", p["sensors.encoder.slip_intervals"],
-                             "[] in the Monte Carlo")
+    check_batch(p, "in the Monte Carlo")
     if p["sensors.model"] in ("paper_relative", "paper_relative_all") and \
             p["sensors.error_bound"] >= 1.0:
         raise ParameterError("sensors.error_bound", p["sensors.error_bound"],

@@ -34,7 +34,7 @@ import numpy as np
 from wip_core.analysis import dwell
 from wip_core.analysis import dwell_law
 from wip_core import params
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.sensing.noise_codes import SENSOR_CODES
 
 from .mc_engine import BatchResult, check_supported, simulate_batch
 
@@ -184,8 +184,8 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
              scheduler: str | None = None, stream=None):
     """Run every cell; returns (cells, {cell index: BatchResult}, seconds, periods)."""
     for n in noises:
-        if n not in SENSOR_MODELS:
-            raise params.ParameterError("--noise", n, f"one of {sorted(SENSOR_MODELS)}")
+        if n not in SENSOR_CODES:
+            raise params.ParameterError("--noise", n, f"one of {sorted(SENSOR_CODES)}")
     if n_traj < 2:
         raise params.ParameterError("--trajectories", n_traj, "an integer >= 2 (for a CI)")
     if not (duration > 0 and math.isfinite(duration)):

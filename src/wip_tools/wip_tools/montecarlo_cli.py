@@ -9,7 +9,7 @@ import sys
 
 from wip_core.harness.cli import EXIT_CODES, common_args
 from wip_core.harness.fastloop_scope import BATCH_OBSERVERS
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.sensing.noise_codes import SENSOR_CODES
 from wip_ros.entry import module_doc
 
 
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     common_args(ap)
     ap.add_argument("--noise", default="paper_relative,paper_additive",
                     help="sensor models (sensors.model), comma-separated: "
-                         f"{', '.join(SENSOR_MODELS)}; 'relative'/'relative_all'/"
+                         f"{', '.join(SENSOR_CODES)}; 'relative'/'relative_all'/"
                          "'additive' are short for paper_relative/paper_relative_all/"
                          "paper_additive")
     ap.add_argument("--levels", default="0.003,0.02,0.05",

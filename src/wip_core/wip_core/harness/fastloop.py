@@ -36,7 +36,7 @@ from wip_core.dynamics import kernel
 from wip_core import params
 from wip_core.analysis.dwell import dwell_update
 from .fastloop_scope import OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, uncovered
-from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL, SENSOR_MODELS,
+from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL, SENSOR_CODES,
                                           SENSOR_RELATIVE_ALL)
 from wip_core.estimation import inversion_algebra
 from wip_core.estimation.small_angle import moving_wheel, stuck_wheel
@@ -431,7 +431,7 @@ def settings(p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     ip = np.zeros(NINT, np.int64)
     ip[NSUB] = params.substeps(p["dt"], p["h"])
     ip[MODEL], ip[ZKIND] = MODEL_CODES[p["model"]], zkind
-    ip[SENSOR], ip[DEFN] = SENSOR_MODELS[p["sensors.model"]], accel_code(p)
+    ip[SENSOR], ip[DEFN] = SENSOR_CODES[p["sensors.model"]], accel_code(p)
     ip[OBSERVER] = OBSERVERS[p["observer.method"]]
     ip[FORMULA] = p["observer.integral"] == "formula"
     slips = np.array(_slip_intervals(p), dtype=float).reshape(-1, 2)

@@ -1,18 +1,21 @@
-"""What the compiled loop (harness.fastloop) covers, and whether to interpret it: no numba here.
+"""What the compiled code covers, and whether to interpret the loop: no numba here.
 
-wip-simulate decides before the core is imported, since numba compiles or interprets a
-function when its module is imported.
+The compiled loop (harness.fastloop) and the batches over compiled code (the Monte Carlo
+engine over that loop, the dwell-time law's reduced model) each cover part of what the
+parameters allow; this module says which. wip-simulate decides before the core is imported,
+since numba compiles or interprets a function when its module is imported.
 """
 from __future__ import annotations
 
 from wip_core import params
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.sensing.noise_codes import SENSOR_CODES
 OBSERVER_EXACT = 0
 OBSERVER_INVERSION = 1
 OBSERVER_SMALL_ANGLE = 2
 OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION,
              "small_angle": OBSERVER_SMALL_ANGLE}
 BATCH_OBSERVERS = ("exact", "inversion")     # those the Monte Carlo engine compiles
+SOFT_SURFACE_MODELS = ("paper", "no_beta_dot_sq")   # the models with the stick-slip layer
 # Measured here (docs/measurements.md, "Start-up and discovery"): the interpreter runs an RK4
 # substep of the loop in about 40 us; loading the compiled loop into a fresh process (numba's
 # target set-up and the cached code) takes about 0.7 s. Up to this many substeps the
@@ -24,11 +27,33 @@ def uncovered(p: dict) -> str | None:
     """Return why the compiled loop does not run p (closed_loop does), or None."""
     if p["sensors.timing"] != "synchronous":
         return "sensors.timing = 'drivers'"
-    if p["sensors.model"] not in SENSOR_MODELS:
+    if p["sensors.model"] not in SENSOR_CODES:
         return f"sensors.model = {p['sensors.model']!r}"
     if p["observer.method"] not in OBSERVERS:
         return f"observer.method = {p['observer.method']!r}"
     return None
+
+
+def check_batch(p: dict, where: str) -> None:
+    """Refuse, naming the parameter, what a compiled batch does not reproduce.
+
+    where ("in the Monte Carlo", "for the dwell law") ends each message. The batches study the
+    dwell layer, so the model must have the soft surface's friction; the sensors are those with
+    a noise code, the observer one of BATCH_OBSERVERS; encoder slip is the constant ratio
+    only, without intervals.
+    """
+    if p["model"] not in SOFT_SURFACE_MODELS:
+        raise params.ParameterError("model", p["model"], f"'paper' or 'no_beta_dot_sq' {where} "
+                                    "(the dwell layer needs the soft-surface friction)")
+    if p["sensors.model"] not in SENSOR_CODES:
+        raise params.ParameterError("sensors.model", p["sensors.model"],
+                                    f"one of {sorted(SENSOR_CODES)} {where}")
+    if p["observer.method"] not in BATCH_OBSERVERS:
+        raise params.ParameterError("observer.method", p["observer.method"],
+                                    f"one of {sorted(BATCH_OBSERVERS)} {where}")
+    if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
+        raise params.ParameterError("sensors.encoder.slip_intervals",
+                                    p["sensors.encoder.slip_intervals"], f"[] {where}")
 
 
 def interpret_quicker(p: dict, duration: float) -> bool:

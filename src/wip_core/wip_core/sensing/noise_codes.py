@@ -7,5 +7,5 @@ SENSOR_IDEAL = 0
 SENSOR_RELATIVE = 1          # the caption's channels (a2, gyro, encoder rate)
 SENSOR_ADDITIVE = 2
 SENSOR_RELATIVE_ALL = 3      # every channel
-SENSOR_MODELS = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
-                 "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}
+SENSOR_CODES = {"ideal": SENSOR_IDEAL, "paper_relative": SENSOR_RELATIVE,
+                "paper_relative_all": SENSOR_RELATIVE_ALL, "paper_additive": SENSOR_ADDITIVE}

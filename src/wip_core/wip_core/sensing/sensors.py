@@ -54,7 +54,6 @@ from wip_core.dynamics.model import TrueSample, surface_arrays
 
 from wip_core.compiled.jit import njit
 
-SENSOR_MODELS = params.SENSOR_MODELS
 ACCEL_DEFINITIONS = params.ACCEL_DEFINITIONS
 GYRO_FULL_SCALES_DPS = (250.0, 500.0, 1000.0, 2000.0)   # MPU-6000 FS_SEL 0..3
 ACCEL_RANGES_G = {1.5: 0.800, 6.0: 0.206}               # MMA7361L range -> sensitivity [V/g]

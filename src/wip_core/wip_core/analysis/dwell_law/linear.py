@@ -12,7 +12,7 @@ import numpy as np
 
 from wip_core.dynamics import kernel
 from wip_core.dynamics.model import MODEL_CODES, a_plus, branch_beta_ddot
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.harness.fastloop_scope import check_batch
 
 
 # 1: the caption's channels (a2, gyro, encoder rate); 3: every channel (b2 and the angle too).
@@ -81,26 +81,16 @@ class Linear:
 def check_supported(p: dict) -> None:
     """Refuse, naming the parameter, what the law's linear model does not cover."""
     from wip_core.params import ParameterError
-    if p["model"] not in ("paper", "no_beta_dot_sq"):
-        raise ParameterError("model", p["model"], "'paper' or 'no_beta_dot_sq' for the dwell "
-                             "law (the layer needs the soft-surface friction)")
+    where = "for the dwell law"
+    check_batch(p, where)
     if p["nu"] <= 0.0:
-        raise ParameterError("nu", p["nu"], "> 0 for the dwell law")
+        raise ParameterError("nu", p["nu"], f"> 0 {where}")
     if p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
         raise ParameterError("surface.kind", p["surface.kind"],
-                             "'constant' with z0 = 0 (level ground) for the dwell law")
-    if p["sensors.model"] not in SENSOR_MODELS:
-        raise ParameterError("sensors.model", p["sensors.model"],
-                             f"one of {sorted(SENSOR_MODELS)} for the dwell law")
+                             f"'constant' with z0 = 0 (level ground) {where}")
     if p["sensors.accel_definition"] != "paper":
         raise ParameterError("sensors.accel_definition", p["sensors.accel_definition"],
-                             "'paper' for the dwell law (its linear observer)")
-    if p["observer.method"] not in ("inversion", "exact"):
-        raise ParameterError("observer.method", p["observer.method"],
-                             "'inversion' or 'exact' for the dwell law")
-    if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
-        raise ParameterError("sensors.encoder.slip_intervals",
-                             p["sensors.encoder.slip_intervals"], "[] for the dwell law")
+                             f"'paper' {where} (its linear observer)")
 
 
 def linearise(p: dict) -> Linear:

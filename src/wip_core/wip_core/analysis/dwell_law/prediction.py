@@ -8,7 +8,7 @@ import numpy as np
 
 from wip_core.analysis import dwell
 
-from wip_core.sensing.noise_codes import SENSOR_MODELS
+from wip_core.sensing.noise_codes import SENSOR_CODES
 
 from .linear import (AGREE_REL, RELATIVE, check_supported, coefficient_vector)
 from .reduced import (reduced_batch)
@@ -125,7 +125,7 @@ def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int
     y0 = np.array([p["initial.alpha"], p["initial.alpha_dot"], p["initial.beta_dot"]], float)
     nsub = max(8, int(math.ceil(dt / 0.0125)))
     reduced_batch(y0, float(p["initial.A"]), n_periods, dt, nsub, cf, float(p["rho"]),
-                  SENSOR_MODELS[p["sensors.model"]], float(p["sensors.error_bound"]),
+                  SENSOR_CODES[p["sensors.model"]], float(p["sensors.error_bound"]),
                   p["observer.method"] == "exact", seeds, W, int(lmax), st, ct, ht, so, co, ho,
                   info)
     kk = kicks(p)
