@@ -87,8 +87,8 @@ def main() -> int:
                     help="an option of wip-foxglove for the watched runs (repeatable)")
     args = ap.parse_args()
     env = netns_dds_env()
-    from wip_core import params as P
-    T = P.time_unit_s(P.load(CONFIG))
+    from wip_core import params
+    T = params.time_unit_s(params.load(CONFIG))
     variants = [None, *(n if n == "idle" else int(n) for n in args.client_nice.split(","))]
     results = {v: [] for v in variants}
 

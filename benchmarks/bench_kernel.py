@@ -60,9 +60,9 @@ def set_args(sets) -> list:
 
 def kernel_rate(periods: int, repeat: int) -> float:
     from wip_core.dynamics import kernel
-    from wip_core import params as P
+    from wip_core import params
     from wip_core.dynamics.model import Plant
-    p = P.validate({})
+    p = params.validate({})
     pl = Plant(p)
 
     def once():
@@ -77,12 +77,12 @@ def kernel_rate(periods: int, repeat: int) -> float:
 
 def python_loops(duration: float, repeat: int, tmp: str) -> dict:
     """Seconds of each Python-side measurement, per loop."""
-    from wip_core.harness import fastloop as F, loop as S, simulate
-    from wip_core import params as P
+    from wip_core.harness import fastloop as fastloop, loop as loop, simulate
+    from wip_core import params
     out = {}
     for name, sets in LOOPS.items():
-        p = P.load(CONFIG, sets)
-        F.simulate(p, 1.0)                   # compile, or load numba's cache
+        p = params.load(CONFIG, sets)
+        fastloop.simulate(p, 1.0)                   # compile, or load numba's cache
         csv = os.path.join(tmp, f"{name}.csv")
         argv = ["--config", CONFIG, "--duration", str(duration), "--out", csv, *set_args(sets)]
 
@@ -90,16 +90,16 @@ def python_loops(duration: float, repeat: int, tmp: str) -> dict:
             with contextlib.redirect_stdout(io.StringIO()):
                 simulate.main(argv)
         r = {"end_to_end": best(main, repeat)}
-        res = F.simulate(p, duration)
-        r["loop"] = best(lambda: F.simulate(p, duration), repeat)
-        r["csv"] = best(lambda: S.write_table(csv, res.table, F.INT_COLUMNS), repeat)
+        res = fastloop.simulate(p, duration)
+        r["loop"] = best(lambda: fastloop.simulate(p, duration), repeat)
+        r["csv"] = best(lambda: loop.write_table(csv, res.table, fastloop.INT_COLUMNS), repeat)
         cmd = [os.path.join(os.path.dirname(sys.executable), "wip-simulate"), *argv]
         r["command"] = best(lambda: subprocess.run(cmd, capture_output=True, check=False),
                             repeat)
         ref = os.path.join(tmp, f"{name}-general.csv")
 
         def general():
-            S.write_csv(ref, S.closed_loop(p, duration).rows)
+            loop.write_csv(ref, loop.closed_loop(p, duration).rows)
         r["general"] = best(general, 1)
         with open(csv, "rb") as a, open(ref, "rb") as b:
             r["same_bytes"] = a.read() == b.read()
@@ -122,7 +122,7 @@ def plain_python(duration: float) -> float:
 
 
 def c_loops(duration: float, repeat: int, tmp: str) -> dict | None:
-    from wip_core import params as P
+    from wip_core import params
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return None
@@ -131,7 +131,7 @@ def c_loops(duration: float, repeat: int, tmp: str) -> dict | None:
                     "-lm"], check=True)
     out = {}
     for name, sets in LOOPS.items():
-        p = P.load(CONFIG, sets)
+        p = params.load(CONFIG, sets)
         args = [f"{k}={p[k]!r}" for k in C_PARAMS] + [
             f"z0={p['surface.z0']!r}", f"error_bound={p['sensors.error_bound']!r}",
             *(f"{k}={p['initial.' + k]!r}" for k in ("A", "alpha", "alpha_dot", "beta",
@@ -155,14 +155,14 @@ def paired(duration: float, c: dict, rounds: int) -> dict:
 
     The host's load comes in bursts of seconds; alternating puts both sides under the same.
     """
-    from wip_core.harness import fastloop as F
-    from wip_core import params as P
+    from wip_core.harness import fastloop
+    from wip_core import params
     out = {}
     for name, sets in LOOPS.items():
-        p = P.load(CONFIG, sets)
+        p = params.load(CONFIG, sets)
         py, cl = [], []
         for _ in range(rounds):
-            py.append(best(lambda: F.simulate(p, duration), 1))
+            py.append(best(lambda: fastloop.simulate(p, duration), 1))
             r = subprocess.run(c[name]["cmd"], capture_output=True, text=True, check=True)
             cl.append(json.loads(r.stdout)["loop_s"])
         out[name] = (min(py), min(cl))
@@ -198,7 +198,7 @@ def kalman_steps():
 
 def kalman_split(p, duration: float) -> dict:
     """Seconds per step (its own time) of one closed_loop run, and 'total'."""
-    from wip_core.harness import loop as S
+    from wip_core.harness import loop
     acc = {}
     stack = []
 
@@ -221,7 +221,7 @@ def kalman_split(p, duration: float) -> dict:
         setattr(owner, name, timed(getattr(owner, name), label))
     try:
         t0 = time.perf_counter()
-        S.closed_loop(p, duration)
+        loop.closed_loop(p, duration)
         acc["total"] = time.perf_counter() - t0
     finally:
         for owner, name, old in reversed(saved):
@@ -233,14 +233,14 @@ def kalman_split(p, duration: float) -> dict:
 
 
 def kalman_loops(duration: float, repeat: int) -> dict:
-    from wip_core.harness import loop as S
-    from wip_core import params as P
+    from wip_core.harness import loop
+    from wip_core import params
     out = {}
     for name, sets in KALMAN.items():
-        p = P.load(CONFIG, sets)
-        S.closed_loop(p, 2 * p["dt"])                # compile, or load numba's cache
+        p = params.load(CONFIG, sets)
+        loop.closed_loop(p, 2 * p["dt"])                # compile, or load numba's cache
         periods = int(round(duration / p["dt"])) + 1
-        sec = best(lambda: S.closed_loop(p, duration), repeat)
+        sec = best(lambda: loop.closed_loop(p, duration), repeat)
         out[name] = {"seconds": sec, "periods": periods, "split": kalman_split(p, duration)}
     return out
 

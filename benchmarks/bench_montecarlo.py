@@ -33,7 +33,7 @@ import time
 import numba
 import numpy as np
 
-from wip_core import params as P
+from wip_core import params
 
 LOOPBACK = "127.0.0.1"
 START_TIMEOUT = 60.0
@@ -129,14 +129,15 @@ def dask_rates(p, args, n, widths, print_row):
     except ImportError:
         print("  Dask backend: dask.distributed is not installed, skipped")
         return {}
-    from wip_tools import montecarlo as MC
+    from wip_tools import montecarlo
 
     chunk = args.dask_chunk or max(1, args.trajectories // 8)
-    cells = [MC.Cell(0, p["sensors.model"], p["sensors.error_bound"], p["dt"])]
-    chunks = MC.make_chunks(p, cells, n * p["dt"], args.trajectories, widths, chunk, 0, 200)
+    cells = [montecarlo.Cell(0, p["sensors.model"], p["sensors.error_bound"], p["dt"])]
+    chunks = montecarlo.make_chunks(p, cells, n * p["dt"], args.trajectories, widths, chunk, 0,
+                                    200)
 
     def run(client):
-        parts = client.gather(client.map(MC.run_chunk, chunks, pure=False))
+        parts = client.gather(client.map(montecarlo.run_chunk, chunks, pure=False))
         return sum(int(r.info[:, 0].sum()) for _c, _k, r in parts)
 
     cluster = LoopbackCluster()
@@ -149,14 +150,15 @@ def dask_rates(p, args, n, widths, print_row):
                 # One real task per worker outside the timings: it loads the engine there,
                 # and the scheduler imports wip_tools the first time it unpickles a task.
                 for w in client.scheduler_info()["workers"]:
-                    client.submit(MC.run_chunk, chunks[0], workers=[w], pure=False).result()
+                    client.submit(montecarlo.run_chunk, chunks[0], workers=[w],
+                                  pure=False).result()
                 threads = client.run(numba.get_num_threads)
                 if set(threads.values()) != {1}:
                     raise RuntimeError(f"workers' numba threads {threads}, expected 1 each")
                 rates[workers] = best_rate(lambda: run(client), args.repeat)
             # What one wip-montecarlo run gets: its own client connected, the grid, closed.
             with open(os.devnull, "w") as null:
-                end_to_end = best_rate(lambda: MC.run_grid(
+                end_to_end = best_rate(lambda: montecarlo.run_grid(
                     p, [p["sensors.model"]], [p["sensors.error_bound"]], [p["dt"]], widths,
                     args.trajectories, n * p["dt"], 0, chunk, backend="dask",
                     scheduler=address, stream=null)[3], args.repeat)
@@ -181,7 +183,7 @@ def c_per_core(engine_substeps: float, p: dict, repeat: int, duration: float = 5
     if c is None:
         print("  C loop: no C compiler, not measured")
         return
-    steps = round(duration / p["dt"]) * P.substeps(p["dt"], p["h"])
+    steps = round(duration / p["dt"]) * params.substeps(p["dt"], p["h"])
     for name in ("observed", "noise-free"):
         rate = steps / c[name]["loop"]
         print(f"  C loop ({name}, benchmarks/c/wip_loop.c -O2, T = {duration:g}): "
@@ -210,10 +212,10 @@ def main():
     from wip_core.harness.loop import closed_loop
     from wip_tools.mc_engine import simulate_batch
 
-    p = P.validate({"sensors.model": "paper_relative", "sensors.error_bound": args.level,
-                    "observer.method": "inversion"})
+    p = params.validate({"sensors.model": "paper_relative", "sensors.error_bound": args.level,
+                         "observer.method": "inversion"})
     n = int(round(args.duration / p["dt"]))
-    nsub = P.substeps(p["dt"], p["h"])
+    nsub = params.substeps(p["dt"], p["h"])
     widths = [0.005, 0.01, 0.02, 0.05, 0.1]
     # Compile (or load numba's cache) outside the timings.
     simulate_batch(p, 5, [0, 1], widths)

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from wip_core import params as P
-from wip_core.harness import loop as S
+from wip_core import params
+from wip_core.harness import loop
 from wip_core.estimation import make_observer
 from wip_core.params import time_unit_s
 from wip_core.sensing.sensors import make_sensors
@@ -63,7 +63,7 @@ def table(base, traj, repeat, title):
     results = []
     for name, over in METHODS:
         over = {k: (d_star if v == "dstar" else v) for k, v in over.items()}
-        p = P.validate({**base, **over})
+        p = params.validate({**base, **over})
         if name.startswith("inversion body") or name.startswith("ukf raw body"):
             # the same trajectory, read by the body-frame accelerometer
             sens = make_sensors(p)
@@ -92,7 +92,7 @@ def in_loop(duration):
 
     The loop is loop.closed_loop.
     """
-    cols = {n: i for i, n in enumerate(S.COLUMNS)}
+    cols = {n: i for i, n in enumerate(loop.COLUMNS)}
     print(f"\nin the loop, {duration:g} time units, seed 0")
     print("| sensors | accel | method | fallen | rms alpha error | rejected | max abs alpha |")
     print("|---|---|---|---|---|---|---|")
@@ -100,8 +100,8 @@ def in_loop(duration):
         over = {"sensors.model": sm, "sensors.accel_definition": defn, "observer.method": m}
         if b is not None:
             over["sensors.error_bound"] = b
-        p = P.validate(over)
-        res = S.closed_loop(p, duration)
+        p = params.validate(over)
+        res = loop.closed_loop(p, duration)
         a = np.array(res.rows)
         ok = a[:, cols["obs_valid"]] == 1
         e = (a[:, cols["alpha_obs"]] - a[:, cols["alpha"]])[ok]
@@ -115,7 +115,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=200.0, help="model time of the dt = 0.1 run")
     ap.add_argument("--samples-1khz", type=int, default=3000, help="samples of the 1 kHz run")
-    ap.add_argument("--sensors", default="datasheet", choices=P.SENSOR_MODELS)
+    ap.add_argument("--sensors", default="datasheet", choices=params.SENSOR_MODELS)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--in-loop", type=float, default=0.0, metavar="DURATION",
                     help="instead: the in-loop table (estimate drives the PID) for DURATION")
@@ -123,14 +123,14 @@ def main():
     if args.in_loop > 0:
         in_loop(args.in_loop)
         return
-    base = P.validate({"sensors.model": args.sensors})
+    base = params.validate({"sensors.model": args.sensors})
     n = int(round(args.duration / base["dt"])) + 1
-    table(base, S.truth_driven(base, (n - 1) * base["dt"]), args.repeat,
+    table(base, loop.truth_driven(base, (n - 1) * base["dt"]), args.repeat,
           f"paper parameters, {args.sensors} sensors, sample period dt = {base['dt']}")
     T = time_unit_s(base)
     dt = 1e-3 / T                       # 1 ms of real time in model units
-    fast = P.validate({**base, "dt": dt, "h": dt})
-    table(fast, S.truth_driven(fast, (args.samples_1khz - 1) * fast["dt"]), args.repeat,
+    fast = params.validate({**base, "dt": dt, "h": dt})
+    table(fast, loop.truth_driven(fast, (args.samples_1khz - 1) * fast["dt"]), args.repeat,
           f"1 kHz sampling (dt = 1 ms = {dt:.5f} model units, controller at the same rate)")
 
 

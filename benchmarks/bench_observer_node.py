@@ -53,8 +53,8 @@ def main() -> int:
     args = ap.parse_args()
     base_env = netns_dds_env()
     base_env.pop("WIP_PROFILE", None)
-    from wip_ros import ros_params as RP
-    p = RP.load(CONFIG, [f"observer.method={args.method}", *args.set])
+    from wip_ros import ros_params
+    p = ros_params.load(CONFIG, [f"observer.method={args.method}", *args.set])
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
     paths = args.paths.split(",")
     for name in paths:

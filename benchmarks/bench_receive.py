@@ -60,7 +60,7 @@ def publish(seconds: float, rate: float) -> None:
     import math
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
-    from wip_ros import convert as M
+    from wip_ros import convert
     from wip_ros.contract import RELIABLE
     rclpy.init()
     node = rclpy.create_node("bench_receive_publisher")
@@ -78,11 +78,11 @@ def publish(seconds: float, rate: float) -> None:
         if lag > 0:
             time.sleep(lag)
         t, x = time.time(), k / rate
-        pubs[0].publish(M.imu_msg(t, "imu_link", 0.01 * math.cos(x), (9.8, 0.1), 1e-6,
-                                  (1e-4, 1e-4), imu))
-        pubs[1].publish(M.paper_accel_msg(t, (9.8 * (1.0 + 0.02 * math.sin(x)), 0.05),
-                                          (1e-4, 1e-4), acc))
-        pubs[2].publish(M.wheel_msg(t, "wheel_joint", 0.5 * x, 0.5, wheel))
+        pubs[0].publish(convert.imu_msg(t, "imu_link", 0.01 * math.cos(x), (9.8, 0.1), 1e-6,
+                                        (1e-4, 1e-4), imu))
+        pubs[1].publish(convert.paper_accel_msg(t, (9.8 * (1.0 + 0.02 * math.sin(x)), 0.05),
+                                                (1e-4, 1e-4), acc))
+        pubs[2].publish(convert.wheel_msg(t, "wheel_joint", 0.5 * x, 0.5, wheel))
     node.destroy_node()
     rclpy.shutdown()
 

@@ -67,8 +67,8 @@ def pinned() -> list:
 def realtime(seconds: float, record: bool, tmp: str, n: int) -> dict:
     """One pinned realtime run of the default loop; its summary, and the bag's counts."""
     from soak_record import bag_counts
-    from wip_core import params as P
-    T = P.time_unit_s(P.load(CONFIG, []))
+    from wip_core import params
+    T = params.time_unit_s(params.load(CONFIG, []))
     bag, js = os.path.join(tmp, f"rt{n}"), os.path.join(tmp, f"rt{n}.json")
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--netns", "--config", CONFIG,
             "--quiet", "--mode", "realtime", "--duration", f"{seconds / T:.1f}", *pinned(),

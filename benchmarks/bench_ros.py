@@ -163,8 +163,8 @@ def main() -> int:
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core.harness import loop
-    from wip_ros import ros_params as RP
-    p = RP.load(CONFIG)
+    from wip_ros import ros_params
+    p = ros_params.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / (p["gamma"] * p["g"]))
     load = os.getloadavg()
     print(f"bench_ros: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} "
@@ -216,7 +216,7 @@ def main() -> int:
         print(f"lockstep floor [{tuning}]: a raw rclpy three-process chain (raw_chain.py, the "
               f"loop's messages and QoS, no work) {floors[tuning]:.1f} periods/s")
     for method, tuning in runs:
-        q = RP.load(CONFIG, [f"observer.method={method}"])
+        q = ros_params.load(CONFIG, [f"observer.method={method}"])
         dur = args.lockstep_periods * p["dt"]
         loop.closed_loop(q, 2 * p["dt"])                 # compile outside the timing
         t0 = time.perf_counter()

@@ -27,8 +27,8 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "src", "wip_core"))
 
-from wip_core import params as P  # noqa: E402
-from wip_core.harness import loop as S  # noqa: E402
+from wip_core import params  # noqa: E402
+from wip_core.harness import loop  # noqa: E402
 from wip_core.estimation import make_observer  # noqa: E402
 
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
@@ -69,15 +69,15 @@ def main(argv=None) -> int:
             if name.endswith("slip"):
                 ov += ["sensors.encoder.slip_ratio=0.5",
                        f"sensors.encoder.slip_intervals={SLIP_INTERVALS}"]
-            p = P.load(CONFIG, ov)
-            traj = S.truth_driven(p, args.duration)
+            p = params.load(CONFIG, ov)
+            traj = loop.truth_driven(p, args.duration)
             inj = np.array([x[3] for x in traj])
             near = np.array([abs(x[0].beta_dot) < 0.05 for x in traj])
             for m, c, det in rows:
                 if c != cpr:
                     continue
                 err, flags, obs = score(
-                    P.validate({**p, "observer.method": m, "slip.detect": det}), traj)
+                    params.validate({**p, "observer.method": m, "slip.detect": det}), traj)
                 err[:10] = math.nan        # start-up transient of the prior
                 table[(m, c, det)][name] = rms(err)
                 if name == "soft":

@@ -59,11 +59,11 @@ def base_params(sets=()):
     A changed nu starts on its own branch (initial.A = A+ of that nu, as the paper's initial
     state is for nu = 0.05).
     """
-    from wip_core import params as P
+    from wip_core import params
     from wip_core.dynamics.model import a_plus
-    p = P.load(CONFIG, ["observer.method=inversion", *sets])
+    p = params.load(CONFIG, ["observer.method=inversion", *sets])
     if any(s.startswith("nu=") for s in sets):
-        p = P.validate({**p, "initial.A": a_plus(p)})
+        p = params.validate({**p, "initial.A": a_plus(p)})
     return p
 
 
@@ -98,7 +98,7 @@ def _store(store, i, r):
 
 
 def phase_mc(which: str, out_dir: str) -> None:
-    from wip_tools import montecarlo as MC
+    from wip_tools import montecarlo
     os.makedirs(out_dir, exist_ok=True)
     t0 = time.perf_counter()
     store, meta = {}, []
@@ -106,7 +106,7 @@ def phase_mc(which: str, out_dir: str) -> None:
     if which == "grid":
         # One run_grid call, as docs/analysis.md's command: the same cells, hence the same seeds.
         p = todo[0][1]
-        cells, res, sec, periods = MC.run_grid(
+        cells, res, sec, periods = montecarlo.run_grid(
             p, list(GRID["noises"]), list(GRID["levels"]), list(GRID["dts"]),
             list(GRID["widths"]), GRID["trajectories"], GRID["duration"])
         for i, (c, s) in enumerate(zip(cells, todo)):
@@ -116,9 +116,9 @@ def phase_mc(which: str, out_dir: str) -> None:
     else:
         for i, (key, p, noise, b, dt, widths, n_traj, duration) in enumerate(todo):
             t1 = time.perf_counter()
-            cells, res, sec, periods = MC.run_grid(p, [noise], [b], [dt], list(widths), n_traj,
-                                                   duration, base_seed=100 + i,
-                                                   stream=open(os.devnull, "w"))
+            cells, res, sec, periods = montecarlo.run_grid(
+                p, [noise], [b], [dt], list(widths), n_traj, duration, base_seed=100 + i,
+                stream=open(os.devnull, "w"))
             _store(store, i, res[cells[0].index])
             print(f"{key}: {periods} trajectory-periods in {time.perf_counter() - t1:.1f} s",
                   flush=True)
@@ -159,23 +159,23 @@ def load_mc(which: str, out_dir: str):
 
 def compare(which: str, out_dir: str, n_law: int):
     """Rows: one per setting x width x source, measured beside predicted."""
-    from wip_core.analysis import dwell as D
-    from wip_core.analysis import dwell_law as L
-    from wip_core import params as P
+    from wip_core.analysis import dwell
+    from wip_core.analysis import dwell_law
+    from wip_core import params
     meta, z = load_mc(which, out_dir)
     rows = []
     t0 = time.perf_counter()
     for i, m in enumerate(meta):
-        p = P.validate({**base_params(), "nu": m["nu"], "initial.A": m["initial_A"],
-                        "dt": m["dt"], "h": min(0.01, m["dt"]), "sensors.model": m["noise"],
-                        "sensors.error_bound": m["b"]})
-        preds = L.predict(p, m["widths"], m["duration"], trajectories=n_law)
+        p = params.validate({**base_params(), "nu": m["nu"], "initial.A": m["initial_A"],
+                             "dt": m["dt"], "h": min(0.01, m["dt"]), "sensors.model": m["noise"],
+                             "sensors.error_bound": m["b"]})
+        preds = dwell_law.predict(p, m["widths"], m["duration"], trajectories=n_law)
         info = z[f"{i}:info"]
         for pr in preds:
             k = m["widths"].index(pr.width)
             tag = "true" if pr.source == "true" else "obs"
-            ms = D.summarize_clusters(z[f"{i}:sums_{tag}"][:, k], z[f"{i}:counts_{tag}"][:, k],
-                                      m["dt"])
+            ms = dwell.summarize_clusters(z[f"{i}:sums_{tag}"][:, k], z[f"{i}:counts_{tag}"][:, k],
+                                          m["dt"])
             h = z[f"{i}:hist_{tag}"][:, k, 1:].sum(0).astype(float)
             pmf = h[:5] / h.sum() if h.sum() else np.full(5, np.nan)
             rows.append({"key": m["key"], "noise": m["noise"], "b": m["b"], "dt": m["dt"],
@@ -187,9 +187,9 @@ def compare(which: str, out_dir: str, n_law: int):
                          "pred_high": pr.ci_samples[1], "closed_form": pr.closed_form_samples,
                          "regime": pr.regime, "agrees": pr.agrees(ms),
                          "closed_agrees": (None if not math.isfinite(pr.closed_form_samples)
-                                           else L.Prediction(pr.width, pr.source, pr.dt,
-                                                             pr.closed_form_samples, (0, 0), (),
-                                                             0, math.nan, "", 0, 0).agrees(ms)),
+                                           else dwell_law.Prediction(
+                                               pr.width, pr.source, pr.dt, pr.closed_form_samples,
+                                               (0, 0), (), 0, math.nan, "", 0, 0).agrees(ms)),
                          "pmf_measured": [float(v) for v in pmf],
                          "pmf_predicted": list(pr.pmf), "law_fallen": pr.fallen,
                          "verdict": pr.verdict(ms)})

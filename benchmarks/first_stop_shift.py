@@ -17,8 +17,8 @@ import os
 
 import numpy as np
 
-from wip_core.harness import loop as S
-from wip_core import params as P
+from wip_core.harness import loop
+from wip_core import params
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config",
                       "wip.yaml")
@@ -27,7 +27,7 @@ MODELS = ("paper_relative", "paper_relative_all")
 
 def first_stop(p: dict, duration: float) -> float:
     """Return the first located stick instant of the closed loop of p (NaN: none)."""
-    res = S.closed_loop(p, duration)
+    res = loop.closed_loop(p, duration)
     return next((t for t, mode in res.plant.events if mode == 0), math.nan)
 
 
@@ -40,15 +40,15 @@ def main(argv=None) -> int:
     ap.add_argument("--observer", default="inversion")
     args = ap.parse_args(argv)
     sets = [f"observer.method={args.observer}"]
-    ref = first_stop(P.load(CONFIG, sets + ["sensors.model=ideal"]), args.duration)
+    ref = first_stop(params.load(CONFIG, sets + ["sensors.model=ideal"]), args.duration)
     print(f"ideal sensors, {args.observer} observer: first stop t = {ref:.6f}")
     for b in (float(v) for v in args.bounds.split(",")):
         shifts = {}
         for m in MODELS:
             shifts[m] = []
             for seed in range(args.seeds):
-                p = P.load(CONFIG, sets + [f"sensors.model={m}", f"sensors.error_bound={b}",
-                                           f"seed={seed}"])
+                p = params.load(CONFIG, sets + [f"sensors.model={m}", f"sensors.error_bound={b}",
+                                                f"seed={seed}"])
                 t = first_stop(p, args.duration)
                 shifts[m].append(100.0 * (t / ref - 1.0))
                 print(f"  b = {b:g} {m:19s} seed {seed:3d}: t = {t:.6f} "

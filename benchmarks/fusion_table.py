@@ -24,7 +24,7 @@ stderr). The wall time of each run goes to stderr.
 Usage: .venv/bin/python benchmarks/fusion_table.py [--duration 200] [--seeds 3] [--workers 2]
 """
 import argparse
-import concurrent.futures as cf
+from concurrent import futures
 import math
 import os
 import sys
@@ -33,8 +33,8 @@ import traceback
 
 import numpy as np
 
-from wip_core import params as P
-from wip_core.harness import loop as S
+from wip_core import params
+from wip_core.harness import loop
 from wip_core.params import time_unit_s
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "wip.yaml")
@@ -77,8 +77,8 @@ def one_run(overrides, duration):
     """(rms, valid fraction, fall time or None, wall s, error text or None) of one closed loop."""
     t0 = time.perf_counter()
     try:
-        p = P.load(CONFIG, overrides)
-        res = S.closed_loop(p, duration)
+        p = params.load(CONFIG, overrides)
+        res = loop.closed_loop(p, duration)
         r = np.array(res.rows)
         ok = r[:, 15] == 1
         err = r[ok, 8] - r[ok, 2]
@@ -122,9 +122,9 @@ def main():
 
     t_start = time.perf_counter()
     results = {}
-    with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
+    with futures.ProcessPoolExecutor(max_workers=args.workers) as pool:
         futs = {pool.submit(one_run, ov, args.duration): key for key, ov in jobs.items()}
-        for fut in cf.as_completed(futs):
+        for fut in futures.as_completed(futs):
             key = futs[fut]
             results[key] = res = fut.result()
             ti, ri, oi, seed = key
@@ -134,7 +134,7 @@ def main():
                 print(f"ERROR in {jobs[key]}:\n{res[4]}", file=sys.stderr)
     wall = time.perf_counter() - t_start
 
-    p = P.load(CONFIG)
+    p = params.load(CONFIG)
     period_ms = p["dt"] * time_unit_s(p) * 1e3
     print(f"rms alpha error [rad] in the closed loop, {args.duration:g} model time units "
           f"({int(round(args.duration / p['dt']))} control periods of {period_ms:.1f} ms), "

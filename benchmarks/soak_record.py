@@ -88,8 +88,8 @@ def main() -> int:
     ap.add_argument("--split", type=float, default=60.0, help="--max-bag-duration [s]")
     ap.add_argument("--every", type=float, default=10.0, help="seconds between RSS readings")
     args = ap.parse_args()
-    from wip_core import params as P
-    T = P.time_unit_s(P.load(CONFIG, []))
+    from wip_core import params
+    T = params.time_unit_s(params.load(CONFIG, []))
     tmp = tempfile.mkdtemp(prefix="soak_")
     bag, js = os.path.join(tmp, "bag"), os.path.join(tmp, "s.json")
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--netns", "--config", CONFIG,

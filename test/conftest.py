@@ -2,7 +2,7 @@ import os
 
 import pytest
 
-from wip_core import params as P
+from wip_core import params
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config", "wip.yaml")
@@ -11,7 +11,7 @@ CONFIG = os.path.join(ROOT, "config", "wip.yaml")
 @pytest.fixture
 def paper():
     """Return the paper's parameters, from the project's parameter file."""
-    return P.load(CONFIG)
+    return params.load(CONFIG)
 
 
 # Modules whose tests all run realtime loops or time wall-clock behaviour: run alone, so that

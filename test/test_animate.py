@@ -12,9 +12,9 @@ from PIL import Image
 from conftest import CONFIG
 from wip_core.dynamics import kernel
 from wip_core.harness import loop
-from wip_core import params as P
+from wip_core import params
 from wip_core.dynamics.model import surface_arrays
-from wip_tools import animate as AN
+from wip_tools import animate
 
 BIN = os.path.dirname(sys.executable)
 
@@ -22,7 +22,7 @@ BIN = os.path.dirname(sys.executable)
 @pytest.fixture(scope="module")
 def csv(tmp_path_factory):
     """50 time units at dt 0.1 (501 rows): the wheel stops at t = 2.2 and sticks to 3.3."""
-    p = P.load(CONFIG, ["initial.beta_dot=0.05"])
+    p = params.load(CONFIG, ["initial.beta_dot=0.05"])
     res = loop.closed_loop(p, 50.0)
     path = tmp_path_factory.mktemp("anim") / "short.csv"
     loop.write_csv(str(path), res.rows)
@@ -37,39 +37,40 @@ def frames(path) -> int:
 
 def test_gif_has_the_expected_frame_count(csv, tmp_path, capsys):
     gif = tmp_path / "a.gif"
-    assert AN.main([str(csv), "--config", CONFIG, "--every", "10", "--out", str(gif)]) == 0
+    assert animate.main([str(csv), "--config", CONFIG, "--every", "10", "--out", str(gif)]) == 0
     assert gif.stat().st_size > 0 and frames(gif) == 51          # samples 0, 10, ..., 500
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith(f"wip-animate: wrote {gif}: 51 frames")
     # a time window and a frame count; the default name beside the input
-    assert AN.main([str(csv), "--config", CONFIG, "--start", "10", "--end", "20",
-                    "--frames", "7"]) == 0
+    assert animate.main([str(csv), "--config", CONFIG, "--start", "10", "--end", "20",
+                         "--frames", "7"]) == 0
     assert frames(csv.with_suffix(".gif")) == 7
     assert "7 frames" in capsys.readouterr().out
 
 
 def test_stops_adds_a_frame_where_the_stride_skips_the_sticking(csv):
-    d = AN.load(str(csv), P.load(CONFIG))
+    d = animate.load(str(csv), params.load(CONFIG))
     stuck = np.flatnonzero(d["contact"] == 0)
     s0 = int(stuck[0])                                    # one stop, near t = 2.3, ~1 unit
     assert stuck.tolist() == list(range(s0, s0 + stuck.size)) and 20 < s0 and stuck[-1] < 50
     t, c = d["t"], d["contact"]
-    assert AN.frame_indices(t, every=10, contact=c).size == 51      # sample 30 shows it
-    assert AN.frame_indices(t, every=50).tolist() == list(range(0, 501, 50))
-    assert AN.frame_indices(t, every=50, contact=c).tolist() == sorted([*range(0, 501, 50), s0])
-    assert AN.frame_indices(t, start=25.0, end=30.0, every=7, contact=c).size == 8
+    assert animate.frame_indices(t, every=10, contact=c).size == 51      # sample 30 shows it
+    assert animate.frame_indices(t, every=50).tolist() == list(range(0, 501, 50))
+    got = animate.frame_indices(t, every=50, contact=c).tolist()
+    assert got == sorted([*range(0, 501, 50), s0])
+    assert animate.frame_indices(t, start=25.0, end=30.0, every=7, contact=c).size == 8
 
 
 def test_each_frame_shows_time_torque_and_contact(csv):
-    p = P.load(CONFIG)
-    d = AN.load(str(csv), p)
-    idx = AN.frame_indices(d["t"], every=1)
-    sc = AN.Scene(d, idx, p, 60)
+    p = params.load(CONFIG)
+    d = animate.load(str(csv), p)
+    idx = animate.frame_indices(d["t"], every=1)
+    sc = animate.Scene(d, idx, p, 60)
     i = int(np.flatnonzero(d["contact"] == 0)[0])              # the wheel sticks
     sc.update(i)
     assert "stuck" in sc.state_text.get_text()
     stuck_face = sc.wheel.get_facecolor()
-    assert stuck_face == to_rgba(AN.STUCK_COLOR)
+    assert stuck_face == to_rgba(animate.STUCK_COLOR)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])
     assert sc.t_text.get_text() == f"t = {d['t'][i]:.2f}  ({d['t'][i] * T:.2f} s)"
     assert f"u = {d['u'][i]:+.4g}" == sc.u_text.get_text()
@@ -91,12 +92,12 @@ def test_surface_follows_the_plants_inclination():
                   "surface.wavenumber=2.0", "surface.phase=0.3"],
                  ["surface.kind=piecewise", "surface.breaks=[0.0, 2.0]",
                   "surface.values=[0.0, 0.1, -0.05]"]):
-        p = P.load(CONFIG, sets)
+        p = params.load(CONFIG, sets)
         kind, par = surface_arrays(p)
         want = [kernel.surface_z(b, kind, par) for b in beta]
-        np.testing.assert_allclose(AN.surface_z(p, beta), want, atol=1e-15)
-    p = P.load(CONFIG, ["surface.kind=constant", "surface.z0=0.1"])
-    b, x, y = AN.surface_path(p, -2.0, 5.0)
+        np.testing.assert_allclose(animate.surface_z(p, beta), want, atol=1e-15)
+    p = params.load(CONFIG, ["surface.kind=constant", "surface.z0=0.1"])
+    b, x, y = animate.surface_path(p, -2.0, 5.0)
     r = p["wheel_radius"]
     np.testing.assert_allclose(x, r * b * math.cos(0.1), atol=1e-12)      # an inclined line
     np.testing.assert_allclose(y, r * b * math.sin(0.1), atol=1e-12)
@@ -110,7 +111,7 @@ def test_from_a_bag_with_the_torque_from_the_command_topic(tmp_path, capsys):
                                                    std_msgs__msg__MultiArrayLayout as Layout)
     from wip_tools.bagio import typestore
     from wip_tools.bagwrite import CrashSafeWriter
-    p = P.load(CONFIG)
+    p = params.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])
     ts = typestore()
     w = CrashSafeWriter(tmp_path / "bag", "sqlite3")
@@ -126,10 +127,10 @@ def test_from_a_bag_with_the_torque_from_the_command_topic(tmp_path, capsys):
         w.write("/wip/effort_controller/commands", ns + 1,
                 ts.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray"))
     w.close()
-    d = AN.load(str(tmp_path / "bag"), p)
+    d = animate.load(str(tmp_path / "bag"), p)
     # the command logged before each true state: none before the first
     np.testing.assert_allclose(d["u"], [0.0] + [0.01 * i for i in range(10)])
-    assert AN.main([str(tmp_path / "bag"), "--config", CONFIG, "--every", "1"]) == 0
+    assert animate.main([str(tmp_path / "bag"), "--config", CONFIG, "--every", "1"]) == 0
     assert frames(tmp_path / "bag.gif") == 11
     assert "11 frames" in capsys.readouterr().out
 
@@ -138,7 +139,7 @@ def test_a_bad_input_is_one_line_and_exit_2(tmp_path, csv, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y\n1,2\n")
     for args in ([str(csv), "--every", "0"], [str(csv), "--start", "60"]):
-        assert AN.main([*args, "--out", str(tmp_path / "x.gif")]) == 2
+        assert animate.main([*args, "--out", str(tmp_path / "x.gif")]) == 2
         err = capsys.readouterr().err
         assert err.startswith("wip-animate: ") and len(err.strip().splitlines()) == 1
     for args in ([str(bad)], [str(tmp_path / "missing.csv")]):

@@ -76,10 +76,10 @@ def finish(p, sig=signal.SIGINT, timeout=30.0):
 def expected_messages():
     """The messages the publisher sends, per topic, in order."""
     sys.path.insert(0, str(HERE))
-    import bag_publisher as bp
-    return {"/wip/imu": [bp.imu(i) for i in range(N)],
-            "/wip/wheel/joint_states": [bp.joints(i) for i in range(N)],
-            "/clock": [bp.clock(i) for i in range(N)]}
+    import bag_publisher
+    return {"/wip/imu": [bag_publisher.imu(i) for i in range(N)],
+            "/wip/wheel/joint_states": [bag_publisher.joints(i) for i in range(N)],
+            "/clock": [bag_publisher.clock(i) for i in range(N)]}
 
 
 def decoded(topic, raws):
@@ -201,14 +201,14 @@ CRASH = r"""
 import os, sys
 from rclpy.serialization import serialize_message
 sys.path.insert(0, sys.argv[3])
-import bag_publisher as bp
+import bag_publisher
 from wip_tools.bagwrite import CrashSafeWriter
 w = CrashSafeWriter(sys.argv[1], sys.argv[2])
 w.add_topic("/wip/imu", "sensor_msgs/msg/Imu")
 w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
 for i in range(250):
-    w.write("/wip/imu", 1000 + i, serialize_message(bp.imu(i)))
-    w.write("/clock", 1000 + i, serialize_message(bp.clock(i)))
+    w.write("/wip/imu", 1000 + i, serialize_message(bag_publisher.imu(i)))
+    w.write("/clock", 1000 + i, serialize_message(bag_publisher.clock(i)))
     if i == 199:
         w.flush()
 os._exit(9)
@@ -338,10 +338,10 @@ def test_recorded_imu_is_the_specific_force_of_the_recorded_true_state(ros_env, 
     from rclpy.serialization import deserialize_message
     from geometry_msgs.msg import AccelWithCovarianceStamped
     from sensor_msgs.msg import Imu, JointState
-    from wip_core import params as P
+    from wip_core import params
     from wip_core.sensing.sensors import accel_reading
     config = str(HERE.parent / "config" / "wip.yaml")
-    p = P.load(config)
+    p = params.load(config)
     assert p["sensors.accel_definition"] == "paper"
     bag = tmp_path / "bag"
     run = ros_env("-m", "wip_bringup.bringup", "--config", config, "--mode", "lockstep",

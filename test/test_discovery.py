@@ -3,7 +3,7 @@
 How much sooner the processes find each other is measured, not asserted: the bring-up of a
 one-period lockstep run in benchmarks/bench_startup.py.
 """
-import xml.etree.ElementTree as ET
+from xml.etree import ElementTree
 
 from wip_bringup.bringup import child_env
 from wip_ros import discovery
@@ -12,7 +12,7 @@ NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
 
 def test_the_profile_changes_only_the_initial_announcements():
-    root = ET.parse(discovery.PROFILE).getroot()
+    root = ElementTree.parse(discovery.PROFILE).getroot()
     (participant,) = root.findall("f:participant", NS)
     assert participant.get("is_default_profile") == "true"
     found = [e.tag.split("}")[1] for e in participant.iter()]

@@ -4,26 +4,26 @@ import math
 import numpy as np
 import pytest
 
-from wip_core.analysis import dwell as D
+from wip_core.analysis import dwell
 
 
 def test_visit_lengths_exact_and_censoring():
     m = np.array([1, 1, 0, 1, 1, 1, 0, 0, 1, 0, 1, 1, 0, 1, 1], dtype=bool)
-    assert D.visit_lengths(m, drop_censored=False).tolist() == [2, 3, 1, 2, 2]
+    assert dwell.visit_lengths(m, drop_censored=False).tolist() == [2, 3, 1, 2, 2]
     # The first run touches the start and the last the end: their lengths are unknown.
-    assert D.visit_lengths(m).tolist() == [3, 1, 2]
-    assert D.visit_lengths(np.zeros(5, bool)).tolist() == []
-    assert D.visit_lengths(np.ones(5, bool)).tolist() == []
-    assert D.visit_lengths(np.ones(5, bool), drop_censored=False).tolist() == [5]
+    assert dwell.visit_lengths(m).tolist() == [3, 1, 2]
+    assert dwell.visit_lengths(np.zeros(5, bool)).tolist() == []
+    assert dwell.visit_lengths(np.ones(5, bool)).tolist() == []
+    assert dwell.visit_lengths(np.ones(5, bool), drop_censored=False).tolist() == [5]
 
 
 def test_in_layer_is_strict_and_rejects_bad_input():
-    assert (D.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist()
+    assert (dwell.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist()
             == [False, True, True, True, False])
     with pytest.raises(ValueError, match="width"):
-        D.in_layer([0.0], 0.0)
+        dwell.in_layer([0.0], 0.0)
     with pytest.raises(ValueError, match="non-finite"):
-        D.in_layer([0.0, float("nan")], 0.1)
+        dwell.in_layer([0.0, float("nan")], 0.1)
 
 
 def _series_with_geometric_visits(rng, p, n_visits, w=0.01):
@@ -40,7 +40,7 @@ def test_geometric_half_gives_two_dt():
     rng = np.random.default_rng(5)
     dt = 0.1
     series, truth = _series_with_geometric_visits(rng, 0.5, 20000)
-    st, lengths = D.analyze_series(series, dt, 0.01)
+    st, lengths = dwell.analyze_series(series, dt, 0.01)
     assert lengths.tolist() == truth.tolist()      # every visit found, nothing extra
     assert st.n_visits == 20000
     assert st.ci_samples[0] <= 2.0 <= st.ci_samples[1]
@@ -48,8 +48,8 @@ def test_geometric_half_gives_two_dt():
     assert st.agrees is True
     assert math.isclose(st.paper_time, 0.2)
     assert abs(st.mean_time - 0.2) < 0.005
-    n, pmf = D.length_pmf(lengths, 6)
-    np.testing.assert_allclose(pmf, D.geometric_pmf(n, 0.5), atol=0.015)
+    n, pmf = dwell.length_pmf(lengths, 6)
+    np.testing.assert_allclose(pmf, dwell.geometric_pmf(n, 0.5), atol=0.015)
     assert st.verdict().startswith("AGREES")
 
 
@@ -57,17 +57,17 @@ def test_iid_bernoulli_half_samples_give_geometric_half_runs():
     """The paper's mechanism itself: each sample in the layer with chance 1/2, independently."""
     rng = np.random.default_rng(11)
     beta_dot = np.where(rng.random(400000) < 0.5, 0.0, 1.0)
-    st, lengths = D.analyze_series(beta_dot, 0.05, 0.5)
+    st, lengths = dwell.analyze_series(beta_dot, 0.05, 0.5)
     assert abs(st.mean_samples - 2.0) < 0.03
     assert st.agrees is True
-    n, pmf = D.length_pmf(lengths, 5)
+    n, pmf = dwell.length_pmf(lengths, 5)
     np.testing.assert_allclose(pmf, [0.5, 0.25, 0.125, 0.0625, 0.03125], atol=0.01)
 
 
 def test_other_exit_chance_is_detected_as_disagreeing():
     rng = np.random.default_rng(7)
     series, _ = _series_with_geometric_visits(rng, 1.0 / 3.0, 20000)
-    st, _ = D.analyze_series(series, 0.1, 0.01)
+    st, _ = dwell.analyze_series(series, 0.1, 0.01)
     assert abs(st.mean_samples - 3.0) < 0.08
     assert st.agrees is False
     assert st.verdict().startswith("DISAGREES")
@@ -79,22 +79,22 @@ def test_cluster_ratio_estimator_and_coverage():
     for rep in range(200):
         counts = rng.poisson(4, 60)
         sums = np.array([rng.geometric(0.5, c).sum() for c in counts])
-        st = D.summarize_clusters(sums, counts, 0.1)
+        st = dwell.summarize_clusters(sums, counts, 0.1)
         assert st.method == "cluster" and st.n_clusters == 60
         covered += st.ci_samples[0] <= 2.0 <= st.ci_samples[1]
     # 95 % intervals: the binomial(200, 0.95) 0.1 % quantile is about 180.
     assert covered >= 180
-    st = D.summarize_clusters([6, 0, 4], [3, 0, 2], 0.1)
+    st = dwell.summarize_clusters([6, 0, 4], [3, 0, 2], 0.1)
     assert st.mean_samples == 2.0 and st.n_visits == 5
 
 
 def test_no_visits_cannot_be_tested():
-    st = D.summarize([], 0.1)
+    st = dwell.summarize([], 0.1)
     assert st.agrees is None and "cannot test" in st.verdict()
-    st = D.summarize_clusters([0, 0], [0, 0], 0.1)
+    st = dwell.summarize_clusters([0, 0], [0, 0], 0.1)
     assert st.agrees is None
     with pytest.raises(ValueError, match="dt"):
-        D.summarize([1, 2], 0.0)
+        dwell.summarize([1, 2], 0.0)
 
 
 # --- wip-analyze on a CSV and on a bag ------------------------------------------------------
@@ -111,15 +111,15 @@ def _write_csv(path, t, beta_dot, beta_dot_obs):
 
 
 def test_analyze_csv_recovers_geometric_half(tmp_path, capsys):
-    from wip_tools import analyze as A
+    from wip_tools import analyze
     rng = np.random.default_rng(1)
     series, truth = _series_with_geometric_visits(rng, 0.5, 3000)
     t = 0.05 * np.arange(series.size)
     obs = np.where(np.abs(series) < 0.01, 1.0, series)          # never in the layer
     csv = tmp_path / "run.csv"
     _write_csv(csv, t, series, obs)
-    assert A.main([str(csv), "--widths", "0.01", "--out-dir", str(tmp_path),
-                   "--json", str(tmp_path / "t.json")]) == 0
+    assert analyze.main([str(csv), "--widths", "0.01", "--out-dir", str(tmp_path),
+                         "--json", str(tmp_path / "t.json")]) == 0
     out = capsys.readouterr().out
     assert "dt = 0.05" in out and "2 dt = 0.1" in out
     import json
@@ -137,12 +137,12 @@ def test_analyze_reads_a_bag_of_the_node_suite(tmp_path, capsys):
     from rosbags.typesys.stores.ros2_jazzy import (builtin_interfaces__msg__Time as Time,
                                                    sensor_msgs__msg__JointState as JS,
                                                    std_msgs__msg__Header as Header)
-    from wip_core import params as P
-    from wip_tools import analyze as A
+    from wip_core import params
+    from wip_tools import analyze
     from wip_tools.bagio import typestore
     from wip_tools.bagwrite import CrashSafeWriter
     from conftest import CONFIG
-    p = P.load(CONFIG)
+    p = params.load(CONFIG)
     T = math.sqrt(p["wheel_radius"] / p["rho"] / p["g"])
     ts = typestore()
     bd = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.001, -0.002, 0.0, 1.0, 1.0])
@@ -160,12 +160,12 @@ def test_analyze_reads_a_bag_of_the_node_suite(tmp_path, capsys):
         if i != 4:       # one sample without an estimate
             w.write("/wip/estimate", ns, ts.serialize_cdr(est, "sensor_msgs/msg/JointState"))
     w.close()
-    assert A.main([str(tmp_path / "bag"), "--config", CONFIG, "--widths", "0.01",
-                   "--no-plots", "--json", str(tmp_path / "t.json")]) == 0
+    assert analyze.main([str(tmp_path / "bag"), "--config", CONFIG, "--widths", "0.01",
+                         "--no-plots", "--json", str(tmp_path / "t.json")]) == 0
     import json
     res = json.load(open(tmp_path / "t.json"))
     assert abs(res["dt"] - p["dt"]) < 1e-9
     rows = {r["source"]: r for r in res["rows"]}
     assert rows["true"]["lengths"] == [2, 1, 3]
     assert rows["observed"]["lengths"] == []      # observed beta' = beta' + 0.5
-    assert A.main([str(tmp_path / "nothing.csv")]) == 2
+    assert analyze.main([str(tmp_path / "nothing.csv")]) == 2

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from wip_core.dynamics import kernel
-from wip_core import params as P
+from wip_core import params
 from wip_core.dynamics.model import Plant, a_plus, branch_beta_ddot
 from wip_core.harness.loop import closed_loop
 
@@ -20,9 +20,9 @@ def first_integral(p, y, u):
 
 def energy_drift(model, h, u=0.05, duration=10.0):
     """Largest |E_i - E_0| over a swing of the hanging pendulum on a 0.1 rad incline."""
-    p = P.validate({"model": model, "nu": 0.0, "surface.z0": 0.1, "h": h, "dt": 0.1,
-                    "initial.alpha": math.pi - 0.5, "initial.alpha_dot": 0.1,
-                    "fall_limit": math.pi})
+    p = params.validate({"model": model, "nu": 0.0, "surface.z0": 0.1, "h": h, "dt": 0.1,
+                         "initial.alpha": math.pi - 0.5, "initial.alpha_dot": 0.1,
+                         "fall_limit": math.pi})
     pl = Plant(p)
     pl.u = u
     e0 = first_integral(p, pl.y, u)
@@ -51,8 +51,8 @@ def branch_params(**kw):
     base = {"nu": 0.5, "initial.alpha": 0.0, "initial.alpha_dot": 0.0, "initial.beta": 0.0,
             "initial.beta_dot": 0.3037}
     base.update(kw)
-    p = P.validate(base)
-    return P.validate({**base, "initial.A": a_plus(p)})
+    p = params.validate(base)
+    return params.validate({**base, "initial.A": a_plus(p)})
 
 
 def test_alpha_zero_branch_keeps_A_plus_and_the_notes_beta_ddot():
@@ -89,7 +89,8 @@ def test_event_location_finds_the_closed_form_stop_then_sticks_and_reverses():
 def test_seed_pid_sign_stabilizes_and_the_opposite_sign_falls(paper):
     up = closed_loop(paper, 1000.0)
     assert not up.fallen and max(abs(r[2]) for r in up.rows) < 0.05
-    flipped = P.validate({**paper, "k1": -paper["k1"], "k2": -paper["k2"], "k3": -paper["k3"]})
+    flipped = params.validate({**paper, "k1": -paper["k1"], "k2": -paper["k2"],
+                               "k3": -paper["k3"]})
     down = closed_loop(flipped, 1000.0)
     assert down.fallen and down.rows[-1][0] < 10.0
 
@@ -143,8 +144,8 @@ def test_surface_profiles():
 
 
 def test_upright_on_a_gentle_sinusoidal_slope():
-    p = P.validate({"surface.kind": "sinusoid", "surface.amplitude": 0.01,
-                    "surface.wavenumber": 0.05})
+    p = params.validate({"surface.kind": "sinusoid", "surface.amplitude": 0.01,
+                         "surface.wavenumber": 0.05})
     res = closed_loop(p, 500.0)
     assert not res.fallen
     assert max(abs(r[2]) for r in res.rows) < 0.1

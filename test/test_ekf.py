@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from wip_core import params as P
-from wip_core.harness import loop as S, simulate
+from wip_core import params
+from wip_core.harness import loop, simulate
 from wip_core.estimation import EKFObserver, make_observer
 from wip_core.sensing.sensors import Reading
 from conftest import CONFIG
 
 
-def params(*overrides):
-    return P.load(CONFIG, ["sensors.model=datasheet", "initial.beta_dot=0.0", *overrides])
+def load_params(*overrides):
+    return params.load(CONFIG, ["sensors.model=datasheet", "initial.beta_dot=0.0", *overrides])
 
 
 def score(p, traj):
@@ -30,9 +30,9 @@ def score(p, traj):
 
 
 def test_ekf_on_hard_ground_matches_the_ukf(capsys):
-    p = params("model=hard_horizontal")
-    traj = S.truth_driven(p, 150.0)
-    res = {m: score(P.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
+    p = load_params("model=hard_horizontal")
+    traj = loop.truth_driven(p, 150.0)
+    res = {m: score(params.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
     rms = {m: math.sqrt(np.mean(r[0][10:] ** 2)) for m, r in res.items()}
     with capsys.disabled():
         print(f"\n  hard ground, datasheet: rms alpha error EKF {rms['ekf']:.3e}, "
@@ -50,15 +50,15 @@ def test_ekf_near_beta_dot_zero_on_soft_ground_measured(capsys):
     The gyro and the accelerometer pin alpha at every sample, and what the linearization gets
     wrong (below) lives in the wheel states. This pins the finding (docs/slip.md): if the EKF
     became much worse here, or much better, the documented table would be stale."""
-    p = params("sensors.encoder.cpr=64")
-    traj = S.truth_driven(p, 200.0)
+    p = load_params("sensors.encoder.cpr=64")
+    traj = loop.truth_driven(p, 200.0)
     bd = np.array([s.beta_dot for s, *_ in traj])
     contact = np.array([s.contact for s, *_ in traj])
     assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
     near = np.abs(bd) < 0.05
     near[:11] = False
     assert near.sum() >= 10
-    res = {m: score(P.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
+    res = {m: score(params.validate({**p, "observer.method": m}), traj) for m in ("ekf", "ukf")}
     r_near = {m: math.sqrt(np.mean(r[0][near] ** 2)) for m, r in res.items()}
     r_all = {m: math.sqrt(np.mean(r[0][11:] ** 2)) for m, r in res.items()}
     with capsys.disabled():
@@ -75,7 +75,7 @@ def test_ekf_linearization_breaks_at_beta_dot_zero_on_soft_ground():
     Jacobian has d beta'_next / d beta' = 0; on hard ground both are ordinary."""
     out = {}
     for model in ("paper", "hard_horizontal"):
-        p = params(f"model={model}", "observer.method=ekf")
+        p = load_params(f"model={model}", "observer.method=ekf")
         obs = EKFObserver(p)
         obs.x = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
         z, R = np.zeros(4), np.eye(4)
@@ -91,17 +91,17 @@ def test_ekf_linearization_breaks_at_beta_dot_zero_on_soft_ground():
 
 
 def test_ekf_in_the_loop_and_from_wip_simulate(tmp_path):
-    p = P.load(CONFIG, ["sensors.model=datasheet", "observer.method=ekf"])
-    res = S.closed_loop(p, 60.0)
+    p = params.load(CONFIG, ["sensors.model=datasheet", "observer.method=ekf"])
+    res = loop.closed_loop(p, 60.0)
     rows = np.array(res.rows)
-    c = {n: i for i, n in enumerate(S.COLUMNS)}
+    c = {n: i for i, n in enumerate(loop.COLUMNS)}
     assert not res.fallen and np.all(rows[:, c["obs_valid"]] == 1)
     assert np.sqrt(np.mean((rows[10:, c["alpha_obs"]] - rows[10:, c["alpha"]]) ** 2)) < 1e-3
     assert simulate.main(["--config", CONFIG, "--duration", "5", "--set", "observer.method=ekf",
                           "--out", str(tmp_path / "e.csv")]) == 0
 
 
-EKF_PARAMS = P.load(CONFIG, ["observer.method=ekf"])
+EKF_PARAMS = params.load(CONFIG, ["observer.method=ekf"])
 
 
 @settings(max_examples=30, deadline=None)

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from wip_core.harness import fastloop as F
-from wip_core.harness import loop as S
-from wip_core import params as P
+from wip_core.harness import fastloop
+from wip_core.harness import loop
+from wip_core import params
 from wip_core.harness import simulate
 
 from conftest import CONFIG, ROOT
@@ -48,7 +48,7 @@ CASES = [
 
 
 def text(rows) -> list[str]:
-    return [S.format_row(r) for r in rows]
+    return [loop.format_row(r) for r in rows]
 
 
 def same_plant(a, b) -> None:
@@ -60,10 +60,10 @@ def same_plant(a, b) -> None:
 
 @pytest.mark.parametrize("sets, duration", CASES)
 def test_compiled_loop_is_closed_loop_bit_for_bit(sets, duration):
-    p = P.load(CONFIG, sets)
-    assert F.uncovered(p) is None
-    fast = F.simulate(p, duration)
-    ref = S.closed_loop(p, duration)
+    p = params.load(CONFIG, sets)
+    assert fastloop.uncovered(p) is None
+    fast = fastloop.simulate(p, duration)
+    ref = loop.closed_loop(p, duration)
     assert fast is not None
     assert fast.fallen == ref.fallen
     assert text(fast.rows) == text(ref.rows)
@@ -73,18 +73,18 @@ def test_compiled_loop_is_closed_loop_bit_for_bit(sets, duration):
 
 def test_the_python_source_gives_the_compiled_rows():
     for sets, duration in (CASES[4], CASES[5], CASES[12]):
-        p = P.load(CONFIG, sets)
-        a, b = F.simulate(p, duration), F.simulate(p, duration, jit=False)
+        p = params.load(CONFIG, sets)
+        a, b = fastloop.simulate(p, duration), fastloop.simulate(p, duration, jit=False)
         assert a.table.tobytes() == b.table.tobytes()
         same_plant(a.plant, b.plant)
 
 
 CHILD = """
 import json, sys
-from wip_core.harness import fastloop as F
-from wip_core import params as P
-p = P.load(sys.argv[1], json.loads(sys.argv[2]))
-r = F.simulate(p, float(sys.argv[3]))
+from wip_core.harness import fastloop
+from wip_core import params
+p = params.load(sys.argv[1], json.loads(sys.argv[2]))
+r = fastloop.simulate(p, float(sys.argv[3]))
 sys.stdout.write(r.table.tobytes().hex())
 """
 
@@ -97,7 +97,7 @@ def test_run_interpreted_whole_gives_the_compiled_rows(case):
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     out = subprocess.run([sys.executable, "-c", CHILD, CONFIG, json.dumps(sets), str(duration)],
                          env=env, capture_output=True, text=True, timeout=300, check=True)
-    compiled = F.simulate(P.load(CONFIG, sets), duration)
+    compiled = fastloop.simulate(params.load(CONFIG, sets), duration)
     assert bytes.fromhex(out.stdout) == compiled.table.tobytes()
 
 
@@ -105,9 +105,9 @@ def test_run_interpreted_whole_gives_the_compiled_rows(case):
                                   ["sensors.timing=drivers", "observer.method=inversion"],
                                   ["sensors.model=datasheet", "observer.method=inversion"]])
 def test_what_it_does_not_cover_is_left_to_closed_loop(sets):
-    p = P.load(CONFIG, sets)
-    assert F.uncovered(p) is not None
-    assert F.simulate(p, 1.0) is None
+    p = params.load(CONFIG, sets)
+    assert fastloop.uncovered(p) is not None
+    assert fastloop.simulate(p, 1.0) is None
 
 
 def test_a_reading_the_front_end_would_hold_stops_it():
@@ -115,34 +115,34 @@ def test_a_reading_the_front_end_would_hold_stops_it():
 
     Without a torque limit: the finite default keeps this loop's readings finite.
     """
-    p = P.load(CONFIG, ["observer.method=small_angle", "sensors.model=paper_additive",
-                        "sensors.error_bound=0.2", "seed=4", "torque_limit=0"])
-    assert F.uncovered(p) is None
-    assert F.simulate(p, 30.0) is None
-    ref = S.closed_loop(p, 30.0)
+    p = params.load(CONFIG, ["observer.method=small_angle", "sensors.model=paper_additive",
+                             "sensors.error_bound=0.2", "seed=4", "torque_limit=0"])
+    assert fastloop.uncovered(p) is None
+    assert fastloop.simulate(p, 30.0) is None
+    ref = loop.closed_loop(p, 30.0)
     # The general loop ends it as a fall once the plant's state blows up (no row of it).
     assert ref.fallen and not all(math.isfinite(v) for v in ref.plant.y)
     assert all(math.isfinite(v) for r in ref.rows for v in r[:8])
 
 
 def test_table_and_rows_are_written_as_format_row_writes_them(tmp_path):
-    p = P.load(CONFIG, CASES[4][0])
-    res = F.simulate(p, 60.0)
+    p = params.load(CONFIG, CASES[4][0])
+    res = fastloop.simulate(p, 60.0)
     t = res.table.copy()
     t[3, 2], t[4, 2], t[5, 3], t[6, 4], t[7, 5] = -0.0, math.inf, -math.inf, math.nan, 1e16
     t[8, 6] = -np.nan
     t[9:18, 2] = [5e-324, -2.2250738585072014e-308, 1.7976931348623157e308, 1e-05, 0.0001,
                   9999999999999998.0, 1e22, 123456789012345680.0, 0.30000000000000004]
-    t[9:12, S.COLUMNS.index("contact")] = [-3.0, 2.0 ** 53, -(2.0 ** 62)]
-    t[:, S.COLUMNS.index("slip_statistic")] = 0.5
-    rows = F.TableResult(t, res.plant, False, 0).rows
-    expect = ",".join(S.COLUMNS) + "\n" + "".join(S.format_row(r) + "\n" for r in rows)
-    S.write_table(str(tmp_path / "a.csv"), t, F.INT_COLUMNS)
-    S.write_csv(str(tmp_path / "b.csv"), rows)
+    t[9:12, loop.COLUMNS.index("contact")] = [-3.0, 2.0 ** 53, -(2.0 ** 62)]
+    t[:, loop.COLUMNS.index("slip_statistic")] = 0.5
+    rows = fastloop.TableResult(t, res.plant, False, 0).rows
+    expect = ",".join(loop.COLUMNS) + "\n" + "".join(loop.format_row(r) + "\n" for r in rows)
+    loop.write_table(str(tmp_path / "a.csv"), t, fastloop.INT_COLUMNS)
+    loop.write_csv(str(tmp_path / "b.csv"), rows)
     assert (tmp_path / "a.csv").read_text() == expect
     assert (tmp_path / "b.csv").read_text() == expect
-    S.write_csv(str(tmp_path / "c.csv"), [])
-    assert (tmp_path / "c.csv").read_text() == ",".join(S.COLUMNS) + "\n"
+    loop.write_csv(str(tmp_path / "c.csv"), [])
+    assert (tmp_path / "c.csv").read_text() == ",".join(loop.COLUMNS) + "\n"
 
 
 def edge_values() -> list[float]:
@@ -162,7 +162,7 @@ def edge_values() -> list[float]:
 def test_the_compiled_repr_is_repr(tmp_path):
     """write_table's float text against repr: random bits, scaled, short and edge values."""
     rng = np.random.default_rng(7)
-    ncol, rows = len(S.COLUMNS), 4000
+    ncol, rows = len(loop.COLUMNS), 4000
     k = ncol * rows
     short = [float(f"{int(rng.integers(1, 10 ** int(d)))}e{int(e)}")
              for d, e in zip(rng.integers(1, 18, k), rng.integers(-340, 310, k))]
@@ -173,7 +173,7 @@ def test_the_compiled_repr_is_repr(tmp_path):
             np.array(edge + [0.5] * (-len(edge) % ncol))]
     for values in sets:
         t = np.asarray(values, float).reshape(-1, ncol)
-        S.write_table(str(tmp_path / "a.csv"), t)
+        loop.write_table(str(tmp_path / "a.csv"), t)
         lines = (tmp_path / "a.csv").read_text().split("\n")
         assert lines[1:-1] == [",".join(map(repr, r)) for r in t.tolist()]
         assert lines[-1] == ""
@@ -182,8 +182,8 @@ def test_the_compiled_repr_is_repr(tmp_path):
 WRITE_CHILD = """
 import sys
 import numpy as np
-from wip_core.harness import loop as S
-S.write_table(sys.argv[1], np.load(sys.argv[2]), (7, 15))
+from wip_core.harness import loop
+loop.write_table(sys.argv[1], np.load(sys.argv[2]), (7, 15))
 """
 
 
@@ -193,7 +193,7 @@ def test_write_table_without_the_compiler_writes_the_same_bytes(tmp_path):
     t = np.array(edge + [1.0] * (-len(edge) % 26)).reshape(-1, 26)
     t[:, [7, 15]] = np.arange(2 * len(t)).reshape(-1, 2) - 30
     np.save(tmp_path / "t.npy", t)
-    S.write_table(str(tmp_path / "a.csv"), t, (7, 15))
+    loop.write_table(str(tmp_path / "a.csv"), t, (7, 15))
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     subprocess.run([sys.executable, "-c", WRITE_CHILD, str(tmp_path / "b.csv"),
                     str(tmp_path / "t.npy")], env=env, timeout=300, check=True)
@@ -207,8 +207,8 @@ def test_wip_simulate_writes_closed_loops_bytes(tmp_path, capsys, sets):
     for s in sets:
         args += ["--set", s]
     assert simulate.main(args) == 0
-    ref = S.closed_loop(P.load(CONFIG, sets), 30.0)
-    S.write_csv(str(tmp_path / "b.csv"), [tuple(r) for r in ref.rows])
+    ref = loop.closed_loop(params.load(CONFIG, sets), 30.0)
+    loop.write_csv(str(tmp_path / "b.csv"), [tuple(r) for r in ref.rows])
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     assert "wrote" in capsys.readouterr().out
 

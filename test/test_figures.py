@@ -14,22 +14,22 @@ from matplotlib.colors import to_rgba
 
 from conftest import CONFIG
 from wip_core.harness import loop
-from wip_core import params as P
-from wip_tools import plot as F
+from wip_core import params
+from wip_tools import plot
 
-L = F.LABELS
+L = plot.LABELS
 MIN_CONTRAST = 0.3      # relative-luminance difference against the axes background
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """A 300-unit run that stops, sticks and reverses (inversion observer, paper sensors)."""
-    p = P.load(CONFIG, ["observer.method=inversion", "sensors.model=paper_relative",
-                        "initial.beta_dot=0.05"])
+    p = params.load(CONFIG, ["observer.method=inversion", "sensors.model=paper_relative",
+                             "initial.beta_dot=0.05"])
     res = loop.closed_loop(p, 300.0)
     path = tmp_path_factory.mktemp("fig") / "run.csv"
     loop.write_csv(str(path), res.rows)
-    return p, res.rows, path, F.load_series(str(path))
+    return p, res.rows, path, plot.load_series(str(path))
 
 
 def luminance(color) -> float:
@@ -76,7 +76,7 @@ def visible_line(fig, label):
 
 def test_paper_figure_two_panels_every_line_visible_and_labelled(run):
     _, _, _, d = run
-    fig, caption = F.paper_figure(d)
+    fig, caption = plot.paper_figure(d)
     ax_alpha, ax_loop = fig.axes[:2]
     assert ax_alpha.get_position().x1 <= ax_loop.get_position().x0     # side by side
     t_true = visible_line(fig, L["alpha_true"])
@@ -98,13 +98,13 @@ def test_paper_figure_two_panels_every_line_visible_and_labelled(run):
 
 def test_stops_and_reversals_are_marked_with_their_t(run):
     _, _, _, d = run
-    ev = F.events(d)
+    ev = plot.events(d)
     # this run stops at t = 2.2 (rolls on), stops at 51.5, sticks and reverses at 56.4
     assert ev["stop"].size == 2 and ev["reversal"].size == 1
     assert np.all(d["contact"][ev["stop"]] == 0) and np.all(d["contact"][ev["stop"] - 1] != 0)
     i = ev["reversal"][0]
     assert np.sign(d["beta_dot"][i]) == -np.sign(d["beta_dot"][ev["stop"][1] - 1])
-    fig, _ = F.phase_figure(d)
+    fig, _ = plot.phase_figure(d)
     stop = visible_line(fig, L["stop"])
     rev = visible_line(fig, L["reversal"])
     np.testing.assert_array_equal(stop.get_xdata(), d["beta"][ev["stop"]])
@@ -114,26 +114,26 @@ def test_stops_and_reversals_are_marked_with_their_t(run):
         assert f"t={d['t'][k]:.4g}" in texts
         assert f"{d['t'][k]:.4g}" in stop.get_label() + rev.get_label()
     # the alpha panel marks them too
-    fig, _ = F.alpha_figure(d)
+    fig, _ = plot.alpha_figure(d)
     assert visible_line(fig, L["stop"]).get_xdata().tolist() == d["t"][ev["stop"]].tolist()
 
 
 def test_events_with_and_without_a_contact_column():
     bd = np.array([0.3, 0.1, 0.0, 0.0, 0.2, 0.1, 0.0, 0.0, -0.1, -0.3, 0.2])
     contact = np.array([1, 1, 0, 0, 1, 1, 0, 0, -1, -1, 1])
-    ev = F.events({"beta_dot": bd, "contact": contact})
+    ev = plot.events({"beta_dot": bd, "contact": contact})
     # stops at 2 and 6; the breakaway at 4 goes on forward, the one at 8 reverses; 10
     # reverses without sticking
     assert ev["stop"].tolist() == [2, 6] and ev["reversal"].tolist() == [8, 10]
-    ev = F.events({"beta_dot": bd})
+    ev = plot.events({"beta_dot": bd})
     assert ev["stop"].tolist() == [2, 6, 10] and ev["reversal"].tolist() == [8, 10]
-    none = F.events({"beta_dot": np.linspace(0.5, 0.1, 20), "contact": np.ones(20)})
+    none = plot.events({"beta_dot": np.linspace(0.5, 0.1, 20), "contact": np.ones(20)})
     assert none["stop"].size == 0 and none["reversal"].size == 0
 
 
 def test_error_panel_is_observed_minus_true(run):
     _, _, _, d = run
-    fig, caption = F.error_figure(d)
+    fig, caption = plot.error_figure(d)
     a = visible_line(fig, L["alpha_err"])
     b = visible_line(fig, L["beta_dot_err"])
     np.testing.assert_allclose(a.get_ydata(), d["alpha_obs"] - d["alpha"])
@@ -141,13 +141,13 @@ def test_error_panel_is_observed_minus_true(run):
     assert "rms" in caption
     # samples the observer did not use (obs_valid 0) are left out; no estimate: no figure
     d2 = dict(d, obs_valid=np.where(np.arange(d["t"].size) < 10, 0.0, 1.0))
-    fig, _ = F.error_figure(d2)
+    fig, _ = plot.error_figure(d2)
     assert lines(fig, L["alpha_err"])[0].get_xdata()[0] == d["t"][10]
     bare = {k: d[k] for k in ("t", "alpha", "beta", "beta_dot")}
-    assert F.error_figure(bare) is None
-    names = [name for name, _, _ in F.figures(bare)]
+    assert plot.error_figure(bare) is None
+    names = [name for name, _, _ in plot.figures(bare)]
     assert names == ["paper", "alpha", "phase"]
-    fig, _ = F.paper_figure(bare)
+    fig, _ = plot.paper_figure(bare)
     assert not lines(fig, L["alpha_obs"]) and visible_line(fig, L["alpha_true"])
 
 
@@ -156,7 +156,7 @@ def test_dwell_histogram_axis_shows_the_data():
     rows = [{"width": 0.01, "source": "true", "visits": 9, "lengths": [1] * 5 + [2, 2, 3, 80]},
             {"width": 0.01, "source": "observed", "visits": 4, "lengths": [1, 1, 2, 4]},
             {"width": 0.05, "source": "true", "visits": 1, "lengths": [500]}]
-    fig, caption = F.dwell_figure(rows, 0.01)
+    fig, caption = plot.dwell_figure(rows, 0.01)
     ax = fig.axes[0]
     assert ax.get_yscale() == "log"
     heights = [b.get_height() for c in ax.containers for b in c]
@@ -172,7 +172,7 @@ def test_dwell_histogram_axis_shows_the_data():
         assert all(abs(luminance(b.get_facecolor()) - bg) > MIN_CONTRAST for b in c)
     assert ax.get_xlim()[1] >= 80
     assert "true 9, observed 4" in caption
-    fig, caption = F.dwell_figure([], 0.01)          # no visits: an axis still, and says so
+    fig, caption = plot.dwell_figure([], 0.01)          # no visits: an axis still, and says so
     assert "no visits" in caption
 
 
@@ -181,7 +181,7 @@ def test_dwell_histogram_bars_end_clear_of_the_axis_edges():
     # the right-hand bar of the longest visit must end visibly inside the axis.
     rows = [{"width": 0.005, "source": s, "visits": 2, "lengths": [102, 103]}
             for s in ("true", "observed")]
-    fig, _caption = F.dwell_figure(rows, 0.005)
+    fig, _caption = plot.dwell_figure(rows, 0.005)
     ax = fig.axes[0]
     x0, x1 = ax.get_xlim()
     edges = [(b.get_x(), b.get_x() + b.get_width()) for c in ax.containers for b in c]
@@ -191,7 +191,7 @@ def test_dwell_histogram_bars_end_clear_of_the_axis_edges():
 
 def test_wip_plot_writes_png_and_svg_each_named_with_a_caption(run, tmp_path, capsys):
     _, _, path, _ = run
-    assert F.main([str(path), "--out-dir", str(tmp_path)]) == 0
+    assert plot.main([str(path), "--out-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out.strip().splitlines()
     names = [f"run_{n}.{x}" for n in ("paper", "alpha", "phase", "error") for x in ("png", "svg")]
     assert len(out) == len(names)
@@ -209,7 +209,7 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
                                                    sensor_msgs__msg__JointState as JS,
                                                    std_msgs__msg__Header as Header)
     from wip_core.dynamics.model import TRUE_STATE_NAMES
-    from wip_tools import analyze as A
+    from wip_tools import analyze
     from wip_tools.bagio import typestore
     from wip_tools.bagwrite import CrashSafeWriter
 
@@ -218,7 +218,7 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
     csv = tmp_path / "short.csv"
     loop.write_csv(str(csv), rows)
     c = {n: i for i, n in enumerate(loop.COLUMNS)}
-    T = P.time_unit_s(p)
+    T = params.time_unit_s(p)
     ts = typestore()
     w = CrashSafeWriter(tmp_path / "bag", "sqlite3")
     w.add_topic("/wip/true_state", "sensor_msgs/msg/JointState")
@@ -236,8 +236,8 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
         w.write("/wip/true_state", ns, ts.serialize_cdr(tru, "sensor_msgs/msg/JointState"))
         w.write("/wip/estimate", ns, ts.serialize_cdr(est, "sensor_msgs/msg/JointState"))
     w.close()
-    from_csv, from_bag = A.load_csv(str(csv)), A.load_bag(str(tmp_path / "bag"), p)
-    for (_, f1, c1), (_, f2, c2) in zip(F.figures(from_csv), F.figures(from_bag)):
+    from_csv, from_bag = analyze.load_csv(str(csv)), analyze.load_bag(str(tmp_path / "bag"), p)
+    for (_, f1, c1), (_, f2, c2) in zip(plot.figures(from_csv), plot.figures(from_bag)):
         assert c1 == c2
         for label in (L["alpha_true"], L["alpha_obs"], L["loop_true"], L["loop_obs"],
                       L["stop"], L["reversal"]):
@@ -245,8 +245,8 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
                 np.testing.assert_allclose(a.get_xydata(), b.get_xydata(), rtol=1e-9,
                                            atol=1e-8)
     # wip-analyze on the bag: every file named with its caption, the dwell figure included
-    assert A.main([str(tmp_path / "bag"), "--config", CONFIG, "--no-law", "--widths", "0.05",
-                   "--out-dir", str(tmp_path / "figs")]) == 0
+    assert analyze.main([str(tmp_path / "bag"), "--config", CONFIG, "--no-law", "--widths", "0.05",
+                         "--out-dir", str(tmp_path / "figs")]) == 0
     wrote = [ln for ln in capsys.readouterr().out.splitlines() if "wrote" in ln]
     names = [f"bag_{n}.{x}" for n in ("paper", "alpha", "phase", "error", "dwell")
              for x in ("png", "svg")]

@@ -195,12 +195,13 @@ print(code, "numba" in sys.modules)
 def test_a_short_wip_simulate_is_interpreted_with_the_compiled_rows(tmp_path):
     """A run shorter than loading the compiled loop takes is interpreted, without numba, and
     writes the compiled loop's file byte for byte; a longer one loads the compiled loop."""
-    from wip_core.harness import fastloop_scope as FS
-    from wip_core import params as P
-    p = P.defaults()
-    limit = FS.INTERPRET_UP_TO_SUBSTEPS / P.substeps(p["dt"], p["h"]) * p["dt"]
-    assert FS.interpret_quicker(p, limit) and not FS.interpret_quicker(p, limit + p["dt"])
-    assert not FS.interpret_quicker(dict(p, **{"observer.method": "ukf"}), 1.0)
+    from wip_core.harness import fastloop_scope
+    from wip_core import params
+    p = params.defaults()
+    limit = fastloop_scope.INTERPRET_UP_TO_SUBSTEPS / params.substeps(p["dt"], p["h"]) * p["dt"]
+    assert fastloop_scope.interpret_quicker(p, limit)
+    assert not fastloop_scope.interpret_quicker(p, limit + p["dt"])
+    assert not fastloop_scope.interpret_quicker(dict(p, **{"observer.method": "ukf"}), 1.0)
     got = {}
     for duration, own in (("1", "own"), ("1", "library"), (str(limit + 1), "own")):
         out = tmp_path / f"{duration}-{own}.csv"

@@ -14,7 +14,7 @@ import pytest
 
 from wip_foxglove.book import ChannelBook
 from wip_foxglove.gate import FloodMeter, Gate, listen_to_sdk
-from wip_foxglove import param_names as N
+from wip_foxglove import param_names
 
 STATE = ("/wip/true_state", ["sensor_msgs/msg/JointState"])
 DIAG = ("/diagnostics", ["diagnostic_msgs/msg/DiagnosticArray"])
@@ -76,23 +76,24 @@ def test_the_client_limit_and_the_sdk_events_are_counted():
 
 
 def test_parameter_names_split_at_the_node_and_values_take_the_declared_type():
-    assert N.split_name("/wip_pid.k1") == ("/wip_pid", "k1")
-    assert N.split_name("/robot/wip_pid.ros.watchdog_timeout") == ("/robot/wip_pid",
-                                                                   "ros.watchdog_timeout")
+    assert param_names.split_name("/wip_pid.k1") == ("/wip_pid", "k1")
+    assert param_names.split_name("/robot/wip_pid.ros.watchdog_timeout") == (
+        "/robot/wip_pid", "ros.watchdog_timeout")
     for bad in ("wip_pid.k1", "/wip_pid", "/wip_pid.", "/.k1"):
-        with pytest.raises(N.BadParameter):
-            N.split_name(bad)
+        with pytest.raises(param_names.BadParameter):
+            param_names.split_name(bad)
     # JSON's -1 for a JavaScript -1.0: the double it was meant to be.
-    k1 = N.coerce("k1", -1, "double")
+    k1 = param_names.coerce("k1", -1, "double")
     assert k1 == -1.0 and isinstance(k1, float)
-    assert N.coerce("n", 3.0, "integer") == 3 and N.coerce("b", True, "bool") is True
-    assert N.coerce("v", [1, 2.5], "double_array") == [1.0, 2.5]
+    assert param_names.coerce("n", 3.0, "integer") == 3
+    assert param_names.coerce("b", True, "bool") is True
+    assert param_names.coerce("v", [1, 2.5], "double_array") == [1.0, 2.5]
     for name, value, ty in (("k1", True, "double"), ("k1", "2", "double"),
                             ("k1", float("nan"), "double"), ("n", 2.5, "integer"),
                             ("b", 1, "bool"), ("s", 1, "string"), ("k1", None, "double"),
                             ("v", 1.0, "double_array"), ("x", b"1", "byte_array")):
-        with pytest.raises(N.BadParameter) as e:
-            N.coerce(name, value, ty)
+        with pytest.raises(param_names.BadParameter) as e:
+            param_names.coerce(name, value, ty)
         assert str(e.value).startswith(name) and "\n" not in str(e.value)
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from wip_core.harness import loop
-from wip_core import params as P
+from wip_core import params
 from wip_core.estimation import Estimate, Fused, Why
 from wip_core.estimation.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd,
                                         Measurement, measurements)
@@ -20,8 +20,8 @@ from conftest import CONFIG
 IMU, ACC, WHEEL = "wip/imu", "wip/accel", "wip/wheel/joint_states"
 
 
-def params(*over):
-    return P.load(CONFIG, list(over))
+def load_params(*over):
+    return params.load(CONFIG, list(over))
 
 
 class Aligned:
@@ -87,7 +87,7 @@ class Kalman(Aligned):
 
 
 def kalman_front_end(*over):
-    return FusionFrontEnd(params("observer.method=ukf", *over), Kalman())
+    return FusionFrontEnd(load_params("observer.method=ukf", *over), Kalman())
 
 
 # -- instant-inverting methods: the newest values, each within its age ---------------------------
@@ -101,7 +101,7 @@ def test_aligned_values_are_the_newest_stamped_up_to_the_instant(rates, phases, 
     rate 1): at each instant the observer gets the newest gyro, accelerometer and encoder
     values stamped up to it, the angle carried to the instant, or 'stale' when one is older
     than max_age."""
-    p = params("observer.method=inversion")
+    p = load_params("observer.method=inversion")
     T = time_unit_s(p)
     obs = Aligned()
     fe = FusionFrontEnd(p, obs)
@@ -145,7 +145,7 @@ def test_aligned_values_are_the_newest_stamped_up_to_the_instant(rates, phases, 
 def test_a_synchronous_reading_reaches_the_observer_unchanged(paper):
     """Stamps at the instant (within ns rounding) are at it: the Reading the inversion gets is
     the plant's, bit for bit, as in the headless loop before the front end existed."""
-    p = P.validate({**paper, "observer.method": "inversion"})
+    p = params.validate({**paper, "observer.method": "inversion"})
     obs = Aligned()
     fe = FusionFrontEnd(p, obs)
     r = make_sensors(p)
@@ -240,7 +240,7 @@ def feed(fe, t0, t1, step, topics=(IMU, WHEEL), shift=0.0):
 
 
 def test_a_silent_sensor_warns_then_errors_and_recovers():
-    p = params("observer.method=inversion", "observer.fusion.error_periods=5")
+    p = load_params("observer.method=inversion", "observer.fusion.error_periods=5")
     T = time_unit_s(p)
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T                                      # 200 Hz
@@ -260,7 +260,7 @@ def test_a_silent_sensor_warns_then_errors_and_recovers():
 
 
 def test_the_silent_topic_warns_after_stale_timeout_not_before():
-    p = params("observer.method=inversion", "observer.fusion.error_periods=1000")
+    p = load_params("observer.method=inversion", "observer.fusion.error_periods=1000")
     T = time_unit_s(p)
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T
@@ -275,7 +275,7 @@ def test_the_silent_topic_warns_after_stale_timeout_not_before():
 def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
     """Readings arrive but no instant is ever estimated (the node's case of 0 updates with
     hundreds of readings): the clock starts at the first message."""
-    p = params("observer.method=inversion")
+    p = load_params("observer.method=inversion")
     T = time_unit_s(p)
     stale = p["observer.fusion.stale_timeout"] / T
     error = p["observer.fusion.error_periods"] * p["dt"]
@@ -299,7 +299,7 @@ def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
 
 
 def test_most_messages_unusable_warns():
-    p = params("observer.method=inversion")
+    p = load_params("observer.method=inversion")
     T = time_unit_s(p)
     stale = p["observer.fusion.stale_timeout"] / T
     fe = FusionFrontEnd(p, Aligned())
@@ -322,7 +322,7 @@ def test_most_messages_unusable_warns():
 def test_a_restarted_driver_is_used_again_after_restart_timeout():
     """The encoder driver restarts with its stamps 0.8 s behind: rejected as out of order
     until restart_timeout, then re-based on its arrival lag and fused again."""
-    p = params("observer.method=inversion")
+    p = load_params("observer.method=inversion")
     T = time_unit_s(p)
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T
@@ -341,7 +341,7 @@ def test_a_restarted_driver_is_used_again_after_restart_timeout():
 def test_encoder_rate_from_counts_spans_enough_counts(w):
     """A driver giving counts only (no velocity): the rate is differenced over the newest
     window spanning encoder_counts counts (or encoder_window at rest)."""
-    p = params("observer.method=inversion")
+    p = load_params("observer.method=inversion")
     obs = Aligned()
     fe = FusionFrontEnd(p, obs)
     lsb = 2 * math.pi / p["sensors.encoder.cpr"]
@@ -384,9 +384,9 @@ def test_lockstep_gate_counts_each_topics_messages_of_the_period():
     """Lockstep, drivers at 200 / 100 / 50 Hz: instant k is estimated only when every input
     topic delivered its messages of periods 0..k (a refused one counts too)."""
     from wip_observer_node.core_bridge import Bridge
-    from wip_ros import ros_params as RP
-    p = RP.load(CONFIG, ["observer.method=inversion", "ros.mode=lockstep",
-                         "sensors.timing=drivers", "sensors.accel_definition=body"])
+    from wip_ros import ros_params
+    p = ros_params.load(CONFIG, ["observer.method=inversion", "ros.mode=lockstep",
+                                 "sensors.timing=drivers", "sensors.accel_definition=body"])
     topics = {"imu": IMU, "accel": ACC, "paper_accel": "wip/paper_accel", "wheel": WHEEL}
     b = Bridge(p, topics)
     sched = Schedule(p)
@@ -413,9 +413,9 @@ def test_headless_drivers_run_is_deterministic_and_stays_up():
             "sensors.timing=drivers", "sensors.gyro.stamp_offset_s=0.0004",
             "sensors.accel.stamp_offset_s=0.0007", "sensors.encoder.stamp_offset_s=0.0011",
             "sensors.gyro.stamp_jitter_s=0.0001", "sensors.encoder.stamp_jitter_s=0.0002"]
-    a = loop.closed_loop(params(*over), 60.0)
-    b = loop.closed_loop(params(*over), 60.0)
-    c = loop.closed_loop(params(*over, "seed=1"), 60.0)
+    a = loop.closed_loop(load_params(*over), 60.0)
+    b = loop.closed_loop(load_params(*over), 60.0)
+    c = loop.closed_loop(load_params(*over, "seed=1"), 60.0)
     assert repr(a.rows) == repr(b.rows) and repr(a.rows) != repr(c.rows)
     r = np.array(a.rows)
     # t = 0: every first sample is stamped after the instant, so there is no estimate yet
@@ -427,7 +427,7 @@ def test_the_robot_parameter_file_runs_the_ukf_on_three_drivers():
     """config/robot.yaml: body accelerometer, datasheet figures, the UKF, driver timing; the
     headless loop emulating its drivers stays upright."""
     import os
-    p = P.load(os.path.join(os.path.dirname(CONFIG), "robot.yaml"))
+    p = params.load(os.path.join(os.path.dirname(CONFIG), "robot.yaml"))
     assert (p["observer.method"], p["sensors.accel_definition"], p["sensors.timing"]) == (
         "ukf", "body", "drivers")
     res = loop.closed_loop(p, 50.0)
@@ -439,7 +439,7 @@ def test_the_robot_parameter_file_runs_the_ukf_on_three_drivers():
 def test_the_exact_seam_runs_with_driver_timing():
     """observer.method = exact reads the true state; the drivers are still read (the CSV's
     reading columns) and the plant integrates to their instants, as the plant node does."""
-    p = params("sensors.timing=drivers", "sensors.model=datasheet")
+    p = load_params("sensors.timing=drivers", "sensors.model=datasheet")
     res = loop.closed_loop(p, 20.0)
     r = np.array(res.rows)
     assert not res.fallen and len(r) == 201 and np.all(r[:, 15] == 1)
@@ -457,7 +457,7 @@ class Diverged(Kalman):
 def test_estimates_out_of_range_warn_at_once_then_error_as_no_valid_estimate():
     """The PID refuses |alpha| > pi: the observer says so (WARN from the first), and as they
     go on it has made no valid estimate: ERROR after error_periods (the issue's run said OK)."""
-    p = params("observer.method=ukf")
+    p = load_params("observer.method=ukf")
     fe = FusionFrontEnd(p, Diverged())
     dt = p["dt"]
     levels = []
@@ -475,7 +475,7 @@ def test_estimates_out_of_range_warn_at_once_then_error_as_no_valid_estimate():
 def test_an_observer_behind_warns_with_its_backlog_and_skips_messages_older_than_a_period():
     """Estimated more than a period late, the front end says so with the messages pending, and
     fuses only those stamped within a period of the instant (the rest are forecast over)."""
-    p = params("observer.method=ukf")
+    p = load_params("observer.method=ukf")
     dt = p["dt"]
     fe = kalman_front_end()
     obs = fe.obs

@@ -141,7 +141,7 @@ def test_a_teleop_left_publishing_commands_is_refused_and_reported(procs, probe,
 def test_an_observer_fed_half_a_robot_warns_then_errors(procs, probe):  # noqa: F811
     """Only the gyro/accelerometer topic arrives (no encoder): no estimate can be made."""
     from sensor_msgs.msg import JointState
-    from wip_ros import convert as M
+    from wip_ros import convert
     env = ros_env()
     node, ex = probe(env)
     diag = diagnostics(node, "wip_observer: estimate")
@@ -154,7 +154,7 @@ def test_an_observer_fed_half_a_robot_warns_then_errors(procs, probe):  # noqa: 
     spin_until(ex, lambda: imu.get_subscription_count() >= 1, 60, "the observer to subscribe")
     t0 = time.monotonic()
     while time.monotonic() - t0 < 2.5:
-        imu.publish(M.imu_msg(time.time(), "imu_link", 0.0, (0.0, 9.8), 0.0, (0.0, 0.0)))
+        imu.publish(convert.imu_msg(time.time(), "imu_link", 0.0, (0.0, 9.8), 0.0, (0.0, 0.0)))
         ex.spin_once(timeout_sec=0.01)
     spin_until(ex, lambda: diag and time.monotonic() - diag[-1][0] < 0.5, 5, "a fresh status")
     # From the observer's first status on: on a slow machine it can warn before the probe

@@ -15,9 +15,9 @@ import pytest
 
 from ros_util import CONFIG, ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (fixture)
 from wip_core.dynamics import kernel
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_core.dynamics.model import TRUE_STATE_NAMES, TrueSample, surface_arrays
-from wip_ros import contract as C
+from wip_ros import contract
 from wip_sim_node.markers import (SURFACE_HALF_SPAN, SURFACE_POINTS, MarkerSchedule,
                                   RobotShape, Surface)
 
@@ -32,7 +32,7 @@ def sample(alpha=0.0, beta=0.0, **kw):
 
 
 def params(**over):
-    return RP.load(CONFIG, [f"{k}={v}" for k, v in over.items()])
+    return ros_params.load(CONFIG, [f"{k}={v}" for k, v in over.items()])
 
 
 # --- geometry -----------------------------------------------------------------------------
@@ -141,7 +141,7 @@ def test_marker_array_layout():
                      Marker.LINE_LIST, Marker.TEXT_VIEW_FACING]
     assert [m.id for m in ma.markers] == list(range(6))
     for m in ma.markers:
-        assert m.ns == "wip" and m.header.frame_id == C.MARKER_FRAME == "world"
+        assert m.ns == "wip" and m.header.frame_id == contract.MARKER_FRAME == "world"
         assert m.action == Marker.ADD and not m.frame_locked
         assert (m.lifetime.sec, m.lifetime.nanosec) == (0, 0)
         assert (m.header.stamp.sec, m.header.stamp.nanosec) == (1, 250_000_000)
@@ -163,7 +163,7 @@ def test_marker_array_layout():
     text = ma.markers[5].text
     assert "t = 1.0 (1.25 s)" in text and "u = -0.01230" in text
     tf = rm.wheel_frame(g, 1.25)
-    assert (tf.header.frame_id, tf.child_frame_id) == ("world", C.WHEEL_FRAME)
+    assert (tf.header.frame_id, tf.child_frame_id) == ("world", contract.WHEEL_FRAME)
     assert (tf.transform.translation.x, tf.transform.translation.z) == g.centre
 
 
@@ -181,19 +181,19 @@ def test_foxglove_layout_shows_the_markers_and_plots_the_contracts_fields():
     assert sorted(leaves(lay["layout"])) == sorted(panels)
     three = [v for k, v in panels.items() if k.startswith("3D!")]
     assert len(three) == 1
-    assert three[0]["topics"]["/" + C.MARKERS]["visible"] is True
-    assert three[0]["followTf"] == C.WHEEL_FRAME
+    assert three[0]["topics"]["/" + contract.MARKERS]["visible"] is True
+    assert three[0]["followTf"] == contract.WHEEL_FRAME
     paths = {p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]}
-    est = C.ESTIMATE_NAMES
-    want = {f"/{C.TRUE_STATE}.position[{TRUE_STATE_NAMES.index('alpha')}]",
-            f"/{C.ESTIMATE}.position[{est.index('alpha')}]",
-            f"/{C.COMMAND}.data[0]",
-            f"/{C.TRUE_STATE}.position[{TRUE_STATE_NAMES.index('beta_dot')}]",
-            f"/{C.ESTIMATE}.position[{est.index('beta_dot')}]"}
+    est = contract.ESTIMATE_NAMES
+    want = {f"/{contract.TRUE_STATE}.position[{TRUE_STATE_NAMES.index('alpha')}]",
+            f"/{contract.ESTIMATE}.position[{est.index('alpha')}]",
+            f"/{contract.COMMAND}.data[0]",
+            f"/{contract.TRUE_STATE}.position[{TRUE_STATE_NAMES.index('beta_dot')}]",
+            f"/{contract.ESTIMATE}.position[{est.index('beta_dot')}]"}
     assert paths == want
-    suite = {"/" + t.lstrip("/") for t, _ in C.SUITE_TOPICS}
+    suite = {"/" + t.lstrip("/") for t, _ in contract.SUITE_TOPICS}
     assert {v.split(".")[0] for v in paths} <= suite
-    assert {"/" + C.MARKERS, "/" + C.MARKERS_WHEEL_FRAME} <= suite
+    assert {"/" + contract.MARKERS, "/" + contract.MARKERS_WHEEL_FRAME} <= suite
 
 
 # --- over DDS -----------------------------------------------------------------------------
@@ -247,7 +247,7 @@ def test_lockstep_bag_holds_the_robot_markers(procs, tmp_path):  # noqa: F811
         bob = ma.markers[2].pose.position
         assert math.atan2(bob.x - wheel.x, bob.z - wheel.z) == pytest.approx(x["alpha"])
         fr = frames[k][1]
-        assert ns(fr.header.stamp) == st and fr.child_frame_id == C.WHEEL_FRAME
+        assert ns(fr.header.stamp) == st and fr.child_frame_id == contract.WHEEL_FRAME
         assert fr.transform.translation.x == wheel.x
         betas.append(x["beta"])
     assert betas[-1] > betas[0] + 5.0                    # the wheel rolled on (beta' ~ 0.5)

@@ -264,15 +264,15 @@ def test_analyze_on_a_short_run_says_why_in_one_line_and_skips_the_law(short_csv
 
 
 def test_allowed_reads_as_english():
-    from wip_ros import ros_params as RP
+    from wip_ros import ros_params
     with pytest.raises(ValueError) as e:
-        RP.SPECS["ros.recorders"].check(-1)
+        ros_params.SPECS["ros.recorders"].check(-1)
     assert "allowed an int in [0, 100]" in str(e.value)
 
 
 def test_dwell_intervals_are_clipped_to_what_can_be():
-    from wip_core.analysis import dwell as D
-    st = D.summarize([1, 1, 1, 1, 9], 0.1)
+    from wip_core.analysis import dwell
+    st = dwell.summarize([1, 1, 1, 1, 9], 0.1)
     lo, hi = st.ci_time
     assert math.isclose(lo, 0.1) and hi > st.mean_time   # a visit lasts one sample at least
 
@@ -283,7 +283,7 @@ def test_the_phase_inset_leaves_the_main_tick_labels_readable():
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from wip_tools import plot as F
+    from wip_tools import plot
 
     t = np.linspace(0, 200, 4001)
     bd = 0.5 * np.cos(2 * np.pi * t / 400)
@@ -292,7 +292,7 @@ def test_the_phase_inset_leaves_the_main_tick_labels_readable():
     bd[stuck], contact[stuck] = 0.0, 0
     d = {"t": t, "beta": np.cumsum(bd) * (t[1] - t[0]), "beta_dot": bd,
          "alpha": 0.01 * np.sin(t), "contact": contact}
-    fig, _ = F.paper_figure(d)
+    fig, _ = plot.paper_figure(d)
     FigureCanvasAgg(fig).draw()
     r = fig.canvas.get_renderer()
     insets = [(ax, ins) for ax in fig.axes for ins in ax.child_axes]
@@ -310,11 +310,12 @@ def test_montecarlo_curves_of_coinciding_settings_are_told_apart(tmp_path, monke
     import numpy as np
     from matplotlib.figure import Figure
 
-    from wip_tools import montecarlo as MC
+    from wip_tools import montecarlo
 
     saved = []
     monkeypatch.setattr(Figure, "savefig", lambda self, *a, **k: saved.append(self))
-    cells = [MC.Cell(i, "paper_relative", lv, 0.1) for i, lv in enumerate((0.003, 0.02, 0.05))]
+    cells = [montecarlo.Cell(i, "paper_relative", lv, 0.1)
+             for i, lv in enumerate((0.003, 0.02, 0.05))]
     rows = [{"source": s, "dt": 0.1, "noise": c.noise, "level": c.level, "width": w,
              "visits": 10, "mean_time": 0.4, "ci_low": 0.3, "ci_high": 0.5,
              "predicted_mean_time": math.nan}
@@ -323,7 +324,7 @@ def test_montecarlo_curves_of_coinciding_settings_are_told_apart(tmp_path, monke
     class Res:
         hist_true = np.ones((1, 1, 5))
 
-    MC.plot(cells, {c.index: Res for c in cells}, rows, [0.005], str(tmp_path), 4)
+    montecarlo.plot(cells, {c.index: Res for c in cells}, rows, [0.005], str(tmp_path), 4)
     ratio = saved[0].axes[0]
     curves = [c.lines[0] for c in ratio.containers if c.get_label().startswith("paper_rel")]
     assert len(curves) == 3

@@ -6,13 +6,13 @@ import numba
 import numpy as np
 import pytest
 
-from wip_core.analysis import dwell as D
-from wip_core import params as P
-from wip_core.harness import loop as S
+from wip_core.analysis import dwell
+from wip_core import params
+from wip_core.harness import loop
 from wip_core.sensing.sensors import SensorSuite
-from wip_tools import mc_engine as E
-from wip_tools import montecarlo as MC
-from wip_tools import montecarlo_cli as CLI
+from wip_tools import mc_engine
+from wip_tools import montecarlo
+from wip_tools import montecarlo_cli
 
 from conftest import CONFIG
 
@@ -26,19 +26,19 @@ def reference_loop(monkeypatch, p, duration, seed):
         suite = SensorSuite(pp)
         suite.rng = np.random.RandomState(seed)
         return suite
-    monkeypatch.setattr(S, "make_sensors", make)
-    return S.closed_loop(p, duration)
+    monkeypatch.setattr(loop, "make_sensors", make)
+    return loop.closed_loop(p, duration)
 
 
 def test_noise_free_engine_is_closed_loop():
-    p = P.load(CONFIG, ["observer.method=exact"])
-    ref = S.closed_loop(p, 700.0)
-    r = E.simulate_batch(p, 7000, [1, 2], [0.01, 0.05])
+    p = params.load(CONFIG, ["observer.method=exact"])
+    ref = loop.closed_loop(p, 700.0)
+    r = mc_engine.simulate_batch(p, 7000, [1, 2], [0.01, 0.05])
     np.testing.assert_array_equal(r.final[0], ref.plant.y)
     assert r.info[0, 0] == 7000 and r.info[0, 1] == 0
     rows = np.array(ref.rows)
     for k, w in enumerate([0.01, 0.05]):
-        L = D.visit_lengths(D.in_layer(rows[:, 5], w))
+        L = dwell.visit_lengths(dwell.in_layer(rows[:, 5], w))
         assert (r.sums_true[0, k], r.counts_true[0, k]) == (L.sum(), L.size)
         assert L.size == 1       # the deterministic run crosses beta' = 0 once
 
@@ -55,19 +55,20 @@ def test_noise_free_engine_is_closed_loop():
      "sensors.accel_definition=body", "model=no_beta_dot_sq"],
 ])
 def test_engine_is_closed_loop_with_core_sensors_and_observer_draw_for_draw(monkeypatch, sets):
-    p = P.load(CONFIG, NEAR + ["observer.method=inversion"] + sets)
+    p = params.load(CONFIG, NEAR + ["observer.method=inversion"] + sets)
     seed, widths = 7, [0.005, 0.02, 0.1]
-    r = E.simulate_batch(p, 1500, [seed, seed + 1], widths)
+    r = mc_engine.simulate_batch(p, 1500, [seed, seed + 1], widths)
     res = reference_loop(monkeypatch, p, 150.0, seed)
     rows = np.array(res.rows)
     # Bit for bit: the same compiled core functions in the same order.
     np.testing.assert_array_equal(r.final[0], res.plant.y)
-    assert r.info[0, 2] == int(np.sum(rows[:, S.COLUMNS.index("obs_valid")] == 0))
+    assert r.info[0, 2] == int(np.sum(rows[:, loop.COLUMNS.index("obs_valid")] == 0))
     assert bool(r.info[0, 1]) == res.fallen
     got_any = 0
     for k, w in enumerate(widths):
-        L = D.visit_lengths(D.in_layer(rows[:, S.COLUMNS.index("beta_dot")], w))
-        Lo = D.visit_lengths(D.in_layer(rows[:, S.COLUMNS.index("encoder_velocity")], w))
+        L = dwell.visit_lengths(dwell.in_layer(rows[:, loop.COLUMNS.index("beta_dot")], w))
+        rate = rows[:, loop.COLUMNS.index("encoder_velocity")]
+        Lo = dwell.visit_lengths(dwell.in_layer(rate, w))
         assert (r.sums_true[0, k], r.counts_true[0, k]) == (L.sum(), L.size)
         assert (r.sums_obs[0, k], r.counts_obs[0, k]) == (Lo.sum(), Lo.size)
         np.testing.assert_array_equal(r.hist_true[0, k, 1:50], np.bincount(L, minlength=201)[1:50])
@@ -78,14 +79,14 @@ def test_engine_is_closed_loop_with_core_sensors_and_observer_draw_for_draw(monk
 
 
 def test_results_do_not_depend_on_thread_count():
-    p = P.load(CONFIG, NEAR + ["observer.method=inversion", "sensors.model=paper_additive",
-                               "sensors.error_bound=0.01"])
+    p = params.load(CONFIG, NEAR + ["observer.method=inversion", "sensors.model=paper_additive",
+                                    "sensors.error_bound=0.01"])
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        a = E.simulate_batch(p, 800, np.arange(6), [0.01])
+        a = mc_engine.simulate_batch(p, 800, np.arange(6), [0.01])
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        b = E.simulate_batch(p, 800, np.arange(6), [0.01])
+        b = mc_engine.simulate_batch(p, 800, np.arange(6), [0.01])
     finally:
         numba.set_num_threads(before)
     np.testing.assert_array_equal(a.final, b.final)
@@ -100,30 +101,30 @@ def test_results_do_not_depend_on_thread_count():
      "sensors.encoder.slip_intervals"),
 ])
 def test_what_the_engine_does_not_compile_is_refused(sets, name):
-    with pytest.raises(P.ParameterError) as e:
-        E.simulate_batch(P.load(CONFIG, sets), 10, [1], [0.1])
+    with pytest.raises(params.ParameterError) as e:
+        mc_engine.simulate_batch(params.load(CONFIG, sets), 10, [1], [0.1])
     assert e.value.name == name
 
 
 def test_bad_widths_and_seeds_are_refused():
-    p = P.load(CONFIG)
+    p = params.load(CONFIG)
     with pytest.raises(ValueError, match="widths"):
-        E.simulate_batch(p, 10, [1], [0.0])
+        mc_engine.simulate_batch(p, 10, [1], [0.0])
     with pytest.raises(ValueError, match="seeds"):
-        E.simulate_batch(p, 10, [-1], [0.1])
+        mc_engine.simulate_batch(p, 10, [-1], [0.1])
 
 
 def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
     out = tmp_path / "mc"
-    rc = CLI.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
-                  "relative,paper_additive", "--levels", "0.003,0.02", "--dt", "0.1,0.05",
-                   "--widths", "0.01,0.05", "--trajectories", "6", "--chunk", "4",
-                   "--duration", "120", "--out-dir", str(out)])
+    rc = montecarlo_cli.main(["--config", CONFIG, "--set", "initial.beta_dot=0.05", "--noise",
+                              "relative,paper_additive", "--levels", "0.003,0.02", "--dt",
+                              "0.1,0.05", "--widths", "0.01,0.05", "--trajectories", "6",
+                              "--chunk", "4", "--duration", "120", "--out-dir", str(out)])
     assert rc == 0
     rows = list(csv.DictReader(open(out / "montecarlo.csv")))
     # 2 noise models x 2 levels x 2 dt x 2 widths x (true, observed)
     assert len(rows) == 32
-    assert set(rows[0]) == set(MC.CSV_COLUMNS)
+    assert set(rows[0]) == set(montecarlo.CSV_COLUMNS)
     for r in rows:
         assert r["agrees"] in ("yes", "no", "untestable")
         assert r["verdict"].startswith({"yes": "AGREES", "no": "DISAGREES",
@@ -142,28 +143,31 @@ def test_cli_writes_table_with_a_verdict_per_setting(tmp_path, capsys):
 
 
 def test_cli_rejects_bad_arguments(tmp_path, capsys):
-    assert CLI.main(["--config", CONFIG, "--noise", "pink", "--out-dir", str(tmp_path)]) == 2
+    assert montecarlo_cli.main(["--config", CONFIG, "--noise", "pink",
+                                "--out-dir", str(tmp_path)]) == 2
     assert "--noise" in capsys.readouterr().err
-    assert CLI.main(["--config", CONFIG, "--trajectories", "1", "--out-dir", str(tmp_path)]) == 2
-    assert CLI.main(["--config", CONFIG, "--widths", "0,1", "--out-dir", str(tmp_path)]) == 2
+    assert montecarlo_cli.main(["--config", CONFIG, "--trajectories", "1",
+                                "--out-dir", str(tmp_path)]) == 2
+    assert montecarlo_cli.main(["--config", CONFIG, "--widths", "0,1",
+                                "--out-dir", str(tmp_path)]) == 2
 
 
 def test_grid_chunks_reassemble_in_order():
-    p = P.load(CONFIG, NEAR + ["observer.method=inversion"])
-    cells, res, _, _ = MC.run_grid(p, ["paper_additive"], [0.01], [0.1], [0.02], 7, 60.0,
-                                   chunk=3, stream=open("/dev/null", "w"))
-    seeds = MC.seeds_for(0, cells[0], 7)
-    q = P.validate({**p, "sensors.model": "paper_additive", "sensors.error_bound": 0.01})
-    whole = E.simulate_batch(q, 600, seeds, [0.02])
+    p = params.load(CONFIG, NEAR + ["observer.method=inversion"])
+    cells, res, _, _ = montecarlo.run_grid(p, ["paper_additive"], [0.01], [0.1], [0.02], 7, 60.0,
+                                           chunk=3, stream=open("/dev/null", "w"))
+    seeds = montecarlo.seeds_for(0, cells[0], 7)
+    q = params.validate({**p, "sensors.model": "paper_additive", "sensors.error_bound": 0.01})
+    whole = mc_engine.simulate_batch(q, 600, seeds, [0.02])
     np.testing.assert_array_equal(res[0].final, whole.final)
 
 
 def test_dask_backend_gives_the_local_results():
     pytest.importorskip("dask.distributed")
-    p = P.load(CONFIG, NEAR + ["observer.method=inversion"])
+    p = params.load(CONFIG, NEAR + ["observer.method=inversion"])
     args = (p, ["paper_additive"], [0.01], [0.1], [0.02], 5, 40.0)
     null = open("/dev/null", "w")
-    _c, local, _s, _n = MC.run_grid(*args, chunk=2, stream=null)
-    _c, dist, _s, _n = MC.run_grid(*args, chunk=2, backend="dask", stream=null)
+    _c, local, _s, _n = montecarlo.run_grid(*args, chunk=2, stream=null)
+    _c, dist, _s, _n = montecarlo.run_grid(*args, chunk=2, backend="dask", stream=null)
     np.testing.assert_array_equal(local[0].final, dist[0].final)
     np.testing.assert_array_equal(local[0].hist_obs, dist[0].hist_obs)

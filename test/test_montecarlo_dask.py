@@ -18,9 +18,9 @@ import numba
 import numpy as np
 import pytest
 
-from wip_core import params as P
-from wip_tools import mc_engine as E
-from wip_tools import montecarlo as MC
+from wip_core import params
+from wip_tools import mc_engine
+from wip_tools import montecarlo
 
 from conftest import CONFIG, ROOT
 
@@ -90,7 +90,7 @@ def cluster(tmp_path_factory):
     from distributed import Client
 
     # Compile (or load numba's cache) here once: the workers and the CLI runs then only load.
-    E.simulate_batch(P.load(CONFIG), 5, [0, 1], WIDTHS)
+    mc_engine.simulate_batch(params.load(CONFIG), 5, [0, 1], WIDTHS)
     d = tmp_path_factory.mktemp("dask")
     sched_file = str(d / "scheduler.json")
     # One numba thread per worker: two workers are then two cores, not four threads on two.
@@ -180,7 +180,7 @@ def test_cli_results_do_not_depend_on_backend_threads_or_workers(cluster, tmp_pa
 def test_grid_arrays_are_bit_identical_on_threads_and_workers(cluster):
     from distributed import Client
 
-    p = P.load(CONFIG, [NEAR, "observer.method=inversion"])
+    p = params.load(CONFIG, [NEAR, "observer.method=inversion"])
     args = (p, NOISES, [LEVEL], [DT], WIDTHS, N_TRAJ, DURATION, SEED, CHUNK)
     results = {}
     before = numba.get_num_threads()
@@ -189,13 +189,13 @@ def test_grid_arrays_are_bit_identical_on_threads_and_workers(cluster):
             # 2 threads needs NUMBA_NUM_THREADS >= 2 here; the CLI test sets it itself.
             for th in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
                 numba.set_num_threads(th)
-                results[f"local, {th} thread(s)"] = MC.run_grid(*args, stream=null)[1]
+                results[f"local, {th} thread(s)"] = montecarlo.run_grid(*args, stream=null)[1]
         finally:
             numba.set_num_threads(before)
         # With a client of the caller's current, as in a notebook: run_grid uses its own.
         with Client(cluster.address, timeout=START_TIMEOUT):
-            results["dask, 2 workers"] = MC.run_grid(*args, backend="dask",
-                                                     scheduler=cluster.address, stream=null)[1]
+            results["dask, 2 workers"] = montecarlo.run_grid(
+                *args, backend="dask", scheduler=cluster.address, stream=null)[1]
     ref = results["local, 1 thread(s)"]
     assert len(ref) == len(NOISES)
     # The noise is not trivial: trajectories of the additive setting differ from each other.

@@ -8,27 +8,27 @@ import pytest
 import sympy as sp
 from hypothesis import example, given, settings, strategies as st
 
-from wip_core import estimation as E
-from wip_core import params as P
-from wip_core.harness import loop as S
-from wip_core.estimation import inversion_algebra as INV
+from wip_core import estimation
+from wip_core import params
+from wip_core.harness import loop
+from wip_core.estimation import inversion_algebra
 from wip_core.estimation.inversion import InversionObserver
-from wip_core.estimation import small_angle as SA
+from wip_core.estimation import small_angle
 from wip_core.sensing.sensors import Reading, accel_reading
 from conftest import CONFIG
 
-C = {name: i for i, name in enumerate(S.COLUMNS)}
+C = {name: i for i, name in enumerate(loop.COLUMNS)}
 ZETA, RHO, NU, GAMMA = 10.0, 0.2, 0.05, 1.0
 D_STAR = (1 + RHO ** 2) / (1 + (ZETA + 2) * RHO ** 2 / ZETA)   # docs/observer.md
 
 
-def params(*overrides):
-    return P.load(CONFIG, list(overrides))
+def load_params(*overrides):
+    return params.load(CONFIG, list(overrides))
 
 
 def run(p, duration):
-    obs = E.make_observer(p)
-    res = S.closed_loop(p, duration, observer=obs)
+    obs = estimation.make_observer(p)
+    res = loop.closed_loop(p, duration, observer=obs)
     return np.array(res.rows), obs, res
 
 
@@ -88,15 +88,15 @@ def test_sympy_elimination_gives_the_notes_corrected_equation(with_b1):
 def test_implemented_residual_is_the_same_equation():
     """The observer's cross-product residual vanishes where the notes' equation does."""
     eq, _ = derived_equation(0)
-    p = params("model=hard_horizontal", "sensors.accel_definition=paper")
+    p = load_params("model=hard_horizontal", "sensors.accel_definition=paper")
     obs = InversionObserver(p)
     rnd = random.Random(2)
     for _ in range(20):
         a1, a2, b1, b2 = (rnd.uniform(-1, 1), rnd.uniform(0.5, 1.5), rnd.uniform(-1, 1),
                           rnd.uniform(-1, 1))
         obs.load(Reading(0.0, a1, (a2, b2), 0.0, b1))
-        st_, root = INV.nearest_root(0, 1, 0.0, obs.par)
-        if st_ != INV.OK:
+        st_, root = inversion_algebra.nearest_root(0, 1, 0.0, obs.par)
+        if st_ != inversion_algebra.OK:
             continue
         assert abs(notes_equation(root, a1, a2, b1, b2, ZETA, RHO, GAMMA, 0)) < 1e-12
         assert abs(eq(root, a1, a2, b1, b2, ZETA, RHO, GAMMA)) < 1e-12
@@ -142,24 +142,24 @@ def test_sympy_body_accelerometer_is_specific_force_at_the_mount_point():
 # -- the paper's printed corollary ------------------------------------------------------------
 
 def test_printed_corollary_does_not_recover_alpha():
-    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
+    p = load_params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
     rows, _, _ = run(p, 50.0)
     xs = np.linspace(-1.5, 1.5, 6001)
     for i in (0, 10, 100, 400):
         r = rows[i]
         args = (r[C["gyro"]], r[C["accel_0"]], r[C["encoder_velocity"]], r[C["accel_1"]],
                 ZETA, RHO, GAMMA)
-        g = np.array([INV.printed_corollary_residual(x, *args) for x in xs])
+        g = np.array([inversion_algebra.printed_corollary_residual(x, *args) for x in xs])
         # Fed the paper's own readings the printed equation has no root near upright at all
         # (its value at the true alpha is about -2 zeta (1 + rho^2) a2 ~ 21), ...
         assert np.all(g > 1.0)
-        assert INV.printed_corollary_residual(r[C["alpha"]], *args) > 20.0
+        assert inversion_algebra.printed_corollary_residual(r[C["alpha"]], *args) > 20.0
         # ... while the corrected inversion recovered this sample exactly.
         assert abs(r[C["alpha_obs"]] - r[C["alpha"]]) < 1e-12
 
 
 def test_printed_corollary_fails_even_with_gravity_removed_from_a2():
-    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
+    p = load_params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal")
     rows, _, _ = run(p, 50.0)
     errs = []
     for i in (5, 50, 200):
@@ -167,7 +167,7 @@ def test_printed_corollary_fails_even_with_gravity_removed_from_a2():
         args = (r[C["gyro"]], r[C["accel_0"]] - GAMMA, r[C["encoder_velocity"]], r[C["accel_1"]],
                 ZETA, RHO, GAMMA)
         xs = np.linspace(-1.5, 1.5, 30001)
-        g = np.array([INV.printed_corollary_residual(x, *args) for x in xs])
+        g = np.array([inversion_algebra.printed_corollary_residual(x, *args) for x in xs])
         k = np.where(np.sign(g[:-1]) != np.sign(g[1:]))[0]
         roots = xs[k]
         errs.append(np.min(np.abs(roots - r[C["alpha"]])) if len(roots) else np.inf)
@@ -187,8 +187,8 @@ GROUNDS = {
 @pytest.mark.parametrize("definition", ["paper", "body"])
 def test_noise_free_round_trip(definition, ground):
     extra = [f"sensors.mount_distance={D_STAR!r}"] if definition == "body" else []
-    p = params(*GROUNDS[ground], "observer.method=inversion", "sensors.model=ideal",
-               f"sensors.accel_definition={definition}", *extra)
+    p = load_params(*GROUNDS[ground], "observer.method=inversion", "sensors.model=ideal",
+                    f"sensors.accel_definition={definition}", *extra)
     rows, obs, res = run(p, 300.0)
     assert not res.fallen and obs.rejected == 0
     err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
@@ -199,7 +199,8 @@ def test_noise_free_round_trip(definition, ground):
         assert (rows[:, C["contact"]] == 0).sum() >= 5                  # stuck samples seen
         assert rows[0, C["contact"]] != 0 and rows[0, C["beta_dot"]] == 0.0   # breakaway
     # the trajectory equals the exact-observer one: the estimate fed the PID is the state
-    exact = np.array(S.closed_loop(P.validate({**p, "observer.method": "exact"}), 300.0).rows)
+    q = params.validate({**p, "observer.method": "exact"})
+    exact = np.array(loop.closed_loop(q, 300.0).rows)
     assert np.allclose(rows[:, :8], exact[:, :8], rtol=0, atol=1e-7)
 
 
@@ -207,13 +208,14 @@ def test_body_accelerometer_off_the_torque_free_point_is_ill_conditioned_at_upri
     """Off d* the readings' Jacobian in (alpha, u) is singular at the upright equilibrium with a
     null direction that moves alpha: rounding alone then costs ~1e-8 rad (docs/observer.md)."""
     def null_alpha_component(d):
-        par = np.zeros(INV.NPAR)
-        par[INV.DEFN], par[INV.MODEL] = 1, 3                 # body, hard horizontal
-        par[INV.ZETA], par[INV.RHO], par[INV.GAMMA], par[INV.DMOUNT] = ZETA, RHO, GAMMA, d
-        par[INV.B1] = 0.3
+        ia = inversion_algebra
+        par = np.zeros(ia.NPAR)
+        par[ia.DEFN], par[ia.MODEL] = 1, 3                 # body, hard horizontal
+        par[ia.ZETA], par[ia.RHO], par[ia.GAMMA], par[ia.DMOUNT] = ZETA, RHO, GAMMA, d
+        par[ia.B1] = 0.3
 
         def reading(al, u):
-            add, bdd = INV.accelerations(1, al, u, par)
+            add, bdd = inversion_algebra.accelerations(1, al, u, par)
             return np.array(accel_reading(1, al, 0.0, 0.3, add, bdd, 0.0, 0.0, RHO, GAMMA, d))
         h = 1e-6
         J = np.column_stack([(reading(h, 0) - reading(-h, 0)) / (2 * h),
@@ -225,15 +227,15 @@ def test_body_accelerometer_off_the_torque_free_point_is_ill_conditioned_at_upri
     assert cond_half < 1e-6 and cond_star < 1e-6         # singular at upright for both ...
     assert na_half > 0.05                                # ... but off d* it hides alpha
     assert na_star < 1e-3                                # at d* only u is unobservable there
-    p = params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal",
-               "sensors.accel_definition=body", "sensors.mount_distance=0.5")
+    p = load_params("model=hard_horizontal", "observer.method=inversion", "sensors.model=ideal",
+                    "sensors.accel_definition=body", "sensors.mount_distance=0.5")
     rows, _, _ = run(p, 400.0)
     err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
     assert 1e-9 < err.max() < 1e-6
 
 
 def test_stick_layer_inequality_bounds_a_noisy_estimate():
-    p = params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
+    p = load_params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
     rows, _, _ = run(p, 300.0)
     stuck = np.where(rows[:, C["contact"]] == 0)[0]
     assert len(stuck) >= 5
@@ -247,17 +249,19 @@ def test_stick_layer_inequality_bounds_a_noisy_estimate():
         obs.alpha = r[C["alpha"]]
         e = obs.update(exact)
         assert e.contact == 0 and abs(e.alpha - r[C["alpha"]]) < 1e-12
-        assert abs(INV.stick_force(e.alpha, obs.par)) <= NU
+        assert abs(inversion_algebra.stick_force(e.alpha, obs.par)) <= NU
         # an accelerometer error that the stuck wheel cannot explain: the estimate is moved
         # to the edge |f| = nu of the stick layer, and the error stays within the layer
         bad = Reading(t, gyro, (a0, a1 + 0.05), r[C["encoder_angle"]], 0.0)
         obs.reset()
         obs.alpha = r[C["alpha"]]
         e = obs.update(bad)
-        assert e.valid and e.status is E.Why.CLIPPED and e.reason.startswith("stuck: clipped")
-        assert abs(abs(INV.stick_force(e.alpha, obs.par)) - NU) < 1e-9
-        st_, unclipped = INV.nearest_root(0, 0, r[C["alpha"]], obs.par)
-        assert st_ == INV.OK and abs(INV.stick_force(unclipped, obs.par)) > NU
+        assert e.valid and e.status is estimation.Why.CLIPPED
+        assert e.reason.startswith("stuck: clipped")
+        assert abs(abs(inversion_algebra.stick_force(e.alpha, obs.par)) - NU) < 1e-9
+        st_, unclipped = inversion_algebra.nearest_root(0, 0, r[C["alpha"]], obs.par)
+        assert st_ == inversion_algebra.OK
+        assert abs(inversion_algebra.stick_force(unclipped, obs.par)) > NU
         lo_hi.append((abs(e.alpha - r[C["alpha"]]), abs(unclipped - r[C["alpha"]])))
     clipped, unclipped = np.array(lo_hi).T
     # beta'' = 0 alone turns the error into ~ rho * 0.05 / alpha'': the bound keeps it small
@@ -284,10 +288,10 @@ def test_small_angle_formulas_are_the_first_order_series_of_the_model():
           - (-(add * sp.cos(al) - a1 ** 2 * sp.sin(al)) * ze + 2 * u / rh - nu * sg))
     lin = [sp.series(e, eps, 0, 2).removeO().coeff(eps, 1) for e in (e1, e2)]
     sol = sp.solve(lin, [Al, U], dict=True)[0]
-    ours_alpha, ours_u = SA.small_angle(D + ga, B2, sg, ze, rh, N, ga)
+    ours_alpha, ours_u = small_angle.small_angle(D + ga, B2, sg, ze, rh, N, ga)
     assert sp.simplify(sol[Al] - ours_alpha) == 0
     assert sp.simplify(sol[U] - ours_u) == 0
-    printed_alpha, printed_u = SA.printed_small_angle(D + ga, B2, ze, rh, ga)
+    printed_alpha, printed_u = small_angle.printed_small_angle(D + ga, B2, ze, rh, ga)
     assert sp.simplify((sol[Al] - printed_alpha).subs(N, 0)) != 0
     assert sp.simplify((sol[U] - printed_u).subs(N, 0)) != 0
 
@@ -296,7 +300,7 @@ def test_small_angle_formulas_are_the_first_order_series_of_the_model():
 def test_small_angle_error_is_second_order(model):
     # (the paper model's rho sin(alpha) beta'^2 term is first order in alpha with a beta'
     # that is not small: the formulas assume small beta', so check them without it)
-    p = params(f"model={model}", "observer.method=small_angle", "sensors.model=ideal")
+    p = load_params(f"model={model}", "observer.method=small_angle", "sensors.model=ideal")
     rows, obs, res = run(p, 200.0)
     assert not res.fallen
     err = np.abs(rows[:, C["alpha_obs"]] - rows[:, C["alpha"]])
@@ -305,19 +309,19 @@ def test_small_angle_error_is_second_order(model):
     assert 0 < err.max() and np.all(err <= 2.0 * small ** 2)
     assert small[-1] < 0.01 and err[-1] < 1e-8                # and it vanishes with them
     # printed formula: first-order wrong (denominator ((rho^2+1) gamma - 1) zeta + 2 rho^2 gamma)
-    pa = np.array([SA.printed_small_angle(r[C["accel_0"]], r[C["accel_1"]], ZETA, RHO, GAMMA)[0]
-                   for r in rows])
+    pa = np.array([small_angle.printed_small_angle(r[C["accel_0"]], r[C["accel_1"]], ZETA, RHO,
+                                                   GAMMA)[0] for r in rows])
     assert np.abs(pa - rows[:, C["alpha"]]).max() > 0.1
 
 
 def test_small_angle_stick_bounds_contain_the_true_angle():
-    p = params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
+    p = load_params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
     rows, _, _ = run(p, 300.0)
     stuck = rows[rows[:, C["contact"]] == 0]
     assert len(stuck) >= 5
-    sa = SA.SmallAngleObserver(P.validate({**p, "observer.method": "small_angle"}))
+    sa = small_angle.SmallAngleObserver(params.validate({**p, "observer.method": "small_angle"}))
     for r in stuck:
-        lo, hi = SA.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
+        lo, hi = small_angle.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
         slack = 2 * r[C["alpha"]] ** 2 + 1e-12             # first-order bounds
         assert lo - slack <= r[C["alpha"]] <= hi + slack
         sa.reset()
@@ -328,8 +332,9 @@ def test_small_angle_stick_bounds_contain_the_true_angle():
 
 
 def test_small_angle_refuses_the_body_accelerometer():
-    with pytest.raises(P.ParameterError) as e:
-        E.make_observer(params("observer.method=small_angle", "sensors.accel_definition=body"))
+    with pytest.raises(params.ParameterError) as e:
+        estimation.make_observer(load_params("observer.method=small_angle",
+                                             "sensors.accel_definition=body"))
     assert e.value.name == "observer.method"
 
 
@@ -337,28 +342,30 @@ def test_small_angle_refuses_the_body_accelerometer():
 
 @pytest.mark.parametrize("integral", ["trapezoid", "formula"])
 def test_observer_integral_matches_the_controllers(integral):
-    p = params("observer.method=inversion", "sensors.model=ideal", f"observer.integral={integral}")
+    p = load_params("observer.method=inversion", "sensors.model=ideal",
+                    f"observer.integral={integral}")
     rows, _, _ = run(p, 100.0)
     diff = np.abs(rows[:, C["A_est"]] - rows[:, C["A_obs"]])
     assert diff.max() < (1e-12 if integral == "trapezoid" else 1e-9)
 
 
 def test_make_observer_dispatches_on_the_parameter():
-    assert isinstance(E.make_observer(params()), E.ExactObserver)          # the default
-    assert isinstance(E.make_observer(params("observer.method=inversion")), InversionObserver)
-    assert isinstance(E.make_observer(params("observer.method=small_angle")),
-                      SA.SmallAngleObserver)
-    assert isinstance(E.make_observer(params("observer.method=ukf")), E.UKFObserver)
-    assert isinstance(E.make_observer(params("observer.method=ekf")), E.EKFObserver)
-    with pytest.raises(P.ParameterError):
-        params("observer.method=kalman")
+    make = estimation.make_observer
+    assert isinstance(make(load_params()), estimation.ExactObserver)          # the default
+    assert isinstance(make(load_params("observer.method=inversion")), InversionObserver)
+    assert isinstance(estimation.make_observer(load_params("observer.method=small_angle")),
+                      small_angle.SmallAngleObserver)
+    assert isinstance(make(load_params("observer.method=ukf")), estimation.UKFObserver)
+    assert isinstance(make(load_params("observer.method=ekf")), estimation.EKFObserver)
+    with pytest.raises(params.ParameterError):
+        load_params("observer.method=kalman")
 
 
 def test_bad_readings_are_rejected_with_a_reason_and_counted():
-    obs = InversionObserver(params("observer.method=inversion"))
+    obs = InversionObserver(load_params("observer.method=inversion"))
     good = Reading(0.0, 0.0, (1.0, 0.0), 0.0, 0.5)
     assert obs.update(good).valid
-    W = E.Why
+    W = estimation.Why
     cases = [(Reading(0.1, math.nan, (1.0, 0.0), 0.0, 0.5), W.NON_FINITE, "non-finite reading"),
              (Reading(0.2, 0.0, (1.0, math.inf), 0.0, 0.5), W.NON_FINITE, "non-finite reading"),
              (Reading(0.3, 0.0, (1.0, 0.0), 0.0, math.nan), W.NO_RATE, "no encoder rate"),
@@ -378,8 +385,8 @@ def test_bad_readings_are_rejected_with_a_reason_and_counted():
 def test_arbitrary_readings_never_raise_and_never_give_nan(vals, definition, method):
     if method == "small_angle" and definition == "body":
         return
-    obs = E.make_observer(params(f"observer.method={method}",
-                                 f"sensors.accel_definition={definition}"))
+    obs = estimation.make_observer(load_params(f"observer.method={method}",
+                                               f"sensors.accel_definition={definition}"))
     g, a0, a1, b, bd = vals
     e = obs.update(Reading(1.0, g, (a0, a1), b, bd))
     if e.valid:
@@ -418,12 +425,12 @@ def test_section_4_error_formulas_corrected_vs_printed():
     d alpha / d a2 = (1 + rho^2)/gamma, d alpha / d b2 = rho (1 + (zeta+2) rho^2/zeta)/gamma,
     and the sign flip of the encoder rate on soft ground moves alpha by 2 nu rho^2/(zeta gamma).
     The printed coefficients of section 4 are not these."""
-    p = params("model=hard_horizontal", "observer.method=inversion")
+    p = load_params("model=hard_horizontal", "observer.method=inversion")
     obs = InversionObserver(p)
     al, u = 1e-4, 1e-4
     par = obs.par
-    par[INV.B1] = 0.2
-    add, bdd = INV.accelerations(1, al, u, par)
+    par[inversion_algebra.B1] = 0.2
+    add, bdd = inversion_algebra.accelerations(1, al, u, par)
     a2, b2 = accel_reading(0, al, 0.0, 0.2, add, bdd, 0.0, 0.0, RHO, GAMMA, 0.0)
 
     def invert(a2_, b2_, b1=0.2, o=obs):
@@ -438,9 +445,9 @@ def test_section_4_error_formulas_corrected_vs_printed():
     du_a2 = (invert(a2 + h, b2)[1] - invert(a2 - h, b2)[1]) / (2 * h)
     du_b2 = (invert(a2, b2 + h)[1] - invert(a2, b2 - h)[1]) / (2 * h)
     # the small-angle formulas are linear: their coefficients are the exact sensitivities
-    base = np.array(SA.small_angle(GAMMA, 0.0, 0, ZETA, RHO, 0.0, GAMMA))
-    ca2 = np.array(SA.small_angle(GAMMA + 1, 0.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
-    cb2 = np.array(SA.small_angle(GAMMA, 1.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    base = np.array(small_angle.small_angle(GAMMA, 0.0, 0, ZETA, RHO, 0.0, GAMMA))
+    ca2 = np.array(small_angle.small_angle(GAMMA + 1, 0.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
+    cb2 = np.array(small_angle.small_angle(GAMMA, 1.0, 0, ZETA, RHO, 0.0, GAMMA)) - base
     assert np.allclose([da2, du_a2], ca2, rtol=1e-3) and np.allclose([db2, du_b2], cb2, rtol=1e-3)
     assert da2 == pytest.approx((1 + RHO ** 2) / GAMMA, rel=1e-3)
     assert db2 == pytest.approx(RHO * (1 + (ZETA + 2) * RHO ** 2 / ZETA) / GAMMA, rel=1e-3)
@@ -458,7 +465,7 @@ def test_section_4_error_formulas_corrected_vs_printed():
         assert abs(got - printed[name]) > 0.1 * abs(got), name
     # soft ground: a wrong encoder sign moves the exact estimate by 2 nu rho^2/(zeta gamma) (to
     # first order); the printed error formula for alpha has no such term
-    ps = params("observer.method=inversion", "model=no_beta_dot_sq")
+    ps = load_params("observer.method=inversion", "model=no_beta_dot_sq")
     soft = InversionObserver(ps)
     a_pos = invert(a2, b2, 0.2, soft)[0]
     a_neg = invert(a2, b2, -0.2, soft)[0]

@@ -1,14 +1,14 @@
 import pytest
 
-from wip_core import params as P
-from wip_ros import ros_params as RP
+from wip_core import params
+from wip_ros import ros_params
 from conftest import CONFIG
 
 
 def test_parameter_file_equals_declared_defaults():
-    assert set(P.load_yaml(CONFIG)) <= set(RP.SPECS)
-    assert RP.load(CONFIG) == RP.validate({})
-    assert P.load(CONFIG) == P.validate({}) == P.defaults()
+    assert set(params.load_yaml(CONFIG)) <= set(ros_params.SPECS)
+    assert ros_params.load(CONFIG) == ros_params.validate({})
+    assert params.load(CONFIG) == params.validate({}) == params.defaults()
 
 
 @pytest.mark.parametrize("override, name", [
@@ -23,51 +23,51 @@ def test_parameter_file_equals_declared_defaults():
     ("no_such_parameter=1", "no_such_parameter"),
 ])
 def test_bad_values_name_the_parameter(override, name):
-    with pytest.raises(P.ParameterError) as e:
-        P.load(CONFIG, [override])
+    with pytest.raises(params.ParameterError) as e:
+        params.load(CONFIG, [override])
     assert e.value.name == name
     assert f"'{name}'" in str(e.value) and "allowed" in str(e.value)
 
 
 def test_piecewise_surface_checks_lengths_and_order():
-    ok = P.validate({"surface.kind": "piecewise", "surface.breaks": [1.0, 2.0],
-                    "surface.values": [0.0, 0.1, -0.1]})
+    ok = params.validate({"surface.kind": "piecewise", "surface.breaks": [1.0, 2.0],
+                          "surface.values": [0.0, 0.1, -0.1]})
     assert ok["surface.values"] == [0.0, 0.1, -0.1]
-    with pytest.raises(P.ParameterError):
-        P.validate({"surface.kind": "piecewise", "surface.breaks": [2.0, 1.0],
-                   "surface.values": [0.0, 0.1, -0.1]})
+    with pytest.raises(params.ParameterError):
+        params.validate({"surface.kind": "piecewise", "surface.breaks": [2.0, 1.0],
+                         "surface.values": [0.0, 0.1, -0.1]})
 
 
 def test_hard_horizontal_refuses_an_inclined_surface():
-    with pytest.raises(P.ParameterError) as e:
-        P.validate({"model": "hard_horizontal", "surface.z0": 0.1})
+    with pytest.raises(params.ParameterError) as e:
+        params.validate({"model": "hard_horizontal", "surface.z0": 0.1})
     assert e.value.name == "surface.z0"
 
 
 def test_the_core_passes_over_the_ros_layers_names_and_the_ros_layer_checks_them():
     """Headless tools read config/wip.yaml and its ros: section without checking it; the ROS
     layer's table (wip_ros.ros_params) refuses a bad or misspelt ros.* value, naming it."""
-    assert "ros.mode" not in P.SPECS and "ros.mode" in RP.SPECS
-    assert "ros.mode" not in P.load(CONFIG, ["ros.mode=lockstep"])
-    assert RP.load(CONFIG, ["ros.mode=lockstep"])["ros.mode"] == "lockstep"
+    assert "ros.mode" not in params.SPECS and "ros.mode" in ros_params.SPECS
+    assert "ros.mode" not in params.load(CONFIG, ["ros.mode=lockstep"])
+    assert ros_params.load(CONFIG, ["ros.mode=lockstep"])["ros.mode"] == "lockstep"
     for bad, name in (("ros.mode=sometimes", "ros.mode"), ("ros.mdoe=lockstep", "ros.mdoe")):
-        with pytest.raises(P.ParameterError) as e:
-            RP.load(CONFIG, [bad])
+        with pytest.raises(params.ParameterError) as e:
+            ros_params.load(CONFIG, [bad])
         assert e.value.name == name
-    with pytest.raises(P.ParameterError):
-        P.load(CONFIG, ["sensros.model=ideal"])          # a core typo stays an error
+    with pytest.raises(params.ParameterError):
+        params.load(CONFIG, ["sensros.model=ideal"])          # a core typo stays an error
 
 
 def test_typed_groups_are_frozen_nested_and_carry_the_derived_quantities():
     import dataclasses
-    p = P.load(CONFIG, ["dt=0.1", "h=0.03", "model=hard_inclined", "surface.breaks=[]"])
-    cfg = P.typed(p)
+    p = params.load(CONFIG, ["dt=0.1", "h=0.03", "model=hard_inclined", "surface.breaks=[]"])
+    cfg = params.typed(p)
     assert cfg.observer.ukf.accel_noise == p["observer.ukf.accel_noise"]
     assert cfg.sensors.gyro.rate_hz == p["sensors.gyro.rate_hz"] and cfg.k1 == p["k1"]
     assert cfg["observer.fusion.max_age"] == p["observer.fusion.max_age"]
     assert cfg.surface.breaks == ()                              # frozen all the way down
-    assert cfg.T == P.time_unit_s(p) and cfg.substeps == 4 == P.substeps(0.1, 0.03)
-    assert cfg.hard is True and P.typed(P.defaults()).hard is False
+    assert cfg.T == params.time_unit_s(p) and cfg.substeps == 4 == params.substeps(0.1, 0.03)
+    assert cfg.hard is True and params.typed(params.defaults()).hard is False
     assert cfg.flat() == p
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.k1 = 2.0
@@ -78,13 +78,14 @@ def test_typed_groups_are_frozen_nested_and_carry_the_derived_quantities():
 def test_each_node_declares_only_the_groups_it_reads():
     """The groups partition the core table; the PID has no sensor model, the plant no filter
     tuning, every node its own ros.* knobs and no other node's."""
-    assert sorted(n for g in P.GROUPS.values() for n in g) == sorted(P.SPECS)
-    pid, plant, obs = (set(RP.node_names(r)) for r in ("pid", "plant", "observer"))
+    assert sorted(n for g in params.GROUPS.values() for n in g) == sorted(params.SPECS)
+    pid, plant, obs = (set(ros_params.node_names(r)) for r in ("pid", "plant", "observer"))
     assert {"k1", "dt", "model", "surface.z0", "initial.A", "ros.watchdog_timeout"} <= pid
     assert not any(n.startswith(("sensors.", "observer.", "slip.")) for n in pid)
     assert "ros.sensor_rate_hz" not in pid and "ros.watchdog_timeout" not in plant
     assert "observer.method" in plant and "observer.ukf.accel_noise" not in plant
-    assert set(P.SPECS) <= obs and "ros.duration" not in obs
-    cfg = P.typed({n: RP.validate({})[n] for n in RP.node_names("pid")}, RP.SPECS)
-    assert cfg.ros.watchdog_timeout == RP.ROS_SPECS["ros.watchdog_timeout"].default
+    assert set(params.SPECS) <= obs and "ros.duration" not in obs
+    values = ros_params.validate({})
+    cfg = params.typed({n: values[n] for n in ros_params.node_names("pid")}, ros_params.SPECS)
+    assert cfg.ros.watchdog_timeout == ros_params.ROS_SPECS["ros.watchdog_timeout"].default
     assert not hasattr(cfg, "sensors") and cfg.T > 0

@@ -13,7 +13,7 @@ from hypothesis import given, strategies as st
 
 from wip_ros.period_read import MARGIN_NS, PeriodRead, delay_to_phase
 from wip_observer_node.reader import PeriodReader
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_observer_node.core_bridge import Bridge
 
 CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -89,8 +89,8 @@ def driver_stream(seed: int, seconds: float):
 
 
 def bridge(method: str) -> Bridge:
-    p = RP.load(CONFIG, [f"observer.method={method}", "sensors.accel_definition=body",
-                         "sensors.model=datasheet", "ros.mode=realtime"])
+    p = ros_params.load(CONFIG, [f"observer.method={method}", "sensors.accel_definition=body",
+                                 "sensors.model=datasheet", "ros.mode=realtime"])
     return Bridge(p, TOPICS)
 
 

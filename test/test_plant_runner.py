@@ -4,7 +4,7 @@ import dataclasses
 import math
 import threading
 
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_core.control.pid import DiscretePID
 from wip_core.harness.loop import closed_loop
 from wip_sim_node.runner import PlantRunner
@@ -38,7 +38,7 @@ class Out:
 
 
 def params(*over):
-    return RP.load(CONFIG, ["ros.mode=lockstep", *over])
+    return ros_params.load(CONFIG, ["ros.mode=lockstep", *over])
 
 
 def test_lockstep_is_the_headless_loop_bit_for_bit():
@@ -117,7 +117,8 @@ def controlled(p, clock, out, until=math.inf):
 
 
 def test_realtime_paces_samples_counts_misses_and_zeroes_without_commands():
-    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5", "ros.torque_zero_after=0.1"])
+    p = ros_params.load(CONFIG, ["ros.mode=realtime", "ros.duration=5",
+                                 "ros.torque_zero_after=0.1"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out, until=4.05)   # periods 0..40 answered
     assert runner.n_sub == 23                      # 1 kHz rounded per 22.58 ms period
@@ -138,7 +139,7 @@ def test_each_sample_reports_the_torque_held_over_the_step_that_ends_at_it():
     """The wheel's effort in realtime: the torque of the step before the sample (the observer's
     forecast to its stamp holds it), zero before the first command, NaN over samples not
     published that held different torques; none in lockstep."""
-    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=3"])
+    p = ros_params.load(CONFIG, ["ros.mode=realtime", "ros.duration=3"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out)
     held = []
@@ -159,7 +160,7 @@ def test_each_sample_reports_the_torque_held_over_the_step_that_ends_at_it():
     while not runner.over:
         runner.command(0.01 * len(out.efforts))
     assert len(out.efforts) == 31 and all(math.isnan(e) for e in out.efforts)
-    runner = PlantRunner(RP.load(CONFIG, ["ros.mode=realtime"]), "realtime", Out())
+    runner = PlantRunner(ros_params.load(CONFIG, ["ros.mode=realtime"]), "realtime", Out())
     runner.advance(0.1, 0.0)
     runner.advance(0.2, 0.0)                 # no sample between: the torque changed
     runner._reading(None, 0.0)
@@ -173,7 +174,7 @@ def test_an_answer_that_comes_while_the_markers_go_out_is_not_a_miss():
     """The PID's answer to a period's first sample can come before the plant has drawn the
     markers of that sample (10 Hz, slower than the loop): it answers the period it starts,
     so a run answered at every period has no deadline miss, wherever the answer lands."""
-    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
+    p = ros_params.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
     clock, out = FakeClock(), Out()
     runner = PlantRunner(p, "realtime", out, clock=clock, wall_ns=clock.wall_ns,
                          sleep=clock.sleep)
@@ -201,7 +202,8 @@ def test_an_answer_that_comes_while_the_markers_go_out_is_not_a_miss():
 
 def test_a_realtime_fall_between_periods_is_in_the_trace(tmp_path):
     trace = tmp_path / "trace.csv"
-    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=1000", f"ros.trace_csv={trace}"])
+    p = ros_params.load(CONFIG, ["ros.mode=realtime", "ros.duration=1000",
+                                 f"ros.trace_csv={trace}"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out, until=-1.0)    # never answered: it falls
     runner.realtime_loop(threading.Event())
@@ -215,7 +217,7 @@ def test_a_realtime_fall_between_periods_is_in_the_trace(tmp_path):
 
 
 def test_realtime_pause_resumes_from_its_sample_with_stamps_from_now():
-    p = RP.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
+    p = ros_params.load(CONFIG, ["ros.mode=realtime", "ros.duration=5"])
     clock, out = FakeClock(), Out()
     runner = controlled(p, clock, out)
     stop = threading.Event()

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.estimation import make_observer
 from wip_core.estimation.fusion import FusionFrontEnd, measurements
 from wip_core.dynamics.model import Plant
@@ -36,8 +36,8 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
     plant node's JointState does; ahead: fuse_ready after every sample, as the node does twice
     a period.
     """
-    p = P.load(CONFIG, list(over))
-    T = P.time_unit_s(p)
+    p = params.load(CONFIG, list(over))
+    T = params.time_unit_s(p)
     n_sub = max(1, round(p["dt"] * T * rate_hz))
     sub = p["dt"] / n_sub
     plant = Plant(dict(p, dt=sub, h=min(p["h"], sub)))
@@ -178,9 +178,9 @@ def test_the_plant_s_stream_through_the_observer_s_bridge_raises_no_slip_alarm()
     from test_plant_runner import FakeClock
     from wip_ros.wire import Units
     from wip_observer_node.core_bridge import Bridge
-    from wip_ros import ros_params as RP
+    from wip_ros import ros_params
     from wip_sim_node.runner import PlantRunner
-    p = RP.load(CONFIG, ["observer.method=ukf", "ros.mode=realtime", "ros.duration=10"])
+    p = ros_params.load(CONFIG, ["observer.method=ukf", "ros.mode=realtime", "ros.duration=10"])
     clock = FakeClock()
     out = _Stream(Units.from_params(p), DiscretePID.from_params(p))
     out.runner = PlantRunner(p, "realtime", out, clock=clock,

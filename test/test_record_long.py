@@ -65,15 +65,15 @@ WRITER = r"""
 import sys
 sys.path.insert(0, sys.argv[4])
 from rclpy.serialization import serialize_message
-import bag_publisher as bp
+import bag_publisher
 from wip_tools.bagwrite import CrashSafeWriter, WriteFailed
 w = CrashSafeWriter(sys.argv[1], sys.argv[2], max_bag_size=int(sys.argv[3]))
 w.add_topic("/wip/imu", "sensor_msgs/msg/Imu")
 w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
 try:
     for i in range(200000):      # about four times what 3 MB hold
-        w.write("/wip/imu", 1000 + i, serialize_message(bp.imu(i)))
-        w.write("/clock", 1000 + i, serialize_message(bp.clock(i)))
+        w.write("/wip/imu", 1000 + i, serialize_message(bag_publisher.imu(i)))
+        w.write("/clock", 1000 + i, serialize_message(bag_publisher.clock(i)))
         if i % 500 == 499:
             w.flush()
 except WriteFailed as e:

@@ -22,8 +22,8 @@ from ros_util import (bringup, CONFIG, needs_netns, Procs, procs, read_trace,  #
 from ros_util import probe  # noqa: F401  (fixture)
 
 from sensor_msgs.msg import JointState
-from wip_ros import ros_params as RP
-from wip_ros import convert as M
+from wip_ros import ros_params
+from wip_ros import convert
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 PY = sys.executable
@@ -37,8 +37,8 @@ PY = sys.executable
 def test_parse_wheel_lets_only_a_rejection_escape(names, pos, vel, eff):
     m = JointState(name=names, position=pos, velocity=vel, effort=eff)
     try:
-        angle, v, effort = M.parse_wheel(m, "wheel_joint", 1000.0)
-    except M.Rejected as e:
+        angle, v, effort = convert.parse_wheel(m, "wheel_joint", 1000.0)
+    except convert.Rejected as e:
         assert e.kind in ("bad_length", "wrong_frame", "not_finite", "out_of_range")
         return
     assert math.isfinite(angle) and (math.isnan(v) if not vel else math.isfinite(v))
@@ -53,10 +53,11 @@ TOPICS = {"imu": "/wip/imu", "accel": "/wip/accel", "paper_accel": "/wip/paper_a
 
 def bridge(method):
     """The observer node's bridge to the core (no ROS), fresh for each example."""
-    from wip_observer_node import core_bridge as B
+    from wip_observer_node import core_bridge
     if method not in _params:
-        _params[method] = RP.load(CONFIG, [f"observer.method={method}", "ros.mode=lockstep"])
-    return B.make_bridge(_params[method], TOPICS)
+        _params[method] = ros_params.load(CONFIG, [f"observer.method={method}",
+                                                   "ros.mode=lockstep"])
+    return core_bridge.make_bridge(_params[method], TOPICS)
 
 
 reading = st.tuples(floats, floats, floats, floats, floats, st.booleans())
@@ -75,34 +76,35 @@ def test_observer_node_pipeline_never_raises_nor_publishes_nan(method, readings)
     for k, (gyro, a0, a1, angle, vel, lost) in enumerate(readings):
         ns = k * b.period_ns
         t = ns * 1e-9
-        msgs = {"imu": lambda: {"gyro": M.parse_imu(M.imu_msg(t, "imu_link", gyro, None, 0.0,
-                                                              (0.0, 0.0)), "imu_link", 34.9,
-                                                    156.9)[0]},
-                "paper_accel": lambda: {"accel": M.parse_paper_accel(
-                    M.paper_accel_msg(t, (a0, a1), (0.0, 0.0)), 156.9)},
-                "wheel": lambda: dict(zip(("angle", "rate", "effort"), M.parse_wheel(
+        msgs = {"imu": lambda: {"gyro": convert.parse_imu(
+                    convert.imu_msg(t, "imu_link", gyro, None, 0.0, (0.0, 0.0)), "imu_link", 34.9,
+                    156.9)[0]},
+                "paper_accel": lambda: {"accel": convert.parse_paper_accel(
+                    convert.paper_accel_msg(t, (a0, a1), (0.0, 0.0)), 156.9)},
+                "wheel": lambda: dict(zip(("angle", "rate", "effort"), convert.parse_wheel(
                     JointState(name=["wheel_joint"], position=[angle], velocity=[vel]),
                     "wheel_joint", 1000.0)))}
         for role, parse in msgs.items():
             try:
                 if lost:
-                    raise M.Rejected("dropped", "lost")
+                    raise convert.Rejected("dropped", "lost")
                 b.sensor(role, ns, ns, **parse())
-            except M.Rejected:
+            except convert.Rejected:
                 b.refused(role, ns)
         if b.takes_command and k:
             b.command(0.0, ns)
         for t_k in b.due(ns):
             est = b.estimate(t_k)
             estimates += 1
-            msg = M.named_msg(t_k, M.estimate_values(est))
+            msg = convert.named_msg(t_k, convert.estimate_values(est))
             assert all(math.isfinite(x) for x in msg.position)
             assert "valid" in msg.name
             if est.valid:
                 assert {"alpha", "alpha_dot", "u"} <= set(msg.name)
             cov = getattr(est, "covariance", None)
             if cov is not None and est.valid:
-                assert all(math.isfinite(x) for x in M.covariance_msg(list("abcde"), cov).data)
+                data = convert.covariance_msg(list("abcde"), cov).data
+                assert all(math.isfinite(x) for x in data)
     assert estimates == len(readings)
 
 
@@ -179,30 +181,31 @@ def test_every_subscriber_rejects_counts_and_throttles_bad_input(procs, probe): 
     now = time.time()
 
     def estimate(t, **v):
-        est.publish(M.named_msg(t, {"valid": 1.0, **v}))
+        est.publish(convert.named_msg(t, {"valid": 1.0, **v}))
 
     estimate(now, alpha=0.05, alpha_dot=0.0)                 # good: a command follows
     bad_estimates = [
-        JointState(header=M.named_msg(now + 0.1, {}).header, name=["valid", "alpha", "alpha_dot"],
+        JointState(header=convert.named_msg(now + 0.1, {}).header,
+                   name=["valid", "alpha", "alpha_dot"],
                    position=[1.0, math.nan, 0.0]),    # named_msg itself never carries a NaN
         JointState(name=["valid", "alpha", "alpha_dot"], position=[1.0, 0.1]),     # length
-        M.named_msg(now + 0.2, {"valid": 1.0, "alpha": 5.0, "alpha_dot": 0.0}),    # > pi
-        M.named_msg(now + 0.3, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 1e4}),    # rate
-        M.named_msg(now - 10.0, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 0.0}),   # order
-        M.named_msg(now + 100.0, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 0.0}),  # future
-        M.named_msg(now + 0.4, {"valid": 1.0, "alpha": 0.0}),                      # no alpha'
+        convert.named_msg(now + 0.2, {"valid": 1.0, "alpha": 5.0, "alpha_dot": 0.0}),    # > pi
+        convert.named_msg(now + 0.3, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 1e4}),    # rate
+        convert.named_msg(now - 10.0, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 0.0}),   # order
+        convert.named_msg(now + 100.0, {"valid": 1.0, "alpha": 0.0, "alpha_dot": 0.0}),  # future
+        convert.named_msg(now + 0.4, {"valid": 1.0, "alpha": 0.0}),                   # no alpha'
     ]
     for m in bad_estimates:
         est.publish(m)
     for data in ([], [1.0, 2.0], [math.nan], [math.inf], [5.0]):   # 5 > torque_limit
         cmd.publish(Float64MultiArray(data=data))
     for k in range(40):                                            # a burst of one kind
-        m = M.imu_msg(now + 0.01 * k, "imu_link", math.nan, (9.8, 0.0), 0.0, (0.0, 0.0))
+        m = convert.imu_msg(now + 0.01 * k, "imu_link", math.nan, (9.8, 0.0), 0.0, (0.0, 0.0))
         imu.publish(m)
         spin_for(ex, 0.005)
-    imu.publish(M.imu_msg(now + 1.0, "camera_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)))
+    imu.publish(convert.imu_msg(now + 1.0, "camera_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)))
     wheel.publish(JointState(name=["wheel_joint"], position=[0.1, 0.2]))
-    wheel.publish(M.wheel_msg(now + 2.0, "wheel_joint", 0.1, 5e3))
+    wheel.publish(convert.wheel_msg(now + 2.0, "wheel_joint", 0.1, 5e3))
     spin_for(ex, 0.3)
     estimate(time.time(), alpha=-0.05, alpha_dot=0.0)        # still working after all that
     spin_for(ex, 1.5)                                        # several diagnostics periods
@@ -226,7 +229,7 @@ def test_every_subscriber_rejects_counts_and_throttles_bad_input(procs, probe): 
     # Counted on /diagnostics too, per kind.
     v, st_pid = diag_values(diags, "wip_pid: control")
     assert v.get("rejected.out_of_range") == "2" and v.get("rejected.future_stamp") == "1", v
-    assert st_pid.level == bytes([M.WARN])
+    assert st_pid.level == bytes([convert.WARN])
     v, _ = diag_values(diags, "wip_plant: loop")
     assert v.get("rejected.not_finite") == "2" and v.get("rejected.out_of_range") == "1", v
     v, _ = diag_values(diags, "wip_observer: estimate")
@@ -441,7 +444,8 @@ def test_a_fall_is_reported_on_diagnostics_and_ends_the_run_with_code_1(
     assert pl["fall"]["t"] == pytest.approx(pl["t"])
     assert "fallen: YES: |alpha| = " in out and "> fall_limit 1.2" in out
     assert s["observer"] is not None and s["pid"] is not None   # every node stopped cleanly
-    falls = [st for st in diags if st.name == "wip_plant: loop" and st.level == bytes([M.ERROR])]
+    falls = [st for st in diags
+             if st.name == "wip_plant: loop" and st.level == bytes([convert.ERROR])]
     assert falls and falls[-1].message.startswith("fallen: |alpha|"), [d.message for d in diags]
     v = {kv.key: kv.value for kv in falls[-1].values}
     assert v["fallen"] == "True" and float(v["fall.alpha"]) == pl["fall"]["alpha"]

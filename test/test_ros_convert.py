@@ -9,20 +9,20 @@ from rcl_interfaces.msg import ParameterType
 from sensor_msgs.msg import Imu, JointState
 
 from conftest import CONFIG
-from wip_core import params as P
+from wip_core import params
 from wip_ros import wire
 from wip_core.dynamics.model import Plant
 from wip_core.sensing.sensors import make_sensors
-from wip_ros import contract as C
-from wip_ros import convert as M
-from wip_ros import ros_params as RP
+from wip_ros import contract
+from wip_ros import convert
+from wip_ros import ros_params
 from wip_ros.node_params import check_command_line, descriptor
 
 
 @pytest.fixture
 def paper():
     """Return the paper's parameters with the ROS layer's, from the project's parameter file."""
-    return RP.load(CONFIG)
+    return ros_params.load(CONFIG)
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -30,21 +30,21 @@ floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 def test_stamps_round_trip_in_integer_nanoseconds():
     for t in (0.0, 0.02258, 1.5, 1797178000.123456789):
-        ns = M.stamp_ns(M.stamp(t))
+        ns = convert.stamp_ns(convert.stamp(t))
         assert abs(ns * 1e-9 - t) <= 1e-9 * max(1.0, t) * 1e-6 + 1e-9
 
 
 def test_imu_message_follows_rep_145_and_the_frame_convention():
-    m = M.imu_msg(1.0, "imu_link", 0.3, (9.8, -0.2), 1e-4, (2e-3, 3e-3))
+    m = convert.imu_msg(1.0, "imu_link", 0.3, (9.8, -0.2), 1e-4, (2e-3, 3e-3))
     assert m.orientation_covariance[0] == -1.0                 # orientation not measured
     assert m.angular_velocity.y == 0.3                         # alpha' about +y
     assert (m.linear_acceleration.z, m.linear_acceleration.x) == (9.8, -0.2)
     assert (m.linear_acceleration_covariance[8] == 2e-3
             and m.linear_acceleration_covariance[0] == 3e-3)
-    assert M.parse_imu(m, "imu_link", 35.0, 157.0) == (0.3, (9.8, -0.2))
-    no_acc = M.imu_msg(1.0, "imu_link", 0.3, None, 1e-4, None)
+    assert convert.parse_imu(m, "imu_link", 35.0, 157.0) == (0.3, (9.8, -0.2))
+    no_acc = convert.imu_msg(1.0, "imu_link", 0.3, None, 1e-4, None)
     assert no_acc.linear_acceleration_covariance[0] == -1.0
-    assert M.parse_imu(no_acc, "imu_link", 35.0, 157.0) == (0.3, None)
+    assert convert.parse_imu(no_acc, "imu_link", 35.0, 157.0) == (0.3, None)
 
 
 @pytest.mark.parametrize("mutate, kind", [
@@ -55,10 +55,10 @@ def test_imu_message_follows_rep_145_and_the_frame_convention():
     (lambda m: setattr(m.linear_acceleration, "z", -200.0), "out_of_range"),
 ])
 def test_bad_imu_messages_are_rejected_with_their_kind(mutate, kind):
-    m = M.imu_msg(1.0, "imu_link", 0.3, (9.8, -0.2), 1e-4, (2e-3, 3e-3))
+    m = convert.imu_msg(1.0, "imu_link", 0.3, (9.8, -0.2), 1e-4, (2e-3, 3e-3))
     mutate(m)
-    with pytest.raises(M.Rejected) as e:
-        M.parse_imu(m, "imu_link", 35.0, 157.0)
+    with pytest.raises(convert.Rejected) as e:
+        convert.parse_imu(m, "imu_link", 35.0, 157.0)
     assert e.value.kind == kind
 
 
@@ -71,23 +71,23 @@ def test_bad_imu_messages_are_rejected_with_their_kind(mutate, kind):
 ])
 def test_bad_encoder_messages_are_rejected(names, pos, vel, kind):
     m = JointState(name=names, position=pos, velocity=vel)
-    with pytest.raises(M.Rejected) as e:
-        M.parse_wheel(m, "wheel_joint", 1000.0)
+    with pytest.raises(convert.Rejected) as e:
+        convert.parse_wheel(m, "wheel_joint", 1000.0)
     assert e.value.kind == kind
 
 
 def test_encoder_without_rate_publishes_no_nan():
-    m = M.wheel_msg(1.0, "wheel_joint", 0.5, math.nan)
+    m = convert.wheel_msg(1.0, "wheel_joint", 0.5, math.nan)
     assert list(m.velocity) == [] and list(m.effort) == []
-    angle, vel, effort = M.parse_wheel(m, "wheel_joint", 1000.0)
+    angle, vel, effort = convert.parse_wheel(m, "wheel_joint", 1000.0)
     assert angle == 0.5 and math.isnan(vel) and math.isnan(effort)
 
 
 def test_the_wheel_effort_goes_through_and_a_nan_one_is_not_reported():
-    m = M.wheel_msg(1.0, "wheel_joint", 0.5, 2.0, effort=-0.25)
-    assert M.parse_wheel(m, "wheel_joint", 1000.0) == (0.5, 2.0, -0.25)
+    m = convert.wheel_msg(1.0, "wheel_joint", 0.5, 2.0, effort=-0.25)
+    assert convert.parse_wheel(m, "wheel_joint", 1000.0) == (0.5, 2.0, -0.25)
     m.effort = [math.nan]                   # joint_state_broadcaster: no effort interface
-    assert math.isnan(M.parse_wheel(m, "wheel_joint", 1000.0)[2])
+    assert math.isnan(convert.parse_wheel(m, "wheel_joint", 1000.0)[2])
 
 
 @settings(max_examples=300, deadline=None)
@@ -98,8 +98,8 @@ def test_parse_imu_never_lets_anything_but_a_rejection_escape(w, ax, az, ay, fra
     m.angular_velocity.y = w
     m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = ax, ay, az
     try:
-        gyro, acc = M.parse_imu(m, "imu_link", 35.0, 157.0)
-    except M.Rejected:
+        gyro, acc = convert.parse_imu(m, "imu_link", 35.0, 157.0)
+    except convert.Rejected:
         return
     assert math.isfinite(gyro) and all(math.isfinite(a) for a in acc)
 
@@ -108,9 +108,9 @@ def test_parse_imu_never_lets_anything_but_a_rejection_escape(w, ax, az, ay, fra
 @given(values=st.dictionaries(st.sampled_from(["alpha", "alpha_dot", "A", "u", "valid"]),
                               st.one_of(floats, st.none()), max_size=5))
 def test_named_arrays_never_carry_nan_and_parse_back(values):
-    m = M.named_msg(0.5, values)
+    m = convert.named_msg(0.5, values)
     assert all(math.isfinite(v) for v in m.position)
-    back = M.parse_named(m)
+    back = convert.parse_named(m)
     assert back == {k: v for k, v in values.items() if v is not None and math.isfinite(v)}
 
 
@@ -119,8 +119,8 @@ def test_named_arrays_never_carry_nan_and_parse_back(values):
 def test_parse_command_accepts_one_finite_value_only(data):
     from std_msgs.msg import Float64MultiArray
     try:
-        tau = M.parse_command(Float64MultiArray(data=data))
-    except M.Rejected:
+        tau = convert.parse_command(Float64MultiArray(data=data))
+    except convert.Rejected:
         assert len(data) != 1 or not math.isfinite(data[0])
         return
     assert len(data) == 1 and tau == data[0]
@@ -146,8 +146,8 @@ def test_over_topics_is_what_the_messages_carry(paper):
     for _ in range(50):
         r = sens.read(plant.sample())
         si = wire.reading_to_si(r, units)
-        m = M.imu_msg(si["t"], "imu_link", si["gyro"], si["accel"], 0.0, (0.0, 0.0))
-        gyro, acc = M.parse_imu(m, "imu_link", 1e9, 1e9)
+        m = convert.imu_msg(si["t"], "imu_link", si["gyro"], si["accel"], 0.0, (0.0, 0.0))
+        gyro, acc = convert.parse_imu(m, "imu_link", 1e9, 1e9)
         back = wire.reading_fields_from_si({"gyro": gyro, "accel": acc,
                                             "encoder_angle": r.encoder_angle,
                                             "encoder_velocity": si["encoder_velocity"]}, units)
@@ -158,14 +158,14 @@ def test_over_topics_is_what_the_messages_carry(paper):
 
 
 def test_descriptors_carry_type_range_and_description():
-    d = descriptor(RP.SPECS["k1"], read_only=False)
+    d = descriptor(ros_params.SPECS["k1"], read_only=False)
     assert d.type == ParameterType.PARAMETER_DOUBLE and not d.read_only
     assert d.floating_point_range[0].from_value == -1e6 and "alpha" in d.description
-    s = descriptor(RP.SPECS["seed"], read_only=True)
+    s = descriptor(ros_params.SPECS["seed"], read_only=True)
     assert s.type == ParameterType.PARAMETER_INTEGER and s.integer_range and s.read_only
-    c = descriptor(RP.SPECS["ros.mode"], read_only=True)
+    c = descriptor(ros_params.SPECS["ros.mode"], read_only=True)
     assert "lockstep" in c.additional_constraints
-    assert (descriptor(RP.SPECS["surface.breaks"], True).type
+    assert (descriptor(ros_params.SPECS["surface.breaks"], True).type
             == ParameterType.PARAMETER_DOUBLE_ARRAY)
 
 
@@ -173,7 +173,7 @@ def test_descriptors_carry_type_range_and_description():
                                        ("wip_pid:ros.watchdog_timeout:=-1.0",
                                         "ros.watchdog_timeout")])
 def test_command_line_overrides_are_checked(arg, name):
-    with pytest.raises(P.ParameterError) as e:
+    with pytest.raises(params.ParameterError) as e:
         check_command_line(["x", "--ros-args", "-p", arg])
     assert e.value.name == name
     check_command_line(["x", "--ros-args", "-p", "k1:=2.0", "-r", "a:=b"])
@@ -192,7 +192,8 @@ def test_launch_file_compiles():
 def test_estimate_message_names_the_slip_flag():
     from wip_core.estimation import Estimate
     est = Estimate(0.01, 0.0, 0.03, A=0.2, beta=1.0, beta_dot=0.1)
-    vals = M.estimate_values(est)
-    assert set(vals) == set(C.ESTIMATE_NAMES) and vals["slip"] == 0.0
+    vals = convert.estimate_values(est)
+    assert set(vals) == set(contract.ESTIMATE_NAMES) and vals["slip"] == 0.0
     slipping = Estimate(0.01, 0.0, 0.03, A=0.2, beta=1.0, beta_dot=0.1, slip=True)
-    assert M.parse_named(M.named_msg(0.1, M.estimate_values(slipping)))["slip"] == 1.0
+    msg = convert.named_msg(0.1, convert.estimate_values(slipping))
+    assert convert.parse_named(msg)["slip"] == 1.0

@@ -43,7 +43,7 @@ def wait_matched(ex, pubs, timeout=30):
 
 def test_observer_rejects_and_counts_bad_readings(procs, probe):  # noqa: F811
     from sensor_msgs.msg import Imu, JointState
-    from wip_ros import convert as M
+    from wip_ros import convert
     from wip_ros.contract import RELIABLE
     env = ros_env()
     node, ex = probe(env)
@@ -57,21 +57,21 @@ def test_observer_rejects_and_counts_bad_readings(procs, probe):  # noqa: F811
     t0 = time.time()
 
     def good(t):
-        imu.publish(M.imu_msg(t, "imu_link", 0.01, (9.8, -0.1), 1e-6, (1e-4, 1e-4)))
-        wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.5))
+        imu.publish(convert.imu_msg(t, "imu_link", 0.01, (9.8, -0.1), 1e-6, (1e-4, 1e-4)))
+        wheel.publish(convert.wheel_msg(t, "wheel_joint", 0.1, 0.5))
 
     good(t0)
     good(t0 + 0.0226)
-    bad = [M.imu_msg(t0 + 0.03, "imu_link", math.nan, (9.8, 0.0), 0.0, (0.0, 0.0)),
-           M.imu_msg(t0 + 0.031, "base_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
-           M.imu_msg(t0 + 0.032, "imu_link", 99.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
-           M.imu_msg(t0 - 5.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
-           M.imu_msg(t0 + 100.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0))]
+    bad = [convert.imu_msg(t0 + 0.03, "imu_link", math.nan, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           convert.imu_msg(t0 + 0.031, "base_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           convert.imu_msg(t0 + 0.032, "imu_link", 99.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           convert.imu_msg(t0 - 5.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0)),
+           convert.imu_msg(t0 + 100.0, "imu_link", 0.0, (9.8, 0.0), 0.0, (0.0, 0.0))]
     for m in bad:
         imu.publish(m)
         spin_for(ex, 0.05)
     wheel.publish(JointState(name=["wheel_joint"], position=[], velocity=[]))
-    wheel.publish(M.wheel_msg(t0 + 0.04, "other_joint", 0.1, 0.5))
+    wheel.publish(convert.wheel_msg(t0 + 0.04, "other_joint", 0.1, 0.5))
     spin_for(ex, 0.5)
     s = stop_and_summary(obs)
     kinds = s["rejected_by_kind"]
@@ -84,7 +84,7 @@ def test_observer_rejects_and_counts_bad_readings(procs, probe):  # noqa: F811
 def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    from wip_ros import convert as M
+    from wip_ros import convert
     from wip_ros.contract import BEST_EFFORT, RELIABLE
     env = ros_env()
     node, ex = probe(env)
@@ -100,8 +100,8 @@ def test_pid_watchdog_zeroes_the_torque_and_resumes(procs, probe):  # noqa: F811
     def feed(seconds, alpha=0.05):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            est.publish(M.named_msg(time.time(), {"alpha": alpha, "alpha_dot": 0.0,
-                                                  "valid": 1.0}))
+            est.publish(convert.named_msg(time.time(), {"alpha": alpha, "alpha_dot": 0.0,
+                                                        "valid": 1.0}))
             spin_for(ex, period)
 
     feed(0.5)
@@ -136,13 +136,13 @@ def fed_observer(procs, probe, *params, on_estimate=lambda m: None):  # noqa: F8
 
 def feed_upright(ex, imu, wheel, seconds, pause=0.002) -> int:
     """Publish an upright robot's IMU and encoder messages, stamped now; return how many."""
-    from wip_ros import convert as M
+    from wip_ros import convert
     sent = 0
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         t = time.time()
-        imu.publish(M.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
-        wheel.publish(M.wheel_msg(t, "wheel_joint", 0.1, 0.0))
+        imu.publish(convert.imu_msg(t, "imu_link", 0.0, (9.80665, 0.0), 1e-6, (1e-4, 1e-4)))
+        wheel.publish(convert.wheel_msg(t, "wheel_joint", 0.1, 0.0))
         sent += 1
         ex.spin_once(timeout_sec=0.0)
         time.sleep(pause)
@@ -154,7 +154,7 @@ def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa
     messages is counted as possibly lossy, a message rosbags cannot build is built by rclpy,
     one neither can build is rejected as malformed, and the estimates keep coming."""
     from rclpy.serialization import serialize_message
-    from wip_ros import convert as M
+    from wip_ros import convert
     estimates = []
     obs, node, ex, imu, wheel = fed_observer(procs, probe, "ros.sensor_queue_depth:=3",
                                              on_estimate=estimates.append)
@@ -162,7 +162,7 @@ def test_observer_reads_its_sensor_topics_once_per_period(procs, probe):  # noqa
     # rclpy's serialize_message pads a JointState so that rosbags refuses it; the other is
     # not CDR at all. Sent apart, so that the short queues keep them.
     spin_for(ex, 0.1)
-    wheel.publish(serialize_message(M.wheel_msg(time.time(), "wheel_joint", 0.1, 0.0)))
+    wheel.publish(serialize_message(convert.wheel_msg(time.time(), "wheel_joint", 0.1, 0.0)))
     spin_for(ex, 0.1)
     imu.publish(b"\x00\x01\x00\x00" + b"\xff" * 10)
     spin_for(ex, 0.5)

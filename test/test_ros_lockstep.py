@@ -3,7 +3,7 @@ import pytest
 
 from ros_util import (bringup, CONFIG, needs_netns, procs, read_trace,  # noqa: F401
                       ros_env)                                          # (procs: fixture)
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_core.harness import loop
 from wip_ros import wire
 from wip_core.estimation import make_observer
@@ -42,7 +42,7 @@ def test_lockstep_paper_run_equals_wip_simulate_to_the_last_bit(procs, tmp_path)
     assert s["plant"]["timeouts"] == 0 and s["plant"]["rejected"] == 0
     assert s["pid"]["commands"] == 601 and s["pid"]["watchdog_trips"] == 0
     ros = read_trace(trace)
-    ref = headless_rows(RP.load(CONFIG, ["seed=3"]), 60.0, through_topics=False)
+    ref = headless_rows(ros_params.load(CONFIG, ["seed=3"]), 60.0, through_topics=False)
     assert len(ros) == len(ref) == 601
     torques = [r[6] for r in ros]
     assert torques == [r[6] for r in ref]
@@ -63,7 +63,7 @@ def test_lockstep_sensor_observers_are_deterministic(procs, tmp_path, method):  
     assert code == 0, out
     assert s["observer"]["updates"] == 201 and s["observer"]["rejected"] == 0
     ros = read_trace(trace)
-    p = RP.load(CONFIG, [f"observer.method={method}"])
+    p = ros_params.load(CONFIG, [f"observer.method={method}"])
     assert ros == headless_rows(p, dur, through_topics=True)
 
 
@@ -122,7 +122,7 @@ def test_pinned_fifo_lockstep_is_the_same_trajectory(procs, tmp_path):  # noqa: 
         assert got["cpu"] == 0, (role, got)
         assert (got["realtime_priority"] == 5 + CHAIN_RANK[role]
                 or "ros.realtime_priority" in got["refused"])
-    p = RP.load(CONFIG, ["observer.method=inversion"])
+    p = ros_params.load(CONFIG, ["observer.method=inversion"])
     assert read_trace(trace) == headless_rows(p, dur, through_topics=True)
 
 
@@ -150,7 +150,7 @@ def test_lockstep_with_three_drivers_is_deterministic(procs, tmp_path):  # noqa:
         assert fu["/wip/wheel/joint_states.late"] == 0
         traces.append(read_trace(trace))
     assert traces[0] == traces[1]
-    ref = loop.closed_loop(RP.load(CONFIG, over), 20.0).rows
+    ref = loop.closed_loop(ros_params.load(CONFIG, over), 20.0).rows
     assert len(ref) == len(traces[0]) == 201
     assert max(abs(float(r[2]) - x[2]) for r, x in zip(traces[0], ref)) < 1e-7
     assert max(abs(float(r[6]) - x[6]) for r, x in zip(traces[0], ref)) < 1e-7
@@ -173,4 +173,4 @@ def test_a_parameter_file_with_integer_literals_runs_the_loop(procs, tmp_path): 
                            90, tmp_path)
     assert code == 0, out
     assert s["plant"]["periods"] == 200 and s["plant"]["timeouts"] == 0
-    assert read_trace(trace) == headless_rows(RP.load(CONFIG), 20.0, through_topics=False)
+    assert read_trace(trace) == headless_rows(ros_params.load(CONFIG), 20.0, through_topics=False)

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from wip_ros import wire
-from wip_ros import ros_params as RP
+from wip_ros import ros_params
 from wip_core.estimation import Why
 from wip_core.dynamics.model import Plant
 from wip_observer_node.core_bridge import Bridge
@@ -26,7 +26,7 @@ def test_full_scale_values_are_the_saturated_channels():
 
 
 def test_a_gyro_at_its_rail_is_flagged_by_the_plant_and_again_by_the_observer():
-    p = RP.load(ROBOT, ["ros.mode=lockstep", "sensors.timing=synchronous"])
+    p = ros_params.load(ROBOT, ["ros.mode=lockstep", "sensors.timing=synchronous"])
     plant = Plant(p)
     s = dataclasses.replace(plant.sample(), alpha_dot=20.0 * wire.Units.from_params(p).T)
     sample = SensorPath(p, p["dt"]).read(s)                 # 20 rad/s: beyond 500 deg/s
@@ -38,7 +38,7 @@ def test_a_gyro_at_its_rail_is_flagged_by_the_plant_and_again_by_the_observer():
 
 
 def test_the_observer_rejects_a_reading_saturated_on_the_wire():
-    p = RP.load(ROBOT, ["ros.mode=lockstep", "observer.method=inversion",
+    p = ros_params.load(ROBOT, ["ros.mode=lockstep", "observer.method=inversion",
                         "sensors.timing=synchronous", "sensors.accel_definition=body"])
     b = Bridge(p, TOPICS)
     units = b.units

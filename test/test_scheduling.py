@@ -7,21 +7,21 @@ import sys
 
 import pytest
 
-from wip_core import params as P
-from wip_ros import ros_params as RP
+from wip_core import params
+from wip_ros import ros_params
 
 CHILD = r"""
 import json, os, sys, threading
-from wip_core import params as P
-from wip_ros import ros_params as RP, scheduling
+from wip_core import params
+from wip_ros import ros_params, scheduling
 started = threading.Event(); stop = threading.Event()
 def worker():          # a thread that exists before apply(), as Fast DDS's do
     started.set(); stop.wait()
 t = threading.Thread(target=worker); t.start(); started.wait()
-p = RP.validate({"ros.cpu": int(sys.argv[1]), "ros.realtime_priority": int(sys.argv[2])})
+p = ros_params.validate({"ros.cpu": int(sys.argv[1]), "ros.realtime_priority": int(sys.argv[2])})
 try:
     got = scheduling.apply(p, sys.argv[3] if len(sys.argv) > 3 else None)
-except P.ParameterError as e:
+except params.ParameterError as e:
     print(json.dumps({"error": str(e)})); stop.set(); sys.exit(0)
 late = threading.Thread(target=stop.wait); late.start()     # started after apply()
 tids = [threading.main_thread().native_id, t.native_id, late.native_id]
@@ -80,5 +80,5 @@ def test_each_node_of_the_loop_runs_above_the_node_feeding_it():
 @pytest.mark.parametrize("name,value", [("ros.cpu", -2), ("ros.realtime_priority", 99),
                                         ("ros.realtime_priority", -1)])
 def test_out_of_range_scheduling_parameters_are_refused(name, value):
-    with pytest.raises(P.ParameterError, match=name):
-        RP.validate({name: value})
+    with pytest.raises(params.ParameterError, match=name):
+        ros_params.validate({name: value})

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.dynamics.model import TrueSample
 from wip_core.params import time_unit_s
 from wip_core.sensing.sensors import CHANNELS, make_sensors
@@ -16,8 +16,8 @@ N = 20000
 Z = 5.0            # bound in standard errors
 
 
-def params(*overrides):
-    return P.load(CONFIG, list(overrides))
+def load_params(*overrides):
+    return params.load(CONFIG, list(overrides))
 
 
 def random_samples(n, seed=7, dt=0.1, rate_scale=1.0):
@@ -38,7 +38,7 @@ def channel_values(r):
 def errors(p, samples):
     """Per-channel (reading - exact reading) and the declared variance of each reading."""
     noisy = make_sensors(p)
-    exact = make_sensors(P.validate({**p, "sensors.model": "ideal"}))
+    exact = make_sensors(params.validate({**p, "sensors.model": "ideal"}))
     e, var = [], []
     for s in samples:
         r, x = noisy.read(s), exact.read(s)
@@ -61,8 +61,8 @@ def assert_declared(e, var):
 @pytest.mark.parametrize("model, bound", [("paper_relative", 0.02), ("paper_relative_all", 0.02),
                                           ("paper_additive", 0.05)])
 def test_paper_noise_models_have_the_declared_bias_and_variance(model, bound, definition):
-    p = params(f"sensors.model={model}", f"sensors.error_bound={bound}",
-               f"sensors.accel_definition={definition}")
+    p = load_params(f"sensors.model={model}", f"sensors.error_bound={bound}",
+                    f"sensors.accel_definition={definition}")
     e, var = errors(p, random_samples(N))
     exact = set()
     for k, ch in enumerate(CHANNELS):
@@ -81,7 +81,7 @@ def test_paper_noise_models_have_the_declared_bias_and_variance(model, bound, de
 
 @pytest.mark.parametrize("definition", ["paper", "body"])
 def test_datasheet_gyro_and_accelerometer_match_their_declared_variance(definition):
-    p = params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
+    p = load_params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
     e, var = errors(p, random_samples(N))
     for k in (0, 1, 2):               # gyro, accel_0, accel_1
         assert_declared(e[:, k], var[:, k])
@@ -92,7 +92,7 @@ def test_datasheet_gyro_and_accelerometer_match_their_declared_variance(definiti
 
 
 def test_datasheet_figures_from_the_datasheets():
-    p = params("sensors.model=datasheet")
+    p = load_params("sensors.model=datasheet")
     v = make_sensors(p).variances()
     T = time_unit_s(p)
     # MPU-6000: 0.005 deg/s/sqrt(Hz) over 42 Hz and a 16-bit word over +-500 deg/s
@@ -106,7 +106,7 @@ def test_datasheet_figures_from_the_datasheets():
 
 
 def test_gyro_offset_shows_up_as_the_bias():
-    p = params("sensors.model=datasheet", "sensors.gyro.bias_dps=2.0")
+    p = load_params("sensors.model=datasheet", "sensors.gyro.bias_dps=2.0")
     e, var = errors(p, random_samples(4000))
     bias = math.radians(2.0) * time_unit_s(p)
     sd = math.sqrt(var[0, 0])
@@ -114,7 +114,7 @@ def test_gyro_offset_shows_up_as_the_bias():
 
 
 def test_datasheet_readings_are_quantized():
-    p = params("sensors.model=datasheet", "sensors.accel_definition=body")
+    p = load_params("sensors.model=datasheet", "sensors.accel_definition=body")
     sens = make_sensors(p)
     T = time_unit_s(p)
     for s in random_samples(500):
@@ -133,7 +133,7 @@ def sample(alpha_dot=0.0, alpha=0.0, add=0.0, bdd=0.0, beta=0.0, beta_dot=0.0, t
 
 
 def test_gyro_saturates_at_full_scale_with_a_flag():
-    p = params("sensors.model=datasheet", "sensors.gyro.noise_density=0.0")
+    p = load_params("sensors.model=datasheet", "sensors.gyro.noise_density=0.0")
     sens = make_sensors(p)
     T = time_unit_s(p)
     fs = math.radians(500.0) * T                # full scale in rad per time unit
@@ -149,8 +149,8 @@ def test_gyro_saturates_at_full_scale_with_a_flag():
 
 @pytest.mark.parametrize("rng_g", [1.5, 6.0])
 def test_accelerometer_clips_at_its_range_with_a_flag(rng_g):
-    p = params("sensors.model=datasheet", "sensors.accel_definition=body",
-               "sensors.accel.noise_density_ug=0.0", f"sensors.accel.range_g={rng_g}")
+    p = load_params("sensors.model=datasheet", "sensors.accel_definition=body",
+                    "sensors.accel.noise_density_ug=0.0", f"sensors.accel.range_g={rng_g}")
     sens = make_sensors(p)
     lsb_g = sens.v_lsb / sens.a_sens
     # body frame, mount 0.5 l: normal component = 0.5 alpha'' (g units at gamma = 1)
@@ -163,7 +163,7 @@ def test_accelerometer_clips_at_its_range_with_a_flag(rng_g):
 
 
 def test_body_accelerometer_at_rest_reads_gravity_in_the_body_frame():
-    p = params("sensors.model=ideal", "sensors.accel_definition=body")
+    p = load_params("sensors.model=ideal", "sensors.accel_definition=body")
     sens = make_sensors(p)
     for a in (0.0, 0.3, -0.5):
         r = sens.read(sample(alpha=a))
@@ -171,8 +171,8 @@ def test_body_accelerometer_at_rest_reads_gravity_in_the_body_frame():
 
 
 def test_encoder_differences_counts_and_slips_where_told():
-    p = params("sensors.model=datasheet", "sensors.encoder.slip_ratio=0.5",
-               "sensors.encoder.slip_intervals=[1.0, 2.0]")
+    p = load_params("sensors.model=datasheet", "sensors.encoder.slip_ratio=0.5",
+                    "sensors.encoder.slip_intervals=[1.0, 2.0]")
     sens = make_sensors(p)
     lsb = sens.enc_lsb
     rate, dt = 0.3, 0.1
@@ -197,20 +197,20 @@ def test_encoder_differences_counts_and_slips_where_told():
 
 
 def test_same_seed_same_readings_and_reset_restarts():
-    p = params("sensors.model=datasheet", "seed=11")
+    p = load_params("sensors.model=datasheet", "seed=11")
     samples = random_samples(50)
     a = [make_sensors(p).read(s) for s in samples[:1]]
     s1 = make_sensors(p)
     r1 = [s1.read(s) for s in samples]
     s1.reset()
     r2 = [s1.read(s) for s in samples]
-    r3 = [make_sensors(P.validate({**p, "seed": 12})).read(s) for s in samples]
+    r3 = [make_sensors(params.validate({**p, "seed": 12})).read(s) for s in samples]
     assert r1 == r2 and r1[0] == a[0]
     assert r1 != r3
 
 
 def test_ideal_sensors_declare_zero_variance():
-    v = make_sensors(params("sensors.model=ideal")).variances()
+    v = make_sensors(load_params("sensors.model=ideal")).variances()
     assert set(v) == set(CHANNELS) and all(x == 0.0 for x in v.values())
 
 
@@ -221,8 +221,8 @@ def test_ideal_sensors_declare_zero_variance():
     ("sensors.encoder.slip_intervals=[2.0, 1.0]", "sensors.encoder.slip_intervals"),
 ])
 def test_bad_sensor_parameters_name_themselves(override, name):
-    with pytest.raises(P.ParameterError) as e:
-        make_sensors(params("sensors.model=datasheet", override))
+    with pytest.raises(params.ParameterError) as e:
+        make_sensors(load_params("sensors.model=datasheet", override))
     assert e.value.name == name
 
 
@@ -238,7 +238,7 @@ def test_bad_sensor_parameters_are_refused_by_wip_simulate(tmp_path):
 
 
 def test_a_diverged_state_gives_a_nan_reading_not_an_exception():
-    sens = make_sensors(params("sensors.model=datasheet"))
+    sens = make_sensors(load_params("sensors.model=datasheet"))
     r = sens.read(sample(alpha_dot=math.nan, beta=math.nan))
     assert math.isnan(r.gyro) and math.isnan(r.encoder_angle)
 
@@ -248,8 +248,8 @@ def test_the_specific_force_is_what_an_imu_reads_whatever_the_definition(model):
     """With the paper's accelerometer definition the reading still carries the body-frame
     specific force at the mount point (what wip/imu publishes): exactly the 'body' reading
     for ideal sensors, within the declared error otherwise."""
-    paper = make_sensors(params(f"sensors.model={model}", "sensors.accel_definition=paper"))
-    body = make_sensors(params("sensors.model=ideal", "sensors.accel_definition=body"))
+    paper = make_sensors(load_params(f"sensors.model={model}", "sensors.accel_definition=paper"))
+    body = make_sensors(load_params("sensors.model=ideal", "sensors.accel_definition=body"))
     z = []
     for s in random_samples(2000):
         r, b = paper.read(s), body.read(s)
@@ -269,7 +269,7 @@ def test_the_specific_force_is_what_an_imu_reads_whatever_the_definition(model):
 def test_each_driver_draws_from_its_own_stream(model):
     """drivers timing: the accelerometer's noise does not depend on how often the gyro was
     read in between; a driver's read leaves the other channels NaN."""
-    p = params(f"sensors.model={model}")
+    p = load_params(f"sensors.model={model}")
     a, b = make_sensors(p), make_sensors(p)
     for i, s in enumerate(random_samples(300)):
         for _ in range(i % 4):
@@ -284,9 +284,9 @@ READING_COLUMNS = ("gyro", "accel_0", "accel_1", "encoder_angle", "encoder_veloc
 
 def loop_columns(*sets, duration=60.0):
     """closed_loop's rows as named columns (exact observer: the sensors do not steer the loop)."""
-    from wip_core.harness import loop as S
-    rows = np.array(S.closed_loop(params("observer.method=exact", *sets), duration).rows)
-    return {c: rows[:, k] for k, c in enumerate(S.COLUMNS)}
+    from wip_core.harness import loop
+    rows = np.array(loop.closed_loop(load_params("observer.method=exact", *sets), duration).rows)
+    return {c: rows[:, k] for k, c in enumerate(loop.COLUMNS)}
 
 
 @pytest.mark.parametrize("seed", [0, 5])
@@ -303,7 +303,7 @@ def test_paper_relative_perturbs_exactly_the_captions_channels(seed):
     ideal = loop_columns("sensors.model=ideal", *common)
     cap = loop_columns("sensors.model=paper_relative", *common)
     every = loop_columns("sensors.model=paper_relative_all", *common)
-    gamma = params()["gamma"]
+    gamma = load_params()["gamma"]
     for c in ideal:
         if c not in READING_COLUMNS:        # the trajectory and the estimates: identical
             np.testing.assert_array_equal(cap[c], ideal[c], err_msg=c)
@@ -326,9 +326,9 @@ def test_paper_relative_perturbs_exactly_the_captions_channels(seed):
 
 def test_relative_models_share_their_draws_with_driver_timing():
     """drivers timing: each driver's stream draws the same errors for both relative models."""
-    a = make_sensors(params("sensors.model=paper_relative", "sensors.error_bound=0.05"))
-    b = make_sensors(params("sensors.model=paper_relative_all", "sensors.error_bound=0.05"))
-    exact = make_sensors(params("sensors.model=ideal"))
+    a = make_sensors(load_params("sensors.model=paper_relative", "sensors.error_bound=0.05"))
+    b = make_sensors(load_params("sensors.model=paper_relative_all", "sensors.error_bound=0.05"))
+    exact = make_sensors(load_params("sensors.model=ideal"))
     for s in random_samples(200):
         for sensor in ("gyro", "accel", "encoder"):
             ra, rb, rx = a.read(s, sensor), b.read(s, sensor), exact.read(s, sensor)

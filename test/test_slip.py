@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.stats import binom, chi2
 
-from wip_core import params as P
-from wip_core.harness import loop as S
+from wip_core import params
+from wip_core.harness import loop
 from wip_core.estimation import Why, make_observer
 from wip_core.sensing.slip import SlipDetector
 from conftest import CONFIG
@@ -21,8 +21,8 @@ from conftest import CONFIG
 INTERVALS = [v for k in range(10) for v in (10.0 + 20.0 * k + 0.05, 12.05 + 20.0 * k)]
 
 
-def params(*overrides):
-    return P.load(CONFIG, ["sensors.model=datasheet", "observer.method=ukf", *overrides])
+def load_params(*overrides):
+    return params.load(CONFIG, ["sensors.model=datasheet", "observer.method=ukf", *overrides])
 
 
 def run(p, traj):
@@ -50,10 +50,10 @@ def detection(traj, est, intervals):
 def slip_runs():
     out = {}
     for ratio in (0.5, 0.1):
-        p = params(f"sensors.encoder.slip_ratio={ratio}",
-                   f"sensors.encoder.slip_intervals={INTERVALS}")
-        traj = S.truth_driven(p, 205.0)
-        out[ratio] = (p, traj, {det: run(P.validate({**p, "slip.detect": det}), traj)
+        p = load_params(f"sensors.encoder.slip_ratio={ratio}",
+                        f"sensors.encoder.slip_intervals={INTERVALS}")
+        traj = loop.truth_driven(p, 205.0)
+        out[ratio] = (p, traj, {det: run(params.validate({**p, "slip.detect": det}), traj)
                                 for det in (True, False)})
     return out
 
@@ -110,10 +110,10 @@ def test_false_alarms_without_slip_within_the_stated_rate(capsys):
     Under H0 the alarm count is Binomial(n, rate) (at most, if the filter is conservative);
     the test fails when it exceeds the binomial 99.9 % quantile, i.e. a correct detector
     fails this test with probability < 1e-3 per rate."""
-    p = params()
-    traj = S.truth_driven(p, 1000.0)
+    p = load_params()
+    traj = loop.truth_driven(p, 1000.0)
     for rate in (1e-3, 1e-2):
-        obs, est = run(P.validate({**p, "slip.false_alarm_rate": rate}), traj)
+        obs, est = run(params.validate({**p, "slip.false_alarm_rate": rate}), traj)
         n, k = obs.slip.tested, obs.slip.alarms
         bound = binom.ppf(0.999, n, rate)
         # 95 % upper (Poisson)
@@ -169,16 +169,16 @@ def test_slip_parameters_are_checked():
                       ("slip.false_alarm_rate=0.9", "slip.false_alarm_rate"),
                       ("slip.window=0", "slip.window"), ("slip.hold=-1", "slip.hold"),
                       ("slip.detect=1", "slip.detect")):
-        with pytest.raises(P.ParameterError) as e:
-            P.load(CONFIG, [bad])
+        with pytest.raises(params.ParameterError) as e:
+            params.load(CONFIG, [bad])
         assert e.value.name == name
 
 
 def test_paper_sensors_rate_channel_slip_is_found():
     """The paper's sensor model measures the rate too: a 2-dof test (angle and rate)."""
-    p = P.load(CONFIG, ["observer.method=ukf", "sensors.encoder.slip_ratio=0.5",
-                        "sensors.encoder.slip_intervals=[10.05, 12.05, 30.05, 32.05]"])
-    traj = S.truth_driven(p, 40.0)
+    p = params.load(CONFIG, ["observer.method=ukf", "sensors.encoder.slip_ratio=0.5",
+                             "sensors.encoder.slip_intervals=[10.05, 12.05, 30.05, 32.05]"])
+    traj = loop.truth_driven(p, 40.0)
     obs, est = run(p, traj)
     assert obs.slip.dof == 2
     n, delays = detection(traj, est, [10.05, 12.05, 30.05, 32.05])
@@ -200,7 +200,7 @@ def test_wip_simulate_writes_the_flag_and_wip_plot_shades_it(tmp_path):
     with open(out) as fh:
         rows = list(csv.reader(fh))
     head = rows[0]
-    assert tuple(head) == S.COLUMNS
+    assert tuple(head) == loop.COLUMNS
     assert head[-3:] == ["slip", "slip_statistic", "slip_injected"]
     assert head.index("slip") > head.index("encoder_velocity")
     data = np.array(rows[1:], dtype=float)

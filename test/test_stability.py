@@ -7,8 +7,8 @@ import sympy as sp
 from scipy.optimize import brentq
 
 from wip_core.dynamics import kernel
-from wip_core import params as P
-from wip_core.control import stability as S
+from wip_core import params
+from wip_core.control import stability
 from wip_core.dynamics.model import a_plus
 from wip_core.harness.loop import closed_loop
 from wip_core.harness.simulate import main
@@ -19,7 +19,7 @@ OFF_UPRIGHT = {"initial.alpha": 0.01, "initial.alpha_dot": 0.0, "initial.beta_do
 
 
 def test_paper_gains_are_stable_on_the_rolling_wheel(paper):
-    c = S.check_gains(paper)
+    c = stability.check_gains(paper)
     assert c.stable, c.reason
     assert c.governing == ("rolling",)
     # The slow mode is the integral's (k3 = 0.02): a small margin, but a margin.
@@ -28,7 +28,7 @@ def test_paper_gains_are_stable_on_the_rolling_wheel(paper):
     # The stuck wheel is unstable with these gains (k1 < zeta gamma / (2 rho) = 25), and yet the
     # loop stays up: the stuck motion only carries the state out of the thin stick layer.
     assert c.radii["stuck"] > 1.05, c.reason
-    res = closed_loop(P.validate({**paper, **OFF_UPRIGHT, "initial.alpha": 0.002}), 200.0)
+    res = closed_loop(params.validate({**paper, **OFF_UPRIGHT, "initial.alpha": 0.002}), 200.0)
     contact = np.array([r[7] for r in res.rows])
     assert contact[0] == 0 and np.any(contact[:30] != 0)       # breaks away within 3 time units
     assert not res.fallen and max(abs(r[2]) for r in res.rows) < 0.05
@@ -69,9 +69,9 @@ CASES = [("paper", 0.0), ("paper", 0.04), ("no_beta_dot_sq", 0.04),
 @pytest.mark.parametrize("model, z", CASES)
 def test_linearisation_equals_sympy(model, z):
     zeta, rho, nu, gamma = 7.0, 0.3, 0.08, 1.3
-    p = P.validate({"model": model, "zeta": zeta, "rho": rho, "nu": nu, "gamma": gamma,
-                    "surface.z0": z})
-    plants = {lp.name: lp for lp in S.linear_plants(p)}
+    p = params.validate({"model": model, "zeta": zeta, "rho": rho, "nu": nu, "gamma": gamma,
+                         "surface.z0": z})
+    plants = {lp.name: lp for lp in stability.linear_plants(p)}
     hard = model.startswith("hard")
     # Level ground: forward and backward differ only in u* (+-k3 A+), reported as one.
     rolling = ([("rolling", 0.0)] if hard else [("rolling", 1.0)] if z == 0.0
@@ -118,7 +118,7 @@ def test_the_kernel_wheel_speed_enters_alpha_ddot_at_second_order_only(paper):
 
 def predicted_alpha(lp, p, n):
     """alpha_i of the linear map from alpha_0 (A_0 = 0 as the PID starts: no trapezoid step)."""
-    M = S.closed_loop_matrix(lp, p["k1"], p["k2"], p["k3"], p["dt"])
+    M = stability.closed_loop_matrix(lp, p["k1"], p["k2"], p["k3"], p["dt"])
     a0 = p["initial.alpha"]
     w = np.array([a0, 0.0, -p["dt"] * a0, a0])   # A_{-1}, alpha_{-1} giving A_0 = 0
     out = []
@@ -132,8 +132,8 @@ def predicted_alpha(lp, p, n):
                                                ("paper", "stuck", 100)])
 def test_discrete_map_follows_the_simulated_loop_step_by_step(model, contact, n):
     # Tiny alpha: the loop is linear; a misplaced delay or integral step would show at once.
-    p = P.validate({"model": model, **OFF_UPRIGHT, "initial.alpha": 1e-8})
-    lp = next(x for x in S.linear_plants(p) if x.name == contact)
+    p = params.validate({"model": model, **OFF_UPRIGHT, "initial.alpha": 1e-8})
+    lp = next(x for x in stability.linear_plants(p) if x.name == contact)
     rows = closed_loop(p, n * p["dt"]).rows[:n]
     sim = np.array([r[2] for r in rows])
     if contact == "stuck":
@@ -145,11 +145,12 @@ def test_discrete_map_follows_the_simulated_loop_step_by_step(model, contact, n)
 # --- the boundary against the simulation ----------------------------------------------------
 
 def gain_at_radius(p, name, target, lo, hi):
-    return brentq(lambda g: S.check_gains(p, **{name: g}).radius - target, lo, hi, xtol=1e-12)
+    return brentq(lambda g: stability.check_gains(p, **{name: g}).radius - target, lo, hi,
+                  xtol=1e-12)
 
 
 def run(p, name, g, duration=400.0):
-    q = P.validate({**p, name: g})
+    q = params.validate({**p, name: g})
     res = closed_loop(q, duration)
     alpha = np.array([r[2] for r in res.rows])
     return res, alpha
@@ -170,7 +171,7 @@ BOUNDARIES = [
 
 @pytest.mark.parametrize("model, name, bracket, r_in, r_out, duration", BOUNDARIES)
 def test_the_radius_boundary_is_the_simulated_one(model, name, bracket, r_in, r_out, duration):
-    p = P.validate({"model": model, **OFF_UPRIGHT})
+    p = params.validate({"model": model, **OFF_UPRIGHT})
     g_in = gain_at_radius(p, name, r_in, *bracket)
     g_out = gain_at_radius(p, name, r_out, *bracket)
     res, alpha = run(p, name, g_in, duration)
@@ -188,22 +189,22 @@ def test_the_radius_boundary_is_the_simulated_one(model, name, bracket, r_in, r_
 def test_the_paper_beta_dot_sq_term_only_helps_a_rolling_wheel():
     """Where the paper model leaves the check's side: at the monotonic k1 crossing the wheel
     rolls fast, and rho sin(alpha) beta'^2 lowers the stiffness to gamma - rho beta'^2."""
-    p = P.validate({"model": "paper", **OFF_UPRIGHT})
+    p = params.validate({"model": "paper", **OFF_UPRIGHT})
     k1 = gain_at_radius(p, "k1", 1.01, 1.1, 1.25)
     res, alpha = run(p, "k1", k1)
     assert not res.fallen and np.max(np.abs(alpha[-1000:])) < 1e-3
     speed = np.mean([abs(r[5]) for r in res.rows[-1000:]])
     assert speed > 0.5
     # The check at that speed (gamma_eff on level ground) is stable; without the term it falls.
-    rolling = P.validate({**p, "gamma": p["gamma"] - p["rho"] * speed**2})
-    assert S.check_gains(rolling, k1=k1).radii["rolling"] < 1.0
-    assert run(P.validate({**p, "model": "no_beta_dot_sq"}), "k1", k1)[0].fallen
+    rolling = params.validate({**p, "gamma": p["gamma"] - p["rho"] * speed**2})
+    assert stability.check_gains(rolling, k1=k1).radii["rolling"] < 1.0
+    assert run(params.validate({**p, "model": "no_beta_dot_sq"}), "k1", k1)[0].fallen
 
 
 @pytest.mark.parametrize("nu, falls", [(1.0, False), (5.0, True)])
 def test_the_stuck_wheel_governs_when_the_wheel_cannot_break_away_early(paper, nu, falls):
-    p = P.validate({**paper, **OFF_UPRIGHT, "nu": nu})
-    c = S.check_gains(p)
+    p = params.validate({**paper, **OFF_UPRIGHT, "nu": nu})
+    c = stability.check_gains(p)
     assert (c.governing == ("rolling", "stuck")) == falls
     assert c.stable != falls, c.reason
     res = closed_loop(p, 300.0)
@@ -211,33 +212,33 @@ def test_the_stuck_wheel_governs_when_the_wheel_cannot_break_away_early(paper, n
 
 
 def test_reason_states_the_radius(paper):
-    ok = S.check_gains(paper)
+    ok = stability.check_gains(paper)
     assert f"spectral radius {ok.radius:.4f}" in ok.reason and "stable" in ok.reason
     assert f"margin {ok.margin:.4f}" in ok.reason
-    bad = S.check_gains(paper, k1=1.1)
+    bad = stability.check_gains(paper, k1=1.1)
     assert not bad.stable and bad.radius > 1.0
     assert bad.reason.startswith(f"closed loop unstable at upright: spectral radius "
                                  f"{bad.radius:.4f} (rolling wheel) >= 1"), bad.reason
     # The radius is the closed loop's: other gains, other radius.
-    assert S.check_gains(paper, k2=0.05).radius != pytest.approx(bad.radius, abs=1e-3)
+    assert stability.check_gains(paper, k2=0.05).radius != pytest.approx(bad.radius, abs=1e-3)
 
 
 def test_integral_gain_zero_leaves_the_integral_out(paper):
-    c = S.check_gains(paper, k3=0.0)
-    assert c.stable and c.radius < S.check_gains(paper).radius, c.reason
+    c = stability.check_gains(paper, k3=0.0)
+    assert c.stable and c.radius < stability.check_gains(paper).radius, c.reason
 
 
-@pytest.mark.parametrize("model", P.MODELS)
+@pytest.mark.parametrize("model", params.MODELS)
 def test_the_interpreted_linearisation_is_the_compiled_one(paper, model, monkeypatch):
     """The check evaluates a plain-Python copy of the kernel (no numba in the PID node and the
     bring-up): the same plants, bit for bit, as the compiled kernel's."""
     p = dict(paper, model=model)
-    plain = S.linear_plants(p)
-    S._linear_plants.cache_clear()
-    monkeypatch.setattr(S, "_kernel", lambda: kernel)
-    compiled = S.linear_plants(p)
-    S._linear_plants.cache_clear()
-    assert not isinstance(S.plain_module("wip_core.dynamics.kernel").slip_accel,
+    plain = stability.linear_plants(p)
+    stability._linear_plants.cache_clear()
+    monkeypatch.setattr(stability, "_kernel", lambda: kernel)
+    compiled = stability.linear_plants(p)
+    stability._linear_plants.cache_clear()
+    assert not isinstance(stability.plain_module("wip_core.dynamics.kernel").slip_accel,
                           type(kernel.slip_accel))            # the copy is not compiled
     assert [lp.name for lp in plain] == [lp.name for lp in compiled]
     for a, b in zip(plain, compiled):
@@ -247,16 +248,16 @@ def test_the_interpreted_linearisation_is_the_compiled_one(paper, model, monkeyp
 
 
 def test_check_is_fast(paper):
-    S.check_gains(paper)
+    stability.check_gains(paper)
     t0 = time.perf_counter()
     n = 200
     for i in range(n):
-        S.check_gains(paper, k1=1.5 + 1e-3 * i, k2=0.2, k3=0.02)
+        stability.check_gains(paper, k1=1.5 + 1e-3 * i, k2=0.2, k3=0.02)
     assert (time.perf_counter() - t0) / n < 5e-3
 
 
 def test_allow_unstable_gains_is_declared_off():
-    spec = P.SPECS["allow_unstable_gains"]
+    spec = params.SPECS["allow_unstable_gains"]
     assert spec.type is bool and spec.default is False
 
 
@@ -266,7 +267,7 @@ def test_wip_simulate_warns_about_unstable_gains_only(tmp_path, capsys):
     assert "unstable" not in capsys.readouterr().err
     main(["--duration", "1", "--out", out, "--set", "k1=1.1"])
     err = capsys.readouterr().err.strip().splitlines()
-    radius = S.check_gains(P.validate({"k1": 1.1})).radius
+    radius = stability.check_gains(params.validate({"k1": 1.1})).radius
     assert len(err) == 1 and err[0].startswith("wip-simulate: warning: closed loop unstable")
     assert f"{radius:.4f}" in err[0]
 

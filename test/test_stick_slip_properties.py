@@ -4,7 +4,7 @@ import math
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from wip_core import params as P
+from wip_core import params
 from wip_core.dynamics.model import Plant
 
 torques = st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=5, max_size=60)
@@ -14,8 +14,8 @@ torques = st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=5, max_size=6
 @given(us=torques, beta_dot=st.floats(-0.05, 0.05), nu=st.floats(0.0, 0.3),
        model=st.sampled_from(["paper", "no_beta_dot_sq"]))
 def test_mode_and_beta_dot_agree_whatever_the_torque(us, beta_dot, nu, model):
-    p = P.validate({"model": model, "nu": nu, "initial.beta_dot": beta_dot,
-                    "initial.alpha": 0.01, "fall_limit": math.pi})
+    p = params.validate({"model": model, "nu": nu, "initial.beta_dot": beta_dot,
+                         "initial.alpha": 0.01, "fall_limit": math.pi})
     pl = Plant(p)
     for u in us:
         pl.advance(u)

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from wip_core.harness import loop
-from wip_core import params as P
+from wip_core import params
 from wip_core.estimation import Estimate
 
 from conftest import CONFIG
@@ -30,14 +30,14 @@ class Diverging:
 
 
 def test_the_default_torque_limit_is_finite_and_above_what_the_default_run_commands():
-    p = P.load(CONFIG)
-    assert p["torque_limit"] == P.defaults()["torque_limit"] == 1.0
+    p = params.load(CONFIG)
+    assert p["torque_limit"] == params.defaults()["torque_limit"] == 1.0
     r = loop.closed_loop(dict(p, torque_limit=0.0), 20.0)
     assert 0.0 < max(abs(row[6]) for row in r.rows) < p["torque_limit"]
 
 
 def test_a_diverging_observer_spins_the_wheel_up_at_a_bounded_rate_not_blowing_up():
-    p = P.load(CONFIG)
+    p = params.load(CONFIG)
     r = loop.closed_loop(p, 30.0, Diverging())
     assert all(math.isfinite(v) for row in r.rows for v in row[:8])
     assert max(abs(row[6]) for row in r.rows) == pytest.approx(p["torque_limit"])

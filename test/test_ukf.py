@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from wip_core import params as P
-from wip_core.harness import loop as S
+from wip_core import params
+from wip_core.harness import loop
 from wip_core.estimation import UKFObserver, Why, make_observer
 from wip_core.sensing.sensors import Reading
 from conftest import CONFIG
 
 
-def params(*overrides):
-    return P.load(CONFIG, list(overrides))
+def load_params(*overrides):
+    return params.load(CONFIG, list(overrides))
 
 
 def score(p, traj):
@@ -36,8 +36,8 @@ def score(p, traj):
 def datasheet_runs():
     out = {}
     for definition in ("paper", "body"):
-        p = params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
-        out[definition] = (p, S.truth_driven(p, 200.0))
+        p = load_params("sensors.model=datasheet", f"sensors.accel_definition={definition}")
+        out[definition] = (p, loop.truth_driven(p, 200.0))
     return out
 
 
@@ -46,9 +46,9 @@ def datasheet_runs():
 def test_ukf_beats_the_raw_inversion_under_datasheet_noise(datasheet_runs, definition, use_command,
                                                            capsys):
     p, traj = datasheet_runs[definition]
-    inv, inv_rej, _ = score(P.validate({**p, "observer.method": "inversion"}), traj)
-    ukf, ukf_rej, z = score(P.validate({**p, "observer.method": "ukf",
-                                        "observer.ukf.use_command": use_command}), traj)
+    inv, inv_rej, _ = score(params.validate({**p, "observer.method": "inversion"}), traj)
+    ukf, ukf_rej, z = score(params.validate({**p, "observer.method": "ukf",
+                                             "observer.ukf.use_command": use_command}), traj)
     with capsys.disabled():
         print(f"\n  datasheet noise, {definition} accelerometer, 200 time units: rms alpha error "
               f"inversion {inv:.3e} rad ({inv_rej} rejected), ukf (command "
@@ -63,9 +63,9 @@ def test_ukf_beats_the_raw_inversion_under_datasheet_noise(datasheet_runs, defin
 @pytest.mark.parametrize("use_command", [True, False])
 def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
     """Breakaway at t = 0, a stop, sticking and reversals."""
-    p = params("sensors.model=datasheet", "initial.beta_dot=0.0", "observer.method=ukf",
-               f"observer.ukf.use_command={str(use_command).lower()}")
-    traj = S.truth_driven(p, 200.0)
+    p = load_params("sensors.model=datasheet", "initial.beta_dot=0.0", "observer.method=ukf",
+                    f"observer.ukf.use_command={str(use_command).lower()}")
+    traj = loop.truth_driven(p, 200.0)
     contact = np.array([s.contact for s, *_ in traj])
     assert (contact == 0).sum() >= 5 and (contact == -1).any() and (contact == 1).any()
     obs = make_observer(p)
@@ -96,18 +96,18 @@ def test_ukf_stays_consistent_across_beta_dot_zero(use_command):
 
 def test_ukf_with_the_inversion_as_measurement(datasheet_runs):
     p, traj = datasheet_runs["paper"]
-    inv, _, _ = score(P.validate({**p, "observer.method": "inversion"}), traj)
-    ukf, rej, _ = score(P.validate({**p, "observer.method": "ukf",
-                                    "observer.ukf.measure": "inversion",
-                                    "observer.ukf.use_command": False}), traj)
+    inv, _, _ = score(params.validate({**p, "observer.method": "inversion"}), traj)
+    ukf, rej, _ = score(params.validate({**p, "observer.method": "ukf",
+                                         "observer.ukf.measure": "inversion",
+                                         "observer.ukf.use_command": False}), traj)
     assert rej == 0 and ukf < 0.2 * inv
 
 
 def test_ukf_in_the_loop_keeps_the_pendulum_up_and_fills_the_columns():
-    p = params("sensors.model=datasheet", "observer.method=ukf")
-    res = S.closed_loop(p, 100.0)
+    p = load_params("sensors.model=datasheet", "observer.method=ukf")
+    res = loop.closed_loop(p, 100.0)
     rows = np.array(res.rows)
-    c = {n: i for i, n in enumerate(S.COLUMNS)}
+    c = {n: i for i, n in enumerate(loop.COLUMNS)}
     assert not res.fallen
     assert np.all(rows[:, c["obs_valid"]] == 1)
     for name in ("alpha_obs", "alpha_dot_obs", "u_obs", "A_est", "beta_obs", "beta_dot_obs",
@@ -126,8 +126,8 @@ def fed(p, traj, n: int) -> UKFObserver:
 
 
 def test_a_bad_reading_is_bridged_by_the_forecast():
-    p = params("sensors.model=paper_relative", "observer.method=ukf")
-    traj = S.truth_driven(p, 3.0)
+    p = load_params("sensors.model=paper_relative", "observer.method=ukf")
+    traj = loop.truth_driven(p, 3.0)
     obs = fed(p, traj, 10)
     s, r, u, _ = traj[10]
     e = obs.update(Reading(r.t, math.nan, r.accel, r.encoder_angle, r.encoder_velocity))
@@ -146,8 +146,8 @@ def test_a_failed_correction_restarts_the_filter_at_its_stamp_and_it_recovers():
     sample's stamp: not at the last estimate's time, which does not advance while estimates
     fail, so that every later forecast started there over a longer gap (a restart at every
     sample for 9 s over DDS)."""
-    p = params("sensors.model=paper_relative", "observer.method=ukf")
-    traj = S.truth_driven(p, 6.0)
+    p = load_params("sensors.model=paper_relative", "observer.method=ukf")
+    traj = loop.truth_driven(p, 6.0)
     obs = fed(p, traj, 10)
     correct = obs.correct
 
@@ -173,7 +173,7 @@ def test_a_failed_correction_restarts_the_filter_at_its_stamp_and_it_recovers():
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
 
-UKF_PARAMS = {m: params("observer.method=ukf", f"observer.ukf.measure={m}")
+UKF_PARAMS = {m: load_params("observer.method=ukf", f"observer.ukf.measure={m}")
               for m in ("raw", "inversion")}
 
 
@@ -197,12 +197,12 @@ def test_a_covariance_a_hair_short_of_definite_is_repaired_not_restarted():
     counted, instead of an exception that restarts the filter."""
     from wip_core.estimation.kalman import VAR_FLOOR
     from wip_core.estimation.ukf import REPAIRED, merwe_points
-    P = np.diag([1e-4, 1e-4, VAR_FLOOR, 1e-4, 1e-4])
-    P[2, 2] = -1e-16
+    params = np.diag([1e-4, 1e-4, VAR_FLOOR, 1e-4, 1e-4])
+    params[2, 2] = -1e-16
     with pytest.raises(np.linalg.LinAlgError):
-        np.linalg.cholesky(5 * P)
+        np.linalg.cholesky(5 * params)
     sig = np.empty((11, 5))
-    assert merwe_points(np.zeros(5), P, 5.0, sig) == REPAIRED
+    assert merwe_points(np.zeros(5), params, 5.0, sig) == REPAIRED
     assert np.all(np.isfinite(sig))
     spread = sig[1:6] - sig[0]
     # the points span (n + lambda) P = 5 P with its negative eigenvalue clipped at VAR_FLOOR
@@ -223,7 +223,7 @@ def test_the_compiled_filter_is_filterpy_s_to_rounding(seed):
     written with them (filterpy's UnscentedKalmanFilter.update), on random states."""
     from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
     rng = np.random.default_rng(seed)
-    p = P.load(CONFIG, ["observer.method=ukf"])
+    p = params.load(CONFIG, ["observer.method=ukf"])
     obs = make_observer(p)
     ref = MerweScaledSigmaPoints(5, alpha=p["observer.ukf.merwe_alpha"], beta=2.0, kappa=0.0)
     x, Pm = _random_state(rng)
@@ -241,12 +241,12 @@ def test_the_compiled_filter_is_filterpy_s_to_rounding(seed):
     R = np.diag(rng.uniform(1e-6, 1e-4, 4))
     obs.nz = 4
     obs.rate_channel = False
-    zp, S, H = obs.predicted_measurement(z, R)
+    zp, loop, H = obs.predicted_measurement(z, R)
     Href = np.empty_like(H)
     obs.measure_raw(sig, Href)
     zp_ref, S_ref = unscented_transform(Href, ref.Wm, ref.Wc, R)
     assert np.allclose(zp, zp_ref, rtol=1e-10, atol=1e-14)
-    assert np.allclose(S, S_ref, rtol=1e-8, atol=1e-16)
+    assert np.allclose(loop, S_ref, rtol=1e-8, atol=1e-16)
     keep = [0, 1, 3]
     Z = Href[:, keep]
     zk, Sk = unscented_transform(Z, ref.Wm, ref.Wc, R[np.ix_(keep, keep)])
