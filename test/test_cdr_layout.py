@@ -12,7 +12,7 @@ from sensor_msgs.msg import Imu
 from rosbags.typesys import Stores, get_typestore
 
 from wip_ros import convert
-from wip_ros.cdr_layout import FixedLayout, Layouts, canonical, cdr_size
+from wip_ros.cdr_layout import FixedLayout, Layouts, canonical
 
 ROSBAGS = get_typestore(Stores.ROS2_JAZZY)
 
@@ -29,8 +29,7 @@ def same(packed: bytes, msg) -> bool:
     """
     kind = f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
     again = ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(packed, kind), kind)
-    return (bytes(again) == packed and len(packed) == cdr_size(msg)
-            and deserialize_message(packed, type(msg)) == msg
+    return (bytes(again) == packed and deserialize_message(packed, type(msg)) == msg
             and canonical(serialize_message(msg), msg) == packed)
 
 

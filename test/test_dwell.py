@@ -40,7 +40,8 @@ def test_geometric_half_gives_two_dt():
     rng = np.random.default_rng(5)
     dt = 0.1
     series, truth = _series_with_geometric_visits(rng, 0.5, 20000)
-    st, lengths = dwell.analyze_series(series, dt, 0.01)
+    lengths = dwell.visit_lengths(dwell.in_layer(series, 0.01))
+    st = dwell.summarize(lengths, dt)
     assert lengths.tolist() == truth.tolist()      # every visit found, nothing extra
     assert st.n_visits == 20000
     assert st.ci_samples[0] <= 2.0 <= st.ci_samples[1]
@@ -57,7 +58,8 @@ def test_iid_bernoulli_half_samples_give_geometric_half_runs():
     """The paper's mechanism itself: each sample in the layer with chance 1/2, independently."""
     rng = np.random.default_rng(11)
     beta_dot = np.where(rng.random(400000) < 0.5, 0.0, 1.0)
-    st, lengths = dwell.analyze_series(beta_dot, 0.05, 0.5)
+    lengths = dwell.visit_lengths(dwell.in_layer(beta_dot, 0.5))
+    st = dwell.summarize(lengths, 0.05)
     assert abs(st.mean_samples - 2.0) < 0.03
     assert st.agrees is True
     n, pmf = dwell.length_pmf(lengths, 5)
@@ -67,7 +69,7 @@ def test_iid_bernoulli_half_samples_give_geometric_half_runs():
 def test_other_exit_chance_is_detected_as_disagreeing():
     rng = np.random.default_rng(7)
     series, _ = _series_with_geometric_visits(rng, 1.0 / 3.0, 20000)
-    st, _ = dwell.analyze_series(series, 0.1, 0.01)
+    st = dwell.summarize(dwell.visit_lengths(dwell.in_layer(series, 0.01)), 0.1)
     assert abs(st.mean_samples - 3.0) < 0.08
     assert st.agrees is False
     assert st.verdict().startswith("DISAGREES")

@@ -314,6 +314,13 @@ def test_small_angle_error_is_second_order(model):
     assert np.abs(pa - rows[:, C["alpha"]]).max() > 0.1
 
 
+def stick_bounds(a2, zeta, rho, nu, gamma):
+    """The stick layer to first order (SmallAngleObserver): |f| <= nu bounds alpha."""
+    mid = (1 + rho ** 2) * (a2 - gamma) / gamma
+    half = nu * rho ** 2 / (zeta * gamma)
+    return mid - half, mid + half
+
+
 def test_small_angle_stick_bounds_contain_the_true_angle():
     p = load_params("initial.beta_dot=0.0", "observer.method=inversion", "sensors.model=ideal")
     rows, _, _ = run(p, 300.0)
@@ -321,7 +328,7 @@ def test_small_angle_stick_bounds_contain_the_true_angle():
     assert len(stuck) >= 5
     sa = small_angle.SmallAngleObserver(params.validate({**p, "observer.method": "small_angle"}))
     for r in stuck:
-        lo, hi = small_angle.small_angle_stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
+        lo, hi = stick_bounds(r[C["accel_0"]], ZETA, RHO, NU, GAMMA)
         slack = 2 * r[C["alpha"]] ** 2 + 1e-12             # first-order bounds
         assert lo - slack <= r[C["alpha"]] <= hi + slack
         sa.reset()

@@ -27,11 +27,6 @@ _PRIMITIVE_SIZE = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "
                    "double": 8}
 
 
-def cdr_size(msg) -> int:
-    """Return the size of msg's plain little-endian CDR, encapsulation header included."""
-    return 4 + _message_size(msg, 0, [])
-
-
 def canonical(data: bytes, msg) -> bytes:
     """Return data, msg's CDR, cut to its size and with its alignment padding zeroed.
 

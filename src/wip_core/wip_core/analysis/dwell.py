@@ -186,13 +186,6 @@ def summarize_clusters(sums, counts, dt: float, conf: float = 0.95) -> DwellStat
                       extra={"se_samples": se})
 
 
-def analyze_series(beta_dot, dt: float, width: float, conf: float = 0.95
-                   ) -> tuple[DwellStats, np.ndarray]:
-    """Dwell statistics of one sampled beta' series; returns (stats, visit lengths)."""
-    lengths = visit_lengths(in_layer(beta_dot, width))
-    return summarize(lengths, dt, conf), lengths
-
-
 @njit(cache=True)
 def dwell_update(x, i, widths, run, cens, sums, cnts, hist, lmax):
     """Count sample i's |x| against each layer width, in a compiled loop.

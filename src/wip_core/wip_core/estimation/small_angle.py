@@ -81,14 +81,6 @@ def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
                                                           nu, gamma)
 
 
-def small_angle_stick_bounds(a2, zeta, rho, nu, gamma):
-    """Return the stick layer to first order: |f| <= nu bounds alpha to [lo, hi]."""
-    d = a2 - gamma
-    mid = (1 + rho ** 2) * d / gamma
-    half = nu * rho ** 2 / (zeta * gamma)
-    return mid - half, mid + half
-
-
 class SmallAngleObserver(ReadingObserver):
     """The corrected small-angle formulas (paper accelerometer, horizontal ground).
 
