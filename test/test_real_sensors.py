@@ -70,8 +70,9 @@ def summary(pr, sig=signal.SIGINT):
 def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup):  # noqa: F811
     """Realtime: one estimate per control period, upright, and the summary says what each topic
     gave and how much of it was used. With the UKF the encoder driver is also stopped for 2 s
-    and started again: /diagnostics goes WARN within 1 s and back to OK once it returns, so
-    that run is 100 time units (22.6 s), the inversion's 60 (13.5 s)."""
+    and started again: /diagnostics goes WARN within 1 s and back to OK within 6 s of the
+    restart, so that run is 80 time units (18.1 s: the stop 8 s in, the restart 2 s later, and
+    the 6 s allowed for the return end 2 s before the run), the inversion's 60 (13.5 s)."""
     from diagnostic_msgs.msg import DiagnosticArray
     env = ros_env()
     n, ex = probe(env)
@@ -85,7 +86,7 @@ def test_three_unsynchronised_drivers_keep_the_loop_upright(procs, probe, setup)
                 values.update({kv.key: kv.value for kv in st.values})
     n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     params = (*SETUPS[setup], "ros.mode:=realtime", "ros.diagnostics_period:=0.5")
-    duration = 100.0 if setup == "ukf" else 60.0
+    duration = 80.0 if setup == "ukf" else 60.0
     periods = round(duration / 0.1)
     drivers = {d[0]: driver(procs, env, *d) for d in DRIVERS}
     obs = node(procs, "wip_observer_node.observer_node", env, params, OBSERVER_REMAPS)
