@@ -88,7 +88,7 @@ def main(argv=None) -> int:
         d = default_config()
         configs = [d, os.path.join(os.path.dirname(d), "robot.yaml")] if d else []
     t0 = time.monotonic()
-    print(f"wip-compile: compiling the core into {jit.CACHE_DIR} (about two minutes on two "
+    print(f"wip-compile: compiling the core into {jit.CACHE_DIR} (about a minute on two "
           "cores)", flush=True)
     failed = 0
     with cache_lock():
