@@ -71,6 +71,10 @@ def test_the_client_limit_and_the_sdk_events_are_counted():
         "invalid_message"
     assert b.sdk_event("Error receiving from client 127.0.0.1:5: WebSocket protocol error: "
                        "Connection reset without closing handshake") == "reset_mid_connection"
+    assert b.sdk_event("Error sending message to client 127.0.0.1:5: IO error: Connection reset "
+                       "by peer (os error 104)") == "send_error"
+    assert b.sdk_event("Connection closed with error: IO error: Broken pipe") == \
+        "closed_with_error"
     assert b.sdk_event("Started server on 127.0.0.1:1") is None
     assert b.summary()["invalid_message"] == 1
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from ros_util import ROOT, bringup, needs_netns, procs, ros_env  # noqa: F401 (procs: fixture)
+from wip_foxglove.book import ABRUPT
 
 pytestmark = needs_netns
 CLIENT = Path(ROOT) / "test" / "foxglove_client"
@@ -129,7 +130,7 @@ def test_a_foreign_client_watches_and_tunes_a_realtime_run(procs, node_client, t
 
     # The second client vanished mid-frame after garbage: counted, the loop stayed upright.
     assert got["vanished"]
-    assert fox["invalid_message"] >= 2 and fox["reset_mid_connection"] >= 1, fox
+    assert fox["invalid_message"] >= 2 and sum(fox.get(k, 0) for k in ABRUPT) >= 1, fox
     assert fox["clients_admitted"] == 2 and fox["parameter_refusals"] == 1
     assert pl["fallen"] is False and pl["periods"] == round(DURATION / 0.1)
     # DDS subscriptions only for what a client holds: the vanished client's went with it, the

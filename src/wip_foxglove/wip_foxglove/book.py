@@ -18,12 +18,19 @@ from typing import Iterable, Sequence
 DEFAULT_INCLUDE = r"^/wip(/|$)|^/clock$|^/diagnostics$"
 ALWAYS_EXCLUDED = ("/rosout", "/parameter_events")
 
-# The SDK's log records that say what a client did wrong (foxglove.websocket.* loggers).
+# The SDK's log records that say what a client did wrong (foxglove.websocket.* loggers),
+# first match first: one record can hold an error's name inside another's.
 _SDK_EVENTS = (("Invalid message from", "invalid_message"),
                ("Connection reset without closing handshake", "reset_mid_connection"),
                ("Error receiving from client", "receive_error"),
+               ("Error sending message to client", "send_error"),
+               ("Connection closed with error", "closed_with_error"),
                ("Registered client", "sdk_client_registered"),
                ("Unregistered client", "sdk_client_unregistered"))
+# A client gone without the closing handshake. Which record says so is a race: the SDK's
+# read finds the stream ended (a reset) or failing, or its write to the client fails first
+# (the relay's close of a connection with unread data is a TCP reset).
+ABRUPT = ("reset_mid_connection", "receive_error", "send_error", "closed_with_error")
 
 
 @dataclass

@@ -16,14 +16,14 @@ import threading
 import time
 from typing import Callable
 
-from .book import ChannelBook
+from .book import ABRUPT, ChannelBook
 
 REFUSAL = (b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\n"
            b"Connection: close\r\nContent-Length: %d\r\n\r\n%s")
 
 
 # The SDK's messages that say a client misbehaved (logged as a warning, besides counted).
-_MISCONDUCT = ("invalid_message", "reset_mid_connection", "receive_error")
+_MISCONDUCT = ("invalid_message", *ABRUPT)
 
 
 class SdkLogCounter(logging.Handler):
