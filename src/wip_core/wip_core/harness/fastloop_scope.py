@@ -43,8 +43,9 @@ def check_batch(p: dict, where: str) -> None:
     only, without intervals.
     """
     if p["model"] not in SOFT_SURFACE_MODELS:
-        raise params.ParameterError("model", p["model"], f"'paper' or 'no_beta_dot_sq' {where} "
-                                    "(the dwell layer needs the soft-surface friction)")
+        models = " or ".join(repr(m) for m in SOFT_SURFACE_MODELS)
+        raise params.ParameterError("model", p["model"], f"{models} {where} (the dwell layer "
+                                    "needs the soft-surface friction)")
     if p["sensors.model"] not in SENSOR_CODES:
         raise params.ParameterError("sensors.model", p["sensors.model"],
                                     f"one of {sorted(SENSOR_CODES)} {where}")
