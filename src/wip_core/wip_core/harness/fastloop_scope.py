@@ -14,7 +14,7 @@ OBSERVER_INVERSION = 1
 OBSERVER_SMALL_ANGLE = 2
 OBSERVERS = {"exact": OBSERVER_EXACT, "inversion": OBSERVER_INVERSION,
              "small_angle": OBSERVER_SMALL_ANGLE}
-BATCH_OBSERVERS = ("exact", "inversion")     # those the Monte Carlo engine compiles
+BATCH_OBSERVERS = ("exact", "inversion")     # those the compiled batches cover (check_batch)
 SOFT_SURFACE_MODELS = ("paper", "no_beta_dot_sq")   # the models with the stick-slip layer
 # Measured here (docs/measurements.md, "Start-up and discovery"): the interpreter runs an RK4
 # substep of the loop in about 40 us; loading the compiled loop into a fresh process (numba's
