@@ -88,7 +88,7 @@ def main() -> int:
     args = ap.parse_args()
     env = netns_dds_env()
     from wip_core import params
-    T = params.time_unit_s(params.load(CONFIG))
+    T = params.config(params.load(CONFIG)).T
     variants = [None, *(n if n == "idle" else int(n) for n in args.client_nice.split(","))]
     results = {v: [] for v in variants}
 

@@ -19,7 +19,7 @@ import numpy as np
 from wip_core import params
 from wip_core.harness import loop
 from wip_core.estimation import make_observer
-from wip_core.params import time_unit_s
+
 from wip_core.sensing.sensors import make_sensors
 
 METHODS = [
@@ -127,7 +127,7 @@ def main():
     n = int(round(args.duration / base["dt"])) + 1
     table(base, loop.truth_driven(base, (n - 1) * base["dt"]), args.repeat,
           f"paper parameters, {args.sensors} sensors, sample period dt = {base['dt']}")
-    T = time_unit_s(base)
+    T = params.config(base).T
     dt = 1e-3 / T                       # 1 ms of real time in model units
     fast = params.validate({**base, "dt": dt, "h": dt})
     table(fast, loop.truth_driven(fast, (args.samples_1khz - 1) * fast["dt"]), args.repeat,

@@ -68,7 +68,7 @@ def realtime(seconds: float, record: bool, tmp: str, n: int) -> dict:
     """One pinned realtime run of the default loop; its summary, and the bag's counts."""
     from soak_record import bag_counts
     from wip_core import params
-    T = params.time_unit_s(params.load(CONFIG, []))
+    T = params.config(params.load(CONFIG, [])).T
     bag, js = os.path.join(tmp, f"rt{n}"), os.path.join(tmp, f"rt{n}.json")
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--netns", "--config", CONFIG,
             "--quiet", "--mode", "realtime", "--duration", f"{seconds / T:.1f}", *pinned(),

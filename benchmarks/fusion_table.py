@@ -35,7 +35,7 @@ import numpy as np
 
 from wip_core import params
 from wip_core.harness import loop
-from wip_core.params import time_unit_s
+
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "config", "wip.yaml")
 
@@ -135,7 +135,7 @@ def main():
     wall = time.perf_counter() - t_start
 
     p = params.load(CONFIG)
-    period_ms = p["dt"] * time_unit_s(p) * 1e3
+    period_ms = p["dt"] * params.config(p).T * 1e3
     print(f"rms alpha error [rad] in the closed loop, {args.duration:g} model time units "
           f"({int(round(args.duration / p['dt']))} control periods of {period_ms:.1f} ms), "
           f"mean over seeds 0..{args.seeds - 1} (max over seeds)")

@@ -89,7 +89,7 @@ def main() -> int:
     ap.add_argument("--every", type=float, default=10.0, help="seconds between RSS readings")
     args = ap.parse_args()
     from wip_core import params
-    T = params.time_unit_s(params.load(CONFIG, []))
+    T = params.config(params.load(CONFIG, [])).T
     tmp = tempfile.mkdtemp(prefix="soak_")
     bag, js = os.path.join(tmp, "bag"), os.path.join(tmp, "s.json")
     argv = [sys.executable, "-m", "wip_bringup.bringup", "--netns", "--config", CONFIG,

@@ -218,7 +218,7 @@ def test_analyze_draws_the_same_panels_from_a_csv_and_from_a_bag(run, tmp_path, 
     csv = tmp_path / "short.csv"
     loop.write_csv(str(csv), rows)
     c = {n: i for i, n in enumerate(loop.COLUMNS)}
-    T = params.time_unit_s(p)
+    T = params.config(p).T
     ts = typestore()
     w = CrashSafeWriter(tmp_path / "bag", "sqlite3")
     w.add_topic("/wip/true_state", "sensor_msgs/msg/JointState")

@@ -11,7 +11,7 @@ from wip_core import params
 from wip_core.estimation import Estimate, Fused, Why
 from wip_core.estimation.fusion import (ERROR, OK, WARN, ControlClock, FusionFrontEnd,
                                         Measurement, measurements)
-from wip_core.params import time_unit_s
+
 from wip_core.sensing.sensors import make_sensors
 from wip_core.sensing.timing import Schedule
 
@@ -102,7 +102,7 @@ def test_aligned_values_are_the_newest_stamped_up_to_the_instant(rates, phases, 
     values stamped up to it, the angle carried to the instant, or 'stale' when one is older
     than max_age."""
     p = load_params("observer.method=inversion")
-    T = time_unit_s(p)
+    T = params.config(p).T
     obs = Aligned()
     fe = FusionFrontEnd(p, obs)
     dt = p["dt"]
@@ -241,7 +241,7 @@ def feed(fe, t0, t1, step, topics=(IMU, WHEEL), shift=0.0):
 
 def test_a_silent_sensor_warns_then_errors_and_recovers():
     p = load_params("observer.method=inversion", "observer.fusion.error_periods=5")
-    T = time_unit_s(p)
+    T = params.config(p).T
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T                                      # 200 Hz
     feed(fe, 0.0, 1.0 / T, step)
@@ -261,7 +261,7 @@ def test_a_silent_sensor_warns_then_errors_and_recovers():
 
 def test_the_silent_topic_warns_after_stale_timeout_not_before():
     p = load_params("observer.method=inversion", "observer.fusion.error_periods=1000")
-    T = time_unit_s(p)
+    T = params.config(p).T
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T
     feed(fe, 0.0, 0.5 / T, step)
@@ -276,7 +276,7 @@ def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
     """Readings arrive but no instant is ever estimated (the node's case of 0 updates with
     hundreds of readings): the clock starts at the first message."""
     p = load_params("observer.method=inversion")
-    T = time_unit_s(p)
+    T = params.config(p).T
     stale = p["observer.fusion.stale_timeout"] / T
     error = p["observer.fusion.error_periods"] * p["dt"]
     assert error > 2 * stale
@@ -300,7 +300,7 @@ def test_no_estimate_at_all_warns_after_stale_timeout_and_errors_later():
 
 def test_most_messages_unusable_warns():
     p = load_params("observer.method=inversion")
-    T = time_unit_s(p)
+    T = params.config(p).T
     stale = p["observer.fusion.stale_timeout"] / T
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T
@@ -323,7 +323,7 @@ def test_a_restarted_driver_is_used_again_after_restart_timeout():
     """The encoder driver restarts with its stamps 0.8 s behind: rejected as out of order
     until restart_timeout, then re-based on its arrival lag and fused again."""
     p = load_params("observer.method=inversion")
-    T = time_unit_s(p)
+    T = params.config(p).T
     fe = FusionFrontEnd(p, Aligned())
     step = 0.005 / T
     feed(fe, 0.0, 1.0 / T, step)

@@ -66,13 +66,63 @@ def test_typed_groups_are_frozen_nested_and_carry_the_derived_quantities():
     assert cfg.sensors.gyro.rate_hz == p["sensors.gyro.rate_hz"] and cfg.k1 == p["k1"]
     assert cfg["observer.fusion.max_age"] == p["observer.fusion.max_age"]
     assert cfg.surface.breaks == ()                              # frozen all the way down
-    assert cfg.T == params.time_unit_s(p) and cfg.substeps == 4 == params.substeps(0.1, 0.03)
+    assert cfg.T == params.time_unit_s(p["wheel_radius"], p["rho"], p["gamma"], p["g"])
+    assert cfg.substeps == 4 == params.substeps(0.1, 0.03)
     assert cfg.hard is True and params.typed(params.defaults()).hard is False
     assert cfg.flat() == p
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.k1 = 2.0
     with pytest.raises(KeyError):
         cfg["observer.ukf"]                                      # a group, not a value
+
+
+def test_a_config_is_typed_once_and_changed_only_through_checked_copies():
+    import pickle
+    p = params.load(CONFIG)
+    cfg = params.config(p)
+    assert params.config(cfg) is cfg                     # passed on as it is, not typed again
+    assert cfg.get("observer.ukf.measure") == "raw" and cfg.get("ros.mode", "none") == "none"
+    q = cfg.updated({"observer.method": "ukf", "k1": 2})
+    assert q.observer.method == "ukf" and q.k1 == 2.0 and isinstance(q.k1, float)
+    assert cfg.observer.method == p["observer.method"] and cfg.k1 == p["k1"]
+    with pytest.raises(params.ParameterError) as e:
+        cfg.updated({"sensors.model": "none"})
+    assert e.value.name == "sensors.model"
+    assert pickle.loads(pickle.dumps(q)).flat() == q.flat()    # a dask chunk carries one
+
+
+def test_the_derived_quantities_are_computed_once_per_config(monkeypatch):
+    """One Bridge (observer, fusion front end, schedule, units) computes T once."""
+    from wip_observer_node.core_bridge import Bridge
+    calls = []
+    real = params.time_unit_s
+    monkeypatch.setattr(params, "time_unit_s", lambda *a: calls.append(a) or real(*a))
+    cfg = ros_params.typed(ros_params.load(CONFIG, ["observer.method=ukf"]))
+    Bridge(cfg, {"imu": "wip/imu", "accel": "wip/accel", "paper_accel": "wip/paper_accel",
+                 "wheel": "wip/wheel/joint_states"})
+    assert len(calls) == 1
+
+
+def test_the_code_reads_parameters_as_typed_groups_only():
+    """No p["model"] beside cfg.model: outside the tables themselves, no parameter is read
+    from a mapping by its dotted name, and the time unit is the Config's."""
+    import ast
+    import pathlib
+    names = set(ros_params.SPECS)
+    src = pathlib.Path(__file__).resolve().parents[1] / "src"
+    found = []
+    for f in sorted(src.rglob("*.py")):
+        if f.name in ("params.py", "ros_params.py"):
+            continue
+        tree = ast.parse(f.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant) \
+                    and node.slice.value in names \
+                    and ast.unparse(node.value) in ("p", "cfg", "self.p", "self.cfg"):
+                found.append(f"{f.name}:{node.lineno} {ast.unparse(node)}")
+            if isinstance(node, ast.Attribute) and node.attr == "time_unit_s":
+                found.append(f"{f.name}:{node.lineno} time_unit_s")
+    assert found == []
 
 
 def test_each_node_declares_only_the_groups_it_reads():

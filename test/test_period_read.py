@@ -102,7 +102,7 @@ def values(est) -> tuple:
 def on_arrival(b: Bridge, stream, commands) -> list:
     """Each message taken as it arrives; a check max_wait + margin after each instant."""
     out = []
-    wait = int(b.p["observer.fusion.max_wait"] * 1e9) + MARGIN_NS
+    wait = int(b.cfg.observer.fusion.max_wait * 1e9) + MARGIN_NS
     events = [(a, 0, i) for i, (a, *_rest) in enumerate(stream)]
     events += [(t, 1, u) for t, u in commands]
     heapq.heapify(events)
@@ -164,7 +164,7 @@ def node_reader(b: Bridge, stream, commands) -> list:
         clock[0] += int(round(s * 1e9))
 
     sensors.wait = wait
-    pr = PeriodRead(b.period_ns, int(b.p["observer.fusion.max_wait"] * 1e9), 10**6)
+    pr = PeriodRead(b.period_ns, int(b.cfg.observer.fusion.max_wait * 1e9), 10**6)
     reader = PeriodReader(
         b, pr, sensors, command_queue,
         take_sensor=lambda role, e, now: b.sensor(role, e[2], now, *e[3:]),

@@ -37,7 +37,7 @@ def realtime_feed(over, rate_hz, seconds, plant_lag_s=0.0, jitter_s=0.0, seed=0,
     a period.
     """
     p = params.load(CONFIG, list(over))
-    T = params.time_unit_s(p)
+    T = params.config(p).T
     n_sub = max(1, round(p["dt"] * T * rate_hz))
     sub = p["dt"] / n_sub
     plant = Plant(dict(p, dt=sub, h=min(p["h"], sub)))

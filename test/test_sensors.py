@@ -8,7 +8,7 @@ import pytest
 
 from wip_core import params
 from wip_core.dynamics.model import TrueSample
-from wip_core.params import time_unit_s
+
 from wip_core.sensing.sensors import CHANNELS, make_sensors
 from conftest import CONFIG
 
@@ -94,7 +94,7 @@ def test_datasheet_gyro_and_accelerometer_match_their_declared_variance(definiti
 def test_datasheet_figures_from_the_datasheets():
     p = load_params("sensors.model=datasheet")
     v = make_sensors(p).variances()
-    T = time_unit_s(p)
+    T = params.config(p).T
     # MPU-6000: 0.005 deg/s/sqrt(Hz) over 42 Hz and a 16-bit word over +-500 deg/s
     g_sd = math.sqrt(0.005 ** 2 * 42 + (1000 / 65536) ** 2 / 12)
     assert math.sqrt(v["gyro"]) == pytest.approx(math.radians(g_sd) * T, rel=1e-12)
@@ -108,7 +108,7 @@ def test_datasheet_figures_from_the_datasheets():
 def test_gyro_offset_shows_up_as_the_bias():
     p = load_params("sensors.model=datasheet", "sensors.gyro.bias_dps=2.0")
     e, var = errors(p, random_samples(4000))
-    bias = math.radians(2.0) * time_unit_s(p)
+    bias = math.radians(2.0) * params.config(p).T
     sd = math.sqrt(var[0, 0])
     assert abs(e[:, 0].mean() - bias) < Z * sd / math.sqrt(len(e))
 
@@ -116,7 +116,7 @@ def test_gyro_offset_shows_up_as_the_bias():
 def test_datasheet_readings_are_quantized():
     p = load_params("sensors.model=datasheet", "sensors.accel_definition=body")
     sens = make_sensors(p)
-    T = time_unit_s(p)
+    T = params.config(p).T
     for s in random_samples(500):
         r = sens.read(s)
         code = math.degrees(r.gyro / T) / sens.g_lsb
@@ -135,7 +135,7 @@ def sample(alpha_dot=0.0, alpha=0.0, add=0.0, bdd=0.0, beta=0.0, beta_dot=0.0, t
 def test_gyro_saturates_at_full_scale_with_a_flag():
     p = load_params("sensors.model=datasheet", "sensors.gyro.noise_density=0.0")
     sens = make_sensors(p)
-    T = time_unit_s(p)
+    T = params.config(p).T
     fs = math.radians(500.0) * T                # full scale in rad per time unit
     top = (2 ** 15 - 1) * sens.g_lsb
     r = sens.read(sample(alpha_dot=1.2 * fs))

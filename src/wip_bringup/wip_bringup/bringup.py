@@ -337,9 +337,9 @@ def bring_up(manager: Manager, children: list, stop: threading.Event, timeout: f
     return None
 
 
-def format_summary(p: dict, s: dict, wall: float) -> str:
+def format_summary(cfg: params.Config, s: dict, wall: float) -> str:
     pl, ob, pid = s.get("plant") or {}, s.get("observer") or {}, s.get("pid") or {}
-    T = params.time_unit_s(p)
+    T = params.config(cfg).T
     lines = []
     if pl and "periods" not in pl:
         lines.append(f"wip-bringup: mode={pl['mode']}: the plant was never configured")
@@ -430,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def load_params(args):
+def load_config(args):
     """Return (the parameters, the overrides given); ParameterError naming what is wrong."""
     overrides = list(args.set)
     if args.mode:
@@ -441,11 +441,11 @@ def load_params(args):
         overrides.append(f"seed={args.seed}")
     if args.foxglove and not any(o.startswith("ros.markers_hz=") for o in overrides):
         overrides.append(f"ros.markers_hz={FOXGLOVE_MARKERS_HZ!r}")
-    p = ros_params.load(args.config, overrides)
+    cfg = ros_params.typed(ros_params.load(args.config, overrides))
     for r in args.remap:
         if ":=" not in r:
             raise params.ParameterError("--remap", r, "FROM:=TO")
-    scheduling.check(p)
+    scheduling.check(cfg)
     if args.record and os.path.exists(args.record):
         raise params.ParameterError("--record", args.record, "a bag folder that does not "
                                     "exist yet (wip-record does not overwrite)")
@@ -453,12 +453,12 @@ def load_params(args):
         if path:
             output_folder(path, "wip-bringup", option)
     from wip_core.control.stability import check_gains     # numba: after the arguments
-    gains = check_gains(p)
-    if not gains.stable and not p["allow_unstable_gains"]:
-        raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+    gains = check_gains(cfg)
+    if not gains.stable and not cfg.allow_unstable_gains:
+        raise params.ParameterError("k1, k2, k3", (cfg.k1, cfg.k2, cfg.k3),
                                     f"gains with a stable loop: {gains.reason} (set "
                                     "allow_unstable_gains for experiments)")
-    return p, overrides
+    return cfg, overrides
 
 
 def start_recorder(args, mode: str, env: dict, stop: threading.Event) -> Child:
@@ -475,13 +475,13 @@ def start_recorder(args, mode: str, env: dict, stop: threading.Event) -> Child:
     return recorder
 
 
-def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
+def run(args, cfg: params.Config, cl: dict, stop: threading.Event) -> tuple:
     """Start the recorder and the nodes, bring them up, spin until the plant ends.
 
     cl: the parameters that differ from the file (on each node's command line). Return the
     children (the recorder last, if any) and why the bring-up failed (None: it did not).
     """
-    mode = p["ros.mode"]
+    mode = cfg.ros.mode
     env = child_env()
     children: list[Child] = []
     recorder = manager = failed = None
@@ -502,7 +502,7 @@ def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
             children.append(Child(role, node_argv(module, role, args.config, cl, args.remap,
                                                   mode, extra), env, not args.quiet))
         plant = children[0]
-        failed = bring_up(manager, children, stop, p["ros.startup_timeout"])
+        failed = bring_up(manager, children, stop, cfg.ros.startup_timeout)
         if failed is None and args.foxglove:
             # Only now: a client's subscriptions are not taken for the nodes' own peers.
             children.append(Child("foxglove", [sys.executable, "-m", "wip_foxglove.cli",
@@ -531,15 +531,16 @@ def run(args, p: dict, cl: dict, stop: threading.Event) -> tuple:
     return children, failed
 
 
-def report(args, p: dict, children: list, failed: str | None, wall: float) -> int:
+def report(args, cfg: params.Config, children: list, failed: str | None,
+           wall: float) -> int:
     """Print the summary and the verdict; return the exit code."""
     summaries = {c.role: c.summary for c in children}
     recorder = next((c for c in children if c.role == "record"), None)
     rec_failed = None
     if recorder is not None:
         rec_failed = recording_line(recorder.summary, recorder.proc.returncode, args.record,
-                                    p["ros.mode"] == "lockstep", params.time_unit_s(p))
-    print(format_summary(p, summaries, wall), flush=True)
+                                    cfg.ros.mode == "lockstep", cfg.T)
+    print(format_summary(cfg, summaries, wall), flush=True)
     if rec_failed:
         print(rec_failed, flush=True)
     if failed:
@@ -564,13 +565,13 @@ def main(argv=None) -> int:
         reexec_in_netns(argv)
     args.config = args.config or default_config()
     try:
-        p, overrides = load_params(args)
+        cfg, overrides = load_config(args)
     except params.ParameterError as e:
         print(f"wip-bringup: {e}", file=sys.stderr)
         return 2
     # What differs from the file goes on the command line, so the nodes see the same values.
     given = dict(params.parse_override(o) for o in overrides)
-    cl = {k: p[k] for k in given}
+    cl = {k: cfg[k] for k in given}
     stop = threading.Event()
 
     def on_signal(signum, frame):
@@ -579,11 +580,11 @@ def main(argv=None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
     try:
-        children, failed = run(args, p, cl, stop)
+        children, failed = run(args, cfg, cl, stop)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    return report(args, p, children, failed, time.monotonic() - t0)
+    return report(args, cfg, children, failed, time.monotonic() - t0)
 
 
 if __name__ == "__main__":

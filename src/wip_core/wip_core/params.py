@@ -6,8 +6,9 @@ The ROS layer's own ros.* parameters are declared in wip_ros.ros_params; here th
 foreign names, passed over.
 
 Each name belongs to one group (GROUPS: model, control, initial, sensors, observer), and
-``typed(values)`` gives a validated set as nested frozen dataclasses, ``cfg.observer.ukf
-.accel_noise``, with the derived quantities (T, substeps, hard) computed once.
+``typed(values)`` gives a validated set as nested frozen dataclasses (a Config), ``cfg.observer
+.ukf.accel_noise``, with the derived quantities (T, substeps, hard) computed once. The core
+reads its parameters that way only; ``config(values)`` types a flat mapping on entry.
 """
 from __future__ import annotations
 
@@ -309,10 +310,9 @@ SPECS: dict[str, Spec] = {s.name: s for s in [
 
 
 # -- quantities derived from the parameters, defined once ------------------------------------
-def time_unit_s(p) -> float:
+def time_unit_s(wheel_radius: float, rho: float, gamma: float, g: float) -> float:
     """Return the model's time unit T in seconds: sqrt(l / (gamma g)), l = wheel_radius / rho."""
-    length = p["wheel_radius"] / p["rho"]
-    return math.sqrt(length / (p["gamma"] * p["g"]))
+    return math.sqrt(wheel_radius / rho / (gamma * g))
 
 
 def substeps(span: float, h: float) -> int:
@@ -481,6 +481,13 @@ class _Group:
             raise KeyError(dotted)
         return v
 
+    def get(self, dotted: str, default: Any = None) -> Any:
+        """Return the value of a dotted name, or default where this set does not hold it."""
+        try:
+            return self[dotted]
+        except KeyError:
+            return default
+
     def flat(self, prefix: str = "") -> dict[str, Any]:
         out = {}
         for k, v in vars(self).items():
@@ -493,20 +500,36 @@ class _Group:
         return out
 
 
-class _Root(_Group):
-    """The derived quantities, computed once from the groups that hold them."""
+class Config(_Group):
+    """A set of parameters as typed groups (typed, config), with the derived quantities.
+
+    The derived quantities are computed once, at first use, from the groups that hold them.
+    """
 
     @cached_property
     def T(self) -> float:                       # noqa: N802 (the paper's symbol)
-        return time_unit_s(self)
+        return time_unit_s(self.wheel_radius, self.rho, self.gamma, self.g)
 
     @cached_property
     def substeps(self) -> int:
-        return substeps(self["dt"], self["h"])
+        return substeps(self.dt, self.h)
 
     @cached_property
     def hard(self) -> bool:
-        return is_hard(self["model"])
+        return is_hard(self.model)
+
+    def __reduce__(self):
+        # The classes are made at run time (make_dataclass): a copy is typed anew on the other
+        # side (a dask worker's chunk).
+        return config, (self.flat(),)
+
+    def updated(self, changes: dict[str, Any], specs: dict | None = None) -> "Config":
+        """Return a copy with changes (dotted names), each checked against its Spec."""
+        specs = SPECS if specs is None else specs
+        values = self.flat()
+        for name, v in changes.items():
+            values[name] = specs[name].check(v) if name in specs else v
+        return typed(values, specs)
 
 
 _DERIVED = ("T", "substeps", "hard")
@@ -528,8 +551,9 @@ def _build(cls_name: str, tree: dict, values: dict, specs: dict, root: bool):
     key = (cls_name, tuple(sorted(_leaves(tree))))
     cls = _CLASSES.get(key)
     if cls is None:
-        fields = [(k, object if isinstance(v, dict) else specs[v].type) for k, v in tree.items()]
-        cls = make_dataclass(cls_name, fields, bases=(_Root if root else _Group,), frozen=True)
+        fields = [(k, specs[v].type if isinstance(v, str) and v in specs else object)
+                  for k, v in tree.items()]
+        cls = make_dataclass(cls_name, fields, bases=(Config if root else _Group,), frozen=True)
         _CLASSES[key] = cls
     args = {}
     for k, v in tree.items():
@@ -559,3 +583,12 @@ def typed(values: dict[str, Any], specs: dict | None = None, name: str = "Params
     """
     specs = SPECS if specs is None else specs
     return _build(name, _tree(values), values, specs, True)
+
+
+def config(values) -> Config:
+    """Return values as a Config: itself if it is one, else typed(values).
+
+    The core's constructors and functions take a Config (a node's or a tool's, built once);
+    a flat mapping of validated values (params.load, a test's dict) is typed here, on entry.
+    """
+    return values if isinstance(values, Config) else typed(values)

@@ -25,6 +25,7 @@ from math import isfinite
 
 import numpy as np
 
+from wip_core import params
 from wip_ros import wire
 from wip_ros.wire import Rejected
 from wip_core.estimation import COVARIANCE_ORDER, make_observer
@@ -34,35 +35,36 @@ from wip_core.sensing.timing import Schedule
 
 
 class Bridge:
-    def __init__(self, p: dict, topics: dict):
-        """Set up the bridge from params p and the node's input topics.
+    def __init__(self, cfg: params.Config, topics: dict):
+        """Set up the bridge from the node's parameters cfg and its input topics.
 
         topics: the node's input topic names by role ('imu', 'accel', 'paper_accel',
         'wheel'), as the front end reports them.
         """
-        self.p = p
-        self.units = wire.Units.from_params(p)
-        self.obs = make_observer(p)
+        cfg = params.config(cfg)
+        self.cfg = cfg
+        self.units = wire.Units.from_params(cfg)
+        self.obs = make_observer(cfg)
         self.uses_true_state = self.obs.needs_truth
-        self.fe = None if self.uses_true_state else FusionFrontEnd(p, self.obs)
+        self.fe = None if self.uses_true_state else FusionFrontEnd(cfg, self.obs)
         self.takes_command = self.obs.takes_command
-        self.dt = p["dt"]
+        self.dt = cfg.dt
         self.T = self.units.T
         self.period_ns = int(round(self.dt * self.T * 1e9))
         self.ns_per_unit = self.T * 1e9
-        self.lockstep = p["ros.mode"] == "lockstep"
+        self.lockstep = cfg.ros.mode == "lockstep"
         self.first_ns = 0 if self.lockstep else None
-        self.paper = p["sensors.accel_definition"] == "paper"
+        self.paper = cfg.sensors.accel_definition == "paper"
         self.topics = topics
-        self.clock = ControlClock(self.dt, p["observer.fusion.max_wait"] / self.T)
+        self.clock = ControlClock(self.dt, cfg.observer.fusion.max_wait / self.T)
         self.k = 0                          # lockstep: the next instant to estimate
         self.arrived = {r: 0 for r in topics}
-        self.schedule = Schedule(p)
+        self.schedule = Schedule(cfg)
         self.expected = self._expected()
         self.commands = 0
         self.latest = 0.0                   # lockstep: the newest stamp, the front end's now
-        self.drop_rate = p["ros.sensor_drop_rate"]
-        self._drop_rng = {r: np.random.default_rng([p["seed"], 0x5EED, i])
+        self.drop_rate = cfg.ros.sensor_drop_rate
+        self._drop_rng = {r: np.random.default_rng([cfg.seed, 0x5EED, i])
                           for i, r in enumerate(topics)}
         self.dropped = {r: 0 for r in topics}
         self._sa = None                     # units.accel_scales, once asked for
@@ -79,7 +81,7 @@ class Bridge:
 
     def describe(self) -> str:
         src = "the true state" if self.uses_true_state else "the sensor topics"
-        return f"{self.p['observer.method']} ({type(self.obs).__name__}) on {src}"
+        return f"{self.cfg.observer.method} ({type(self.obs).__name__}) on {src}"
 
     def slip_diagnostics(self) -> dict:
         """Return the slip detector's counters (UKF/EKF), else nothing."""
@@ -257,5 +259,5 @@ class Bridge:
         return self.obs.update(TrueSample(t=math.nan, **kw))
 
 
-def make_bridge(p: dict, topics: dict) -> Bridge:
-    return Bridge(p, topics)
+def make_bridge(cfg: params.Config, topics: dict) -> Bridge:
+    return Bridge(cfg, topics)

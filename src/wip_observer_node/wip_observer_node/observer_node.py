@@ -56,11 +56,10 @@ class ObserverNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_observer")
-        p = self.p = declare(self, self.role)
-        cfg = self.cfg = ros_params.typed(p)
+        cfg = self.cfg = ros_params.typed(declare(self, self.role))
         self.mode = cfg.ros.mode
         self.names = {r: self.resolve_topic_name(t) for r, (_, t) in INPUTS.items()}
-        self.bridge = core_bridge.make_bridge(p, self.names)
+        self.bridge = core_bridge.make_bridge(cfg, self.names)
         self.rejects = Throttled(self.get_logger())
         self.intake = Intake(cfg, self.bridge.units, self.names, self.rejects,
                              self.get_logger().error)
@@ -82,7 +81,7 @@ class ObserverNode(ManagedNode):
 
     def configure(self) -> None:
         from wip_core.harness.loop import warm_up     # the loop's code, loaded when configured
-        warm(lambda: warm_up(self.p), " for the observer", self.get_logger().info)
+        warm(lambda: warm_up(self.cfg), " for the observer", self.get_logger().info)
         q = contract.pub_qos(self.mode)
         self.pub_est = self.create_lifecycle_publisher(JointState, contract.ESTIMATE, q)
         self.pub_cov = self.create_lifecycle_publisher(
@@ -90,7 +89,7 @@ class ObserverNode(ManagedNode):
 
     def activate(self) -> None:
         if self.activations > 1:
-            self.bridge = core_bridge.make_bridge(self.p, self.names)
+            self.bridge = core_bridge.make_bridge(self.cfg, self.names)
         self.status.activated()
         self.inputs = ObserverInputs(self, self.bridge, self.phased, self._steady)
 

@@ -26,15 +26,16 @@ from wip_core.control.stability import check_gains
 from wip_ros.wire import OK, WARN, Rejected, check_stamp
 
 
-def allowed_gains(p: dict, warn):
-    """Check the linearised loop of p's gains (wip_core.control.stability); return the check.
+def allowed_gains(cfg: params.Config, warn):
+    """Check the linearised loop of cfg's gains (wip_core.control.stability); return the check.
 
     ParameterError if unstable and not allow_unstable_gains; allowed, warn(reason).
     """
-    g = check_gains(p)
+    cfg = params.config(cfg)
+    g = check_gains(cfg)
     if not g.stable:
-        if not p["allow_unstable_gains"]:
-            raise params.ParameterError("k1, k2, k3", (p["k1"], p["k2"], p["k3"]),
+        if not cfg.allow_unstable_gains:
+            raise params.ParameterError("k1, k2, k3", (cfg.k1, cfg.k2, cfg.k3),
                                         f"gains with a stable loop: {g.reason} (set "
                                         "allow_unstable_gains for experiments)")
         warn(f"allow_unstable_gains: {g.reason}")

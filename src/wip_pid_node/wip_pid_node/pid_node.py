@@ -45,16 +45,16 @@ class PidNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_pid")
-        p = self.p = declare(self, self.role, MUTABLE)
-        cfg = self.cfg = ros_params.typed(p)
+        values = self.values = declare(self, self.role, MUTABLE)    # kept current by on_update
+        cfg = self.cfg = ros_params.typed(values)
         self.mode = cfg.ros.mode
-        self.units = wire.Units.from_params(p)
+        self.units = wire.Units.from_params(cfg)
         self.guard = EstimateGuard(int(round(cfg.dt * self.units.T * 1e9)),
                                    int(round(cfg.ros.future_tolerance * 1e9)),
                                    cfg.ros.max_rate * self.units.T,   # rad/s -> model units
                                    cfg.ros.watchdog_timeout)
-        self.gains = self.check_gains(p)
-        self.pid = DiscretePID.from_params(p)
+        self.gains = self.check_gains(cfg)
+        self.pid = DiscretePID.from_params(cfg)
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
         self.commands = 0
@@ -68,10 +68,10 @@ class PidNode(ManagedNode):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(cfg.ros.diagnostics_period, self.publish_diagnostics,
                           clock=self._steady)
-        on_update(self, self.p, self.apply, self.check_gains)
+        on_update(self, values, self.apply, self.check_gains)
 
-    def check_gains(self, p: dict):
-        return allowed_gains(p, self.get_logger().warning)
+    def check_gains(self, cfg):
+        return allowed_gains(cfg, self.get_logger().warning)
 
     def configure(self) -> None:
         self.pub_cmd = self.create_lifecycle_publisher(Float64MultiArray, contract.COMMAND,
@@ -122,8 +122,8 @@ class PidNode(ManagedNode):
         for k in ("k1", "k2", "k3", "torque_limit"):
             if k in changed:
                 setattr(self.pid, k, changed[k])
-        self.cfg = ros_params.typed(self.p)
-        self.gains = check_gains(self.p)    # allowed: on_update checked it
+        self.cfg = ros_params.typed(self.values)
+        self.gains = check_gains(self.cfg)    # allowed: on_update checked it
         if "ros.watchdog_timeout" in changed:
             self.guard.timeout_ns = changed["ros.watchdog_timeout"] * 1e9
             if self._watchdog is not None:

@@ -103,7 +103,7 @@ class ManagedNode(LifecycleNode):
 
     def autostart(self) -> bool:
         """ros.autostart: configure and activate now. False if a transition failed."""
-        if not self.p["ros.autostart"]:
+        if not self.cfg.ros.autostart:
             self.get_logger().info("unconfigured: waiting for lifecycle transitions")
             return True
         return (self.trigger_configure() == SUCCESS and self.trigger_activate() == SUCCESS)

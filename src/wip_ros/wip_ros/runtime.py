@@ -213,7 +213,7 @@ def run(make_node, name: str, argv=None) -> int:
         try:
             check_command_line(argv)
             node = make_node()
-            sched = scheduling.apply(node.p, getattr(node, "role", None))
+            sched = scheduling.apply(node.cfg, getattr(node, "role", None))
         except params.ParameterError as e:
             print(f"{name}: {e}", file=sys.stderr, flush=True)
             return 2

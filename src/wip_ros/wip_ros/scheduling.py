@@ -25,12 +25,13 @@ def _threads() -> list[int]:
 CHAIN_RANK = {"plant": 0, "observer": 1, "pid": 2}
 
 
-def check(p: dict) -> None:
+def check(cfg: params.Config) -> None:
     """Raise ParameterError if ros.cpu names a CPU this process may not use.
 
     wip-bringup calls it before it starts anything; a node calls it through apply.
     """
-    cpu = p["ros.cpu"]
+    cfg = params.config(cfg)
+    cpu = cfg.ros.cpu
     if cpu < 0:
         return
     try:
@@ -42,15 +43,16 @@ def check(p: dict) -> None:
                                     f"use: {sorted(allowed)}")
 
 
-def apply(p: dict, role: str | None = None) -> dict:
-    """Pin and prioritise this process as p asks.
+def apply(cfg: params.Config, role: str | None = None) -> dict:
+    """Pin and prioritise this process as cfg asks.
 
     role (CHAIN_RANK) raises the priority by the node's place in the loop. Returns what took
     effect, for the summary: {"cpu": int, "realtime_priority": int, "refused": str}. An
     impossible request (a CPU this machine lacks) raises ParameterError.
     """
+    cfg = params.config(cfg)
     out = {"cpu": -1, "realtime_priority": 0, "refused": ""}
-    cpu, prio = p["ros.cpu"], p["ros.realtime_priority"]
+    cpu, prio = cfg.ros.cpu, cfg.ros.realtime_priority
     if prio > 0:
         prio += CHAIN_RANK.get(role, 0)
     refused = []
@@ -60,7 +62,7 @@ def apply(p: dict, role: str | None = None) -> dict:
         except (AttributeError, OSError) as e:
             refused.append(f"ros.cpu: {e}")
         else:
-            check(p)
+            check(cfg)
             for tid in _threads():
                 try:
                     os.sched_setaffinity(tid, {cpu})

@@ -16,8 +16,8 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 
 # the levels every status reports
+from wip_core import params
 from wip_core.levels import ERROR, OK, WARN  # noqa: F401
-from wip_core.params import time_unit_s
 
 
 class Rejected(ValueError):
@@ -110,14 +110,15 @@ class Units:
     rho: float
 
     @classmethod
-    def from_params(cls, p: dict) -> "Units":
-        """Units of p: the model group, ros.torque_scale, sensors.accel_definition if p has it."""
-        length = p["wheel_radius"] / p["rho"]
-        T = time_unit_s(p)
-        defn = p.get("sensors.accel_definition")
-        return cls(p["wheel_radius"], length, p["g"], p["gamma"], T,
-                   p["ros.torque_scale"],
-                   None if defn is None else defn == "body", p["rho"])
+    def from_params(cls, cfg: params.Config) -> "Units":
+        """Units of cfg: the model group, ros.torque_scale, sensors.accel_definition if held."""
+        cfg = params.config(cfg)
+        length = cfg.wheel_radius / cfg.rho
+        T = cfg.T
+        defn = cfg.get("sensors.accel_definition")
+        return cls(cfg.wheel_radius, length, cfg.g, cfg.gamma, T,
+                   cfg.ros.torque_scale,
+                   None if defn is None else defn == "body", cfg.rho)
 
     @cached_property
     def accel_scales(self) -> tuple[float, float]:

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
+
 SURFACE_HALF_SPAN = 1.5     # the surface drawn this far [units of l] either side of the wheel
 SURFACE_POINTS = 61
 WHEEL_WIDTH = 0.4           # [units of r]
@@ -59,14 +61,15 @@ class Surface:
     sequence of angles.
     """
 
-    def __init__(self, p: dict, radius: float):
+    def __init__(self, cfg: params.Config, radius: float):
+        cfg = params.config(cfg)
         self.r = radius
-        self.kind = p["surface.kind"]
-        self.z0 = p["surface.z0"]
-        self.a, self.k, self.phase = (p["surface.amplitude"], p["surface.wavenumber"],
-                                      p["surface.phase"])
-        self.breaks = np.asarray(p["surface.breaks"], dtype=float)
-        self.values = np.asarray(p["surface.values"], dtype=float)
+        self.kind = cfg.surface.kind
+        self.z0 = cfg.surface.z0
+        self.a, self.k, self.phase = (cfg.surface.amplitude, cfg.surface.wavenumber,
+                                      cfg.surface.phase)
+        self.breaks = np.asarray(cfg.surface.breaks, dtype=float)
+        self.values = np.asarray(cfg.surface.values, dtype=float)
         self.step = min(0.05, 2.0 * math.pi / max(abs(self.k), 1e-12) / 20.0)
         z = float(self.z(0.0))
         self._origin = np.array([-radius * math.sin(z), radius * math.cos(z)])
@@ -139,12 +142,13 @@ class Surface:
 
 
 class RobotShape:
-    """The robot of parameters p: geometry(s, t_s) for a wip_core.dynamics.model.TrueSample."""
+    """The robot of parameters cfg: geometry(s, t_s) for a wip_core.dynamics.model.TrueSample."""
 
-    def __init__(self, p: dict):
-        self.r = p["wheel_radius"]
-        self.rod = self.r / p["rho"]                             # l
-        self.surface = Surface(p, self.r)
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.r = cfg.wheel_radius
+        self.rod = self.r / cfg.rho                             # l
+        self.surface = Surface(cfg, self.r)
         self.half_span = SURFACE_HALF_SPAN * self.rod / self.r   # in wheel angle
 
     def geometry(self, s, t_s: float) -> RobotGeometry:

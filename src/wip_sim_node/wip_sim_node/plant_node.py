@@ -41,15 +41,14 @@ class PlantNode(ManagedNode):
 
     def __init__(self):
         super().__init__("wip_plant")
-        p = self.p = declare(self, self.role)
-        cfg = self.cfg = ros_params.typed(p)
+        cfg = self.cfg = ros_params.typed(declare(self, self.role))
         self.mode = cfg.ros.mode
         if self.mode == "realtime":
             # The sample loop runs in its own thread, beside the executor's (the C++ events
             # executor: it releases the GIL while it waits). A short switch interval hands the
             # GIL to the woken loop thread promptly.
             sys.setswitchinterval(2e-4)
-        self.units = wire.Units.from_params(p)
+        self.units = wire.Units.from_params(cfg)
         self.guard = CommandGuard(qualify(cfg.ros.controller, self.get_namespace()))
         self.rejects = Throttled(self.get_logger())
         self.usage = Usage()
@@ -63,16 +62,16 @@ class PlantNode(ManagedNode):
 
     def configure(self) -> None:
         from wip_core.harness.loop import warm_up     # the loop's code, loaded when configured
-        p = self.p
-        warm(lambda: warm_up({**p, "observer.method": "exact"}), " for the plant",
+        cfg = self.cfg
+        warm(lambda: warm_up(cfg.updated({"observer.method": "exact"})), " for the plant",
              self.get_logger().info)
-        self.topics = PlantTopics(self, p, self.mode, lambda: self.pacing.tick(), self.end,
+        self.topics = PlantTopics(self, cfg, self.mode, lambda: self.pacing.tick(), self.end,
                                   self.get_logger().warning)
         self.commands = CommandInput(self, self.guard, self.mode, self.units,
-                                     self.cfg.torque_limit, self.rejects, self._steady,
+                                     cfg.torque_limit, self.rejects, self._steady,
                                      self.publish_diagnostics, self.on_command)
-        self.runner = PlantRunner(p, self.mode, self.topics)
-        self.pacing = pacing(self.mode, self.runner, self.cfg.ros.command_timeout, self,
+        self.runner = PlantRunner(cfg, self.mode, self.topics)
+        self.pacing = pacing(self.mode, self.runner, cfg.ros.command_timeout, self,
                              self._steady)
         self.get_logger().info(f"{self.runner.describe()} torque from "
                                f"{self.guard.controller or 'any publisher'}")

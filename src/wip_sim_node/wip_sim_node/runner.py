@@ -27,6 +27,7 @@ import threading
 import time
 from typing import Protocol
 
+from wip_core import params
 from wip_ros import wire
 from wip_ros.wire import SiSample
 from wip_core.dynamics.model import Plant, TrueSample
@@ -48,33 +49,36 @@ class Outputs(Protocol):
     def warn(self, message: str) -> None: ...                      # for the node's log
 
 
-def sample_count(p: dict, mode: str) -> int:
+def sample_count(cfg: params.Config, mode: str) -> int:
     """Plant steps per control period: one in lockstep, the sensor rate's in realtime."""
+    cfg = params.config(cfg)
     if mode != "realtime":
         return 1
-    return max(1, round(p["dt"] * wire.Units.from_params(p).T * p["ros.sensor_rate_hz"]))
+    return max(1, round(cfg.dt * wire.Units.from_params(cfg).T * cfg.ros.sensor_rate_hz))
 
 
 class PlantRunner:
-    def __init__(self, p: dict, mode: str, out: Outputs, clock=time.monotonic,
+    def __init__(self, cfg: params.Config, mode: str, out: Outputs, clock=time.monotonic,
                  wall_ns=time.time_ns, sleep=time.sleep):
-        self.p, self.mode, self.out = p, mode, out
+        cfg = params.config(cfg)
+        self.cfg, self.mode, self.out = cfg, mode, out
         self._clock, self._wall_ns, self._sleep = clock, wall_ns, sleep
-        self.n_sub = sample_count(p, mode)
-        sub_dt = p["dt"] / self.n_sub
-        self.plant = Plant(dict(p, dt=sub_dt, h=min(p["h"], sub_dt)) if self.n_sub > 1 else p)
-        self.sensors = SensorPath(p, sub_dt)
+        self.n_sub = sample_count(cfg, mode)
+        sub_dt = cfg.dt / self.n_sub
+        self.plant = Plant(cfg.updated({"dt": sub_dt, "h": min(cfg.h, sub_dt)})
+                           if self.n_sub > 1 else cfg)
+        self.sensors = SensorPath(cfg, sub_dt)
         self.T = self.sensors.units.T
-        self.period_s = p["dt"] * self.T
+        self.period_s = cfg.dt * self.T
         self.sample_s = self.period_s / self.n_sub
-        self.periods = int(round(p["ros.duration"] / p["dt"])) if p["ros.duration"] > 0 else -1
-        schedule = Schedule(p)
+        self.periods = int(round(cfg.ros.duration / cfg.dt)) if cfg.ros.duration > 0 else -1
+        schedule = Schedule(cfg)
         self.drivers = not schedule.synchronous
         self.sampler = Sampler(schedule, self.plant, self.sensors.read) if self.drivers else None
-        self.zero_after = p["ros.torque_zero_after"]
+        self.zero_after = cfg.ros.torque_zero_after
         self._trace = None
-        if p["ros.trace_csv"]:
-            self._trace = open(p["ros.trace_csv"], "w", encoding="utf-8")
+        if cfg.ros.trace_csv:
+            self._trace = open(cfg.ros.trace_csv, "w", encoding="utf-8")
             self._trace.write(",".join(TRACE_COLUMNS) + "\n")
         # counters
         self.deadline_misses = 0    # realtime: a period without a new command
@@ -139,7 +143,7 @@ class PlantRunner:
             return False
         self.waiting = False
         self.timeouts += 1
-        self.out.warn(f"no command within {self.p['ros.command_timeout']} s at "
+        self.out.warn(f"no command within {self.cfg.ros.command_timeout} s at "
                       f"t={self._sample.t:g}: holding the last one ({self.timeouts} timeouts)")
         u = self.plant.u
         if self._sample.t * self.T - self._last_cmd_plant_t > self.zero_after:
@@ -168,7 +172,7 @@ class PlantRunner:
         self.trace(s, u)
         if self._ended(s):
             return
-        self._inside = self.advance(u, (self.plant.periods + 1) * self.p["dt"])
+        self._inside = self.advance(u, (self.plant.periods + 1) * self.cfg.dt)
         self._publish_period()
 
     # -- realtime ------------------------------------------------------------------------------
@@ -285,7 +289,7 @@ class PlantRunner:
     def _ended(self, s) -> bool:
         if self.plant.fallen():
             self.fallen = True
-            self.fall_at = {"t": s.t, "alpha": s.alpha, "fall_limit": self.p["fall_limit"]}
+            self.fall_at = {"t": s.t, "alpha": s.alpha, "fall_limit": self.cfg.fall_limit}
         elif not (self.periods >= 0 and self.plant.periods >= self.periods * self.n_sub):
             return False
         self.over = True
@@ -295,7 +299,7 @@ class PlantRunner:
     def describe(self) -> str:
         return (f"mode={self.mode} period={self.period_s * 1e3:.3f} ms "
                 f"samples/period={self.n_sub} (sensor rate {1.0 / self.sample_s:.1f} Hz) "
-                f"T={self.T:.6g} s sensors={self.p['sensors.model']}")
+                f"T={self.T:.6g} s sensors={self.cfg.sensors.model}")
 
     def close(self) -> None:
         if self._trace:

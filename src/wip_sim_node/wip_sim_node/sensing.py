@@ -9,19 +9,21 @@ from __future__ import annotations
 
 import math
 
+from wip_core import params
 from wip_core.sensing import sensors
 from wip_ros import wire
 
 
 class SensorPath:
-    def __init__(self, p: dict, sample_dt: float):
+    def __init__(self, cfg: params.Config, sample_dt: float):
         """sample_dt: model time between two reads (the differenced encoder's variance)."""
-        self.units = wire.Units.from_params(p)
+        cfg = params.config(cfg)
+        self.units = wire.Units.from_params(cfg)
         self.sample_dt = sample_dt
-        self.suite = sensors.make_sensors(p)
-        self.paper = p["sensors.accel_definition"] == "paper"
+        self.suite = sensors.make_sensors(cfg)
+        self.paper = cfg.sensors.accel_definition == "paper"
         # A driver-timed incremental encoder gives counts: the observer differences them.
-        self.counts_only = p["sensors.timing"] == "drivers" and p["sensors.model"] == "datasheet"
+        self.counts_only = cfg.sensors.timing == "drivers" and cfg.sensors.model == "datasheet"
 
     def read(self, s, sensor: str | None = None) -> wire.SiSample:
         """One sample in SI with its variances: all sensors (None) or one driver's."""

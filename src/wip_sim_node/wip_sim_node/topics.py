@@ -22,6 +22,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
 
+from wip_core import params
 from wip_ros import wire
 from wip_ros import contract
 from wip_ros import convert
@@ -39,10 +40,10 @@ class PlantTopics:
     for the runner's warnings: the node's timer, transition and log.
     """
 
-    def __init__(self, node, p: dict, mode: str, tick, end, warn):
+    def __init__(self, node, cfg: params.Config, mode: str, tick, end, warn):
         cfg, pub = node.cfg, node.create_lifecycle_publisher
         self.node, self._tick, self.end, self.warn = node, tick, end, warn
-        self.units = wire.Units.from_params(p)
+        self.units = wire.Units.from_params(cfg)
         self.T = self.units.T
         self.frame, self.joint = cfg.ros.imu_frame, cfg.ros.wheel_joint
         sq, q = contract.sensor_pub_qos(mode), contract.pub_qos(mode)
@@ -57,7 +58,7 @@ class PlantTopics:
         if cfg.ros.markers_hz > 0.0:
             self.markers = pub(MarkerArray, contract.MARKERS, q)
             self.wheel_frame = pub(TransformStamped, contract.MARKERS_WHEEL_FRAME, q)
-            self.shape = RobotShape(p)
+            self.shape = RobotShape(cfg)
             self.marker_schedule = MarkerSchedule(cfg.ros.markers_hz)
             self.marker_msgs = RobotMarkers(self.shape.r, self.shape.rod)
         self._clock_msg = ClockMsg()

@@ -45,19 +45,20 @@ ESTIMATE = "/wip/estimate"
 COMMAND = "/wip/effort_controller/commands"
 
 
-def load_bag(path: str, p: dict) -> dict[str, np.ndarray]:
+def load_bag(path: str, cfg: params.Config) -> dict[str, np.ndarray]:
     """Read the series of load_csv from a bag: /wip/true_state, /wip/estimate if recorded.
 
     Every named value of the true state is kept (u, contact, z, ...); without u in it the
     torque is the last /wip/effort_controller/commands logged before each true state. The
     estimate gives alpha_obs, beta_obs, beta_dot_obs and obs_valid on the truth's samples.
     """
+    cfg = params.config(cfg)
     from rosbags.rosbag2 import Reader
 
     from .bagio import typestore
 
     ts = typestore()
-    T = params.time_unit_s(p)
+    T = cfg.T
     series: dict[str, dict[str, list]] = {TRUE_STATE: {}, ESTIMATE: {}}
     stamps: dict[str, list] = {TRUE_STATE: [], ESTIMATE: []}
     logged: dict[str, list] = {TRUE_STATE: [], COMMAND: []}
@@ -145,18 +146,18 @@ LAW_BUDGET = 2_000_000     # trajectory-periods of the law's reduced model per w
 def law_for_run(args, d: dict, dt: float, widths) -> tuple[dict, str]:
     """{(w, source): Prediction} for the run's protocol, and a note when there is none."""
     from wip_core.analysis import dwell_law    # scipy.stats: only when the law is asked for
-    from wip_core.harness.cli import load_params
+    from wip_core.harness.cli import load_config
     try:
-        p = load_params(args)
-        p = params.validate({**p, "dt": dt, "h": min(p["h"], dt)})
+        cfg = load_config(args)
+        cfg = params.config(params.validate({**cfg.flat(), "dt": dt, "h": min(cfg.h, dt)}))
         duration = float(d["t"][-1] - d["t"][0])
         # at most LAW_BUDGET trajectory-periods (about a second): long runs get fewer
         n_traj = max(20, min(args.law_trajectories, int(LAW_BUDGET * dt / max(duration, dt))))
-        preds = dwell_law.predict(p, widths, duration, trajectories=n_traj)
+        preds = dwell_law.predict(cfg, widths, duration, trajectories=n_traj)
     except (params.ParameterError, ValueError) as e:
         return {}, f"no prediction ({e})"
-    note = (f"prediction for {p['sensors.model']} b = {p['sensors.error_bound']:g}, observer "
-            f"{p['observer.method']}, dt = {dt:g}, T = {duration:g} from --config/--set "
+    note = (f"prediction for {cfg.sensors.model} b = {cfg.sensors.error_bound:g}, observer "
+            f"{cfg.observer.method}, dt = {dt:g}, T = {duration:g} from --config/--set "
             f"({n_traj} reduced-model trajectories); it assumes the run used these parameters")
     return {(pr.width, pr.source): pr for pr in preds}, note
 
@@ -204,8 +205,8 @@ def main(argv=None) -> int:
         if args.law_trajectories < 2:
             raise params.ParameterError(
                 "--law-trajectories", args.law_trajectories, "an integer >= 2")
-        from wip_core.harness.cli import load_params, output_folder
-        loaded = load_params(args)       # a bad --config / --set is refused for a CSV too
+        from wip_core.harness.cli import load_config, output_folder
+        loaded = load_config(args)       # a bad --config / --set is refused for a CSV too
         for path, option, is_dir in ((args.out_dir, "--out-dir", True),
                                      (args.json, "--json", False)):
             if path:

@@ -36,12 +36,13 @@ ROD_COLOR, BOB_COLOR = "#1a1a1a", "#d55e00"
 CONTACT_TEXT = {-1: "rolling backward", 0: "stuck", 1: "rolling forward"}
 
 
-def surface_z(p: dict, beta) -> np.ndarray:
+def surface_z(cfg: params.Config, beta) -> np.ndarray:
     """Return the inclination z(beta) [rad] for an array of beta, as kernel.surface_z does."""
+    cfg = params.config(cfg)
     from wip_core.dynamics import kernel
     from wip_core.dynamics.model import surface_arrays
 
-    kind, par = surface_arrays(p)
+    kind, par = surface_arrays(cfg)
     b = np.asarray(beta, dtype=float)
     if kind == kernel.Z_CONSTANT:
         return np.full(b.shape, par[0])
@@ -52,17 +53,19 @@ def surface_z(p: dict, beta) -> np.ndarray:
     return values[np.searchsorted(breaks, b, side="right")]
 
 
-def surface_path(p: dict, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def surface_path(cfg: params.Config, lo: float,
+                 hi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(beta, x, y) of the contact point for beta in [lo, hi]: r*beta of arc along z(beta).
 
     x = integral of r cos z dbeta, y = integral of r sin z dbeta, both 0 at beta = 0.
     """
-    r = p["wheel_radius"]
-    k = abs(p["surface.wavenumber"]) if p["surface.kind"] == "sinusoid" else 0.0
+    cfg = params.config(cfg)
+    r = cfg.wheel_radius
+    k = abs(cfg.surface.wavenumber) if cfg.surface.kind == "sinusoid" else 0.0
     step = min(0.02, 0.2 / k) if k > 0 else 0.02
     n = int(min(max((hi - lo) / step, 2), 400_000)) + 1
     beta = np.linspace(min(lo, 0.0), max(hi, 0.0), n)
-    z = surface_z(p, beta)
+    z = surface_z(cfg, beta)
     db = np.diff(beta)
     x = np.concatenate(([0.0], np.cumsum(0.5 * (np.cos(z[1:]) + np.cos(z[:-1])) * db))) * r
     y = np.concatenate(([0.0], np.cumsum(0.5 * (np.sin(z[1:]) + np.sin(z[:-1])) * db))) * r
@@ -97,13 +100,14 @@ def frame_indices(t: np.ndarray, start=None, end=None, every=None, frames=None,
     return np.union1d(idx, np.array(extra, dtype=int))
 
 
-def load(path: str, p: dict) -> dict[str, np.ndarray]:
+def load(path: str, cfg: params.Config) -> dict[str, np.ndarray]:
     """t, alpha, beta, beta_dot and, where recorded, u and contact, from a CSV or a bag."""
+    cfg = params.config(cfg)
     from . import analyze
 
     if not os.path.exists(path):
         raise ValueError(f"{path}: no such file or folder")
-    d = analyze.load_bag(path, p) if os.path.isdir(path) else analyze.load_csv(path)
+    d = analyze.load_bag(path, cfg) if os.path.isdir(path) else analyze.load_csv(path)
     if d["t"].size < 1:
         raise ValueError(f"{path}: no samples")
     return d
@@ -112,22 +116,23 @@ def load(path: str, p: dict) -> dict[str, np.ndarray]:
 class Scene:
     """The figure: the wheel and pendulum on the surface, and the torque strip below."""
 
-    def __init__(self, d: dict, idx: np.ndarray, p: dict, dpi: float):
+    def __init__(self, d: dict, idx: np.ndarray, cfg: params.Config, dpi: float):
+        cfg = params.config(cfg)
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from matplotlib.patches import Circle, Polygon
 
-        self.d, self.p = d, p
-        self.r = r = p["wheel_radius"]
-        self.length = r / p["rho"]
-        self.T = params.time_unit_s(p)
+        self.d, self.cfg = d, cfg
+        self.r = r = cfg.wheel_radius
+        self.length = r / cfg.rho
+        self.T = cfg.T
         self.half_w = self.length + 2.5 * r
         self.below, self.above = 2.5 * r, self.length + 2.0 * r
         b = d["beta"][idx]
         margin = self.half_w / r + 1.0
-        self.sb, self.sx, self.sy = surface_path(p, float(b.min()) - margin,
+        self.sb, self.sx, self.sy = surface_path(cfg, float(b.min()) - margin,
                                                  float(b.max()) + margin)
-        z = surface_z(p, d["beta"])
+        z = surface_z(cfg, d["beta"])
         px, py = np.interp(d["beta"], self.sb, self.sx), np.interp(d["beta"], self.sb, self.sy)
         self.cx, self.cy = px - r * np.sin(z), py + r * np.cos(z)
         self.u = d["u"] if "u" in d else np.zeros_like(d["t"])
@@ -263,7 +268,7 @@ def render(scene: Scene, idx, gif: str, fps: float, mp4: str | None = None) -> i
 
 
 def main(argv=None) -> int:
-    from wip_core.harness.cli import common_args, load_params, output_folder
+    from wip_core.harness.cli import common_args, load_config, output_folder
 
     ap = argparse.ArgumentParser(prog="wip-animate", description=__doc__, epilog=EXIT_CODES,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -299,8 +304,8 @@ def main(argv=None) -> int:
                 raise ValueError(f"--{name} must be >= 1")
         if not (args.fps > 0 and args.dpi > 0):
             raise ValueError("--fps and --dpi must be > 0")
-        p = load_params(args)
-        d = load(args.input, p)
+        cfg = load_config(args)
+        d = load(args.input, cfg)
         if args.stops and "contact" not in d:
             raise ValueError(f"--stops: {args.input} has no contact column")
         idx = frame_indices(d["t"], args.start, args.end, args.every, args.frames,
@@ -315,7 +320,7 @@ def main(argv=None) -> int:
             else:
                 print("wip-animate: --mp4: no ffmpeg on PATH, writing the GIF only",
                       file=sys.stderr)
-        n = render(Scene(d, idx, p, args.dpi), idx, gif, args.fps, mp4)
+        n = render(Scene(d, idx, cfg, args.dpi), idx, gif, args.fps, mp4)
     except errors as e:
         print(f"wip-animate: {' '.join(str(e).split())}", file=sys.stderr)
         return 2

@@ -14,6 +14,8 @@ import os
 import sys
 import time
 
+from wip_core import params
+
 DONE = ".complete"          # in the source-keyed cache directory, once every part compiled
 
 
@@ -21,32 +23,31 @@ def parts(config_files: list):
     """(name, function of no arguments) for every compiled configuration."""
     from wip_core.harness import loop, fastloop
     from wip_core.analysis import dwell_law
-    from wip_core import params
     from wip_core.estimation import make_observer
     from wip_tools import mc_engine
 
     files = [f for f in config_files if f and os.path.exists(f)] or [None]
-    base = {f: params.load(f) if f else params.defaults() for f in files}
+    base = {f: params.config(params.load(f) if f else params.defaults()) for f in files}
     out = []
-    for f, p in base.items():
+    for f, cfg in base.items():
         tag = os.path.basename(f) if f else "defaults"
         for method in params.OBSERVER_METHODS:
-            q = dict(p, **{"observer.method": method})
+            q = cfg.updated({"observer.method": method})
             try:
                 make_observer(q)
             except params.ParameterError:    # not a configuration the nodes can run
                 continue
             out.append((f"{tag}: the loop of the nodes, observer {method}",
                         lambda q=q: loop.warm_up(q)))
-    p = params.defaults()
-    for sensors in ("none", "paper_relative", "paper_additive"):
+    cfg = params.config(params.defaults())
+    for sensors in ("ideal", "paper_relative", "paper_additive"):
         for method in ("exact", "inversion", "small_angle"):
-            q = dict(p, **{"sensors.model": sensors, "observer.method": method})
+            q = cfg.updated({"sensors.model": sensors, "observer.method": method})
             if fastloop.uncovered(q) is None:
                 out.append((f"wip-simulate's compiled loop: {sensors}, {method}",
-                            lambda q=q: fastloop.simulate(q, 2 * q["dt"])))
-    out.append(("wip-simulate's CSV writer (arrays and rows)", lambda: _write_csvs(p)))
-    mc = dict(p, **{"sensors.model": "paper_relative", "observer.method": "inversion"})
+                            lambda q=q: fastloop.simulate(q, 2 * q.dt)))
+    out.append(("wip-simulate's CSV writer (arrays and rows)", lambda: _write_csvs(cfg)))
+    mc = cfg.updated({"sensors.model": "paper_relative", "observer.method": "inversion"})
     out.append(("the Monte Carlo engine",
                 lambda: mc_engine.simulate_batch(mc, 4, [1, 2], [0.02])))
     out.append(("the dwell-time law",
@@ -54,14 +55,14 @@ def parts(config_files: list):
     return out
 
 
-def _write_csvs(p: dict) -> None:
+def _write_csvs(cfg: params.Config) -> None:
     """Write a compiled loop's table and a general loop's rows as wip-simulate does."""
     import tempfile
     from wip_core.harness import fastloop, loop
     with tempfile.TemporaryDirectory() as d:
-        res = fastloop.simulate(p, 2 * p["dt"])
+        res = fastloop.simulate(cfg, 2 * cfg.dt)
         loop.write_table(os.path.join(d, "table.csv"), res.table, fastloop.INT_COLUMNS)
-        rows = loop.closed_loop(p, 2 * p["dt"]).rows
+        rows = loop.closed_loop(cfg, 2 * cfg.dt).rows
         loop.write_csv(os.path.join(d, "rows.csv"), rows)
 
 

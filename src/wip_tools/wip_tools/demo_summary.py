@@ -121,19 +121,20 @@ def mc_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
-def summary(bag: str, mc: str | None, out_dir: str, p: dict, trace: str | None = None,
+def summary(bag: str, mc: str | None, out_dir: str, cfg: params.Config, trace: str | None = None,
             extra_files=()) -> str:
+    cfg = params.config(cfg)
     from .analyze import load_bag
-    d = load_bag(bag, p)
+    d = load_bag(bag, cfg)
     counts = bag_counts(bag)
     t = d["t"]
     lines = ["", "=" * 78, "What the demo showed", "=" * 78]
-    sensors = p["sensors.model"]
+    sensors = cfg.sensors.model
     lines.append(
         f"The paper's observed closed loop over DDS: plant, observer and PID as three "
         f"processes in lockstep; the paper's parameters, sensors '{sensors}' with errors "
-        f"uniform in +-{p['sensors.error_bound']:g}, observer '{p['observer.method']}'; "
-        f"t = {t[0]:g} to {t[-1]:g} ({t.size} samples, dt = {p['dt']:g}), recorded to {bag}.")
+        f"uniform in +-{cfg.sensors.error_bound:g}, observer '{cfg.observer.method}'; "
+        f"t = {t[0]:g} to {t[-1]:g} ({t.size} samples, dt = {cfg.dt:g}), recorded to {bag}.")
     stops = wheel_stops(t, d["contact"]) if "contact" in d else []
     lines.append("From the bag's /wip/true_state:")
     if not stops:
@@ -148,7 +149,7 @@ def summary(bag: str, mc: str | None, out_dir: str, p: dict, trace: str | None =
                     " rad of the true one" if "alpha_obs" in d else ""))
     mk = counts.get("/wip/markers", 0)
     lines.append(f"  /wip/markers: {mk} MarkerArrays of the robot (ros.markers_hz = "
-                 f"{p['ros.markers_hz']:g} per s of plant time): open the bag in Foxglove "
+                 f"{cfg.ros.markers_hz:g} per s of plant time): open the bag in Foxglove "
                  "with docs/foxglove-layout.json (docs/recording.md)" if mk else
                  "  /wip/markers: not recorded (ros.markers_hz = 0)")
     if mc and os.path.exists(mc):
@@ -198,12 +199,13 @@ def main(argv=None) -> int:
                     help="the run's parameter overrides (as given to wip-bringup)")
     args = ap.parse_args(argv)
     try:
-        p = ros_params.load(args.config or default_config(), args.set)   # with the run's ros.*
+        cfg = ros_params.typed(ros_params.load(args.config or default_config(),
+                                               args.set))       # with the run's ros.*
     except params.ParameterError as e:
         print(f"demo_summary: {e}", file=sys.stderr)
         return 2
     extra = [tuple(f.split("=", 1)) for f in args.file if "=" in f]
-    text = summary(args.bag, args.mc, args.out_dir, p, args.trace, extra)
+    text = summary(args.bag, args.mc, args.out_dir, cfg, args.trace, extra)
     print(text, flush=True)
     with open(os.path.join(args.out_dir, "summary.txt"), "w", encoding="utf-8") as fh:
         fh.write(text.lstrip("\n") + "\n")

@@ -26,6 +26,7 @@ seed and checks the two draw for draw.
 from __future__ import annotations
 
 import numpy as np
+from wip_core import params
 from wip_core.compiled.jit import njit, prange
 
 from wip_core.harness import fastloop
@@ -80,29 +81,32 @@ class BatchResult:
         return out
 
 
-def check_supported(p: dict) -> None:
+def check_supported(cfg: params.Config) -> None:
     """Refuse, naming the parameter, what the compiled loop does not reproduce."""
+    cfg = params.config(cfg)
     from wip_core.params import ParameterError
-    check_batch(p, "in the Monte Carlo")
-    if p["sensors.model"] in ("paper_relative", "paper_relative_all") and \
-            p["sensors.error_bound"] >= 1.0:
-        raise ParameterError("sensors.error_bound", p["sensors.error_bound"],
+    check_batch(cfg, "in the Monte Carlo")
+    if cfg.sensors.model in ("paper_relative", "paper_relative_all") and \
+            cfg.sensors.error_bound >= 1.0:
+        raise ParameterError("sensors.error_bound", cfg.sensors.error_bound,
                              "< 1 for relative errors")
 
 
-def simulate_batch(p: dict, n_periods: int, seeds, widths, lmax: int = 200) -> BatchResult:
-    """Run len(seeds) trajectories of the validated parameters p; see the module docstring."""
-    check_supported(p)
+def simulate_batch(cfg: params.Config, n_periods: int, seeds, widths,
+                   lmax: int = 200) -> BatchResult:
+    """Run len(seeds) trajectories of the validated parameters cfg; see the module docstring."""
+    cfg = params.config(cfg)
+    check_supported(cfg)
     seeds = np.asarray(seeds, dtype=np.int64)
     if seeds.ndim != 1 or np.any(seeds < 0) or np.any(seeds >= 2**32):
         raise ValueError("seeds must be a 1-D list in [0, 2^32) (numba's MT19937 seed range)")
     widths = np.asarray(widths, dtype=float)
     if widths.ndim != 1 or widths.size == 0 or not np.all(np.isfinite(widths) & (widths > 0)):
         raise ValueError(f"layer widths {widths!r}: allowed finite values > 0")
-    fp, ip, zpar, slips = fastloop.settings(p)
+    fp, ip, zpar, slips = fastloop.settings(cfg)
     ip[fastloop.RNG] = fastloop.RNG_MT19937
     res = BatchResult(seeds.size, widths.size, lmax)
-    run_batch(fastloop.initial_state(p), int(n_periods), fp, ip, zpar, slips, seeds, widths,
+    run_batch(fastloop.initial_state(cfg), int(n_periods), fp, ip, zpar, slips, seeds, widths,
               int(lmax), res.sums_true, res.counts_true, res.hist_true, res.sums_obs,
               res.counts_obs, res.hist_obs, res.info, res.final)
     return res

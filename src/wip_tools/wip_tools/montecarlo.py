@@ -111,11 +111,12 @@ class Progress:
             self.stream.flush()
 
 
-def make_chunks(p: dict, cells, duration: float, n_traj: int, widths, chunk: int,
+def make_chunks(cfg: params.Config, cells, duration: float, n_traj: int, widths, chunk: int,
                 base_seed: int, lmax: int) -> list[Chunk]:
+    cfg = params.config(cfg)
     chunks = []
     for cell in cells:
-        pc = cell_params(p, cell)
+        pc = cell_params(cfg, cell)
         check_supported(pc)
         n_periods = int(round(duration / cell.dt))
         seeds = seeds_for(base_seed, cell, n_traj)
@@ -179,10 +180,11 @@ def run_dask(chunks, progress: Progress, scheduler: str | None):
             cluster.close()
 
 
-def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
+def run_grid(cfg: params.Config, noises, levels, dts, widths, n_traj: int, duration: float,
              base_seed: int = 0, chunk: int = 64, lmax: int = 200, backend: str = "local",
              scheduler: str | None = None, stream=None):
     """Run every cell; returns (cells, {cell index: BatchResult}, seconds, periods)."""
+    cfg = params.config(cfg)
     for n in noises:
         if n not in SENSOR_CODES:
             raise params.ParameterError("--noise", n, f"one of {sorted(SENSOR_CODES)}")
@@ -194,7 +196,7 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
         raise params.ParameterError("--chunk", chunk, "an integer >= 1")
     cells = [Cell(i, n, float(lv), float(dt)) for i, (n, lv, dt)
              in enumerate(itertools.product(noises, levels, dts))]
-    chunks = make_chunks(p, cells, duration, n_traj, widths, chunk, base_seed, lmax)
+    chunks = make_chunks(cfg, cells, duration, n_traj, widths, chunk, base_seed, lmax)
     progress = Progress(len(chunks), "wip-montecarlo", stream)
     parts: dict[int, list] = {c.index: [] for c in cells}
     t0 = time.perf_counter()
@@ -216,27 +218,25 @@ def run_grid(p: dict, noises, levels, dts, widths, n_traj: int, duration: float,
     return cells, results, seconds, periods
 
 
-def cell_params(p: dict, cell: Cell) -> dict:
+def cell_params(cfg: params.Config, cell: Cell) -> params.Config:
     """Return the validated parameters of one cell (what make_chunks simulates)."""
-    pc = dict(p)
-    pc["dt"] = cell.dt
-    if pc["h"] > cell.dt:
-        pc["h"] = cell.dt
-    pc["sensors.model"] = cell.noise
-    pc["sensors.error_bound"] = cell.level
-    return params.validate(pc)
+    cfg = params.config(cfg)
+    return params.config(params.validate({
+        **cfg.flat(), "dt": cell.dt, "h": min(cfg.h, cell.dt), "sensors.model": cell.noise,
+        "sensors.error_bound": cell.level}))
 
 
-def law_predictions(p: dict, cells, widths, duration: float, trajectories: int = 600,
+def law_predictions(cfg: params.Config, cells, widths, duration: float, trajectories: int = 600,
                     seed: int = 16, lmax: int = 200, conf: float = 0.95) -> dict:
     """Return {(cell index, width, source): dwell_law.Prediction}.
 
     A cell the law does not cover maps to the ParameterError's text.
     """
+    cfg = params.config(cfg)
     out = {}
     for c in cells:
         try:
-            preds = dwell_law.predict(cell_params(p, c), widths, duration, trajectories, seed,
+            preds = dwell_law.predict(cell_params(cfg, c), widths, duration, trajectories, seed,
                                       lmax, conf)
         except params.ParameterError as e:
             for w in widths:
@@ -484,7 +484,7 @@ OWN_OPTIONS = {"observer.method": "--observer", "sensors.model": "--noise",
 
 def run(args) -> int:
     """Run the grid that the parsed command line (wip_tools.montecarlo_cli) asks for."""
-    from wip_core.harness.cli import load_params, output_folder
+    from wip_core.harness.cli import load_config, output_folder
 
     try:
         for text in args.set:
@@ -493,7 +493,7 @@ def run(args) -> int:
                 raise ValueError(f"--set {text}: wip-montecarlo sets {name} with "
                                  f"{OWN_OPTIONS[name]}; give it there")
         args.set.append(f"observer.method={args.observer}")
-        p = load_params(args)
+        cfg = load_config(args)
         noises = [ALIASES.get(n.strip(), n.strip()) for n in args.noise.split(",") if n.strip()]
         levels = _floats(args.levels, "--levels")
         dts = _floats(args.dt, "--dt")
@@ -509,7 +509,7 @@ def run(args) -> int:
                                         "an integer >= 2")
         output_folder(args.out_dir, "wip-montecarlo", "--out-dir", is_dir=True)
         cells, results, seconds, periods = run_grid(
-            p, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
+            cfg, noises, levels, dts, widths, args.trajectories, args.duration, args.seed,
             args.chunk, args.lmax, args.backend, args.scheduler)
     except (params.ParameterError, ValueError, RuntimeError) as e:
         print(f"wip-montecarlo: {e}", file=sys.stderr)
@@ -517,12 +517,12 @@ def run(args) -> int:
     law = None
     if not args.no_law:
         t0 = time.perf_counter()
-        law = law_predictions(p, cells, widths, args.duration, args.law_trajectories,
+        law = law_predictions(cfg, cells, widths, args.duration, args.law_trajectories,
                               args.law_seed, args.lmax, args.conf)
         print(f"wip-montecarlo: dwell-time law for {len(cells)} settings in "
               f"{time.perf_counter() - t0:.1f} s ({args.law_trajectories} reduced-model "
               "trajectories each)")
-    rows = table_rows(cells, results, widths, args.conf, p["observer.method"], law)
+    rows = table_rows(cells, results, widths, args.conf, cfg.observer.method, law)
     path = os.path.join(args.out_dir, "montecarlo.csv")
     write_table(path, rows)
     print(f"wip-montecarlo: {len(cells)} settings x {args.trajectories} trajectories, "

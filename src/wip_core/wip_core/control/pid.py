@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 
+from wip_core import params
+
 
 class DiscretePID:
     """A_i is the trapezoidal integral of the alpha the controller is given (the observed one).
@@ -19,8 +21,9 @@ class DiscretePID:
         self._alpha_prev: float | None = None
 
     @classmethod
-    def from_params(cls, p: dict) -> "DiscretePID":
-        return cls(p["k1"], p["k2"], p["k3"], p["dt"], p["initial.A"], p["torque_limit"])
+    def from_params(cls, cfg: params.Config) -> "DiscretePID":
+        cfg = params.config(cfg)
+        return cls(cfg.k1, cfg.k2, cfg.k3, cfg.dt, cfg.initial.A, cfg.torque_limit)
 
     def restart(self) -> None:
         """Restart after a pause (a deactivated controller): A is kept, the trapezoid starts anew.

@@ -117,10 +117,10 @@ def _kernel():
     return plain_module("wip_core.dynamics.kernel")
 
 
-def _model_key(p: dict) -> tuple:
-    zkind, zpar = surface_arrays(p)
-    z = float(_kernel().surface_z(p["initial.beta"], zkind, zpar))
-    return (p["model"], float(p["zeta"]), float(p["rho"]), float(p["nu"]), float(p["gamma"]), z)
+def _model_key(cfg: params.Config) -> tuple:
+    zkind, zpar = surface_arrays(cfg)
+    z = float(_kernel().surface_z(cfg.initial.beta, zkind, zpar))
+    return (cfg.model, float(cfg.zeta), float(cfg.rho), float(cfg.nu), float(cfg.gamma), z)
 
 
 @lru_cache(maxsize=64)
@@ -160,9 +160,10 @@ def _linear_plants(model: str, zeta: float, rho: float, nu: float, gamma: float,
     return tuple(plants)
 
 
-def linear_plants(p: dict) -> tuple[LinearPlant, ...]:
-    """Return the continuous linearisations of the model of p (cached per model parameters)."""
-    return _linear_plants(*_model_key(p))
+def linear_plants(cfg: params.Config) -> tuple[LinearPlant, ...]:
+    """Return the continuous linearisations of the model of cfg (cached per model parameters)."""
+    cfg = params.config(cfg)
+    return _linear_plants(*_model_key(cfg))
 
 
 @lru_cache(maxsize=256)
@@ -245,15 +246,16 @@ def spectral_radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def check_gains(p: dict, k1: float | None = None, k2: float | None = None,
+def check_gains(cfg: params.Config, k1: float | None = None, k2: float | None = None,
                 k3: float | None = None, dt: float | None = None) -> GainCheck:
-    """Check the gains (default: those of p) against the model of p (a validated dict)."""
-    k1 = float(p["k1"] if k1 is None else k1)
-    k2 = float(p["k2"] if k2 is None else k2)
-    k3 = float(p["k3"] if k3 is None else k3)
-    dt = float(p["dt"] if dt is None else dt)
+    """Check the gains (default: those of cfg) against the model of cfg."""
+    cfg = params.config(cfg)
+    k1 = float(cfg.k1 if k1 is None else k1)
+    k2 = float(cfg.k2 if k2 is None else k2)
+    k3 = float(cfg.k3 if k3 is None else k3)
+    dt = float(cfg.dt if dt is None else dt)
     radii, governing, notes = {}, [], []
-    for lp in linear_plants(p):
+    for lp in linear_plants(cfg):
         M = closed_loop_matrix(lp, k1, k2, k3, dt)
         r = spectral_radius(M)
         radii[lp.name] = r
@@ -263,7 +265,7 @@ def check_gains(p: dict, k1: float | None = None, k2: float | None = None,
         if r < 1.0:
             governing.append(lp.name)
             continue
-        layer = stick_layer(lp, M, p["nu"], k1, k2, k3, dt)
+        layer = stick_layer(lp, M, cfg.nu, k1, k2, k3, dt)
         if layer > SMALL_ANGLE:
             governing.append(lp.name)
             notes.append(f"{LABELS[lp.name]} {r:.4f}: breaks away only at |alpha| ~ "

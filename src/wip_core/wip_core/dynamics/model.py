@@ -17,19 +17,19 @@ CONTACT_NAMES = {-1: "slip_backward", 0: "stuck", 1: "slip_forward"}
 
 
 class Plant:
-    """The WIP of ``params`` (a validated dict from wip_core.params)."""
+    """The WIP of the parameters cfg (a wip_core.params.Config)."""
 
-    def __init__(self, p: dict):
-        self.p = p
-        self.model = MODEL_CODES[p["model"]]
-        hard = params.is_hard(p["model"])
-        self.nu = 0.0 if hard else p["nu"]
-        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
-        self.zkind, self.zpar = surface_arrays(p)
-        self.dt = p["dt"]
-        self.nsub = params.substeps(p["dt"], p["h"])
-        self.y = np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
-                           p["initial.beta"], p["initial.beta_dot"]], dtype=float)
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.cfg = cfg
+        self.model = MODEL_CODES[cfg.model]
+        self.nu = 0.0 if cfg.hard else cfg.nu
+        self.zeta, self.rho, self.gamma = cfg.zeta, cfg.rho, cfg.gamma
+        self.zkind, self.zpar = surface_arrays(cfg)
+        self.dt = cfg.dt
+        self.nsub = cfg.substeps
+        self.y = np.array([cfg.initial.A, cfg.initial.alpha, cfg.initial.alpha_dot,
+                           cfg.initial.beta, cfg.initial.beta_dot], dtype=float)
         self.t = 0.0
         self.periods = 0
         self.u = 0.0  # no torque before the first command
@@ -87,7 +87,7 @@ class Plant:
         for stop in (*stops, end):
             if stops:
                 span = stop - self.t
-                nsub = params.substeps(span, self.p["h"])
+                nsub = params.substeps(span, self.cfg.h)
             else:
                 span, nsub = self.dt, self.nsub
             self.mode = int(kernel.advance(self.y, self.mode, self.t, self.u, span, nsub,
@@ -106,16 +106,18 @@ class Plant:
     def fallen(self) -> bool:
         # Called per sensor sample by the realtime plant: floats, not a numpy reduction (10x).
         y = self.y.tolist()
-        return abs(y[1]) > self.p["fall_limit"] or not all(map(math.isfinite, y))
+        return abs(y[1]) > self.cfg.fall_limit or not all(map(math.isfinite, y))
 
 
-def a_plus(p: dict) -> float:
+def a_plus(cfg: params.Config) -> float:
     """Return A+ of the alpha = 0 particular solution (model notes, section 2)."""
-    z, r, nu = p["zeta"], p["rho"], p["nu"]
-    return z * nu * r / (2.0 * p["k3"] * (z + (z + 2.0) * r * r))
+    cfg = params.config(cfg)
+    z, r, nu = cfg.zeta, cfg.rho, cfg.nu
+    return z * nu * r / (2.0 * cfg.k3 * (z + (z + 2.0) * r * r))
 
 
-def branch_beta_ddot(p: dict, sign: int) -> float:
+def branch_beta_ddot(cfg: params.Config, sign: int) -> float:
     """Return beta'' on the alpha = 0 branch: -sgn(beta') nu rho / ((zeta+2) rho^2 + zeta)."""
-    z, r, nu = p["zeta"], p["rho"], p["nu"]
+    cfg = params.config(cfg)
+    z, r, nu = cfg.zeta, cfg.rho, cfg.nu
     return -sign * nu * r / ((z + 2.0) * r * r + z)

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
+
 # Model codes (names in wip_core.params.MODELS).
 PAPER = 0              # section 2 as printed, with the rho*sin(alpha-z)*beta'^2 term
 NO_BETA_DOT_SQ = 1     # the same without that term (what a Lagrangian derivation gives)
@@ -25,15 +27,16 @@ MODEL_CODES = {"paper": PAPER, "no_beta_dot_sq": NO_BETA_DOT_SQ,
                "hard_inclined": HARD_INCLINED, "hard_horizontal": HARD_HORIZONTAL}
 
 
-def surface_arrays(p: dict) -> tuple[int, np.ndarray]:
-    """(surface code, its parameter array zpar) of the validated parameters p."""
-    kind = p["surface.kind"]
+def surface_arrays(cfg: params.Config) -> tuple[int, np.ndarray]:
+    """(surface code, its parameter array zpar) of the validated parameters cfg."""
+    cfg = params.config(cfg)
+    kind = cfg.surface.kind
     if kind == "constant":
-        return Z_CONSTANT, np.array([p["surface.z0"]], dtype=float)
+        return Z_CONSTANT, np.array([cfg.surface.z0], dtype=float)
     if kind == "sinusoid":
-        return Z_SINUSOID, np.array([p["surface.z0"], p["surface.amplitude"],
-                                     p["surface.wavenumber"], p["surface.phase"]], dtype=float)
-    b, z = p["surface.breaks"], p["surface.values"]
+        return Z_SINUSOID, np.array([cfg.surface.z0, cfg.surface.amplitude,
+                                     cfg.surface.wavenumber, cfg.surface.phase], dtype=float)
+    b, z = cfg.surface.breaks, cfg.surface.values
     return Z_PIECEWISE, np.array([len(z), *b, *z], dtype=float)
 
 

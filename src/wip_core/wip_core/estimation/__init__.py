@@ -33,19 +33,20 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def make_observer(p: dict) -> Observer:
+def make_observer(cfg: params.Config) -> Observer:
     """Return the observer of observer.method."""
-    m = p["observer.method"]
+    cfg = params.config(cfg)
+    m = cfg.observer.method
     if m == "exact":
         return ExactObserver()
     if m == "ukf":
-        return __getattr__("UKFObserver")(p)
+        return __getattr__("UKFObserver")(cfg)
     classes = {"inversion": InversionObserver, "small_angle": SmallAngleObserver,
                "ekf": EKFObserver}
     if m not in classes:
         raise params.ParameterError("observer.method", m, ", ".join(
             map(repr, params.OBSERVER_METHODS)))
-    return classes[m](p)
+    return classes[m](cfg)
 
 
 __all__ = ["COVARIANCE_ORDER", "EKFObserver", "Estimate", "ExactObserver", "Fused",

@@ -27,29 +27,30 @@ class ReadingObserver:
     sequential = False
     slip = None
 
-    def __init__(self, p: dict):
-        self.p = p
-        self.hard = params.is_hard(p["model"])
-        self.nu = 0.0 if self.hard else p["nu"]
-        self.zeta, self.rho, self.gamma = p["zeta"], p["rho"], p["gamma"]
-        self.k1, self.k2, self.k3 = p["k1"], p["k2"], p["k3"]
-        self.integral = p["observer.integral"]
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.cfg = cfg
+        self.hard = cfg.hard
+        self.nu = 0.0 if self.hard else cfg.nu
+        self.zeta, self.rho, self.gamma = cfg.zeta, cfg.rho, cfg.gamma
+        self.k1, self.k2, self.k3 = cfg.k1, cfg.k2, cfg.k3
+        self.integral = cfg.observer.integral
         if self.integral == "formula" and self.k3 == 0.0:
             raise params.ParameterError("observer.integral", "formula", "'trapezoid' when k3 = 0")
-        self.stick_threshold = p["observer.stick_threshold"]
-        self.zkind, self.zpar = surface_arrays(p)
+        self.stick_threshold = cfg.observer.stick_threshold
+        self.zkind, self.zpar = surface_arrays(cfg)
         self.rejected = 0
         self.reset()
 
     def reset(self) -> None:
-        p = self.p
+        cfg = self.cfg
         self.t = None                          # time of the last accepted reading
-        self.alpha = p["initial.alpha"]        # prior until the first accepted reading
-        self.alpha_dot = p["initial.alpha_dot"]
-        self.A = p["initial.A"]
+        self.alpha = cfg.initial.alpha        # prior until the first accepted reading
+        self.alpha_dot = cfg.initial.alpha_dot
+        self.A = cfg.initial.A
         self.u = 0.0
-        self.beta = p["initial.beta"]
-        self.beta_dot = p["initial.beta_dot"]
+        self.beta = cfg.initial.beta
+        self.beta_dot = cfg.initial.beta_dot
 
     def command(self, u: float) -> None:
         """Ignore the command: an instant's inversion does not forecast."""

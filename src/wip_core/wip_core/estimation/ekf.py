@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from wip_core import params
 from wip_core.compiled.jit import njit
 from .kalman import IB, IBD, KalmanObserver, forecast_points, inversion_points, measure_points
 
@@ -132,10 +133,11 @@ class EKFObserver(KalmanObserver):
     The slip test's wheel increment beta(x_f) - beta(x) has the gradient F[beta] - e_beta.
     """
 
-    def __init__(self, p: dict):
-        self.fd = p["observer.ekf.fd_step"]
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.fd = cfg.observer.ekf.fd_step
         self._inc = None    # (increment, its gradient, the rate's, P) of the last forecast
-        super().__init__(p)
+        super().__init__(cfg)
 
     def new_filter(self) -> None:
         self.Q = np.zeros((N, N))

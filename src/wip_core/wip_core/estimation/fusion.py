@@ -45,8 +45,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from wip_core import params
 from wip_core.estimation import Estimate, Observer, Reason, Why
-from wip_core.params import time_unit_s
 from wip_core.sensing.sensors import Reading
 from wip_core.levels import ERROR, OK, WARN
 
@@ -101,22 +101,23 @@ class FusionFrontEnd:
     ``observer`` is wip_core.estimation.make_observer's, not the exact one.
     """
 
-    def __init__(self, p: dict, observer: Observer):
-        self.p = p
+    def __init__(self, cfg: params.Config, observer: Observer):
+        cfg = params.config(cfg)
+        self.cfg = cfg
         self.obs = observer
-        T = self.T = time_unit_s(p)
-        self.dt = p["dt"]
+        T = self.T = cfg.T
+        self.dt = cfg.dt
         self.tol = TOL_S / T
-        self.max_age = p["observer.fusion.max_age"] / T
-        self.restart_timeout = p["observer.fusion.restart_timeout"] / T
-        self.stale_timeout = p["observer.fusion.stale_timeout"] / T
-        self.error_periods = p["observer.fusion.error_periods"]
-        self.enc_counts = p["observer.fusion.encoder_counts"]
-        self.enc_window = p["observer.fusion.encoder_window"] / T
+        self.max_age = cfg.observer.fusion.max_age / T
+        self.restart_timeout = cfg.observer.fusion.restart_timeout / T
+        self.stale_timeout = cfg.observer.fusion.stale_timeout / T
+        self.error_periods = cfg.observer.fusion.error_periods
+        self.enc_counts = cfg.observer.fusion.encoder_counts
+        self.enc_window = cfg.observer.fusion.encoder_window / T
         # The range the PID accepts (wip_pid_node.guard): |alpha| <= pi, |alpha'| within the
         # gyro's (ros.max_rate, rad/s; the core alone has no gyro range).
-        self.max_alpha_dot = p.get("ros.max_rate", math.inf) * T
-        self.lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
+        self.max_alpha_dot = cfg.get("ros.max_rate", math.inf) * T
+        self.lsb = 2.0 * math.pi / cfg.sensors.encoder.cpr
         self.sequential = observer.sequential
         self.topics: dict[str, TopicState] = {}
         self.pending: list[Measurement] = []      # sequential: not yet fused, stamp order

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
 from wip_core.dynamics import kernel
 from wip_core.dynamics.model import MODEL_CODES
 from wip_core.sensing.sensors import Reading, accel_code, surface_dz
@@ -65,14 +66,15 @@ class InversionObserver(ReadingObserver):
     and a breakaway (a slip root whose stuck force exceeds nu with its sign).
     """
 
-    def __init__(self, p: dict):
-        super().__init__(p)
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        super().__init__(cfg)
         self.par = np.zeros(NPAR)
-        self.par[DEFN] = accel_code(p)
-        self.par[MODEL] = MODEL_CODES[p["model"]]
+        self.par[DEFN] = accel_code(cfg)
+        self.par[MODEL] = MODEL_CODES[cfg.model]
         self.par[ZETA], self.par[RHO], self.par[NU], self.par[GAMMA] = (self.zeta, self.rho,
                                                                         self.nu, self.gamma)
-        self.par[DMOUNT] = p["sensors.mount_distance"]
+        self.par[DMOUNT] = cfg.sensors.mount_distance
 
     def load(self, r: Reading) -> None:
         par = self.par

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
 from wip_core.dynamics import kernel
 from ..params import substeps
 from wip_core.dynamics.model import MODEL_CODES
@@ -140,23 +141,24 @@ class KalmanObserver(ReadingObserver, abc.ABC):
 
     takes_command = True
 
-    def __init__(self, p: dict):
-        self.model = MODEL_CODES[p["model"]]
-        self.measure = p["observer.ukf.measure"]
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.model = MODEL_CODES[cfg.model]
+        self.measure = cfg.observer.ukf.measure
         # Raw readings are fused one by one at their stamps; the inversion of a whole reading
         # needs the channels aligned at the instant.
         self.sequential = self.measure == "raw"
-        self.use_command = p["observer.ukf.use_command"]
-        self.q_acc = p["observer.ukf.accel_noise"]
-        self.q_u = p["observer.ukf.torque_noise"]
-        self.s0 = p["observer.ukf.initial_std"]
-        self.h = p["h"]
-        self.dt_ctrl = p["dt"]
-        self.sensors = SensorSuite(p)          # its variances, never its readings
+        self.use_command = cfg.observer.ukf.use_command
+        self.q_acc = cfg.observer.ukf.accel_noise
+        self.q_u = cfg.observer.ukf.torque_noise
+        self.s0 = cfg.observer.ukf.initial_std
+        self.h = cfg.h
+        self.dt_ctrl = cfg.dt
+        self.sensors = SensorSuite(cfg)          # its variances, never its readings
         self.defn = self.sensors.defn
-        self.d = p["sensors.mount_distance"]
-        self.rate_channel = p["sensors.model"] != "datasheet"
-        self.inv = InversionObserver(p) if self.measure == "inversion" else None
+        self.d = cfg.sensors.mount_distance
+        self.rate_channel = cfg.sensors.model != "datasheet"
+        self.inv = InversionObserver(cfg) if self.measure == "inversion" else None
         self.failures = 0
         if self.measure == "raw":
             self.angle_idx = 3
@@ -164,8 +166,8 @@ class KalmanObserver(ReadingObserver, abc.ABC):
         else:
             self.angle_idx = 2
             self.enc_idx = [2]
-        self.slip = SlipDetector(p, len(self.enc_idx))
-        super().__init__(p)
+        self.slip = SlipDetector(cfg, len(self.enc_idx))
+        super().__init__(cfg)
 
     # -- the filter-specific steps ---------------------------------------------------------------
     @abc.abstractmethod
@@ -202,11 +204,11 @@ class KalmanObserver(ReadingObserver, abc.ABC):
     # -- set-up ----------------------------------------------------------------------------------
     def reset(self) -> None:
         super().reset()
-        p = self.p
+        cfg = self.cfg
         self.nz = 5 if self.measure == "raw" and self.rate_channel else 4
         self.new_filter()
-        self.x = np.array([p["initial.alpha"], p["initial.alpha_dot"], 0.0, p["initial.beta"],
-                           p["initial.beta_dot"]])
+        self.x = np.array([cfg.initial.alpha, cfg.initial.alpha_dot, 0.0, cfg.initial.beta,
+                           cfg.initial.beta_dot])
         self.P = np.diag([self.s0 ** 2, self.s0 ** 2, self.q_u ** 2, self.s0 ** 2, self.s0 ** 2])
         self.u_cmd = None            # torque commanded at the last sample, if told
         self.u_spread = 0.0          # the std of the torque over the next forecast (command())

@@ -95,19 +95,20 @@ class SmallAngleObserver(ReadingObserver):
     alpha' = gyro, (beta, beta') = the encoder's.
     """
 
-    def __init__(self, p: dict):
-        if p["sensors.accel_definition"] != "paper":
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        if cfg.sensors.accel_definition != "paper":
             raise params.ParameterError(
                 "observer.method", "small_angle",
                 "'inversion' or 'ukf' with sensors.accel_definition = "
-                f"'{p['sensors.accel_definition']}' (the small-angle formulas are for the "
+                f"'{cfg.sensors.accel_definition}' (the small-angle formulas are for the "
                 "paper's accelerometer)")
-        if (p["model"] == "hard_inclined" or p["surface.kind"] != "constant"
-                or p["surface.z0"] != 0.0):
+        if (cfg.model == "hard_inclined" or cfg.surface.kind != "constant"
+                or cfg.surface.z0 != 0.0):
             raise params.ParameterError("observer.method", "small_angle",
                                         "'inversion' or 'ukf' on inclined ground (the small-angle "
                                         "formulas are for z = 0)")
-        super().__init__(p)
+        super().__init__(cfg)
 
     def update(self, r: Reading) -> Estimate:
         why = self.check(r)

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints
 
+from wip_core import params
 from wip_core.compiled.jit import njit
 from .kalman import (IB, IBD, VAR_FLOOR, KalmanObserver, forecast_points, inversion_points,
                      measure_points)
@@ -192,13 +193,14 @@ class UKFObserver(KalmanObserver):
     Corrections between two forecasts reuse the forecast's sigma points.
     """
 
-    def __init__(self, p: dict):
-        points = MerweScaledSigmaPoints(N, alpha=p["observer.ukf.merwe_alpha"], beta=2.0,
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        points = MerweScaledSigmaPoints(N, alpha=cfg.observer.ukf.merwe_alpha, beta=2.0,
                                         kappa=0.0)
         self.Wm, self.Wc = points.Wm, points.Wc
         self.scale = points.alpha ** 2 * (N + points.kappa)       # n + lambda
         self.repairs = 0
-        super().__init__(p)
+        super().__init__(cfg)
 
     def new_filter(self) -> None:
         self.Q = np.eye(N)

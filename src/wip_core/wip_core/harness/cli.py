@@ -42,8 +42,9 @@ def common_args(ap: argparse.ArgumentParser) -> None:
                     help="override one parameter, e.g. --set nu=0.1 (repeatable)")
 
 
-def load_params(args) -> dict:
+def load_config(args) -> params.Config:
+    """Return the parameters of --config, --set (and --seed) as the Config a tool passes on."""
     overrides = list(args.set)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    return params.load(args.config or default_config(), overrides)
+    return params.config(params.load(args.config or default_config(), overrides))

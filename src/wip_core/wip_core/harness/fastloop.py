@@ -415,32 +415,34 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
 
 # -- the Python side ----------------------------------------------------------------------------
 
-def settings(p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return run's (fp, ip, zpar, slips) for the validated parameters p."""
-    zkind, zpar = surface_arrays(p)
+def settings(cfg: params.Config) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Return run's (fp, ip, zpar, slips) for the validated parameters cfg."""
+    cfg = params.config(cfg)
+    zkind, zpar = surface_arrays(cfg)
     fp = np.zeros(NFLOAT)
-    fp[DT], fp[K1], fp[K2], fp[K3] = p["dt"], p["k1"], p["k2"], p["k3"]
-    fp[UMAX], fp[FALL] = p["torque_limit"], p["fall_limit"]
-    fp[ZETA], fp[RHO], fp[GAMMA] = p["zeta"], p["rho"], p["gamma"]
-    fp[NU] = 0.0 if params.is_hard(p["model"]) else p["nu"]
-    fp[BOUND], fp[DMOUNT] = p["sensors.error_bound"], p["sensors.mount_distance"]
-    fp[SLIP_RATIO], fp[STICK] = p["sensors.encoder.slip_ratio"], p["observer.stick_threshold"]
-    fp[RHO2] = p["rho"] ** 2
-    fp[A0], fp[ALPHA0], fp[ALPHA_DOT0] = p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"]
-    fp[BETA0], fp[BETA_DOT0] = p["initial.beta"], p["initial.beta_dot"]
+    fp[DT], fp[K1], fp[K2], fp[K3] = cfg.dt, cfg.k1, cfg.k2, cfg.k3
+    fp[UMAX], fp[FALL] = cfg.torque_limit, cfg.fall_limit
+    fp[ZETA], fp[RHO], fp[GAMMA] = cfg.zeta, cfg.rho, cfg.gamma
+    fp[NU] = 0.0 if cfg.hard else cfg.nu
+    fp[BOUND], fp[DMOUNT] = cfg.sensors.error_bound, cfg.sensors.mount_distance
+    fp[SLIP_RATIO], fp[STICK] = cfg.sensors.encoder.slip_ratio, cfg.observer.stick_threshold
+    fp[RHO2] = cfg.rho ** 2
+    fp[A0], fp[ALPHA0], fp[ALPHA_DOT0] = cfg.initial.A, cfg.initial.alpha, cfg.initial.alpha_dot
+    fp[BETA0], fp[BETA_DOT0] = cfg.initial.beta, cfg.initial.beta_dot
     ip = np.zeros(NINT, np.int64)
-    ip[NSUB] = params.substeps(p["dt"], p["h"])
-    ip[MODEL], ip[ZKIND] = MODEL_CODES[p["model"]], zkind
-    ip[SENSOR], ip[DEFN] = SENSOR_CODES[p["sensors.model"]], accel_code(p)
-    ip[OBSERVER] = OBSERVERS[p["observer.method"]]
-    ip[FORMULA] = p["observer.integral"] == "formula"
-    slips = np.array(_slip_intervals(p), dtype=float).reshape(-1, 2)
+    ip[NSUB] = cfg.substeps
+    ip[MODEL], ip[ZKIND] = MODEL_CODES[cfg.model], zkind
+    ip[SENSOR], ip[DEFN] = SENSOR_CODES[cfg.sensors.model], accel_code(cfg)
+    ip[OBSERVER] = OBSERVERS[cfg.observer.method]
+    ip[FORMULA] = cfg.observer.integral == "formula"
+    slips = np.array(_slip_intervals(cfg), dtype=float).reshape(-1, 2)
     return fp, ip, zpar, slips
 
 
-def initial_state(p: dict) -> np.ndarray:
-    return np.array([p["initial.A"], p["initial.alpha"], p["initial.alpha_dot"],
-                     p["initial.beta"], p["initial.beta_dot"]], dtype=float)
+def initial_state(cfg: params.Config) -> np.ndarray:
+    cfg = params.config(cfg)
+    return np.array([cfg.initial.A, cfg.initial.alpha, cfg.initial.alpha_dot,
+                     cfg.initial.beta, cfg.initial.beta_dot], dtype=float)
 
 
 NO_WIDTHS = np.zeros(0)
@@ -466,29 +468,30 @@ class TableResult:
         return list(zip(*cols))
 
 
-def simulate(p: dict, duration: float, jit: bool = True) -> TableResult | None:
-    """closed_loop(p, duration) compiled (jit False: run's Python source).
+def simulate(cfg: params.Config, duration: float, jit: bool = True) -> TableResult | None:
+    """closed_loop(cfg, duration) compiled (jit False: run's Python source).
 
     None where this run leaves what the compiled loop covers (``uncovered``, and the STRICT
     stops): closed_loop is then the path.
     """
-    if uncovered(p) is not None:
+    cfg = params.config(cfg)
+    if uncovered(cfg) is not None:
         return None
-    fp, ip, zpar, slips = settings(p)
+    fp, ip, zpar, slips = settings(cfg)
     ip[STRICT] = 1
     ip[RNG] = RNG_GIVEN
-    n = int(round(duration / p["dt"]))
+    n = int(round(duration / cfg.dt))
     if ip[SENSOR] == SENSOR_IDEAL:
         noise = np.zeros((0, 5))
     else:
         # SensorSuite draws five errors per synchronous reading from this Generator, in order.
-        rng = np.random.default_rng(p["seed"])
-        b = p["sensors.error_bound"]
+        rng = np.random.default_rng(cfg.seed)
+        b = cfg.sensors.error_bound
         noise = rng.uniform(-b, b, size=(n + 1, 5))
     fn = run if jit else getattr(run, "py_func", run)
     cap = 64
     while True:
-        y = initial_state(p)
+        y = initial_state(cfg)
         table = np.empty((n + 1, len(COLUMNS)))
         events = np.empty((cap, 2))
         info = np.zeros(NINFO, np.int64)
@@ -499,7 +502,7 @@ def simulate(p: dict, duration: float, jit: bool = True) -> TableResult | None:
         if info[I_EVENTS] <= cap:
             break
         cap = int(info[I_EVENTS])      # rare: run again with room for every event
-    plant = Plant(p)
+    plant = Plant(cfg)
     plant.y[:] = y
     plant.periods = int(info[I_PERIODS])
     plant.t = plant.periods * plant.dt

@@ -23,18 +23,19 @@ SOFT_SURFACE_MODELS = ("paper", "no_beta_dot_sq")   # the models with the stick-
 INTERPRET_UP_TO_SUBSTEPS = 10_000
 
 
-def uncovered(p: dict) -> str | None:
-    """Return why the compiled loop does not run p (closed_loop does), or None."""
-    if p["sensors.timing"] != "synchronous":
+def uncovered(cfg: params.Config) -> str | None:
+    """Return why the compiled loop does not run cfg (closed_loop does), or None."""
+    cfg = params.config(cfg)
+    if cfg.sensors.timing != "synchronous":
         return "sensors.timing = 'drivers'"
-    if p["sensors.model"] not in SENSOR_CODES:
-        return f"sensors.model = {p['sensors.model']!r}"
-    if p["observer.method"] not in OBSERVERS:
-        return f"observer.method = {p['observer.method']!r}"
+    if cfg.sensors.model not in SENSOR_CODES:
+        return f"sensors.model = {cfg.sensors.model!r}"
+    if cfg.observer.method not in OBSERVERS:
+        return f"observer.method = {cfg.observer.method!r}"
     return None
 
 
-def check_batch(p: dict, where: str) -> None:
+def check_batch(cfg: params.Config, where: str) -> None:
     """Refuse, naming the parameter, what a compiled batch does not reproduce.
 
     where ("in the Monte Carlo", "for the dwell law") ends each message. The batches study the
@@ -42,23 +43,25 @@ def check_batch(p: dict, where: str) -> None:
     a noise code, the observer one of BATCH_OBSERVERS; encoder slip is the constant ratio
     only, without intervals.
     """
-    if p["model"] not in SOFT_SURFACE_MODELS:
+    cfg = params.config(cfg)
+    if cfg.model not in SOFT_SURFACE_MODELS:
         models = " or ".join(repr(m) for m in SOFT_SURFACE_MODELS)
-        raise params.ParameterError("model", p["model"], f"{models} {where} (the dwell layer "
+        raise params.ParameterError("model", cfg.model, f"{models} {where} (the dwell layer "
                                     "needs the soft-surface friction)")
-    if p["sensors.model"] not in SENSOR_CODES:
-        raise params.ParameterError("sensors.model", p["sensors.model"],
+    if cfg.sensors.model not in SENSOR_CODES:
+        raise params.ParameterError("sensors.model", cfg.sensors.model,
                                     f"one of {sorted(SENSOR_CODES)} {where}")
-    if p["observer.method"] not in BATCH_OBSERVERS:
-        raise params.ParameterError("observer.method", p["observer.method"],
+    if cfg.observer.method not in BATCH_OBSERVERS:
+        raise params.ParameterError("observer.method", cfg.observer.method,
                                     f"one of {sorted(BATCH_OBSERVERS)} {where}")
-    if p["sensors.encoder.slip_ratio"] != 0.0 and p["sensors.encoder.slip_intervals"]:
+    if cfg.sensors.encoder.slip_ratio != 0.0 and cfg.sensors.encoder.slip_intervals:
         raise params.ParameterError("sensors.encoder.slip_intervals",
-                                    p["sensors.encoder.slip_intervals"], f"[] {where}")
+                                    cfg.sensors.encoder.slip_intervals, f"[] {where}")
 
 
-def interpret_quicker(p: dict, duration: float) -> bool:
-    """Return True if interpreting the loop of p over duration beats loading it compiled."""
-    periods = round(duration / p["dt"])
-    return uncovered(p) is None and periods * params.substeps(p["dt"], p["h"]) <= \
+def interpret_quicker(cfg: params.Config, duration: float) -> bool:
+    """Return True if interpreting the loop of cfg over duration beats loading it compiled."""
+    cfg = params.config(cfg)
+    periods = round(duration / cfg.dt)
+    return uncovered(cfg) is None and periods * cfg.substeps <= \
         INTERPRET_UP_TO_SUBSTEPS

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from wip_core import params
 from wip_core.harness import csvtext
 from wip_core.estimation import Observer, make_observer
 from wip_core.estimation.fusion import FusionFrontEnd, measurements
@@ -37,16 +38,17 @@ class Result:
     fallen: bool
 
 
-def truth_driven(p: dict, duration: float) -> list:
+def truth_driven(cfg: params.Config, duration: float) -> list:
     """Close the loop on the true state, with what the sensors read at each sample.
 
     One (TrueSample, Reading, commanded u, encoder slipping) tuple per period: every
     estimator can be scored on the same samples (one in the loop would change the
     trajectory it is scored on).
     """
-    plant, pid, sensors = Plant(p), DiscretePID.from_params(p), make_sensors(p)
+    cfg = params.config(cfg)
+    plant, pid, sensors = Plant(cfg), DiscretePID.from_params(cfg), make_sensors(cfg)
     out = []
-    for _ in range(int(round(duration / p["dt"])) + 1):
+    for _ in range(int(round(duration / cfg.dt)) + 1):
         s = plant.sample()
         r = sensors.read(s)
         u = pid.update(s.alpha, s.alpha_dot)
@@ -55,16 +57,17 @@ def truth_driven(p: dict, duration: float) -> list:
     return out
 
 
-def warm_up(p: dict) -> None:
-    """Run the loop of p (plant, sensors, estimator) for two periods on throwaway instances.
+def warm_up(cfg: params.Config) -> None:
+    """Run the loop of cfg (plant, sensors, estimator) for two periods on throwaway instances.
 
     That way its numba code compiles (or loads from the cache) now, not in a node's first
     periods.
     """
-    closed_loop(dict(p, **{"sensors.timing": "synchronous"}), 2 * p["dt"])
+    cfg = params.config(cfg)
+    closed_loop(cfg.updated({"sensors.timing": "synchronous"}), 2 * cfg.dt)
 
 
-def closed_loop(p: dict, duration: float, observer: Observer | None = None,
+def closed_loop(cfg: params.Config, duration: float, observer: Observer | None = None,
                 on_row=None) -> Result:
     """Run for duration (dimensionless time); stops early when the pendulum falls.
 
@@ -72,15 +75,16 @@ def closed_loop(p: dict, duration: float, observer: Observer | None = None,
     fusion front end (estimation.fusion), as over ROS; the estimate is made at each control
     instant.
     """
-    plant = Plant(p)
-    pid = DiscretePID.from_params(p)
-    observer = observer or make_observer(p)
-    sensors = make_sensors(p)
-    schedule = Schedule(p)
+    cfg = params.config(cfg)
+    plant = Plant(cfg)
+    pid = DiscretePID.from_params(cfg)
+    observer = observer or make_observer(cfg)
+    sensors = make_sensors(cfg)
+    schedule = Schedule(cfg)
     truth = observer.needs_truth
-    fe = None if truth else FusionFrontEnd(p, observer)
-    counts_only = p["sensors.model"] == "datasheet"
-    n = int(round(duration / p["dt"]))
+    fe = None if truth else FusionFrontEnd(cfg, observer)
+    counts_only = cfg.sensors.model == "datasheet"
+    n = int(round(duration / cfg.dt))
     rows = []
     fallen = False
     sampler = None if schedule.synchronous else Sampler(schedule, plant, sensors.read)
@@ -132,7 +136,7 @@ def closed_loop(p: dict, duration: float, observer: Observer | None = None,
         if sampler is None:
             plant.advance(u)
         else:
-            inside = sampler.advance(u, (k + 1) * p["dt"])
+            inside = sampler.advance(u, (k + 1) * cfg.dt)
     return Result(rows, plant, fallen)
 
 

@@ -6,7 +6,7 @@ import math
 import sys
 
 from wip_core import params
-from .cli import EXIT_CODES, common_args, load_params, output_folder
+from .cli import EXIT_CODES, common_args, load_config, output_folder
 
 
 def main(argv=None, own_process: bool | None = None) -> int:
@@ -22,7 +22,7 @@ def main(argv=None, own_process: bool | None = None) -> int:
     ap.add_argument("--out", default="wip.csv", help="CSV file to write")
     args = ap.parse_args(argv)
     try:
-        p = load_params(args)
+        cfg = load_config(args)
         if not (args.duration > 0 and math.isfinite(args.duration)):
             raise params.ParameterError("--duration", args.duration, "a finite value > 0")
     except params.ParameterError as e:
@@ -34,27 +34,27 @@ def main(argv=None, own_process: bool | None = None) -> int:
     from wip_core.compiled.jit import interpreting
     own = argv is None if own_process is None else own_process
     with interpreting(own and "wip_core.dynamics.kernel" not in sys.modules
-                      and interpret_quicker(p, args.duration)):
+                      and interpret_quicker(cfg, args.duration)):
         from wip_core.harness import fastloop
         from wip_core.estimation import make_observer
         from .loop import COLUMNS, closed_loop, write_csv, write_table
         from wip_core.sensing.sensors import make_sensors
         from wip_core.control.stability import check_gains
     try:
-        observer = make_observer(p)
-        make_sensors(p)          # a bad sensor parameter is refused here, not mid-run
+        observer = make_observer(cfg)
+        make_sensors(cfg)          # a bad sensor parameter is refused here, not mid-run
         output_folder(args.out, "wip-simulate", "--out")
     except params.ParameterError as e:
         print(f"wip-simulate: {e}", file=sys.stderr)
         return 2
-    gains = check_gains(p)
+    gains = check_gains(cfg)
     if not gains.stable:
         # wip-simulate runs experiments: it warns, whatever allow_unstable_gains says.
         print(f"wip-simulate: warning: {gains.reason}", file=sys.stderr)
-    # The compiled loop where it covers p (the same rows, bit for bit), else the general one.
-    res = fastloop.simulate(p, args.duration)
+    # The compiled loop where it covers cfg (the same rows, bit for bit), else the general one.
+    res = fastloop.simulate(cfg, args.duration)
     if res is None:
-        res = closed_loop(p, args.duration, observer=observer)
+        res = closed_loop(cfg, args.duration, observer=observer)
 
     def col(j: int) -> list:
         if isinstance(res, fastloop.TableResult):
@@ -72,7 +72,7 @@ def main(argv=None, own_process: bool | None = None) -> int:
     n_rows = len(col(0))
     pl = res.plant
     y = pl.y
-    print(f"wip-simulate: model={p['model']} periods={pl.periods} t={pl.t:g} "
+    print(f"wip-simulate: model={cfg.model} periods={pl.periods} t={pl.t:g} "
           f"fallen={'yes' if res.fallen else 'no'} "
           f"max|alpha|={max(abs(a) for a in col(2)):.4g} rad")
     print(f"  final: A={y[0]:.6g} alpha={y[1]:.6g} alpha'={y[2]:.6g} beta={y[3]:.6g} "
@@ -86,11 +86,11 @@ def main(argv=None, own_process: bool | None = None) -> int:
                if sampled < pl.counts[0] else "")
     print(f"  events: wheel stops={pl.counts[0]}{between} breakaways={pl.counts[1]} "
           f"chattering-guard steps={pl.counts[2]}")
-    if p["observer.method"] != "exact":
+    if cfg.observer.method != "exact":
         err = [o - a for o, a, v in zip(col(8), col(2), col(15)) if v]
         rms = math.sqrt(sum(e * e for e in err) / len(err)) if err else math.nan
-        print(f"  observer: {p['observer.method']} sensors={p['sensors.model']}/"
-              f"{p['sensors.accel_definition']} rejected={n_rows - len(err)} "
+        print(f"  observer: {cfg.observer.method} sensors={cfg.sensors.model}/"
+              f"{cfg.sensors.accel_definition} rejected={n_rows - len(err)} "
               f"rms(alpha_obs - alpha)={rms:.3g} rad")
         det = observer.slip
         if det is not None and det.enabled:

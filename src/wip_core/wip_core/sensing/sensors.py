@@ -116,12 +116,13 @@ def accel_reading(defn, alpha, a, b, add, bdd, z, zb, rho, gamma, d):
     return k0 + m00 * add + m01 * bdd, k1 + m10 * add + m11 * bdd
 
 
-def accel_code(p: dict) -> int:
-    return ACCEL_DEFINITIONS.index(p["sensors.accel_definition"])
+def accel_code(cfg: params.Config) -> int:
+    cfg = params.config(cfg)
+    return ACCEL_DEFINITIONS.index(cfg.sensors.accel_definition)
 
 
-def _slip_intervals(p: dict) -> list[tuple[float, float]]:
-    v = p["sensors.encoder.slip_intervals"]
+def _slip_intervals(cfg: params.Config) -> list[tuple[float, float]]:
+    v = cfg.sensors.encoder.slip_intervals
     if len(v) % 2 or any(b <= a for a, b in zip(v[::2], v[1::2])):
         raise params.ParameterError("sensors.encoder.slip_intervals", v,
                                     "an even-length list [t0, t1, ...] with t0 < t1, t2 < t3, ...")
@@ -144,48 +145,49 @@ def quantize(value: float, lsb: float, lo_code: int, hi_code: int) -> tuple[floa
 
 
 class SensorSuite:
-    """The three sensors of ``p``; ``read`` is called once per sample, in time order."""
+    """The three sensors of ``cfg``; ``read`` is called once per sample, in time order."""
 
-    def __init__(self, p: dict):
-        self.p = p
-        self.model = p["sensors.model"]
-        self.defn = accel_code(p)
-        self.rho, self.gamma = p["rho"], p["gamma"]
-        self.d = p["sensors.mount_distance"]
-        self.zkind, self.zpar = surface_arrays(p)
-        self.bound = p["sensors.error_bound"]
-        self.T = params.time_unit_s(p)
-        self.slips = _slip_intervals(p)
-        self.slip_ratio = p["sensors.encoder.slip_ratio"]
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.cfg = cfg
+        self.model = cfg.sensors.model
+        self.defn = accel_code(cfg)
+        self.rho, self.gamma = cfg.rho, cfg.gamma
+        self.d = cfg.sensors.mount_distance
+        self.zkind, self.zpar = surface_arrays(cfg)
+        self.bound = cfg.sensors.error_bound
+        self.T = cfg.T
+        self.slips = _slip_intervals(cfg)
+        self.slip_ratio = cfg.sensors.encoder.slip_ratio
         if self.model == "datasheet":
-            fs = p["sensors.gyro.full_scale_dps"]
+            fs = cfg.sensors.gyro.full_scale_dps
             if fs not in GYRO_FULL_SCALES_DPS:
                 raise params.ParameterError("sensors.gyro.full_scale_dps", fs,
                                             "one of "
                                             + ", ".join(f"{v:g}" for v in GYRO_FULL_SCALES_DPS))
-            rg = p["sensors.accel.range_g"]
+            rg = cfg.sensors.accel.range_g
             if rg not in ACCEL_RANGES_G:
                 raise params.ParameterError("sensors.accel.range_g", rg, "1.5 or 6")
-            bits = p["sensors.gyro.bits"]
+            bits = cfg.sensors.gyro.bits
             self.g_lsb = 2.0 * fs / 2 ** bits                       # deg/s per code
             self.g_codes = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
-            self.g_sigma = (p["sensors.gyro.noise_density"]
-                            * math.sqrt(p["sensors.gyro.bandwidth_hz"]))
-            self.g_bias = p["sensors.gyro.bias_dps"]
+            self.g_sigma = (cfg.sensors.gyro.noise_density
+                            * math.sqrt(cfg.sensors.gyro.bandwidth_hz))
+            self.g_bias = cfg.sensors.gyro.bias_dps
             self.a_range = rg
             self.a_sens = ACCEL_RANGES_G[rg]                         # V/g
-            self.a_sigma = p["sensors.accel.noise_density_ug"] * 1e-6 * math.sqrt(
-                p["sensors.accel.bandwidth_hz"])                     # g
-            self.a_offset = p["sensors.accel.offset_g"]
-            vref = p["sensors.accel.adc_vref"]
+            self.a_sigma = cfg.sensors.accel.noise_density_ug * 1e-6 * math.sqrt(
+                cfg.sensors.accel.bandwidth_hz)                     # g
+            self.a_offset = cfg.sensors.accel.offset_g
+            vref = cfg.sensors.accel.adc_vref
             self.v0 = 0.5 * vref
-            self.v_lsb = vref / 2 ** p["sensors.accel.adc_bits"]
-            self.v_codes = (0, 2 ** p["sensors.accel.adc_bits"] - 1)
-            self.enc_lsb = 2.0 * math.pi / p["sensors.encoder.cpr"]
+            self.v_lsb = vref / 2 ** cfg.sensors.accel.adc_bits
+            self.v_codes = (0, 2 ** cfg.sensors.accel.adc_bits - 1)
+            self.enc_lsb = 2.0 * math.pi / cfg.sensors.encoder.cpr
         self.reset()
 
     def reset(self) -> None:
-        self.rng = np.random.default_rng(self.p["seed"])
+        self.rng = np.random.default_rng(self.cfg.seed)
         self._counted = None      # counted wheel angle (true rotation with slip added)
         self._beta_prev = None
         self._q_prev = None       # previous quantized angle and its time (differencing)
@@ -193,7 +195,7 @@ class SensorSuite:
         self._last = None
         # drivers timing: each sensor draws from its own stream, so one driver's rate does not
         # change another's noise
-        self._driver_rng = {k: np.random.default_rng([self.p["seed"], 0xD81, i])
+        self._driver_rng = {k: np.random.default_rng([self.cfg.seed, 0xD81, i])
                             for i, k in enumerate(SENSORS)}
 
     # -- the noise-free channel values ------------------------------------------------------
@@ -335,7 +337,7 @@ class SensorSuite:
         """Per-channel error variances in the Reading's units (CHANNELS are the keys).
 
         Relative errors scale with the value: they are evaluated at ``reading`` (default:
-        the last one read). The differenced encoder rate uses ``dt`` (default p['dt']).
+        the last one read). The differenced encoder rate uses ``dt`` (default cfg.dt).
         """
         m = self.model
         if m == "ideal":
@@ -360,12 +362,12 @@ class SensorSuite:
         a_var_g = self.a_sigma ** 2 + (self.v_lsb / self.a_sens) ** 2 / 12.0
         scale = (self.gamma, self.gamma / self.rho) if self.defn == 0 else (1.0, 1.0)
         q_var = self.enc_lsb ** 2 / 12.0
-        dt = dt or self.p["dt"]
+        dt = dt or self.cfg.dt
         return {"gyro": g_var, "accel_0": a_var_g * scale[0] ** 2,
                 "accel_1": a_var_g * scale[1] ** 2,
                 "encoder_angle": q_var, "encoder_velocity": 2.0 * q_var / dt ** 2,
                 "specific_force_0": a_var_g, "specific_force_1": a_var_g}
 
 
-def make_sensors(p: dict) -> SensorSuite:
-    return SensorSuite(p)
+def make_sensors(cfg: params.Config) -> SensorSuite:
+    return SensorSuite(cfg)

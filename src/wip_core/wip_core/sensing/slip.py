@@ -39,6 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
+
 # The slip.* parameters are declared in params.py (a parameter file validates without
 # importing this module).
 
@@ -71,12 +73,13 @@ def normalized_square(y, S) -> float:
 class SlipDetector:
     """Windowed chi-square test of the encoder NIS; counters for diagnostics."""
 
-    def __init__(self, p: dict, dof: int):
-        self.enabled = bool(p["slip.detect"])
-        self.rate = float(p["slip.false_alarm_rate"])
-        self.window = int(p["slip.window"])
-        self.hold = int(p["slip.hold"])
-        self.max_flagged = int(p["slip.max_flagged"])
+    def __init__(self, cfg: params.Config, dof: int):
+        cfg = params.config(cfg)
+        self.enabled = bool(cfg.slip.detect)
+        self.rate = float(cfg.slip.false_alarm_rate)
+        self.window = int(cfg.slip.window)
+        self.hold = int(cfg.slip.hold)
+        self.max_flagged = int(cfg.slip.max_flagged)
         self.dof = int(dof)
         from scipy.stats import chi2    # 0.7 s to import: only where a Kalman filter runs
         # thresholds for a partly filled window (start-up, after an alarm): n samples, n m dof

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wip_core.params import time_unit_s
+from wip_core import params
 from .sensors import SENSORS
 
 EPS = 1e-9      # relative: a sample within this of a control instant is at it
@@ -35,15 +35,16 @@ class Sample:
 class Schedule:
     """The samples of each control period, in time order (ties: gyro, accel, encoder)."""
 
-    def __init__(self, p: dict):
-        self.synchronous = p["sensors.timing"] == "synchronous"
-        self.T = time_unit_s(p)
-        self.dt = p["dt"]
-        self.rate = {k: p[f"sensors.{k}.rate_hz"] * self.T for k in SENSORS}    # per unit
-        self.phase = {k: p[f"sensors.{k}.phase_s"] / self.T for k in SENSORS}
-        self.offset = {k: p[f"sensors.{k}.stamp_offset_s"] / self.T for k in SENSORS}
-        self.jitter = {k: p[f"sensors.{k}.stamp_jitter_s"] / self.T for k in SENSORS}
-        self.rng = {k: np.random.default_rng([p["seed"], 0x717, i]) for i, k in enumerate(SENSORS)}
+    def __init__(self, cfg: params.Config):
+        cfg = params.config(cfg)
+        self.synchronous = cfg.sensors.timing == "synchronous"
+        self.T = cfg.T
+        self.dt = cfg.dt
+        self.rate = {k: getattr(cfg.sensors, k).rate_hz * self.T for k in SENSORS}    # per unit
+        self.phase = {k: getattr(cfg.sensors, k).phase_s / self.T for k in SENSORS}
+        self.offset = {k: getattr(cfg.sensors, k).stamp_offset_s / self.T for k in SENSORS}
+        self.jitter = {k: getattr(cfg.sensors, k).stamp_jitter_s / self.T for k in SENSORS}
+        self.rng = {k: np.random.default_rng([cfg.seed, 0x717, i]) for i, k in enumerate(SENSORS)}
 
     def last_index(self, sensor: str, t: float) -> int:
         """Index of the last sample of sensor at or before t (-1: none yet)."""

@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 from scipy import stats as _st
 
+from wip_core import params
 from wip_core.compiled.jit import njit
 
 from .linear import (C_APLUS, C_FALL, C_FU, C_K1, C_K2, C_K3, C_NU, C_UMAX, Linear,
@@ -131,7 +132,7 @@ class Kicks:
     radius: float
 
 
-def kicks(p: dict, lin: Linear | None = None, lags: int = 400) -> Kicks:
+def kicks(cfg: params.Config, lin: Linear | None = None, lags: int = 400) -> Kicks:
     """Derive the kick distribution from the linearised observer and PID (additive errors).
 
     Errors e0 (gyro), e1 (a2), e2 (b2) uniform in (-b, b), variance b^2/3; the observer's
@@ -141,12 +142,13 @@ def kicks(p: dict, lin: Linear | None = None, lags: int = 400) -> Kicks:
     discrete Lyapunov equation; D = beta'(t_{i+1}) - beta'(t_i). Relative errors and the
     ideal sensors: no kicks at the stop (sd = 0).
     """
-    lin = lin or linearise(p)
-    dt = float(p["dt"])
-    mu = stop_beta_ddot(p) * dt
-    k1, k2, k3 = p["k1"], p["k2"], p["k3"]
-    b = float(p["sensors.error_bound"]) if p["sensors.model"] == "paper_additive" else 0.0
-    if p["observer.method"] == "exact":
+    cfg = params.config(cfg)
+    lin = lin or linearise(cfg)
+    dt = float(cfg.dt)
+    mu = stop_beta_ddot(cfg) * dt
+    k1, k2, k3 = cfg.k1, cfg.k2, cfg.k3
+    b = float(cfg.sensors.error_bound) if cfg.sensors.model == "paper_additive" else 0.0
+    if cfg.observer.method == "exact":
         b_obs = 0.0
     else:
         b_obs = b
@@ -281,15 +283,16 @@ class Crossing:
         return self.samples * self.dt
 
 
-def crossing(p: dict, w: float, phase: float | None = None, n_phases: int = 64,
+def crossing(cfg: params.Config, w: float, phase: float | None = None, n_phases: int = 64,
              max_time: float = 1000.0) -> Crossing:
     """Deterministic crossing time of the layer |beta'| < w, from the closed-form stop."""
-    check_supported(p)
+    cfg = params.config(cfg)
+    check_supported(cfg)
     if not (w > 0 and math.isfinite(w)):
         raise ValueError(f"layer width w = {w!r} must be a finite number > 0")
-    dt = float(p["dt"])
-    cf = coefficient_vector(p)
-    bdd = stop_beta_ddot(p)
+    dt = float(cfg.dt)
+    cf = coefficient_vector(cfg)
+    bdd = stop_beta_ddot(cfg)
     decel = w / abs(bdd)
     nsub = max(8, int(math.ceil(dt / 0.0125)))
     if phase is not None:

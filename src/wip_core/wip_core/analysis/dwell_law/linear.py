@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wip_core import params
 from wip_core.dynamics import kernel
 from wip_core.dynamics.model import MODEL_CODES, a_plus, branch_beta_ddot
 from wip_core.harness.fastloop_scope import check_batch
@@ -78,25 +79,27 @@ class Linear:
         return (self.au * self.bn - self.bu * self.an) / self.det
 
 
-def check_supported(p: dict) -> None:
+def check_supported(cfg: params.Config) -> None:
     """Refuse, naming the parameter, what the law's linear model does not cover."""
+    cfg = params.config(cfg)
     from wip_core.params import ParameterError
     where = "for the dwell law"
-    check_batch(p, where)
-    if p["nu"] <= 0.0:
-        raise ParameterError("nu", p["nu"], f"> 0 {where}")
-    if p["surface.kind"] != "constant" or p["surface.z0"] != 0.0:
-        raise ParameterError("surface.kind", p["surface.kind"],
+    check_batch(cfg, where)
+    if cfg.nu <= 0.0:
+        raise ParameterError("nu", cfg.nu, f"> 0 {where}")
+    if cfg.surface.kind != "constant" or cfg.surface.z0 != 0.0:
+        raise ParameterError("surface.kind", cfg.surface.kind,
                              f"'constant' with z0 = 0 (level ground) {where}")
-    if p["sensors.accel_definition"] != "paper":
-        raise ParameterError("sensors.accel_definition", p["sensors.accel_definition"],
+    if cfg.sensors.accel_definition != "paper":
+        raise ParameterError("sensors.accel_definition", cfg.sensors.accel_definition,
                              f"'paper' {where} (its linear observer)")
 
 
-def linearise(p: dict) -> Linear:
+def linearise(cfg: params.Config) -> Linear:
     """Central differences of the kernel's accelerations about the upright, wheel at rest."""
-    code = MODEL_CODES[p["model"]]
-    zeta, rho, nu, gamma = float(p["zeta"]), float(p["rho"]), float(p["nu"]), float(p["gamma"])
+    cfg = params.config(cfg)
+    code = MODEL_CODES[cfg.model]
+    zeta, rho, nu, gamma = float(cfg.zeta), float(cfg.rho), float(cfg.nu), float(cfg.gamma)
 
     def roll(al, a, b, u, sig):
         return np.array(kernel.slip_accel(code, al, a, b, u, sig, zeta, rho, nu, gamma, 0.0))
@@ -118,21 +121,23 @@ def linearise(p: dict) -> Linear:
                   nu=nu, rho=rho, zeta=zeta, gamma=gamma)
 
 
-def stop_beta_ddot(p: dict) -> float:
+def stop_beta_ddot(cfg: params.Config) -> float:
     """Return beta'' of the wheel rolling forward on the alpha = 0 branch (closed form)."""
-    return branch_beta_ddot(p, 1)
+    cfg = params.config(cfg)
+    return branch_beta_ddot(cfg, 1)
 
 
-def coefficient_vector(p: dict, lin: Linear | None = None) -> np.ndarray:
-    lin = lin or linearise(p)
+def coefficient_vector(cfg: params.Config, lin: Linear | None = None) -> np.ndarray:
+    cfg = params.config(cfg)
+    lin = lin or linearise(cfg)
     cf = np.zeros(NCOEF)
     cf[C_LR], cf[C_LB], cf[C_AU], cf[C_AN] = lin.lr, lin.lb, lin.au, lin.an
     cf[C_BA], cf[C_BB], cf[C_BU], cf[C_BN] = lin.ba, lin.bb, lin.bu, lin.bn
     cf[C_LS], cf[C_SU], cf[C_FA], cf[C_FU], cf[C_NU] = lin.ls, lin.su, lin.fa, lin.fu, lin.nu
-    cf[C_K1], cf[C_K2], cf[C_K3] = p["k1"], p["k2"], p["k3"]
-    cf[C_UMAX], cf[C_FALL] = p["torque_limit"], p["fall_limit"]
-    cf[C_THR] = p["observer.stick_threshold"]
-    cf[C_APLUS] = a_plus(p)
+    cf[C_K1], cf[C_K2], cf[C_K3] = cfg.k1, cfg.k2, cfg.k3
+    cf[C_UMAX], cf[C_FALL] = cfg.torque_limit, cfg.fall_limit
+    cf[C_THR] = cfg.observer.stick_threshold
+    cf[C_APLUS] = a_plus(cfg)
     # The beta'^2 stiffness correction is followed up to rho beta'^2 = gamma / 2, where the
     # first-order inversion's noise gain has doubled (it is singular at rho beta'^2 = gamma);
     # beyond, the coefficients are frozen (far from the layer; see docs/analysis.md).

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wip_core import params
 from wip_core.analysis import dwell
 
 from wip_core.sensing.noise_codes import SENSOR_CODES
@@ -78,31 +79,33 @@ class Prediction:
         return ("law AGREES: " if a else "law DISAGREES: ") + pred + f", {100 * dev:+.1f} %"
 
 
-def regime(p: dict, w: float, source: str, kk: Kicks | None = None) -> str:
+def regime(cfg: params.Config, w: float, source: str, kk: Kicks | None = None) -> str:
     """Name the mechanism that sets the dwell, from the closed forms (for the tables)."""
-    kind = p["sensors.model"]
-    if kind != "paper_additive" or p["observer.method"] == "exact":
+    cfg = params.config(cfg)
+    kind = cfg.sensors.model
+    if kind != "paper_additive" or cfg.observer.method == "exact":
         if source == "true":
             return "deterministic crossing"
         return "deterministic crossing, measured edge" if kind in RELATIVE else \
             "deterministic crossing"
-    kk = kk or kicks(p)
+    kk = kk or kicks(cfg)
     if source == "observed":
         return "measured rate: kicks + sensor error"
-    if kk.force_sd < 2.0 * p["nu"]:
+    if kk.force_sd < 2.0 * cfg.nu:
         return "stick-slip walk"            # the contact sticks at beta' = 0 between kicks
     if kk.sd > 2.0 * w:
         return "kicks >> w: ~1 sample"
     return "random walk"
 
 
-def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int = 16,
+def predict(cfg: params.Config, widths, duration: float, trajectories: int = 600, seed: int = 16,
             lmax: int = 200, conf: float = 0.95) -> list[Prediction]:
-    """Predict the dwell for the Monte Carlo protocol of p (initial state, duration, censoring).
+    """Predict the dwell for the Monte Carlo protocol of cfg (initial state, duration, censoring).
 
     One Prediction per width and source ('true', 'observed'), in that order.
     """
-    check_supported(p)
+    cfg = params.config(cfg)
+    check_supported(cfg)
     widths = [float(w) for w in widths]
     if not widths or not all(w > 0 and math.isfinite(w) for w in widths):
         raise ValueError(f"layer widths {widths!r}: allowed finite values > 0")
@@ -110,9 +113,9 @@ def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int
         raise ValueError(f"duration {duration!r} must be a finite value > 0")
     if trajectories < 2:
         raise ValueError(f"trajectories = {trajectories!r}: at least 2 (for a CI)")
-    dt = float(p["dt"])
+    dt = float(cfg.dt)
     n_periods = int(round(duration / dt))
-    cf = coefficient_vector(p)
+    cf = coefficient_vector(cfg)
     seeds = np.random.SeedSequence(seed).generate_state(trajectories, dtype=np.uint32)
     seeds = seeds.astype(np.int64)
     W = np.array(widths)
@@ -122,20 +125,20 @@ def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int
     ht = np.zeros((trajectories, nw, lmax + 1), np.int64)
     so, co, ho = np.zeros_like(st), np.zeros_like(st), np.zeros_like(ht)
     info = np.zeros((trajectories, 4), np.int64)
-    y0 = np.array([p["initial.alpha"], p["initial.alpha_dot"], p["initial.beta_dot"]], float)
+    y0 = np.array([cfg.initial.alpha, cfg.initial.alpha_dot, cfg.initial.beta_dot], float)
     nsub = max(8, int(math.ceil(dt / 0.0125)))
-    reduced_batch(y0, float(p["initial.A"]), n_periods, dt, nsub, cf, float(p["rho"]),
-                  SENSOR_CODES[p["sensors.model"]], float(p["sensors.error_bound"]),
-                  p["observer.method"] == "exact", seeds, W, int(lmax), st, ct, ht, so, co, ho,
+    reduced_batch(y0, float(cfg.initial.A), n_periods, dt, nsub, cf, float(cfg.rho),
+                  SENSOR_CODES[cfg.sensors.model], float(cfg.sensors.error_bound),
+                  cfg.observer.method == "exact", seeds, W, int(lmax), st, ct, ht, so, co, ho,
                   info)
-    kk = kicks(p)
-    additive = p["sensors.model"] == "paper_additive" and p["observer.method"] != "exact"
+    kk = kicks(cfg)
+    additive = cfg.sensors.model == "paper_additive" and cfg.observer.method != "exact"
     out = []
     for k, w in enumerate(widths):
         if additive:
             cform = walk_mean(w, kk.mu, kk.sd)
         else:
-            cform = crossing(p, w).samples
+            cform = crossing(cfg, w).samples
         for source, S, N, H in (("true", st, ct, ht), ("observed", so, co, ho)):
             ds = dwell.summarize_clusters(S[:, k], N[:, k], dt, conf)
             h = H[:, k, 1:].sum(0).astype(float)
@@ -143,7 +146,7 @@ def predict(p: dict, widths, duration: float, trajectories: int = 600, seed: int
             pmf = tuple(float(v) for v in (h[:PMF_N] / tot if tot else np.full(PMF_N, np.nan)))
             out.append(Prediction(w, source, dt, ds.mean_samples, ds.ci_samples, pmf,
                                   ds.n_visits, cform if source == "true" else math.nan,
-                                  regime(p, w, source, kk), trajectories, int(info[:, 1].sum()),
+                                  regime(cfg, w, source, kk), trajectories, int(info[:, 1].sum()),
                                   {"stops": int(info[:, 2].sum()),
                                    "kick_sd": kk.sd, "kick_mu": kk.mu}))
     return out
