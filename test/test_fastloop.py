@@ -71,6 +71,19 @@ def test_compiled_loop_is_closed_loop_bit_for_bit(sets, duration):
     assert [isinstance(v, int) for v in fast.rows[0]] == [isinstance(v, int) for v in ref.rows[0]]
 
 
+def test_the_steps_compile_the_parts_own_functions():
+    """The compiled steps call the objects' own arithmetic, not a copy of it."""
+    from wip_core.control import pid
+    from wip_core.estimation import base
+    from wip_core.sensing import sensors
+    for step, part in ((fastloop._pid_step, pid.pid_step),
+                       (fastloop._paper_errors, sensors.paper_errors),
+                       (fastloop._gyro_seed, base.gyro_seed),
+                       (fastloop._contact_hypothesis, base.contact_hypothesis),
+                       (fastloop._integral_step, base.integral_step)):
+        assert getattr(step, "py_func", step) is part
+
+
 def test_the_python_source_gives_the_compiled_rows():
     for sets, duration in (CASES[4], CASES[5], CASES[12]):
         p = params.load(CONFIG, sets)

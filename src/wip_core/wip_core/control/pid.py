@@ -6,6 +6,21 @@ import math
 from wip_core import params
 
 
+def pid_step(k1: float, k2: float, k3: float, dt: float, torque_limit: float, A: float,
+             alpha_prev: float, alpha: float, alpha_dot: float) -> tuple[float, float]:
+    """Return (u, A) of one update: A stepped by the trapezoid from alpha_prev (NaN: none).
+
+    Plain arithmetic on floats, so that the compiled loop (harness.fastloop) compiles this
+    same function; a torque_limit of 0 is no limit.
+    """
+    if not math.isnan(alpha_prev):
+        A += 0.5 * dt * (alpha_prev + alpha)
+    u = k1 * alpha + k2 * alpha_dot + k3 * A
+    if torque_limit > 0.0:
+        u = min(max(u, -torque_limit), torque_limit)
+    return u, A
+
+
 class DiscretePID:
     """A_i is the trapezoidal integral of the alpha the controller is given (the observed one).
 
@@ -18,7 +33,7 @@ class DiscretePID:
         self.dt = dt
         self.A = A0
         self.torque_limit = torque_limit
-        self._alpha_prev: float | None = None
+        self._alpha_prev = math.nan      # none yet
 
     @classmethod
     def from_params(cls, cfg: params.Config) -> "DiscretePID":
@@ -31,15 +46,12 @@ class DiscretePID:
         The trapezoid starts anew since the alpha of the last update is not the one next to the
         coming one.
         """
-        self._alpha_prev = None
+        self._alpha_prev = math.nan
 
     def update(self, alpha: float, alpha_dot: float) -> float:
         if not (math.isfinite(alpha) and math.isfinite(alpha_dot)):
             raise ValueError(f"PID input not finite: alpha={alpha!r}, alpha_dot={alpha_dot!r}")
-        if self._alpha_prev is not None:
-            self.A += 0.5 * self.dt * (self._alpha_prev + alpha)
+        u, self.A = pid_step(self.k1, self.k2, self.k3, self.dt, self.torque_limit, self.A,
+                             self._alpha_prev, alpha, alpha_dot)
         self._alpha_prev = alpha
-        u = self.k1 * alpha + self.k2 * alpha_dot + self.k3 * self.A
-        if self.torque_limit > 0.0:
-            u = min(max(u, -self.torque_limit), self.torque_limit)
         return u

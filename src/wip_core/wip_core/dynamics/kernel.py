@@ -80,13 +80,25 @@ def stick_accel_and_force(alpha, a, u, zeta, rho, gamma, z):
 
 
 @njit(cache=True, inline="always")
+def accelerations(mode, alpha, a, b, u, model, zeta, rho, nu, gamma, z):
+    """(alpha'', beta'') in a contact mode: 0 held on soft ground, else slipping with its sign.
+
+    The integrator's derivative, the plant's sample (dynamics.model.Plant, harness.fastloop)
+    and the Kalman filters' state model all take the accelerations from here.
+    """
+    if mode == 0 and nu > 0.0:
+        add, _f = stick_accel_and_force(alpha, a, u, zeta, rho, gamma, z)
+        return add, 0.0
+    return slip_accel(model, alpha, a, b, u, float(mode), zeta, rho, nu, gamma, z)
+
+
+@njit(cache=True, inline="always")
 def deriv(y0, y1, y2, y3, y4, mode, u, model, zeta, rho, nu, gamma, zkind, zpar):
     """d/dt of the state (A, alpha, alpha', beta, beta') in a fixed contact mode."""
-    z = surface_z(y3, zkind, zpar)
+    add, bdd = accelerations(mode, y1, y2, y4, u, model, zeta, rho, nu, gamma,
+                             surface_z(y3, zkind, zpar))
     if mode == 0 and nu > 0.0:
-        add, _f = stick_accel_and_force(y1, y2, u, zeta, rho, gamma, z)
-        return y1, y2, add, 0.0, 0.0
-    add, bdd = slip_accel(model, y1, y2, y4, u, float(mode), zeta, rho, nu, gamma, z)
+        return y1, y2, add, 0.0, 0.0        # held: the wheel angle stays
     return y1, y2, add, y4, bdd
 
 

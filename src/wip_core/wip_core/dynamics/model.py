@@ -54,12 +54,8 @@ class Plant:
         """
         y = self.y.tolist()
         z = self.z() if z is None else z
-        if self.mode == 0 and self.nu > 0.0:
-            add, _ = kernel.stick_accel_and_force(y[1], y[2], self.u, self.zeta, self.rho,
-                                                  self.gamma, z)
-            return float(add), 0.0
-        add, bdd = kernel.slip_accel(self.model, y[1], y[2], y[4], self.u, float(self.mode),
-                                     self.zeta, self.rho, self.nu, self.gamma, z)
+        add, bdd = kernel.accelerations(self.mode, y[1], y[2], y[4], self.u, self.model,
+                                        self.zeta, self.rho, self.nu, self.gamma, z)
         return float(add), float(bdd)
 
     def sample(self) -> TrueSample:

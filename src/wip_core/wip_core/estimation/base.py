@@ -13,6 +13,41 @@ from wip_core.sensing.sensors import Reading
 from .estimate import Estimate, Reason, Why
 
 
+# One reading's bookkeeping, as plain arithmetic: ReadingObserver calls these, and the compiled
+# loop (harness.fastloop) compiles the same functions.
+def gyro_seed(t_prev: float, alpha_prev: float, alpha_dot_prev: float, t: float,
+              gyro: float) -> float:
+    """Return the previous alpha advanced to t by the trapezoid of the gyro."""
+    return alpha_prev + 0.5 * (t - t_prev) * (alpha_dot_prev + gyro)
+
+
+def contact_hypothesis(nu: float, stick_threshold: float, beta_dot: float) -> int:
+    """Return 0 (a wheel at rest on soft ground) or the friction sign sgn(beta').
+
+    1 when frictionless: the sign does not enter.
+    """
+    if nu <= 0.0:
+        return 1
+    if abs(beta_dot) <= stick_threshold:
+        return 0
+    return 1 if beta_dot > 0.0 else -1
+
+
+def integral_step(formula: bool, k1: float, k2: float, k3: float, t_prev: float,
+                  alpha_prev: float, alpha_dot_prev: float, A_prev: float, t: float,
+                  alpha: float, u: float) -> float:
+    """Return the observer's A at t from the previous estimate and this one's alpha and u.
+
+    The trapezoid of the estimated alpha, or (formula) A recovered from the PID law
+    u = k1 alpha + k2 alpha' + k3 A of the previous sample (u was commanded there) plus the
+    trapezoid step.
+    """
+    step = 0.5 * (t - t_prev) * (alpha_prev + alpha)
+    if formula:
+        return (u - k1 * alpha_prev - k2 * alpha_dot_prev) / k3 + step
+    return A_prev + step
+
+
 class ReadingObserver:
     """Base of the observers that read sensors.Reading (inversion, small-angle, UKF, EKF).
 
@@ -81,7 +116,7 @@ class ReadingObserver:
         """Return the previous alpha advanced to r.t by the trapezoid of the gyro."""
         if self.t is None:
             return self.alpha
-        return self.alpha + 0.5 * (r.t - self.t) * (self.alpha_dot + r.gyro)
+        return gyro_seed(self.t, self.alpha, self.alpha_dot, r.t, r.gyro)
 
     def reject(self, r: Reading, reason: Reason) -> Estimate:
         """Return the last estimate, invalid, with why."""
@@ -101,12 +136,8 @@ class ReadingObserver:
         if self.t is None:
             A = self.A
         else:
-            step = 0.5 * (r.t - self.t) * (self.alpha + alpha)
-            if self.integral == "formula":
-                # u was commanded at the previous sample from the previous estimate.
-                A = (u - self.k1 * self.alpha - self.k2 * self.alpha_dot) / self.k3 + step
-            else:
-                A = self.A + step
+            A = integral_step(self.integral == "formula", self.k1, self.k2, self.k3, self.t,
+                              self.alpha, self.alpha_dot, self.A, r.t, alpha, u)
         self.t, self.alpha, self.alpha_dot, self.A, self.u = r.t, alpha, alpha_dot, A, u
         self.beta, self.beta_dot = beta, beta_dot
         return Estimate(alpha, alpha_dot, u, A, True, beta=beta, beta_dot=beta_dot,
@@ -121,9 +152,4 @@ class ReadingObserver:
         0 stuck (wheel at rest on soft ground), else the friction sign sgn(beta') (1 when
         frictionless: the sign does not enter).
         """
-        if self.nu <= 0.0:
-            return 1
-        b1 = r.encoder_velocity
-        if abs(b1) <= self.stick_threshold:
-            return 0
-        return 1 if b1 > 0.0 else -1
+        return contact_hypothesis(self.nu, self.stick_threshold, r.encoder_velocity)

@@ -27,9 +27,9 @@ from wip_core.dynamics.model import MODEL_CODES
 from wip_core.sensing.sensors import Reading, accel_code, surface_dz
 from .base import ReadingObserver
 from .estimate import Estimate, Reason, Why
-from .inversion_algebra import (A1, ACC0, ACC1, B1, DEFN, DMOUNT, GAMMA, MODEL, NPAR, NU, OK,
-                                RHO, TARGET, Z, ZB, ZETA, accelerations, nearest_root,
-                                stick_force, torque_of)
+from .inversion_algebra import (A1, ACC0, ACC1, B1, DEFN, DMOUNT, GAMMA, MODEL, NO_BOUND,
+                                NO_ROOT, NO_ROOT_STUCK, NOTE_BREAKAWAY, NOTE_CLIPPED, NOTE_NONE,
+                                NPAR, NU, OK, RHO, Z, ZB, ZETA, accelerations, invert)
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,9 @@ class Solution:
 
 CLIPPED = Reason.of(Why.CLIPPED)
 BREAKAWAY = Reason.of(Why.BREAKAWAY)
+NOTES = {NOTE_NONE: None, NOTE_CLIPPED: CLIPPED, NOTE_BREAKAWAY: BREAKAWAY}
+FAILED = {NO_ROOT: Reason.of(Why.NO_ROOT), NO_ROOT_STUCK: Reason(Why.NO_ROOT, "no root (stuck)"),
+          NO_BOUND: Reason.of(Why.NO_BOUND)}
 
 
 class InversionObserver(ReadingObserver):
@@ -85,40 +88,10 @@ class InversionObserver(ReadingObserver):
     def solve(self, r: Reading) -> Solution | Reason:
         """Return the inversion of r, or why there is none (NO_ROOT, NO_BOUND)."""
         self.load(r)
-        par = self.par
-        hyp = self.hypothesis(r)
-        seed = self.seed(r)
-        if hyp != 0:
-            st, alpha = nearest_root(0, hyp, seed, par)
-            if st != OK:
-                return Reason.of(Why.NO_ROOT)
-            return Solution(alpha, float(torque_of(hyp, alpha, par)), hyp if self.nu > 0 else 0)
-        st, alpha = nearest_root(0, 0, seed, par)
+        st, alpha, u, contact, note = invert(self.hypothesis(r), self.seed(r), self.nu, self.par)
         if st != OK:
-            return Reason(Why.NO_ROOT, "no root (stuck)")
-        f = stick_force(alpha, par)
-        if abs(f) <= self.nu * (1.0 + 1e-9) + 1e-12:
-            return Solution(alpha, float(torque_of(0, alpha, par)), 0)
-        # At rest but |f| > nu. Either the wheel breaks away at this instant (a slip solution
-        # whose own stuck force exceeds nu with its sign), or noise pushed the reading out of
-        # the stick layer and the inequality bounds alpha: alpha where |f| = nu. The candidate
-        # nearer the gyro-propagated previous estimate wins.
-        cands = []
-        par[TARGET] = math.copysign(self.nu, f)
-        st, ab = nearest_root(1, 0, alpha, par)
-        if st == OK:
-            cands.append(Solution(ab, float(torque_of(0, ab, par)), 0, CLIPPED))
-        for sigma in (1, -1):
-            st, a_s = nearest_root(0, sigma, seed, par)
-            if st == OK:
-                u_s = torque_of(sigma, a_s, par)
-                _add, f_s = kernel.stick_accel_and_force(a_s, par[A1], u_s, par[ZETA], par[RHO],
-                                                         par[GAMMA], par[Z])
-                if sigma * f_s > self.nu:
-                    cands.append(Solution(a_s, float(u_s), sigma, BREAKAWAY))
-        if not cands:
-            return Reason.of(Why.NO_BOUND)
-        return min(cands, key=lambda c: abs(c.alpha - seed))
+            return FAILED[st]
+        return Solution(alpha, float(u), contact, NOTES[note])
 
     def update(self, r: Reading) -> Estimate:
         why = self.check(r)

@@ -20,9 +20,10 @@ solved with a bracketed root finder (nearest_root) seeded by the previous estima
 by the gyro. For the paper's accelerometer on hard horizontal ground g is (up to a factor) the
 corrected corollary equation of the notes; test_observer.py derives both with sympy.
 
-The inversion observer (inversion.InversionObserver), the UKF and EKF's inversion measurement
-(kalman.inversion_points) and the compiled loop (fastloop.invert) share these functions. The
-reading and the constants go in a float vector (the layout below, NPAR long).
+The inversion observer (inversion.InversionObserver) and the compiled loop (harness.fastloop)
+invert a reading with ``invert``; the UKF and EKF's inversion measurement
+(kalman.inversion_points) uses the root search. The reading and the constants go in a float
+vector (the layout below, NPAR long).
 """
 from __future__ import annotations
 
@@ -39,6 +40,8 @@ DEFN, MODEL, ZETA, RHO, NU, GAMMA, DMOUNT, A1, ACC0, ACC1, B1, Z, ZB, TARGET = r
 NPAR = 14
 
 OK, NO_ROOT = 0, 1  # status of the compiled root search (nearest_root, tangent_root)
+NO_ROOT_STUCK, NO_BOUND = 2, 3   # and of invert: no stuck root; stuck, neither bound nor slip
+NOTE_NONE, NOTE_CLIPPED, NOTE_BREAKAWAY = 0, 1, 2    # what invert did at rest with |f| > nu
 H0 = 1e-7          # first bracket half-width [rad]; the bracket doubles from there
 ALPHA_LIMIT = 1.5  # roots are sought in (-1.5, 1.5) rad: the pendulum above the axle
 DSLOPE = 1e-5      # central-difference step for a tangent root
@@ -203,6 +206,49 @@ def tangent_root(kind, hyp, seed, g0, par):
         xp, dp = x, d
         h *= 2.0
     return NO_ROOT, math.nan
+
+
+@njit(cache=True)
+def invert(hyp, seed, nu, par):
+    """Invert the reading loaded in par: (status, alpha, held torque u, contact, note).
+
+    hyp: the contact hypothesis (0 stuck, else the friction sign; 1 when frictionless), seed:
+    the gyro-propagated previous alpha. Stuck, a root whose stuck force breaks |f| <= nu is
+    replaced by the nearer of the bound |f| = nu (NOTE_CLIPPED) and a slip root whose own stuck
+    force exceeds nu with its sign (NOTE_BREAKAWAY), the first of equals. u may be non-finite
+    (unobservable); the caller rejects that.
+
+    The residual kinds and the stuck hypothesis go in as int64, not as literals: numba
+    compiles a callee once per literal argument.
+    """
+    equation, bound, stuck = np.int64(0), np.int64(1), np.int64(0)
+    if hyp != 0:
+        st, alpha = nearest_root(equation, hyp, seed, par)
+        if st != OK:
+            return NO_ROOT, math.nan, math.nan, 0, NOTE_NONE
+        return OK, alpha, torque_of(hyp, alpha, par), hyp if nu > 0 else 0, NOTE_NONE
+    st, alpha = nearest_root(equation, stuck, seed, par)
+    if st != OK:
+        return NO_ROOT_STUCK, math.nan, math.nan, 0, NOTE_NONE
+    f = stick_force(alpha, par)
+    if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
+        return OK, alpha, torque_of(stuck, alpha, par), 0, NOTE_NONE
+    best, best_u, best_contact, best_note = math.nan, math.nan, 0, NOTE_NONE
+    par[TARGET] = math.copysign(nu, f)
+    st, ab = nearest_root(bound, stuck, alpha, par)
+    if st == OK:
+        best, best_u, best_note = ab, torque_of(stuck, ab, par), NOTE_CLIPPED
+    for sigma in (1, -1):
+        st, a_s = nearest_root(equation, sigma, seed, par)
+        if st == OK:
+            u_s = torque_of(sigma, a_s, par)
+            _add, f_s = kernel.stick_accel_and_force(a_s, par[A1], u_s, par[ZETA], par[RHO],
+                                                     par[GAMMA], par[Z])
+            if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
+                best, best_u, best_contact, best_note = a_s, u_s, sigma, NOTE_BREAKAWAY
+    if math.isnan(best):
+        return NO_BOUND, math.nan, math.nan, 0, NOTE_NONE
+    return OK, best, best_u, best_contact, best_note
 
 
 @njit(cache=True)

@@ -81,11 +81,8 @@ def state_accel(x, model, zeta, rho, nu, gamma, zkind, zpar):
     y[0], y[1], y[2], y[3], y[4] = 0.0, x[IA], x[IAD], x[IB], x[IBD]
     mode = kernel.initial_mode(y, x[IU], zeta, rho, nu, gamma, zkind, zpar)
     z = kernel.surface_z(x[IB], zkind, zpar)
-    if mode == 0 and nu > 0.0:
-        add, _f = kernel.stick_accel_and_force(x[IA], x[IAD], x[IU], zeta, rho, gamma, z)
-        return add, 0.0, z
-    add, bdd = kernel.slip_accel(model, x[IA], x[IAD], x[IBD], x[IU], float(mode), zeta, rho,
-                                 nu, gamma, z)
+    add, bdd = kernel.accelerations(mode, x[IA], x[IAD], x[IBD], x[IU], model, zeta, rho, nu,
+                                    gamma, z)
     return add, bdd, z
 
 

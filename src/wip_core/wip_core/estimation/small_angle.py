@@ -71,6 +71,21 @@ def stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma):
     return alpha, u, clipped
 
 
+@njit(cache=True)
+def solve(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
+    """Return (alpha, u, contact, clipped) of one reading under contact hypothesis hyp.
+
+    hyp: 0 stuck, else the friction sign; SmallAngleObserver and the compiled loop
+    (harness.fastloop) call this.
+    """
+    if hyp != 0:
+        sigma = hyp if nu > 0 else 0
+        alpha, u = moving_wheel(a2, b2, sigma, zeta, rho, rho2, nu, gamma)
+        return alpha, u, sigma, False
+    alpha, u, clipped = stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma)
+    return alpha, u, 0, clipped
+
+
 def small_angle(a2, b2, sigma, zeta, rho, nu, gamma):
     """Return the corrected small-angle (alpha, u) with the wheel moving.
 
@@ -115,16 +130,8 @@ class SmallAngleObserver(ReadingObserver):
         if why is not None:
             return self.reject(r, why)
         a2, b2 = r.accel
-        hyp = self.hypothesis(r)
-        z, rho, nu, g = self.zeta, self.rho, self.nu, self.gamma
-        note = None
-        if hyp != 0:
-            sigma = hyp if nu > 0 else 0
-            alpha, u = moving_wheel(a2, b2, sigma, z, rho, rho ** 2, nu, g)
-        else:
-            sigma = 0
-            alpha, u, clipped = stuck_wheel(a2, b2, z, rho, rho ** 2, nu, g)
-            note = CLIPPED if clipped else None
+        alpha, u, contact, clipped = solve(self.hypothesis(r), a2, b2, self.zeta, self.rho,
+                                           self.rho ** 2, self.nu, self.gamma)
         if not (math.isfinite(alpha) and math.isfinite(u)):
             return self.reject(r, Reason.of(Why.BEYOND_LINEARIZATION))
-        return self.accept(r, alpha, u, sigma, note)
+        return self.accept(r, alpha, u, int(contact), CLIPPED if clipped else None)

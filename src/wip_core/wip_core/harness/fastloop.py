@@ -22,6 +22,12 @@ numba's MT19937 seeded with ``seed`` (the Monte Carlo engine, one stream per tra
 Each period's steps (plant_sample, read_sensors, estimate, pid_torque, write_row, advance,
 fallen_at) are functions of their own, compiled inline="always" into run: called as separate
 functions they cost run about 10 % (5 % inlined; benchmark beside the unsplit loop, 2026-12-25).
+The steps hold no arithmetic of their own: they call what the objects of closed_loop call
+(kernel.accelerations and advance, sensors.paper_errors, the observers' gyro_seed,
+contact_hypothesis and integral_step, inversion_algebra.invert, small_angle.solve,
+pid.pid_step), compiled here where those are plain functions. Each part is described once, and
+the two loops differ only in how they drive the parts: objects and the fusion front end for
+every configuration, arrays for what fastloop_scope covers.
 
 ``run.py_func`` (or NUMBA_DISABLE_JIT=1) is the same loop run by the interpreter.
 test_fastloop.py checks the rows against closed_loop's bit for bit.
@@ -36,12 +42,12 @@ from wip_core.dynamics import kernel
 from wip_core import params
 from wip_core.analysis.dwell import dwell_update
 from .fastloop_scope import OBSERVER_EXACT, OBSERVER_INVERSION, OBSERVERS, uncovered
-from wip_core.sensing.noise_codes import (SENSOR_ADDITIVE, SENSOR_IDEAL, SENSOR_CODES,
-                                          SENSOR_RELATIVE_ALL)
-from wip_core.estimation import inversion_algebra
-from wip_core.estimation.small_angle import moving_wheel, stuck_wheel
+from wip_core.sensing.noise_codes import SENSOR_IDEAL, SENSOR_CODES
+from wip_core.control import pid
+from wip_core.estimation import base as estimation_base, inversion_algebra, small_angle
 from .loop import COLUMNS
 from wip_core.dynamics.model import MODEL_CODES, Plant, surface_arrays
+from wip_core.sensing import sensors
 from wip_core.sensing.sensors import _slip_intervals, accel_code, accel_reading, surface_dz
 
 from wip_core.compiled.jit import njit
@@ -68,68 +74,19 @@ NCOL = len(COLUMNS)
 INT_COLUMNS = tuple(COLUMNS.index(c) for c in ("contact", "obs_valid", "slip", "slip_injected"))
 
 
-@njit(cache=True)
-def invert(hyp, seed, nu, par):
-    """InversionObserver.solve on the loaded par: (ok, alpha, held torque u).
-
-    ok is False where the observer rejects (no root, no bound, u not finite).
-    The residual kinds and the stuck hypothesis go in as int64, not as literals: numba
-    compiles a callee once per literal argument, and the nodes' observer calls them with
-    int64 (that compiled code is then shared through the cache).
-    """
-    equation, bound, stuck = np.int64(0), np.int64(1), np.int64(0)
-    if hyp != 0:
-        st, alpha = inversion_algebra.nearest_root(equation, hyp, seed, par)
-        if st != inversion_algebra.OK:
-            return False, math.nan, math.nan
-        u = inversion_algebra.torque_of(hyp, alpha, par)
-        return math.isfinite(u), alpha, u
-    st, alpha = inversion_algebra.nearest_root(equation, stuck, seed, par)
-    if st != inversion_algebra.OK:
-        return False, math.nan, math.nan
-    f = inversion_algebra.stick_force(alpha, par)
-    if abs(f) <= nu * (1.0 + 1e-9) + 1e-12:
-        u = inversion_algebra.torque_of(stuck, alpha, par)
-        return math.isfinite(u), alpha, u
-    # At rest but |f| > nu: the stick-layer bound (|f| = nu) or a breakaway slip solution,
-    # whichever is nearer the seed, the first of equals (as min() in solve).
-    best = math.nan
-    best_u = math.nan
-    par[inversion_algebra.TARGET] = math.copysign(nu, f)
-    st, ab = inversion_algebra.nearest_root(bound, stuck, alpha, par)
-    if st == inversion_algebra.OK:
-        best = ab
-        best_u = inversion_algebra.torque_of(stuck, ab, par)
-    for sigma in (1, -1):
-        st, a_s = inversion_algebra.nearest_root(equation, sigma, seed, par)
-        if st == inversion_algebra.OK:
-            u_s = inversion_algebra.torque_of(sigma, a_s, par)
-            _add, f_s = kernel.stick_accel_and_force(
-                a_s, par[inversion_algebra.A1], u_s, par[inversion_algebra.ZETA],
-                par[inversion_algebra.RHO], par[inversion_algebra.GAMMA],
-                par[inversion_algebra.Z])
-            if sigma * f_s > nu and (math.isnan(best) or abs(a_s - seed) < abs(best - seed)):
-                best = a_s
-                best_u = u_s
-    if math.isnan(best):
-        return False, math.nan, math.nan
-    return math.isfinite(best_u), best, best_u
-
-
-@njit(cache=True)
-def small_angle(hyp, a2, b2, zeta, rho, rho2, nu, gamma):
-    """SmallAngleObserver.update's estimate: (ok, alpha, held torque u)."""
-    if hyp != 0:
-        alpha, u = moving_wheel(a2, b2, hyp if nu > 0 else 0, zeta, rho, rho2, nu, gamma)
-    else:
-        alpha, u, _clipped = stuck_wheel(a2, b2, zeta, rho, rho2, nu, gamma)
-    return math.isfinite(alpha) and math.isfinite(u), alpha, u
+# The parts' own arithmetic, plain functions of their modules (what Plant, SensorSuite, the
+# observers and DiscretePID run interpreted), compiled into the loop: one description of each.
+_paper_errors = njit(cache=True, inline="always")(sensors.paper_errors)
+_gyro_seed = njit(cache=True, inline="always")(estimation_base.gyro_seed)
+_contact_hypothesis = njit(cache=True, inline="always")(estimation_base.contact_hypothesis)
+_integral_step = njit(cache=True, inline="always")(estimation_base.integral_step)
+_pid_step = njit(cache=True, inline="always")(pid.pid_step)
 
 
 # The observer's last accepted estimate (ReadingObserver), in an array the steps update.
 (O_HAVE, O_T, O_ALPHA, O_ALPHA_DOT, O_A, O_U, O_BETA, O_BETA_DOT) = range(8)
-# The PID's state (DiscretePID): the integral, the last alpha, whether there is one.
-C_A, C_ALPHA_PREV, C_HAVE_PREV = range(3)
+# The PID's state (DiscretePID): the integral, the last alpha (NaN: none yet).
+C_A, C_ALPHA_PREV = range(2)
 # The encoder's state: the counted angle, beta at the last sample.
 E_COUNTED, E_BETA_PREV = range(2)
 
@@ -138,11 +95,8 @@ E_COUNTED, E_BETA_PREV = range(2)
 def plant_sample(y, mode, u_held, model, zeta, rho, nu, gamma, zkind, zpar):
     """Plant.sample: (alpha'', beta'', the surface height z) at state y under u_held."""
     z = kernel.surface_z(y[3], zkind, zpar)
-    if mode == 0 and nu > 0.0:
-        add, _f = kernel.stick_accel_and_force(y[1], y[2], u_held, zeta, rho, gamma, z)
-        return add, 0.0, z
-    add, bdd = kernel.slip_accel(model, y[1], y[2], y[4], u_held, float(mode), zeta, rho, nu,
-                                 gamma, z)
+    add, bdd = kernel.accelerations(mode, y[1], y[2], y[4], u_held, model, zeta, rho, nu, gamma,
+                                    z)
     return add, bdd, z
 
 
@@ -183,20 +137,8 @@ def read_sensors(i, t, y, add, bdd, z, fp, ip, zpar, slips, noise, enc):
         else:
             e0, e1, e2, e3, e4 = (noise[i, 0], noise[i, 1], noise[i, 2], noise[i, 3],
                                   noise[i, 4])
-        if skind == SENSOR_ADDITIVE:
-            gyro, a0, a1, angle, b1 = y[2] + e0, acc0 + e1, acc1 + e2, counted + e3, rate + e4
-        else:
-            every = skind == SENSOR_RELATIVE_ALL
-            gyro = y[2] * (1.0 + e0)
-            if defn == 0:
-                a0 = gamma + (acc0 - gamma) * (1.0 + e1)
-            else:
-                a0 = acc0 * (1.0 + e1)
-            if every or defn != 0:
-                a1 = acc1 * (1.0 + e2)
-            if every:
-                angle = counted * (1.0 + e3)
-            b1 = rate * (1.0 + e4)
+        gyro, a0, a1, angle, b1 = _paper_errors(skind, defn, gamma, y[2], acc0, acc1, counted,
+                                                rate, e0, e1, e2, e3, e4)
     return gyro, a0, a1, angle, b1, slipping
 
 
@@ -211,18 +153,11 @@ def estimate(t, gyro, a0, a1, angle, b1, fp, ip, zpar, par, obs):
     if not (math.isfinite(gyro) and math.isfinite(a0) and math.isfinite(a1)
             and math.isfinite(angle) and math.isfinite(b1)):
         return False, ip[STRICT] != 0
-    nu, stick = fp[NU], fp[STICK]
+    nu = fp[NU]
     zkind = ip[ZKIND]
-    if nu <= 0.0:
-        hyp = 1
-    elif abs(b1) <= stick:
-        hyp = 0
-    else:
-        hyp = 1 if b1 > 0.0 else -1
+    hyp = _contact_hypothesis(nu, fp[STICK], b1)
     have, o_t, o_alpha, o_alpha_dot = obs[O_HAVE] != 0.0, obs[O_T], obs[O_ALPHA], obs[O_ALPHA_DOT]
-    seed_alpha = o_alpha
-    if have:
-        seed_alpha = o_alpha + 0.5 * (t - o_t) * (o_alpha_dot + gyro)
+    seed_alpha = _gyro_seed(o_t, o_alpha, o_alpha_dot, t, gyro) if have else o_alpha
     if ip[OBSERVER] == OBSERVER_INVERSION:
         par[inversion_algebra.A1] = gyro
         par[inversion_algebra.ACC0] = a0
@@ -230,19 +165,17 @@ def estimate(t, gyro, a0, a1, angle, b1, fp, ip, zpar, par, obs):
         par[inversion_algebra.B1] = b1
         par[inversion_algebra.Z] = kernel.surface_z(angle, zkind, zpar)
         par[inversion_algebra.ZB] = surface_dz(angle, zkind, zpar)
-        valid, alpha_hat, u_hat = invert(hyp, seed_alpha, nu, par)
+        st, alpha_hat, u_hat, _contact, _note = inversion_algebra.invert(hyp, seed_alpha, nu, par)
+        valid = st == inversion_algebra.OK and math.isfinite(u_hat)
     else:
-        valid, alpha_hat, u_hat = small_angle(hyp, a0, a1, fp[ZETA], fp[RHO], fp[RHO2], nu,
-                                              fp[GAMMA])
+        alpha_hat, u_hat, _contact, _clipped = small_angle.solve(
+            hyp, a0, a1, fp[ZETA], fp[RHO], fp[RHO2], nu, fp[GAMMA])
+        valid = math.isfinite(alpha_hat) and math.isfinite(u_hat)
     if valid:
-        if not have:
-            A_new = obs[O_A]
-        else:
-            step = 0.5 * (t - o_t) * (o_alpha + alpha_hat)
-            if ip[FORMULA] != 0:
-                A_new = (u_hat - fp[K1] * o_alpha - fp[K2] * o_alpha_dot) / fp[K3] + step
-            else:
-                A_new = obs[O_A] + step
+        A_new = obs[O_A]
+        if have:
+            A_new = _integral_step(ip[FORMULA] != 0, fp[K1], fp[K2], fp[K3], o_t, o_alpha,
+                                   o_alpha_dot, obs[O_A], t, alpha_hat, u_hat)
         obs[O_HAVE], obs[O_T], obs[O_ALPHA], obs[O_ALPHA_DOT] = 1.0, t, alpha_hat, gyro
         obs[O_A], obs[O_U], obs[O_BETA], obs[O_BETA_DOT] = A_new, u_hat, angle, b1
     return valid, False
@@ -251,14 +184,9 @@ def estimate(t, gyro, a0, a1, angle, b1, fp, ip, zpar, par, obs):
 @njit(cache=True, inline="always")
 def pid_torque(e_alpha, e_alpha_dot, fp, ctrl):
     """DiscretePID.update on a valid estimate: the torque; ctrl (C_*) advanced."""
-    if ctrl[C_HAVE_PREV] != 0.0:
-        ctrl[C_A] += 0.5 * fp[DT] * (ctrl[C_ALPHA_PREV] + e_alpha)
+    u, ctrl[C_A] = _pid_step(fp[K1], fp[K2], fp[K3], fp[DT], fp[UMAX], ctrl[C_A],
+                             ctrl[C_ALPHA_PREV], e_alpha, e_alpha_dot)
     ctrl[C_ALPHA_PREV] = e_alpha
-    ctrl[C_HAVE_PREV] = 1.0
-    u = fp[K1] * e_alpha + fp[K2] * e_alpha_dot + fp[K3] * ctrl[C_A]
-    umax = fp[UMAX]
-    if umax > 0.0:
-        u = min(max(u, -umax), umax)
     return u
 
 
@@ -353,7 +281,7 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
     par = inversion_par(fp, ip)
     enc = np.zeros(2)
     obs = np.array([0.0, 0.0, fp[ALPHA0], fp[ALPHA_DOT0], fp[A0], 0.0, fp[BETA0], fp[BETA_DOT0]])
-    ctrl = np.array([fp[A0], 0.0, 0.0])
+    ctrl = np.array([fp[A0], math.nan])
     est = np.empty(6)
     reading = np.empty(5)
     u_held = 0.0                     # Plant.u: no torque before the first command

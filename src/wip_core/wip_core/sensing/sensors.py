@@ -53,6 +53,7 @@ from wip_core import params
 from wip_core.dynamics.model import TrueSample, surface_arrays
 
 from wip_core.compiled.jit import njit
+from .noise_codes import SENSOR_ADDITIVE, SENSOR_CODES, SENSOR_RELATIVE_ALL
 
 ACCEL_DEFINITIONS = params.ACCEL_DEFINITIONS
 GYRO_FULL_SCALES_DPS = (250.0, 500.0, 1000.0, 2000.0)   # MPU-6000 FS_SEL 0..3
@@ -85,6 +86,28 @@ class Reading:
 SENSORS = ("gyro", "accel", "encoder")   # the drivers of sensors.timing = 'drivers'
 NAN2 = (math.nan, math.nan)
 RELATIVE_MODELS = ("paper_relative", "paper_relative_all")
+
+
+def paper_errors(code: int, defn: int, gamma: float, gyro: float, acc0: float, acc1: float,
+                 angle: float, rate: float, e0: float, e1: float, e2: float, e3: float,
+                 e4: float) -> tuple[float, float, float, float, float]:
+    """Return (gyro, acc0, acc1, angle, rate) read with the errors e0..e4 of a paper model.
+
+    code: SENSOR_ADDITIVE (each error added), SENSOR_RELATIVE (the caption: the motion part of
+    a2 scaled, gravity (a known constant) not, alpha' and beta' scaled; the body-frame force
+    is scaled whole, a scale-factor error) or SENSOR_RELATIVE_ALL (also b2 = x''/r and the
+    counted angle). Plain arithmetic on floats: SensorSuite.read calls it, and the compiled
+    loop (harness.fastloop) compiles this same function. A channel not read is NaN and stays.
+    """
+    if code == SENSOR_ADDITIVE:
+        return gyro + e0, acc0 + e1, acc1 + e2, angle + e3, rate + e4
+    every = code == SENSOR_RELATIVE_ALL
+    if defn == 0:
+        a0 = gamma + (acc0 - gamma) * (1.0 + e1)
+    else:
+        a0 = acc0 * (1.0 + e1)
+    a1 = acc1 * (1.0 + e2) if every or defn != 0 else acc1
+    return gyro * (1.0 + e0), a0, a1, angle * (1.0 + e3) if every else angle, rate * (1.0 + e4)
 
 
 @njit(cache=True)
@@ -248,25 +271,14 @@ class SensorSuite:
                        if c]
                 for k, v in zip(idx, rng.uniform(-self.bound, self.bound, size=len(idx))):
                     e[k] = float(v)
+            gyro, a0, a1, angle, rate = paper_errors(
+                SENSOR_CODES[m], self.defn, self.gamma, s.alpha_dot if gyro_on else math.nan,
+                acc[0], acc[1], angle, rate, *e)
             if m in RELATIVE_MODELS:
-                # The caption perturbs alpha'', alpha' and beta': the motion part of a2 is
-                # scaled, gravity (a known constant) is not; b2 = x''/r and the counted angle
-                # only in paper_relative_all. The body-frame force is scaled whole (a
-                # scale-factor error) by both.
-                every = m == "paper_relative_all"
-                if self.defn == 0:
-                    a0 = self.gamma + (acc[0] - self.gamma) * (1.0 + e[1])
-                else:
-                    a0 = acc[0] * (1.0 + e[1])
-                a1 = acc[1] * (1.0 + e[2]) if every or self.defn != 0 else acc[1]
-                r = Reading(s.t, s.alpha_dot * (1.0 + e[0]) if gyro_on else math.nan,
-                            (a0, a1), angle * (1.0 + e[3]) if every else angle,
-                            rate * (1.0 + e[4]),
-                            specific_force=(sf[0] * (1.0 + e[1]), sf[1] * (1.0 + e[2])))
+                sf = (sf[0] * (1.0 + e[1]), sf[1] * (1.0 + e[2]))
             else:
-                r = Reading(s.t, s.alpha_dot + e[0] if gyro_on else math.nan,
-                            (acc[0] + e[1], acc[1] + e[2]), angle + e[3], rate + e[4],
-                            specific_force=(sf[0] + e[1], sf[1] + e[2]))
+                sf = (sf[0] + e[1], sf[1] + e[2])
+            r = Reading(s.t, gyro, (a0, a1), angle, rate, specific_force=sf)
         else:
             n = np.zeros(3)
             idx = [k for k, c in enumerate((gyro_on, accel_on, accel_on)) if c]
