@@ -17,15 +17,6 @@ def test_visit_lengths_exact_and_censoring():
     assert dwell.visit_lengths(np.ones(5, bool), drop_censored=False).tolist() == [5]
 
 
-def test_in_layer_is_strict_and_rejects_bad_input():
-    assert (dwell.in_layer([-0.1, -0.05, 0.0, 0.05, 0.2], 0.1).tolist()
-            == [False, True, True, True, False])
-    with pytest.raises(ValueError, match="width"):
-        dwell.in_layer([0.0], 0.0)
-    with pytest.raises(ValueError, match="non-finite"):
-        dwell.in_layer([0.0, float("nan")], 0.1)
-
-
 def _series_with_geometric_visits(rng, p, n_visits, w=0.01):
     """beta' series: gaps outside the layer, then geometric(p) runs inside it."""
     parts = [np.full(3, 1.0)]
@@ -40,7 +31,7 @@ def test_geometric_half_gives_two_dt():
     rng = np.random.default_rng(5)
     dt = 0.1
     series, truth = _series_with_geometric_visits(rng, 0.5, 20000)
-    lengths = dwell.visit_lengths(dwell.in_layer(series, 0.01))
+    lengths = dwell.visit_lengths(np.abs(series) < 0.01)
     st = dwell.summarize(lengths, dt)
     assert lengths.tolist() == truth.tolist()      # every visit found, nothing extra
     assert st.n_visits == 20000
@@ -58,7 +49,7 @@ def test_iid_bernoulli_half_samples_give_geometric_half_runs():
     """The paper's mechanism itself: each sample in the layer with chance 1/2, independently."""
     rng = np.random.default_rng(11)
     beta_dot = np.where(rng.random(400000) < 0.5, 0.0, 1.0)
-    lengths = dwell.visit_lengths(dwell.in_layer(beta_dot, 0.5))
+    lengths = dwell.visit_lengths(np.abs(beta_dot) < 0.5)
     st = dwell.summarize(lengths, 0.05)
     assert abs(st.mean_samples - 2.0) < 0.03
     assert st.agrees is True
@@ -69,7 +60,7 @@ def test_iid_bernoulli_half_samples_give_geometric_half_runs():
 def test_other_exit_chance_is_detected_as_disagreeing():
     rng = np.random.default_rng(7)
     series, _ = _series_with_geometric_visits(rng, 1.0 / 3.0, 20000)
-    st = dwell.summarize(dwell.visit_lengths(dwell.in_layer(series, 0.01)), 0.1)
+    st = dwell.summarize(dwell.visit_lengths(np.abs(series) < 0.01), 0.1)
     assert abs(st.mean_samples - 3.0) < 0.08
     assert st.agrees is False
     assert st.verdict().startswith("DISAGREES")

@@ -218,7 +218,7 @@ def test_geometric_limits():
     b, w = 0.02, 0.01
     assert dwell_law.geometric_q_measured(w, b) == 0.5
     rng = np.random.default_rng(11)
-    lengths = dwell.visit_lengths(dwell.in_layer(rng.uniform(-b, b, 400000), w))
+    lengths = dwell.visit_lengths(np.abs(rng.uniform(-b, b, 400000)) < w)
     st = dwell.summarize(lengths, 0.1)
     assert st.mean_samples == pytest.approx(2.0, abs=0.03)
     n, pmf = dwell.length_pmf(lengths, 5)

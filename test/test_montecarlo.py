@@ -38,7 +38,7 @@ def test_noise_free_engine_is_closed_loop():
     assert r.info[0, 0] == 7000 and r.info[0, 1] == 0
     rows = np.array(ref.rows)
     for k, w in enumerate([0.01, 0.05]):
-        L = dwell.visit_lengths(dwell.in_layer(rows[:, 5], w))
+        L = dwell.visit_lengths(np.abs(rows[:, 5]) < w)
         assert (r.sums_true[0, k], r.counts_true[0, k]) == (L.sum(), L.size)
         assert L.size == 1       # the deterministic run crosses beta' = 0 once
 
@@ -66,9 +66,9 @@ def test_engine_is_closed_loop_with_core_sensors_and_observer_draw_for_draw(monk
     assert bool(r.info[0, 1]) == res.fallen
     got_any = 0
     for k, w in enumerate(widths):
-        L = dwell.visit_lengths(dwell.in_layer(rows[:, loop.COLUMNS.index("beta_dot")], w))
+        L = dwell.visit_lengths(np.abs(rows[:, loop.COLUMNS.index("beta_dot")]) < w)
         rate = rows[:, loop.COLUMNS.index("encoder_velocity")]
-        Lo = dwell.visit_lengths(dwell.in_layer(rate, w))
+        Lo = dwell.visit_lengths(np.abs(rate) < w)
         assert (r.sums_true[0, k], r.counts_true[0, k]) == (L.sum(), L.size)
         assert (r.sums_obs[0, k], r.counts_obs[0, k]) == (Lo.sum(), Lo.size)
         np.testing.assert_array_equal(r.hist_true[0, k, 1:50], np.bincount(L, minlength=201)[1:50])

@@ -32,16 +32,6 @@ from wip_core.compiled.jit import njit
 PAPER_MEAN_SAMPLES = 2.0   # sum_{n>=1} n / 2^n
 
 
-def in_layer(beta_dot, width: float) -> np.ndarray:
-    """Boolean mask |beta'| < width; width must be > 0 and finite."""
-    if not (isinstance(width, (int, float)) and math.isfinite(width) and width > 0):
-        raise ValueError(f"layer width w = {width!r} must be a finite number > 0")
-    b = np.asarray(beta_dot, dtype=float)
-    if not np.all(np.isfinite(b)):
-        raise ValueError(f"beta' series has {int(np.sum(~np.isfinite(b)))} non-finite values")
-    return np.abs(b) < width
-
-
 def visit_lengths(mask, drop_censored: bool = True) -> np.ndarray:
     """Lengths (in samples) of the runs of True in mask, in order.
 
