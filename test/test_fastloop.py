@@ -74,9 +74,12 @@ def test_compiled_loop_is_closed_loop_bit_for_bit(sets, duration):
 def test_the_steps_compile_the_parts_own_functions():
     """The compiled steps call the objects' own arithmetic, not a copy of it."""
     from wip_core.control import pid
+    from wip_core.dynamics import model
     from wip_core.estimation import base
     from wip_core.sensing import sensors
     for step, part in ((fastloop._pid_step, pid.pid_step),
+                       (fastloop._is_fallen, model.is_fallen),
+                       (fastloop._encoder_count, sensors.encoder_count),
                        (fastloop._paper_errors, sensors.paper_errors),
                        (fastloop._gyro_seed, base.gyro_seed),
                        (fastloop._contact_hypothesis, base.contact_hypothesis),

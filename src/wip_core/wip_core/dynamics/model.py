@@ -101,8 +101,19 @@ class Plant:
 
     def fallen(self) -> bool:
         # Called per sensor sample by the realtime plant: floats, not a numpy reduction (10x).
-        y = self.y.tolist()
-        return abs(y[1]) > self.cfg.fall_limit or not all(map(math.isfinite, y))
+        return is_fallen(*self.y.tolist(), self.cfg.fall_limit)
+
+
+def is_fallen(A: float, alpha: float, alpha_dot: float, beta: float, beta_dot: float,
+              fall_limit: float) -> bool:
+    """Return whether |alpha| is beyond fall_limit or the state is not finite.
+
+    Plain arithmetic: Plant.fallen calls it, and the compiled loop (harness.fastloop) compiles
+    this same function.
+    """
+    return not (abs(alpha) <= fall_limit) or not (math.isfinite(A) and math.isfinite(alpha_dot)
+                                                  and math.isfinite(beta)
+                                                  and math.isfinite(beta_dot))
 
 
 def a_plus(cfg: params.Config) -> float:

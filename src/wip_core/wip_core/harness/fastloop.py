@@ -19,11 +19,12 @@ the order gyro, accel_0, accel_1, encoder angle, encoder rate; wip-simulate fill
 numpy's PCG64 Generator seeded with 'seed', as SensorSuite draws) or drawn inside from
 numba's MT19937 seeded with ``seed`` (the Monte Carlo engine, one stream per trajectory).
 
-Each period's steps (plant_sample, read_sensors, estimate, pid_torque, write_row, advance,
-fallen_at) are functions of their own, compiled inline="always" into run: called as separate
+Each period's steps (plant_sample, read_sensors, estimate, pid_torque, write_row, advance)
+are functions of their own, compiled inline="always" into run: called as separate
 functions they cost run about 10 % (5 % inlined; benchmark beside the unsplit loop, 2026-12-25).
 The steps hold no arithmetic of their own: they call what the objects of closed_loop call
-(kernel.accelerations and advance, sensors.paper_errors, the observers' gyro_seed,
+(kernel.accelerations and advance, model.is_fallen, sensors.paper_errors and encoder_count,
+the observers' gyro_seed,
 contact_hypothesis and integral_step, inversion_algebra.invert, small_angle.solve,
 pid.pid_step), compiled here where those are plain functions. Each part is described once, and
 the two loops differ only in how they drive the parts: objects and the fusion front end for
@@ -46,6 +47,7 @@ from wip_core.sensing.noise_codes import SENSOR_IDEAL, SENSOR_CODES
 from wip_core.control import pid
 from wip_core.estimation import base as estimation_base, inversion_algebra, small_angle
 from .loop import COLUMNS
+from wip_core.dynamics import model
 from wip_core.dynamics.model import MODEL_CODES, Plant, surface_arrays
 from wip_core.sensing import sensors
 from wip_core.sensing.sensors import _slip_intervals, accel_code, accel_reading, surface_dz
@@ -81,6 +83,8 @@ _gyro_seed = njit(cache=True, inline="always")(estimation_base.gyro_seed)
 _contact_hypothesis = njit(cache=True, inline="always")(estimation_base.contact_hypothesis)
 _integral_step = njit(cache=True, inline="always")(estimation_base.integral_step)
 _pid_step = njit(cache=True, inline="always")(pid.pid_step)
+_is_fallen = njit(cache=True, inline="always")(model.is_fallen)
+_encoder_count = njit(cache=True, inline="always")(sensors.encoder_count)
 
 
 # The observer's last accepted estimate (ReadingObserver), in an array the steps update.
@@ -119,10 +123,7 @@ def read_sensors(i, t, y, add, bdd, z, fp, ip, zpar, slips, noise, enc):
                 slipping = True
                 break
     kf = 1.0 + slip_ratio if slipping else 1.0
-    if i == 0:
-        enc[E_COUNTED] = y[3]
-    else:
-        enc[E_COUNTED] += kf * (y[3] - enc[E_BETA_PREV])
+    enc[E_COUNTED] = _encoder_count(i == 0, enc[E_COUNTED], enc[E_BETA_PREV], y[3], kf)
     enc[E_BETA_PREV] = y[3]
     counted = enc[E_COUNTED]
     rate = kf * y[4]
@@ -241,13 +242,6 @@ def inversion_par(fp, ip):
     return par
 
 
-@njit(cache=True, inline="always")
-def fallen_at(y, fall):
-    """Plant.fallen: |alpha| beyond fall, or a state that is not finite."""
-    return not (abs(y[1]) <= fall) or not (math.isfinite(y[0]) and math.isfinite(y[2])
-                                           and math.isfinite(y[3]) and math.isfinite(y[4]))
-
-
 @njit(cache=True)
 def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cnts_t, hist_t,
         sums_o, cnts_o, hist_o, rows, events, info):
@@ -318,7 +312,7 @@ def run(y, n_periods, fp, ip, zpar, slips, noise, seed, widths, lmax, sums_t, cn
         nrows = i + 1
         dwell_update(y[4], i, widths, run_t, cens_t, sums_t, cnts_t, hist_t, lmax)
         dwell_update(b1, i, widths, run_o, cens_o, sums_o, cnts_o, hist_o, lmax)
-        if fallen_at(y, fall):
+        if _is_fallen(y[0], y[1], y[2], y[3], y[4], fall):
             fallen = 1
             break
         if i == n_periods:

@@ -88,6 +88,17 @@ NAN2 = (math.nan, math.nan)
 RELATIVE_MODELS = ("paper_relative", "paper_relative_all")
 
 
+def encoder_count(first: bool, counted: float, beta_prev: float, beta: float,
+                  k: float) -> float:
+    """Return the counted wheel angle at beta.
+
+    beta at the first sample, then the count so far plus k times the turn since beta_prev
+    (k = 1 + slip_ratio while the encoder slips). Plain arithmetic: SensorSuite.read calls it,
+    and harness.fastloop compiles it.
+    """
+    return beta if first else counted + k * (beta - beta_prev)
+
+
 def paper_errors(code: int, defn: int, gamma: float, gyro: float, acc0: float, acc1: float,
                  angle: float, rate: float, e0: float, e1: float, e2: float, e3: float,
                  e4: float) -> tuple[float, float, float, float, float]:
@@ -233,10 +244,8 @@ class SensorSuite:
     def _count(self, s: TrueSample) -> tuple[float, float]:
         """Count (angle, rate): the encoder follows the wheel, except while slipping."""
         k = 1.0 + self.slip_ratio if self.slip_ratio and self.slipping(s.t) else 1.0
-        if self._counted is None:
-            self._counted = s.beta
-        else:
-            self._counted += k * (s.beta - self._beta_prev)
+        self._counted = encoder_count(self._counted is None, self._counted, self._beta_prev,
+                                      s.beta, k)
         self._beta_prev = s.beta
         return self._counted, k * s.beta_dot
 
