@@ -501,9 +501,10 @@ class _Group:
 
 
 class Config(_Group):
-    """A set of parameters as typed groups (typed, config), with the derived quantities.
+    """A set of parameters as nested typed groups (built by typed or config).
 
-    The derived quantities are computed once, at first use, from the groups that hold them.
+    The derived quantities T, substeps and hard are computed once, at first use, from the
+    groups that hold them.
     """
 
     @cached_property
