@@ -47,8 +47,7 @@ from wip_core.sensing.noise_codes import SENSOR_IDEAL, SENSOR_CODES
 from wip_core.control import pid
 from wip_core.estimation import base as estimation_base, inversion_algebra, small_angle
 from .loop import COLUMNS
-from wip_core.dynamics import model
-from wip_core.dynamics.model import MODEL_CODES, Plant, surface_arrays
+from wip_core.dynamics.model import MODEL_CODES, Plant, is_fallen, surface_arrays
 from wip_core.sensing import sensors
 from wip_core.sensing.sensors import _slip_intervals, accel_code, accel_reading, surface_dz
 
@@ -83,7 +82,7 @@ _gyro_seed = njit(cache=True, inline="always")(estimation_base.gyro_seed)
 _contact_hypothesis = njit(cache=True, inline="always")(estimation_base.contact_hypothesis)
 _integral_step = njit(cache=True, inline="always")(estimation_base.integral_step)
 _pid_step = njit(cache=True, inline="always")(pid.pid_step)
-_is_fallen = njit(cache=True, inline="always")(model.is_fallen)
+_is_fallen = njit(cache=True, inline="always")(is_fallen)
 _encoder_count = njit(cache=True, inline="always")(sensors.encoder_count)
 
 
