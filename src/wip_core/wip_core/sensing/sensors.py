@@ -185,6 +185,7 @@ class SensorSuite:
         cfg = params.config(cfg)
         self.cfg = cfg
         self.model = cfg.sensors.model
+        self.code = SENSOR_CODES.get(self.model)     # a paper model's (paper_errors); else None
         self.defn = accel_code(cfg)
         self.rho, self.gamma = cfg.rho, cfg.gamma
         self.d = cfg.sensors.mount_distance
@@ -281,7 +282,7 @@ class SensorSuite:
                 for k, v in zip(idx, rng.uniform(-self.bound, self.bound, size=len(idx))):
                     e[k] = float(v)
             gyro, a0, a1, angle, rate = paper_errors(
-                SENSOR_CODES[m], self.defn, self.gamma, s.alpha_dot if gyro_on else math.nan,
+                self.code, self.defn, self.gamma, s.alpha_dot if gyro_on else math.nan,
                 acc[0], acc[1], angle, rate, *e)
             if m in RELATIVE_MODELS:
                 sf = (sf[0] * (1.0 + e[1]), sf[1] * (1.0 + e[2]))
